@@ -1,0 +1,19 @@
+//! # forcesweep
+//!
+//! Monte Carlo robustness studies of an RPR manipulator pushing on a spring
+//! wall under hybrid force control. The physics is specified in MODEL.md and
+//! implemented here as:
+//!
+//! - [`model`]: parameters, kinematics, dynamics, wall and sensor;
+//! - [`control`]: the position loop and the latched force PID;
+//! - [`sim`]: the reference, RK4, the digital control loop, one run;
+//! - [`metrics`]: a run's metrics, accumulated on the fly.
+//!
+//! Dependencies point one way: `model → control → sim → metrics → study →
+//! {output, report} → cli`. The simulation layers do no I/O and never create
+//! an RNG: a run's RNG is handed in.
+
+pub mod control;
+pub mod metrics;
+pub mod model;
+pub mod sim;

@@ -1,0 +1,15 @@
+//! The plant: scenario parameters, kinematics, dynamics, the wall and the
+//! force sensor (MODEL.md). Pure functions, no I/O, no RNG creation.
+
+pub mod dynamics;
+pub mod kinematics;
+pub mod params;
+pub mod real;
+pub mod wall;
+
+pub use params::{PARAMS, ParamKind, ParamSpec, Scenario, ScenarioError};
+
+/// A 3-vector (joint or task space).
+pub type Vec3<T> = [T; 3];
+/// A row-major 3×3 matrix.
+pub type Mat3<T> = [[T; 3]; 3];

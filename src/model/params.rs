@@ -1,0 +1,259 @@
+//! Scenario parameters: every number of MODEL.md a study can set or vary,
+//! with its unit and default.
+
+use serde::{Deserialize, Serialize};
+
+/// What kind of value a parameter holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ParamKind {
+    /// A real number.
+    Real,
+    /// A positive integer (counts).
+    Count,
+    /// Three reals, one per joint; varying it sets all three to one value.
+    PerJoint,
+}
+
+/// Name, unit and meaning of one scenario parameter.
+#[derive(Clone, Copy, Debug)]
+pub struct ParamSpec {
+    /// Key in the study file and column name in the tables.
+    pub name: &'static str,
+    /// Unit.
+    pub unit: &'static str,
+    /// Kind of value.
+    pub kind: ParamKind,
+    /// One-line meaning.
+    pub doc: &'static str,
+}
+
+macro_rules! scenario {
+    ($( $field:ident : $ty:ty = $default:expr, $kind:ident, $unit:literal, $doc:literal; )*) => {
+        /// One run's scenario: plant, wall, sensor, reference, timing and metric
+        /// settings. Defaults are MODEL.md's single-run defaults.
+        #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+        #[serde(deny_unknown_fields, default)]
+        pub struct Scenario {
+            $( #[doc = concat!($doc, " (", $unit, ")")] pub $field: $ty, )*
+        }
+
+        impl Default for Scenario {
+            fn default() -> Self {
+                Scenario { $( $field: $default, )* }
+            }
+        }
+
+        /// Every scenario parameter, in table-column order.
+        pub const PARAMS: &[ParamSpec] = &[
+            $( ParamSpec { name: stringify!($field), unit: $unit, kind: ParamKind::$kind, doc: $doc }, )*
+        ];
+
+        impl Scenario {
+            /// The value of parameter `name` (for per-joint parameters, joint 1's).
+            pub fn get(&self, name: &str) -> Option<f64> {
+                match name {
+                    $( stringify!($field) => Some(scenario!(@get self.$field, $kind)), )*
+                    _ => None,
+                }
+            }
+
+            /// Sets parameter `name` to `value` (counts are rounded; per-joint
+            /// parameters take the value on all three joints). Returns false for
+            /// an unknown name.
+            pub fn set(&mut self, name: &str, value: f64) -> bool {
+                match name {
+                    $( stringify!($field) => { scenario!(@set self.$field, $kind, value); true } )*
+                    _ => false,
+                }
+            }
+        }
+    };
+    (@get $e:expr, Real) => { $e };
+    (@get $e:expr, Count) => { $e as f64 };
+    (@get $e:expr, PerJoint) => { $e[0] };
+    (@set $e:expr, Real, $v:expr) => { $e = $v };
+    (@set $e:expr, Count, $v:expr) => { $e = $v.round() as u32 };
+    (@set $e:expr, PerJoint, $v:expr) => { $e = [$v; 3] };
+}
+
+scenario! {
+    duration: f64 = 10.0, Real, "s", "Simulated time";
+    control_period: f64 = 0.001, Real, "s", "Controller period T_c (zero-order hold)";
+    substeps: u32 = 2, Count, "1", "RK4 steps per control period";
+    gravity: f64 = 9.81, Real, "m/s²", "Gravitational acceleration along −y";
+    a3: f64 = 1.0, Real, "m", "Link length from elbow to end effector";
+    m2: f64 = 1.0, Real, "kg", "Point mass at the elbow";
+    m3: f64 = 1.0, Real, "kg", "Point mass at the end effector";
+    joint_damping: [f64; 3] = [0.1, 0.1, 0.1], PerJoint, "N·m·s/rad, N·s/m, N·m·s/rad", "Viscous joint damping b1, b2, b3";
+    wall_position: f64 = 0.6005, Real, "m", "Wall plane x_w";
+    wall_stiffness: f64 = 56_769.7894, Real, "N/m", "True wall stiffness k";
+    wall_friction: f64 = 1.0, Real, "N·s/m", "Wall drag c along y";
+    stiffness_noise_std: f64 = 0.0, Real, "N/m", "Sensor stiffness noise σ_k per sample";
+    force_noise_std: f64 = 0.0, Real, "N", "Additive sensor force noise σ_f per sample";
+    desired_force: f64 = 40.0, Real, "N", "Desired normal force F_d";
+    model_stiffness: f64 = 60_000.0, Real, "N/m", "Stiffness the reference assumes (δ_ref = F_d / k_model)";
+    contact_threshold: f64 = 0.5, Real, "N", "|f̂_x| above which a sample counts toward engagement";
+    engage_samples: u32 = 1, Count, "1", "Consecutive samples above threshold that latch the force loop";
+    x_start: f64 = 0.4005, Real, "m", "Reference x at t = 0";
+    approach_distance: f64 = 0.2, Real, "m", "Approach length L (reference ends at x_start + L + δ_ref)";
+    approach_rate: f64 = 10.0, Real, "1/s", "Exponential approach rate λ";
+    y_center: f64 = 0.6, Real, "m", "Centre y0 of the sinusoidal sweep";
+    y_amplitude: f64 = 0.4, Real, "m", "Amplitude A of the sweep";
+    y_frequency: f64 = 1.0, Real, "rad/s", "Angular frequency ω of the sweep";
+    settle_band_pct: f64 = 2.0, Real, "%", "Settling band around F_d";
+    ss_window: f64 = 2.0, Real, "s", "Final window of the steady-state error";
+    joint_error_skip: f64 = 0.5, Real, "s", "Initial time excluded from the joint-error maxima";
+}
+
+/// A scenario that is not physically meaningful.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{key}: {reason}")]
+pub struct ScenarioError {
+    /// The offending parameter.
+    pub key: &'static str,
+    /// Why it is rejected.
+    pub reason: String,
+}
+
+/// Largest number of integrator steps a run may take (keeps a typo such as
+/// `control_period = 1e-9` from running for days).
+pub const MAX_STEPS: f64 = 1e9;
+
+impl Scenario {
+    /// Number of control periods, `round(duration / control_period)`.
+    pub fn samples(&self) -> usize {
+        (self.duration / self.control_period).round() as usize
+    }
+
+    /// Integrator step `h = T_c / substeps` (s).
+    pub fn step(&self) -> f64 {
+        self.control_period / self.substeps as f64
+    }
+
+    /// Checks every parameter's range; the first violation is returned.
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        let err = |key: &'static str, reason: &str| {
+            Err(ScenarioError {
+                key,
+                reason: reason.to_string(),
+            })
+        };
+        for p in PARAMS {
+            let v = self
+                .get(p.name)
+                .expect("every listed parameter has a value");
+            if !v.is_finite() {
+                return err(p.name, "must be a finite number");
+            }
+        }
+        if self
+            .joint_damping
+            .iter()
+            .any(|b| !b.is_finite() || *b < 0.0)
+        {
+            return err("joint_damping", "every value must be finite and >= 0");
+        }
+        let positive = [
+            ("duration", self.duration),
+            ("control_period", self.control_period),
+            ("a3", self.a3),
+            ("m2", self.m2),
+            ("m3", self.m3),
+            ("wall_stiffness", self.wall_stiffness),
+            ("desired_force", self.desired_force),
+            ("model_stiffness", self.model_stiffness),
+            ("approach_rate", self.approach_rate),
+            ("ss_window", self.ss_window),
+            ("settle_band_pct", self.settle_band_pct),
+        ];
+        for (key, v) in positive {
+            if v <= 0.0 {
+                return err(key, "must be > 0");
+            }
+        }
+        let non_negative = [
+            ("gravity", self.gravity),
+            ("wall_friction", self.wall_friction),
+            ("stiffness_noise_std", self.stiffness_noise_std),
+            ("force_noise_std", self.force_noise_std),
+            ("contact_threshold", self.contact_threshold),
+            ("y_amplitude", self.y_amplitude),
+            ("y_frequency", self.y_frequency),
+            ("joint_error_skip", self.joint_error_skip),
+        ];
+        for (key, v) in non_negative {
+            if v < 0.0 {
+                return err(key, "must be >= 0");
+            }
+        }
+        if self.substeps == 0 {
+            return err("substeps", "must be a whole number >= 1");
+        }
+        if self.engage_samples == 0 {
+            return err("engage_samples", "must be a whole number >= 1");
+        }
+        if self.control_period > self.duration {
+            return err("control_period", "must not exceed duration");
+        }
+        if self.duration / self.step() > MAX_STEPS {
+            return err(
+                "control_period",
+                "duration / (control_period / substeps) exceeds 1e9 integrator steps",
+            );
+        }
+        if self.settle_band_pct >= 100.0 {
+            return err("settle_band_pct", "must be < 100");
+        }
+        if self.ss_window > self.duration {
+            return err("ss_window", "must not exceed duration");
+        }
+        if self.joint_error_skip >= self.duration {
+            return err("joint_error_skip", "must be < duration");
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_listed() {
+        let s = Scenario::default();
+        s.validate().unwrap();
+        assert_eq!(PARAMS.len(), 26);
+        assert_eq!(s.samples(), 10_000);
+        assert_eq!(s.get("wall_stiffness"), Some(56_769.7894));
+    }
+
+    #[test]
+    fn set_and_get_round_trip_by_name() {
+        let mut s = Scenario::default();
+        for p in PARAMS {
+            assert!(s.set(p.name, 3.0));
+            assert_eq!(s.get(p.name), Some(3.0), "{}", p.name);
+        }
+        assert!(!s.set("wal_stiffness", 1.0));
+        assert_eq!(s.joint_damping, [3.0; 3]);
+    }
+
+    #[test]
+    fn bad_values_are_named() {
+        let s = Scenario {
+            m2: -1.0,
+            ..Scenario::default()
+        };
+        assert_eq!(s.validate().unwrap_err().key, "m2");
+        let s = Scenario {
+            substeps: 0,
+            ..Scenario::default()
+        };
+        assert_eq!(s.validate().unwrap_err().key, "substeps");
+        let s = Scenario {
+            wall_stiffness: f64::NAN,
+            ..Scenario::default()
+        };
+        assert_eq!(s.validate().unwrap_err().key, "wall_stiffness");
+    }
+}

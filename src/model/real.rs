@@ -1,0 +1,233 @@
+//! The scalar type the physics is written in.
+//!
+//! Every formula of the model is written once, generic over [`Real`], and
+//! instantiated for plain `f64` (one run) and for [`wide::f64x4`] (four runs
+//! advanced in lock-step, one per SIMD lane). Only IEEE-754 basic operations
+//! (`+ − × ÷`, comparisons, selection) are used, including inside
+//! [`sin_cos`], so each lane of a batch computes exactly the bits the scalar
+//! path computes for the same run: the batch path is bit-identical by
+//! construction, not approximately equal. Fused multiply-add is never used,
+//! so results do not depend on the CPU's instruction set either.
+
+use std::ops::{Add, AddAssign, BitAnd, BitOr, Div, Mul, MulAssign, Neg, Not, Sub, SubAssign};
+
+/// A floating-point scalar or a bundle of SIMD lanes of `f64`.
+pub trait Real:
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+    + SubAssign
+    + MulAssign
+{
+    /// Per-lane truth values (`bool` for `f64`, an all-bits lane mask for SIMD).
+    type Mask: Copy
+        + BitAnd<Output = Self::Mask>
+        + BitOr<Output = Self::Mask>
+        + Not<Output = Self::Mask>;
+    /// Number of lanes.
+    const LANES: usize;
+    /// The same value in every lane.
+    fn splat(v: f64) -> Self;
+    /// Lane `i` as `f64`.
+    fn lane(self, i: usize) -> f64;
+    /// Builds a value from its lanes (`v.len() == LANES`).
+    fn from_lanes(v: &[f64]) -> Self;
+    /// `self > o`, per lane.
+    fn gt(self, o: Self) -> Self::Mask;
+    /// `self < o`, per lane.
+    fn lt(self, o: Self) -> Self::Mask;
+    /// `if m { a } else { b }`, per lane.
+    fn select(m: Self::Mask, a: Self, b: Self) -> Self;
+    /// Correctly rounded square root.
+    fn sqrt(self) -> Self;
+    /// Whether lane `i` of a mask is set.
+    fn mask_lane(m: Self::Mask, i: usize) -> bool;
+}
+
+impl Real for f64 {
+    type Mask = bool;
+    const LANES: usize = 1;
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        v
+    }
+    #[inline(always)]
+    fn lane(self, _i: usize) -> f64 {
+        self
+    }
+    #[inline(always)]
+    fn from_lanes(v: &[f64]) -> Self {
+        v[0]
+    }
+    #[inline(always)]
+    fn gt(self, o: Self) -> bool {
+        self > o
+    }
+    #[inline(always)]
+    fn lt(self, o: Self) -> bool {
+        self < o
+    }
+    #[inline(always)]
+    fn select(m: bool, a: Self, b: Self) -> Self {
+        if m { a } else { b }
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+    #[inline(always)]
+    fn mask_lane(m: bool, _i: usize) -> bool {
+        m
+    }
+}
+
+/// Four `f64` lanes.
+pub use wide::f64x4 as F64x4;
+
+impl Real for F64x4 {
+    type Mask = F64x4;
+    const LANES: usize = 4;
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        F64x4::splat(v)
+    }
+    #[inline(always)]
+    fn lane(self, i: usize) -> f64 {
+        self.to_array()[i]
+    }
+    #[inline(always)]
+    fn from_lanes(v: &[f64]) -> Self {
+        F64x4::new([v[0], v[1], v[2], v[3]])
+    }
+    #[inline(always)]
+    fn gt(self, o: Self) -> Self {
+        self.simd_gt(o)
+    }
+    #[inline(always)]
+    fn lt(self, o: Self) -> Self {
+        self.simd_lt(o)
+    }
+    #[inline(always)]
+    fn select(m: Self, a: Self, b: Self) -> Self {
+        m.bitselect(a, b)
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        F64x4::sqrt(self)
+    }
+    #[inline(always)]
+    fn mask_lane(m: Self, i: usize) -> bool {
+        m.to_bitmask() & (1 << i) != 0
+    }
+}
+
+/// `max(x, 0)` per lane (`+0.0` where `x ≤ 0`).
+#[inline(always)]
+pub fn pos<T: Real>(x: T) -> T {
+    T::select(x.gt(T::splat(0.0)), x, T::splat(0.0))
+}
+
+/// `|x|` per lane.
+#[inline(always)]
+pub fn abs<T: Real>(x: T) -> T {
+    T::select(x.lt(T::splat(0.0)), -x, x)
+}
+
+/// Rounds to the nearest integer, ties to even, for `|x| < 2^51`, with two
+/// additions (the same bits on every lane width).
+#[inline(always)]
+fn round_ne<T: Real>(x: T) -> T {
+    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 · 2^52
+    (x + T::splat(MAGIC)) - T::splat(MAGIC)
+}
+
+/// Sine and cosine of `x` (radians), accurate to about one ulp for
+/// `|x| < 1e5`, built from basic operations only.
+///
+/// Cody–Waite reduction by π/2 with fdlibm's three-part constant, then
+/// fdlibm's minimax kernels on `[−π/4, π/4]`, then the quadrant rotation.
+/// Angles of a run stay far below the bound (a run whose joint rates exceed
+/// 1e3 rad/s is stopped as diverged).
+#[inline(always)]
+pub fn sin_cos<T: Real>(x: T) -> (T, T) {
+    const TWO_OVER_PI: f64 = std::f64::consts::FRAC_2_PI;
+    const PIO2_1: f64 = 1.570_796_326_734_125_614_17; // first 33 bits of π/2
+    const PIO2_2: f64 = 6.077_100_506_303_965_976_60e-11; // next 33 bits
+    const PIO2_3: f64 = 2.022_266_248_711_166_455_80e-21; // next 33 bits
+    const S1: f64 = -1.666_666_666_666_663_243_48e-01;
+    const S2: f64 = 8.333_333_333_322_489_461_24e-03;
+    const S3: f64 = -1.984_126_982_985_794_931_34e-04;
+    const S4: f64 = 2.755_731_370_707_006_767_89e-06;
+    const S5: f64 = -2.505_076_025_340_686_341_95e-08;
+    const S6: f64 = 1.589_690_995_211_550_102_21e-10;
+    const C1: f64 = 4.166_666_666_666_660_190_37e-02;
+    const C2: f64 = -1.388_888_888_887_410_957_49e-03;
+    const C3: f64 = 2.480_158_728_947_672_941_78e-05;
+    const C4: f64 = -2.755_731_435_139_066_330_35e-07;
+    const C5: f64 = 2.087_572_321_298_174_827_90e-09;
+    const C6: f64 = -1.135_964_755_778_819_482_65e-11;
+    let s = T::splat;
+
+    let j = round_ne(x * s(TWO_OVER_PI));
+    let r = ((x - j * s(PIO2_1)) - j * s(PIO2_2)) - j * s(PIO2_3);
+    let z = r * r;
+    let sin_r =
+        r + r * z * (s(S1) + z * (s(S2) + z * (s(S3) + z * (s(S4) + z * (s(S5) + z * s(S6))))));
+    let hz = s(0.5) * z;
+    let w = s(1.0) - hz;
+    let poly = z * z * (s(C1) + z * (s(C2) + z * (s(C3) + z * (s(C4) + z * (s(C5) + z * s(C6))))));
+    // fdlibm's compensated form of 1 − z/2 + z²·P(z).
+    let cos_r = w + (((s(1.0) - w) - hz) + poly);
+
+    // Quadrant q = j mod 4 in {−2, −1, 0, 1, 2} (±2 are the same quadrant).
+    let q = j - s(4.0) * round_ne(j * s(0.25));
+    let odd = abs(q).gt(s(0.5)) & abs(q).lt(s(1.5));
+    let (sb, cb) = (T::select(odd, cos_r, sin_r), T::select(odd, sin_r, cos_r));
+    let sin_neg = q.gt(s(1.5)) | q.lt(s(-0.5));
+    let cos_neg = q.gt(s(0.5)) | q.lt(s(-1.5));
+    (T::select(sin_neg, -sb, sb), T::select(cos_neg, -cb, cb))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sin_cos_matches_libm_to_an_ulp_or_two() {
+        let mut worst: f64 = 0.0;
+        let n = 200_000;
+        for i in 0..=n {
+            let x = -40.0 + 80.0 * i as f64 / n as f64;
+            let (s, c) = sin_cos(x);
+            worst = worst.max((s - x.sin()).abs()).max((c - x.cos()).abs());
+        }
+        assert!(worst < 4.5e-16, "worst abs error {worst:e}");
+        // Exact at the quadrant points that matter for the identities.
+        assert_eq!(sin_cos(0.0f64), (0.0, 1.0));
+    }
+
+    #[test]
+    fn lanes_compute_the_scalar_bits() {
+        let xs = [-3.7, 0.2, 1.9e3, -0.785_398_163_397_448_3];
+        let (s4, c4) = sin_cos(F64x4::from_lanes(&xs));
+        for (i, &x) in xs.iter().enumerate() {
+            let (s, c) = sin_cos(x);
+            assert_eq!(s4.lane(i).to_bits(), s.to_bits());
+            assert_eq!(c4.lane(i).to_bits(), c.to_bits());
+        }
+    }
+
+    #[test]
+    fn masks_select_per_lane() {
+        let a = F64x4::from_lanes(&[1.0, -2.0, 0.0, 4.0]);
+        let p = pos(a);
+        assert_eq!(p.to_array(), [1.0, 0.0, 0.0, 4.0]);
+        assert_eq!(abs(a).to_array(), [1.0, 2.0, 0.0, 4.0]);
+        let m = a.gt(F64x4::splat(0.5));
+        assert!(F64x4::mask_lane(m, 0) && !F64x4::mask_lane(m, 1) && F64x4::mask_lane(m, 3));
+    }
+}

@@ -1,0 +1,134 @@
+//! The unilateral spring wall with drag, and the force sensor that reads it
+//! (MODEL.md, "Wall" and "Force/torque sensor").
+//!
+//! The wall is the plane `x = x_w` with its normal along x. With penetration
+//! `δ = x − x_w > 0` it pushes back with `f_x = −k δ` and drags with
+//! `f_y = −c v_y`; it never pulls.
+
+use super::Vec3;
+use super::kinematics::Pose;
+use super::real::Real;
+
+/// Wall parameters, per lane.
+#[derive(Clone, Copy, Debug)]
+pub struct Wall<T> {
+    /// Plane position `x_w` (m).
+    pub position: T,
+    /// True stiffness `k` (N/m).
+    pub stiffness: T,
+    /// Drag coefficient `c` (N·s/m).
+    pub friction: T,
+}
+
+/// The wall's force on the end effector and the penetration it comes from.
+#[derive(Clone, Copy, Debug)]
+pub struct Contact<T: Real> {
+    /// Penetration `δ = x − x_w` (m); contact when `δ > 0`.
+    pub penetration: T,
+    /// Whether the end effector is in the wall.
+    pub touching: T::Mask,
+    /// `f_x` (N), zero out of contact.
+    pub fx: T,
+    /// `f_y` (N), zero out of contact.
+    pub fy: T,
+}
+
+impl<T: Real> Wall<T> {
+    /// The contact force at pose `p` moving with joint rates `qd`, given the
+    /// Jacobian's x and y rows `jx`, `jy`.
+    #[inline(always)]
+    pub fn contact(&self, p: &Pose<T>, a3: T, jy: &Vec3<T>, qd: &Vec3<T>) -> Contact<T> {
+        let zero = T::splat(0.0);
+        let penetration = p.x(a3) - self.position;
+        let touching = penetration.gt(zero);
+        let vy = jy[0] * qd[0] + jy[1] * qd[1] + jy[2] * qd[2];
+        Contact {
+            penetration,
+            touching,
+            fx: T::select(touching, -(self.stiffness * penetration), zero),
+            fy: T::select(touching, -(self.friction * vy), zero),
+        }
+    }
+}
+
+/// One sensor reading of the normal force:
+/// `f̂_x = −(k + σ_k z_k) δ` in contact (0 out of it), plus `σ_f z_f` always.
+///
+/// `z_k`, `z_f` are the two standard normals drawn for this control sample.
+#[inline(always)]
+pub fn sensed_normal_force(
+    stiffness: f64,
+    penetration: f64,
+    sigma_k: f64,
+    sigma_f: f64,
+    z_k: f64,
+    z_f: f64,
+) -> f64 {
+    let spring = if penetration > 0.0 {
+        -((stiffness + sigma_k * z_k) * penetration)
+    } else {
+        0.0
+    };
+    spring + sigma_f * z_f
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wall_only_pushes() {
+        let wall = Wall {
+            position: 0.6,
+            stiffness: 50_000.0,
+            friction: 1.0,
+        };
+        // θ1 = π/2, d2 = 0.61, θ3 = −π/2: end effector at x = 0.61 + 0 (a3 c13 = a3 cos 0).
+        let q = [
+            std::f64::consts::FRAC_PI_2,
+            0.61,
+            -std::f64::consts::FRAC_PI_2,
+        ];
+        let p = Pose::new(&q);
+        let a3 = 0.0;
+        let jy = p.jacobian_y(a3);
+        let c = wall.contact(&p, a3, &jy, &[0.0, 0.0, 0.0]);
+        assert!((c.penetration - 0.01).abs() < 1e-12);
+        assert!((c.fx + 500.0).abs() < 1e-9);
+        let away = Wall {
+            position: 0.7,
+            ..wall
+        };
+        let c = away.contact(&p, a3, &jy, &[1.0, 1.0, 1.0]);
+        assert!(!c.touching && c.fx == 0.0 && c.fy == 0.0);
+    }
+
+    #[test]
+    fn drag_opposes_sliding() {
+        let wall = Wall {
+            position: 0.0,
+            stiffness: 1.0,
+            friction: 2.0,
+        };
+        let q = [std::f64::consts::FRAC_PI_2, 0.5, 0.0];
+        let p = Pose::new(&q);
+        let jy = p.jacobian_y(1.0);
+        let qd = [0.0, 0.0, 0.3];
+        let vy = jy[2] * 0.3;
+        let c = wall.contact(&p, 1.0, &jy, &qd);
+        assert!(c.touching);
+        assert!((c.fy + 2.0 * vy).abs() < 1e-15);
+    }
+
+    #[test]
+    fn sensor_adds_stiffness_and_force_noise() {
+        assert_eq!(
+            sensed_normal_force(1000.0, 0.01, 100.0, 0.0, 1.0, 5.0),
+            -11.0
+        );
+        assert_eq!(
+            sensed_normal_force(1000.0, -0.01, 100.0, 0.5, 1.0, 2.0),
+            1.0
+        );
+    }
+}

@@ -1,0 +1,9 @@
+//! Driving one run: the reference, the RK4 integrator, the digital control
+//! loop and the on-the-fly metrics (MODEL.md, "Integration").
+
+pub mod reference;
+pub mod rk4;
+pub mod run;
+
+pub use reference::Reference;
+pub use run::{BATCH, RunInput, RunOutcome, TraceRow, simulate, simulate_batch, simulate_scenario};

@@ -1,0 +1,195 @@
+//! The seed's reference trajectory (MODEL.md, "Reference trajectory") and its
+//! joint-space image, tabulated once on the run's time grid.
+//!
+//! The reference depends only on the trajectory and timing parameters, not on
+//! a run's random wall or sensor, so a study computes it once per distinct
+//! trajectory and shares it between runs.
+
+use crate::control::JointRef;
+use crate::model::kinematics::{Pose, ik};
+use crate::model::{Scenario, Vec3};
+
+/// Task-space reference `(p, v, a)` at time `t`:
+/// `x = x0 + (L + δ_ref)(1 − e^(−λt))`, `y = y0 + A sin ωt`, `φ = 0`.
+pub fn task_reference(s: &Scenario, t: f64) -> [Vec3<f64>; 3] {
+    let reach = s.approach_distance + s.desired_force / s.model_stiffness;
+    let e = (-s.approach_rate * t).exp();
+    let (sn, cs) = (s.y_frequency * t).sin_cos();
+    let (a, w) = (s.y_amplitude, s.y_frequency);
+    [
+        [s.x_start + reach * (1.0 - e), s.y_center + a * sn, 0.0],
+        [reach * s.approach_rate * e, a * w * cs, 0.0],
+        [
+            -reach * s.approach_rate * s.approach_rate * e,
+            -a * w * w * sn,
+            0.0,
+        ],
+    ]
+}
+
+/// Joint reference at time `t`: `q = IK(p)` (θ1, θ3 unwrapped to stay within
+/// π of `near`), `q̇ = J⁻¹ v`, `q̈ = J⁻¹ (a − J̇ q̇)`.
+pub fn joint_reference(s: &Scenario, t: f64, near: Option<&Vec3<f64>>) -> JointRef {
+    let [p, v, a] = task_reference(s, t);
+    let mut q = ik(&p, s.a3);
+    if let Some(prev) = near {
+        let tau = std::f64::consts::TAU;
+        let th1 = q[0] + tau * ((prev[0] - q[0]) / tau).round();
+        q = [th1, q[1], p[2] - th1];
+    }
+    let pose = Pose::new(&q);
+    let qd = pose.jacobian_solve(s.a3, &v);
+    let jd = pose.jacobian_dot(s.a3, &qd);
+    let rhs: Vec3<f64> =
+        std::array::from_fn(|r| a[r] - (jd[r][0] * qd[0] + jd[r][1] * qd[1] + jd[r][2] * qd[2]));
+    JointRef {
+        q,
+        qd,
+        qdd: pose.jacobian_solve(s.a3, &rhs),
+    }
+}
+
+/// The reference on the grid of one run.
+#[derive(Clone, Debug)]
+pub struct Reference {
+    /// Joint reference at each control sample `k T_c`, `k = 0..samples`.
+    pub control: Vec<JointRef>,
+    /// `q_ref` at each grid point `n h`, `n = 0..=samples·substeps`.
+    pub grid: Vec<Vec3<f64>>,
+    /// Integrator steps per control period.
+    pub substeps: usize,
+    /// Integrator step `h` (s).
+    pub step: f64,
+}
+
+/// Shortest prismatic extension the reference may ask for (m); MODEL.md's
+/// divergence bound on `d2`.
+pub const D2_MIN: f64 = 0.05;
+/// Longest prismatic extension (m).
+pub const D2_MAX: f64 = 5.0;
+
+impl Reference {
+    /// Tabulates the reference of scenario `s`. Fails, naming the time, when
+    /// the trajectory leaves the arm's workspace (`d2` outside [0.05, 5] m).
+    pub fn new(s: &Scenario) -> Result<Self, String> {
+        let samples = s.samples();
+        let substeps = s.substeps as usize;
+        let h = s.step();
+        let n_grid = samples * substeps + 1;
+        let mut grid = Vec::with_capacity(n_grid);
+        let mut control = Vec::with_capacity(samples);
+        let mut prev: Option<Vec3<f64>> = None;
+        for n in 0..n_grid {
+            let t = n as f64 * h;
+            let r = joint_reference(s, t, prev.as_ref());
+            if !(D2_MIN..=D2_MAX).contains(&r.q[1]) || !r.qdd.iter().all(|v| v.is_finite()) {
+                return Err(format!(
+                    "the reference trajectory leaves the workspace at t = {t} s (d2 = {} m, allowed {D2_MIN}–{D2_MAX} m)",
+                    r.q[1]
+                ));
+            }
+            if n % substeps == 0 && control.len() < samples {
+                control.push(r);
+            }
+            grid.push(r.q);
+            prev = Some(r.q);
+        }
+        Ok(Reference {
+            control,
+            grid,
+            substeps,
+            step: h,
+        })
+    }
+
+    /// The parameters a reference depends on, as bits (runs whose keys are
+    /// equal share one reference).
+    pub fn key(s: &Scenario) -> [u64; 12] {
+        [
+            s.duration,
+            s.control_period,
+            s.substeps as f64,
+            s.a3,
+            s.desired_force,
+            s.model_stiffness,
+            s.x_start,
+            s.approach_distance,
+            s.approach_rate,
+            s.y_center,
+            s.y_amplitude,
+            s.y_frequency,
+        ]
+        .map(f64::to_bits)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn task_reference_derivatives_match_differences() {
+        let s = Scenario::default();
+        let h = 1e-6;
+        for t in [0.0, 0.05, 0.7, 3.0] {
+            let t = t + 2.0 * h;
+            let [_, v, a] = task_reference(&s, t);
+            let [pp, vp, _] = task_reference(&s, t + h);
+            let [pm, vm, _] = task_reference(&s, t - h);
+            for i in 0..2 {
+                assert!(((pp[i] - pm[i]) / (2.0 * h) - v[i]).abs() < 1e-7);
+                assert!(((vp[i] - vm[i]) / (2.0 * h) - a[i]).abs() < 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn joint_reference_is_the_derivative_of_joint_positions() {
+        let s = Scenario::default();
+        let h = 1e-5;
+        for t in [0.01, 0.3, 2.0, 7.5] {
+            let r = joint_reference(&s, t, None);
+            let rp = joint_reference(&s, t + h, None);
+            let rm = joint_reference(&s, t - h, None);
+            for i in 0..3 {
+                assert!(
+                    ((rp.q[i] - rm.q[i]) / (2.0 * h) - r.qd[i]).abs() < 1e-6,
+                    "qd[{i}] at {t}"
+                );
+                assert!(
+                    ((rp.qd[i] - rm.qd[i]) / (2.0 * h) - r.qdd[i]).abs() < 1e-4,
+                    "qdd[{i}] at {t}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn reference_ends_at_the_model_penetration() {
+        let s = Scenario {
+            duration: 5.0,
+            ..Scenario::default()
+        };
+        let [p, _, _] = task_reference(&s, 5.0);
+        let expected = s.wall_position - 0.0 + s.desired_force / s.model_stiffness;
+        assert!((p[0] - expected).abs() < 1e-10, "x_ref(5) = {}", p[0]);
+        let r = Reference::new(&s).unwrap();
+        assert_eq!(r.control.len(), 5000);
+        assert_eq!(r.grid.len(), 10_001);
+    }
+
+    #[test]
+    fn unwraps_across_the_branch_cut() {
+        // With a3 = 0.4 the wrist point crosses w_x = 0 above the base:
+        // θ1 passes through π and must stay continuous.
+        let s = Scenario {
+            a3: 0.4,
+            x_start: 0.2,
+            ..Scenario::default()
+        };
+        let r = Reference::new(&s).unwrap();
+        for w in r.grid.windows(2) {
+            assert!((w[1][0] - w[0][0]).abs() < 0.01);
+        }
+    }
+}

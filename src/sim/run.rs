@@ -1,0 +1,389 @@
+//! One run, or a batch of runs advanced in lock-step as SIMD lanes.
+//!
+//! The control loop is digital: at each sample `t_k = k T_c` the sensor is
+//! read (two standard normals `z_k`, `z_f` drawn from the run's RNG, in or out
+//! of contact), the force loop's engagement and integral are updated, and the
+//! torque `U` is formed and held while `substeps` RK4 steps integrate the
+//! plant. Metrics are observed at every grid point `n h`.
+//!
+//! A run is diverged when a state is non-finite, `d2` leaves [0.05, 5] m, a
+//! joint rate exceeds 1e3, or the penetration exceeds 5 cm; it stops there and
+//! its metrics are null.
+//!
+//! The kernel is generic over [`Real`]: [`simulate`] runs it on `f64`,
+//! [`simulate_batch`] on four lanes at once. Lanes never interact and use the
+//! same operations, so a run's result does not depend on which lane, batch or
+//! thread it ran in.
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+use super::reference::{D2_MAX, D2_MIN, Reference};
+use super::rk4;
+use crate::control::{Gains, LawGains, force_command, position_torque};
+use crate::metrics::{Metrics, Tracker, TrackerSettings};
+use crate::model::dynamics::{Body, solve_symmetric};
+use crate::model::kinematics::Pose;
+use crate::model::real::{F64x4, Real};
+use crate::model::wall::{Contact, Wall, sensed_normal_force};
+use crate::model::{Scenario, Vec3};
+
+/// Runs per SIMD batch.
+pub const BATCH: usize = 4;
+/// Largest joint rate before a run counts as diverged (rad/s or m/s).
+pub const RATE_LIMIT: f64 = 1e3;
+/// Largest penetration before a run counts as diverged (m).
+pub const PENETRATION_LIMIT: f64 = 0.05;
+
+/// What one run needs: its scenario, gains and its own noise RNG.
+#[derive(Clone, Debug)]
+pub struct RunInput<'a> {
+    /// The run's scenario.
+    pub scenario: &'a Scenario,
+    /// The run's gains.
+    pub gains: &'a Gains,
+    /// The run's sensor-noise stream, consumed as `z_k, z_f` per sample.
+    pub rng: ChaCha8Rng,
+}
+
+/// The result of one run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunOutcome {
+    /// Metrics (all `None` when diverged).
+    pub metrics: Metrics,
+    /// Whether the run diverged.
+    pub diverged: bool,
+}
+
+/// One row of a recorded time series, at a control sample.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TraceRow {
+    /// Time (s).
+    pub t: f64,
+    /// Joints `(θ1 [rad], d2 [m], θ3 [rad])`.
+    pub q: Vec3<f64>,
+    /// Joint rates.
+    pub qd: Vec3<f64>,
+    /// Joint reference.
+    pub q_ref: Vec3<f64>,
+    /// True normal force `max(0, k δ)` (N).
+    pub f_n: f64,
+    /// Sensor reading `f̂_x` (N, negative while pushing).
+    pub fhat_x: f64,
+    /// Whether the force loop is engaged.
+    pub engaged: bool,
+}
+
+/// Builds a lane value from a per-run quantity.
+#[inline]
+fn gather<T: Real>(inputs: &[RunInput], f: impl Fn(&RunInput) -> f64) -> T {
+    let mut v = [0.0; 8];
+    for (slot, inp) in v.iter_mut().zip(inputs) {
+        *slot = f(inp);
+    }
+    T::from_lanes(&v[..T::LANES])
+}
+
+/// The plant's state derivative with the pose (and contact) at the state
+/// already known.
+#[inline(always)]
+fn accel<T: Real>(
+    body: &Body<T>,
+    pose: &Pose<T>,
+    jx: &Vec3<T>,
+    jy: &Vec3<T>,
+    c: &Contact<T>,
+    qd: &Vec3<T>,
+    u: &Vec3<T>,
+) -> [T; 6] {
+    let d = body.mass_matrix(pose);
+    let cor = body.coriolis(pose, qd);
+    let g = body.gravity(pose);
+    let b = body.damping(qd);
+    let rhs: Vec3<T> =
+        std::array::from_fn(|i| u[i] + b[i] + jx[i] * c.fx + jy[i] * c.fy - cor[i] - g[i]);
+    let qdd = solve_symmetric(&d, &rhs);
+    [qd[0], qd[1], qd[2], qdd[0], qdd[1], qdd[2]]
+}
+
+/// `(ẋ, δ)` at state `x = (q, q̇)` under held torque `u`.
+#[inline(always)]
+fn deriv<T: Real>(body: &Body<T>, wall: &Wall<T>, u: &Vec3<T>, x: &[T; 6]) -> ([T; 6], T) {
+    let q = [x[0], x[1], x[2]];
+    let qd = [x[3], x[4], x[5]];
+    let pose = Pose::new(&q);
+    let jx = pose.jacobian_x(body.a3);
+    let jy = pose.jacobian_y(body.a3);
+    let c = wall.contact(&pose, body.a3, &jy, &qd);
+    (accel(body, &pose, &jx, &jy, &c, &qd, u), c.penetration)
+}
+
+/// Per-lane bookkeeping that is not SIMD: noise, engagement, metrics.
+struct LaneState {
+    stiffness: f64,
+    sigma_k: f64,
+    sigma_f: f64,
+    threshold: f64,
+    engage_samples: u32,
+    above: u32,
+    engaged: bool,
+    done: bool,
+    diverged: bool,
+    tracker: Tracker,
+}
+
+impl LaneState {
+    fn new(s: &Scenario, reference: &Reference) -> Self {
+        let h = reference.step;
+        let n_last = s.samples() * s.substeps as usize;
+        let index_at = |t: f64| ((t / h) - 1e-9).ceil().max(0.0) as usize;
+        LaneState {
+            stiffness: s.wall_stiffness,
+            sigma_k: s.stiffness_noise_std,
+            sigma_f: s.force_noise_std,
+            threshold: s.contact_threshold,
+            engage_samples: s.engage_samples,
+            above: 0,
+            engaged: false,
+            done: false,
+            diverged: false,
+            tracker: Tracker::new(TrackerSettings {
+                step: h,
+                desired_force: s.desired_force,
+                band: s.settle_band_pct / 100.0 * s.desired_force,
+                ss_start: index_at(n_last as f64 * h - s.ss_window).min(n_last),
+                joint_start: index_at(s.joint_error_skip),
+            }),
+        }
+    }
+
+    /// Checks grid point `n` for divergence, then records it.
+    #[inline]
+    fn observe(&mut self, n: usize, x: [f64; 6], penetration: f64, q_ref: &Vec3<f64>) {
+        let bad = !x.iter().all(|v| v.is_finite())
+            || !(D2_MIN..=D2_MAX).contains(&x[1])
+            || x[3..].iter().any(|v| v.abs() > RATE_LIMIT)
+            || penetration > PENETRATION_LIMIT;
+        if bad {
+            self.done = true;
+            self.diverged = true;
+            return;
+        }
+        self.tracker.observe(
+            n,
+            penetration,
+            self.stiffness,
+            [x[0] - q_ref[0], x[1] - q_ref[1], x[2] - q_ref[2]],
+        );
+    }
+
+    fn outcome(&self) -> RunOutcome {
+        if self.diverged {
+            RunOutcome {
+                metrics: Metrics::default(),
+                diverged: true,
+            }
+        } else {
+            RunOutcome {
+                metrics: self.tracker.finish(),
+                diverged: false,
+            }
+        }
+    }
+}
+
+/// The kernel: `inputs.len() == T::LANES` runs sharing `reference`.
+fn run_lanes<T: Real>(
+    inputs: &mut [RunInput],
+    reference: &Reference,
+    mut trace: Option<&mut Vec<TraceRow>>,
+) -> Vec<RunOutcome> {
+    debug_assert_eq!(inputs.len(), T::LANES);
+    let body = Body {
+        a3: gather(inputs, |r| r.scenario.a3),
+        m2: gather(inputs, |r| r.scenario.m2),
+        m3: gather(inputs, |r| r.scenario.m3),
+        g: gather(inputs, |r| r.scenario.gravity),
+        b: [0, 1, 2].map(|i| gather(inputs, |r| r.scenario.joint_damping[i])),
+    };
+    let wall = Wall {
+        position: gather(inputs, |r| r.scenario.wall_position),
+        stiffness: gather(inputs, |r| r.scenario.wall_stiffness),
+        friction: gather(inputs, |r| r.scenario.wall_friction),
+    };
+    let gains = inputs
+        .iter()
+        .map(|r| LawGains::from_gains(r.gains))
+        .collect::<Vec<_>>();
+    let law = LawGains {
+        kp: T::from_lanes(&gains.iter().map(|g| g.kp).collect::<Vec<_>>()),
+        kd: T::from_lanes(&gains.iter().map(|g| g.kd).collect::<Vec<_>>()),
+        fkp: T::from_lanes(&gains.iter().map(|g| g.fkp).collect::<Vec<_>>()),
+        fki: T::from_lanes(&gains.iter().map(|g| g.fki).collect::<Vec<_>>()),
+        fkd: T::from_lanes(&gains.iter().map(|g| g.fkd).collect::<Vec<_>>()),
+    };
+    let fd: T = gather(inputs, |r| r.scenario.desired_force);
+    let s0 = inputs[0].scenario;
+    let tc = s0.control_period;
+    let substeps = reference.substeps;
+    let h = T::splat(reference.step);
+    let mut lanes: Vec<LaneState> = inputs
+        .iter()
+        .map(|r| LaneState::new(r.scenario, reference))
+        .collect();
+
+    let r0 = &reference.control[0];
+    let mut q: Vec3<T> = r0.q.map(T::splat);
+    let mut qd: Vec3<T> = r0.qd.map(T::splat);
+    let mut integral = T::splat(0.0);
+    let zero = T::splat(0.0);
+    let mut fhat = [0.0; 8];
+    let mut engaged = [0.0; 8];
+
+    let observe_all = |lanes: &mut [LaneState], n: usize, q: &Vec3<T>, qd: &Vec3<T>, pen: T| {
+        let q_ref = &reference.grid[n];
+        for (l, lane) in lanes.iter_mut().enumerate() {
+            if !lane.done {
+                let x = [
+                    q[0].lane(l),
+                    q[1].lane(l),
+                    q[2].lane(l),
+                    qd[0].lane(l),
+                    qd[1].lane(l),
+                    qd[2].lane(l),
+                ];
+                lane.observe(n, x, pen.lane(l), q_ref);
+            }
+        }
+        lanes.iter().all(|l| l.done)
+    };
+
+    'run: for (k, r) in reference.control.iter().enumerate() {
+        let t = k as f64 * tc;
+        let pose = Pose::new(&q);
+        let jx = pose.jacobian_x(body.a3);
+        let jy = pose.jacobian_y(body.a3);
+        let contact = wall.contact(&pose, body.a3, &jy, &qd);
+
+        for (l, (lane, inp)) in lanes.iter_mut().zip(inputs.iter_mut()).enumerate() {
+            let z_k: f64 = inp.rng.sample(StandardNormal);
+            let z_f: f64 = inp.rng.sample(StandardNormal);
+            let f = sensed_normal_force(
+                lane.stiffness,
+                contact.penetration.lane(l),
+                lane.sigma_k,
+                lane.sigma_f,
+                z_k,
+                z_f,
+            );
+            if !lane.engaged {
+                lane.above = if f.abs() > lane.threshold {
+                    lane.above + 1
+                } else {
+                    0
+                };
+                if lane.above >= lane.engage_samples {
+                    lane.engaged = true;
+                    lane.tracker.engaged(t);
+                }
+            }
+            fhat[l] = f;
+            engaged[l] = if lane.engaged { 1.0 } else { 0.0 };
+        }
+        let fhat_x = T::from_lanes(&fhat[..T::LANES]);
+        let on = T::from_lanes(&engaged[..T::LANES]).gt(T::splat(0.5));
+        let e_f = fd + fhat_x;
+        integral = T::select(on, integral + e_f * T::splat(tc), integral);
+        let vx = jx[0] * qd[0] + jx[1] * qd[1] + jx[2] * qd[2];
+        let (fux, fuy) = force_command(fhat_x, contact.fy, e_f, integral, vx, &law);
+        let (fux, fuy) = (T::select(on, fux, zero), T::select(on, fuy, zero));
+        let u_pos = position_torque(&body, &pose, &q, &qd, r, &law);
+        let u: Vec3<T> = std::array::from_fn(|i| u_pos[i] + jx[i] * fux + jy[i] * fuy);
+
+        if let Some(rows) = trace.as_deref_mut() {
+            rows.push(TraceRow {
+                t,
+                q: q.map(|v| v.lane(0)),
+                qd: qd.map(|v| v.lane(0)),
+                q_ref: r.q,
+                f_n: (lanes[0].stiffness * contact.penetration.lane(0)).max(0.0),
+                fhat_x: fhat[0],
+                engaged: lanes[0].engaged,
+            });
+        }
+
+        let mut first = Some((
+            accel(&body, &pose, &jx, &jy, &contact, &qd, &u),
+            contact.penetration,
+        ));
+        for j in 0..substeps {
+            let x = [q[0], q[1], q[2], qd[0], qd[1], qd[2]];
+            let stage1 = first.take().unwrap_or_else(|| deriv(&body, &wall, &u, &x));
+            if observe_all(&mut lanes, k * substeps + j, &q, &qd, stage1.1) {
+                break 'run;
+            }
+            let (xn, _) = rk4::step(&x, h, stage1, |s| deriv(&body, &wall, &u, s));
+            q = [xn[0], xn[1], xn[2]];
+            qd = [xn[3], xn[4], xn[5]];
+        }
+    }
+    let n_last = reference.control.len() * substeps;
+    if lanes.iter().any(|l| !l.done) {
+        let pen = Pose::new(&q).x(body.a3) - wall.position;
+        observe_all(&mut lanes, n_last, &q, &qd, pen);
+    }
+    lanes.iter().map(LaneState::outcome).collect()
+}
+
+/// Simulates one run on `reference` (which must be `Reference::new` of the
+/// same scenario), optionally recording its time series at each control
+/// sample.
+pub fn simulate(
+    scenario: &Scenario,
+    gains: &Gains,
+    reference: &Reference,
+    rng: ChaCha8Rng,
+    trace: Option<&mut Vec<TraceRow>>,
+) -> RunOutcome {
+    let mut inputs = [RunInput {
+        scenario,
+        gains,
+        rng,
+    }];
+    run_lanes::<f64>(&mut inputs, reference, trace)
+        .pop()
+        .expect("one lane")
+}
+
+/// Simulates up to [`BATCH`] runs sharing one reference in lock-step on SIMD
+/// lanes; identical, bit for bit, to calling [`simulate`] on each.
+pub fn simulate_batch(inputs: &[RunInput], reference: &Reference) -> Vec<RunOutcome> {
+    assert!(
+        !inputs.is_empty() && inputs.len() <= BATCH,
+        "a batch holds 1 to {BATCH} runs"
+    );
+    let mut lanes: Vec<RunInput> = (0..BATCH)
+        .map(|i| inputs[i.min(inputs.len() - 1)].clone())
+        .collect();
+    let mut out = run_lanes::<F64x4>(&mut lanes, reference, None);
+    out.truncate(inputs.len());
+    out
+}
+
+/// Tabulates the reference and simulates one run. A trajectory that leaves
+/// the workspace gives a diverged run.
+pub fn simulate_scenario(
+    scenario: &Scenario,
+    gains: &Gains,
+    rng: ChaCha8Rng,
+    trace: Option<&mut Vec<TraceRow>>,
+) -> RunOutcome {
+    match Reference::new(scenario) {
+        Ok(reference) => simulate(scenario, gains, &reference, rng, trace),
+        Err(_) => RunOutcome {
+            metrics: Metrics::default(),
+            diverged: true,
+        },
+    }
+}

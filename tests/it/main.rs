@@ -1,0 +1,5 @@
+//! Integration tests (one binary): physics against independent answers,
+//! studies, tables, the command line.
+
+mod common;
+mod physics;
