@@ -13,7 +13,12 @@
 //! {output, report} → cli`. The simulation layers do no I/O and never create
 //! an RNG: a run's RNG is handed in.
 
+pub mod cli;
+pub mod commands;
 pub mod control;
 pub mod metrics;
 pub mod model;
+pub mod output;
+pub mod report;
 pub mod sim;
+pub mod study;

@@ -1,0 +1,376 @@
+//! The command line: clap definitions and dispatch to [`crate::commands`];
+//! no logic of its own.
+
+use std::ffi::OsString;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Arg, ArgMatches, Args, FromArgMatches, Parser, Subcommand, value_parser};
+
+use crate::commands::{self, CheckOptions, InputError, RunOptions, Shard};
+use crate::control::{GAIN_KEYS, Gains};
+use crate::model::{PARAMS, ParamKind, Scenario};
+
+/// Monte Carlo robustness studies of an RPR arm under hybrid force control.
+#[derive(Parser, Debug)]
+#[command(name = "forcesweep", version, about, long_about = None, after_help = "\
+`forcesweep STUDY.toml` is short for `forcesweep run STUDY.toml`.\n\
+Exit codes: 0 success, 1 `check` found runs out of tolerance (or a rerun differs), 2 bad input, 3 other failure.")]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run every run of a study and write its tables and report.
+    Run(RunArgs),
+    /// Simulate one run of a scenario and print its metrics.
+    Simulate(SimulateArgs),
+    /// Draw the report of a result folder.
+    Report {
+        /// Result folder (holds runs.parquet, summary.parquet, study.toml).
+        results: PathBuf,
+        /// Report folder [default: report/<study name>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Run a study (or read its results) and fail when runs leave tolerance.
+    Check(CheckArgs),
+    /// Re-simulate one run of a result folder and compare with its row.
+    Rerun {
+        /// Result folder.
+        results: PathBuf,
+        /// Run index.
+        #[arg(long)]
+        run: u64,
+        /// Also write the run's time series to this Parquet file.
+        #[arg(long)]
+        trace: Option<PathBuf>,
+    },
+    /// Merge the shards of a study in DIR into runs.parquet and summary.parquet.
+    Merge {
+        /// Folder the shards wrote into.
+        dir: PathBuf,
+        /// Do not draw the report.
+        #[arg(long)]
+        no_report: bool,
+        /// Report folder [default: report/<study name>].
+        #[arg(long)]
+        report_dir: Option<PathBuf>,
+    },
+}
+
+/// Arguments of `run`.
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// Study file (TOML).
+    pub study: PathBuf,
+    /// Output folder [default: results/<study name>].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Worker threads [default: all cores].
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Overwrite existing results.
+    #[arg(long)]
+    pub force: bool,
+    /// Skip the report.
+    #[arg(long)]
+    pub no_report: bool,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Run only shard I of N (`I/N`), or `auto/N` to read I from the
+    /// scheduler (SLURM_ARRAY_TASK_ID, PBS_ARRAY_INDEX, SGE_TASK_ID,
+    /// LSB_JOBINDEX, JOB_COMPLETION_INDEX).
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
+    /// Report folder [default: report/<study name>].
+    #[arg(long)]
+    pub report_dir: Option<PathBuf>,
+}
+
+/// Arguments of `check`.
+#[derive(Args, Debug)]
+pub struct CheckArgs {
+    /// Study file (optional with --results: the folder's study.toml is used).
+    pub study: Option<PathBuf>,
+    /// Check the tables in this result folder instead of running.
+    #[arg(long)]
+    pub results: Option<PathBuf>,
+    /// Also write a JUnit XML report.
+    #[arg(long)]
+    pub junit: Option<PathBuf>,
+    /// Most failing runs to list.
+    #[arg(long, default_value_t = 20)]
+    pub max_lines: usize,
+    /// Worker threads [default: all cores].
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Output folder when running [default: results/<study name>].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Arguments of `simulate`: one flag per scenario parameter and gain
+/// (`--wall-stiffness 30000`, `--force-ki 2`, ...), the noise seed and the trace.
+#[derive(Debug)]
+pub struct SimulateArgs {
+    /// The scenario (defaults overridden by flags).
+    pub scenario: Scenario,
+    /// The gains (seed gains overridden by flags).
+    pub gains: Gains,
+    /// Noise seed (a study row's `seed` reproduces that row).
+    pub seed: u64,
+    /// Trace output.
+    pub trace: Option<PathBuf>,
+}
+
+fn flag(name: &str) -> String {
+    name.replace('_', "-")
+}
+
+impl Args for SimulateArgs {
+    fn augment_args(cmd: clap::Command) -> clap::Command {
+        let defaults = Scenario::default();
+        let mut cmd = cmd
+            .arg(
+                Arg::new("seed")
+                    .long("seed")
+                    .value_parser(value_parser!(u64))
+                    .default_value("0")
+                    .help("Noise seed (a study row's `seed` reproduces it)"),
+            )
+            .arg(
+                Arg::new("trace")
+                    .long("trace")
+                    .value_parser(value_parser!(PathBuf))
+                    .help("Write the time series to this Parquet file"),
+            );
+        for p in PARAMS {
+            let default = if p.kind == ParamKind::PerJoint {
+                defaults.joint_damping.map(|b| b.to_string()).join(",")
+            } else {
+                defaults.get(p.name).expect("known").to_string()
+            };
+            cmd = cmd.arg(
+                Arg::new(p.name)
+                    .long(flag(p.name))
+                    .value_name(if p.kind == ParamKind::PerJoint {
+                        "B1,B2,B3".to_string()
+                    } else {
+                        "VALUE".to_string()
+                    })
+                    .help(format!("{} ({}) [default: {default}]", p.doc, p.unit)),
+            );
+        }
+        let g = Gains::default();
+        let gd = [
+            g.position_omega_n,
+            g.position_zeta,
+            g.force_kp,
+            g.force_ki,
+            g.force_kd,
+        ];
+        for (k, d) in GAIN_KEYS.iter().zip(gd) {
+            cmd = cmd.arg(
+                Arg::new(*k)
+                    .long(flag(k))
+                    .value_parser(value_parser!(f64))
+                    .help(format!("Gain {k} [default: {d}]")),
+            );
+        }
+        cmd
+    }
+    fn augment_args_for_update(cmd: clap::Command) -> clap::Command {
+        Self::augment_args(cmd)
+    }
+}
+
+impl FromArgMatches for SimulateArgs {
+    fn from_arg_matches(m: &ArgMatches) -> Result<Self, clap::Error> {
+        let bad = |name: &str, v: &str, why: &str| {
+            clap::Error::raw(
+                clap::error::ErrorKind::ValueValidation,
+                format!("--{} {v}: {why}\n", flag(name)),
+            )
+        };
+        let mut scenario = Scenario::default();
+        for p in PARAMS {
+            let Some(v) = m.get_one::<String>(p.name) else {
+                continue;
+            };
+            match p.kind {
+                ParamKind::Real => scenario.set(
+                    p.name,
+                    v.parse().map_err(|_| bad(p.name, v, "not a number"))?,
+                ),
+                ParamKind::Count => scenario.set(
+                    p.name,
+                    v.parse::<u32>()
+                        .map_err(|_| bad(p.name, v, "not a whole number"))?
+                        as f64,
+                ),
+                ParamKind::PerJoint => {
+                    let vals: Vec<f64> = v
+                        .split(',')
+                        .map(|x| x.trim().parse())
+                        .collect::<Result<_, _>>()
+                        .map_err(|_| bad(p.name, v, "not numbers"))?;
+                    match vals.as_slice() {
+                        [b] => scenario.joint_damping = [*b; 3],
+                        [a, b, c] => scenario.joint_damping = [*a, *b, *c],
+                        _ => {
+                            return Err(bad(p.name, v, "give one value or three, comma-separated"));
+                        }
+                    }
+                    true
+                }
+            };
+        }
+        let mut gains = Gains {
+            name: "cli".into(),
+            ..Gains::default()
+        };
+        for k in GAIN_KEYS {
+            if let Some(v) = m.get_one::<f64>(k) {
+                match k {
+                    "position_omega_n" => gains.position_omega_n = *v,
+                    "position_zeta" => gains.position_zeta = *v,
+                    "force_kp" => gains.force_kp = *v,
+                    "force_ki" => gains.force_ki = *v,
+                    _ => gains.force_kd = *v,
+                }
+            }
+        }
+        Ok(SimulateArgs {
+            scenario,
+            gains,
+            seed: *m.get_one::<u64>("seed").expect("has a default"),
+            trace: m.get_one::<PathBuf>("trace").cloned(),
+        })
+    }
+    fn update_from_arg_matches(&mut self, m: &ArgMatches) -> Result<(), clap::Error> {
+        *self = Self::from_arg_matches(m)?;
+        Ok(())
+    }
+}
+
+/// Inserts `run` when the first argument is a study file.
+pub fn normalize(mut args: Vec<OsString>) -> Vec<OsString> {
+    if args
+        .get(1)
+        .is_some_and(|a| a.to_string_lossy().ends_with(".toml"))
+    {
+        args.insert(1, "run".into());
+    }
+    args
+}
+
+fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Run(a) => {
+            let shard = a
+                .shard
+                .as_deref()
+                .map(|s| Shard::parse(s, |k| std::env::var(k).ok()))
+                .transpose()
+                .map_err(InputError)?;
+            let opts = RunOptions {
+                out: a.out,
+                threads: a.threads,
+                force: a.force,
+                no_report: a.no_report,
+                quiet: a.quiet,
+                shard,
+                report_dir: a.report_dir,
+            };
+            commands::run(&a.study, &opts)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Simulate(a) => {
+            print!(
+                "{}",
+                commands::simulate(&a.scenario, &a.gains, a.seed, a.trace.as_deref())?
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Report { results, out } => {
+            let out = match out {
+                Some(o) => o,
+                None => PathBuf::from("report").join(commands::load_results_study(&results)?.name),
+            };
+            let index = crate::report::write_report(&results, &out)?;
+            println!("{}", index.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Check(a) => {
+            let opts = CheckOptions {
+                results: a.results,
+                junit: a.junit,
+                max_lines: a.max_lines,
+                threads: a.threads,
+                out: a.out,
+                quiet: a.quiet,
+            };
+            let r = commands::check(a.study.as_deref(), &opts)?;
+            print!("{}", r.text);
+            Ok(if r.ok {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
+        }
+        Command::Rerun {
+            results,
+            run,
+            trace,
+        } => {
+            let (text, same) = commands::rerun(&results, run, trace.as_deref())?;
+            print!("{text}");
+            Ok(if same {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
+        }
+        Command::Merge {
+            dir,
+            no_report,
+            report_dir,
+        } => {
+            let path = commands::merge(&dir, no_report, report_dir.as_deref())?;
+            println!("{}", path.display());
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+/// Parses the command line and runs it; maps errors to exit codes
+/// (2 bad input, 3 other failures).
+pub fn main_with(args: Vec<OsString>) -> ExitCode {
+    let cli = match Cli::try_parse_from(normalize(args)) {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
+        }
+    };
+    match dispatch(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(if e.downcast_ref::<InputError>().is_some() {
+                2
+            } else {
+                3
+            })
+        }
+    }
+}

@@ -1,0 +1,352 @@
+//! The Parquet tables: building, writing (atomically) and reading them
+//! (the only module besides `report` that touches polars).
+//!
+//! `runs.parquet` has one row per run, ordered by `run`; its columns are
+//! `run`, `seed`, `gain_set`, the study's scenario columns, the metrics,
+//! `diverged` and `pass` (see [`runs_schema`]). `summary.parquet` aggregates
+//! it per gain set (and per the study's `group_by`).
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use polars::prelude::*;
+
+use crate::metrics::METRIC_NAMES;
+use crate::model::{PARAMS, ParamKind};
+use crate::sim::TraceRow;
+use crate::study::sampling::normal_quantile;
+use crate::study::{Dist, Plan, RunRow, Study};
+
+/// Column names and types of `runs.parquet` for `study` (a stable interface).
+pub fn runs_schema(study: &Study) -> Vec<(String, DataType)> {
+    let mut cols = vec![
+        ("run".to_string(), DataType::UInt64),
+        ("seed".into(), DataType::UInt64),
+        ("gain_set".into(), DataType::String),
+    ];
+    for name in param_columns(study) {
+        let kind = PARAMS
+            .iter()
+            .find(|p| name.starts_with(p.name))
+            .map(|p| p.kind);
+        cols.push((
+            name,
+            if kind == Some(ParamKind::Count) {
+                DataType::UInt32
+            } else {
+                DataType::Float64
+            },
+        ));
+    }
+    for m in METRIC_NAMES {
+        cols.push((
+            m.to_string(),
+            if m == "contact_losses" {
+                DataType::UInt32
+            } else {
+                DataType::Float64
+            },
+        ));
+    }
+    cols.push(("diverged".into(), DataType::Boolean));
+    cols.push(("pass".into(), DataType::Boolean));
+    cols
+}
+
+/// Scenario column names (`joint_damping` split per joint).
+pub fn param_columns(study: &Study) -> Vec<String> {
+    study
+        .columns()
+        .into_iter()
+        .flat_map(|p| {
+            if p == "joint_damping" {
+                (1..=3).map(|j| format!("joint_damping_{j}")).collect()
+            } else {
+                vec![p.to_string()]
+            }
+        })
+        .collect()
+}
+
+/// The runs table of `rows` (rows in run order).
+pub fn runs_frame(study: &Study, plan: &Plan, rows: &[RunRow]) -> PolarsResult<DataFrame> {
+    let n = rows.len();
+    let mut cols: Vec<Column> = vec![
+        Column::new(
+            "run".into(),
+            rows.iter().map(|r| r.run).collect::<Vec<u64>>(),
+        ),
+        Column::new(
+            "seed".into(),
+            rows.iter().map(|r| r.seed).collect::<Vec<u64>>(),
+        ),
+        Column::new(
+            "gain_set".into(),
+            rows.iter()
+                .map(|r| study.gains[r.gain].name.as_str())
+                .collect::<Vec<&str>>(),
+        ),
+    ];
+    // Scenario values, recomputed per point from the plan.
+    let g = study.gains.len() as u64;
+    let names = study.columns();
+    let n_cols = param_columns(study).len();
+    let mut values: Vec<Vec<f64>> = vec![Vec::with_capacity(n); n_cols];
+    let mut last: Option<(u64, crate::model::Scenario)> = None;
+    for r in rows {
+        let point = r.run / g;
+        if last.as_ref().is_none_or(|(p, _)| *p != point) {
+            last = Some((point, plan.scenario(point)));
+        }
+        let s = &last.as_ref().expect("set above").1;
+        let mut i = 0;
+        for name in &names {
+            if *name == "joint_damping" {
+                for b in s.joint_damping {
+                    values[i].push(b);
+                    i += 1;
+                }
+            } else {
+                values[i].push(s.get(name).expect("known parameter"));
+                i += 1;
+            }
+        }
+    }
+    for ((name, dtype), v) in runs_schema(study)
+        .into_iter()
+        .skip(3)
+        .take(n_cols)
+        .zip(values)
+    {
+        if dtype == DataType::UInt32 {
+            cols.push(Column::new(
+                name.into(),
+                v.iter().map(|x| *x as u32).collect::<Vec<u32>>(),
+            ));
+        } else {
+            cols.push(Column::new(name.into(), v));
+        }
+    }
+    for m in METRIC_NAMES {
+        if m == "contact_losses" {
+            cols.push(Column::new(
+                m.into(),
+                rows.iter()
+                    .map(|r| r.outcome.metrics.contact_losses)
+                    .collect::<Vec<Option<u32>>>(),
+            ));
+        } else {
+            cols.push(Column::new(
+                m.into(),
+                rows.iter()
+                    .map(|r| r.outcome.metrics.get(m))
+                    .collect::<Vec<Option<f64>>>(),
+            ));
+        }
+    }
+    cols.push(Column::new(
+        "diverged".into(),
+        rows.iter()
+            .map(|r| r.outcome.diverged)
+            .collect::<Vec<bool>>(),
+    ));
+    cols.push(Column::new(
+        "pass".into(),
+        rows.iter().map(|r| r.pass).collect::<Vec<bool>>(),
+    ));
+    DataFrame::new(n, cols)
+}
+
+/// A temporary name beside `path` (dot-prefixed, so it never looks like a
+/// finished table).
+pub fn temp_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
+}
+
+/// Writes `df` to `path` via a temporary file and a rename, so `path` is
+/// either the previous complete table or the new complete one.
+pub fn write_parquet(df: &mut DataFrame, path: &Path) -> PolarsResult<()> {
+    let tmp = temp_path(path);
+    let result = (|| {
+        let file = File::create(&tmp)?;
+        ParquetWriter::new(file)
+            .with_compression(ParquetCompression::Zstd(None))
+            .with_statistics(StatisticsOptions::default())
+            .finish(df)?;
+        File::open(&tmp)?.sync_all()?;
+        std::fs::rename(&tmp, path)?;
+        Ok(())
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// Reads a whole Parquet table.
+pub fn read_parquet(path: &Path) -> PolarsResult<DataFrame> {
+    ParquetReader::new(File::open(path)?).finish()
+}
+
+/// Bin edges of a continuous `group_by` parameter.
+fn bin_edges(d: &Dist, bins: u32) -> Vec<f64> {
+    let (lo, hi, log) = match d {
+        Dist::Uniform([a, b]) => (*a, *b, false),
+        Dist::LogUniform([a, b]) => (*a, *b, true),
+        Dist::Normal {
+            mean,
+            std,
+            min,
+            max,
+        } => (
+            min.unwrap_or(mean - 2.0 * std),
+            max.unwrap_or(mean + 2.0 * std),
+            false,
+        ),
+        Dist::Values(_) => unreachable!("values are grouped by value"),
+    };
+    (0..=bins)
+        .map(|i| {
+            let f = i as f64 / bins as f64;
+            if log {
+                (lo.ln() + f * (hi.ln() - lo.ln())).exp()
+            } else {
+                lo + f * (hi - lo)
+            }
+        })
+        .collect()
+}
+
+/// Wilson score interval of `k` successes in `n` trials at `confidence`.
+pub fn wilson(k: u64, n: u64, confidence: f64) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let z = normal_quantile(1.0 - (1.0 - confidence) / 2.0);
+    let (n, p) = (n as f64, k as f64 / n as f64);
+    let z2 = z * z;
+    let denom = 1.0 + z2 / n;
+    let center = (p + z2 / (2.0 * n)) / denom;
+    let half = z * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt() / denom;
+    ((center - half).max(0.0), (center + half).min(1.0))
+}
+
+/// The summary of the runs table at `runs_path`: one row per gain set (and
+/// `group_by` cell) with runs, diverged, passed, the pass rate with its
+/// Wilson interval, and mean, p5, p50, p95 and max of every metric.
+pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame> {
+    let path = runs_path.to_string_lossy().into_owned();
+    let mut lf =
+        LazyFrame::scan_parquet(PlRefPath::new(path.as_str()), ScanArgsParquet::default())?;
+    let mut keys = vec![col("gain_set")];
+    for name in &study.group_by {
+        let (_, d) = study
+            .vary
+            .iter()
+            .find(|(n, _)| n == name)
+            .expect("validated group_by");
+        if matches!(d, Dist::Values(_)) {
+            keys.push(col(name.as_str()));
+            continue;
+        }
+        let edges = bin_edges(d, study.group_bins);
+        let bins = edges.len() - 1;
+        let (mut lo, mut hi) = (lit(edges[bins - 1]), lit(edges[bins]));
+        for b in (0..bins - 1).rev() {
+            let cond = col(name.as_str()).lt(lit(edges[b + 1]));
+            lo = when(cond.clone()).then(lit(edges[b])).otherwise(lo);
+            hi = when(cond).then(lit(edges[b + 1])).otherwise(hi);
+        }
+        let (lo_name, hi_name) = (format!("{name}_bin_lo"), format!("{name}_bin_hi"));
+        lf = lf.with_columns([lo.alias(lo_name.as_str()), hi.alias(hi_name.as_str())]);
+        keys.push(col(lo_name.as_str()));
+        keys.push(col(hi_name.as_str()));
+    }
+    let mut aggs = vec![
+        len().cast(DataType::UInt64).alias("runs"),
+        col("diverged")
+            .cast(DataType::UInt64)
+            .sum()
+            .alias("diverged"),
+        col("pass").cast(DataType::UInt64).sum().alias("passed"),
+    ];
+    for m in METRIC_NAMES {
+        let c = || col(m).cast(DataType::Float64);
+        aggs.push(c().mean().alias(format!("{m}_mean").as_str()));
+        for (q, tag) in [(0.05, "p5"), (0.5, "p50"), (0.95, "p95")] {
+            aggs.push(
+                c().quantile(lit(q), QuantileMethod::Linear)
+                    .alias(format!("{m}_{tag}").as_str()),
+            );
+        }
+        aggs.push(c().max().alias(format!("{m}_max").as_str()));
+    }
+    let mut df = lf.group_by_stable(keys).agg(aggs).collect()?;
+    let runs = df.column("runs")?.u64()?.clone();
+    let passed = df.column("passed")?.u64()?.clone();
+    let (mut rate, mut lo, mut hi) = (Vec::new(), Vec::new(), Vec::new());
+    for (n, k) in runs.iter().zip(passed.iter()) {
+        let (n, k) = (n.unwrap_or(0), k.unwrap_or(0));
+        let (l, h) = wilson(k, n, study.tolerance.confidence);
+        rate.push(if n > 0 { k as f64 / n as f64 } else { f64::NAN });
+        lo.push(l);
+        hi.push(h);
+    }
+    let at = df.get_column_index("passed").expect("aggregated") + 1;
+    df.insert_column(at, Column::new("pass_rate".into(), rate))?;
+    df.insert_column(at + 1, Column::new("pass_rate_lo".into(), lo))?;
+    df.insert_column(at + 2, Column::new("pass_rate_hi".into(), hi))?;
+    Ok(df)
+}
+
+/// Writes a recorded time series to Parquet: `t`, `theta1`, `d2`, `theta3`,
+/// their rates `*_dot`, references `*_ref`, `f_n`, `fhat_x`, `engaged`.
+pub fn write_trace(rows: &[TraceRow], path: &Path) -> PolarsResult<()> {
+    let f = |g: &dyn Fn(&TraceRow) -> f64| rows.iter().map(g).collect::<Vec<f64>>();
+    let names = ["theta1", "d2", "theta3"];
+    let mut cols = vec![Column::new("t".into(), f(&|r| r.t))];
+    for (i, n) in names.iter().enumerate() {
+        cols.push(Column::new((*n).into(), f(&|r| r.q[i])));
+    }
+    for (i, n) in names.iter().enumerate() {
+        cols.push(Column::new(
+            format!("{n}_dot").as_str().into(),
+            f(&|r| r.qd[i]),
+        ));
+    }
+    for (i, n) in names.iter().enumerate() {
+        cols.push(Column::new(
+            format!("{n}_ref").as_str().into(),
+            f(&|r| r.q_ref[i]),
+        ));
+    }
+    cols.push(Column::new("f_n".into(), f(&|r| r.f_n)));
+    cols.push(Column::new("fhat_x".into(), f(&|r| r.fhat_x)));
+    cols.push(Column::new(
+        "engaged".into(),
+        rows.iter().map(|r| r.engaged).collect::<Vec<bool>>(),
+    ));
+    let mut df = DataFrame::new(rows.len(), cols)?;
+    write_parquet(&mut df, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_matches_a_worked_example() {
+        // 8 of 10 at 95 %: (0.4902, 0.9433).
+        let (lo, hi) = wilson(8, 10, 0.95);
+        assert!(
+            (lo - 0.4902).abs() < 1e-4 && (hi - 0.9433).abs() < 1e-4,
+            "{lo} {hi}"
+        );
+        let (lo, hi) = wilson(100, 100, 0.95);
+        assert!(lo > 0.96 && hi == 1.0);
+    }
+}

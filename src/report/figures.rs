@@ -1,0 +1,658 @@
+//! The figures, each drawn on any plotters backend (PNG and SVG).
+
+use std::collections::BTreeMap;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use super::{PLOTTED, Runs, Shown};
+use crate::model::Scenario;
+
+type Drawn = Result<(), String>;
+
+fn e<E: std::fmt::Debug>(x: E) -> String {
+    format!("{x:?}")
+}
+
+const FONT: &str = "sans-serif";
+
+/// Tick labels for an axis spanning `[lo, hi]`: as many decimals as the tick
+/// spacing needs, thousands as `k`, and an exact `0`.
+fn ticker(lo: f64, hi: f64) -> impl Fn(&f64) -> String {
+    let step = ((hi - lo) / 6.0).abs().max(1e-300);
+    move |v: &f64| {
+        if v.abs() < step * 1e-6 {
+            return "0".into();
+        }
+        if v.abs() >= 1e4 && step >= 100.0 {
+            let dec = (-(step / 1e3).log10().floor()).max(0.0) as usize;
+            return format!("{:.dec$}k", v / 1e3);
+        }
+        if v.abs() < 1e-3 && step < 1e-4 {
+            return format!("{v:.1e}");
+        }
+        let dec = (-step.log10().floor()).clamp(0.0, 8.0) as usize;
+        format!("{v:.dec$}")
+    }
+}
+
+/// `[lo, hi]` of `values` (and `extra`), padded so it is never empty.
+fn span(values: impl Iterator<Item = f64>, extra: Option<f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = values
+        .chain(extra)
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
+            (l.min(v), h.max(v))
+        });
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    if hi - lo < 1e-12 * (1.0 + lo.abs()) {
+        let pad = 0.05 * lo.abs().max(1e-6);
+        lo -= pad;
+        hi += pad;
+    }
+    let pad = 0.03 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+/// Colour of a noise level `f ∈ [0, 1]`: blue (low) to red (high).
+fn noise_colour(f: f64) -> HSLColor {
+    HSLColor(0.66 * (1.0 - f.clamp(0.0, 1.0)), 0.85, 0.45)
+}
+
+/// Colour of a goodness `f ∈ [0, 1]`: red (0) to green (1).
+fn good_colour(f: f64) -> RGBColor {
+    let (r, g, b) = HSLColor(0.33 * f.clamp(0.0, 1.0), 0.7, 0.6).rgb();
+    RGBColor(r, g, b)
+}
+
+fn message<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, text: &str) -> Drawn {
+    area.draw(&Text::new(
+        title.to_string(),
+        (20, 20),
+        (FONT, 20).into_font(),
+    ))
+    .map_err(e)?;
+    area.draw(&Text::new(
+        text.to_string(),
+        (20, 50),
+        (FONT, 16).into_font(),
+    ))
+    .map_err(e)?;
+    Ok(())
+}
+
+fn hist_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    label: &str,
+    values: &[f64],
+    missing: usize,
+    bound: Option<f64>,
+) -> Drawn {
+    if values.is_empty() {
+        return message(
+            area,
+            label,
+            &format!("no values ({missing} runs without one)"),
+        );
+    }
+    let (lo, hi) = span(values.iter().copied(), bound);
+    let bins = ((values.len() as f64).sqrt() as usize).clamp(10, 40);
+    let w = (hi - lo) / bins as f64;
+    let mut counts = vec![0u32; bins];
+    for v in values {
+        counts[(((v - lo) / w) as usize).min(bins - 1)] += 1;
+    }
+    let top = *counts.iter().max().unwrap_or(&1) as f64 * 1.12;
+    let caption = if missing > 0 {
+        format!("{label}  ({missing} runs without a value)")
+    } else {
+        label.to_string()
+    };
+    let mut chart = ChartBuilder::on(area)
+        .margin(14)
+        .caption(caption, (FONT, 19))
+        .x_label_area_size(48)
+        .y_label_area_size(62)
+        .build_cartesian_2d(lo..hi, 0.0..top)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc(label)
+        .y_desc("runs")
+        .x_labels(6)
+        .y_labels(6)
+        .x_label_formatter(&ticker(lo, hi))
+        .y_label_formatter(&|v| format!("{v:.0}"))
+        .label_style((FONT, 14))
+        .axis_desc_style((FONT, 16))
+        .draw()
+        .map_err(e)?;
+    chart
+        .draw_series(counts.iter().enumerate().map(|(i, &c)| {
+            let x0 = lo + i as f64 * w;
+            Rectangle::new(
+                [(x0, 0.0), (x0 + w, c as f64)],
+                RGBColor(70, 110, 180).mix(0.8).filled(),
+            )
+        }))
+        .map_err(e)?;
+    if let Some(b) = bound {
+        chart
+            .draw_series(LineSeries::new([(b, 0.0), (b, top)], RED.stroke_width(3)))
+            .map_err(e)?
+            .label(format!("tolerance {b}"))
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(3)));
+        chart
+            .configure_series_labels()
+            .label_font((FONT, 14))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(e)?;
+    }
+    Ok(())
+}
+
+fn values_of(runs: &Runs, idx: &[usize], metric: &str) -> (Vec<f64>, usize) {
+    let col = &runs.metrics[metric];
+    let v: Vec<f64> = idx.iter().filter_map(|&i| col[i]).collect();
+    let missing = idx.len() - v.len();
+    (v, missing)
+}
+
+/// Histograms of the response metrics of gain set `gain`, tolerance drawn in.
+pub fn histograms<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    runs: &Runs,
+    idx: &[usize],
+    bounds: &BTreeMap<String, f64>,
+    gain: &str,
+) -> Drawn {
+    root.fill(&WHITE).map_err(e)?;
+    let diverged = idx.iter().filter(|&&i| runs.diverged[i]).count();
+    let passed = idx.iter().filter(|&&i| runs.pass[i]).count();
+    let title = format!(
+        "gain set {gain}: {} runs, {passed} pass, {diverged} diverged",
+        idx.len()
+    );
+    let area = root.titled(&title, (FONT, 26)).map_err(e)?;
+    let panels = area.split_evenly((2, 3));
+    for (p, (m, label)) in panels.iter().zip(PLOTTED) {
+        let (v, missing) = values_of(runs, idx, m);
+        hist_panel(p, label, &v, missing, bounds.get(m).copied())?;
+    }
+    let info = &panels[5];
+    let lines = [
+        "Histograms over the runs of this gain set.".to_string(),
+        "Red line: the study's tolerance on the metric.".into(),
+        "Runs without a value: diverged, never reached".into(),
+        "90 % of F_d (rise) or never stayed in the band".into(),
+        "(settling).".into(),
+    ];
+    for (i, l) in lines.iter().enumerate() {
+        info.draw(&Text::new(
+            l.clone(),
+            (30, 60 + 26 * i as i32),
+            (FONT, 17).into_font(),
+        ))
+        .map_err(e)?;
+    }
+    Ok(())
+}
+
+/// Each response metric against wall stiffness, coloured by noise level,
+/// failing runs crossed (against the noise level when the stiffness is fixed).
+pub fn scatter<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    runs: &Runs,
+    idx: &[usize],
+    bounds: &BTreeMap<String, f64>,
+    gain: &str,
+) -> Drawn {
+    root.fill(&WHITE).map_err(e)?;
+    let varies = |v: &[f64]| idx.iter().any(|&i| v[i] != v[idx[0]]);
+    let by_stiffness = varies(&runs.stiffness) || !varies(&runs.noise);
+    let (xs, xlabel): (&[f64], &str) = if by_stiffness {
+        (&runs.stiffness, "wall stiffness (N/m)")
+    } else {
+        (&runs.noise, runs.noise_label)
+    };
+    let title = format!(
+        "gain set {gain}: metrics against {}",
+        xlabel.split(" (").next().unwrap_or(xlabel)
+    );
+    let area = root.titled(&title, (FONT, 26)).map_err(e)?;
+    let panels = area.split_evenly((2, 3));
+    let (xlo, xhi) = span(idx.iter().map(|&i| xs[i]), None);
+    let (nlo, nhi) = {
+        let (a, b) = idx
+            .iter()
+            .map(|&i| runs.noise[i])
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
+                (l.min(v), h.max(v))
+            });
+        (a, if b > a { b } else { a + 1.0 })
+    };
+    let shade = |i: usize| {
+        if by_stiffness {
+            noise_colour((runs.noise[i] - nlo) / (nhi - nlo))
+        } else {
+            noise_colour(0.0)
+        }
+    };
+    for (p, (m, label)) in panels.iter().zip(PLOTTED) {
+        let col = &runs.metrics[m];
+        let pts: Vec<(usize, f64)> = idx.iter().filter_map(|&i| col[i].map(|v| (i, v))).collect();
+        if pts.is_empty() {
+            message(p, label, "no values")?;
+            continue;
+        }
+        let bound = bounds.get(m).copied();
+        let (ylo, yhi) = span(pts.iter().map(|x| x.1), bound);
+        let mut chart = ChartBuilder::on(p)
+            .margin(14)
+            .caption(label, (FONT, 19))
+            .x_label_area_size(48)
+            .y_label_area_size(62)
+            .build_cartesian_2d(xlo..xhi, ylo..yhi)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc(xlabel)
+            .y_desc(label)
+            .x_labels(6)
+            .y_labels(6)
+            .x_label_formatter(&ticker(xlo, xhi))
+            .y_label_formatter(&ticker(ylo, yhi))
+            .label_style((FONT, 14))
+            .axis_desc_style((FONT, 16))
+            .draw()
+            .map_err(e)?;
+        chart
+            .draw_series(
+                pts.iter()
+                    .map(|&(i, v)| Circle::new((xs[i], v), 3, shade(i).filled())),
+            )
+            .map_err(e)?;
+        chart
+            .draw_series(
+                pts.iter()
+                    .filter(|(i, _)| !runs.pass[*i])
+                    .map(|&(i, v)| Cross::new((xs[i], v), 4, BLACK.stroke_width(1))),
+            )
+            .map_err(e)?;
+        if let Some(b) = bound {
+            chart
+                .draw_series(LineSeries::new([(xlo, b), (xhi, b)], RED.stroke_width(2)))
+                .map_err(e)?;
+        }
+    }
+    let legend = &panels[5];
+    if !by_stiffness {
+        let lines = [
+            "Each dot is a run.",
+            "× the run fails the tolerance.",
+            "Red line: the tolerance.",
+            "The wall stiffness is fixed in this study.",
+        ];
+        for (i, l) in lines.iter().enumerate() {
+            legend
+                .draw(&Text::new(
+                    *l,
+                    (30, 60 + 26 * i as i32),
+                    (FONT, 17).into_font(),
+                ))
+                .map_err(e)?;
+        }
+        return Ok(());
+    }
+    // Legend: noise colour bar and markers.
+    let mut bar = ChartBuilder::on(legend)
+        .margin(30)
+        .caption(format!("colour: {}", runs.noise_label), (FONT, 17))
+        .x_label_area_size(40)
+        .build_cartesian_2d(nlo..nhi, 0.0..1.0)
+        .map_err(e)?;
+    bar.configure_mesh()
+        .disable_y_mesh()
+        .disable_y_axis()
+        .disable_x_mesh()
+        .x_labels(5)
+        .x_label_formatter(&ticker(nlo, nhi))
+        .label_style((FONT, 14))
+        .draw()
+        .map_err(e)?;
+    let steps = 60;
+    bar.draw_series((0..steps).map(|s| {
+        let f = s as f64 / steps as f64;
+        let x0 = nlo + f * (nhi - nlo);
+        Rectangle::new(
+            [(x0, 0.35), (x0 + (nhi - nlo) / steps as f64, 1.0)],
+            noise_colour(f).filled(),
+        )
+    }))
+    .map_err(e)?;
+    bar.draw_series([Cross::new(
+        (nlo + 0.05 * (nhi - nlo), 0.15),
+        5,
+        BLACK.stroke_width(2),
+    )])
+    .map_err(e)?;
+    bar.draw_series([Text::new(
+        "run fails the tolerance;  red line: tolerance",
+        (nlo + 0.1 * (nhi - nlo), 0.2),
+        (FONT, 15).into_font(),
+    )])
+    .map_err(e)?;
+    Ok(())
+}
+
+/// Pass rate and median steady-state error over (stiffness × noise) bins.
+pub fn heatmap<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    runs: &Runs,
+    idx: &[usize],
+    gain: &str,
+) -> Drawn {
+    root.fill(&WHITE).map_err(e)?;
+    let area = root
+        .titled(
+            &format!("gain set {gain}: over wall stiffness × noise"),
+            (FONT, 26),
+        )
+        .map_err(e)?;
+    let panels = area.split_evenly((1, 2));
+    let edges = |vals: Vec<f64>, bins: usize| -> Vec<f64> {
+        let (lo, hi) = vals
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
+                (l.min(*v), h.max(*v))
+            });
+        if hi <= lo {
+            return vec![lo - 0.5 * lo.abs().max(1.0), lo + 0.5 * lo.abs().max(1.0)];
+        }
+        (0..=bins)
+            .map(|b| lo + (hi - lo) * b as f64 / bins as f64)
+            .collect()
+    };
+    let ke = edges(idx.iter().map(|&i| runs.stiffness[i]).collect(), 6);
+    let ne = edges(idx.iter().map(|&i| runs.noise[i]).collect(), 5);
+    let bin = |edges: &[f64], v: f64| {
+        ((edges.partition_point(|x| *x <= v)).saturating_sub(1)).min(edges.len() - 2)
+    };
+    let (nk, nn) = (ke.len() - 1, ne.len() - 1);
+    let mut cells: Vec<Vec<usize>> = vec![Vec::new(); nk * nn];
+    for &i in idx {
+        cells[bin(&ke, runs.stiffness[i]) * nn + bin(&ne, runs.noise[i])].push(i);
+    }
+    let ss = &runs.metrics["ss_error_max_abs"];
+    let median = |c: &[usize]| {
+        let mut v: Vec<f64> = c.iter().filter_map(|&i| ss[i]).collect();
+        v.sort_by(f64::total_cmp);
+        (!v.is_empty()).then(|| v[v.len() / 2])
+    };
+    let worst_median = cells
+        .iter()
+        .filter_map(|c| median(c))
+        .fold(0.0, f64::max)
+        .max(1e-12);
+    for (panel, which) in panels.iter().zip([0, 1]) {
+        let caption = if which == 0 {
+            "pass rate (runs per cell in brackets)"
+        } else {
+            "median steady-state |error| max (N)"
+        };
+        let mut chart = ChartBuilder::on(panel)
+            .margin(16)
+            .caption(caption, (FONT, 19))
+            .x_label_area_size(48)
+            .y_label_area_size(70)
+            .build_cartesian_2d(ke[0]..ke[nk], ne[0]..ne[nn])
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("wall stiffness (N/m)")
+            .y_desc(runs.noise_label)
+            .x_labels(7)
+            .y_labels(6)
+            .x_label_formatter(&ticker(ke[0], ke[nk]))
+            .y_label_formatter(&ticker(ne[0], ne[nn]))
+            .label_style((FONT, 14))
+            .axis_desc_style((FONT, 16))
+            .draw()
+            .map_err(e)?;
+        for a in 0..nk {
+            for b in 0..nn {
+                let c = &cells[a * nn + b];
+                let (fill, text) = if c.is_empty() {
+                    (RGBColor(235, 235, 235), "–".to_string())
+                } else if which == 0 {
+                    let rate = c.iter().filter(|&&i| runs.pass[i]).count() as f64 / c.len() as f64;
+                    (good_colour(rate), format!("{rate:.2} ({})", c.len()))
+                } else {
+                    match median(c) {
+                        Some(m) => (good_colour(1.0 - m / worst_median), format!("{m:.3}")),
+                        None => (RGBColor(200, 200, 200), "none".to_string()),
+                    }
+                };
+                chart
+                    .draw_series([Rectangle::new(
+                        [(ke[a], ne[b]), (ke[a + 1], ne[b + 1])],
+                        fill.filled(),
+                    )])
+                    .map_err(e)?;
+                chart
+                    .draw_series([Rectangle::new(
+                        [(ke[a], ne[b]), (ke[a + 1], ne[b + 1])],
+                        WHITE.stroke_width(1),
+                    )])
+                    .map_err(e)?;
+                let centre = ((ke[a] + ke[a + 1]) / 2.0, (ne[b] + ne[b + 1]) / 2.0);
+                let style = TextStyle::from((FONT, 15).into_font()).pos(
+                    plotters::style::text_anchor::Pos::new(
+                        plotters::style::text_anchor::HPos::Center,
+                        plotters::style::text_anchor::VPos::Center,
+                    ),
+                );
+                chart
+                    .draw_series([Text::new(text, centre, style)])
+                    .map_err(e)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Keeps at most about `n` evenly spaced points of a series.
+fn thin<T: Copy>(v: &[T], n: usize) -> impl Iterator<Item = T> + '_ {
+    let step = v.len().div_ceil(n).max(1);
+    v.iter().step_by(step).copied()
+}
+
+/// Force and joint-error traces of the best, median and worst runs.
+pub fn traces<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    shown: &[Shown],
+    scen: &[Scenario],
+    gain: &str,
+) -> Drawn {
+    root.fill(&WHITE).map_err(e)?;
+    let area = root
+        .titled(
+            &format!("gain set {gain}: best, median and worst run by steady-state |error| max"),
+            (FONT, 26),
+        )
+        .map_err(e)?;
+    let rows = area.split_evenly((shown.len(), 1));
+    for ((row, sh), s) in rows.iter().zip(shown).zip(scen) {
+        let (left, right) = row.split_horizontally(row.dim_in_pixel().0 as i32 / 2);
+        let (mid, last) = right.split_horizontally(right.dim_in_pixel().0 as i32 / 2);
+        let tr = &sh.trace;
+        let t_end = tr.last().map_or(1.0, |r| r.t).max(1e-9);
+        let fd = s.desired_force;
+        let band = s.settle_band_pct / 100.0 * fd;
+        let peak = tr.iter().map(|r| r.f_n).fold(0.0, f64::max);
+        let ytop = (peak.max(fd + band) * 1.15).max(1.0);
+        let caption = format!(
+            "{}: run {} (|e| max {:.3} N; k = {:.0} N/m, σ_k = {:.0} N/m)",
+            sh.label, sh.run, sh.value, s.wall_stiffness, s.stiffness_noise_std
+        );
+        let mut chart = ChartBuilder::on(&left)
+            .margin(10)
+            .caption(caption, (FONT, 17))
+            .x_label_area_size(42)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..t_end, 0.0..ytop)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc("time (s)")
+            .y_desc("normal force (N)")
+            .x_labels(6)
+            .y_labels(5)
+            .x_label_formatter(&ticker(0.0, t_end))
+            .y_label_formatter(&ticker(0.0, ytop))
+            .label_style((FONT, 13))
+            .axis_desc_style((FONT, 15))
+            .draw()
+            .map_err(e)?;
+        let measured: Vec<(f64, f64)> = tr
+            .iter()
+            .map(|r| (r.t, (-r.fhat_x).clamp(0.0, ytop)))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(
+                thin(&measured, 3000),
+                RGBColor(160, 160, 160).stroke_width(1),
+            ))
+            .map_err(e)?
+            .label("measured −f̂x")
+            .legend(|(x, y)| {
+                PathElement::new(
+                    [(x, y), (x + 20, y)],
+                    RGBColor(160, 160, 160).stroke_width(2),
+                )
+            });
+        let truth: Vec<(f64, f64)> = tr.iter().map(|r| (r.t, r.f_n)).collect();
+        chart
+            .draw_series(LineSeries::new(thin(&truth, 3000), BLUE.stroke_width(2)))
+            .map_err(e)?
+            .label("true f_n")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+        chart
+            .draw_series(LineSeries::new(
+                [(0.0, fd), (t_end, fd)],
+                BLACK.stroke_width(1),
+            ))
+            .map_err(e)?
+            .label("desired F_d")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(1)));
+        for b in [fd - band, fd + band] {
+            chart
+                .draw_series(LineSeries::new(
+                    [(0.0, b), (t_end, b)],
+                    GREEN.stroke_width(1),
+                ))
+                .map_err(e)?;
+        }
+        chart
+            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+            .map_err(e)?
+            .label(format!("band ±{} %", s.settle_band_pct))
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], GREEN.stroke_width(1)));
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .label_font((FONT, 13))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(e)?;
+
+        // Joint errors: the two revolute joints in degrees, the prismatic in mm.
+        let ang: Vec<[(f64, f64); 2]> = tr
+            .iter()
+            .map(|r| {
+                [
+                    (r.t, (r.q[0] - r.q_ref[0]).to_degrees()),
+                    (r.t, (r.q[2] - r.q_ref[2]).to_degrees()),
+                ]
+            })
+            .collect();
+        let (alo, ahi) = span(ang.iter().flat_map(|a| [a[0].1, a[1].1]), Some(0.0));
+        let mut chart = ChartBuilder::on(&mid)
+            .margin(10)
+            .caption("revolute joint errors", (FONT, 17))
+            .x_label_area_size(42)
+            .y_label_area_size(62)
+            .build_cartesian_2d(0.0..t_end, alo..ahi)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc("time (s)")
+            .y_desc("q − q_ref (°)")
+            .x_labels(6)
+            .y_labels(5)
+            .x_label_formatter(&ticker(0.0, t_end))
+            .y_label_formatter(&ticker(alo, ahi))
+            .label_style((FONT, 13))
+            .axis_desc_style((FONT, 15))
+            .draw()
+            .map_err(e)?;
+        for (j, (name, colour)) in [("θ1", RGBColor(200, 80, 0)), ("θ3", RGBColor(0, 130, 90))]
+            .into_iter()
+            .enumerate()
+        {
+            let pts: Vec<(f64, f64)> = ang.iter().map(|a| a[j]).collect();
+            chart
+                .draw_series(LineSeries::new(thin(&pts, 3000), colour.stroke_width(2)))
+                .map_err(e)?
+                .label(name)
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .label_font((FONT, 13))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(e)?;
+
+        let d2: Vec<(f64, f64)> = tr
+            .iter()
+            .map(|r| (r.t, (r.q[1] - r.q_ref[1]) * 1e3))
+            .collect();
+        let (dlo, dhi) = span(d2.iter().map(|p| p.1), Some(0.0));
+        let mut chart = ChartBuilder::on(&last)
+            .margin(10)
+            .caption("prismatic joint error", (FONT, 17))
+            .x_label_area_size(42)
+            .y_label_area_size(62)
+            .build_cartesian_2d(0.0..t_end, dlo..dhi)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc("time (s)")
+            .y_desc("d2 − d2_ref (mm)")
+            .x_labels(6)
+            .y_labels(5)
+            .x_label_formatter(&ticker(0.0, t_end))
+            .y_label_formatter(&ticker(dlo, dhi))
+            .label_style((FONT, 13))
+            .axis_desc_style((FONT, 15))
+            .draw()
+            .map_err(e)?;
+        chart
+            .draw_series(LineSeries::new(
+                thin(&d2, 3000),
+                RGBColor(120, 60, 160).stroke_width(2),
+            ))
+            .map_err(e)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,504 @@
+//! The report of a finished study, drawn from its tables alone:
+//! `report/<study>/index.html` and `report.md` with PNG and SVG figures.
+//!
+//! Per gain set: histograms of the response metrics with the tolerance drawn
+//! in, scatter plots against wall stiffness coloured by noise level with
+//! failing runs marked, heat maps of pass rate and median steady-state error
+//! over (stiffness × noise) bins, and the force and joint-error traces of
+//! the best, median and worst run, re-simulated from their run index and
+//! checked bit for bit against their rows. Text is drawn with the bundled
+//! DejaVu Sans, so no system fonts are needed.
+
+mod figures;
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use plotters::prelude::*;
+use polars::prelude::DataType;
+
+use crate::metrics::METRIC_NAMES;
+use crate::output::read_parquet;
+use crate::sim::TraceRow;
+use crate::study::{Plan, Study, run_one};
+
+/// Metrics drawn as histograms and scatter plots: (column, axis label).
+pub const PLOTTED: [(&str, &str); 5] = [
+    ("rise_time", "rise time (s)"),
+    ("overshoot_pct", "overshoot (%)"),
+    ("settling_time", "settling time (s)"),
+    ("ss_error_max_abs", "steady-state |error| max (N)"),
+    ("ss_error_rms", "steady-state error RMS (N)"),
+];
+
+/// The runs table, as the report needs it.
+pub(crate) struct Runs {
+    pub run: Vec<u64>,
+    pub gain_set: Vec<String>,
+    pub stiffness: Vec<f64>,
+    pub noise: Vec<f64>,
+    pub noise_label: &'static str,
+    pub metrics: BTreeMap<&'static str, Vec<Option<f64>>>,
+    pub pass: Vec<bool>,
+    pub diverged: Vec<bool>,
+}
+
+impl Runs {
+    fn load(path: &Path) -> Result<Runs> {
+        let df = read_parquet(path).with_context(|| format!("reading {}", path.display()))?;
+        let f64s = |name: &str| -> Result<Vec<Option<f64>>> {
+            Ok(df
+                .column(name)?
+                .cast(&DataType::Float64)?
+                .f64()?
+                .iter()
+                .collect())
+        };
+        let dense = |v: Vec<Option<f64>>| {
+            v.into_iter()
+                .map(|x| x.unwrap_or(f64::NAN))
+                .collect::<Vec<f64>>()
+        };
+        let sk = dense(f64s("stiffness_noise_std")?);
+        let sf = dense(f64s("force_noise_std")?);
+        let varies = |v: &[f64]| v.iter().any(|x| *x != v[0]);
+        let (noise, noise_label) = if !varies(&sk) && varies(&sf) {
+            (sf, "force noise σ_f (N)")
+        } else {
+            (sk, "stiffness noise σ_k (N/m)")
+        };
+        let mut metrics = BTreeMap::new();
+        for m in METRIC_NAMES {
+            metrics.insert(m, f64s(m)?);
+        }
+        Ok(Runs {
+            run: df
+                .column("run")?
+                .u64()?
+                .iter()
+                .map(|x| x.unwrap_or(0))
+                .collect(),
+            gain_set: df
+                .column("gain_set")?
+                .str()?
+                .iter()
+                .map(|x| x.unwrap_or("").to_string())
+                .collect(),
+            stiffness: dense(f64s("wall_stiffness")?),
+            noise,
+            noise_label,
+            metrics,
+            pass: df
+                .column("pass")?
+                .bool()?
+                .iter()
+                .map(|x| x.unwrap_or(false))
+                .collect(),
+            diverged: df
+                .column("diverged")?
+                .bool()?
+                .iter()
+                .map(|x| x.unwrap_or(false))
+                .collect(),
+        })
+    }
+
+    /// Row indices of gain set `g`.
+    fn of(&self, g: &str) -> Vec<usize> {
+        (0..self.run.len())
+            .filter(|&i| self.gain_set[i] == g)
+            .collect()
+    }
+}
+
+/// A re-simulated run shown in the report.
+pub(crate) struct Shown {
+    pub label: &'static str,
+    pub run: u64,
+    pub value: f64,
+    pub trace: Vec<TraceRow>,
+}
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // The bundled font parses; failure here would be a packaging bug.
+        let _ = plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            dejavu::sans::regular(),
+        );
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Bold, dejavu::sans::bold());
+    });
+}
+
+/// Draws a figure as `<stem>.png` and `<stem>.svg` in `dir`.
+macro_rules! both {
+    ($dir:expr, $stem:expr, $size:expr, $draw:path, $($arg:expr),*) => {{
+        let png = $dir.join(format!("{}.png", $stem));
+        {
+            let root = BitMapBackend::new(&png, $size).into_drawing_area();
+            $draw(&root, $($arg),*).map_err(anyhow::Error::msg)?;
+            root.present().map_err(|e| anyhow::anyhow!("{}: {e:?}", png.display()))?;
+        }
+        let svg = $dir.join(format!("{}.svg", $stem));
+        {
+            let root = SVGBackend::new(&svg, $size).into_drawing_area();
+            $draw(&root, $($arg),*).map_err(anyhow::Error::msg)?;
+            root.present().map_err(|e| anyhow::anyhow!("{}: {e:?}", svg.display()))?;
+        }
+        format!("{}.png", $stem)
+    }};
+}
+
+/// File-name-safe form of a gain-set name.
+fn slug(s: &str) -> String {
+    s.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+fn fmt_opt(v: Option<f64>) -> String {
+    match v {
+        None => "–".into(),
+        Some(x) if x.is_nan() => "–".into(),
+        Some(x) if x != 0.0 && (x.abs() >= 1e5 || x.abs() < 1e-3) => format!("{x:.3e}"),
+        Some(x) => format!("{x:.4}"),
+    }
+}
+
+fn html_escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+/// Writes the report of the result folder `results` into `out` (replacing
+/// it whole: the new report is built beside it and renamed into place).
+pub fn write_report(results: &Path, out: &Path) -> Result<PathBuf> {
+    register_font();
+    let study = Study::load(&results.join("study.toml")).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let runs = Runs::load(&results.join("runs.parquet"))?;
+    let summary =
+        read_parquet(&results.join("summary.parquet")).context("reading summary.parquet")?;
+    let plan = Plan::new(&study);
+
+    let parent = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent)?;
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "report".into());
+    let tmp = parent.join(format!(".{name}.{}.tmp", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp)?;
+
+    let mut html = String::new();
+    let mut md = String::new();
+    let _ = writeln!(
+        html,
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>forcesweep: {0}</title>\n<style>\
+body{{font-family:sans-serif;margin:2em;max-width:1500px}} table{{border-collapse:collapse;margin:1em 0}} \
+td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}} th{{background:#eee}} td:first-child{{text-align:left}} \
+img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6f6;padding:1em;overflow:auto}}</style></head><body>\n\
+<h1>Study <code>{0}</code></h1>\n<p>{1}</p>",
+        html_escape(&study.name),
+        html_escape(&study.description)
+    );
+    let _ = writeln!(md, "# Study `{}`\n\n{}\n", study.name, study.description);
+
+    // Summary table.
+    let total = runs.run.len();
+    let tol: Vec<String> = study
+        .tolerance
+        .bounds
+        .iter()
+        .map(|(m, b)| format!("|{m}| ≤ {b}"))
+        .collect();
+    let gate = if tol.is_empty() {
+        "not diverged".to_string()
+    } else {
+        format!("not diverged, {}", tol.join(", "))
+    };
+    let _ = writeln!(
+        html,
+        "<p>{total} runs. A run passes when: {}.</p>",
+        html_escape(&gate)
+    );
+    let _ = writeln!(md, "{total} runs. A run passes when: {gate}.\n");
+    let sum_cols = |name: &str| -> Result<Vec<Option<f64>>> {
+        Ok(summary
+            .column(name)?
+            .cast(&DataType::Float64)?
+            .f64()?
+            .iter()
+            .collect())
+    };
+    let gain_names: Vec<String> = summary
+        .column("gain_set")?
+        .str()?
+        .iter()
+        .map(|s| s.unwrap_or("").to_string())
+        .collect();
+    let group_cols: Vec<String> = summary
+        .get_column_names()
+        .iter()
+        .map(|s| s.to_string())
+        .take_while(|c| c != "runs")
+        .skip(1)
+        .collect();
+    let (n_runs, n_div, rate, lo, hi) = (
+        sum_cols("runs")?,
+        sum_cols("diverged")?,
+        sum_cols("pass_rate")?,
+        sum_cols("pass_rate_lo")?,
+        sum_cols("pass_rate_hi")?,
+    );
+    let conf = study.tolerance.confidence * 100.0;
+    let mut head = vec!["gain set".to_string()];
+    head.extend(group_cols.iter().cloned());
+    head.extend([
+        "runs".into(),
+        "diverged".into(),
+        format!("pass rate [{conf:.0} % CI]"),
+    ]);
+    for (m, _) in PLOTTED {
+        head.push(format!("{m} p50 / p95"));
+    }
+    let _ = writeln!(
+        html,
+        "<h2>Summary</h2>\n<table><tr>{}</tr>",
+        head.iter()
+            .map(|h| format!("<th>{}</th>", html_escape(h)))
+            .collect::<String>()
+    );
+    let _ = writeln!(
+        md,
+        "## Summary\n\n| {} |\n|{}",
+        head.join(" | "),
+        "---|".repeat(head.len())
+    );
+    let group_vals: Vec<Vec<Option<f64>>> = group_cols
+        .iter()
+        .map(|c| sum_cols(c))
+        .collect::<Result<_>>()?;
+    let p50: Vec<Vec<Option<f64>>> = PLOTTED
+        .iter()
+        .map(|(m, _)| sum_cols(&format!("{m}_p50")))
+        .collect::<Result<_>>()?;
+    let p95: Vec<Vec<Option<f64>>> = PLOTTED
+        .iter()
+        .map(|(m, _)| sum_cols(&format!("{m}_p95")))
+        .collect::<Result<_>>()?;
+    for i in 0..summary.height() {
+        let mut cells = vec![gain_names[i].clone()];
+        cells.extend(group_vals.iter().map(|v| fmt_opt(v[i])));
+        cells.push(fmt_opt(n_runs[i]).trim_end_matches(".0000").to_string());
+        cells.push(fmt_opt(n_div[i]).trim_end_matches(".0000").to_string());
+        cells.push(format!(
+            "{:.3} [{:.3}, {:.3}]",
+            rate[i].unwrap_or(f64::NAN),
+            lo[i].unwrap_or(f64::NAN),
+            hi[i].unwrap_or(f64::NAN)
+        ));
+        for j in 0..PLOTTED.len() {
+            cells.push(format!("{} / {}", fmt_opt(p50[j][i]), fmt_opt(p95[j][i])));
+        }
+        let _ = writeln!(
+            html,
+            "<tr>{}</tr>",
+            cells
+                .iter()
+                .map(|c| format!("<td>{}</td>", html_escape(c)))
+                .collect::<String>()
+        );
+        let _ = writeln!(md, "| {} |", cells.join(" | "));
+    }
+    html.push_str("</table>\n");
+    md.push('\n');
+
+    // Full quantiles per gain set (first summary row of each gain set when grouped).
+    let _ = writeln!(html, "<h2>Metric quantiles</h2>");
+    let _ = writeln!(md, "## Metric quantiles\n");
+    for g in &study.gains {
+        let Some(i) = gain_names.iter().position(|n| *n == g.name) else {
+            continue;
+        };
+        if !group_cols.is_empty() {
+            break;
+        }
+        let _ = writeln!(
+            html,
+            "<h3>{}</h3>\n<table><tr><th>metric</th><th>mean</th><th>p5</th><th>p50</th><th>p95</th><th>max</th></tr>",
+            html_escape(&g.name)
+        );
+        let _ = writeln!(
+            md,
+            "### {}\n\n| metric | mean | p5 | p50 | p95 | max |\n|---|---|---|---|---|---|",
+            g.name
+        );
+        for m in METRIC_NAMES {
+            let cells: Vec<String> = ["mean", "p5", "p50", "p95", "max"]
+                .iter()
+                .map(|q| sum_cols(&format!("{m}_{q}")).map(|v| fmt_opt(v[i])))
+                .collect::<Result<_>>()?;
+            let _ = writeln!(
+                html,
+                "<tr><td>{m}</td>{}</tr>",
+                cells
+                    .iter()
+                    .map(|c| format!("<td>{c}</td>"))
+                    .collect::<String>()
+            );
+            let _ = writeln!(md, "| {m} | {} |", cells.join(" | "));
+        }
+        html.push_str("</table>\n");
+        md.push('\n');
+    }
+
+    // Figures per gain set.
+    let bounds = &study.tolerance.bounds;
+    for g in &study.gains {
+        let idx = runs.of(&g.name);
+        if idx.is_empty() {
+            continue;
+        }
+        let s = slug(&g.name);
+        let _ = writeln!(
+            html,
+            "<h2>Gain set <code>{}</code></h2>",
+            html_escape(&g.name)
+        );
+        let _ = writeln!(
+            html,
+            "<p>ω<sub>n</sub> = {} rad/s, ζ = {}, K<sub>fp</sub> = {}, K<sub>fi</sub> = {}, K<sub>fd</sub> = {}</p>",
+            g.position_omega_n, g.position_zeta, g.force_kp, g.force_ki, g.force_kd
+        );
+        let _ = writeln!(md, "## Gain set `{}`\n", g.name);
+        let mut figs = Vec::new();
+        figs.push((
+            "Distributions",
+            both!(
+                tmp,
+                format!("{s}-histograms"),
+                (1500, 900),
+                figures::histograms,
+                &runs,
+                &idx,
+                bounds,
+                &g.name
+            ),
+        ));
+        figs.push((
+            "Against wall stiffness",
+            both!(
+                tmp,
+                format!("{s}-scatter"),
+                (1500, 900),
+                figures::scatter,
+                &runs,
+                &idx,
+                bounds,
+                &g.name
+            ),
+        ));
+        figs.push((
+            "Over stiffness × noise",
+            both!(
+                tmp,
+                format!("{s}-heatmap"),
+                (1500, 650),
+                figures::heatmap,
+                &runs,
+                &idx,
+                &g.name
+            ),
+        ));
+
+        // Best, median and worst run by steady-state error, re-simulated.
+        let mut ranked: Vec<(f64, usize)> = idx
+            .iter()
+            .filter_map(|&i| runs.metrics["ss_error_max_abs"][i].map(|v| (v, i)))
+            .collect();
+        ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        if !ranked.is_empty() {
+            let picks = [
+                ("best", 0),
+                ("median", ranked.len() / 2),
+                ("worst", ranked.len() - 1),
+            ];
+            let mut shown = Vec::new();
+            for (label, at) in picks {
+                let (value, i) = ranked[at];
+                let run = runs.run[i];
+                let mut trace = Vec::new();
+                let row = run_one(&study, &plan, run, Some(&mut trace));
+                for m in METRIC_NAMES {
+                    let (a, b) = (row.outcome.metrics.get(m), runs.metrics[m][i]);
+                    if a.map(f64::to_bits) != b.map(f64::to_bits) {
+                        bail!(
+                            "re-simulated run {run} gives {m} = {a:?}, its row says {b:?}: the tables do not come from this study"
+                        );
+                    }
+                }
+                shown.push(Shown {
+                    label,
+                    run,
+                    value,
+                    trace,
+                });
+            }
+            let scen: Vec<_> = shown
+                .iter()
+                .map(|sh| plan.scenario(sh.run / study.gains.len() as u64))
+                .collect();
+            figs.push((
+                "Best, median and worst run",
+                both!(
+                    tmp,
+                    format!("{s}-traces"),
+                    (1500, 1150),
+                    figures::traces,
+                    &shown,
+                    &scen,
+                    &g.name
+                ),
+            ));
+        }
+        for (title, file) in figs {
+            let svg = file.replace(".png", ".svg");
+            let _ = writeln!(
+                html,
+                "<h3>{title}</h3>\n<a href=\"{svg}\"><img src=\"{file}\" alt=\"{title}\"></a>"
+            );
+            let _ = writeln!(md, "### {title}\n\n![{title}]({file})\n");
+        }
+    }
+
+    let resolved = std::fs::read_to_string(results.join("study.toml"))?;
+    let _ = writeln!(
+        html,
+        "<h2>Study parameters</h2>\n<pre>{}</pre>\n</body></html>",
+        html_escape(&resolved)
+    );
+    let _ = writeln!(md, "## Study parameters\n\n```toml\n{resolved}```");
+    std::fs::write(tmp.join("index.html"), html)?;
+    std::fs::write(tmp.join("report.md"), md)?;
+    if out.exists() {
+        std::fs::remove_dir_all(out).with_context(|| format!("replacing {}", out.display()))?;
+    }
+    std::fs::rename(&tmp, out)
+        .with_context(|| format!("moving the report into {}", out.display()))?;
+    Ok(out.join("index.html"))
+}

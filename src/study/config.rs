@@ -1,0 +1,840 @@
+//! The study file: TOML parsed into raw tables, then validated into a
+//! [`Study`]. Every error names the file, the key and the reason, and is
+//! raised before any simulation starts.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use toml::{Table, Value};
+
+use crate::control::{GAIN_KEYS, Gains};
+use crate::metrics::METRIC_NAMES;
+use crate::model::{PARAMS, ParamKind, Scenario};
+use crate::sim::Reference;
+
+/// A study file that cannot be used, with the key at fault.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{file}: {key}: {reason}")]
+pub struct StudyError {
+    /// The study file.
+    pub file: String,
+    /// Dotted key path (e.g. `vary.wall_stiffness.uniform`).
+    pub key: String,
+    /// What is wrong.
+    pub reason: String,
+}
+
+/// How sample points are drawn.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Sampler {
+    /// Independent draws per point.
+    Random,
+    /// Latin hypercube: each varied parameter stratified over the points.
+    Lhs,
+    /// Full factorial of every `values` list.
+    Grid,
+}
+
+/// The distribution of one varied parameter.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum Dist {
+    /// Uniform on `[a, b]`.
+    Uniform([f64; 2]),
+    /// Log-uniform on `[a, b]`, `0 < a < b`.
+    LogUniform([f64; 2]),
+    /// Normal, optionally truncated to `[min, max]`.
+    Normal {
+        /// Mean.
+        mean: f64,
+        /// Standard deviation.
+        std: f64,
+        /// Lower truncation.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        min: Option<f64>,
+        /// Upper truncation.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        max: Option<f64>,
+    },
+    /// One of these values, equally likely (grid: each in turn).
+    Values(Vec<f64>),
+}
+
+impl Dist {
+    /// Smallest and largest value the distribution can produce.
+    pub fn support(&self) -> (f64, f64) {
+        match self {
+            Dist::Uniform([a, b]) | Dist::LogUniform([a, b]) => (*a, *b),
+            Dist::Normal { min, max, .. } => (
+                min.unwrap_or(f64::NEG_INFINITY),
+                max.unwrap_or(f64::INFINITY),
+            ),
+            Dist::Values(v) => v
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
+                    (lo.min(*x), hi.max(*x))
+                }),
+        }
+    }
+}
+
+/// Upper bounds on metrics, and the statistical gate.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Tolerance {
+    /// Metric name → bound on its absolute value.
+    pub bounds: BTreeMap<String, f64>,
+    /// The lower Wilson bound of the pass rate must exceed this.
+    pub min_pass_rate: Option<f64>,
+    /// Confidence level of the Wilson interval (default 0.95).
+    pub confidence: f64,
+}
+
+/// A validated study.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Study {
+    /// Output folder name.
+    pub name: String,
+    /// Free text.
+    pub description: String,
+    /// Study seed.
+    pub seed: u64,
+    /// Number of sample points (each run once per gain set).
+    pub points: u64,
+    /// Sampler.
+    pub sampler: Sampler,
+    /// The scenario every point starts from.
+    pub scenario: Scenario,
+    /// Varied parameters, in [`PARAMS`] order.
+    pub vary: Vec<(String, Dist)>,
+    /// Gain sets.
+    pub gains: Vec<Gains>,
+    /// Pass criteria.
+    pub tolerance: Tolerance,
+    /// Parameters the summary is also grouped by.
+    pub group_by: Vec<String>,
+    /// Bins for continuous `group_by` parameters.
+    pub group_bins: u32,
+    /// Path the study was read from (not part of its identity).
+    pub source: String,
+}
+
+/// Top-level tables of a study file.
+const TOP_KEYS: [&str; 5] = ["study", "scenario", "vary", "gains", "tolerance"];
+/// Keys of `[study]`.
+const STUDY_KEYS: [&str; 7] = [
+    "name",
+    "description",
+    "seed",
+    "runs",
+    "sampler",
+    "group_by",
+    "group_bins",
+];
+/// Distribution keys of `[vary.<param>]`.
+const DIST_KEYS: [&str; 4] = ["uniform", "log_uniform", "normal", "values"];
+/// Scenario parameters that are always written as columns (the ones a
+/// report plots against).
+pub const ALWAYS_COLUMNS: [&str; 5] = [
+    "wall_stiffness",
+    "stiffness_noise_std",
+    "force_noise_std",
+    "desired_force",
+    "control_period",
+];
+
+/// Edit distance, for "did you mean".
+fn levenshtein(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut prev = row[0];
+        row[0] = i + 1;
+        for (j, cb) in b.iter().enumerate() {
+            let cur = row[j + 1];
+            row[j + 1] = (prev + usize::from(ca != *cb)).min(row[j] + 1).min(cur + 1);
+            prev = cur;
+        }
+    }
+    row[b.len()]
+}
+
+/// The closest known key, if it is close enough to be a typo.
+pub fn suggest<'a>(key: &str, known: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
+    known
+        .into_iter()
+        .map(|k| (levenshtein(key, k), k))
+        .filter(|(d, k)| *d <= 2.max(k.len() / 4))
+        .min()
+        .map(|(_, k)| k)
+}
+
+struct Ctx<'a> {
+    file: &'a str,
+}
+
+impl Ctx<'_> {
+    fn err<T>(&self, key: impl Into<String>, reason: impl Into<String>) -> Result<T, StudyError> {
+        Err(StudyError {
+            file: self.file.to_string(),
+            key: key.into(),
+            reason: reason.into(),
+        })
+    }
+
+    fn unknown<'k, T>(
+        &self,
+        path: &str,
+        key: &str,
+        known: impl IntoIterator<Item = &'k str>,
+        what: &str,
+    ) -> Result<T, StudyError> {
+        let hint = suggest(key, known)
+            .map(|s| format!(" (did you mean `{s}`?)"))
+            .unwrap_or_default();
+        self.err(join(path, key), format!("unknown {what}{hint}"))
+    }
+
+    fn table<'v>(&self, key: &str, v: &'v Value) -> Result<&'v Table, StudyError> {
+        v.as_table().map_or_else(
+            || self.err(key, format!("expected a table, found {}", v.type_str())),
+            Ok,
+        )
+    }
+
+    fn number(&self, key: &str, v: &Value) -> Result<f64, StudyError> {
+        let x = match v {
+            Value::Float(f) => *f,
+            Value::Integer(i) => *i as f64,
+            other => {
+                return self.err(
+                    key,
+                    format!("expected a number, found {}", other.type_str()),
+                );
+            }
+        };
+        if !x.is_finite() {
+            return self.err(key, "must be a finite number");
+        }
+        Ok(x)
+    }
+
+    fn integer(&self, key: &str, v: &Value, min: i64) -> Result<i64, StudyError> {
+        match v {
+            Value::Integer(i) if *i >= min => Ok(*i),
+            Value::Integer(_) => self.err(key, format!("must be >= {min}")),
+            other => self.err(
+                key,
+                format!("expected a whole number, found {}", other.type_str()),
+            ),
+        }
+    }
+
+    fn string<'v>(&self, key: &str, v: &'v Value) -> Result<&'v str, StudyError> {
+        v.as_str().map_or_else(
+            || self.err(key, format!("expected a string, found {}", v.type_str())),
+            Ok,
+        )
+    }
+
+    fn numbers(&self, key: &str, v: &Value) -> Result<Vec<f64>, StudyError> {
+        let arr = v.as_array().map_or_else(
+            || {
+                self.err(
+                    key,
+                    format!("expected an array of numbers, found {}", v.type_str()),
+                )
+            },
+            Ok,
+        )?;
+        arr.iter()
+            .enumerate()
+            .map(|(i, x)| self.number(&format!("{key}[{i}]"), x))
+            .collect()
+    }
+}
+
+fn join(path: &str, key: &str) -> String {
+    if path.is_empty() {
+        key.to_string()
+    } else {
+        format!("{path}.{key}")
+    }
+}
+
+/// Line and column (1-based) of byte `offset` in `text`.
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before
+        .rfind('\n')
+        .map_or(before.len(), |p| before.len() - p - 1)
+        + 1;
+    (line, col)
+}
+
+impl Study {
+    /// Reads and validates a study file.
+    pub fn load(path: &Path) -> Result<Study, StudyError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| StudyError {
+            file: file.clone(),
+            key: "<file>".into(),
+            reason: format!("cannot read: {e}"),
+        })?;
+        Study::parse(&text, &file)
+    }
+
+    /// Validates study text; `file` names it in errors.
+    pub fn parse(text: &str, file: &str) -> Result<Study, StudyError> {
+        let cx = Ctx { file };
+        let doc: Table = match text.parse::<Table>() {
+            Ok(t) => t,
+            Err(e) => {
+                let (line, col) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
+                return cx.err(
+                    format!("line {line} column {col}"),
+                    format!("invalid TOML: {}", e.message()),
+                );
+            }
+        };
+        for key in doc.keys() {
+            if !TOP_KEYS.contains(&key.as_str()) {
+                return cx.unknown("", key, TOP_KEYS, "table");
+            }
+        }
+
+        // [study]
+        let Some(st) = doc.get("study") else {
+            return cx.err("study", "missing table [study] (it needs at least `name`)");
+        };
+        let st = cx.table("study", st)?;
+        for key in st.keys() {
+            if !STUDY_KEYS.contains(&key.as_str()) {
+                return cx.unknown("study", key, STUDY_KEYS, "key");
+            }
+        }
+        let name = match st.get("name") {
+            Some(v) => cx.string("study.name", v)?.to_string(),
+            None => return cx.err("study.name", "missing (it names the output folder)"),
+        };
+        if name.is_empty()
+            || !name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+            || name.starts_with('.')
+        {
+            return cx.err(
+                "study.name",
+                "must be a folder name: letters, digits, '-', '_', '.', not starting with '.'",
+            );
+        }
+        let description = st
+            .get("description")
+            .map(|v| cx.string("study.description", v))
+            .transpose()?
+            .unwrap_or("")
+            .to_string();
+        let seed = st
+            .get("seed")
+            .map(|v| cx.integer("study.seed", v, 0))
+            .transpose()?
+            .unwrap_or(0) as u64;
+        let sampler = match st
+            .get("sampler")
+            .map(|v| cx.string("study.sampler", v))
+            .transpose()?
+        {
+            None | Some("random") => Sampler::Random,
+            Some("lhs") => Sampler::Lhs,
+            Some("grid") => Sampler::Grid,
+            Some(other) => {
+                let hint = suggest(other, ["random", "lhs", "grid"])
+                    .map(|s| format!(" (did you mean `{s}`?)"))
+                    .unwrap_or_default();
+                return cx.err(
+                    "study.sampler",
+                    format!("`{other}` is not one of random, lhs, grid{hint}"),
+                );
+            }
+        };
+        let runs = st
+            .get("runs")
+            .map(|v| cx.integer("study.runs", v, 1))
+            .transpose()?;
+        let group_bins = st
+            .get("group_bins")
+            .map(|v| cx.integer("study.group_bins", v, 1))
+            .transpose()?
+            .unwrap_or(4) as u32;
+
+        // [scenario]
+        let mut scenario = Scenario::default();
+        let mut fixed = Vec::new();
+        if let Some(v) = doc.get("scenario") {
+            for (key, val) in cx.table("scenario", v)? {
+                let path = join("scenario", key);
+                let Some(spec) = PARAMS.iter().find(|p| p.name == key) else {
+                    return cx.unknown(
+                        "scenario",
+                        key,
+                        PARAMS.iter().map(|p| p.name),
+                        "scenario parameter",
+                    );
+                };
+                match spec.kind {
+                    ParamKind::Real => {
+                        scenario.set(key, cx.number(&path, val)?);
+                    }
+                    ParamKind::Count => {
+                        scenario.set(key, cx.integer(&path, val, 1)? as f64);
+                    }
+                    ParamKind::PerJoint => match val {
+                        Value::Array(_) => {
+                            let v = cx.numbers(&path, val)?;
+                            let Ok(b) = <[f64; 3]>::try_from(v) else {
+                                return cx.err(path, "expected three values, one per joint");
+                            };
+                            scenario.joint_damping = b;
+                        }
+                        other => {
+                            scenario.set(key, cx.number(&path, other)?);
+                        }
+                    },
+                }
+                fixed.push(key.clone());
+            }
+        }
+        if let Err(e) = scenario.validate() {
+            return cx.err(join("scenario", e.key), e.reason);
+        }
+
+        // [vary.<param>]
+        let mut vary = Vec::new();
+        if let Some(v) = doc.get("vary") {
+            let vt = cx.table("vary", v)?;
+            for key in vt.keys() {
+                if !PARAMS.iter().any(|p| p.name == key) {
+                    return cx.unknown(
+                        "vary",
+                        key,
+                        PARAMS.iter().map(|p| p.name),
+                        "scenario parameter",
+                    );
+                }
+                if fixed.contains(key) {
+                    return cx.err(
+                        join("vary", key),
+                        "is also set in [scenario]; a parameter is either fixed or varied",
+                    );
+                }
+            }
+            for spec in PARAMS {
+                let Some(dv) = vt.get(spec.name) else {
+                    continue;
+                };
+                let path = join("vary", spec.name);
+                let dist = parse_dist(&cx, &path, cx.table(&path, dv)?, spec.kind)?;
+                // Every value the distribution can produce must make a valid scenario.
+                let (lo, hi) = dist.support();
+                for end in [lo, hi] {
+                    let mut s = scenario.clone();
+                    s.set(spec.name, end);
+                    if let Err(e) = s.validate() {
+                        let what = if end.is_infinite() {
+                            "an unbounded normal".to_string()
+                        } else {
+                            format!("the value {end}")
+                        };
+                        let fix = if matches!(dist, Dist::Normal { .. }) {
+                            "; bound it with `min`/`max`"
+                        } else {
+                            ""
+                        };
+                        return cx.err(
+                            &path,
+                            format!("{what} would make {} invalid: {}{fix}", e.key, e.reason),
+                        );
+                    }
+                }
+                vary.push((spec.name.to_string(), dist));
+            }
+        }
+
+        // Sample-point count.
+        let points = match sampler {
+            Sampler::Grid => {
+                if vary.is_empty() {
+                    return cx.err(
+                        "vary",
+                        "sampler = \"grid\" needs at least one [vary.<param>] with `values`",
+                    );
+                }
+                let mut n: u64 = 1;
+                for (name, d) in &vary {
+                    match d {
+                        Dist::Values(v) => n = n.saturating_mul(v.len() as u64),
+                        _ => {
+                            return cx.err(
+                                join("vary", name),
+                                "sampler = \"grid\" takes only `values` lists",
+                            );
+                        }
+                    }
+                }
+                if let Some(r) = runs.filter(|r| *r as u64 != n) {
+                    return cx.err(
+                        "study.runs",
+                        format!("is {r} but the grid has {n} points; remove `runs` or make it {n}"),
+                    );
+                }
+                n
+            }
+            _ => match runs {
+                Some(r) => r as u64,
+                None => return cx.err("study.runs", "missing (how many sample points to draw)"),
+            },
+        };
+
+        // [[gains]]
+        let mut gains = Vec::new();
+        match doc.get("gains") {
+            None => gains.push(Gains::default()),
+            Some(Value::Array(sets)) => {
+                if sets.is_empty() {
+                    return cx.err("gains", "needs at least one [[gains]] set");
+                }
+                for (i, g) in sets.iter().enumerate() {
+                    let path = format!("gains[{i}]");
+                    let t = cx.table(&path, g)?;
+                    for key in t.keys() {
+                        if key != "name" && !GAIN_KEYS.contains(&key.as_str()) {
+                            return cx.unknown(
+                                &path,
+                                key,
+                                GAIN_KEYS.iter().copied().chain(["name"]),
+                                "gain",
+                            );
+                        }
+                    }
+                    let name = match t.get("name") {
+                        Some(v) => cx.string(&join(&path, "name"), v)?.to_string(),
+                        None => {
+                            return cx
+                                .err(join(&path, "name"), "missing: every gain set needs a name");
+                        }
+                    };
+                    let mut vals = [0.0; 5];
+                    for (slot, key) in vals.iter_mut().zip(GAIN_KEYS) {
+                        *slot = match t.get(key) {
+                            Some(v) => cx.number(&join(&path, key), v)?,
+                            None => {
+                                return cx
+                                    .err(join(&path, key), format!("missing in gain set `{name}`"));
+                            }
+                        };
+                    }
+                    let set = Gains {
+                        name,
+                        position_omega_n: vals[0],
+                        position_zeta: vals[1],
+                        force_kp: vals[2],
+                        force_ki: vals[3],
+                        force_kd: vals[4],
+                    };
+                    if let Err((key, reason)) = set.validate() {
+                        return cx.err(join(&path, key), reason);
+                    }
+                    if gains.iter().any(|g: &Gains| g.name == set.name) {
+                        return cx.err(
+                            join(&path, "name"),
+                            format!("`{}` names two gain sets", set.name),
+                        );
+                    }
+                    gains.push(set);
+                }
+            }
+            Some(other) => {
+                return cx.err(
+                    "gains",
+                    format!("expected [[gains]] tables, found {}", other.type_str()),
+                );
+            }
+        }
+
+        // [tolerance]
+        let mut tolerance = Tolerance {
+            confidence: 0.95,
+            ..Tolerance::default()
+        };
+        if let Some(v) = doc.get("tolerance") {
+            for (key, val) in cx.table("tolerance", v)? {
+                let path = join("tolerance", key);
+                match key.as_str() {
+                    "min_pass_rate" => {
+                        let r = cx.number(&path, val)?;
+                        if !(0.0..=1.0).contains(&r) {
+                            return cx.err(path, "must be within 0–1");
+                        }
+                        tolerance.min_pass_rate = Some(r);
+                    }
+                    "confidence" => {
+                        let c = cx.number(&path, val)?;
+                        if !(c > 0.0 && c < 1.0) {
+                            return cx.err(path, "must be strictly between 0 and 1");
+                        }
+                        tolerance.confidence = c;
+                    }
+                    m if METRIC_NAMES.contains(&m) => {
+                        let b = cx.number(&path, val)?;
+                        if b < 0.0 {
+                            return cx.err(path, "a bound on an absolute value must be >= 0");
+                        }
+                        tolerance.bounds.insert(m.to_string(), b);
+                    }
+                    other => {
+                        return cx.unknown(
+                            "tolerance",
+                            other,
+                            METRIC_NAMES
+                                .iter()
+                                .copied()
+                                .chain(["min_pass_rate", "confidence"]),
+                            "metric",
+                        );
+                    }
+                }
+            }
+        }
+
+        let group_by = match st.get("group_by") {
+            None => Vec::new(),
+            Some(v) => {
+                let arr = v.as_array().map_or_else(
+                    || cx.err("study.group_by", "expected an array of parameter names"),
+                    Ok,
+                )?;
+                let mut out = Vec::new();
+                for (i, g) in arr.iter().enumerate() {
+                    let key = format!("study.group_by[{i}]");
+                    let g = cx.string(&key, g)?;
+                    if !vary.iter().any(|(n, _)| n == g) {
+                        let hint = suggest(g, vary.iter().map(|(n, _)| n.as_str()))
+                            .map(|s| format!(" (did you mean `{s}`?)"))
+                            .unwrap_or_default();
+                        return cx.err(key, format!("`{g}` is not a varied parameter{hint}"));
+                    }
+                    out.push(g.to_string());
+                }
+                out
+            }
+        };
+
+        let study = Study {
+            name,
+            description,
+            seed,
+            points,
+            sampler,
+            scenario,
+            vary,
+            gains,
+            tolerance,
+            group_by,
+            group_bins,
+            source: file.to_string(),
+        };
+        if !study.trajectory_varies()
+            && let Err(e) = Reference::new(&study.scenario)
+        {
+            return cx.err("scenario", e);
+        }
+        Ok(study)
+    }
+
+    /// Total number of runs: points × gain sets.
+    pub fn total_runs(&self) -> u64 {
+        self.points * self.gains.len() as u64
+    }
+
+    /// Whether any varied parameter changes the reference trajectory.
+    pub fn trajectory_varies(&self) -> bool {
+        let base = Reference::key(&self.scenario);
+        self.vary.iter().any(|(name, d)| {
+            let (lo, _) = d.support();
+            let mut s = self.scenario.clone();
+            s.set(name, if lo.is_finite() { lo + 1.0 } else { 1.0 });
+            Reference::key(&s) != base
+        })
+    }
+
+    /// Scenario parameters written as table columns: the always-shown ones,
+    /// the varied ones and the ones that differ from MODEL.md's defaults, in
+    /// [`PARAMS`] order. `joint_damping` becomes three columns.
+    pub fn columns(&self) -> Vec<&'static str> {
+        let default = Scenario::default();
+        PARAMS
+            .iter()
+            .filter(|p| {
+                ALWAYS_COLUMNS.contains(&p.name)
+                    || self.vary.iter().any(|(n, _)| n == p.name)
+                    || (p.name == "joint_damping"
+                        && self.scenario.joint_damping != default.joint_damping)
+                    || self.scenario.get(p.name) != default.get(p.name)
+            })
+            .map(|p| p.name)
+            .collect()
+    }
+
+    /// The study as resolved (every default filled in), as TOML; loading
+    /// this text gives the same study.
+    pub fn resolved_toml(&self) -> String {
+        #[derive(Serialize)]
+        struct Head<'a> {
+            name: &'a str,
+            description: &'a str,
+            seed: u64,
+            runs: u64,
+            sampler: Sampler,
+            #[serde(skip_serializing_if = "<[String]>::is_empty")]
+            group_by: &'a [String],
+            group_bins: u32,
+        }
+        #[derive(Serialize)]
+        struct Out<'a> {
+            study: Head<'a>,
+            scenario: Table,
+            #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+            vary: BTreeMap<&'a str, &'a Dist>,
+            gains: &'a [Gains],
+            tolerance: BTreeMap<String, f64>,
+        }
+        let mut tol = self.tolerance.bounds.clone();
+        if let Some(r) = self.tolerance.min_pass_rate {
+            tol.insert("min_pass_rate".into(), r);
+        }
+        tol.insert("confidence".into(), self.tolerance.confidence);
+        let out = Out {
+            study: Head {
+                name: &self.name,
+                description: &self.description,
+                seed: self.seed,
+                runs: self.points,
+                sampler: self.sampler,
+                group_by: &self.group_by,
+                group_bins: self.group_bins,
+            },
+            scenario: {
+                // Varied parameters are listed under [vary] only.
+                let mut t = Table::try_from(&self.scenario).expect("a scenario serializes");
+                for (name, _) in &self.vary {
+                    t.remove(name);
+                }
+                t
+            },
+            vary: self.vary.iter().map(|(n, d)| (n.as_str(), d)).collect(),
+            gains: &self.gains,
+            tolerance: tol,
+        };
+        toml::to_string(&out).expect("a study always serializes")
+    }
+
+    /// The study's identity: BLAKE3 of its resolved TOML, hex.
+    pub fn hash(&self) -> String {
+        blake3::hash(self.resolved_toml().as_bytes())
+            .to_hex()
+            .to_string()
+    }
+}
+
+fn parse_dist(cx: &Ctx, path: &str, t: &Table, kind: ParamKind) -> Result<Dist, StudyError> {
+    let mut found = None;
+    for (key, v) in t {
+        if !DIST_KEYS.contains(&key.as_str()) {
+            return cx.unknown(path, key, DIST_KEYS, "distribution");
+        }
+        if found.is_some() {
+            return cx.err(
+                path,
+                "give exactly one of uniform, log_uniform, normal, values",
+            );
+        }
+        found = Some((key.as_str(), v));
+    }
+    let Some((key, v)) = found else {
+        return cx.err(path, "give one of uniform = [a, b], log_uniform = [a, b], normal = { mean, std }, values = [..]");
+    };
+    let kpath = join(path, key);
+    if kind == ParamKind::Count && key != "values" {
+        return cx.err(
+            &kpath,
+            "a whole-number parameter can only be varied over `values`",
+        );
+    }
+    let range = |cx: &Ctx| -> Result<[f64; 2], StudyError> {
+        let v = cx.numbers(&kpath, v)?;
+        let Ok([a, b]) = <[f64; 2]>::try_from(v) else {
+            return cx.err(&kpath, "expected [low, high]");
+        };
+        if a >= b {
+            return cx.err(
+                &kpath,
+                format!("empty or inverted range [{a}, {b}]: low must be < high"),
+            );
+        }
+        Ok([a, b])
+    };
+    Ok(match key {
+        "uniform" => Dist::Uniform(range(cx)?),
+        "log_uniform" => {
+            let [a, b] = range(cx)?;
+            if a <= 0.0 {
+                return cx.err(&kpath, "log_uniform needs 0 < low");
+            }
+            Dist::LogUniform([a, b])
+        }
+        "values" => {
+            let vals = cx.numbers(&kpath, v)?;
+            if vals.is_empty() {
+                return cx.err(&kpath, "needs at least one value");
+            }
+            if kind == ParamKind::Count && vals.iter().any(|x| x.fract() != 0.0 || *x < 1.0) {
+                return cx.err(&kpath, "a whole-number parameter takes whole values >= 1");
+            }
+            Dist::Values(vals)
+        }
+        _ => {
+            let nt = cx.table(&kpath, v)?;
+            let known = ["mean", "std", "min", "max"];
+            for k in nt.keys() {
+                if !known.contains(&k.as_str()) {
+                    return cx.unknown(&kpath, k, known, "key");
+                }
+            }
+            let get = |k: &str| {
+                nt.get(k)
+                    .map(|x| cx.number(&join(&kpath, k), x))
+                    .transpose()
+            };
+            let (Some(mean), Some(std)) = (get("mean")?, get("std")?) else {
+                return cx.err(&kpath, "needs both `mean` and `std`");
+            };
+            if std <= 0.0 {
+                return cx.err(join(&kpath, "std"), "must be > 0");
+            }
+            let (min, max) = (get("min")?, get("max")?);
+            if let (Some(a), Some(b)) = (min, max)
+                && a >= b
+            {
+                return cx.err(&kpath, format!("empty or inverted truncation [{a}, {b}]"));
+            }
+            Dist::Normal {
+                mean,
+                std,
+                min,
+                max,
+            }
+        }
+    })
+}

@@ -1,0 +1,10 @@
+//! Studies: a study file validated into a [`Study`], its sampling plan, per-run
+//! seeds, and the parallel runner (the only module that uses rayon).
+
+pub mod config;
+pub mod runner;
+pub mod sampling;
+
+pub use config::{Dist, Sampler, Study, StudyError, Tolerance};
+pub use runner::{NoProgress, Progress, RunRow, Violation, run_one, run_range};
+pub use sampling::Plan;

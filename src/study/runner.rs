@@ -1,0 +1,270 @@
+//! Runs a range of a study's runs in parallel, deterministically.
+//!
+//! The range is cut into chunks of [`BATCH`] consecutive runs; each chunk is
+//! simulated as SIMD lanes (runs whose reference trajectories differ go in
+//! separate batches). Chunks are distributed by rayon and collected in run
+//! order, and every run is a pure function of (study, run index), so the rows
+//! are the same for any thread count and any split into shards.
+
+use std::ops::Range;
+use std::sync::Arc;
+
+use rayon::prelude::*;
+
+use super::config::{Study, Tolerance};
+use super::sampling::{NOISE_STREAM, Plan, point_seed, stream};
+use crate::metrics::Metrics;
+use crate::model::Scenario;
+use crate::sim::{BATCH, Reference, RunInput, RunOutcome, TraceRow, simulate, simulate_batch};
+
+/// One row of the runs table (the varied parameters are recomputed from the
+/// plan when the table is written, so rows stay small).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunRow {
+    /// Run index in the study.
+    pub run: u64,
+    /// The run's seed (its sample point's).
+    pub seed: u64,
+    /// Index of its gain set.
+    pub gain: usize,
+    /// What the simulation gave.
+    pub outcome: RunOutcome,
+    /// Whether it passed the study's tolerance.
+    pub pass: bool,
+}
+
+/// Reports progress; implementations must be cheap and thread-safe.
+pub trait Progress: Sync {
+    /// `runs` more runs are done.
+    fn advance(&self, runs: u64);
+}
+
+/// Progress that reports nothing.
+pub struct NoProgress;
+
+impl Progress for NoProgress {
+    fn advance(&self, _runs: u64) {}
+}
+
+/// A bound a run does not meet.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Violation {
+    /// The metric (or `diverged`).
+    pub metric: String,
+    /// Its value (`None`: the metric does not exist for the run).
+    pub value: Option<f64>,
+    /// The bound on its absolute value.
+    pub bound: f64,
+}
+
+impl Violation {
+    /// How far out of tolerance: `|value| / bound` (infinite for a missing
+    /// value, a divergence or a zero bound).
+    pub fn severity(&self) -> f64 {
+        match self.value {
+            Some(v) if self.bound > 0.0 => v.abs() / self.bound,
+            _ => f64::INFINITY,
+        }
+    }
+}
+
+impl Tolerance {
+    /// The bounds `outcome` breaks (a diverged run breaks `diverged`).
+    pub fn violations(&self, outcome: &RunOutcome) -> Vec<Violation> {
+        if outcome.diverged {
+            return vec![Violation {
+                metric: "diverged".into(),
+                value: None,
+                bound: 0.0,
+            }];
+        }
+        self.violations_of(&outcome.metrics)
+    }
+
+    /// The bounds `m` breaks; a missing metric breaks its bound.
+    pub fn violations_of(&self, m: &Metrics) -> Vec<Violation> {
+        self.bounds
+            .iter()
+            .filter_map(|(name, &bound)| {
+                let value = m.get(name);
+                match value {
+                    Some(v) if v.abs() <= bound => None,
+                    _ => Some(Violation {
+                        metric: name.clone(),
+                        value,
+                        bound,
+                    }),
+                }
+            })
+            .collect()
+    }
+
+    /// Whether `outcome` passes: not diverged and every bound holds.
+    pub fn passes(&self, outcome: &RunOutcome) -> bool {
+        self.violations(outcome).is_empty()
+    }
+}
+
+/// What [`run_range`] needs besides the study: the plan and, when the
+/// trajectory is fixed, the one shared reference.
+struct Shared<'a> {
+    study: &'a Study,
+    plan: &'a Plan,
+    reference: Option<Arc<Reference>>,
+}
+
+impl Shared<'_> {
+    fn inputs(&self, runs: Range<u64>) -> Vec<(u64, u64, usize, Scenario)> {
+        let g = self.study.gains.len() as u64;
+        let mut out: Vec<(u64, u64, usize, Scenario)> = Vec::with_capacity(BATCH);
+        for run in runs {
+            let point = run / g;
+            let scenario = match out.last() {
+                Some((r, _, _, s)) if r / g == point => s.clone(),
+                _ => self.plan.scenario(point),
+            };
+            out.push((
+                run,
+                point_seed(self.study.seed, point),
+                (run % g) as usize,
+                scenario,
+            ));
+        }
+        out
+    }
+
+    fn chunk(&self, runs: Range<u64>) -> Vec<RunRow> {
+        let inputs = self.inputs(runs);
+        let mut rows = Vec::with_capacity(inputs.len());
+        let mut start = 0;
+        while start < inputs.len() {
+            // A batch is a maximal run of consecutive runs sharing a reference.
+            let key = Reference::key(&inputs[start].3);
+            let mut end = start + 1;
+            while self.reference.is_none()
+                && end < inputs.len()
+                && Reference::key(&inputs[end].3) == key
+            {
+                end += 1;
+            }
+            if self.reference.is_some() {
+                end = inputs.len();
+            }
+            let part = &inputs[start..end];
+            let reference = match &self.reference {
+                Some(r) => Ok(r.clone()),
+                None => Reference::new(&part[0].3).map(Arc::new),
+            };
+            let outcomes = match reference {
+                Ok(reference) => {
+                    let lanes: Vec<RunInput> = part
+                        .iter()
+                        .map(|(_, seed, g, s)| RunInput {
+                            scenario: s,
+                            gains: &self.study.gains[*g],
+                            rng: stream(*seed, NOISE_STREAM),
+                        })
+                        .collect();
+                    simulate_batch(&lanes, &reference)
+                }
+                Err(_) => vec![
+                    RunOutcome {
+                        metrics: Metrics::default(),
+                        diverged: true
+                    };
+                    part.len()
+                ],
+            };
+            for ((run, seed, gain, _), outcome) in part.iter().zip(outcomes) {
+                let pass = self.study.tolerance.passes(&outcome);
+                rows.push(RunRow {
+                    run: *run,
+                    seed: *seed,
+                    gain: *gain,
+                    outcome,
+                    pass,
+                });
+            }
+            start = end;
+        }
+        rows
+    }
+}
+
+fn shared<'a>(study: &'a Study, plan: &'a Plan) -> Shared<'a> {
+    let reference = if study.trajectory_varies() {
+        None
+    } else {
+        Some(Arc::new(
+            Reference::new(&study.scenario).expect("validated studies have a feasible reference"),
+        ))
+    };
+    Shared {
+        study,
+        plan,
+        reference,
+    }
+}
+
+/// Runs `runs` of `study` on `threads` threads (0: all cores) and returns the
+/// rows in run order.
+pub fn run_range(
+    study: &Study,
+    plan: &Plan,
+    runs: Range<u64>,
+    threads: usize,
+    progress: &dyn Progress,
+) -> Result<Vec<RunRow>, String> {
+    let sh = shared(study, plan);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| e.to_string())?;
+    let chunks: Vec<Range<u64>> = (runs.start..runs.end)
+        .step_by(BATCH)
+        .map(|s| s..(s + BATCH as u64).min(runs.end))
+        .collect();
+    let rows: Vec<Vec<RunRow>> = pool.install(|| {
+        chunks
+            .into_par_iter()
+            .map(|c| {
+                let n = c.end - c.start;
+                let r = sh.chunk(c);
+                progress.advance(n);
+                r
+            })
+            .collect()
+    });
+    Ok(rows.into_iter().flatten().collect())
+}
+
+/// Re-simulates run `run` alone on the scalar path, optionally recording its
+/// trace; gives the same row as [`run_range`].
+pub fn run_one(study: &Study, plan: &Plan, run: u64, trace: Option<&mut Vec<TraceRow>>) -> RunRow {
+    let g = study.gains.len() as u64;
+    let point = run / g;
+    let scenario = plan.scenario(point);
+    let seed = point_seed(study.seed, point);
+    let gains = &study.gains[(run % g) as usize];
+    let outcome = match Reference::new(&scenario) {
+        Ok(reference) => simulate(
+            &scenario,
+            gains,
+            &reference,
+            stream(seed, NOISE_STREAM),
+            trace,
+        ),
+        Err(_) => RunOutcome {
+            metrics: Metrics::default(),
+            diverged: true,
+        },
+    };
+    let pass = study.tolerance.passes(&outcome);
+    RunRow {
+        run,
+        seed,
+        gain: (run % g) as usize,
+        outcome,
+        pass,
+    }
+}
