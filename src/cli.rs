@@ -162,6 +162,7 @@ impl Args for SimulateArgs {
             cmd = cmd.arg(
                 Arg::new(p.name)
                     .long(flag(p.name))
+                    .allow_negative_numbers(true)
                     .value_name(if p.kind == ParamKind::PerJoint {
                         "B1,B2,B3".to_string()
                     } else {

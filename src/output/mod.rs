@@ -235,37 +235,9 @@ pub fn wilson(k: u64, n: u64, confidence: f64) -> (f64, f64) {
     ((center - half).max(0.0), (center + half).min(1.0))
 }
 
-/// The summary of the runs table at `runs_path`: one row per gain set (and
-/// `group_by` cell) with runs, diverged, passed, the pass rate with its
-/// Wilson interval, and mean, p5, p50, p95 and max of every metric.
-pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame> {
-    let path = runs_path.to_string_lossy().into_owned();
-    let mut lf =
-        LazyFrame::scan_parquet(PlRefPath::new(path.as_str()), ScanArgsParquet::default())?;
-    let mut keys = vec![col("gain_set")];
-    for name in &study.group_by {
-        let (_, d) = study
-            .vary
-            .iter()
-            .find(|(n, _)| n == name)
-            .expect("validated group_by");
-        if matches!(d, Dist::Values(_)) {
-            keys.push(col(name.as_str()));
-            continue;
-        }
-        let edges = bin_edges(d, study.group_bins);
-        let bins = edges.len() - 1;
-        let (mut lo, mut hi) = (lit(edges[bins - 1]), lit(edges[bins]));
-        for b in (0..bins - 1).rev() {
-            let cond = col(name.as_str()).lt(lit(edges[b + 1]));
-            lo = when(cond.clone()).then(lit(edges[b])).otherwise(lo);
-            hi = when(cond).then(lit(edges[b + 1])).otherwise(hi);
-        }
-        let (lo_name, hi_name) = (format!("{name}_bin_lo"), format!("{name}_bin_hi"));
-        lf = lf.with_columns([lo.alias(lo_name.as_str()), hi.alias(hi_name.as_str())]);
-        keys.push(col(lo_name.as_str()));
-        keys.push(col(hi_name.as_str()));
-    }
+/// Aggregates `lf` per `keys`: runs, diverged, passed and the quantiles of
+/// every metric, in the order of `keys`.
+fn aggregate(lf: LazyFrame, keys: &[&str]) -> PolarsResult<DataFrame> {
     let mut aggs = vec![
         len().cast(DataType::UInt64).alias("runs"),
         col("diverged")
@@ -285,7 +257,75 @@ pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame>
         }
         aggs.push(c().max().alias(format!("{m}_max").as_str()));
     }
-    let mut df = lf.group_by_stable(keys).agg(aggs).collect()?;
+    let order: Vec<PlSmallStr> = keys.iter().map(|k| (*k).into()).collect();
+    lf.group_by(keys.iter().map(|k| col(*k)).collect::<Vec<_>>())
+        .agg(aggs)
+        .sort(
+            order,
+            SortMultipleOptions::default().with_maintain_order(true),
+        )
+        .collect()
+}
+
+/// The summary of the runs table at `runs_path`: one row per gain set, then
+/// (if the study names `group_by`) one row per gain set and group cell, each
+/// with runs, diverged, passed, the pass rate with its Wilson interval, and
+/// mean, p5, p50, p95 and max of every metric. Group columns are null on
+/// the per-gain-set rows; continuous parameters are grouped in
+/// `group_bins` equal bins (`<param>_bin_lo`, `<param>_bin_hi`).
+pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame> {
+    let path = runs_path.to_string_lossy().into_owned();
+    let scan = LazyFrame::scan_parquet(PlRefPath::new(path.as_str()), ScanArgsParquet::default())?;
+    // Gain sets in study order, not alphabetical.
+    let mut index = lit(0u32);
+    for (i, g) in study.gains.iter().enumerate().rev() {
+        index = when(col("gain_set").eq(lit(g.name.as_str())))
+            .then(lit(i as u32))
+            .otherwise(index);
+    }
+    let mut lf = scan.with_column(index.alias("gain_index"));
+    let mut keys = Vec::new();
+    for name in &study.group_by {
+        let (_, d) = study
+            .vary
+            .iter()
+            .find(|(n, _)| n == name)
+            .expect("validated group_by");
+        if matches!(d, Dist::Values(_)) {
+            keys.push(name.clone());
+            continue;
+        }
+        let edges = bin_edges(d, study.group_bins);
+        let bins = edges.len() - 1;
+        let (mut lo, mut hi) = (lit(edges[bins - 1]), lit(edges[bins]));
+        for b in (0..bins - 1).rev() {
+            let cond = col(name.as_str()).lt(lit(edges[b + 1]));
+            lo = when(cond.clone()).then(lit(edges[b])).otherwise(lo);
+            hi = when(cond).then(lit(edges[b + 1])).otherwise(hi);
+        }
+        let (lo_name, hi_name) = (format!("{name}_bin_lo"), format!("{name}_bin_hi"));
+        lf = lf.with_columns([lo.alias(lo_name.as_str()), hi.alias(hi_name.as_str())]);
+        keys.push(lo_name);
+        keys.push(hi_name);
+    }
+    let mut df = aggregate(lf.clone(), &["gain_index", "gain_set"])?;
+    if !keys.is_empty() {
+        let all: Vec<&str> = ["gain_index", "gain_set"]
+            .into_iter()
+            .chain(keys.iter().map(String::as_str))
+            .collect();
+        let grouped = aggregate(lf.clone(), &all)?;
+        let schema = lf.collect_schema()?;
+        for (i, k) in keys.iter().enumerate() {
+            let dtype = schema.get(k.as_str()).cloned().unwrap_or(DataType::Float64);
+            df.insert_column(
+                2 + i,
+                Column::full_null(k.as_str().into(), df.height(), &dtype),
+            )?;
+        }
+        df.vstack_mut(&grouped)?;
+    }
+    let mut df = df.drop("gain_index")?;
     let runs = df.column("runs")?.u64()?.clone();
     let passed = df.column("passed")?.u64()?.clone();
     let (mut rate, mut lo, mut hi) = (Vec::new(), Vec::new(), Vec::new());
@@ -300,6 +340,7 @@ pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame>
     df.insert_column(at, Column::new("pass_rate".into(), rate))?;
     df.insert_column(at + 1, Column::new("pass_rate_lo".into(), lo))?;
     df.insert_column(at + 2, Column::new("pass_rate_hi".into(), hi))?;
+    df.rechunk_mut();
     Ok(df)
 }
 

@@ -303,7 +303,11 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6
         .collect::<Result<_>>()?;
     for i in 0..summary.height() {
         let mut cells = vec![gain_names[i].clone()];
-        cells.extend(group_vals.iter().map(|v| fmt_opt(v[i])));
+        cells.extend(
+            group_vals
+                .iter()
+                .map(|v| v[i].map_or_else(|| "all".to_string(), |x| fmt_opt(Some(x)))),
+        );
         cells.push(fmt_opt(n_runs[i]).trim_end_matches(".0000").to_string());
         cells.push(fmt_opt(n_div[i]).trim_end_matches(".0000").to_string());
         cells.push(format!(

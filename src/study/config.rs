@@ -530,8 +530,10 @@ impl Study {
                         *slot = match t.get(key) {
                             Some(v) => cx.number(&join(&path, key), v)?,
                             None => {
-                                return cx
-                                    .err(join(&path, key), format!("missing in gain set `{name}`"));
+                                return cx.err(
+                                    join(&path, key),
+                                    format!("missing in gain set `{name}`"),
+                                );
                             }
                         };
                     }

@@ -1,6 +1,9 @@
 //! Shared helpers.
 #![allow(dead_code)]
 
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -12,4 +15,79 @@ pub fn rng(seed: u64) -> ChaCha8Rng {
 /// Relative-or-absolute closeness.
 pub fn close(a: f64, b: f64, tol: f64) -> bool {
     (a - b).abs() <= tol * (1.0 + b.abs())
+}
+
+/// Writes a study file into `dir`.
+pub fn study_file(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// A small noisy study over both random parameters with two gain sets.
+pub fn small_study(name: &str, runs: u32, sampler: &str) -> String {
+    format!(
+        r#"
+[study]
+name = "{name}"
+seed = 11
+runs = {runs}
+sampler = "{sampler}"
+
+[scenario]
+duration = 2.0
+ss_window = 0.5
+force_noise_std = 0.05
+contact_threshold = 1.0
+engage_samples = 2
+
+[vary.wall_stiffness]
+uniform = [6000.0, 60000.0]
+[vary.stiffness_noise_std]
+uniform = [0.0, 1000.0]
+
+[[gains]]
+name = "seed"
+position_omega_n = 50.0
+position_zeta = 1.0
+force_kp = 0.5
+force_ki = 0.5
+force_kd = 50.0
+
+[[gains]]
+name = "unit-kp"
+position_omega_n = 50.0
+position_zeta = 1.0
+force_kp = 1.0
+force_ki = 5.0
+force_kd = 200.0
+
+[tolerance]
+ss_error_max_abs = 0.5
+"#
+    )
+}
+
+/// The binary.
+pub fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_forcesweep"))
+}
+
+/// Runs the binary in `dir` with `args`.
+pub fn run_in(dir: &Path, args: &[&str]) -> Output {
+    bin().current_dir(dir).args(args).output().unwrap()
+}
+
+/// Text of an output's stdout and stderr.
+pub fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// The repository root.
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }

@@ -2,4 +2,7 @@
 //! studies, tables, the command line.
 
 mod common;
+mod gate;
 mod physics;
+mod report;
+mod study;

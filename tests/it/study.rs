@@ -1,0 +1,366 @@
+//! Studies: validation, sampling, determinism, atomic output, table schema.
+
+use std::path::Path;
+
+use forcesweep::commands::{RunOptions, run};
+use forcesweep::output::read_parquet;
+use forcesweep::study::{Plan, Study};
+use polars::prelude::DataType;
+
+use crate::common::{root, run_in, small_study, study_file, text};
+
+fn opts(out: &Path, threads: usize) -> RunOptions {
+    RunOptions {
+        out: Some(out.to_path_buf()),
+        threads,
+        no_report: true,
+        quiet: true,
+        ..RunOptions::default()
+    }
+}
+
+#[test]
+fn tables_are_identical_for_one_and_two_threads_and_repeated_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = study_file(dir.path(), "s.toml", &small_study("det", 23, "random"));
+    let bytes = |sub: &str, threads: usize| {
+        let out = dir.path().join(sub);
+        run(&study, &opts(&out, threads)).unwrap();
+        (
+            std::fs::read(out.join("runs.parquet")).unwrap(),
+            std::fs::read(out.join("summary.parquet")).unwrap(),
+        )
+    };
+    let one = bytes("t1", 1);
+    let two = bytes("t2", 2);
+    let again = bytes("t2b", 2);
+    assert_eq!(one.0, two.0, "runs.parquet differs between 1 and 2 threads");
+    assert_eq!(
+        one.1, two.1,
+        "summary.parquet differs between 1 and 2 threads"
+    );
+    assert_eq!(two, again);
+    let df = read_parquet(&dir.path().join("t1/runs.parquet")).unwrap();
+    assert_eq!(df.height(), 46);
+    let runs: Vec<u64> = df
+        .column("run")
+        .unwrap()
+        .u64()
+        .unwrap()
+        .iter()
+        .map(|x| x.unwrap())
+        .collect();
+    assert_eq!(runs, (0..46).collect::<Vec<_>>());
+}
+
+#[test]
+fn gain_sets_of_a_point_share_its_wall_and_noise() {
+    let study = Study::parse(&small_study("crn", 5, "random"), "s.toml").unwrap();
+    let plan = Plan::new(&study);
+    let a = forcesweep::study::run_one(&study, &plan, 4, None);
+    let b = forcesweep::study::run_one(&study, &plan, 5, None);
+    // Runs 4 and 5 are point 2 under gain sets 0 and 1: one seed, two controllers.
+    assert_eq!(a.seed, b.seed);
+    assert_eq!((a.gain, b.gain), (0, 1));
+    assert_ne!(a.outcome, b.outcome);
+    let c = forcesweep::study::run_one(&study, &plan, 6, None);
+    assert_ne!(c.seed, a.seed);
+}
+
+#[test]
+fn lhs_puts_one_point_in_every_stratum() {
+    let n = 50;
+    let study = Study::parse(&small_study("lhs", n, "lhs"), "s.toml").unwrap();
+    let plan = Plan::new(&study);
+    for (j, (name, _)) in study.vary.iter().enumerate() {
+        let (lo, hi) = if name == "wall_stiffness" {
+            (6000.0, 60000.0)
+        } else {
+            (0.0, 1000.0)
+        };
+        let mut seen = vec![false; n as usize];
+        for p in 0..n as u64 {
+            let v = plan.values(p)[j];
+            let s = (((v - lo) / (hi - lo)) * n as f64) as usize;
+            assert!(!seen[s], "{name}: stratum {s} drawn twice");
+            seen[s] = true;
+        }
+    }
+    // Seeded: the same plan twice.
+    let again = Plan::new(&study);
+    assert_eq!(plan.values(17), again.values(17));
+}
+
+#[test]
+fn grid_is_the_full_factorial() {
+    let text = r#"
+[study]
+name = "g"
+sampler = "grid"
+[vary.wall_stiffness]
+values = [6000.0, 30000.0, 60000.0]
+[vary.control_period]
+values = [0.001, 0.002]
+"#;
+    let study = Study::parse(text, "g.toml").unwrap();
+    assert_eq!(study.points, 6);
+    let plan = Plan::new(&study);
+    let mut cells: Vec<(u64, u64)> = (0..6)
+        .map(|p| {
+            let v = plan.values(p);
+            ((v[0] * 1e6) as u64, v[1] as u64)
+        })
+        .collect();
+    cells.sort();
+    cells.dedup();
+    assert_eq!(cells.len(), 6);
+    let bad = text.replace("sampler = \"grid\"", "sampler = \"grid\"\nruns = 5");
+    let e = Study::parse(&bad, "g.toml").unwrap_err();
+    assert_eq!(e.key, "study.runs");
+}
+
+/// Each bad study gives one line naming the file, the key and the reason.
+#[test]
+fn bad_studies_name_the_file_key_and_reason() {
+    let good = small_study("bad", 4, "random");
+    let cases: Vec<(String, &str, &str)> = vec![
+        (
+            good.replace("[vary.wall_stiffness]", "[vary.wal_stiffness]"),
+            "vary.wal_stiffness",
+            "did you mean `wall_stiffness`",
+        ),
+        (
+            good.replace("duration = 2.0", "duraton = 2.0"),
+            "scenario.duraton",
+            "did you mean `duration`",
+        ),
+        (
+            good.replace("duration = 2.0", "duration = \"long\""),
+            "scenario.duration",
+            "expected a number",
+        ),
+        (
+            good.replace("uniform = [6000.0, 60000.0]", "uniform = [60000.0, 6000.0]"),
+            "vary.wall_stiffness.uniform",
+            "inverted",
+        ),
+        (
+            good.replace("uniform = [6000.0, 60000.0]", "uniform = [6000.0, 6000.0]"),
+            "vary.wall_stiffness.uniform",
+            "empty",
+        ),
+        (
+            good.replace("uniform = [6000.0, 60000.0]", "uniform = [-100.0, 6000.0]"),
+            "vary.wall_stiffness",
+            "must be > 0",
+        ),
+        (
+            good.replace("duration = 2.0", "duration = 2.0\nm2 = -1.0"),
+            "scenario.m2",
+            "must be > 0",
+        ),
+        (good.replace("runs = 4", "runs = 0"), "study.runs", ">= 1"),
+        (
+            good.replacen("name = \"seed\"\n", "", 1),
+            "gains[0].name",
+            "needs a name",
+        ),
+        (
+            good.replace("force_kd = 200.0", ""),
+            "gains[1].force_kd",
+            "missing",
+        ),
+        (
+            good.replace("sampler = \"random\"", "sampler = \"lhc\""),
+            "study.sampler",
+            "did you mean `lhs`",
+        ),
+        (
+            good.replace("ss_error_max_abs = 0.5", "ss_eror_max_abs = 0.5"),
+            "tolerance.ss_eror_max_abs",
+            "did you mean `ss_error_max_abs`",
+        ),
+        (
+            good.replace(
+                "[vary.stiffness_noise_std]",
+                "[vary.stiffness_noise_std]\nnormal = { mean = 1.0, std = 1.0 }",
+            ),
+            "vary.stiffness_noise_std",
+            "exactly one",
+        ),
+        (
+            good.replace(
+                "uniform = [0.0, 1000.0]",
+                "normal = { mean = 100.0, std = 50.0 }",
+            ),
+            "vary.stiffness_noise_std",
+            "min",
+        ),
+        (
+            good.replace("runs = 4", "runs = 4\nrnus = 3"),
+            "study.rnus",
+            "did you mean `runs`",
+        ),
+        (
+            good.replace("[study]", "[study\n"),
+            "line 2",
+            "invalid TOML",
+        ),
+    ];
+    let dir = tempfile::tempdir().unwrap();
+    for (text_, key, reason) in cases {
+        let path = study_file(dir.path(), "bad.toml", &text_);
+        let out = run_in(dir.path(), &["run", "bad.toml", "--out", "out"]);
+        let msg = text(&out);
+        assert_eq!(out.status.code(), Some(2), "{key}: {msg}");
+        assert!(
+            msg.contains("bad.toml") && msg.contains(key) && msg.contains(reason),
+            "expected `{key}` / `{reason}` in: {msg}"
+        );
+        assert_eq!(msg.trim().lines().count(), 1, "one line: {msg}");
+        assert!(
+            !dir.path().join("out").exists(),
+            "{key}: something was written"
+        );
+        std::fs::remove_file(path).unwrap();
+    }
+    let missing = run_in(dir.path(), &["run", "nope.toml"]);
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(text(&missing).contains("nope.toml") && text(&missing).contains("cannot read"));
+}
+
+#[test]
+fn the_resolved_study_reloads_to_the_same_study() {
+    for f in ["seed.toml", "robustness.toml", "ci.toml"] {
+        let study = Study::load(&root().join("studies").join(f)).unwrap();
+        let again = Study::parse(&study.resolved_toml(), "resolved.toml").unwrap();
+        assert_eq!(study.hash(), again.hash(), "{f}");
+        assert_eq!(
+            Study {
+                source: String::new(),
+                ..study
+            },
+            Study {
+                source: String::new(),
+                ..again
+            }
+        );
+    }
+}
+
+#[test]
+fn existing_results_are_kept_without_force() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = study_file(dir.path(), "s.toml", &small_study("keep", 3, "random"));
+    let out = dir.path().join("out");
+    run(&study, &opts(&out, 1)).unwrap();
+    let before = std::fs::read(out.join("runs.parquet")).unwrap();
+    let second = run_in(
+        dir.path(),
+        &["run", "s.toml", "--out", "out", "--no-report", "--quiet"],
+    );
+    assert_eq!(second.status.code(), Some(2));
+    assert!(text(&second).contains("--force"));
+    assert_eq!(std::fs::read(out.join("runs.parquet")).unwrap(), before);
+    let forced = run_in(
+        dir.path(),
+        &[
+            "run",
+            "s.toml",
+            "--out",
+            "out",
+            "--no-report",
+            "--quiet",
+            "--force",
+        ],
+    );
+    assert!(forced.status.success(), "{}", text(&forced));
+}
+
+#[test]
+fn an_interrupted_run_leaves_no_table_that_looks_complete() {
+    let dir = tempfile::tempdir().unwrap();
+    study_file(
+        dir.path(),
+        "s.toml",
+        &small_study("big", 20_000, "random").replace("duration = 2.0", "duration = 10.0"),
+    );
+    let mut child = crate::common::bin()
+        .current_dir(dir.path())
+        .args(["run", "s.toml", "--out", "out", "--quiet"])
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(400));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let out = dir.path().join("out");
+    let visible: Vec<String> = std::fs::read_dir(&out)
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| !n.starts_with('.'))
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(
+        !visible
+            .iter()
+            .any(|n| n.ends_with(".parquet") || n == "manifest.json"),
+        "left behind: {visible:?}"
+    );
+}
+
+/// The tables' columns and types are an interface: a change here must be
+/// deliberate (update tests/data/schema.txt).
+#[test]
+fn table_schemas_match_the_snapshot() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ci");
+    run(&root().join("studies/ci.toml"), &opts(&out, 2)).unwrap();
+    let mut snap = String::new();
+    for t in ["runs.parquet", "summary.parquet"] {
+        let df = read_parquet(&out.join(t)).unwrap();
+        snap.push_str(&format!("# {t}\n"));
+        for (name, dtype) in df.schema().iter() {
+            snap.push_str(&format!("{name}: {dtype}\n"));
+        }
+    }
+    let path = root().join("tests/data/schema.txt");
+    if std::env::var_os("UPDATE_SNAPSHOTS").is_some() {
+        std::fs::write(&path, &snap).unwrap();
+    }
+    let want = std::fs::read_to_string(&path)
+        .expect("tests/data/schema.txt (create it with UPDATE_SNAPSHOTS=1)");
+    assert_eq!(snap, want);
+    // And the values read back typed.
+    let df = read_parquet(&out.join("runs.parquet")).unwrap();
+    assert_eq!(
+        df.column("contact_losses").unwrap().dtype(),
+        &DataType::UInt32
+    );
+    assert!(
+        df.column("peak_force")
+            .unwrap()
+            .f64()
+            .unwrap()
+            .iter()
+            .all(|v| v.is_some_and(|x| x > 30.0))
+    );
+    let summary = read_parquet(&out.join("summary.parquet")).unwrap();
+    assert_eq!(summary.height(), 1);
+    let rate = summary
+        .column("pass_rate")
+        .unwrap()
+        .f64()
+        .unwrap()
+        .get(0)
+        .unwrap();
+    let lo = summary
+        .column("pass_rate_lo")
+        .unwrap()
+        .f64()
+        .unwrap()
+        .get(0)
+        .unwrap();
+    assert!(lo <= rate);
+}
