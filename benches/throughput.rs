@@ -1,1 +1,67 @@
-fn main() {}
+//! Runs per second at the default scenario (10 s, T_c = 1 ms, substeps = 2,
+//! stiffness noise on): one scalar run, one four-lane SIMD batch, and a
+//! study on 1 and 2 threads.
+//!
+//! `cargo bench --bench throughput`
+
+use divan::counter::ItemsCount;
+use divan::{Bencher, black_box};
+use forcesweep::control::Gains;
+use forcesweep::model::Scenario;
+use forcesweep::sim::{BATCH, Reference, RunInput, simulate, simulate_batch};
+use forcesweep::study::sampling::{NOISE_STREAM, stream};
+use forcesweep::study::{NoProgress, Plan, Study, run_range};
+
+fn main() {
+    divan::main();
+}
+
+fn noisy() -> Scenario {
+    Scenario { stiffness_noise_std: 500.0, ..Scenario::default() }
+}
+
+/// Latency of one run on the scalar path.
+#[divan::bench(sample_count = 20)]
+fn single_run_scalar(b: Bencher) {
+    let s = noisy();
+    let g = Gains::default();
+    let r = Reference::new(&s).unwrap();
+    b.counter(ItemsCount::new(1usize)).bench(|| simulate(black_box(&s), &g, &r, stream(1, NOISE_STREAM), None));
+}
+
+/// Four runs in lock-step on SIMD lanes.
+#[divan::bench(sample_count = 20)]
+fn batch_of_four(b: Bencher) {
+    let scen: Vec<Scenario> =
+        (0..BATCH).map(|i| Scenario { wall_stiffness: 6000.0 + 15000.0 * i as f64, ..noisy() }).collect();
+    let g = Gains::default();
+    let r = Reference::new(&scen[0]).unwrap();
+    b.counter(ItemsCount::new(BATCH)).bench(|| {
+        let lanes: Vec<RunInput> = scen
+            .iter()
+            .enumerate()
+            .map(|(i, s)| RunInput { scenario: s, gains: &g, rng: stream(i as u64, NOISE_STREAM) })
+            .collect();
+        simulate_batch(black_box(&lanes), &r)
+    });
+}
+
+const STUDY: &str = r#"
+[study]
+name = "bench"
+seed = 1
+runs = 64
+[vary.wall_stiffness]
+uniform = [6000.0, 60000.0]
+[vary.stiffness_noise_std]
+uniform = [0.0, 1000.0]
+"#;
+
+/// A 64-run study (reference shared, SIMD batches, rayon) on 1 and 2 threads.
+#[divan::bench(args = [1, 2], sample_count = 10)]
+fn study_throughput(b: Bencher, threads: usize) {
+    let study = Study::parse(STUDY, "bench.toml").unwrap();
+    let plan = Plan::new(&study);
+    b.counter(ItemsCount::new(study.total_runs() as usize))
+        .bench(|| run_range(&study, &plan, 0..study.total_runs(), threads, &NoProgress).unwrap());
+}

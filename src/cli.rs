@@ -172,19 +172,10 @@ impl Args for SimulateArgs {
             );
         }
         let g = Gains::default();
-        let gd = [
-            g.position_omega_n,
-            g.position_zeta,
-            g.force_kp,
-            g.force_ki,
-            g.force_kd,
-        ];
+        let gd = [g.position_omega_n, g.position_zeta, g.force_kp, g.force_ki, g.force_kd];
         for (k, d) in GAIN_KEYS.iter().zip(gd) {
             cmd = cmd.arg(
-                Arg::new(*k)
-                    .long(flag(k))
-                    .value_parser(value_parser!(f64))
-                    .help(format!("Gain {k} [default: {d}]")),
+                Arg::new(*k).long(flag(k)).value_parser(value_parser!(f64)).help(format!("Gain {k} [default: {d}]")),
             );
         }
         cmd
@@ -197,10 +188,7 @@ impl Args for SimulateArgs {
 impl FromArgMatches for SimulateArgs {
     fn from_arg_matches(m: &ArgMatches) -> Result<Self, clap::Error> {
         let bad = |name: &str, v: &str, why: &str| {
-            clap::Error::raw(
-                clap::error::ErrorKind::ValueValidation,
-                format!("--{} {v}: {why}\n", flag(name)),
-            )
+            clap::Error::raw(clap::error::ErrorKind::ValueValidation, format!("--{} {v}: {why}\n", flag(name)))
         };
         let mut scenario = Scenario::default();
         for p in PARAMS {
@@ -208,16 +196,10 @@ impl FromArgMatches for SimulateArgs {
                 continue;
             };
             match p.kind {
-                ParamKind::Real => scenario.set(
-                    p.name,
-                    v.parse().map_err(|_| bad(p.name, v, "not a number"))?,
-                ),
-                ParamKind::Count => scenario.set(
-                    p.name,
-                    v.parse::<u32>()
-                        .map_err(|_| bad(p.name, v, "not a whole number"))?
-                        as f64,
-                ),
+                ParamKind::Real => scenario.set(p.name, v.parse().map_err(|_| bad(p.name, v, "not a number"))?),
+                ParamKind::Count => {
+                    scenario.set(p.name, v.parse::<u32>().map_err(|_| bad(p.name, v, "not a whole number"))? as f64)
+                }
                 ParamKind::PerJoint => {
                     let vals: Vec<f64> = v
                         .split(',')
@@ -235,10 +217,7 @@ impl FromArgMatches for SimulateArgs {
                 }
             };
         }
-        let mut gains = Gains {
-            name: "cli".into(),
-            ..Gains::default()
-        };
+        let mut gains = Gains { name: "cli".into(), ..Gains::default() };
         for k in GAIN_KEYS {
             if let Some(v) = m.get_one::<f64>(k) {
                 match k {
@@ -265,10 +244,7 @@ impl FromArgMatches for SimulateArgs {
 
 /// Inserts `run` when the first argument is a study file.
 pub fn normalize(mut args: Vec<OsString>) -> Vec<OsString> {
-    if args
-        .get(1)
-        .is_some_and(|a| a.to_string_lossy().ends_with(".toml"))
-    {
+    if args.get(1).is_some_and(|a| a.to_string_lossy().ends_with(".toml")) {
         args.insert(1, "run".into());
     }
     args
@@ -296,10 +272,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Simulate(a) => {
-            print!(
-                "{}",
-                commands::simulate(&a.scenario, &a.gains, a.seed, a.trace.as_deref())?
-            );
+            print!("{}", commands::simulate(&a.scenario, &a.gains, a.seed, a.trace.as_deref())?);
             Ok(ExitCode::SUCCESS)
         }
         Command::Report { results, out } => {
@@ -322,30 +295,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             };
             let r = commands::check(a.study.as_deref(), &opts)?;
             print!("{}", r.text);
-            Ok(if r.ok {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::from(1)
-            })
+            Ok(if r.ok { ExitCode::SUCCESS } else { ExitCode::from(1) })
         }
-        Command::Rerun {
-            results,
-            run,
-            trace,
-        } => {
+        Command::Rerun { results, run, trace } => {
             let (text, same) = commands::rerun(&results, run, trace.as_deref())?;
             print!("{text}");
-            Ok(if same {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::from(1)
-            })
+            Ok(if same { ExitCode::SUCCESS } else { ExitCode::from(1) })
         }
-        Command::Merge {
-            dir,
-            no_report,
-            report_dir,
-        } => {
+        Command::Merge { dir, no_report, report_dir } => {
             let path = commands::merge(&dir, no_report, report_dir.as_deref())?;
             println!("{}", path.display());
             Ok(ExitCode::SUCCESS)
@@ -367,11 +324,7 @@ pub fn main_with(args: Vec<OsString>) -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::from(if e.downcast_ref::<InputError>().is_some() {
-                2
-            } else {
-                3
-            })
+            ExitCode::from(if e.downcast_ref::<InputError>().is_some() { 2 } else { 3 })
         }
     }
 }

@@ -17,9 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::control::Gains;
 use crate::metrics::{METRIC_NAMES, Metrics};
 use crate::model::Scenario;
-use crate::output::{
-    self, read_parquet, runs_frame, summary_frame, wilson, write_parquet, write_trace,
-};
+use crate::output::{self, read_parquet, runs_frame, summary_frame, wilson, write_parquet, write_trace};
 use crate::report;
 use crate::sim::{RunOutcome, simulate_scenario};
 use crate::study::sampling::{NOISE_STREAM, stream};
@@ -62,20 +60,16 @@ impl Reporter {
         let bar = (!quiet && terminal).then(|| {
             let pb = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
             pb.set_style(
-                ProgressStyle::with_template("{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} runs ({per_sec}, eta {eta})")
-                    .expect("valid template"),
+                ProgressStyle::with_template(
+                    "{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} runs ({per_sec}, eta {eta})",
+                )
+                .expect("valid template"),
             );
             pb.set_prefix(label.to_string());
             pb
         });
         let plain = (!quiet && !terminal).then(|| Mutex::new((Instant::now(), 0)));
-        Reporter {
-            bar,
-            plain,
-            done: AtomicU64::new(0),
-            total,
-            label: label.to_string(),
-        }
+        Reporter { bar, plain, done: AtomicU64::new(0), total, label: label.to_string() }
     }
 
     /// Ends the bar.
@@ -113,10 +107,7 @@ impl Progress for Reporter {
 
 /// A UTC timestamp in RFC 3339 form.
 pub fn utc_iso(t: SystemTime) -> String {
-    let secs = t
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0) as i64;
+    let secs = t.duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0) as i64;
     let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
     // Howard Hinnant's civil-from-days.
     let z = days + 719_468;
@@ -128,12 +119,7 @@ pub fn utc_iso(t: SystemTime) -> String {
     let d = doy - (153 * mp + 2) / 5 + 1;
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    )
+    format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z", rem / 3600, rem % 3600 / 60, rem % 60)
 }
 
 /// Which part of a study one process runs.
@@ -159,35 +145,27 @@ impl Shard {
     /// the scheduler's environment through `env`.
     pub fn parse(spec: &str, env: impl Fn(&str) -> Option<String>) -> Result<Shard, String> {
         let (i, n) = spec.split_once('/').unwrap_or(("auto", spec));
-        let count: u64 = n
-            .parse()
-            .map_err(|_| format!("--shard {spec}: `{n}` is not a shard count"))?;
+        let count: u64 = n.parse().map_err(|_| format!("--shard {spec}: `{n}` is not a shard count"))?;
         if count == 0 {
             return Err(format!("--shard {spec}: the shard count must be >= 1"));
         }
         let index = if i == "auto" {
-            let (var, value, one_based) = SCHEDULER_VARS
-                .iter()
-                .find_map(|(v, one)| env(v).map(|x| (*v, x, *one)))
-                .ok_or_else(|| {
+            let (var, value, one_based) =
+                SCHEDULER_VARS.iter().find_map(|(v, one)| env(v).map(|x| (*v, x, *one))).ok_or_else(|| {
                     format!(
                         "--shard {spec}: no array index in the environment (looked for {})",
                         SCHEDULER_VARS.map(|v| v.0).join(", ")
                     )
                 })?;
-            let raw: u64 = value
-                .trim()
-                .parse()
-                .map_err(|_| format!("--shard {spec}: {var}={value} is not an index"))?;
+            let raw: u64 =
+                value.trim().parse().map_err(|_| format!("--shard {spec}: {var}={value} is not an index"))?;
             if one_based {
-                raw.checked_sub(1)
-                    .ok_or_else(|| format!("--shard {spec}: {var}=0 but it counts from 1"))?
+                raw.checked_sub(1).ok_or_else(|| format!("--shard {spec}: {var}=0 but it counts from 1"))?
             } else {
                 raw
             }
         } else {
-            i.parse()
-                .map_err(|_| format!("--shard {spec}: `{i}` is not a shard index"))?
+            i.parse().map_err(|_| format!("--shard {spec}: `{i}` is not a shard index"))?
         };
         if index >= count {
             return Err(format!(
@@ -274,13 +252,7 @@ pub struct RunSummary {
 }
 
 fn threads_used(threads: usize) -> usize {
-    if threads == 0 {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-    } else {
-        threads
-    }
+    if threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { threads }
 }
 
 /// Removes temporary files a killed earlier run left in `dir`.
@@ -299,23 +271,16 @@ fn remove_stale_temps(dir: &Path) {
 pub fn write_text(path: &Path, text: &str) -> Result<()> {
     let tmp = output::temp_path(path);
     std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
 }
 
 /// `forcesweep run`: validates, runs every run (or one shard), writes the
 /// tables, the resolved study and the manifest, then the report.
 pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     let study = load_study(study_path)?;
-    let dir = opts
-        .out
-        .clone()
-        .unwrap_or_else(|| Path::new("results").join(&study.name));
+    let dir = opts.out.clone().unwrap_or_else(|| Path::new("results").join(&study.name));
     let (table, manifest_name) = match opts.shard {
-        Some(s) => (
-            format!("runs-{}.parquet", s.suffix()),
-            format!("manifest-{}.json", s.suffix()),
-        ),
+        Some(s) => (format!("runs-{}.parquet", s.suffix()), format!("manifest-{}.json", s.suffix())),
         None => ("runs.parquet".to_string(), "manifest.json".to_string()),
     };
     if dir.join(&table).exists() && !opts.force {
@@ -332,8 +297,7 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     let started = SystemTime::now();
     let clock = Instant::now();
     let progress = Reporter::new(range.end - range.start, &study.name, opts.quiet);
-    let rows =
-        run_range(&study, &plan, range.clone(), threads, &progress).map_err(anyhow::Error::msg)?;
+    let rows = run_range(&study, &plan, range.clone(), threads, &progress).map_err(anyhow::Error::msg)?;
     progress.finish();
     let elapsed = clock.elapsed().as_secs_f64();
 
@@ -344,8 +308,7 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     write_text(&dir.join("study.toml"), &study.resolved_toml())?;
     let mut df = runs_frame(&study, &plan, &rows)?;
     let runs_path = dir.join(&table);
-    write_parquet(&mut df, &runs_path)
-        .with_context(|| format!("writing {}", runs_path.display()))?;
+    write_parquet(&mut df, &runs_path).with_context(|| format!("writing {}", runs_path.display()))?;
     drop(df);
     if opts.shard.is_none() {
         let mut summary = summary_frame(&runs_path, &study)?;
@@ -368,10 +331,7 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
         diverged: rows.iter().filter(|r| r.outcome.diverged).count() as u64,
         passed: rows.iter().filter(|r| r.pass).count() as u64,
     };
-    write_text(
-        &dir.join(&manifest_name),
-        &serde_json::to_string_pretty(&manifest)?,
-    )?;
+    write_text(&dir.join(&manifest_name), &serde_json::to_string_pretty(&manifest)?)?;
     if !opts.quiet {
         eprintln!(
             "{}: {} runs in {:.1} s ({:.0} runs/s on {threads} threads), {} passed, {} diverged → {}",
@@ -385,10 +345,7 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
         );
     }
     if opts.shard.is_none() && !opts.no_report {
-        let rdir = opts
-            .report_dir
-            .clone()
-            .unwrap_or_else(|| Path::new("report").join(&study.name));
+        let rdir = opts.report_dir.clone().unwrap_or_else(|| Path::new("report").join(&study.name));
         report::write_report(&dir, &rdir)?;
         if !opts.quiet {
             eprintln!("report: {}", rdir.join("index.html").display());
@@ -414,26 +371,12 @@ pub fn metrics_table(o: &RunOutcome) -> String {
 
 /// `forcesweep simulate`: one run of a scenario; prints its metrics and
 /// optionally writes its trace.
-pub fn simulate(
-    scenario: &Scenario,
-    gains: &Gains,
-    seed: u64,
-    trace: Option<&Path>,
-) -> Result<String> {
-    scenario
-        .validate()
-        .map_err(|e| input_err(format!("--{}: {}", e.key.replace('_', "-"), e.reason)))?;
-    gains
-        .validate()
-        .map_err(|(k, r)| input_err(format!("--{}: {r}", k.replace('_', "-"))))?;
+pub fn simulate(scenario: &Scenario, gains: &Gains, seed: u64, trace: Option<&Path>) -> Result<String> {
+    scenario.validate().map_err(|e| input_err(format!("--{}: {}", e.key.replace('_', "-"), e.reason)))?;
+    gains.validate().map_err(|(k, r)| input_err(format!("--{}: {r}", k.replace('_', "-"))))?;
     crate::sim::Reference::new(scenario).map_err(input_err)?;
     let mut rows = Vec::new();
-    let out = simulate_scenario(
-        scenario,
-        gains,
-        stream(seed, NOISE_STREAM),
-        trace.is_some().then_some(&mut rows),
-    );
+    let out = simulate_scenario(scenario, gains, stream(seed, NOISE_STREAM), trace.is_some().then_some(&mut rows));
     if let Some(path) = trace {
         write_trace(&rows, path).with_context(|| format!("writing {}", path.display()))?;
     }
@@ -465,13 +408,7 @@ pub fn row_metrics(df: &DataFrame, run: u64) -> Result<Option<(RunOutcome, bool)
     };
     let diverged = df.column("diverged")?.bool()?.get(i).unwrap_or(false);
     let pass = df.column("pass")?.bool()?.get(i).unwrap_or(false);
-    Ok(Some((
-        RunOutcome {
-            metrics: m,
-            diverged,
-        },
-        pass,
-    )))
+    Ok(Some((RunOutcome { metrics: m, diverged }, pass)))
 }
 
 /// Loads the resolved study of a result folder.
@@ -491,10 +428,7 @@ pub fn load_results_study(dir: &Path) -> Result<Study> {
 pub fn rerun(dir: &Path, run: u64, trace: Option<&Path>) -> Result<(String, bool)> {
     let study = load_results_study(dir)?;
     if run >= study.total_runs() {
-        return Err(input_err(format!(
-            "--run {run}: the study has runs 0..{}",
-            study.total_runs() - 1
-        )));
+        return Err(input_err(format!("--run {run}: the study has runs 0..{}", study.total_runs() - 1)));
     }
     let plan = Plan::new(&study);
     let mut rows = Vec::new();
@@ -502,10 +436,8 @@ pub fn rerun(dir: &Path, run: u64, trace: Option<&Path>) -> Result<(String, bool
     if let Some(path) = trace {
         write_trace(&rows, path).with_context(|| format!("writing {}", path.display()))?;
     }
-    let mut text = format!(
-        "run {run} of {} (seed {}, gain set {})\n",
-        study.name, row.seed, study.gains[row.gain].name
-    );
+    let mut text =
+        format!("run {run} of {} (seed {}, gain set {})\n", study.name, row.seed, study.gains[row.gain].name);
     let s = plan.scenario(run / study.gains.len() as u64);
     for (name, _) in &study.vary {
         let _ = writeln!(text, "{name:<22} {}", s.get(name).expect("known parameter"));
@@ -519,11 +451,7 @@ pub fn rerun(dir: &Path, run: u64, trace: Option<&Path>) -> Result<(String, bool
         match row_metrics(&df, run)? {
             Some((o, pass)) => {
                 same = bits(&o) == bits(&row.outcome) && pass == row.pass;
-                let verdict = if same {
-                    "identical, bit for bit, to its row in"
-                } else {
-                    "DIFFERENT from its row in"
-                };
+                let verdict = if same { "identical, bit for bit, to its row in" } else { "DIFFERENT from its row in" };
                 let _ = writeln!(text, "{verdict} {}", table.display());
             }
             None => {
@@ -536,10 +464,7 @@ pub fn rerun(dir: &Path, run: u64, trace: Option<&Path>) -> Result<(String, bool
 
 /// A comparable bit pattern of an outcome.
 pub fn bits(o: &RunOutcome) -> Vec<Option<u64>> {
-    let mut v: Vec<Option<u64>> = METRIC_NAMES
-        .iter()
-        .map(|m| o.metrics.get(m).map(f64::to_bits))
-        .collect();
+    let mut v: Vec<Option<u64>> = METRIC_NAMES.iter().map(|m| o.metrics.get(m).map(f64::to_bits)).collect();
     v.push(Some(u64::from(o.diverged)));
     v
 }
@@ -561,10 +486,7 @@ pub struct Failure {
 
 impl Failure {
     fn severity(&self) -> f64 {
-        self.violations
-            .iter()
-            .map(Violation::severity)
-            .fold(0.0, f64::max)
+        self.violations.iter().map(Violation::severity).fold(0.0, f64::max)
     }
 
     fn message(&self) -> String {
@@ -606,10 +528,7 @@ pub struct CheckOptions {
 }
 
 fn xml_escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
 
 /// `forcesweep check`: exit 0 only when every run passes (or, with
@@ -636,26 +555,15 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
             for i in 0..df.height() {
                 let run = runs.get(i).unwrap_or(0);
                 let (outcome, _) = row_metrics(&df, run)?.expect("row exists");
-                let gain = study
-                    .gains
-                    .iter()
-                    .position(|g| Some(g.name.as_str()) == names.get(i))
-                    .unwrap_or(0);
+                let gain = study.gains.iter().position(|g| Some(g.name.as_str()) == names.get(i)).unwrap_or(0);
                 // Judge against this study's tolerance, not the stored `pass`.
                 let pass = study.tolerance.passes(&outcome);
-                rows.push(RunRow {
-                    run,
-                    seed: seeds.get(i).unwrap_or(0),
-                    gain,
-                    outcome,
-                    pass,
-                });
+                rows.push(RunRow { run, seed: seeds.get(i).unwrap_or(0), gain, outcome, pass });
             }
             (study, dir.clone(), rows)
         }
         None => {
-            let path =
-                study_path.ok_or_else(|| input_err("check: give a study file or --results DIR"))?;
+            let path = study_path.ok_or_else(|| input_err("check: give a study file or --results DIR"))?;
             let ro = RunOptions {
                 out: opts.out.clone(),
                 threads: opts.threads,
@@ -679,11 +587,7 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
                 run: r.run,
                 seed: r.seed,
                 gain_set: study.gains[r.gain].name.clone(),
-                params: study
-                    .vary
-                    .iter()
-                    .map(|(n, _)| (n.clone(), s.get(n).expect("known")))
-                    .collect(),
+                params: study.vary.iter().map(|(n, _)| (n.clone(), s.get(n).expect("known"))).collect(),
                 violations: {
                     let mut v = study.tolerance.violations(&r.outcome);
                     v.sort_by(|a, b| b.severity().total_cmp(&a.severity()));
@@ -692,11 +596,7 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
             }
         })
         .collect();
-    failures.sort_by(|a, b| {
-        b.severity()
-            .total_cmp(&a.severity())
-            .then(a.run.cmp(&b.run))
-    });
+    failures.sort_by(|a, b| b.severity().total_cmp(&a.severity()).then(a.run.cmp(&b.run)));
 
     let n = rows.len() as u64;
     let passed = n - failures.len() as u64;
@@ -707,21 +607,12 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
         None => failures.is_empty(),
     };
     let mut text = String::new();
-    let bounds: Vec<String> = study
-        .tolerance
-        .bounds
-        .iter()
-        .map(|(m, b)| format!("|{m}| <= {b}"))
-        .collect();
+    let bounds: Vec<String> = study.tolerance.bounds.iter().map(|(m, b)| format!("|{m}| <= {b}")).collect();
     let _ = writeln!(
         text,
         "{}: {passed} of {n} runs pass ({}; not diverged); pass rate {:.4}, {:.0} % Wilson interval [{lo:.4}, {hi:.4}]",
         study.name,
-        if bounds.is_empty() {
-            "no bounds".to_string()
-        } else {
-            bounds.join(", ")
-        },
+        if bounds.is_empty() { "no bounds".to_string() } else { bounds.join(", ") },
         passed as f64 / n.max(1) as f64,
         conf * 100.0
     );
@@ -738,11 +629,7 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
             params.join(", "),
             f.message()
         );
-        let _ = writeln!(
-            text,
-            "     reproduce: forcesweep rerun {dir_s} --run {}",
-            f.run
-        );
+        let _ = writeln!(text, "     reproduce: forcesweep rerun {dir_s} --run {}", f.run);
     }
     if failures.len() > opts.max_lines {
         let _ = writeln!(
@@ -763,22 +650,13 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
             );
         }
         None => {
-            let _ = writeln!(
-                text,
-                "gate: every run must pass → {}",
-                if ok { "PASS" } else { "FAIL" }
-            );
+            let _ = writeln!(text, "gate: every run must pass → {}", if ok { "PASS" } else { "FAIL" });
         }
     }
     if let Some(path) = &opts.junit {
-        let by_run: std::collections::HashMap<u64, &Failure> =
-            failures.iter().map(|f| (f.run, f)).collect();
+        let by_run: std::collections::HashMap<u64, &Failure> = failures.iter().map(|f| (f.run, f)).collect();
         let mut x = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
-        let _ = writeln!(
-            x,
-            "<testsuites name=\"forcesweep\" tests=\"{n}\" failures=\"{}\">",
-            failures.len()
-        );
+        let _ = writeln!(x, "<testsuites name=\"forcesweep\" tests=\"{n}\" failures=\"{}\">", failures.len());
         let _ = writeln!(
             x,
             "  <testsuite name=\"{}\" tests=\"{n}\" failures=\"{}\">",
@@ -833,25 +711,15 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
     let mut counts = std::collections::BTreeSet::new();
     for e in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
         let name = e?.file_name().to_string_lossy().into_owned();
-        let Some(mid) = name
-            .strip_prefix("manifest-")
-            .and_then(|r| r.strip_suffix(".json"))
-        else {
+        let Some(mid) = name.strip_prefix("manifest-").and_then(|r| r.strip_suffix(".json")) else {
             continue;
         };
         let path = dir.join(&name);
         let m: Manifest = serde_json::from_str(&std::fs::read_to_string(&path)?)
             .with_context(|| format!("reading {}", path.display()))?;
-        let Some(s) = m.shard else {
-            bail!("{}: not a shard manifest", path.display())
-        };
+        let Some(s) = m.shard else { bail!("{}: not a shard manifest", path.display()) };
         if format!("{}-of-{}", s.index, s.count) != mid {
-            bail!(
-                "{}: names shard {mid} but holds shard {}-of-{}",
-                path.display(),
-                s.index,
-                s.count
-            );
+            bail!("{}: names shard {mid} but holds shard {}-of-{}", path.display(), s.index, s.count);
         }
         if m.study_hash != hash {
             bail!(
@@ -865,24 +733,15 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
         shards.push((s, m));
     }
     if shards.is_empty() {
-        bail!(
-            "{}: no shard manifests (manifest-I-of-N.json) to merge",
-            dir.display()
-        );
+        bail!("{}: no shard manifests (manifest-I-of-N.json) to merge", dir.display());
     }
     if counts.len() > 1 {
-        bail!(
-            "{}: shards of different splits ({:?} shards); keep one split",
-            dir.display(),
-            counts
-        );
+        bail!("{}: shards of different splits ({:?} shards); keep one split", dir.display(), counts);
     }
     let count = *counts.first().expect("one count");
     shards.sort_by_key(|(s, _)| s.index);
-    let missing: Vec<String> = (0..count)
-        .filter(|i| !shards.iter().any(|(s, _)| s.index == *i))
-        .map(|i| i.to_string())
-        .collect();
+    let missing: Vec<String> =
+        (0..count).filter(|i| !shards.iter().any(|(s, _)| s.index == *i)).map(|i| i.to_string()).collect();
     if !missing.is_empty() {
         bail!(
             "{}: shard(s) {} of {count} missing or not finished (no manifest-I-of-{count}.json); rerun them with --shard I/{count}",
@@ -895,8 +754,8 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
     for (s, m) in &shards {
         let range = s.range(total);
         let path = dir.join(format!("runs-{}.parquet", s.suffix()));
-        let df = read_parquet(&path)
-            .with_context(|| format!("shard {} of {count}: reading {}", s.index, path.display()))?;
+        let df =
+            read_parquet(&path).with_context(|| format!("shard {} of {count}: reading {}", s.index, path.display()))?;
         if df.height() as u64 != range.end - range.start || m.first_run != range.start {
             bail!(
                 "{}: holds {} rows from run {}, expected runs {}..{}",
@@ -930,11 +789,7 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
         first_run: 0,
         total_runs: total,
         shard: None,
-        started: shards
-            .iter()
-            .map(|(_, m)| m.started.clone())
-            .min()
-            .unwrap_or_default(),
+        started: shards.iter().map(|(_, m)| m.started.clone()).min().unwrap_or_default(),
         finished: utc_iso(SystemTime::now()),
         elapsed_s: elapsed,
         threads: shards.iter().map(|(_, m)| m.threads).sum(),
@@ -942,14 +797,9 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
         diverged: shards.iter().map(|(_, m)| m.diverged).sum(),
         passed: shards.iter().map(|(_, m)| m.passed).sum(),
     };
-    write_text(
-        &dir.join("manifest.json"),
-        &serde_json::to_string_pretty(&manifest)?,
-    )?;
+    write_text(&dir.join("manifest.json"), &serde_json::to_string_pretty(&manifest)?)?;
     if !no_report {
-        let rdir = report_dir
-            .map(Path::to_path_buf)
-            .unwrap_or_else(|| Path::new("report").join(&study.name));
+        let rdir = report_dir.map(Path::to_path_buf).unwrap_or_else(|| Path::new("report").join(&study.name));
         report::write_report(dir, &rdir)?;
     }
     Ok(runs_path)
@@ -962,10 +812,7 @@ mod tests {
     #[test]
     fn iso_dates() {
         assert_eq!(utc_iso(UNIX_EPOCH), "1970-01-01T00:00:00Z");
-        assert_eq!(
-            utc_iso(UNIX_EPOCH + Duration::from_secs(1_781_000_000)),
-            "2026-06-09T10:13:20Z"
-        );
+        assert_eq!(utc_iso(UNIX_EPOCH + Duration::from_secs(1_781_000_000)), "2026-06-09T10:13:20Z");
     }
 
     #[test]
@@ -986,15 +833,9 @@ mod tests {
     #[test]
     fn auto_shards_read_the_scheduler() {
         let slurm = |k: &str| (k == "SLURM_ARRAY_TASK_ID").then(|| "2".to_string());
-        assert_eq!(
-            Shard::parse("auto/4", slurm).unwrap(),
-            Shard { index: 2, count: 4 }
-        );
+        assert_eq!(Shard::parse("auto/4", slurm).unwrap(), Shard { index: 2, count: 4 });
         let lsf = |k: &str| (k == "LSB_JOBINDEX").then(|| "1".to_string());
-        assert_eq!(
-            Shard::parse("4", lsf).unwrap(),
-            Shard { index: 0, count: 4 }
-        );
+        assert_eq!(Shard::parse("4", lsf).unwrap(), Shard { index: 0, count: 4 });
         let k8s = |k: &str| (k == "JOB_COMPLETION_INDEX").then(|| "3".to_string());
         assert_eq!(Shard::parse("auto/4", k8s).unwrap().index, 3);
     }

@@ -125,11 +125,7 @@ pub struct Tracker {
 /// Time where a linear segment from `(t0, v0)` to `(t1, v1)` reaches `level`.
 #[inline]
 fn cross(t0: f64, v0: f64, t1: f64, v1: f64, level: f64) -> f64 {
-    if v1 == v0 {
-        t1
-    } else {
-        (t0 + (t1 - t0) * (level - v0) / (v1 - v0)).clamp(t0, t1)
-    }
+    if v1 == v0 { t1 } else { (t0 + (t1 - t0) * (level - v0) / (v1 - v0)).clamp(t0, t1) }
 }
 
 impl Tracker {
@@ -171,11 +167,7 @@ impl Tracker {
         let touching = penetration > 0.0;
         if touching && !self.in_contact {
             if self.contact_time.is_none() {
-                self.contact_time = Some(if d0 <= 0.0 {
-                    cross(t0, d0, t, penetration, 0.0)
-                } else {
-                    t
-                });
+                self.contact_time = Some(if d0 <= 0.0 { cross(t0, d0, t, penetration, 0.0) } else { t });
             }
             self.in_contact = true;
         } else if !touching && self.in_contact {
@@ -190,11 +182,8 @@ impl Tracker {
             }
             let inside = (f - cfg.desired_force).abs() <= cfg.band;
             if inside && !self.in_band {
-                let level = if f0 < cfg.desired_force {
-                    cfg.desired_force - cfg.band
-                } else {
-                    cfg.desired_force + cfg.band
-                };
+                let level =
+                    if f0 < cfg.desired_force { cfg.desired_force - cfg.band } else { cfg.desired_force + cfg.band };
                 self.band_entry = cross(t0, f0, t, f, level).max(tc);
             }
             self.in_band = inside;
@@ -215,11 +204,7 @@ impl Tracker {
         }
         let j3_inside = e3 <= JOINT3_SETTLE_TOL;
         if j3_inside && !self.j3_in {
-            self.j3_entry = if n == 0 {
-                0.0
-            } else {
-                cross(t0, e30, t, e3, JOINT3_SETTLE_TOL)
-            };
+            self.j3_entry = if n == 0 { 0.0 } else { cross(t0, e30, t, e3, JOINT3_SETTLE_TOL) };
         }
         self.j3_in = j3_inside;
         self.prev = Some((t, penetration, f, e3));
@@ -254,13 +239,7 @@ mod tests {
     use super::*;
 
     fn settings() -> TrackerSettings {
-        TrackerSettings {
-            step: 0.1,
-            desired_force: 10.0,
-            band: 0.2,
-            ss_start: 8,
-            joint_start: 2,
-        }
+        TrackerSettings { step: 0.1, desired_force: 10.0, band: 0.2, ss_start: 8, joint_start: 2 }
     }
 
     #[test]
@@ -282,15 +261,9 @@ mod tests {
     #[test]
     fn losses_window_and_joint_maxima() {
         let mut tr = Tracker::new(settings());
-        let pen = [
-            -0.1, 0.1, 0.12, -0.01, 0.1, 0.1, 0.1, 0.1, 0.11, 0.09, 0.105,
-        ];
+        let pen = [-0.1, 0.1, 0.12, -0.01, 0.1, 0.1, 0.1, 0.1, 0.11, 0.09, 0.105];
         for (n, &d) in pen.iter().enumerate() {
-            let e = if n == 1 {
-                [1.0, 1.0, 1.0]
-            } else {
-                [0.0, 0.001, -0.01]
-            };
+            let e = if n == 1 { [1.0, 1.0, 1.0] } else { [0.0, 0.001, -0.01] };
             tr.observe(n, d, 100.0, e);
         }
         let m = tr.finish();
@@ -314,10 +287,7 @@ mod tests {
             tr.observe(n, -0.5, 100.0, [0.0; 3]);
         }
         let m = tr.finish();
-        assert_eq!(
-            (m.contact_time, m.rise_time, m.settling_time),
-            (None, None, None)
-        );
+        assert_eq!((m.contact_time, m.rise_time, m.settling_time), (None, None, None));
         assert_eq!(m.peak_force, Some(0.0));
         assert_eq!(m.joint3_settle_time, Some(0.0));
     }

@@ -4,10 +4,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::model::Vec3;
 use crate::model::dynamics::{Body, mat_vec};
 use crate::model::kinematics::Pose;
 use crate::model::real::Real;
+use crate::model::{Mat3, Vec3};
 
 /// A named gain set.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -42,13 +42,7 @@ impl Default for Gains {
 }
 
 /// Gain names in the study file (besides `name`).
-pub const GAIN_KEYS: [&str; 5] = [
-    "position_omega_n",
-    "position_zeta",
-    "force_kp",
-    "force_ki",
-    "force_kd",
-];
+pub const GAIN_KEYS: [&str; 5] = ["position_omega_n", "position_zeta", "force_kp", "force_ki", "force_kd"];
 
 impl Gains {
     /// Checks that every gain is finite, ω_n > 0 and the rest ≥ 0; returns the
@@ -57,13 +51,7 @@ impl Gains {
         if self.name.trim().is_empty() {
             return Err(("name", "must not be empty"));
         }
-        let values = [
-            self.position_omega_n,
-            self.position_zeta,
-            self.force_kp,
-            self.force_ki,
-            self.force_kd,
-        ];
+        let values = [self.position_omega_n, self.position_zeta, self.force_kp, self.force_ki, self.force_kd];
         for (key, v) in GAIN_KEYS.iter().zip(values) {
             if !v.is_finite() {
                 return Err((key, "must be a finite number"));
@@ -118,27 +106,39 @@ pub struct JointRef {
     pub qdd: Vec3<f64>,
 }
 
+/// The model terms at one state, computed once and shared by the control law
+/// and the plant's first RK4 stage.
+#[derive(Clone, Copy, Debug)]
+pub struct ModelTerms<T> {
+    /// `D(q)`.
+    pub d: Mat3<T>,
+    /// `C(q, q̇)`.
+    pub c: Vec3<T>,
+    /// `G(q)`.
+    pub g: Vec3<T>,
+}
+
+impl<T: Real> ModelTerms<T> {
+    /// `D`, `C`, `G` of `body` at `pose` moving with `qd`.
+    #[inline(always)]
+    pub fn new(body: &Body<T>, pose: &Pose<T>, qd: &Vec3<T>) -> Self {
+        ModelTerms { d: body.mass_matrix(pose), c: body.coriolis(pose, qd), g: body.gravity(pose) }
+    }
+}
+
 /// Position loop: `U_pos = D(q) (q̈_ref + K_d (q̇_ref − q̇) + K_p (q_ref − q)) + C + G`.
 #[inline(always)]
 pub fn position_torque<T: Real>(
-    body: &Body<T>,
-    pose: &Pose<T>,
+    m: &ModelTerms<T>,
     q: &Vec3<T>,
     qd: &Vec3<T>,
     r: &JointRef,
     g: &LawGains<T>,
 ) -> Vec3<T> {
     let s = T::splat;
-    let v =
-        [0, 1, 2].map(|i| s(r.qdd[i]) + g.kd * (s(r.qd[i]) - qd[i]) + g.kp * (s(r.q[i]) - q[i]));
-    let dv = mat_vec(&body.mass_matrix(pose), &v);
-    let c = body.coriolis(pose, qd);
-    let gr = body.gravity(pose);
-    [
-        dv[0] + c[0] + gr[0],
-        dv[1] + c[1] + gr[1],
-        dv[2] + c[2] + gr[2],
-    ]
+    let v = [0, 1, 2].map(|i| s(r.qdd[i]) + g.kd * (s(r.qd[i]) - qd[i]) + g.kp * (s(r.q[i]) - q[i]));
+    let dv = mat_vec(&m.d, &v);
+    [dv[0] + m.c[0] + m.g[0], dv[1] + m.c[1] + m.g[1], dv[2] + m.c[2] + m.g[2]]
 }
 
 /// The task-space force command of the engaged force loop, after the integral
@@ -146,18 +146,8 @@ pub fn position_torque<T: Real>(
 /// `F_u,x = −f̂_x + K_fp e_f + K_fi ∫e_f − K_fd v_x`, `F_u,y = −f̂_y`, with
 /// `e_f = F_d + f̂_x`.
 #[inline(always)]
-pub fn force_command<T: Real>(
-    fhat_x: T,
-    fhat_y: T,
-    e_f: T,
-    integral: T,
-    vx: T,
-    g: &LawGains<T>,
-) -> (T, T) {
-    (
-        -fhat_x + g.fkp * e_f + g.fki * integral - g.fkd * vx,
-        -fhat_y,
-    )
+pub fn force_command<T: Real>(fhat_x: T, fhat_y: T, e_f: T, integral: T, vx: T, g: &LawGains<T>) -> (T, T) {
+    (-fhat_x + g.fkp * e_f + g.fki * integral - g.fkd * vx, -fhat_y)
 }
 
 #[cfg(test)]
@@ -172,39 +162,20 @@ mod tests {
         let (wf, kfd) = (0.1f64, 50.0);
         assert!((g.fkp - wf * wf * kfd).abs() < 1e-15 && (g.fki - wf * wf * kfd).abs() < 1e-15);
         Gains::default().validate().unwrap();
-        let bad = Gains {
-            force_ki: f64::INFINITY,
-            ..Gains::default()
-        };
+        let bad = Gains { force_ki: f64::INFINITY, ..Gains::default() };
         assert_eq!(bad.validate().unwrap_err().0, "force_ki");
     }
 
     #[test]
     fn position_loop_cancels_the_dynamics_on_the_reference() {
         // On the reference with zero reference acceleration, U_pos = C + G.
-        let body = Body {
-            a3: 1.0,
-            m2: 1.0,
-            m3: 1.0,
-            g: 9.81,
-            b: [0.1; 3],
-        };
+        let body = Body { a3: 1.0, m2: 1.0, m3: 1.0, g: 9.81, b: [0.1; 3] };
         let q = [0.3, 0.7, -0.2];
         let qd = [0.1, 0.2, -0.3];
         let pose = Pose::new(&q);
-        let r = JointRef {
-            q,
-            qd,
-            qdd: [0.0; 3],
-        };
-        let u = position_torque(
-            &body,
-            &pose,
-            &q,
-            &qd,
-            &r,
-            &LawGains::from_gains(&Gains::default()),
-        );
+        let r = JointRef { q, qd, qdd: [0.0; 3] };
+        let terms = ModelTerms::new(&body, &pose, &qd);
+        let u = position_torque(&terms, &q, &qd, &r, &LawGains::from_gains(&Gains::default()));
         let c = body.coriolis(&pose, &qd);
         let g = body.gravity(&pose);
         for i in 0..3 {

@@ -48,9 +48,7 @@ impl<T: Real> Body<T> {
         let m = self.m2 + self.m3;
         let m3a3 = self.m3 * self.a3;
         let (w1, v2, w3) = (qd[0], qd[1], qd[2]);
-        let c1 = two * m * p.d2 * v2 * w1
-            - two * m3a3 * p.s3 * v2 * w1
-            - m3a3 * p.d2 * p.c3 * w3 * (two * w1 + w3);
+        let c1 = two * m * p.d2 * v2 * w1 - two * m3a3 * p.s3 * v2 * w1 - m3a3 * p.d2 * p.c3 * w3 * (two * w1 + w3);
         let w13 = w1 + w3;
         let c2 = m3a3 * p.s3 * w13 * w13 - m * p.d2 * w1 * w1;
         let c3 = m3a3 * w1 * (p.d2 * p.c3 * w1 - two * p.s3 * v2);
@@ -68,11 +66,7 @@ impl<T: Real> Body<T> {
     /// Joint friction `B(q̇) = −(b1 θ̇1, b2 ḋ2, b3 θ̇3)`.
     #[inline(always)]
     pub fn damping(&self, qd: &Vec3<T>) -> Vec3<T> {
-        [
-            -(self.b[0] * qd[0]),
-            -(self.b[1] * qd[1]),
-            -(self.b[2] * qd[2]),
-        ]
+        [-(self.b[0] * qd[0]), -(self.b[1] * qd[1]), -(self.b[2] * qd[2])]
     }
 
     /// Mechanical energy `½ q̇ᵀ D q̇ + g (m2 y_elbow + m3 y_ee)` (J).
@@ -97,7 +91,7 @@ pub fn mat_vec<T: Real>(m: &Mat3<T>, v: &Vec3<T>) -> Vec3<T> {
 }
 
 /// Solves `D x = b` for a symmetric 3×3 `D` by its adjugate (closed form,
-/// one division per component; `D` is well conditioned away from `d2 = 0`).
+/// one division; `D` is well conditioned away from `d2 = 0`).
 #[inline(always)]
 pub fn solve_symmetric<T: Real>(d: &Mat3<T>, b: &Vec3<T>) -> Vec3<T> {
     let (d11, d12, d13, d22, d23, d33) = (d[0][0], d[0][1], d[0][2], d[1][1], d[1][2], d[2][2]);
@@ -107,11 +101,11 @@ pub fn solve_symmetric<T: Real>(d: &Mat3<T>, b: &Vec3<T>) -> Vec3<T> {
     let a22 = d11 * d33 - d13 * d13;
     let a23 = d12 * d13 - d11 * d23;
     let a33 = d11 * d22 - d12 * d12;
-    let det = d11 * a11 + d12 * a12 + d13 * a13;
+    let inv_det = T::splat(1.0) / (d11 * a11 + d12 * a12 + d13 * a13);
     [
-        (a11 * b[0] + a12 * b[1] + a13 * b[2]) / det,
-        (a12 * b[0] + a22 * b[1] + a23 * b[2]) / det,
-        (a13 * b[0] + a23 * b[1] + a33 * b[2]) / det,
+        (a11 * b[0] + a12 * b[1] + a13 * b[2]) * inv_det,
+        (a12 * b[0] + a22 * b[1] + a23 * b[2]) * inv_det,
+        (a13 * b[0] + a23 * b[1] + a33 * b[2]) * inv_det,
     ]
 }
 
@@ -121,13 +115,7 @@ mod tests {
     use nalgebra::{Matrix3, Vector3};
 
     fn body(a3: f64, m2: f64, m3: f64) -> Body<f64> {
-        Body {
-            a3,
-            m2,
-            m3,
-            g: 9.81,
-            b: [0.1; 3],
-        }
+        Body { a3, m2, m3, g: 9.81, b: [0.1; 3] }
     }
 
     fn to_na(m: &Mat3<f64>) -> Matrix3<f64> {
@@ -143,8 +131,7 @@ mod tests {
                 let (mut qp, mut qm) = (q, q);
                 qp[k] += h;
                 qm[k] -= h;
-                (to_na(&b.mass_matrix(&Pose::new(&qp))) - to_na(&b.mass_matrix(&Pose::new(&qm))))
-                    / (2.0 * h)
+                (to_na(&b.mass_matrix(&Pose::new(&qp))) - to_na(&b.mass_matrix(&Pose::new(&qm)))) / (2.0 * h)
             })
             .collect();
         let mut c = [0.0; 3];
@@ -164,11 +151,7 @@ mod tests {
             let b = body(a3, m2, m3);
             for i in 0..500 {
                 let t = i as f64;
-                let q = [
-                    (t * 0.37).sin() * 3.1,
-                    0.05 + 2.0 * (1.0 + (t * 0.71).cos()),
-                    (t * 1.13).sin() * 3.1,
-                ];
+                let q = [(t * 0.37).sin() * 3.1, 0.05 + 2.0 * (1.0 + (t * 0.71).cos()), (t * 1.13).sin() * 3.1];
                 let d = to_na(&b.mass_matrix(&Pose::new(&q)));
                 assert_eq!(d, d.transpose());
                 let eig = d.symmetric_eigenvalues();

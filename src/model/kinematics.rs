@@ -33,15 +33,7 @@ impl<T: Real> Pose<T> {
     pub fn new(q: &Vec3<T>) -> Self {
         let (s1, c1) = sin_cos(q[0]);
         let (s3, c3) = sin_cos(q[2]);
-        Pose {
-            d2: q[1],
-            s1,
-            c1,
-            s3,
-            c3,
-            s13: s1 * c3 + c1 * s3,
-            c13: c1 * c3 - s1 * s3,
-        }
+        Pose { d2: q[1], s1, c1, s3, c3, s13: s1 * c3 + c1 * s3, c13: c1 * c3 - s1 * s3 }
     }
 
     /// End-effector x (m), the only coordinate the wall needs.
@@ -92,16 +84,8 @@ impl<T: Real> Pose<T> {
         let ac = a3 * self.c13 * w13;
         let as_ = a3 * self.s13 * w13;
         [
-            [
-                -ac + qd[1] * self.c1 - self.d2 * self.s1 * qd[0],
-                self.c1 * qd[0],
-                -ac,
-            ],
-            [
-                -as_ + qd[1] * self.s1 + self.d2 * self.c1 * qd[0],
-                self.s1 * qd[0],
-                -as_,
-            ],
+            [-ac + qd[1] * self.c1 - self.d2 * self.s1 * qd[0], self.c1 * qd[0], -ac],
+            [-as_ + qd[1] * self.s1 + self.d2 * self.c1 * qd[0], self.s1 * qd[0], -as_],
             [zero, zero, zero],
         ]
     }
@@ -148,11 +132,7 @@ mod tests {
                 let (fp, fm) = (fk(qp, a3), fk(qm, a3));
                 for r in 0..3 {
                     let fd = (fp[r] - fm[r]) / (2.0 * h);
-                    assert!(
-                        (fd - j[r][c]).abs() < 1e-8,
-                        "J[{r}][{c}] {} vs {fd}",
-                        j[r][c]
-                    );
+                    assert!((fd - j[r][c]).abs() < 1e-8, "J[{r}][{c}] {} vs {fd}", j[r][c]);
                 }
             }
         }
@@ -166,10 +146,7 @@ mod tests {
         let at = |t: f64| [q0[0] + qd[0] * t, q0[1] + qd[1] * t, q0[2] + qd[2] * t];
         let jd = Pose::new(&q0).jacobian_dot(a3, &qd);
         let h = 1e-6;
-        let (jp, jm) = (
-            Pose::new(&at(h)).jacobian(a3),
-            Pose::new(&at(-h)).jacobian(a3),
-        );
+        let (jp, jm) = (Pose::new(&at(h)).jacobian(a3), Pose::new(&at(-h)).jacobian(a3));
         for r in 0..3 {
             for c in 0..3 {
                 let fd = (jp[r][c] - jm[r][c]) / (2.0 * h);

@@ -132,25 +132,14 @@ impl Scenario {
 
     /// Checks every parameter's range; the first violation is returned.
     pub fn validate(&self) -> Result<(), ScenarioError> {
-        let err = |key: &'static str, reason: &str| {
-            Err(ScenarioError {
-                key,
-                reason: reason.to_string(),
-            })
-        };
+        let err = |key: &'static str, reason: &str| Err(ScenarioError { key, reason: reason.to_string() });
         for p in PARAMS {
-            let v = self
-                .get(p.name)
-                .expect("every listed parameter has a value");
+            let v = self.get(p.name).expect("every listed parameter has a value");
             if !v.is_finite() {
                 return err(p.name, "must be a finite number");
             }
         }
-        if self
-            .joint_damping
-            .iter()
-            .any(|b| !b.is_finite() || *b < 0.0)
-        {
+        if self.joint_damping.iter().any(|b| !b.is_finite() || *b < 0.0) {
             return err("joint_damping", "every value must be finite and >= 0");
         }
         let positive = [
@@ -196,10 +185,7 @@ impl Scenario {
             return err("control_period", "must not exceed duration");
         }
         if self.duration / self.step() > MAX_STEPS {
-            return err(
-                "control_period",
-                "duration / (control_period / substeps) exceeds 1e9 integrator steps",
-            );
+            return err("control_period", "duration / (control_period / substeps) exceeds 1e9 integrator steps");
         }
         if self.settle_band_pct >= 100.0 {
             return err("settle_band_pct", "must be < 100");
@@ -240,20 +226,11 @@ mod tests {
 
     #[test]
     fn bad_values_are_named() {
-        let s = Scenario {
-            m2: -1.0,
-            ..Scenario::default()
-        };
+        let s = Scenario { m2: -1.0, ..Scenario::default() };
         assert_eq!(s.validate().unwrap_err().key, "m2");
-        let s = Scenario {
-            substeps: 0,
-            ..Scenario::default()
-        };
+        let s = Scenario { substeps: 0, ..Scenario::default() };
         assert_eq!(s.validate().unwrap_err().key, "substeps");
-        let s = Scenario {
-            wall_stiffness: f64::NAN,
-            ..Scenario::default()
-        };
+        let s = Scenario { wall_stiffness: f64::NAN, ..Scenario::default() };
         assert_eq!(s.validate().unwrap_err().key, "wall_stiffness");
     }
 }

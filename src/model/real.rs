@@ -24,10 +24,7 @@ pub trait Real:
     + MulAssign
 {
     /// Per-lane truth values (`bool` for `f64`, an all-bits lane mask for SIMD).
-    type Mask: Copy
-        + BitAnd<Output = Self::Mask>
-        + BitOr<Output = Self::Mask>
-        + Not<Output = Self::Mask>;
+    type Mask: Copy + BitAnd<Output = Self::Mask> + BitOr<Output = Self::Mask> + Not<Output = Self::Mask>;
     /// Number of lanes.
     const LANES: usize;
     /// The same value in every lane.
@@ -36,6 +33,8 @@ pub trait Real:
     fn lane(self, i: usize) -> f64;
     /// Builds a value from its lanes (`v.len() == LANES`).
     fn from_lanes(v: &[f64]) -> Self;
+    /// Writes the lanes into `out[..LANES]`.
+    fn write_lanes(self, out: &mut [f64]);
     /// `self > o`, per lane.
     fn gt(self, o: Self) -> Self::Mask;
     /// `self < o`, per lane.
@@ -62,6 +61,10 @@ impl Real for f64 {
     #[inline(always)]
     fn from_lanes(v: &[f64]) -> Self {
         v[0]
+    }
+    #[inline(always)]
+    fn write_lanes(self, out: &mut [f64]) {
+        out[0] = self;
     }
     #[inline(always)]
     fn gt(self, o: Self) -> bool {
@@ -102,6 +105,10 @@ impl Real for F64x4 {
     #[inline(always)]
     fn from_lanes(v: &[f64]) -> Self {
         F64x4::new([v[0], v[1], v[2], v[3]])
+    }
+    #[inline(always)]
+    fn write_lanes(self, out: &mut [f64]) {
+        out[..4].copy_from_slice(&self.to_array());
     }
     #[inline(always)]
     fn gt(self, o: Self) -> Self {
@@ -175,8 +182,7 @@ pub fn sin_cos<T: Real>(x: T) -> (T, T) {
     let j = round_ne(x * s(TWO_OVER_PI));
     let r = ((x - j * s(PIO2_1)) - j * s(PIO2_2)) - j * s(PIO2_3);
     let z = r * r;
-    let sin_r =
-        r + r * z * (s(S1) + z * (s(S2) + z * (s(S3) + z * (s(S4) + z * (s(S5) + z * s(S6))))));
+    let sin_r = r + r * z * (s(S1) + z * (s(S2) + z * (s(S3) + z * (s(S4) + z * (s(S5) + z * s(S6))))));
     let hz = s(0.5) * z;
     let w = s(1.0) - hz;
     let poly = z * z * (s(C1) + z * (s(C2) + z * (s(C3) + z * (s(C4) + z * (s(C5) + z * s(C6))))));

@@ -56,19 +56,8 @@ impl<T: Real> Wall<T> {
 ///
 /// `z_k`, `z_f` are the two standard normals drawn for this control sample.
 #[inline(always)]
-pub fn sensed_normal_force(
-    stiffness: f64,
-    penetration: f64,
-    sigma_k: f64,
-    sigma_f: f64,
-    z_k: f64,
-    z_f: f64,
-) -> f64 {
-    let spring = if penetration > 0.0 {
-        -((stiffness + sigma_k * z_k) * penetration)
-    } else {
-        0.0
-    };
+pub fn sensed_normal_force(stiffness: f64, penetration: f64, sigma_k: f64, sigma_f: f64, z_k: f64, z_f: f64) -> f64 {
+    let spring = if penetration > 0.0 { -((stiffness + sigma_k * z_k) * penetration) } else { 0.0 };
     spring + sigma_f * z_f
 }
 
@@ -78,38 +67,23 @@ mod tests {
 
     #[test]
     fn wall_only_pushes() {
-        let wall = Wall {
-            position: 0.6,
-            stiffness: 50_000.0,
-            friction: 1.0,
-        };
+        let wall = Wall { position: 0.6, stiffness: 50_000.0, friction: 1.0 };
         // θ1 = π/2, d2 = 0.61, θ3 = −π/2: end effector at x = 0.61 + 0 (a3 c13 = a3 cos 0).
-        let q = [
-            std::f64::consts::FRAC_PI_2,
-            0.61,
-            -std::f64::consts::FRAC_PI_2,
-        ];
+        let q = [std::f64::consts::FRAC_PI_2, 0.61, -std::f64::consts::FRAC_PI_2];
         let p = Pose::new(&q);
         let a3 = 0.0;
         let jy = p.jacobian_y(a3);
         let c = wall.contact(&p, a3, &jy, &[0.0, 0.0, 0.0]);
         assert!((c.penetration - 0.01).abs() < 1e-12);
         assert!((c.fx + 500.0).abs() < 1e-9);
-        let away = Wall {
-            position: 0.7,
-            ..wall
-        };
+        let away = Wall { position: 0.7, ..wall };
         let c = away.contact(&p, a3, &jy, &[1.0, 1.0, 1.0]);
         assert!(!c.touching && c.fx == 0.0 && c.fy == 0.0);
     }
 
     #[test]
     fn drag_opposes_sliding() {
-        let wall = Wall {
-            position: 0.0,
-            stiffness: 1.0,
-            friction: 2.0,
-        };
+        let wall = Wall { position: 0.0, stiffness: 1.0, friction: 2.0 };
         let q = [std::f64::consts::FRAC_PI_2, 0.5, 0.0];
         let p = Pose::new(&q);
         let jy = p.jacobian_y(1.0);
@@ -122,13 +96,7 @@ mod tests {
 
     #[test]
     fn sensor_adds_stiffness_and_force_noise() {
-        assert_eq!(
-            sensed_normal_force(1000.0, 0.01, 100.0, 0.0, 1.0, 5.0),
-            -11.0
-        );
-        assert_eq!(
-            sensed_normal_force(1000.0, -0.01, 100.0, 0.5, 1.0, 2.0),
-            1.0
-        );
+        assert_eq!(sensed_normal_force(1000.0, 0.01, 100.0, 0.0, 1.0, 5.0), -11.0);
+        assert_eq!(sensed_normal_force(1000.0, -0.01, 100.0, 0.5, 1.0, 2.0), 1.0);
     }
 }

@@ -25,28 +25,11 @@ pub fn runs_schema(study: &Study) -> Vec<(String, DataType)> {
         ("gain_set".into(), DataType::String),
     ];
     for name in param_columns(study) {
-        let kind = PARAMS
-            .iter()
-            .find(|p| name.starts_with(p.name))
-            .map(|p| p.kind);
-        cols.push((
-            name,
-            if kind == Some(ParamKind::Count) {
-                DataType::UInt32
-            } else {
-                DataType::Float64
-            },
-        ));
+        let kind = PARAMS.iter().find(|p| name.starts_with(p.name)).map(|p| p.kind);
+        cols.push((name, if kind == Some(ParamKind::Count) { DataType::UInt32 } else { DataType::Float64 }));
     }
     for m in METRIC_NAMES {
-        cols.push((
-            m.to_string(),
-            if m == "contact_losses" {
-                DataType::UInt32
-            } else {
-                DataType::Float64
-            },
-        ));
+        cols.push((m.to_string(), if m == "contact_losses" { DataType::UInt32 } else { DataType::Float64 }));
     }
     cols.push(("diverged".into(), DataType::Boolean));
     cols.push(("pass".into(), DataType::Boolean));
@@ -72,20 +55,9 @@ pub fn param_columns(study: &Study) -> Vec<String> {
 pub fn runs_frame(study: &Study, plan: &Plan, rows: &[RunRow]) -> PolarsResult<DataFrame> {
     let n = rows.len();
     let mut cols: Vec<Column> = vec![
-        Column::new(
-            "run".into(),
-            rows.iter().map(|r| r.run).collect::<Vec<u64>>(),
-        ),
-        Column::new(
-            "seed".into(),
-            rows.iter().map(|r| r.seed).collect::<Vec<u64>>(),
-        ),
-        Column::new(
-            "gain_set".into(),
-            rows.iter()
-                .map(|r| study.gains[r.gain].name.as_str())
-                .collect::<Vec<&str>>(),
-        ),
+        Column::new("run".into(), rows.iter().map(|r| r.run).collect::<Vec<u64>>()),
+        Column::new("seed".into(), rows.iter().map(|r| r.seed).collect::<Vec<u64>>()),
+        Column::new("gain_set".into(), rows.iter().map(|r| study.gains[r.gain].name.as_str()).collect::<Vec<&str>>()),
     ];
     // Scenario values, recomputed per point from the plan.
     let g = study.gains.len() as u64;
@@ -112,17 +84,9 @@ pub fn runs_frame(study: &Study, plan: &Plan, rows: &[RunRow]) -> PolarsResult<D
             }
         }
     }
-    for ((name, dtype), v) in runs_schema(study)
-        .into_iter()
-        .skip(3)
-        .take(n_cols)
-        .zip(values)
-    {
+    for ((name, dtype), v) in runs_schema(study).into_iter().skip(3).take(n_cols).zip(values) {
         if dtype == DataType::UInt32 {
-            cols.push(Column::new(
-                name.into(),
-                v.iter().map(|x| *x as u32).collect::<Vec<u32>>(),
-            ));
+            cols.push(Column::new(name.into(), v.iter().map(|x| *x as u32).collect::<Vec<u32>>()));
         } else {
             cols.push(Column::new(name.into(), v));
         }
@@ -131,39 +95,24 @@ pub fn runs_frame(study: &Study, plan: &Plan, rows: &[RunRow]) -> PolarsResult<D
         if m == "contact_losses" {
             cols.push(Column::new(
                 m.into(),
-                rows.iter()
-                    .map(|r| r.outcome.metrics.contact_losses)
-                    .collect::<Vec<Option<u32>>>(),
+                rows.iter().map(|r| r.outcome.metrics.contact_losses).collect::<Vec<Option<u32>>>(),
             ));
         } else {
             cols.push(Column::new(
                 m.into(),
-                rows.iter()
-                    .map(|r| r.outcome.metrics.get(m))
-                    .collect::<Vec<Option<f64>>>(),
+                rows.iter().map(|r| r.outcome.metrics.get(m)).collect::<Vec<Option<f64>>>(),
             ));
         }
     }
-    cols.push(Column::new(
-        "diverged".into(),
-        rows.iter()
-            .map(|r| r.outcome.diverged)
-            .collect::<Vec<bool>>(),
-    ));
-    cols.push(Column::new(
-        "pass".into(),
-        rows.iter().map(|r| r.pass).collect::<Vec<bool>>(),
-    ));
+    cols.push(Column::new("diverged".into(), rows.iter().map(|r| r.outcome.diverged).collect::<Vec<bool>>()));
+    cols.push(Column::new("pass".into(), rows.iter().map(|r| r.pass).collect::<Vec<bool>>()));
     DataFrame::new(n, cols)
 }
 
 /// A temporary name beside `path` (dot-prefixed, so it never looks like a
 /// finished table).
 pub fn temp_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
 }
 
@@ -197,26 +146,15 @@ fn bin_edges(d: &Dist, bins: u32) -> Vec<f64> {
     let (lo, hi, log) = match d {
         Dist::Uniform([a, b]) => (*a, *b, false),
         Dist::LogUniform([a, b]) => (*a, *b, true),
-        Dist::Normal {
-            mean,
-            std,
-            min,
-            max,
-        } => (
-            min.unwrap_or(mean - 2.0 * std),
-            max.unwrap_or(mean + 2.0 * std),
-            false,
-        ),
+        Dist::Normal { mean, std, min, max } => {
+            (min.unwrap_or(mean - 2.0 * std), max.unwrap_or(mean + 2.0 * std), false)
+        }
         Dist::Values(_) => unreachable!("values are grouped by value"),
     };
     (0..=bins)
         .map(|i| {
             let f = i as f64 / bins as f64;
-            if log {
-                (lo.ln() + f * (hi.ln() - lo.ln())).exp()
-            } else {
-                lo + f * (hi - lo)
-            }
+            if log { (lo.ln() + f * (hi.ln() - lo.ln())).exp() } else { lo + f * (hi - lo) }
         })
         .collect()
 }
@@ -240,30 +178,21 @@ pub fn wilson(k: u64, n: u64, confidence: f64) -> (f64, f64) {
 fn aggregate(lf: LazyFrame, keys: &[&str]) -> PolarsResult<DataFrame> {
     let mut aggs = vec![
         len().cast(DataType::UInt64).alias("runs"),
-        col("diverged")
-            .cast(DataType::UInt64)
-            .sum()
-            .alias("diverged"),
+        col("diverged").cast(DataType::UInt64).sum().alias("diverged"),
         col("pass").cast(DataType::UInt64).sum().alias("passed"),
     ];
     for m in METRIC_NAMES {
         let c = || col(m).cast(DataType::Float64);
         aggs.push(c().mean().alias(format!("{m}_mean").as_str()));
         for (q, tag) in [(0.05, "p5"), (0.5, "p50"), (0.95, "p95")] {
-            aggs.push(
-                c().quantile(lit(q), QuantileMethod::Linear)
-                    .alias(format!("{m}_{tag}").as_str()),
-            );
+            aggs.push(c().quantile(lit(q), QuantileMethod::Linear).alias(format!("{m}_{tag}").as_str()));
         }
         aggs.push(c().max().alias(format!("{m}_max").as_str()));
     }
     let order: Vec<PlSmallStr> = keys.iter().map(|k| (*k).into()).collect();
     lf.group_by(keys.iter().map(|k| col(*k)).collect::<Vec<_>>())
         .agg(aggs)
-        .sort(
-            order,
-            SortMultipleOptions::default().with_maintain_order(true),
-        )
+        .sort(order, SortMultipleOptions::default().with_maintain_order(true))
         .collect()
 }
 
@@ -279,18 +208,12 @@ pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame>
     // Gain sets in study order, not alphabetical.
     let mut index = lit(0u32);
     for (i, g) in study.gains.iter().enumerate().rev() {
-        index = when(col("gain_set").eq(lit(g.name.as_str())))
-            .then(lit(i as u32))
-            .otherwise(index);
+        index = when(col("gain_set").eq(lit(g.name.as_str()))).then(lit(i as u32)).otherwise(index);
     }
     let mut lf = scan.with_column(index.alias("gain_index"));
     let mut keys = Vec::new();
     for name in &study.group_by {
-        let (_, d) = study
-            .vary
-            .iter()
-            .find(|(n, _)| n == name)
-            .expect("validated group_by");
+        let (_, d) = study.vary.iter().find(|(n, _)| n == name).expect("validated group_by");
         if matches!(d, Dist::Values(_)) {
             keys.push(name.clone());
             continue;
@@ -310,18 +233,12 @@ pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame>
     }
     let mut df = aggregate(lf.clone(), &["gain_index", "gain_set"])?;
     if !keys.is_empty() {
-        let all: Vec<&str> = ["gain_index", "gain_set"]
-            .into_iter()
-            .chain(keys.iter().map(String::as_str))
-            .collect();
+        let all: Vec<&str> = ["gain_index", "gain_set"].into_iter().chain(keys.iter().map(String::as_str)).collect();
         let grouped = aggregate(lf.clone(), &all)?;
         let schema = lf.collect_schema()?;
         for (i, k) in keys.iter().enumerate() {
             let dtype = schema.get(k.as_str()).cloned().unwrap_or(DataType::Float64);
-            df.insert_column(
-                2 + i,
-                Column::full_null(k.as_str().into(), df.height(), &dtype),
-            )?;
+            df.insert_column(2 + i, Column::full_null(k.as_str().into(), df.height(), &dtype))?;
         }
         df.vstack_mut(&grouped)?;
     }
@@ -354,23 +271,14 @@ pub fn write_trace(rows: &[TraceRow], path: &Path) -> PolarsResult<()> {
         cols.push(Column::new((*n).into(), f(&|r| r.q[i])));
     }
     for (i, n) in names.iter().enumerate() {
-        cols.push(Column::new(
-            format!("{n}_dot").as_str().into(),
-            f(&|r| r.qd[i]),
-        ));
+        cols.push(Column::new(format!("{n}_dot").as_str().into(), f(&|r| r.qd[i])));
     }
     for (i, n) in names.iter().enumerate() {
-        cols.push(Column::new(
-            format!("{n}_ref").as_str().into(),
-            f(&|r| r.q_ref[i]),
-        ));
+        cols.push(Column::new(format!("{n}_ref").as_str().into(), f(&|r| r.q_ref[i])));
     }
     cols.push(Column::new("f_n".into(), f(&|r| r.f_n)));
     cols.push(Column::new("fhat_x".into(), f(&|r| r.fhat_x)));
-    cols.push(Column::new(
-        "engaged".into(),
-        rows.iter().map(|r| r.engaged).collect::<Vec<bool>>(),
-    ));
+    cols.push(Column::new("engaged".into(), rows.iter().map(|r| r.engaged).collect::<Vec<bool>>()));
     let mut df = DataFrame::new(rows.len(), cols)?;
     write_parquet(&mut df, path)
 }
@@ -383,10 +291,7 @@ mod tests {
     fn wilson_matches_a_worked_example() {
         // 8 of 10 at 95 %: (0.4902, 0.9433).
         let (lo, hi) = wilson(8, 10, 0.95);
-        assert!(
-            (lo - 0.4902).abs() < 1e-4 && (hi - 0.9433).abs() < 1e-4,
-            "{lo} {hi}"
-        );
+        assert!((lo - 0.4902).abs() < 1e-4 && (hi - 0.9433).abs() < 1e-4, "{lo} {hi}");
         let (lo, hi) = wilson(100, 100, 0.95);
         assert!(lo > 0.96 && hi == 1.0);
     }

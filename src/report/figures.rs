@@ -38,11 +38,8 @@ fn ticker(lo: f64, hi: f64) -> impl Fn(&f64) -> String {
 
 /// `[lo, hi]` of `values` (and `extra`), padded so it is never empty.
 fn span(values: impl Iterator<Item = f64>, extra: Option<f64>) -> (f64, f64) {
-    let (mut lo, mut hi) = values
-        .chain(extra)
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
-            (l.min(v), h.max(v))
-        });
+    let (mut lo, mut hi) =
+        values.chain(extra).fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
     if !lo.is_finite() {
         return (0.0, 1.0);
     }
@@ -67,18 +64,8 @@ fn good_colour(f: f64) -> RGBColor {
 }
 
 fn message<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, text: &str) -> Drawn {
-    area.draw(&Text::new(
-        title.to_string(),
-        (20, 20),
-        (FONT, 20).into_font(),
-    ))
-    .map_err(e)?;
-    area.draw(&Text::new(
-        text.to_string(),
-        (20, 50),
-        (FONT, 16).into_font(),
-    ))
-    .map_err(e)?;
+    area.draw(&Text::new(title.to_string(), (20, 20), (FONT, 20).into_font())).map_err(e)?;
+    area.draw(&Text::new(text.to_string(), (20, 50), (FONT, 16).into_font())).map_err(e)?;
     Ok(())
 }
 
@@ -90,11 +77,7 @@ fn hist_panel<DB: DrawingBackend>(
     bound: Option<f64>,
 ) -> Drawn {
     if values.is_empty() {
-        return message(
-            area,
-            label,
-            &format!("no values ({missing} runs without one)"),
-        );
+        return message(area, label, &format!("no values ({missing} runs without one)"));
     }
     let (lo, hi) = span(values.iter().copied(), bound);
     let bins = ((values.len() as f64).sqrt() as usize).clamp(10, 40);
@@ -104,11 +87,7 @@ fn hist_panel<DB: DrawingBackend>(
         counts[(((v - lo) / w) as usize).min(bins - 1)] += 1;
     }
     let top = *counts.iter().max().unwrap_or(&1) as f64 * 1.12;
-    let caption = if missing > 0 {
-        format!("{label}  ({missing} runs without a value)")
-    } else {
-        label.to_string()
-    };
+    let caption = if missing > 0 { format!("{label}  ({missing} runs without a value)") } else { label.to_string() };
     let mut chart = ChartBuilder::on(area)
         .margin(14)
         .caption(caption, (FONT, 19))
@@ -131,10 +110,7 @@ fn hist_panel<DB: DrawingBackend>(
     chart
         .draw_series(counts.iter().enumerate().map(|(i, &c)| {
             let x0 = lo + i as f64 * w;
-            Rectangle::new(
-                [(x0, 0.0), (x0 + w, c as f64)],
-                RGBColor(70, 110, 180).mix(0.8).filled(),
-            )
+            Rectangle::new([(x0, 0.0), (x0 + w, c as f64)], RGBColor(70, 110, 180).mix(0.8).filled())
         }))
         .map_err(e)?;
     if let Some(b) = bound {
@@ -172,10 +148,7 @@ pub fn histograms<DB: DrawingBackend>(
     root.fill(&WHITE).map_err(e)?;
     let diverged = idx.iter().filter(|&&i| runs.diverged[i]).count();
     let passed = idx.iter().filter(|&&i| runs.pass[i]).count();
-    let title = format!(
-        "gain set {gain}: {} runs, {passed} pass, {diverged} diverged",
-        idx.len()
-    );
+    let title = format!("gain set {gain}: {} runs, {passed} pass, {diverged} diverged", idx.len());
     let area = root.titled(&title, (FONT, 26)).map_err(e)?;
     let panels = area.split_evenly((2, 3));
     for (p, (m, label)) in panels.iter().zip(PLOTTED) {
@@ -191,12 +164,7 @@ pub fn histograms<DB: DrawingBackend>(
         "(settling).".into(),
     ];
     for (i, l) in lines.iter().enumerate() {
-        info.draw(&Text::new(
-            l.clone(),
-            (30, 60 + 26 * i as i32),
-            (FONT, 17).into_font(),
-        ))
-        .map_err(e)?;
+        info.draw(&Text::new(l.clone(), (30, 60 + 26 * i as i32), (FONT, 17).into_font())).map_err(e)?;
     }
     Ok(())
 }
@@ -213,15 +181,9 @@ pub fn scatter<DB: DrawingBackend>(
     root.fill(&WHITE).map_err(e)?;
     let varies = |v: &[f64]| idx.iter().any(|&i| v[i] != v[idx[0]]);
     let by_stiffness = varies(&runs.stiffness) || !varies(&runs.noise);
-    let (xs, xlabel): (&[f64], &str) = if by_stiffness {
-        (&runs.stiffness, "wall stiffness (N/m)")
-    } else {
-        (&runs.noise, runs.noise_label)
-    };
-    let title = format!(
-        "gain set {gain}: metrics against {}",
-        xlabel.split(" (").next().unwrap_or(xlabel)
-    );
+    let (xs, xlabel): (&[f64], &str) =
+        if by_stiffness { (&runs.stiffness, "wall stiffness (N/m)") } else { (&runs.noise, runs.noise_label) };
+    let title = format!("gain set {gain}: metrics against {}", xlabel.split(" (").next().unwrap_or(xlabel));
     let area = root.titled(&title, (FONT, 26)).map_err(e)?;
     let panels = area.split_evenly((2, 3));
     let (xlo, xhi) = span(idx.iter().map(|&i| xs[i]), None);
@@ -229,17 +191,11 @@ pub fn scatter<DB: DrawingBackend>(
         let (a, b) = idx
             .iter()
             .map(|&i| runs.noise[i])
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
-                (l.min(v), h.max(v))
-            });
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
         (a, if b > a { b } else { a + 1.0 })
     };
     let shade = |i: usize| {
-        if by_stiffness {
-            noise_colour((runs.noise[i] - nlo) / (nhi - nlo))
-        } else {
-            noise_colour(0.0)
-        }
+        if by_stiffness { noise_colour((runs.noise[i] - nlo) / (nhi - nlo)) } else { noise_colour(0.0) }
     };
     for (p, (m, label)) in panels.iter().zip(PLOTTED) {
         let col = &runs.metrics[m];
@@ -269,12 +225,7 @@ pub fn scatter<DB: DrawingBackend>(
             .axis_desc_style((FONT, 16))
             .draw()
             .map_err(e)?;
-        chart
-            .draw_series(
-                pts.iter()
-                    .map(|&(i, v)| Circle::new((xs[i], v), 3, shade(i).filled())),
-            )
-            .map_err(e)?;
+        chart.draw_series(pts.iter().map(|&(i, v)| Circle::new((xs[i], v), 3, shade(i).filled()))).map_err(e)?;
         chart
             .draw_series(
                 pts.iter()
@@ -283,9 +234,7 @@ pub fn scatter<DB: DrawingBackend>(
             )
             .map_err(e)?;
         if let Some(b) = bound {
-            chart
-                .draw_series(LineSeries::new([(xlo, b), (xhi, b)], RED.stroke_width(2)))
-                .map_err(e)?;
+            chart.draw_series(LineSeries::new([(xlo, b), (xhi, b)], RED.stroke_width(2))).map_err(e)?;
         }
     }
     let legend = &panels[5];
@@ -297,13 +246,7 @@ pub fn scatter<DB: DrawingBackend>(
             "The wall stiffness is fixed in this study.",
         ];
         for (i, l) in lines.iter().enumerate() {
-            legend
-                .draw(&Text::new(
-                    *l,
-                    (30, 60 + 26 * i as i32),
-                    (FONT, 17).into_font(),
-                ))
-                .map_err(e)?;
+            legend.draw(&Text::new(*l, (30, 60 + 26 * i as i32), (FONT, 17).into_font())).map_err(e)?;
         }
         return Ok(());
     }
@@ -327,18 +270,10 @@ pub fn scatter<DB: DrawingBackend>(
     bar.draw_series((0..steps).map(|s| {
         let f = s as f64 / steps as f64;
         let x0 = nlo + f * (nhi - nlo);
-        Rectangle::new(
-            [(x0, 0.35), (x0 + (nhi - nlo) / steps as f64, 1.0)],
-            noise_colour(f).filled(),
-        )
+        Rectangle::new([(x0, 0.35), (x0 + (nhi - nlo) / steps as f64, 1.0)], noise_colour(f).filled())
     }))
     .map_err(e)?;
-    bar.draw_series([Cross::new(
-        (nlo + 0.05 * (nhi - nlo), 0.15),
-        5,
-        BLACK.stroke_width(2),
-    )])
-    .map_err(e)?;
+    bar.draw_series([Cross::new((nlo + 0.05 * (nhi - nlo), 0.15), 5, BLACK.stroke_width(2))]).map_err(e)?;
     bar.draw_series([Text::new(
         "run fails the tolerance;  red line: tolerance",
         (nlo + 0.1 * (nhi - nlo), 0.2),
@@ -349,38 +284,20 @@ pub fn scatter<DB: DrawingBackend>(
 }
 
 /// Pass rate and median steady-state error over (stiffness × noise) bins.
-pub fn heatmap<DB: DrawingBackend>(
-    root: &DrawingArea<DB, Shift>,
-    runs: &Runs,
-    idx: &[usize],
-    gain: &str,
-) -> Drawn {
+pub fn heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, runs: &Runs, idx: &[usize], gain: &str) -> Drawn {
     root.fill(&WHITE).map_err(e)?;
-    let area = root
-        .titled(
-            &format!("gain set {gain}: over wall stiffness × noise"),
-            (FONT, 26),
-        )
-        .map_err(e)?;
+    let area = root.titled(&format!("gain set {gain}: over wall stiffness × noise"), (FONT, 26)).map_err(e)?;
     let panels = area.split_evenly((1, 2));
     let edges = |vals: Vec<f64>, bins: usize| -> Vec<f64> {
-        let (lo, hi) = vals
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
-                (l.min(*v), h.max(*v))
-            });
+        let (lo, hi) = vals.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(*v), h.max(*v)));
         if hi <= lo {
             return vec![lo - 0.5 * lo.abs().max(1.0), lo + 0.5 * lo.abs().max(1.0)];
         }
-        (0..=bins)
-            .map(|b| lo + (hi - lo) * b as f64 / bins as f64)
-            .collect()
+        (0..=bins).map(|b| lo + (hi - lo) * b as f64 / bins as f64).collect()
     };
     let ke = edges(idx.iter().map(|&i| runs.stiffness[i]).collect(), 6);
     let ne = edges(idx.iter().map(|&i| runs.noise[i]).collect(), 5);
-    let bin = |edges: &[f64], v: f64| {
-        ((edges.partition_point(|x| *x <= v)).saturating_sub(1)).min(edges.len() - 2)
-    };
+    let bin = |edges: &[f64], v: f64| ((edges.partition_point(|x| *x <= v)).saturating_sub(1)).min(edges.len() - 2);
     let (nk, nn) = (ke.len() - 1, ne.len() - 1);
     let mut cells: Vec<Vec<usize>> = vec![Vec::new(); nk * nn];
     for &i in idx {
@@ -392,17 +309,10 @@ pub fn heatmap<DB: DrawingBackend>(
         v.sort_by(f64::total_cmp);
         (!v.is_empty()).then(|| v[v.len() / 2])
     };
-    let worst_median = cells
-        .iter()
-        .filter_map(|c| median(c))
-        .fold(0.0, f64::max)
-        .max(1e-12);
+    let worst_median = cells.iter().filter_map(|c| median(c)).fold(0.0, f64::max).max(1e-12);
     for (panel, which) in panels.iter().zip([0, 1]) {
-        let caption = if which == 0 {
-            "pass rate (runs per cell in brackets)"
-        } else {
-            "median steady-state |error| max (N)"
-        };
+        let caption =
+            if which == 0 { "pass rate (runs per cell in brackets)" } else { "median steady-state |error| max (N)" };
         let mut chart = ChartBuilder::on(panel)
             .margin(16)
             .caption(caption, (FONT, 19))
@@ -438,27 +348,17 @@ pub fn heatmap<DB: DrawingBackend>(
                     }
                 };
                 chart
-                    .draw_series([Rectangle::new(
-                        [(ke[a], ne[b]), (ke[a + 1], ne[b + 1])],
-                        fill.filled(),
-                    )])
+                    .draw_series([Rectangle::new([(ke[a], ne[b]), (ke[a + 1], ne[b + 1])], fill.filled())])
                     .map_err(e)?;
                 chart
-                    .draw_series([Rectangle::new(
-                        [(ke[a], ne[b]), (ke[a + 1], ne[b + 1])],
-                        WHITE.stroke_width(1),
-                    )])
+                    .draw_series([Rectangle::new([(ke[a], ne[b]), (ke[a + 1], ne[b + 1])], WHITE.stroke_width(1))])
                     .map_err(e)?;
                 let centre = ((ke[a] + ke[a + 1]) / 2.0, (ne[b] + ne[b + 1]) / 2.0);
-                let style = TextStyle::from((FONT, 15).into_font()).pos(
-                    plotters::style::text_anchor::Pos::new(
-                        plotters::style::text_anchor::HPos::Center,
-                        plotters::style::text_anchor::VPos::Center,
-                    ),
-                );
-                chart
-                    .draw_series([Text::new(text, centre, style)])
-                    .map_err(e)?;
+                let style = TextStyle::from((FONT, 15).into_font()).pos(plotters::style::text_anchor::Pos::new(
+                    plotters::style::text_anchor::HPos::Center,
+                    plotters::style::text_anchor::VPos::Center,
+                ));
+                chart.draw_series([Text::new(text, centre, style)]).map_err(e)?;
             }
         }
     }
@@ -480,10 +380,7 @@ pub fn traces<DB: DrawingBackend>(
 ) -> Drawn {
     root.fill(&WHITE).map_err(e)?;
     let area = root
-        .titled(
-            &format!("gain set {gain}: best, median and worst run by steady-state |error| max"),
-            (FONT, 26),
-        )
+        .titled(&format!("gain set {gain}: best, median and worst run by steady-state |error| max"), (FONT, 26))
         .map_err(e)?;
     let rows = area.split_evenly((shown.len(), 1));
     for ((row, sh), s) in rows.iter().zip(shown).zip(scen) {
@@ -518,23 +415,12 @@ pub fn traces<DB: DrawingBackend>(
             .axis_desc_style((FONT, 15))
             .draw()
             .map_err(e)?;
-        let measured: Vec<(f64, f64)> = tr
-            .iter()
-            .map(|r| (r.t, (-r.fhat_x).clamp(0.0, ytop)))
-            .collect();
+        let measured: Vec<(f64, f64)> = tr.iter().map(|r| (r.t, (-r.fhat_x).clamp(0.0, ytop))).collect();
         chart
-            .draw_series(LineSeries::new(
-                thin(&measured, 3000),
-                RGBColor(160, 160, 160).stroke_width(1),
-            ))
+            .draw_series(LineSeries::new(thin(&measured, 3000), RGBColor(160, 160, 160).stroke_width(1)))
             .map_err(e)?
             .label("measured −f̂x")
-            .legend(|(x, y)| {
-                PathElement::new(
-                    [(x, y), (x + 20, y)],
-                    RGBColor(160, 160, 160).stroke_width(2),
-                )
-            });
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RGBColor(160, 160, 160).stroke_width(2)));
         let truth: Vec<(f64, f64)> = tr.iter().map(|r| (r.t, r.f_n)).collect();
         chart
             .draw_series(LineSeries::new(thin(&truth, 3000), BLUE.stroke_width(2)))
@@ -542,20 +428,12 @@ pub fn traces<DB: DrawingBackend>(
             .label("true f_n")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
         chart
-            .draw_series(LineSeries::new(
-                [(0.0, fd), (t_end, fd)],
-                BLACK.stroke_width(1),
-            ))
+            .draw_series(LineSeries::new([(0.0, fd), (t_end, fd)], BLACK.stroke_width(1)))
             .map_err(e)?
             .label("desired F_d")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(1)));
         for b in [fd - band, fd + band] {
-            chart
-                .draw_series(LineSeries::new(
-                    [(0.0, b), (t_end, b)],
-                    GREEN.stroke_width(1),
-                ))
-                .map_err(e)?;
+            chart.draw_series(LineSeries::new([(0.0, b), (t_end, b)], GREEN.stroke_width(1))).map_err(e)?;
         }
         chart
             .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
@@ -574,12 +452,7 @@ pub fn traces<DB: DrawingBackend>(
         // Joint errors: the two revolute joints in degrees, the prismatic in mm.
         let ang: Vec<[(f64, f64); 2]> = tr
             .iter()
-            .map(|r| {
-                [
-                    (r.t, (r.q[0] - r.q_ref[0]).to_degrees()),
-                    (r.t, (r.q[2] - r.q_ref[2]).to_degrees()),
-                ]
-            })
+            .map(|r| [(r.t, (r.q[0] - r.q_ref[0]).to_degrees()), (r.t, (r.q[2] - r.q_ref[2]).to_degrees())])
             .collect();
         let (alo, ahi) = span(ang.iter().flat_map(|a| [a[0].1, a[1].1]), Some(0.0));
         let mut chart = ChartBuilder::on(&mid)
@@ -601,18 +474,14 @@ pub fn traces<DB: DrawingBackend>(
             .axis_desc_style((FONT, 15))
             .draw()
             .map_err(e)?;
-        for (j, (name, colour)) in [("θ1", RGBColor(200, 80, 0)), ("θ3", RGBColor(0, 130, 90))]
-            .into_iter()
-            .enumerate()
+        for (j, (name, colour)) in [("θ1", RGBColor(200, 80, 0)), ("θ3", RGBColor(0, 130, 90))].into_iter().enumerate()
         {
             let pts: Vec<(f64, f64)> = ang.iter().map(|a| a[j]).collect();
             chart
                 .draw_series(LineSeries::new(thin(&pts, 3000), colour.stroke_width(2)))
                 .map_err(e)?
                 .label(name)
-                .legend(move |(x, y)| {
-                    PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(2))
-                });
+                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(2)));
         }
         chart
             .configure_series_labels()
@@ -623,10 +492,7 @@ pub fn traces<DB: DrawingBackend>(
             .draw()
             .map_err(e)?;
 
-        let d2: Vec<(f64, f64)> = tr
-            .iter()
-            .map(|r| (r.t, (r.q[1] - r.q_ref[1]) * 1e3))
-            .collect();
+        let d2: Vec<(f64, f64)> = tr.iter().map(|r| (r.t, (r.q[1] - r.q_ref[1]) * 1e3)).collect();
         let (dlo, dhi) = span(d2.iter().map(|p| p.1), Some(0.0));
         let mut chart = ChartBuilder::on(&last)
             .margin(10)
@@ -647,12 +513,7 @@ pub fn traces<DB: DrawingBackend>(
             .axis_desc_style((FONT, 15))
             .draw()
             .map_err(e)?;
-        chart
-            .draw_series(LineSeries::new(
-                thin(&d2, 3000),
-                RGBColor(120, 60, 160).stroke_width(2),
-            ))
-            .map_err(e)?;
+        chart.draw_series(LineSeries::new(thin(&d2, 3000), RGBColor(120, 60, 160).stroke_width(2))).map_err(e)?;
     }
     Ok(())
 }

@@ -49,67 +49,33 @@ impl Runs {
     fn load(path: &Path) -> Result<Runs> {
         let df = read_parquet(path).with_context(|| format!("reading {}", path.display()))?;
         let f64s = |name: &str| -> Result<Vec<Option<f64>>> {
-            Ok(df
-                .column(name)?
-                .cast(&DataType::Float64)?
-                .f64()?
-                .iter()
-                .collect())
+            Ok(df.column(name)?.cast(&DataType::Float64)?.f64()?.iter().collect())
         };
-        let dense = |v: Vec<Option<f64>>| {
-            v.into_iter()
-                .map(|x| x.unwrap_or(f64::NAN))
-                .collect::<Vec<f64>>()
-        };
+        let dense = |v: Vec<Option<f64>>| v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect::<Vec<f64>>();
         let sk = dense(f64s("stiffness_noise_std")?);
         let sf = dense(f64s("force_noise_std")?);
         let varies = |v: &[f64]| v.iter().any(|x| *x != v[0]);
-        let (noise, noise_label) = if !varies(&sk) && varies(&sf) {
-            (sf, "force noise σ_f (N)")
-        } else {
-            (sk, "stiffness noise σ_k (N/m)")
-        };
+        let (noise, noise_label) =
+            if !varies(&sk) && varies(&sf) { (sf, "force noise σ_f (N)") } else { (sk, "stiffness noise σ_k (N/m)") };
         let mut metrics = BTreeMap::new();
         for m in METRIC_NAMES {
             metrics.insert(m, f64s(m)?);
         }
         Ok(Runs {
-            run: df
-                .column("run")?
-                .u64()?
-                .iter()
-                .map(|x| x.unwrap_or(0))
-                .collect(),
-            gain_set: df
-                .column("gain_set")?
-                .str()?
-                .iter()
-                .map(|x| x.unwrap_or("").to_string())
-                .collect(),
+            run: df.column("run")?.u64()?.iter().map(|x| x.unwrap_or(0)).collect(),
+            gain_set: df.column("gain_set")?.str()?.iter().map(|x| x.unwrap_or("").to_string()).collect(),
             stiffness: dense(f64s("wall_stiffness")?),
             noise,
             noise_label,
             metrics,
-            pass: df
-                .column("pass")?
-                .bool()?
-                .iter()
-                .map(|x| x.unwrap_or(false))
-                .collect(),
-            diverged: df
-                .column("diverged")?
-                .bool()?
-                .iter()
-                .map(|x| x.unwrap_or(false))
-                .collect(),
+            pass: df.column("pass")?.bool()?.iter().map(|x| x.unwrap_or(false)).collect(),
+            diverged: df.column("diverged")?.bool()?.iter().map(|x| x.unwrap_or(false)).collect(),
         })
     }
 
     /// Row indices of gain set `g`.
     fn of(&self, g: &str) -> Vec<usize> {
-        (0..self.run.len())
-            .filter(|&i| self.gain_set[i] == g)
-            .collect()
+        (0..self.run.len()).filter(|&i| self.gain_set[i] == g).collect()
     }
 }
 
@@ -125,11 +91,7 @@ fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         // The bundled font parses; failure here would be a packaging bug.
-        let _ = plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            dejavu::sans::regular(),
-        );
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
         let _ = plotters::style::register_font("sans-serif", FontStyle::Bold, dejavu::sans::bold());
     });
 }
@@ -155,15 +117,7 @@ macro_rules! both {
 
 /// File-name-safe form of a gain-set name.
 fn slug(s: &str) -> String {
-    s.chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect()
+    s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect()
 }
 
 fn fmt_opt(v: Option<f64>) -> String {
@@ -176,9 +130,7 @@ fn fmt_opt(v: Option<f64>) -> String {
 }
 
 fn html_escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
 
 /// Writes the report of the result folder `results` into `out` (replacing
@@ -187,19 +139,12 @@ pub fn write_report(results: &Path, out: &Path) -> Result<PathBuf> {
     register_font();
     let study = Study::load(&results.join("study.toml")).map_err(|e| anyhow::anyhow!("{e}"))?;
     let runs = Runs::load(&results.join("runs.parquet"))?;
-    let summary =
-        read_parquet(&results.join("summary.parquet")).context("reading summary.parquet")?;
+    let summary = read_parquet(&results.join("summary.parquet")).context("reading summary.parquet")?;
     let plan = Plan::new(&study);
 
-    let parent = out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
+    let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent)?;
-    let name = out
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "report".into());
+    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "report".into());
     let tmp = parent.join(format!(".{name}.{}.tmp", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     std::fs::create_dir_all(&tmp)?;
@@ -220,44 +165,17 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6
 
     // Summary table.
     let total = runs.run.len();
-    let tol: Vec<String> = study
-        .tolerance
-        .bounds
-        .iter()
-        .map(|(m, b)| format!("|{m}| ≤ {b}"))
-        .collect();
-    let gate = if tol.is_empty() {
-        "not diverged".to_string()
-    } else {
-        format!("not diverged, {}", tol.join(", "))
-    };
-    let _ = writeln!(
-        html,
-        "<p>{total} runs. A run passes when: {}.</p>",
-        html_escape(&gate)
-    );
+    let tol: Vec<String> = study.tolerance.bounds.iter().map(|(m, b)| format!("|{m}| ≤ {b}")).collect();
+    let gate = if tol.is_empty() { "not diverged".to_string() } else { format!("not diverged, {}", tol.join(", ")) };
+    let _ = writeln!(html, "<p>{total} runs. A run passes when: {}.</p>", html_escape(&gate));
     let _ = writeln!(md, "{total} runs. A run passes when: {gate}.\n");
     let sum_cols = |name: &str| -> Result<Vec<Option<f64>>> {
-        Ok(summary
-            .column(name)?
-            .cast(&DataType::Float64)?
-            .f64()?
-            .iter()
-            .collect())
+        Ok(summary.column(name)?.cast(&DataType::Float64)?.f64()?.iter().collect())
     };
-    let gain_names: Vec<String> = summary
-        .column("gain_set")?
-        .str()?
-        .iter()
-        .map(|s| s.unwrap_or("").to_string())
-        .collect();
-    let group_cols: Vec<String> = summary
-        .get_column_names()
-        .iter()
-        .map(|s| s.to_string())
-        .take_while(|c| c != "runs")
-        .skip(1)
-        .collect();
+    let gain_names: Vec<String> =
+        summary.column("gain_set")?.str()?.iter().map(|s| s.unwrap_or("").to_string()).collect();
+    let group_cols: Vec<String> =
+        summary.get_column_names().iter().map(|s| s.to_string()).take_while(|c| c != "runs").skip(1).collect();
     let (n_runs, n_div, rate, lo, hi) = (
         sum_cols("runs")?,
         sum_cols("diverged")?,
@@ -268,46 +186,24 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6
     let conf = study.tolerance.confidence * 100.0;
     let mut head = vec!["gain set".to_string()];
     head.extend(group_cols.iter().cloned());
-    head.extend([
-        "runs".into(),
-        "diverged".into(),
-        format!("pass rate [{conf:.0} % CI]"),
-    ]);
+    head.extend(["runs".into(), "diverged".into(), format!("pass rate [{conf:.0} % CI]")]);
     for (m, _) in PLOTTED {
         head.push(format!("{m} p50 / p95"));
     }
     let _ = writeln!(
         html,
         "<h2>Summary</h2>\n<table><tr>{}</tr>",
-        head.iter()
-            .map(|h| format!("<th>{}</th>", html_escape(h)))
-            .collect::<String>()
+        head.iter().map(|h| format!("<th>{}</th>", html_escape(h))).collect::<String>()
     );
-    let _ = writeln!(
-        md,
-        "## Summary\n\n| {} |\n|{}",
-        head.join(" | "),
-        "---|".repeat(head.len())
-    );
-    let group_vals: Vec<Vec<Option<f64>>> = group_cols
-        .iter()
-        .map(|c| sum_cols(c))
-        .collect::<Result<_>>()?;
-    let p50: Vec<Vec<Option<f64>>> = PLOTTED
-        .iter()
-        .map(|(m, _)| sum_cols(&format!("{m}_p50")))
-        .collect::<Result<_>>()?;
-    let p95: Vec<Vec<Option<f64>>> = PLOTTED
-        .iter()
-        .map(|(m, _)| sum_cols(&format!("{m}_p95")))
-        .collect::<Result<_>>()?;
+    let _ = writeln!(md, "## Summary\n\n| {} |\n|{}", head.join(" | "), "---|".repeat(head.len()));
+    let group_vals: Vec<Vec<Option<f64>>> = group_cols.iter().map(|c| sum_cols(c)).collect::<Result<_>>()?;
+    let p50: Vec<Vec<Option<f64>>> =
+        PLOTTED.iter().map(|(m, _)| sum_cols(&format!("{m}_p50"))).collect::<Result<_>>()?;
+    let p95: Vec<Vec<Option<f64>>> =
+        PLOTTED.iter().map(|(m, _)| sum_cols(&format!("{m}_p95"))).collect::<Result<_>>()?;
     for i in 0..summary.height() {
         let mut cells = vec![gain_names[i].clone()];
-        cells.extend(
-            group_vals
-                .iter()
-                .map(|v| v[i].map_or_else(|| "all".to_string(), |x| fmt_opt(Some(x)))),
-        );
+        cells.extend(group_vals.iter().map(|v| v[i].map_or_else(|| "all".to_string(), |x| fmt_opt(Some(x)))));
         cells.push(fmt_opt(n_runs[i]).trim_end_matches(".0000").to_string());
         cells.push(fmt_opt(n_div[i]).trim_end_matches(".0000").to_string());
         cells.push(format!(
@@ -322,10 +218,7 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6
         let _ = writeln!(
             html,
             "<tr>{}</tr>",
-            cells
-                .iter()
-                .map(|c| format!("<td>{}</td>", html_escape(c)))
-                .collect::<String>()
+            cells.iter().map(|c| format!("<td>{}</td>", html_escape(c))).collect::<String>()
         );
         let _ = writeln!(md, "| {} |", cells.join(" | "));
     }
@@ -347,11 +240,7 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6
             "<h3>{}</h3>\n<table><tr><th>metric</th><th>mean</th><th>p5</th><th>p50</th><th>p95</th><th>max</th></tr>",
             html_escape(&g.name)
         );
-        let _ = writeln!(
-            md,
-            "### {}\n\n| metric | mean | p5 | p50 | p95 | max |\n|---|---|---|---|---|---|",
-            g.name
-        );
+        let _ = writeln!(md, "### {}\n\n| metric | mean | p5 | p50 | p95 | max |\n|---|---|---|---|---|---|", g.name);
         for m in METRIC_NAMES {
             let cells: Vec<String> = ["mean", "p5", "p50", "p95", "max"]
                 .iter()
@@ -360,10 +249,7 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6
             let _ = writeln!(
                 html,
                 "<tr><td>{m}</td>{}</tr>",
-                cells
-                    .iter()
-                    .map(|c| format!("<td>{c}</td>"))
-                    .collect::<String>()
+                cells.iter().map(|c| format!("<td>{c}</td>")).collect::<String>()
             );
             let _ = writeln!(md, "| {m} | {} |", cells.join(" | "));
         }
@@ -379,11 +265,7 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6
             continue;
         }
         let s = slug(&g.name);
-        let _ = writeln!(
-            html,
-            "<h2>Gain set <code>{}</code></h2>",
-            html_escape(&g.name)
-        );
+        let _ = writeln!(html, "<h2>Gain set <code>{}</code></h2>", html_escape(&g.name));
         let _ = writeln!(
             html,
             "<p>ω<sub>n</sub> = {} rad/s, ζ = {}, K<sub>fp</sub> = {}, K<sub>fi</sub> = {}, K<sub>fd</sub> = {}</p>",
@@ -393,55 +275,23 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6
         let mut figs = Vec::new();
         figs.push((
             "Distributions",
-            both!(
-                tmp,
-                format!("{s}-histograms"),
-                (1500, 900),
-                figures::histograms,
-                &runs,
-                &idx,
-                bounds,
-                &g.name
-            ),
+            both!(tmp, format!("{s}-histograms"), (1500, 900), figures::histograms, &runs, &idx, bounds, &g.name),
         ));
         figs.push((
             "Against wall stiffness",
-            both!(
-                tmp,
-                format!("{s}-scatter"),
-                (1500, 900),
-                figures::scatter,
-                &runs,
-                &idx,
-                bounds,
-                &g.name
-            ),
+            both!(tmp, format!("{s}-scatter"), (1500, 900), figures::scatter, &runs, &idx, bounds, &g.name),
         ));
         figs.push((
             "Over stiffness × noise",
-            both!(
-                tmp,
-                format!("{s}-heatmap"),
-                (1500, 650),
-                figures::heatmap,
-                &runs,
-                &idx,
-                &g.name
-            ),
+            both!(tmp, format!("{s}-heatmap"), (1500, 650), figures::heatmap, &runs, &idx, &g.name),
         ));
 
         // Best, median and worst run by steady-state error, re-simulated.
-        let mut ranked: Vec<(f64, usize)> = idx
-            .iter()
-            .filter_map(|&i| runs.metrics["ss_error_max_abs"][i].map(|v| (v, i)))
-            .collect();
+        let mut ranked: Vec<(f64, usize)> =
+            idx.iter().filter_map(|&i| runs.metrics["ss_error_max_abs"][i].map(|v| (v, i))).collect();
         ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         if !ranked.is_empty() {
-            let picks = [
-                ("best", 0),
-                ("median", ranked.len() / 2),
-                ("worst", ranked.len() - 1),
-            ];
+            let picks = [("best", 0), ("median", ranked.len() / 2), ("worst", ranked.len() - 1)];
             let mut shown = Vec::new();
             for (label, at) in picks {
                 let (value, i) = ranked[at];
@@ -456,53 +306,29 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6
                         );
                     }
                 }
-                shown.push(Shown {
-                    label,
-                    run,
-                    value,
-                    trace,
-                });
+                shown.push(Shown { label, run, value, trace });
             }
-            let scen: Vec<_> = shown
-                .iter()
-                .map(|sh| plan.scenario(sh.run / study.gains.len() as u64))
-                .collect();
+            let scen: Vec<_> = shown.iter().map(|sh| plan.scenario(sh.run / study.gains.len() as u64)).collect();
             figs.push((
                 "Best, median and worst run",
-                both!(
-                    tmp,
-                    format!("{s}-traces"),
-                    (1500, 1150),
-                    figures::traces,
-                    &shown,
-                    &scen,
-                    &g.name
-                ),
+                both!(tmp, format!("{s}-traces"), (1500, 1150), figures::traces, &shown, &scen, &g.name),
             ));
         }
         for (title, file) in figs {
             let svg = file.replace(".png", ".svg");
-            let _ = writeln!(
-                html,
-                "<h3>{title}</h3>\n<a href=\"{svg}\"><img src=\"{file}\" alt=\"{title}\"></a>"
-            );
+            let _ = writeln!(html, "<h3>{title}</h3>\n<a href=\"{svg}\"><img src=\"{file}\" alt=\"{title}\"></a>");
             let _ = writeln!(md, "### {title}\n\n![{title}]({file})\n");
         }
     }
 
     let resolved = std::fs::read_to_string(results.join("study.toml"))?;
-    let _ = writeln!(
-        html,
-        "<h2>Study parameters</h2>\n<pre>{}</pre>\n</body></html>",
-        html_escape(&resolved)
-    );
+    let _ = writeln!(html, "<h2>Study parameters</h2>\n<pre>{}</pre>\n</body></html>", html_escape(&resolved));
     let _ = writeln!(md, "## Study parameters\n\n```toml\n{resolved}```");
     std::fs::write(tmp.join("index.html"), html)?;
     std::fs::write(tmp.join("report.md"), md)?;
     if out.exists() {
         std::fs::remove_dir_all(out).with_context(|| format!("replacing {}", out.display()))?;
     }
-    std::fs::rename(&tmp, out)
-        .with_context(|| format!("moving the report into {}", out.display()))?;
+    std::fs::rename(&tmp, out).with_context(|| format!("moving the report into {}", out.display()))?;
     Ok(out.join("index.html"))
 }

@@ -19,11 +19,7 @@ pub fn task_reference(s: &Scenario, t: f64) -> [Vec3<f64>; 3] {
     [
         [s.x_start + reach * (1.0 - e), s.y_center + a * sn, 0.0],
         [reach * s.approach_rate * e, a * w * cs, 0.0],
-        [
-            -reach * s.approach_rate * s.approach_rate * e,
-            -a * w * w * sn,
-            0.0,
-        ],
+        [-reach * s.approach_rate * s.approach_rate * e, -a * w * w * sn, 0.0],
     ]
 }
 
@@ -40,13 +36,8 @@ pub fn joint_reference(s: &Scenario, t: f64, near: Option<&Vec3<f64>>) -> JointR
     let pose = Pose::new(&q);
     let qd = pose.jacobian_solve(s.a3, &v);
     let jd = pose.jacobian_dot(s.a3, &qd);
-    let rhs: Vec3<f64> =
-        std::array::from_fn(|r| a[r] - (jd[r][0] * qd[0] + jd[r][1] * qd[1] + jd[r][2] * qd[2]));
-    JointRef {
-        q,
-        qd,
-        qdd: pose.jacobian_solve(s.a3, &rhs),
-    }
+    let rhs: Vec3<f64> = std::array::from_fn(|r| a[r] - (jd[r][0] * qd[0] + jd[r][1] * qd[1] + jd[r][2] * qd[2]));
+    JointRef { q, qd, qdd: pose.jacobian_solve(s.a3, &rhs) }
 }
 
 /// The reference on the grid of one run.
@@ -94,12 +85,7 @@ impl Reference {
             grid.push(r.q);
             prev = Some(r.q);
         }
-        Ok(Reference {
-            control,
-            grid,
-            substeps,
-            step: h,
-        })
+        Ok(Reference { control, grid, substeps, step: h })
     }
 
     /// The parameters a reference depends on, as bits (runs whose keys are
@@ -152,24 +138,15 @@ mod tests {
             let rp = joint_reference(&s, t + h, None);
             let rm = joint_reference(&s, t - h, None);
             for i in 0..3 {
-                assert!(
-                    ((rp.q[i] - rm.q[i]) / (2.0 * h) - r.qd[i]).abs() < 1e-6,
-                    "qd[{i}] at {t}"
-                );
-                assert!(
-                    ((rp.qd[i] - rm.qd[i]) / (2.0 * h) - r.qdd[i]).abs() < 1e-4,
-                    "qdd[{i}] at {t}"
-                );
+                assert!(((rp.q[i] - rm.q[i]) / (2.0 * h) - r.qd[i]).abs() < 1e-6, "qd[{i}] at {t}");
+                assert!(((rp.qd[i] - rm.qd[i]) / (2.0 * h) - r.qdd[i]).abs() < 1e-4, "qdd[{i}] at {t}");
             }
         }
     }
 
     #[test]
     fn reference_ends_at_the_model_penetration() {
-        let s = Scenario {
-            duration: 5.0,
-            ..Scenario::default()
-        };
+        let s = Scenario { duration: 5.0, ..Scenario::default() };
         let [p, _, _] = task_reference(&s, 5.0);
         let expected = s.wall_position - 0.0 + s.desired_force / s.model_stiffness;
         assert!((p[0] - expected).abs() < 1e-10, "x_ref(5) = {}", p[0]);
@@ -182,11 +159,7 @@ mod tests {
     fn unwraps_across_the_branch_cut() {
         // With a3 = 0.4 the wrist point crosses w_x = 0 above the base:
         // θ1 passes through π and must stay continuous.
-        let s = Scenario {
-            a3: 0.4,
-            x_start: 0.2,
-            ..Scenario::default()
-        };
+        let s = Scenario { a3: 0.4, x_start: 0.2, ..Scenario::default() };
         let r = Reference::new(&s).unwrap();
         for w in r.grid.windows(2) {
             assert!((w[1][0] - w[0][0]).abs() < 0.01);

@@ -26,10 +26,7 @@ pub fn step<T: Real, A, const N: usize>(
     let (k4, _) = f(&x4);
     let sixth = h / T::splat(6.0);
     let two = T::splat(2.0);
-    (
-        std::array::from_fn(|i| x[i] + sixth * (k1[i] + two * (k2[i] + k3[i]) + k4[i])),
-        aux,
-    )
+    (std::array::from_fn(|i| x[i] + sixth * (k1[i] + two * (k2[i] + k3[i]) + k4[i])), aux)
 }
 
 #[cfg(test)]
@@ -50,16 +47,10 @@ mod tests {
 
     #[test]
     fn converges_at_fourth_order() {
-        let errs: Vec<f64> = [50, 100, 200, 400]
-            .iter()
-            .map(|&n| oscillator_error(n))
-            .collect();
+        let errs: Vec<f64> = [50, 100, 200, 400].iter().map(|&n| oscillator_error(n)).collect();
         for w in errs.windows(2) {
             let order = (w[0] / w[1]).log2();
-            assert!(
-                (order - 4.0).abs() < 0.15,
-                "observed order {order} from {errs:?}"
-            );
+            assert!((order - 4.0).abs() < 0.15, "observed order {order} from {errs:?}");
         }
     }
 

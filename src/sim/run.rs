@@ -21,7 +21,7 @@ use rand_distr::StandardNormal;
 
 use super::reference::{D2_MAX, D2_MIN, Reference};
 use super::rk4;
-use crate::control::{Gains, LawGains, force_command, position_torque};
+use crate::control::{Gains, LawGains, ModelTerms, force_command, position_torque};
 use crate::metrics::{Metrics, Tracker, TrackerSettings};
 use crate::model::dynamics::{Body, solve_symmetric};
 use crate::model::kinematics::Pose;
@@ -85,25 +85,21 @@ fn gather<T: Real>(inputs: &[RunInput], f: impl Fn(&RunInput) -> f64) -> T {
     T::from_lanes(&v[..T::LANES])
 }
 
-/// The plant's state derivative with the pose (and contact) at the state
-/// already known.
+/// The plant's state derivative with the model terms, Jacobian rows and
+/// contact at the state already known.
 #[inline(always)]
 fn accel<T: Real>(
     body: &Body<T>,
-    pose: &Pose<T>,
+    m: &ModelTerms<T>,
     jx: &Vec3<T>,
     jy: &Vec3<T>,
     c: &Contact<T>,
     qd: &Vec3<T>,
     u: &Vec3<T>,
 ) -> [T; 6] {
-    let d = body.mass_matrix(pose);
-    let cor = body.coriolis(pose, qd);
-    let g = body.gravity(pose);
     let b = body.damping(qd);
-    let rhs: Vec3<T> =
-        std::array::from_fn(|i| u[i] + b[i] + jx[i] * c.fx + jy[i] * c.fy - cor[i] - g[i]);
-    let qdd = solve_symmetric(&d, &rhs);
+    let rhs: Vec3<T> = std::array::from_fn(|i| u[i] + b[i] + jx[i] * c.fx + jy[i] * c.fy - m.c[i] - m.g[i]);
+    let qdd = solve_symmetric(&m.d, &rhs);
     [qd[0], qd[1], qd[2], qdd[0], qdd[1], qdd[2]]
 }
 
@@ -116,7 +112,7 @@ fn deriv<T: Real>(body: &Body<T>, wall: &Wall<T>, u: &Vec3<T>, x: &[T; 6]) -> ([
     let jx = pose.jacobian_x(body.a3);
     let jy = pose.jacobian_y(body.a3);
     let c = wall.contact(&pose, body.a3, &jy, &qd);
-    (accel(body, &pose, &jx, &jy, &c, &qd, u), c.penetration)
+    (accel(body, &ModelTerms::new(body, &pose, &qd), &jx, &jy, &c, &qd, u), c.penetration)
 }
 
 /// Per-lane bookkeeping that is not SIMD: noise, engagement, metrics.
@@ -170,25 +166,14 @@ impl LaneState {
             self.diverged = true;
             return;
         }
-        self.tracker.observe(
-            n,
-            penetration,
-            self.stiffness,
-            [x[0] - q_ref[0], x[1] - q_ref[1], x[2] - q_ref[2]],
-        );
+        self.tracker.observe(n, penetration, self.stiffness, [x[0] - q_ref[0], x[1] - q_ref[1], x[2] - q_ref[2]]);
     }
 
     fn outcome(&self) -> RunOutcome {
         if self.diverged {
-            RunOutcome {
-                metrics: Metrics::default(),
-                diverged: true,
-            }
+            RunOutcome { metrics: Metrics::default(), diverged: true }
         } else {
-            RunOutcome {
-                metrics: self.tracker.finish(),
-                diverged: false,
-            }
+            RunOutcome { metrics: self.tracker.finish(), diverged: false }
         }
     }
 }
@@ -212,10 +197,7 @@ fn run_lanes<T: Real>(
         stiffness: gather(inputs, |r| r.scenario.wall_stiffness),
         friction: gather(inputs, |r| r.scenario.wall_friction),
     };
-    let gains = inputs
-        .iter()
-        .map(|r| LawGains::from_gains(r.gains))
-        .collect::<Vec<_>>();
+    let gains = inputs.iter().map(|r| LawGains::from_gains(r.gains)).collect::<Vec<_>>();
     let law = LawGains {
         kp: T::from_lanes(&gains.iter().map(|g| g.kp).collect::<Vec<_>>()),
         kd: T::from_lanes(&gains.iter().map(|g| g.kd).collect::<Vec<_>>()),
@@ -228,10 +210,7 @@ fn run_lanes<T: Real>(
     let tc = s0.control_period;
     let substeps = reference.substeps;
     let h = T::splat(reference.step);
-    let mut lanes: Vec<LaneState> = inputs
-        .iter()
-        .map(|r| LaneState::new(r.scenario, reference))
-        .collect();
+    let mut lanes: Vec<LaneState> = inputs.iter().map(|r| LaneState::new(r.scenario, reference)).collect();
 
     let r0 = &reference.control[0];
     let mut q: Vec3<T> = r0.q.map(T::splat);
@@ -245,14 +224,7 @@ fn run_lanes<T: Real>(
         let q_ref = &reference.grid[n];
         for (l, lane) in lanes.iter_mut().enumerate() {
             if !lane.done {
-                let x = [
-                    q[0].lane(l),
-                    q[1].lane(l),
-                    q[2].lane(l),
-                    qd[0].lane(l),
-                    qd[1].lane(l),
-                    qd[2].lane(l),
-                ];
+                let x = [q[0].lane(l), q[1].lane(l), q[2].lane(l), qd[0].lane(l), qd[1].lane(l), qd[2].lane(l)];
                 lane.observe(n, x, pen.lane(l), q_ref);
             }
         }
@@ -269,20 +241,10 @@ fn run_lanes<T: Real>(
         for (l, (lane, inp)) in lanes.iter_mut().zip(inputs.iter_mut()).enumerate() {
             let z_k: f64 = inp.rng.sample(StandardNormal);
             let z_f: f64 = inp.rng.sample(StandardNormal);
-            let f = sensed_normal_force(
-                lane.stiffness,
-                contact.penetration.lane(l),
-                lane.sigma_k,
-                lane.sigma_f,
-                z_k,
-                z_f,
-            );
+            let f =
+                sensed_normal_force(lane.stiffness, contact.penetration.lane(l), lane.sigma_k, lane.sigma_f, z_k, z_f);
             if !lane.engaged {
-                lane.above = if f.abs() > lane.threshold {
-                    lane.above + 1
-                } else {
-                    0
-                };
+                lane.above = if f.abs() > lane.threshold { lane.above + 1 } else { 0 };
                 if lane.above >= lane.engage_samples {
                     lane.engaged = true;
                     lane.tracker.engaged(t);
@@ -298,7 +260,8 @@ fn run_lanes<T: Real>(
         let vx = jx[0] * qd[0] + jx[1] * qd[1] + jx[2] * qd[2];
         let (fux, fuy) = force_command(fhat_x, contact.fy, e_f, integral, vx, &law);
         let (fux, fuy) = (T::select(on, fux, zero), T::select(on, fuy, zero));
-        let u_pos = position_torque(&body, &pose, &q, &qd, r, &law);
+        let terms = ModelTerms::new(&body, &pose, &qd);
+        let u_pos = position_torque(&terms, &q, &qd, r, &law);
         let u: Vec3<T> = std::array::from_fn(|i| u_pos[i] + jx[i] * fux + jy[i] * fuy);
 
         if let Some(rows) = trace.as_deref_mut() {
@@ -313,10 +276,7 @@ fn run_lanes<T: Real>(
             });
         }
 
-        let mut first = Some((
-            accel(&body, &pose, &jx, &jy, &contact, &qd, &u),
-            contact.penetration,
-        ));
+        let mut first = Some((accel(&body, &terms, &jx, &jy, &contact, &qd, &u), contact.penetration));
         for j in 0..substeps {
             let x = [q[0], q[1], q[2], qd[0], qd[1], qd[2]];
             let stage1 = first.take().unwrap_or_else(|| deriv(&body, &wall, &u, &x));
@@ -346,26 +306,15 @@ pub fn simulate(
     rng: ChaCha8Rng,
     trace: Option<&mut Vec<TraceRow>>,
 ) -> RunOutcome {
-    let mut inputs = [RunInput {
-        scenario,
-        gains,
-        rng,
-    }];
-    run_lanes::<f64>(&mut inputs, reference, trace)
-        .pop()
-        .expect("one lane")
+    let mut inputs = [RunInput { scenario, gains, rng }];
+    run_lanes::<f64>(&mut inputs, reference, trace).pop().expect("one lane")
 }
 
 /// Simulates up to [`BATCH`] runs sharing one reference in lock-step on SIMD
 /// lanes; identical, bit for bit, to calling [`simulate`] on each.
 pub fn simulate_batch(inputs: &[RunInput], reference: &Reference) -> Vec<RunOutcome> {
-    assert!(
-        !inputs.is_empty() && inputs.len() <= BATCH,
-        "a batch holds 1 to {BATCH} runs"
-    );
-    let mut lanes: Vec<RunInput> = (0..BATCH)
-        .map(|i| inputs[i.min(inputs.len() - 1)].clone())
-        .collect();
+    assert!(!inputs.is_empty() && inputs.len() <= BATCH, "a batch holds 1 to {BATCH} runs");
+    let mut lanes: Vec<RunInput> = (0..BATCH).map(|i| inputs[i.min(inputs.len() - 1)].clone()).collect();
     let mut out = run_lanes::<F64x4>(&mut lanes, reference, None);
     out.truncate(inputs.len());
     out
@@ -381,9 +330,6 @@ pub fn simulate_scenario(
 ) -> RunOutcome {
     match Reference::new(scenario) {
         Ok(reference) => simulate(scenario, gains, &reference, rng, trace),
-        Err(_) => RunOutcome {
-            metrics: Metrics::default(),
-            diverged: true,
-        },
+        Err(_) => RunOutcome { metrics: Metrics::default(), diverged: true },
     }
 }

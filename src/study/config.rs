@@ -67,15 +67,10 @@ impl Dist {
     pub fn support(&self) -> (f64, f64) {
         match self {
             Dist::Uniform([a, b]) | Dist::LogUniform([a, b]) => (*a, *b),
-            Dist::Normal { min, max, .. } => (
-                min.unwrap_or(f64::NEG_INFINITY),
-                max.unwrap_or(f64::INFINITY),
-            ),
-            Dist::Values(v) => v
-                .iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
-                    (lo.min(*x), hi.max(*x))
-                }),
+            Dist::Normal { min, max, .. } => (min.unwrap_or(f64::NEG_INFINITY), max.unwrap_or(f64::INFINITY)),
+            Dist::Values(v) => {
+                v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| (lo.min(*x), hi.max(*x)))
+            }
         }
     }
 }
@@ -123,26 +118,13 @@ pub struct Study {
 /// Top-level tables of a study file.
 const TOP_KEYS: [&str; 5] = ["study", "scenario", "vary", "gains", "tolerance"];
 /// Keys of `[study]`.
-const STUDY_KEYS: [&str; 7] = [
-    "name",
-    "description",
-    "seed",
-    "runs",
-    "sampler",
-    "group_by",
-    "group_bins",
-];
+const STUDY_KEYS: [&str; 7] = ["name", "description", "seed", "runs", "sampler", "group_by", "group_bins"];
 /// Distribution keys of `[vary.<param>]`.
 const DIST_KEYS: [&str; 4] = ["uniform", "log_uniform", "normal", "values"];
 /// Scenario parameters that are always written as columns (the ones a
 /// report plots against).
-pub const ALWAYS_COLUMNS: [&str; 5] = [
-    "wall_stiffness",
-    "stiffness_noise_std",
-    "force_noise_std",
-    "desired_force",
-    "control_period",
-];
+pub const ALWAYS_COLUMNS: [&str; 5] =
+    ["wall_stiffness", "stiffness_noise_std", "force_noise_std", "desired_force", "control_period"];
 
 /// Edit distance, for "did you mean".
 fn levenshtein(a: &str, b: &str) -> usize {
@@ -162,12 +144,7 @@ fn levenshtein(a: &str, b: &str) -> usize {
 
 /// The closest known key, if it is close enough to be a typo.
 pub fn suggest<'a>(key: &str, known: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
-    known
-        .into_iter()
-        .map(|k| (levenshtein(key, k), k))
-        .filter(|(d, k)| *d <= 2.max(k.len() / 4))
-        .min()
-        .map(|(_, k)| k)
+    known.into_iter().map(|k| (levenshtein(key, k), k)).filter(|(d, k)| *d <= 2.max(k.len() / 4)).min().map(|(_, k)| k)
 }
 
 struct Ctx<'a> {
@@ -176,11 +153,7 @@ struct Ctx<'a> {
 
 impl Ctx<'_> {
     fn err<T>(&self, key: impl Into<String>, reason: impl Into<String>) -> Result<T, StudyError> {
-        Err(StudyError {
-            file: self.file.to_string(),
-            key: key.into(),
-            reason: reason.into(),
-        })
+        Err(StudyError { file: self.file.to_string(), key: key.into(), reason: reason.into() })
     }
 
     fn unknown<'k, T>(
@@ -190,17 +163,12 @@ impl Ctx<'_> {
         known: impl IntoIterator<Item = &'k str>,
         what: &str,
     ) -> Result<T, StudyError> {
-        let hint = suggest(key, known)
-            .map(|s| format!(" (did you mean `{s}`?)"))
-            .unwrap_or_default();
+        let hint = suggest(key, known).map(|s| format!(" (did you mean `{s}`?)")).unwrap_or_default();
         self.err(join(path, key), format!("unknown {what}{hint}"))
     }
 
     fn table<'v>(&self, key: &str, v: &'v Value) -> Result<&'v Table, StudyError> {
-        v.as_table().map_or_else(
-            || self.err(key, format!("expected a table, found {}", v.type_str())),
-            Ok,
-        )
+        v.as_table().map_or_else(|| self.err(key, format!("expected a table, found {}", v.type_str())), Ok)
     }
 
     fn number(&self, key: &str, v: &Value) -> Result<f64, StudyError> {
@@ -208,10 +176,7 @@ impl Ctx<'_> {
             Value::Float(f) => *f,
             Value::Integer(i) => *i as f64,
             other => {
-                return self.err(
-                    key,
-                    format!("expected a number, found {}", other.type_str()),
-                );
+                return self.err(key, format!("expected a number, found {}", other.type_str()));
             }
         };
         if !x.is_finite() {
@@ -224,53 +189,31 @@ impl Ctx<'_> {
         match v {
             Value::Integer(i) if *i >= min => Ok(*i),
             Value::Integer(_) => self.err(key, format!("must be >= {min}")),
-            other => self.err(
-                key,
-                format!("expected a whole number, found {}", other.type_str()),
-            ),
+            other => self.err(key, format!("expected a whole number, found {}", other.type_str())),
         }
     }
 
     fn string<'v>(&self, key: &str, v: &'v Value) -> Result<&'v str, StudyError> {
-        v.as_str().map_or_else(
-            || self.err(key, format!("expected a string, found {}", v.type_str())),
-            Ok,
-        )
+        v.as_str().map_or_else(|| self.err(key, format!("expected a string, found {}", v.type_str())), Ok)
     }
 
     fn numbers(&self, key: &str, v: &Value) -> Result<Vec<f64>, StudyError> {
-        let arr = v.as_array().map_or_else(
-            || {
-                self.err(
-                    key,
-                    format!("expected an array of numbers, found {}", v.type_str()),
-                )
-            },
-            Ok,
-        )?;
-        arr.iter()
-            .enumerate()
-            .map(|(i, x)| self.number(&format!("{key}[{i}]"), x))
-            .collect()
+        let arr = v
+            .as_array()
+            .map_or_else(|| self.err(key, format!("expected an array of numbers, found {}", v.type_str())), Ok)?;
+        arr.iter().enumerate().map(|(i, x)| self.number(&format!("{key}[{i}]"), x)).collect()
     }
 }
 
 fn join(path: &str, key: &str) -> String {
-    if path.is_empty() {
-        key.to_string()
-    } else {
-        format!("{path}.{key}")
-    }
+    if path.is_empty() { key.to_string() } else { format!("{path}.{key}") }
 }
 
 /// Line and column (1-based) of byte `offset` in `text`.
 fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let before = &text[..offset.min(text.len())];
     let line = before.matches('\n').count() + 1;
-    let col = before
-        .rfind('\n')
-        .map_or(before.len(), |p| before.len() - p - 1)
-        + 1;
+    let col = before.rfind('\n').map_or(before.len(), |p| before.len() - p - 1) + 1;
     (line, col)
 }
 
@@ -293,10 +236,7 @@ impl Study {
             Ok(t) => t,
             Err(e) => {
                 let (line, col) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
-                return cx.err(
-                    format!("line {line} column {col}"),
-                    format!("invalid TOML: {}", e.message()),
-                );
+                return cx.err(format!("line {line} column {col}"), format!("invalid TOML: {}", e.message()));
             }
         };
         for key in doc.keys() {
@@ -320,32 +260,16 @@ impl Study {
             None => return cx.err("study.name", "missing (it names the output folder)"),
         };
         if name.is_empty()
-            || !name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+            || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
             || name.starts_with('.')
         {
-            return cx.err(
-                "study.name",
-                "must be a folder name: letters, digits, '-', '_', '.', not starting with '.'",
-            );
+            return cx
+                .err("study.name", "must be a folder name: letters, digits, '-', '_', '.', not starting with '.'");
         }
-        let description = st
-            .get("description")
-            .map(|v| cx.string("study.description", v))
-            .transpose()?
-            .unwrap_or("")
-            .to_string();
-        let seed = st
-            .get("seed")
-            .map(|v| cx.integer("study.seed", v, 0))
-            .transpose()?
-            .unwrap_or(0) as u64;
-        let sampler = match st
-            .get("sampler")
-            .map(|v| cx.string("study.sampler", v))
-            .transpose()?
-        {
+        let description =
+            st.get("description").map(|v| cx.string("study.description", v)).transpose()?.unwrap_or("").to_string();
+        let seed = st.get("seed").map(|v| cx.integer("study.seed", v, 0)).transpose()?.unwrap_or(0) as u64;
+        let sampler = match st.get("sampler").map(|v| cx.string("study.sampler", v)).transpose()? {
             None | Some("random") => Sampler::Random,
             Some("lhs") => Sampler::Lhs,
             Some("grid") => Sampler::Grid,
@@ -353,21 +277,12 @@ impl Study {
                 let hint = suggest(other, ["random", "lhs", "grid"])
                     .map(|s| format!(" (did you mean `{s}`?)"))
                     .unwrap_or_default();
-                return cx.err(
-                    "study.sampler",
-                    format!("`{other}` is not one of random, lhs, grid{hint}"),
-                );
+                return cx.err("study.sampler", format!("`{other}` is not one of random, lhs, grid{hint}"));
             }
         };
-        let runs = st
-            .get("runs")
-            .map(|v| cx.integer("study.runs", v, 1))
-            .transpose()?;
-        let group_bins = st
-            .get("group_bins")
-            .map(|v| cx.integer("study.group_bins", v, 1))
-            .transpose()?
-            .unwrap_or(4) as u32;
+        let runs = st.get("runs").map(|v| cx.integer("study.runs", v, 1)).transpose()?;
+        let group_bins =
+            st.get("group_bins").map(|v| cx.integer("study.group_bins", v, 1)).transpose()?.unwrap_or(4) as u32;
 
         // [scenario]
         let mut scenario = Scenario::default();
@@ -376,12 +291,7 @@ impl Study {
             for (key, val) in cx.table("scenario", v)? {
                 let path = join("scenario", key);
                 let Some(spec) = PARAMS.iter().find(|p| p.name == key) else {
-                    return cx.unknown(
-                        "scenario",
-                        key,
-                        PARAMS.iter().map(|p| p.name),
-                        "scenario parameter",
-                    );
+                    return cx.unknown("scenario", key, PARAMS.iter().map(|p| p.name), "scenario parameter");
                 };
                 match spec.kind {
                     ParamKind::Real => {
@@ -416,18 +326,11 @@ impl Study {
             let vt = cx.table("vary", v)?;
             for key in vt.keys() {
                 if !PARAMS.iter().any(|p| p.name == key) {
-                    return cx.unknown(
-                        "vary",
-                        key,
-                        PARAMS.iter().map(|p| p.name),
-                        "scenario parameter",
-                    );
+                    return cx.unknown("vary", key, PARAMS.iter().map(|p| p.name), "scenario parameter");
                 }
                 if fixed.contains(key) {
-                    return cx.err(
-                        join("vary", key),
-                        "is also set in [scenario]; a parameter is either fixed or varied",
-                    );
+                    return cx
+                        .err(join("vary", key), "is also set in [scenario]; a parameter is either fixed or varied");
                 }
             }
             for spec in PARAMS {
@@ -447,15 +350,8 @@ impl Study {
                         } else {
                             format!("the value {end}")
                         };
-                        let fix = if matches!(dist, Dist::Normal { .. }) {
-                            "; bound it with `min`/`max`"
-                        } else {
-                            ""
-                        };
-                        return cx.err(
-                            &path,
-                            format!("{what} would make {} invalid: {}{fix}", e.key, e.reason),
-                        );
+                        let fix = if matches!(dist, Dist::Normal { .. }) { "; bound it with `min`/`max`" } else { "" };
+                        return cx.err(&path, format!("{what} would make {} invalid: {}{fix}", e.key, e.reason));
                     }
                 }
                 vary.push((spec.name.to_string(), dist));
@@ -466,20 +362,14 @@ impl Study {
         let points = match sampler {
             Sampler::Grid => {
                 if vary.is_empty() {
-                    return cx.err(
-                        "vary",
-                        "sampler = \"grid\" needs at least one [vary.<param>] with `values`",
-                    );
+                    return cx.err("vary", "sampler = \"grid\" needs at least one [vary.<param>] with `values`");
                 }
                 let mut n: u64 = 1;
                 for (name, d) in &vary {
                     match d {
                         Dist::Values(v) => n = n.saturating_mul(v.len() as u64),
                         _ => {
-                            return cx.err(
-                                join("vary", name),
-                                "sampler = \"grid\" takes only `values` lists",
-                            );
+                            return cx.err(join("vary", name), "sampler = \"grid\" takes only `values` lists");
                         }
                     }
                 }
@@ -510,19 +400,13 @@ impl Study {
                     let t = cx.table(&path, g)?;
                     for key in t.keys() {
                         if key != "name" && !GAIN_KEYS.contains(&key.as_str()) {
-                            return cx.unknown(
-                                &path,
-                                key,
-                                GAIN_KEYS.iter().copied().chain(["name"]),
-                                "gain",
-                            );
+                            return cx.unknown(&path, key, GAIN_KEYS.iter().copied().chain(["name"]), "gain");
                         }
                     }
                     let name = match t.get("name") {
                         Some(v) => cx.string(&join(&path, "name"), v)?.to_string(),
                         None => {
-                            return cx
-                                .err(join(&path, "name"), "missing: every gain set needs a name");
+                            return cx.err(join(&path, "name"), "missing: every gain set needs a name");
                         }
                     };
                     let mut vals = [0.0; 5];
@@ -530,10 +414,7 @@ impl Study {
                         *slot = match t.get(key) {
                             Some(v) => cx.number(&join(&path, key), v)?,
                             None => {
-                                return cx.err(
-                                    join(&path, key),
-                                    format!("missing in gain set `{name}`"),
-                                );
+                                return cx.err(join(&path, key), format!("missing in gain set `{name}`"));
                             }
                         };
                     }
@@ -549,27 +430,18 @@ impl Study {
                         return cx.err(join(&path, key), reason);
                     }
                     if gains.iter().any(|g: &Gains| g.name == set.name) {
-                        return cx.err(
-                            join(&path, "name"),
-                            format!("`{}` names two gain sets", set.name),
-                        );
+                        return cx.err(join(&path, "name"), format!("`{}` names two gain sets", set.name));
                     }
                     gains.push(set);
                 }
             }
             Some(other) => {
-                return cx.err(
-                    "gains",
-                    format!("expected [[gains]] tables, found {}", other.type_str()),
-                );
+                return cx.err("gains", format!("expected [[gains]] tables, found {}", other.type_str()));
             }
         }
 
         // [tolerance]
-        let mut tolerance = Tolerance {
-            confidence: 0.95,
-            ..Tolerance::default()
-        };
+        let mut tolerance = Tolerance { confidence: 0.95, ..Tolerance::default() };
         if let Some(v) = doc.get("tolerance") {
             for (key, val) in cx.table("tolerance", v)? {
                 let path = join("tolerance", key);
@@ -599,10 +471,7 @@ impl Study {
                         return cx.unknown(
                             "tolerance",
                             other,
-                            METRIC_NAMES
-                                .iter()
-                                .copied()
-                                .chain(["min_pass_rate", "confidence"]),
+                            METRIC_NAMES.iter().copied().chain(["min_pass_rate", "confidence"]),
                             "metric",
                         );
                     }
@@ -613,10 +482,9 @@ impl Study {
         let group_by = match st.get("group_by") {
             None => Vec::new(),
             Some(v) => {
-                let arr = v.as_array().map_or_else(
-                    || cx.err("study.group_by", "expected an array of parameter names"),
-                    Ok,
-                )?;
+                let arr = v
+                    .as_array()
+                    .map_or_else(|| cx.err("study.group_by", "expected an array of parameter names"), Ok)?;
                 let mut out = Vec::new();
                 for (i, g) in arr.iter().enumerate() {
                     let key = format!("study.group_by[{i}]");
@@ -681,8 +549,7 @@ impl Study {
             .filter(|p| {
                 ALWAYS_COLUMNS.contains(&p.name)
                     || self.vary.iter().any(|(n, _)| n == p.name)
-                    || (p.name == "joint_damping"
-                        && self.scenario.joint_damping != default.joint_damping)
+                    || (p.name == "joint_damping" && self.scenario.joint_damping != default.joint_damping)
                     || self.scenario.get(p.name) != default.get(p.name)
             })
             .map(|p| p.name)
@@ -744,9 +611,7 @@ impl Study {
 
     /// The study's identity: BLAKE3 of its resolved TOML, hex.
     pub fn hash(&self) -> String {
-        blake3::hash(self.resolved_toml().as_bytes())
-            .to_hex()
-            .to_string()
+        blake3::hash(self.resolved_toml().as_bytes()).to_hex().to_string()
     }
 }
 
@@ -757,22 +622,17 @@ fn parse_dist(cx: &Ctx, path: &str, t: &Table, kind: ParamKind) -> Result<Dist, 
             return cx.unknown(path, key, DIST_KEYS, "distribution");
         }
         if found.is_some() {
-            return cx.err(
-                path,
-                "give exactly one of uniform, log_uniform, normal, values",
-            );
+            return cx.err(path, "give exactly one of uniform, log_uniform, normal, values");
         }
         found = Some((key.as_str(), v));
     }
     let Some((key, v)) = found else {
-        return cx.err(path, "give one of uniform = [a, b], log_uniform = [a, b], normal = { mean, std }, values = [..]");
+        return cx
+            .err(path, "give one of uniform = [a, b], log_uniform = [a, b], normal = { mean, std }, values = [..]");
     };
     let kpath = join(path, key);
     if kind == ParamKind::Count && key != "values" {
-        return cx.err(
-            &kpath,
-            "a whole-number parameter can only be varied over `values`",
-        );
+        return cx.err(&kpath, "a whole-number parameter can only be varied over `values`");
     }
     let range = |cx: &Ctx| -> Result<[f64; 2], StudyError> {
         let v = cx.numbers(&kpath, v)?;
@@ -780,10 +640,7 @@ fn parse_dist(cx: &Ctx, path: &str, t: &Table, kind: ParamKind) -> Result<Dist, 
             return cx.err(&kpath, "expected [low, high]");
         };
         if a >= b {
-            return cx.err(
-                &kpath,
-                format!("empty or inverted range [{a}, {b}]: low must be < high"),
-            );
+            return cx.err(&kpath, format!("empty or inverted range [{a}, {b}]: low must be < high"));
         }
         Ok([a, b])
     };
@@ -814,11 +671,7 @@ fn parse_dist(cx: &Ctx, path: &str, t: &Table, kind: ParamKind) -> Result<Dist, 
                     return cx.unknown(&kpath, k, known, "key");
                 }
             }
-            let get = |k: &str| {
-                nt.get(k)
-                    .map(|x| cx.number(&join(&kpath, k), x))
-                    .transpose()
-            };
+            let get = |k: &str| nt.get(k).map(|x| cx.number(&join(&kpath, k), x)).transpose();
             let (Some(mean), Some(std)) = (get("mean")?, get("std")?) else {
                 return cx.err(&kpath, "needs both `mean` and `std`");
             };
@@ -831,12 +684,7 @@ fn parse_dist(cx: &Ctx, path: &str, t: &Table, kind: ParamKind) -> Result<Dist, 
             {
                 return cx.err(&kpath, format!("empty or inverted truncation [{a}, {b}]"));
             }
-            Dist::Normal {
-                mean,
-                std,
-                min,
-                max,
-            }
+            Dist::Normal { mean, std, min, max }
         }
     })
 }

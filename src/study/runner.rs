@@ -72,11 +72,7 @@ impl Tolerance {
     /// The bounds `outcome` breaks (a diverged run breaks `diverged`).
     pub fn violations(&self, outcome: &RunOutcome) -> Vec<Violation> {
         if outcome.diverged {
-            return vec![Violation {
-                metric: "diverged".into(),
-                value: None,
-                bound: 0.0,
-            }];
+            return vec![Violation { metric: "diverged".into(), value: None, bound: 0.0 }];
         }
         self.violations_of(&outcome.metrics)
     }
@@ -89,11 +85,7 @@ impl Tolerance {
                 let value = m.get(name);
                 match value {
                     Some(v) if v.abs() <= bound => None,
-                    _ => Some(Violation {
-                        metric: name.clone(),
-                        value,
-                        bound,
-                    }),
+                    _ => Some(Violation { metric: name.clone(), value, bound }),
                 }
             })
             .collect()
@@ -123,12 +115,7 @@ impl Shared<'_> {
                 Some((r, _, _, s)) if r / g == point => s.clone(),
                 _ => self.plan.scenario(point),
             };
-            out.push((
-                run,
-                point_seed(self.study.seed, point),
-                (run % g) as usize,
-                scenario,
-            ));
+            out.push((run, point_seed(self.study.seed, point), (run % g) as usize, scenario));
         }
         out
     }
@@ -141,10 +128,7 @@ impl Shared<'_> {
             // A batch is a maximal run of consecutive runs sharing a reference.
             let key = Reference::key(&inputs[start].3);
             let mut end = start + 1;
-            while self.reference.is_none()
-                && end < inputs.len()
-                && Reference::key(&inputs[end].3) == key
-            {
+            while self.reference.is_none() && end < inputs.len() && Reference::key(&inputs[end].3) == key {
                 end += 1;
             }
             if self.reference.is_some() {
@@ -167,23 +151,11 @@ impl Shared<'_> {
                         .collect();
                     simulate_batch(&lanes, &reference)
                 }
-                Err(_) => vec![
-                    RunOutcome {
-                        metrics: Metrics::default(),
-                        diverged: true
-                    };
-                    part.len()
-                ],
+                Err(_) => vec![RunOutcome { metrics: Metrics::default(), diverged: true }; part.len()],
             };
             for ((run, seed, gain, _), outcome) in part.iter().zip(outcomes) {
                 let pass = self.study.tolerance.passes(&outcome);
-                rows.push(RunRow {
-                    run: *run,
-                    seed: *seed,
-                    gain: *gain,
-                    outcome,
-                    pass,
-                });
+                rows.push(RunRow { run: *run, seed: *seed, gain: *gain, outcome, pass });
             }
             start = end;
         }
@@ -195,15 +167,9 @@ fn shared<'a>(study: &'a Study, plan: &'a Plan) -> Shared<'a> {
     let reference = if study.trajectory_varies() {
         None
     } else {
-        Some(Arc::new(
-            Reference::new(&study.scenario).expect("validated studies have a feasible reference"),
-        ))
+        Some(Arc::new(Reference::new(&study.scenario).expect("validated studies have a feasible reference")))
     };
-    Shared {
-        study,
-        plan,
-        reference,
-    }
+    Shared { study, plan, reference }
 }
 
 /// Runs `runs` of `study` on `threads` threads (0: all cores) and returns the
@@ -216,14 +182,9 @@ pub fn run_range(
     progress: &dyn Progress,
 ) -> Result<Vec<RunRow>, String> {
     let sh = shared(study, plan);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| e.to_string())?;
-    let chunks: Vec<Range<u64>> = (runs.start..runs.end)
-        .step_by(BATCH)
-        .map(|s| s..(s + BATCH as u64).min(runs.end))
-        .collect();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| e.to_string())?;
+    let chunks: Vec<Range<u64>> =
+        (runs.start..runs.end).step_by(BATCH).map(|s| s..(s + BATCH as u64).min(runs.end)).collect();
     let rows: Vec<Vec<RunRow>> = pool.install(|| {
         chunks
             .into_par_iter()
@@ -247,24 +208,9 @@ pub fn run_one(study: &Study, plan: &Plan, run: u64, trace: Option<&mut Vec<Trac
     let seed = point_seed(study.seed, point);
     let gains = &study.gains[(run % g) as usize];
     let outcome = match Reference::new(&scenario) {
-        Ok(reference) => simulate(
-            &scenario,
-            gains,
-            &reference,
-            stream(seed, NOISE_STREAM),
-            trace,
-        ),
-        Err(_) => RunOutcome {
-            metrics: Metrics::default(),
-            diverged: true,
-        },
+        Ok(reference) => simulate(&scenario, gains, &reference, stream(seed, NOISE_STREAM), trace),
+        Err(_) => RunOutcome { metrics: Metrics::default(), diverged: true },
     };
     let pass = study.tolerance.passes(&outcome);
-    RunRow {
-        run,
-        seed,
-        gain: (run % g) as usize,
-        outcome,
-        pass,
-    }
+    RunRow { run, seed, gain: (run % g) as usize, outcome, pass }
 }

@@ -64,14 +64,9 @@ fn normal_cdf(x: f64) -> f64 {
                 + t * (0.096_784_18
                     + t * (-0.186_288_06
                         + t * (0.278_868_07
-                            + t * (-1.135_203_98
-                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
+                            + t * (-1.135_203_98 + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
     let erfc = t * poly.exp();
-    if x >= 0.0 {
-        1.0 - 0.5 * erfc
-    } else {
-        0.5 * erfc
-    }
+    if x >= 0.0 { 1.0 - 0.5 * erfc } else { 0.5 * erfc }
 }
 
 /// Inverse standard normal CDF (Acklam's rational approximation, relative
@@ -85,13 +80,8 @@ pub fn normal_quantile(p: f64) -> f64 {
         -3.066479806614716e1,
         2.506628277459239,
     ];
-    const B: [f64; 5] = [
-        -5.447609879822406e1,
-        1.615858368580409e2,
-        -1.556989798598866e2,
-        6.680131188771972e1,
-        -1.328068155288572e1,
-    ];
+    const B: [f64; 5] =
+        [-5.447609879822406e1, 1.615858368580409e2, -1.556989798598866e2, 6.680131188771972e1, -1.328068155288572e1];
     const C: [f64; 6] = [
         -7.784894002430293e-3,
         -3.223964580411365e-1,
@@ -100,12 +90,7 @@ pub fn normal_quantile(p: f64) -> f64 {
         4.374664141464968,
         2.938163982698783,
     ];
-    const D: [f64; 4] = [
-        7.784695709041462e-3,
-        3.224671290700398e-1,
-        2.445134137142996,
-        3.754408661907416,
-    ];
+    const D: [f64; 4] = [7.784695709041462e-3, 3.224671290700398e-1, 2.445134137142996, 3.754408661907416];
     let tail = |q: f64| {
         (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
             / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
@@ -128,20 +113,12 @@ impl Dist {
         match self {
             Dist::Uniform([a, b]) => a + u * (b - a),
             Dist::LogUniform([a, b]) => (a.ln() + u * (b.ln() - a.ln())).exp(),
-            Dist::Normal {
-                mean,
-                std,
-                min,
-                max,
-            } => {
+            Dist::Normal { mean, std, min, max } => {
                 let lo = normal_cdf(min.map_or(f64::NEG_INFINITY, |m| (m - mean) / std));
                 let hi = normal_cdf(max.map_or(f64::INFINITY, |m| (m - mean) / std));
                 let p = (lo + u * (hi - lo)).clamp(1e-300, 1.0 - 1e-16);
                 let v = mean + std * normal_quantile(p);
-                v.clamp(
-                    min.unwrap_or(f64::NEG_INFINITY),
-                    max.unwrap_or(f64::INFINITY),
-                )
+                v.clamp(min.unwrap_or(f64::NEG_INFINITY), max.unwrap_or(f64::INFINITY))
             }
             Dist::Values(v) => v[((u * v.len() as f64) as usize).min(v.len() - 1)],
         }
@@ -193,19 +170,13 @@ impl Plan {
     pub fn values(&self, point: u64) -> Vec<f64> {
         let mut rng = stream(point_seed(self.seed, point), SAMPLING_STREAM);
         match self.sampler {
-            Sampler::Random => self
-                .dists
-                .iter()
-                .map(|(_, d)| d.quantile(open_unit(&mut rng)))
-                .collect(),
+            Sampler::Random => self.dists.iter().map(|(_, d)| d.quantile(open_unit(&mut rng))).collect(),
             Sampler::Lhs => self
                 .dists
                 .iter()
                 .zip(&self.strata)
                 .map(|((_, d), perm)| {
-                    d.quantile(
-                        (perm[point as usize] as f64 + open_unit(&mut rng)) / self.points as f64,
-                    )
+                    d.quantile((perm[point as usize] as f64 + open_unit(&mut rng)) / self.points as f64)
                 })
                 .collect(),
             Sampler::Grid => {
@@ -213,9 +184,7 @@ impl Plan {
                 let mut rest = point;
                 let mut out = vec![0.0; self.dists.len()];
                 for (slot, (_, d)) in out.iter_mut().zip(&self.dists).rev() {
-                    let Dist::Values(v) = d else {
-                        unreachable!("grid studies vary over values only")
-                    };
+                    let Dist::Values(v) = d else { unreachable!("grid studies vary over values only") };
                     *slot = v[(rest % v.len() as u64) as usize];
                     rest /= v.len() as u64;
                 }
@@ -241,10 +210,7 @@ mod tests {
     #[test]
     fn normal_quantile_inverts_the_cdf() {
         for p in [1e-6, 0.01, 0.2, 0.5, 0.8, 0.99, 1.0 - 1e-6] {
-            assert!(
-                (normal_cdf(normal_quantile(p)) - p).abs() < 2e-7 * p.max(1e-3),
-                "p = {p}"
-            );
+            assert!((normal_cdf(normal_quantile(p)) - p).abs() < 2e-7 * p.max(1e-3), "p = {p}");
         }
         assert!((normal_quantile(0.975) - 1.959_963_984_540_054).abs() < 1e-8);
     }
@@ -258,12 +224,7 @@ mod tests {
 
     #[test]
     fn quantiles_stay_in_support() {
-        let d = Dist::Normal {
-            mean: 1.0,
-            std: 2.0,
-            min: Some(0.5),
-            max: Some(1.5),
-        };
+        let d = Dist::Normal { mean: 1.0, std: 2.0, min: Some(0.5), max: Some(1.5) };
         for i in 1..100 {
             let v = d.quantile(i as f64 / 100.0);
             assert!((0.5..=1.5).contains(&v));

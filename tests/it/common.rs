@@ -80,11 +80,7 @@ pub fn run_in(dir: &Path, args: &[&str]) -> Output {
 
 /// Text of an output's stdout and stderr.
 pub fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
 }
 
 /// The repository root.

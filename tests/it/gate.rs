@@ -30,64 +30,25 @@ force_kd = 50.0
 ss_error_max_abs = 0.5
 "#;
     study_file(dir.path(), "soft.toml", soft);
-    let out = run_in(
-        dir.path(),
-        &[
-            "check",
-            "soft.toml",
-            "--quiet",
-            "--junit",
-            "junit.xml",
-            "--max-lines",
-            "4",
-        ],
-    );
+    let out = run_in(dir.path(), &["check", "soft.toml", "--quiet", "--junit", "junit.xml", "--max-lines", "4"]);
     let t = text(&out);
     assert_eq!(out.status.code(), Some(1), "{t}");
     assert!(t.contains("0 of 6 runs pass"), "{t}");
     assert_eq!(t.matches("FAIL run ").count(), 4, "{t}");
-    assert!(
-        t.contains("... and 2 more failing runs (6 of 6 fail in all)"),
-        "{t}"
-    );
-    assert!(
-        t.contains("ss_error_max_abs = ") && t.contains("exceeds 0.5"),
-        "{t}"
-    );
-    assert!(
-        t.contains("wall_stiffness=") && t.contains("stiffness_noise_std=") && t.contains("seed "),
-        "{t}"
-    );
-    assert!(
-        t.contains("reproduce: forcesweep rerun results/soft --run "),
-        "{t}"
-    );
+    assert!(t.contains("... and 2 more failing runs (6 of 6 fail in all)"), "{t}");
+    assert!(t.contains("ss_error_max_abs = ") && t.contains("exceeds 0.5"), "{t}");
+    assert!(t.contains("wall_stiffness=") && t.contains("stiffness_noise_std=") && t.contains("seed "), "{t}");
+    assert!(t.contains("reproduce: forcesweep rerun results/soft --run "), "{t}");
     // Sorted worst first.
-    let sev: Vec<f64> = t
-        .lines()
-        .filter_map(|l| l.split('(').next_back()?.strip_suffix("x)")?.parse().ok())
-        .collect();
-    assert!(
-        sev.windows(2).all(|w| w[0] >= w[1]) && sev.len() == 4,
-        "{sev:?}"
-    );
+    let sev: Vec<f64> = t.lines().filter_map(|l| l.split('(').next_back()?.strip_suffix("x)")?.parse().ok()).collect();
+    assert!(sev.windows(2).all(|w| w[0] >= w[1]) && sev.len() == 4, "{sev:?}");
     // The printed command reproduces a failing row.
-    let first = t
-        .lines()
-        .find_map(|l| l.trim().strip_prefix("reproduce: forcesweep "))
-        .unwrap();
+    let first = t.lines().find_map(|l| l.trim().strip_prefix("reproduce: forcesweep ")).unwrap();
     let args: Vec<&str> = first.split_whitespace().collect();
     let re = run_in(dir.path(), &args);
-    assert!(
-        re.status.success() && text(&re).contains("identical, bit for bit"),
-        "{}",
-        text(&re)
-    );
+    assert!(re.status.success() && text(&re).contains("identical, bit for bit"), "{}", text(&re));
     let junit = std::fs::read_to_string(dir.path().join("junit.xml")).unwrap();
-    assert!(
-        junit.contains("tests=\"6\" failures=\"6\"") && junit.matches("<failure ").count() == 6,
-        "{junit}"
-    );
+    assert!(junit.contains("tests=\"6\" failures=\"6\"") && junit.matches("<failure ").count() == 6, "{junit}");
     // The same results judged through --results.
     let again = run_in(dir.path(), &["check", "--results", "results/soft"]);
     assert_eq!(again.status.code(), Some(1));
@@ -96,12 +57,7 @@ ss_error_max_abs = 0.5
 #[test]
 fn the_ci_study_passes_with_its_gain_set() {
     let dir = tempfile::tempdir().unwrap();
-    let opts = CheckOptions {
-        out: Some(dir.path().join("ci")),
-        max_lines: 10,
-        quiet: true,
-        ..CheckOptions::default()
-    };
+    let opts = CheckOptions { out: Some(dir.path().join("ci")), max_lines: 10, quiet: true, ..CheckOptions::default() };
     let r = check(Some(&root().join("studies/ci.toml")), &opts).unwrap();
     assert!(r.ok, "{}", r.text);
     assert!(r.text.contains("32 of 32 runs pass"), "{}", r.text);
@@ -113,41 +69,17 @@ fn the_statistical_gate_uses_the_wilson_lower_bound() {
     let base = small_study("rate", 12, "lhs");
     let out = dir.path().join("r");
     let study = study_file(dir.path(), "r.toml", &base);
-    run(
-        &study,
-        &RunOptions {
-            out: Some(out.clone()),
-            no_report: true,
-            quiet: true,
-            ..RunOptions::default()
-        },
-    )
-    .unwrap();
+    run(&study, &RunOptions { out: Some(out.clone()), no_report: true, quiet: true, ..RunOptions::default() }).unwrap();
     let judge = |extra: &str| {
         let p = study_file(
             dir.path(),
             "gate.toml",
-            &base.replace(
-                "ss_error_max_abs = 0.5",
-                &format!("ss_error_max_abs = 0.5\n{extra}"),
-            ),
+            &base.replace("ss_error_max_abs = 0.5", &format!("ss_error_max_abs = 0.5\n{extra}")),
         );
-        check(
-            Some(&p),
-            &CheckOptions {
-                results: Some(out.clone()),
-                max_lines: 0,
-                ..CheckOptions::default()
-            },
-        )
-        .unwrap()
+        check(Some(&p), &CheckOptions { results: Some(out.clone()), max_lines: 0, ..CheckOptions::default() }).unwrap()
     };
     let strict = judge("min_pass_rate = 0.99");
-    assert!(
-        !strict.ok && strict.text.contains("Wilson"),
-        "{}",
-        strict.text
-    );
+    assert!(!strict.ok && strict.text.contains("Wilson"), "{}", strict.text);
     let lax = judge("min_pass_rate = 0.1\nconfidence = 0.9");
     assert!(lax.ok, "{}", lax.text);
     assert!(lax.text.contains("90 % Wilson interval"), "{}", lax.text);
@@ -158,45 +90,19 @@ fn rerun_reproduces_rows_bit_for_bit() {
     let dir = tempfile::tempdir().unwrap();
     let study = study_file(dir.path(), "s.toml", &small_study("re", 9, "random"));
     let out = dir.path().join("re");
-    run(
-        &study,
-        &RunOptions {
-            out: Some(out.clone()),
-            no_report: true,
-            quiet: true,
-            ..RunOptions::default()
-        },
-    )
-    .unwrap();
+    run(&study, &RunOptions { out: Some(out.clone()), no_report: true, quiet: true, ..RunOptions::default() }).unwrap();
     for n in [0, 3, 8, 13, 17] {
         let (t, same) = rerun(&out, n, None).unwrap();
         assert!(same, "run {n}:\n{t}");
         assert!(t.contains("identical, bit for bit"), "{t}");
-        assert!(
-            t.contains("peak_force") && t.contains("stiffness_noise_std"),
-            "{t}"
-        );
+        assert!(t.contains("peak_force") && t.contains("stiffness_noise_std"), "{t}");
     }
     // The printed values are the row's, in shortest round-trip form.
     let df = forcesweep::output::read_parquet(&out.join("runs.parquet")).unwrap();
-    let peak = df
-        .column("peak_force")
-        .unwrap()
-        .f64()
-        .unwrap()
-        .get(13)
-        .unwrap();
+    let peak = df.column("peak_force").unwrap().f64().unwrap().get(13).unwrap();
     let (t, _) = rerun(&out, 13, Some(&dir.path().join("trace.parquet"))).unwrap();
     let line = t.lines().find(|l| l.starts_with("peak_force")).unwrap();
-    assert_eq!(
-        line.split_whitespace()
-            .nth(1)
-            .unwrap()
-            .parse::<f64>()
-            .unwrap()
-            .to_bits(),
-        peak.to_bits()
-    );
+    assert_eq!(line.split_whitespace().nth(1).unwrap().parse::<f64>().unwrap().to_bits(), peak.to_bits());
     let trace = forcesweep::output::read_parquet(&dir.path().join("trace.parquet")).unwrap();
     assert_eq!(trace.height(), 2000);
     assert!(rerun(&out, 99, None).is_err());
@@ -205,40 +111,15 @@ fn rerun_reproduces_rows_bit_for_bit() {
 #[test]
 fn simulate_prints_named_metrics_and_writes_a_trace() {
     let dir = tempfile::tempdir().unwrap();
-    let out = run_in(
-        dir.path(),
-        &[
-            "simulate",
-            "--wall-stiffness",
-            "30000",
-            "--duration",
-            "2",
-            "--trace",
-            "t.parquet",
-        ],
-    );
+    let out = run_in(dir.path(), &["simulate", "--wall-stiffness", "30000", "--duration", "2", "--trace", "t.parquet"]);
     let t = text(&out);
     assert!(out.status.success(), "{t}");
     for m in forcesweep::metrics::METRIC_NAMES {
         assert!(t.lines().any(|l| l.starts_with(m)), "{m} missing: {t}");
     }
     let df = forcesweep::output::read_parquet(&dir.path().join("t.parquet")).unwrap();
-    let names: Vec<String> = df
-        .get_column_names()
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-    for c in [
-        "t",
-        "theta1",
-        "d2",
-        "theta3",
-        "theta1_dot",
-        "theta1_ref",
-        "f_n",
-        "fhat_x",
-        "engaged",
-    ] {
+    let names: Vec<String> = df.get_column_names().iter().map(|s| s.to_string()).collect();
+    for c in ["t", "theta1", "d2", "theta3", "theta1_dot", "theta1_ref", "f_n", "fhat_x", "engaged"] {
         assert!(names.iter().any(|n| n == c), "{c} not in {names:?}");
     }
     let bad = run_in(dir.path(), &["simulate", "--m2", "-3"]);

@@ -5,4 +5,5 @@ mod common;
 mod gate;
 mod physics;
 mod report;
+mod shards;
 mod study;

@@ -13,32 +13,19 @@ use serde_json::Value;
 use crate::common::{close, rng};
 
 fn arr(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect()
+    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
 }
 
 #[test]
 fn matches_the_reference_vectors_of_an_independent_implementation() {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/data/reference_vectors.json"
-    ))
-    .unwrap();
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/reference_vectors.json")).unwrap();
     let doc: Value = serde_json::from_str(&text).unwrap();
     let mut checked = 0;
     for set in doc["sets"].as_array().unwrap() {
         let p = &set["params"];
         let f = |k: &str| p[k].as_f64().unwrap();
-        let body = Body {
-            a3: f("a3"),
-            m2: f("m2"),
-            m3: f("m3"),
-            g: f("g"),
-            b: [f("b1"), f("b2"), f("b3")],
-        };
+        let body = Body { a3: f("a3"), m2: f("m2"), m3: f("m3"), g: f("g"), b: [f("b1"), f("b2"), f("b3")] };
         for st in set["states"].as_array().unwrap() {
             let (q, qd) = (arr(&st["q"]), arr(&st["qd"]));
             let q = [q[0], q[1], q[2]];
@@ -53,34 +40,18 @@ fn matches_the_reference_vectors_of_an_independent_implementation() {
             check("fk", &pose.fk(body.a3, q[0] + q[2]), arr(&st["fk"]));
             check("elbow", &pose.elbow(), arr(&st["elbow"]));
             check("J", pose.jacobian(body.a3).as_flattened(), arr(&st["J"]));
-            check(
-                "Jdot",
-                pose.jacobian_dot(body.a3, &qd).as_flattened(),
-                arr(&st["Jdot"]),
-            );
+            check("Jdot", pose.jacobian_dot(body.a3, &qd).as_flattened(), arr(&st["Jdot"]));
             check("D", body.mass_matrix(&pose).as_flattened(), arr(&st["D"]));
             check("C", &body.coriolis(&pose, &qd), arr(&st["C"]));
             check("G", &body.gravity(&pose), arr(&st["G"]));
-            check(
-                "energy",
-                &[body.energy(&pose, &qd)],
-                vec![st["energy"].as_f64().unwrap()],
-            );
+            check("energy", &[body.energy(&pose, &qd)], vec![st["energy"].as_f64().unwrap()]);
             let b = body.damping(&qd);
             let c = body.coriolis(&pose, &qd);
             let g = body.gravity(&pose);
             let rhs = [b[0] - c[0] - g[0], b[1] - c[1] - g[1], b[2] - c[2] - g[2]];
-            check(
-                "qdd_free",
-                &solve_symmetric(&body.mass_matrix(&pose), &rhs),
-                arr(&st["qdd_free"]),
-            );
+            check("qdd_free", &solve_symmetric(&body.mass_matrix(&pose), &rhs), arr(&st["qdd_free"]));
             let fk = arr(&st["fk"]);
-            check(
-                "ik_of_fk",
-                &ik(&[fk[0], fk[1], fk[2]], body.a3),
-                arr(&st["ik_of_fk"]),
-            );
+            check("ik_of_fk", &ik(&[fk[0], fk[1], fk[2]], body.a3), arr(&st["ik_of_fk"]));
             checked += 1;
         }
     }
@@ -94,10 +65,7 @@ fn energy_drift(body: &Body<f64>, h: f64) -> f64 {
         let qd = [x[3], x[4], x[5]];
         let c = body.coriolis(&pose, &qd);
         let g = body.gravity(&pose);
-        let a = solve_symmetric(
-            &body.mass_matrix(&pose),
-            &[-c[0] - g[0], -c[1] - g[1], -c[2] - g[2]],
-        );
+        let a = solve_symmetric(&body.mass_matrix(&pose), &[-c[0] - g[0], -c[1] - g[1], -c[2] - g[2]]);
         ([x[3], x[4], x[5], a[0], a[1], a[2]], ())
     };
     let energy = |x: &[f64; 6]| body.energy(&Pose::new(&[x[0], x[1], x[2]]), &[x[3], x[4], x[5]]);
@@ -114,53 +82,26 @@ fn energy_drift(body: &Body<f64>, h: f64) -> f64 {
 #[test]
 fn energy_is_conserved_without_control_damping_or_wall() {
     for body in [
-        Body {
-            a3: 1.0,
-            m2: 1.0,
-            m3: 1.0,
-            g: 9.81,
-            b: [0.0; 3],
-        },
-        Body {
-            a3: 0.7,
-            m2: 1.3,
-            m3: 0.8,
-            g: 9.81,
-            b: [0.0; 3],
-        },
+        Body { a3: 1.0, m2: 1.0, m3: 1.0, g: 9.81, b: [0.0; 3] },
+        Body { a3: 0.7, m2: 1.3, m3: 0.8, g: 9.81, b: [0.0; 3] },
     ] {
         let drift = energy_drift(&body, 1e-4);
         assert!(drift < 1e-8, "relative energy drift {drift:e}");
         // And the drift shrinks like h⁴ (a wrong C would leave a floor).
         let (coarse, half) = (energy_drift(&body, 4e-3), energy_drift(&body, 2e-3));
-        assert!(
-            coarse / half > 10.0,
-            "drift {coarse:e} at 4 ms vs {half:e} at 2 ms"
-        );
+        assert!(coarse / half > 10.0, "drift {coarse:e} at 4 ms vs {half:e} at 2 ms");
     }
 }
 
 #[test]
 fn damping_only_removes_energy() {
-    let body = Body {
-        a3: 1.0,
-        m2: 1.0,
-        m3: 1.0,
-        g: 9.81,
-        b: [0.5; 3],
-    };
+    let body = Body { a3: 1.0, m2: 1.0, m3: 1.0, g: 9.81, b: [0.5; 3] };
     let f = |x: &[f64; 6]| {
         let pose = Pose::new(&[x[0], x[1], x[2]]);
         let qd = [x[3], x[4], x[5]];
-        let (c, g, b) = (
-            body.coriolis(&pose, &qd),
-            body.gravity(&pose),
-            body.damping(&qd),
-        );
-        let a = solve_symmetric(
-            &body.mass_matrix(&pose),
-            &[b[0] - c[0] - g[0], b[1] - c[1] - g[1], b[2] - c[2] - g[2]],
-        );
+        let (c, g, b) = (body.coriolis(&pose, &qd), body.gravity(&pose), body.damping(&qd));
+        let a =
+            solve_symmetric(&body.mass_matrix(&pose), &[b[0] - c[0] - g[0], b[1] - c[1] - g[1], b[2] - c[2] - g[2]]);
         ([x[3], x[4], x[5], a[0], a[1], a[2]], ())
     };
     let energy = |x: &[f64; 6]| body.energy(&Pose::new(&[x[0], x[1], x[2]]), &[x[3], x[4], x[5]]);
@@ -175,10 +116,7 @@ fn damping_only_removes_energy() {
 }
 
 fn seed_scenario(control_period: f64) -> Scenario {
-    Scenario {
-        control_period,
-        ..Scenario::default()
-    }
+    Scenario { control_period, ..Scenario::default() }
 }
 
 #[test]
@@ -193,32 +131,14 @@ fn seed_scenario_lands_in_the_reported_bands() {
         for j in [m.joint1_error_max_deg, m.joint3_error_max_deg] {
             assert!(j.unwrap() <= 0.2, "T_c {tc}: joint error {j:?}°");
         }
-        assert!(
-            m.ss_error_max_abs.unwrap() <= 0.5,
-            "T_c {tc}: ss error {:?}",
-            m.ss_error_max_abs
-        );
+        assert!(m.ss_error_max_abs.unwrap() <= 0.5, "T_c {tc}: ss error {:?}", m.ss_error_max_abs);
         assert_eq!(m.contact_losses, Some(0), "T_c {tc}");
-        assert!(
-            m.rise_time.unwrap() < 0.1,
-            "T_c {tc}: rise {:?}",
-            m.rise_time
-        );
-        assert!(
-            m.joint3_settle_time.unwrap() <= 0.5,
-            "T_c {tc}: joint 3 settles at {:?}",
-            m.joint3_settle_time
-        );
+        assert!(m.rise_time.unwrap() < 0.1, "T_c {tc}: rise {:?}", m.rise_time);
+        assert!(m.joint3_settle_time.unwrap() <= 0.5, "T_c {tc}: joint 3 settles at {:?}", m.joint3_settle_time);
     }
     // MODEL.md's independent figures: 42.3 N at 1 ms, 40.3 N at 10 ms.
-    let p1 = simulate_scenario(&seed_scenario(0.001), &Gains::default(), rng(1), None)
-        .metrics
-        .peak_force
-        .unwrap();
-    let p10 = simulate_scenario(&seed_scenario(0.01), &Gains::default(), rng(1), None)
-        .metrics
-        .peak_force
-        .unwrap();
+    let p1 = simulate_scenario(&seed_scenario(0.001), &Gains::default(), rng(1), None).metrics.peak_force.unwrap();
+    let p10 = simulate_scenario(&seed_scenario(0.01), &Gains::default(), rng(1), None).metrics.peak_force.unwrap();
     assert!((p1 - 42.3).abs() < 0.15, "peak at 1 ms {p1}");
     assert!((p10 - 40.3).abs() < 0.15, "peak at 10 ms {p10}");
 }
@@ -239,15 +159,8 @@ fn halving_the_step_changes_no_metric_beyond_the_rule() {
     let n = 10;
     for i in 0..n {
         let k = 6000.0 * (10.0f64).powf(i as f64 / (n - 1) as f64);
-        let base = Scenario {
-            wall_stiffness: k,
-            stiffness_noise_std: 500.0,
-            ..Scenario::default()
-        };
-        let fine = Scenario {
-            substeps: base.substeps * 2,
-            ..base.clone()
-        };
+        let base = Scenario { wall_stiffness: k, stiffness_noise_std: 500.0, ..Scenario::default() };
+        let fine = Scenario { substeps: base.substeps * 2, ..base.clone() };
         let a = simulate_scenario(&base, &Gains::default(), rng(i), None);
         let b = simulate_scenario(&fine, &Gains::default(), rng(i), None);
         assert!(!a.diverged && !b.diverged);
@@ -255,10 +168,7 @@ fn halving_the_step_changes_no_metric_beyond_the_rule() {
             match (a.metrics.get(name), b.metrics.get(name)) {
                 (Some(x), Some(y)) => {
                     let tol = (0.01 * y.abs()).max(floor(name));
-                    assert!(
-                        (x - y).abs() <= tol,
-                        "k = {k:.0}: {name} {x} at h vs {y} at h/2"
-                    );
+                    assert!((x - y).abs() <= tol, "k = {k:.0}: {name} {x} at h vs {y} at h/2");
                 }
                 (None, None) => {}
                 (x, y) => panic!("k = {k:.0}: {name} exists at one step only: {x:?} vs {y:?}"),
@@ -271,21 +181,10 @@ fn halving_the_step_changes_no_metric_beyond_the_rule() {
 fn a_diverged_run_is_flagged_with_null_metrics() {
     // A 60 ms controller on the stiffest wall chatters and blows up.
     let cases = [
-        Scenario {
-            control_period: 0.05,
-            wall_stiffness: 60_000.0,
-            ..Scenario::default()
-        },
-        Scenario {
-            wall_stiffness: 60_000.0,
-            ..Scenario::default()
-        },
+        Scenario { control_period: 0.05, wall_stiffness: 60_000.0, ..Scenario::default() },
+        Scenario { wall_stiffness: 60_000.0, ..Scenario::default() },
     ];
-    let absurd = Gains {
-        force_kp: 1e4,
-        force_kd: 0.0,
-        ..Gains::default()
-    };
+    let absurd = Gains { force_kp: 1e4, force_kd: 0.0, ..Gains::default() };
     for (s, g) in [(&cases[0], Gains::default()), (&cases[1], absurd)] {
         let out = simulate_scenario(s, &g, rng(3), None);
         assert!(out.diverged, "{s:?}");
@@ -297,14 +196,7 @@ fn a_diverged_run_is_flagged_with_null_metrics() {
 
 #[test]
 fn a_batch_computes_each_lane_bit_for_bit_like_a_single_run() {
-    let gains = [
-        Gains::default(),
-        Gains {
-            force_ki: 5.0,
-            name: "fast".into(),
-            ..Gains::default()
-        },
-    ];
+    let gains = [Gains::default(), Gains { force_ki: 5.0, name: "fast".into(), ..Gains::default() }];
     let scen: Vec<Scenario> = (0..4)
         .map(|i| Scenario {
             duration: 2.0,
@@ -319,11 +211,7 @@ fn a_batch_computes_each_lane_bit_for_bit_like_a_single_run() {
     let inputs: Vec<RunInput> = scen
         .iter()
         .enumerate()
-        .map(|(i, s)| RunInput {
-            scenario: s,
-            gains: &gains[i % 2],
-            rng: rng(i as u64),
-        })
+        .map(|(i, s)| RunInput { scenario: s, gains: &gains[i % 2], rng: rng(i as u64) })
         .collect();
     let batch = simulate_batch(&inputs, &reference);
     for (i, inp) in inputs.iter().enumerate() {
@@ -353,19 +241,12 @@ fn noise_changes_the_run_and_the_seed_reproduces_it() {
     let c = simulate_scenario(&s, &Gains::default(), rng(6), None);
     assert_eq!(a, b);
     assert_ne!(a.metrics.ss_error_rms, c.metrics.ss_error_rms);
-    assert!(close(
-        a.metrics.peak_force.unwrap(),
-        c.metrics.peak_force.unwrap(),
-        0.05
-    ));
+    assert!(close(a.metrics.peak_force.unwrap(), c.metrics.peak_force.unwrap(), 0.05));
 }
 
 #[test]
 fn the_trace_follows_the_run() {
-    let s = Scenario {
-        duration: 1.0,
-        ..Scenario::default()
-    };
+    let s = Scenario { duration: 1.0, ..Scenario::default() };
     let mut rows = Vec::new();
     let out = simulate_scenario(&s, &Gains::default(), rng(1), Some(&mut rows));
     assert_eq!(rows.len(), 1000);

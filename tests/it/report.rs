@@ -9,12 +9,7 @@ use crate::common::{small_study, study_file};
 
 fn png_size(path: &Path) -> (u32, u32) {
     let b = std::fs::read(path).unwrap();
-    assert_eq!(
-        &b[..8],
-        b"\x89PNG\r\n\x1a\n",
-        "{} is not a PNG",
-        path.display()
-    );
+    assert_eq!(&b[..8], b"\x89PNG\r\n\x1a\n", "{} is not a PNG", path.display());
     assert_eq!(&b[12..16], b"IHDR");
     let be = |i: usize| u32::from_be_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
     (be(16), be(20))
@@ -26,22 +21,10 @@ fn the_report_holds_valid_figures_and_working_links() {
     let study = study_file(dir.path(), "s.toml", &small_study("rep", 10, "lhs"));
     let out = dir.path().join("res");
     let rdir = dir.path().join("rep-report");
-    run(
-        &study,
-        &RunOptions {
-            out: Some(out),
-            report_dir: Some(rdir.clone()),
-            quiet: true,
-            ..RunOptions::default()
-        },
-    )
-    .unwrap();
+    run(&study, &RunOptions { out: Some(out), report_dir: Some(rdir.clone()), quiet: true, ..RunOptions::default() })
+        .unwrap();
     let html = std::fs::read_to_string(rdir.join("index.html")).unwrap();
-    assert!(
-        std::fs::read_to_string(rdir.join("report.md"))
-            .unwrap()
-            .contains("## Summary")
-    );
+    assert!(std::fs::read_to_string(rdir.join("report.md")).unwrap().contains("## Summary"));
     let mut refs = Vec::new();
     for attr in ["src=\"", "href=\""] {
         for part in html.split(attr).skip(1) {
@@ -50,33 +33,21 @@ fn the_report_holds_valid_figures_and_working_links() {
     }
     assert!(refs.len() >= 16, "{refs:?}");
     for r in &refs {
-        assert!(
-            !r.contains("://") && !r.starts_with('/'),
-            "not relative: {r}"
-        );
+        assert!(!r.contains("://") && !r.starts_with('/'), "not relative: {r}");
         let p = rdir.join(r);
         assert!(p.exists(), "{r} is linked but missing");
         if r.ends_with(".png") {
             let (w, h) = png_size(&p);
             assert!(w >= 1000 && h >= 500, "{r}: {w}×{h}");
-            assert!(
-                std::fs::metadata(&p).unwrap().len() > 20_000,
-                "{r} looks empty"
-            );
+            assert!(std::fs::metadata(&p).unwrap().len() > 20_000, "{r} looks empty");
         } else if r.ends_with(".svg") {
             let s = std::fs::read_to_string(&p).unwrap();
-            assert!(
-                s.contains("<svg") && s.trim_end().ends_with("</svg>") && s.contains("<text"),
-                "{r}"
-            );
+            assert!(s.contains("<svg") && s.trim_end().ends_with("</svg>") && s.contains("<text"), "{r}");
         }
     }
     for g in ["seed", "unit-kp"] {
         for f in ["histograms", "scatter", "heatmap", "traces"] {
-            assert!(
-                refs.iter().any(|r| r == &format!("{g}-{f}.png")),
-                "{g}-{f}.png not in the page"
-            );
+            assert!(refs.iter().any(|r| r == &format!("{g}-{f}.png")), "{g}-{f}.png not in the page");
         }
     }
     // Axis labels carry units and the summary is there.
@@ -97,22 +68,11 @@ fn the_report_refuses_tables_that_are_not_from_its_study() {
     let dir = tempfile::tempdir().unwrap();
     let study = study_file(dir.path(), "s.toml", &small_study("mix", 4, "lhs"));
     let out = dir.path().join("res");
-    run(
-        &study,
-        &RunOptions {
-            out: Some(out.clone()),
-            no_report: true,
-            quiet: true,
-            ..RunOptions::default()
-        },
-    )
-    .unwrap();
+    run(&study, &RunOptions { out: Some(out.clone()), no_report: true, quiet: true, ..RunOptions::default() }).unwrap();
     // Swap in another study's resolved file: the re-simulated traces no longer match.
-    let other = forcesweep::study::Study::parse(
-        &small_study("mix", 4, "lhs").replace("seed = 11", "seed = 12"),
-        "x.toml",
-    )
-    .unwrap();
+    let other =
+        forcesweep::study::Study::parse(&small_study("mix", 4, "lhs").replace("seed = 11", "seed = 12"), "x.toml")
+            .unwrap();
     std::fs::write(out.join("study.toml"), other.resolved_toml()).unwrap();
     let err = forcesweep::report::write_report(&out, &dir.path().join("r")).unwrap_err();
     assert!(err.to_string().contains("re-simulated run"), "{err}");

@@ -10,13 +10,7 @@ use polars::prelude::DataType;
 use crate::common::{root, run_in, small_study, study_file, text};
 
 fn opts(out: &Path, threads: usize) -> RunOptions {
-    RunOptions {
-        out: Some(out.to_path_buf()),
-        threads,
-        no_report: true,
-        quiet: true,
-        ..RunOptions::default()
-    }
+    RunOptions { out: Some(out.to_path_buf()), threads, no_report: true, quiet: true, ..RunOptions::default() }
 }
 
 #[test]
@@ -26,30 +20,17 @@ fn tables_are_identical_for_one_and_two_threads_and_repeated_runs() {
     let bytes = |sub: &str, threads: usize| {
         let out = dir.path().join(sub);
         run(&study, &opts(&out, threads)).unwrap();
-        (
-            std::fs::read(out.join("runs.parquet")).unwrap(),
-            std::fs::read(out.join("summary.parquet")).unwrap(),
-        )
+        (std::fs::read(out.join("runs.parquet")).unwrap(), std::fs::read(out.join("summary.parquet")).unwrap())
     };
     let one = bytes("t1", 1);
     let two = bytes("t2", 2);
     let again = bytes("t2b", 2);
     assert_eq!(one.0, two.0, "runs.parquet differs between 1 and 2 threads");
-    assert_eq!(
-        one.1, two.1,
-        "summary.parquet differs between 1 and 2 threads"
-    );
+    assert_eq!(one.1, two.1, "summary.parquet differs between 1 and 2 threads");
     assert_eq!(two, again);
     let df = read_parquet(&dir.path().join("t1/runs.parquet")).unwrap();
     assert_eq!(df.height(), 46);
-    let runs: Vec<u64> = df
-        .column("run")
-        .unwrap()
-        .u64()
-        .unwrap()
-        .iter()
-        .map(|x| x.unwrap())
-        .collect();
+    let runs: Vec<u64> = df.column("run").unwrap().u64().unwrap().iter().map(|x| x.unwrap()).collect();
     assert_eq!(runs, (0..46).collect::<Vec<_>>());
 }
 
@@ -73,11 +54,7 @@ fn lhs_puts_one_point_in_every_stratum() {
     let study = Study::parse(&small_study("lhs", n, "lhs"), "s.toml").unwrap();
     let plan = Plan::new(&study);
     for (j, (name, _)) in study.vary.iter().enumerate() {
-        let (lo, hi) = if name == "wall_stiffness" {
-            (6000.0, 60000.0)
-        } else {
-            (0.0, 1000.0)
-        };
+        let (lo, hi) = if name == "wall_stiffness" { (6000.0, 60000.0) } else { (0.0, 1000.0) };
         let mut seen = vec![false; n as usize];
         for p in 0..n as u64 {
             let v = plan.values(p)[j];
@@ -129,16 +106,8 @@ fn bad_studies_name_the_file_key_and_reason() {
             "vary.wal_stiffness",
             "did you mean `wall_stiffness`",
         ),
-        (
-            good.replace("duration = 2.0", "duraton = 2.0"),
-            "scenario.duraton",
-            "did you mean `duration`",
-        ),
-        (
-            good.replace("duration = 2.0", "duration = \"long\""),
-            "scenario.duration",
-            "expected a number",
-        ),
+        (good.replace("duration = 2.0", "duraton = 2.0"), "scenario.duraton", "did you mean `duration`"),
+        (good.replace("duration = 2.0", "duration = \"long\""), "scenario.duration", "expected a number"),
         (
             good.replace("uniform = [6000.0, 60000.0]", "uniform = [60000.0, 6000.0]"),
             "vary.wall_stiffness.uniform",
@@ -154,27 +123,11 @@ fn bad_studies_name_the_file_key_and_reason() {
             "vary.wall_stiffness",
             "must be > 0",
         ),
-        (
-            good.replace("duration = 2.0", "duration = 2.0\nm2 = -1.0"),
-            "scenario.m2",
-            "must be > 0",
-        ),
+        (good.replace("duration = 2.0", "duration = 2.0\nm2 = -1.0"), "scenario.m2", "must be > 0"),
         (good.replace("runs = 4", "runs = 0"), "study.runs", ">= 1"),
-        (
-            good.replacen("name = \"seed\"\n", "", 1),
-            "gains[0].name",
-            "needs a name",
-        ),
-        (
-            good.replace("force_kd = 200.0", ""),
-            "gains[1].force_kd",
-            "missing",
-        ),
-        (
-            good.replace("sampler = \"random\"", "sampler = \"lhc\""),
-            "study.sampler",
-            "did you mean `lhs`",
-        ),
+        (good.replacen("name = \"seed\"\n", "", 1), "gains[0].name", "needs a name"),
+        (good.replace("force_kd = 200.0", ""), "gains[1].force_kd", "missing"),
+        (good.replace("sampler = \"random\"", "sampler = \"lhc\""), "study.sampler", "did you mean `lhs`"),
         (
             good.replace("ss_error_max_abs = 0.5", "ss_eror_max_abs = 0.5"),
             "tolerance.ss_eror_max_abs",
@@ -189,23 +142,12 @@ fn bad_studies_name_the_file_key_and_reason() {
             "exactly one",
         ),
         (
-            good.replace(
-                "uniform = [0.0, 1000.0]",
-                "normal = { mean = 100.0, std = 50.0 }",
-            ),
+            good.replace("uniform = [0.0, 1000.0]", "normal = { mean = 100.0, std = 50.0 }"),
             "vary.stiffness_noise_std",
             "min",
         ),
-        (
-            good.replace("runs = 4", "runs = 4\nrnus = 3"),
-            "study.rnus",
-            "did you mean `runs`",
-        ),
-        (
-            good.replace("[study]", "[study\n"),
-            "line 2",
-            "invalid TOML",
-        ),
+        (good.replace("runs = 4", "runs = 4\nrnus = 3"), "study.rnus", "did you mean `runs`"),
+        (good.replace("[study]", "[study\n"), "line 2", "invalid TOML"),
     ];
     let dir = tempfile::tempdir().unwrap();
     for (text_, key, reason) in cases {
@@ -218,10 +160,7 @@ fn bad_studies_name_the_file_key_and_reason() {
             "expected `{key}` / `{reason}` in: {msg}"
         );
         assert_eq!(msg.trim().lines().count(), 1, "one line: {msg}");
-        assert!(
-            !dir.path().join("out").exists(),
-            "{key}: something was written"
-        );
+        assert!(!dir.path().join("out").exists(), "{key}: something was written");
         std::fs::remove_file(path).unwrap();
     }
     let missing = run_in(dir.path(), &["run", "nope.toml"]);
@@ -235,16 +174,7 @@ fn the_resolved_study_reloads_to_the_same_study() {
         let study = Study::load(&root().join("studies").join(f)).unwrap();
         let again = Study::parse(&study.resolved_toml(), "resolved.toml").unwrap();
         assert_eq!(study.hash(), again.hash(), "{f}");
-        assert_eq!(
-            Study {
-                source: String::new(),
-                ..study
-            },
-            Study {
-                source: String::new(),
-                ..again
-            }
-        );
+        assert_eq!(Study { source: String::new(), ..study }, Study { source: String::new(), ..again });
     }
 }
 
@@ -255,25 +185,11 @@ fn existing_results_are_kept_without_force() {
     let out = dir.path().join("out");
     run(&study, &opts(&out, 1)).unwrap();
     let before = std::fs::read(out.join("runs.parquet")).unwrap();
-    let second = run_in(
-        dir.path(),
-        &["run", "s.toml", "--out", "out", "--no-report", "--quiet"],
-    );
+    let second = run_in(dir.path(), &["run", "s.toml", "--out", "out", "--no-report", "--quiet"]);
     assert_eq!(second.status.code(), Some(2));
     assert!(text(&second).contains("--force"));
     assert_eq!(std::fs::read(out.join("runs.parquet")).unwrap(), before);
-    let forced = run_in(
-        dir.path(),
-        &[
-            "run",
-            "s.toml",
-            "--out",
-            "out",
-            "--no-report",
-            "--quiet",
-            "--force",
-        ],
-    );
+    let forced = run_in(dir.path(), &["run", "s.toml", "--out", "out", "--no-report", "--quiet", "--force"]);
     assert!(forced.status.success(), "{}", text(&forced));
 }
 
@@ -296,18 +212,10 @@ fn an_interrupted_run_leaves_no_table_that_looks_complete() {
     let out = dir.path().join("out");
     let visible: Vec<String> = std::fs::read_dir(&out)
         .map(|d| {
-            d.flatten()
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .filter(|n| !n.starts_with('.'))
-                .collect()
+            d.flatten().map(|e| e.file_name().to_string_lossy().into_owned()).filter(|n| !n.starts_with('.')).collect()
         })
         .unwrap_or_default();
-    assert!(
-        !visible
-            .iter()
-            .any(|n| n.ends_with(".parquet") || n == "manifest.json"),
-        "left behind: {visible:?}"
-    );
+    assert!(!visible.iter().any(|n| n.ends_with(".parquet") || n == "manifest.json"), "left behind: {visible:?}");
 }
 
 /// The tables' columns and types are an interface: a change here must be
@@ -329,38 +237,15 @@ fn table_schemas_match_the_snapshot() {
     if std::env::var_os("UPDATE_SNAPSHOTS").is_some() {
         std::fs::write(&path, &snap).unwrap();
     }
-    let want = std::fs::read_to_string(&path)
-        .expect("tests/data/schema.txt (create it with UPDATE_SNAPSHOTS=1)");
+    let want = std::fs::read_to_string(&path).expect("tests/data/schema.txt (create it with UPDATE_SNAPSHOTS=1)");
     assert_eq!(snap, want);
     // And the values read back typed.
     let df = read_parquet(&out.join("runs.parquet")).unwrap();
-    assert_eq!(
-        df.column("contact_losses").unwrap().dtype(),
-        &DataType::UInt32
-    );
-    assert!(
-        df.column("peak_force")
-            .unwrap()
-            .f64()
-            .unwrap()
-            .iter()
-            .all(|v| v.is_some_and(|x| x > 30.0))
-    );
+    assert_eq!(df.column("contact_losses").unwrap().dtype(), &DataType::UInt32);
+    assert!(df.column("peak_force").unwrap().f64().unwrap().iter().all(|v| v.is_some_and(|x| x > 30.0)));
     let summary = read_parquet(&out.join("summary.parquet")).unwrap();
     assert_eq!(summary.height(), 1);
-    let rate = summary
-        .column("pass_rate")
-        .unwrap()
-        .f64()
-        .unwrap()
-        .get(0)
-        .unwrap();
-    let lo = summary
-        .column("pass_rate_lo")
-        .unwrap()
-        .f64()
-        .unwrap()
-        .get(0)
-        .unwrap();
+    let rate = summary.column("pass_rate").unwrap().f64().unwrap().get(0).unwrap();
+    let lo = summary.column("pass_rate_lo").unwrap().f64().unwrap().get(0).unwrap();
     assert!(lo <= rate);
 }

@@ -1,0 +1,101 @@
+#!/usr/bin/env bash
+# A real Slurm job array on a single-node cluster started here on localhost:
+# studies/ci.toml as a 4-task array (sbatch --wait) plus the dependent merge
+# job, compared byte for byte with a single-process run.
+#
+#   .ci/slurm-test.sh PATH/TO/forcesweep
+#
+# Needs root (it installs Debian's slurm and munge packages when missing and
+# runs the daemons as root). Skips, saying why, only when the packages cannot
+# be installed.
+set -euo pipefail
+bin=$(realpath "${1:?usage: slurm-test.sh PATH/TO/forcesweep}")
+repo=$(cd "$(dirname "$0")/.." && pwd)
+
+if ! command -v slurmctld >/dev/null || ! command -v slurmd >/dev/null || ! command -v sbatch >/dev/null || ! command -v munged >/dev/null; then
+    echo "slurm-test: installing slurmctld slurmd slurm-client munge"
+    if ! { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+        slurmctld slurmd slurm-client munge >/dev/null; }; then
+        echo "slurm-test: SKIPPED: the Slurm packages could not be installed on this machine"
+        exit 0
+    fi
+fi
+
+work=$(mktemp -d /tmp/forcesweep-slurm.XXXXXX)
+cleanup() {
+    for pid in "$work"/slurmd.pid "$work"/slurmctld.pid "$work"/munged.pid; do
+        [ -f "$pid" ] && kill "$(cat "$pid")" 2>/dev/null || true
+    done
+    sleep 1
+    rm -rf "$work"
+}
+trap cleanup EXIT
+
+mkdir -p "$work/munge" "$work/state" "$work/spool" "$work/out"
+chmod 0755 "$work" "$work/munge"
+dd if=/dev/urandom of="$work/munge.key" bs=1024 count=1 status=none
+chmod 0400 "$work/munge.key"
+munged --force --socket="$work/munge/munge.socket" --key-file="$work/munge.key" \
+    --pid-file="$work/munged.pid" --log-file="$work/munged.log" --seed-file="$work/munge.seed"
+
+cat >"$work/slurm.conf" <<CONF
+ClusterName=forcesweep-ci
+SlurmctldHost=localhost
+SlurmUser=root
+SlurmdUser=root
+SlurmctldPort=16817
+SlurmdPort=16818
+AuthType=auth/munge
+CredType=cred/munge
+AuthInfo=socket=$work/munge/munge.socket
+StateSaveLocation=$work/state
+SlurmdSpoolDir=$work/spool
+SlurmctldPidFile=$work/slurmctld.pid
+SlurmdPidFile=$work/slurmd.pid
+SlurmctldLogFile=$work/slurmctld.log
+SlurmdLogFile=$work/slurmd.log
+ProctrackType=proctrack/linuxproc
+TaskPlugin=task/none
+MpiDefault=none
+SchedulerType=sched/backfill
+SelectType=select/cons_tres
+SelectTypeParameters=CR_Core
+ReturnToService=2
+JobAcctGatherType=jobacct_gather/none
+AccountingStorageType=accounting_storage/none
+NodeName=localhost CPUs=2 State=UNKNOWN
+PartitionName=ci Nodes=localhost Default=YES MaxTime=INFINITE State=UP
+CONF
+export SLURM_CONF="$work/slurm.conf"
+slurmctld
+slurmd -N localhost
+for _ in $(seq 1 60); do
+    state=$(sinfo -h -N -o %T 2>/dev/null | head -n1 || true)
+    [ "$state" = idle ] && break
+    sleep 0.5
+done
+if [ "$state" != idle ]; then
+    echo "slurm-test: the node did not come up (state '$state')"
+    tail -n 20 "$work"/slurmctld.log "$work"/slurmd.log || true
+    exit 1
+fi
+echo "slurm-test: single-node cluster up"
+
+cd "$work"
+start=$(date +%s)
+FORCESWEEP="$bin" "$repo/studies/slurm/submit.sh" "$repo/studies/ci.toml" "$work/out" 4 --wait --chdir="$work"
+# `sbatch --wait` on the merge job returns once it has finished.
+for _ in $(seq 1 120); do
+    [ -f "$work/out/manifest.json" ] && break
+    sleep 0.5
+done
+if [ ! -f "$work/out/manifest.json" ]; then
+    echo "slurm-test: the merge job did not finish"
+    cat "$work"/forcesweep-*.out 2>/dev/null || true
+    exit 1
+fi
+"$bin" run "$repo/studies/ci.toml" --out "$work/single" --no-report --quiet
+for t in runs.parquet summary.parquet; do
+    cmp "$work/out/$t" "$work/single/$t"
+done
+echo "slurm-test: 4-task array + merge equal the single-process run byte for byte ($(( $(date +%s) - start )) s)"
