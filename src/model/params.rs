@@ -86,7 +86,7 @@ scenario! {
     m3: f64 = 1.0, Real, "kg", "Point mass at the end effector";
     joint_damping: [f64; 3] = [0.1, 0.1, 0.1], PerJoint, "N·m·s/rad, N·s/m, N·m·s/rad", "Viscous joint damping b1, b2, b3";
     wall_position: f64 = 0.6005, Real, "m", "Wall plane x_w";
-    wall_stiffness: f64 = 56_769.7894, Real, "N/m", "True wall stiffness k";
+    wall_stiffness: f64 = 56_769.789_4, Real, "N/m", "True wall stiffness k";
     wall_friction: f64 = 1.0, Real, "N·s/m", "Wall drag c along y";
     stiffness_noise_std: f64 = 0.0, Real, "N/m", "Sensor stiffness noise σ_k per sample";
     force_noise_std: f64 = 0.0, Real, "N", "Additive sensor force noise σ_f per sample";
@@ -210,7 +210,7 @@ mod tests {
         s.validate().unwrap();
         assert_eq!(PARAMS.len(), 26);
         assert_eq!(s.samples(), 10_000);
-        assert_eq!(s.get("wall_stiffness"), Some(56_769.7894));
+        assert_eq!(s.get("wall_stiffness"), Some(56_769.789_4));
     }
 
     #[test]

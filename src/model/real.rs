@@ -160,6 +160,7 @@ fn round_ne<T: Real>(x: T) -> T {
 /// Angles of a run stay far below the bound (a run whose joint rates exceed
 /// 1e3 rad/s is stopped as diverged).
 #[inline(always)]
+#[allow(clippy::excessive_precision)] // fdlibm's constants, digit for digit as published
 pub fn sin_cos<T: Real>(x: T) -> (T, T) {
     const TWO_OVER_PI: f64 = std::f64::consts::FRAC_2_PI;
     const PIO2_1: f64 = 1.570_796_326_734_125_614_17; // first 33 bits of π/2
@@ -218,7 +219,7 @@ mod tests {
 
     #[test]
     fn lanes_compute_the_scalar_bits() {
-        let xs = [-3.7, 0.2, 1.9e3, -0.785_398_163_397_448_3];
+        let xs = [-3.7, 0.2, 1.9e3, -std::f64::consts::FRAC_PI_4];
         let (s4, c4) = sin_cos(F64x4::from_lanes(&xs));
         for (i, &x) in xs.iter().enumerate() {
             let (s, c) = sin_cos(x);
