@@ -7,11 +7,16 @@
 //! - [`model`]: parameters, kinematics, dynamics, wall and sensor;
 //! - [`control`]: the position loop and the latched force PID;
 //! - [`sim`]: the reference, RK4, the digital control loop, one run;
-//! - [`metrics`]: a run's metrics, accumulated on the fly.
+//! - [`metrics`]: a run's metrics, accumulated on the fly;
+//! - [`study`]: study files, sampling, seeds and the parallel runner;
+//! - [`output`]: the Parquet tables; [`report`]: the figures and page;
+//! - [`commands`]: what each subcommand does; [`cli`]: the command line.
 //!
 //! Dependencies point one way: `model → control → sim → metrics → study →
 //! {output, report} → cli`. The simulation layers do no I/O and never create
 //! an RNG: a run's RNG is handed in.
+
+#![warn(missing_docs)]
 
 pub mod cli;
 pub mod commands;

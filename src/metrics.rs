@@ -198,9 +198,9 @@ impl Tracker {
             self.ss.3 += 1;
         }
         if n >= cfg.joint_start {
-            for (m, e) in self.joint_max.iter_mut().zip(joint_err) {
-                *m = m.max(e.abs());
-            }
+            let [a, b, c] = joint_err.map(f64::abs);
+            let m = &mut self.joint_max;
+            (m[0], m[1], m[2]) = (m[0].max(a), m[1].max(b), m[2].max(c));
         }
         let j3_inside = e3 <= JOINT3_SETTLE_TOL;
         if j3_inside && !self.j3_in {

@@ -25,7 +25,7 @@ use crate::control::{Gains, LawGains, ModelTerms, force_command, position_torque
 use crate::metrics::{Metrics, Tracker, TrackerSettings};
 use crate::model::dynamics::{Body, solve_symmetric};
 use crate::model::kinematics::Pose;
-use crate::model::real::{F64x4, Real};
+use crate::model::real::{F64x4, Real, abs};
 use crate::model::wall::{Contact, Wall, sensed_normal_force};
 use crate::model::{Scenario, Vec3};
 
@@ -115,6 +115,21 @@ fn deriv<T: Real>(body: &Body<T>, wall: &Wall<T>, u: &Vec3<T>, x: &[T; 6]) -> ([
     (accel(body, &ModelTerms::new(body, &pose, &qd), &jx, &jy, &c, &qd, u), c.penetration)
 }
 
+/// Lanes whose state has diverged: a non-finite value, `d2` outside
+/// [0.05, 5] m, a joint rate above 1e3 or a penetration above 5 cm.
+/// (Comparisons with NaN are false, so `!(|x| < limit)` also flags NaN.)
+#[inline(always)]
+fn diverged<T: Real>(q: &Vec3<T>, qd: &Vec3<T>, pen: T) -> T::Mask {
+    let s = T::splat;
+    let within = |x: T, limit: f64| abs(x).lt(s(limit));
+    let finite = within(q[0], f64::INFINITY) & within(q[2], f64::INFINITY);
+    let d2_ok = !q[1].lt(s(D2_MIN)) & !q[1].gt(s(D2_MAX)) & within(q[1], f64::INFINITY);
+    let rates_ok = !abs(qd[0]).gt(s(RATE_LIMIT)) & !abs(qd[1]).gt(s(RATE_LIMIT)) & !abs(qd[2]).gt(s(RATE_LIMIT));
+    let rates_finite = within(qd[0], f64::INFINITY) & within(qd[1], f64::INFINITY) & within(qd[2], f64::INFINITY);
+    let pen_ok = !pen.gt(s(PENETRATION_LIMIT)) & within(pen, f64::INFINITY);
+    !(finite & d2_ok & rates_ok & rates_finite & pen_ok)
+}
+
 /// Per-lane bookkeeping that is not SIMD: noise, engagement, metrics.
 struct LaneState {
     stiffness: f64,
@@ -154,19 +169,15 @@ impl LaneState {
         }
     }
 
-    /// Checks grid point `n` for divergence, then records it.
+    /// Records grid point `n`, or stops the run when `bad` (diverged).
     #[inline]
-    fn observe(&mut self, n: usize, x: [f64; 6], penetration: f64, q_ref: &Vec3<f64>) {
-        let bad = !x.iter().all(|v| v.is_finite())
-            || !(D2_MIN..=D2_MAX).contains(&x[1])
-            || x[3..].iter().any(|v| v.abs() > RATE_LIMIT)
-            || penetration > PENETRATION_LIMIT;
+    fn observe(&mut self, n: usize, bad: bool, penetration: f64, joint_err: [f64; 3]) {
         if bad {
             self.done = true;
             self.diverged = true;
             return;
         }
-        self.tracker.observe(n, penetration, self.stiffness, [x[0] - q_ref[0], x[1] - q_ref[1], x[2] - q_ref[2]]);
+        self.tracker.observe(n, penetration, self.stiffness, joint_err);
     }
 
     fn outcome(&self) -> RunOutcome {
@@ -222,13 +233,20 @@ fn run_lanes<T: Real>(
 
     let observe_all = |lanes: &mut [LaneState], n: usize, q: &Vec3<T>, qd: &Vec3<T>, pen: T| {
         let q_ref = &reference.grid[n];
+        let bad = diverged(q, qd, pen);
+        let mut col = [[0.0; 8]; 4];
+        pen.write_lanes(&mut col[0]);
+        for i in 0..3 {
+            (q[i] - T::splat(q_ref[i])).write_lanes(&mut col[i + 1]);
+        }
+        let mut all_done = true;
         for (l, lane) in lanes.iter_mut().enumerate() {
             if !lane.done {
-                let x = [q[0].lane(l), q[1].lane(l), q[2].lane(l), qd[0].lane(l), qd[1].lane(l), qd[2].lane(l)];
-                lane.observe(n, x, pen.lane(l), q_ref);
+                lane.observe(n, T::mask_lane(bad, l), col[0][l], [col[1][l], col[2][l], col[3][l]]);
+                all_done &= lane.done;
             }
         }
-        lanes.iter().all(|l| l.done)
+        all_done
     };
 
     'run: for (k, r) in reference.control.iter().enumerate() {
