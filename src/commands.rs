@@ -11,7 +11,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use polars::prelude::DataFrame;
+use polars::prelude::{DataFrame, DataType};
 use serde::{Deserialize, Serialize};
 
 use crate::control::Gains;
@@ -389,23 +389,11 @@ pub fn row_metrics(df: &DataFrame, run: u64) -> Result<Option<(RunOutcome, bool)
     let Some(i) = runs.iter().position(|r| r == Some(run)) else {
         return Ok(None);
     };
-    let f = |name: &str| -> Result<Option<f64>> { Ok(df.column(name)?.f64()?.get(i)) };
-    let m = Metrics {
-        contact_time: f("contact_time")?,
-        engage_time: f("engage_time")?,
-        rise_time: f("rise_time")?,
-        peak_force: f("peak_force")?,
-        overshoot_pct: f("overshoot_pct")?,
-        settling_time: f("settling_time")?,
-        ss_error_mean: f("ss_error_mean")?,
-        ss_error_rms: f("ss_error_rms")?,
-        ss_error_max_abs: f("ss_error_max_abs")?,
-        joint1_error_max_deg: f("joint1_error_max_deg")?,
-        joint2_error_max_mm: f("joint2_error_max_mm")?,
-        joint3_error_max_deg: f("joint3_error_max_deg")?,
-        joint3_settle_time: f("joint3_settle_time")?,
-        contact_losses: df.column("contact_losses")?.u32()?.get(i),
-    };
+    let mut values = std::collections::HashMap::new();
+    for name in METRIC_NAMES {
+        values.insert(name, df.column(name)?.cast(&DataType::Float64)?.f64()?.get(i));
+    }
+    let m = Metrics::from_values(|name| values[name]);
     let diverged = df.column("diverged")?.bool()?.get(i).unwrap_or(false);
     let pass = df.column("pass")?.bool()?.get(i).unwrap_or(false);
     Ok(Some((RunOutcome { metrics: m, diverged }, pass)))

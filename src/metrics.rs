@@ -66,6 +66,27 @@ pub const METRIC_NAMES: [&str; 14] = [
 ];
 
 impl Metrics {
+    /// Metrics from their values by name (`contact_losses` rounded to a count),
+    /// e.g. read back from a table.
+    pub fn from_values(mut value: impl FnMut(&str) -> Option<f64>) -> Metrics {
+        Metrics {
+            contact_time: value("contact_time"),
+            engage_time: value("engage_time"),
+            rise_time: value("rise_time"),
+            peak_force: value("peak_force"),
+            overshoot_pct: value("overshoot_pct"),
+            settling_time: value("settling_time"),
+            ss_error_mean: value("ss_error_mean"),
+            ss_error_rms: value("ss_error_rms"),
+            ss_error_max_abs: value("ss_error_max_abs"),
+            joint1_error_max_deg: value("joint1_error_max_deg"),
+            joint2_error_max_mm: value("joint2_error_max_mm"),
+            joint3_error_max_deg: value("joint3_error_max_deg"),
+            joint3_settle_time: value("joint3_settle_time"),
+            contact_losses: value("contact_losses").map(|v| v.round() as u32),
+        }
+    }
+
     /// The metric called `name` as `f64` (`contact_losses` converted).
     pub fn get(&self, name: &str) -> Option<f64> {
         match name {
@@ -278,6 +299,16 @@ mod tests {
         // Never settled: the force leaves the band at the end.
         assert_eq!(m.settling_time, None);
         assert_eq!(m.joint3_settle_time, None);
+    }
+
+    #[test]
+    fn from_values_inverts_get() {
+        let mut tr = Tracker::new(settings());
+        for (n, d) in [-0.1, 0.1, 0.11, 0.1].into_iter().enumerate() {
+            tr.observe(n, d, 100.0, [0.01, 0.0, 0.02]);
+        }
+        let m = tr.finish();
+        assert_eq!(Metrics::from_values(|name| m.get(name)), m);
     }
 
     #[test]

@@ -3,6 +3,7 @@
 use std::collections::BTreeMap;
 
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use super::{PLOTTED, Runs, Shown};
@@ -52,6 +53,55 @@ fn span(values: impl Iterator<Item = f64>, extra: Option<f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// One axis of a chart: its range and its label (with unit).
+struct Axis<'a> {
+    lo: f64,
+    hi: f64,
+    desc: &'a str,
+}
+
+fn axis(lo: f64, hi: f64, desc: &str) -> Axis<'_> {
+    Axis { lo, hi, desc }
+}
+
+type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A captioned chart on `area` with labelled axes, tick labels fitted to the
+/// ranges, and a grid unless `grid` is false; `small` for the three-up panels.
+fn frame<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    caption: &str,
+    small: bool,
+    grid: bool,
+    x: Axis,
+    y: Axis,
+) -> Result<Chart<'a, DB>, String> {
+    let (cap, label, desc, margin) = if small { (17, 13, 15, 10) } else { (19, 14, 16, 14) };
+    let mut c = ChartBuilder::on(area)
+        .margin(margin)
+        .caption(caption, (FONT, cap))
+        .x_label_area_size(48)
+        .y_label_area_size(62)
+        .build_cartesian_2d(x.lo..x.hi, y.lo..y.hi)
+        .map_err(e)?;
+    let (fx, fy) = (ticker(x.lo, x.hi), ticker(y.lo, y.hi));
+    let mut mesh = c.configure_mesh();
+    if !grid {
+        mesh.disable_mesh();
+    }
+    mesh.x_desc(x.desc)
+        .y_desc(y.desc)
+        .x_labels(6)
+        .y_labels(6)
+        .x_label_formatter(&fx)
+        .y_label_formatter(&fy)
+        .label_style((FONT, label))
+        .axis_desc_style((FONT, desc))
+        .draw()
+        .map_err(e)?;
+    Ok(c)
+}
+
 /// Colour of a noise level `f ∈ [0, 1]`: blue (low) to red (high).
 fn noise_colour(f: f64) -> HSLColor {
     HSLColor(0.66 * (1.0 - f.clamp(0.0, 1.0)), 0.85, 0.45)
@@ -88,25 +138,7 @@ fn hist_panel<DB: DrawingBackend>(
     }
     let top = *counts.iter().max().unwrap_or(&1) as f64 * 1.12;
     let caption = if missing > 0 { format!("{label}  ({missing} runs without a value)") } else { label.to_string() };
-    let mut chart = ChartBuilder::on(area)
-        .margin(14)
-        .caption(caption, (FONT, 19))
-        .x_label_area_size(48)
-        .y_label_area_size(62)
-        .build_cartesian_2d(lo..hi, 0.0..top)
-        .map_err(e)?;
-    chart
-        .configure_mesh()
-        .x_desc(label)
-        .y_desc("runs")
-        .x_labels(6)
-        .y_labels(6)
-        .x_label_formatter(&ticker(lo, hi))
-        .y_label_formatter(&|v| format!("{v:.0}"))
-        .label_style((FONT, 14))
-        .axis_desc_style((FONT, 16))
-        .draw()
-        .map_err(e)?;
+    let mut chart = frame(area, &caption, false, true, axis(lo, hi, label), axis(0.0, top, "runs"))?;
     chart
         .draw_series(counts.iter().enumerate().map(|(i, &c)| {
             let x0 = lo + i as f64 * w;
@@ -206,25 +238,7 @@ pub fn scatter<DB: DrawingBackend>(
         }
         let bound = bounds.get(m).copied();
         let (ylo, yhi) = span(pts.iter().map(|x| x.1), bound);
-        let mut chart = ChartBuilder::on(p)
-            .margin(14)
-            .caption(label, (FONT, 19))
-            .x_label_area_size(48)
-            .y_label_area_size(62)
-            .build_cartesian_2d(xlo..xhi, ylo..yhi)
-            .map_err(e)?;
-        chart
-            .configure_mesh()
-            .x_desc(xlabel)
-            .y_desc(label)
-            .x_labels(6)
-            .y_labels(6)
-            .x_label_formatter(&ticker(xlo, xhi))
-            .y_label_formatter(&ticker(ylo, yhi))
-            .label_style((FONT, 14))
-            .axis_desc_style((FONT, 16))
-            .draw()
-            .map_err(e)?;
+        let mut chart = frame(p, label, false, true, axis(xlo, xhi, xlabel), axis(ylo, yhi, label))?;
         chart.draw_series(pts.iter().map(|&(i, v)| Circle::new((xs[i], v), 3, shade(i).filled()))).map_err(e)?;
         chart
             .draw_series(
@@ -313,26 +327,8 @@ pub fn heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, runs: &Runs, i
     for (panel, which) in panels.iter().zip([0, 1]) {
         let caption =
             if which == 0 { "pass rate (runs per cell in brackets)" } else { "median steady-state |error| max (N)" };
-        let mut chart = ChartBuilder::on(panel)
-            .margin(16)
-            .caption(caption, (FONT, 19))
-            .x_label_area_size(48)
-            .y_label_area_size(70)
-            .build_cartesian_2d(ke[0]..ke[nk], ne[0]..ne[nn])
-            .map_err(e)?;
-        chart
-            .configure_mesh()
-            .disable_mesh()
-            .x_desc("wall stiffness (N/m)")
-            .y_desc(runs.noise_label)
-            .x_labels(7)
-            .y_labels(6)
-            .x_label_formatter(&ticker(ke[0], ke[nk]))
-            .y_label_formatter(&ticker(ne[0], ne[nn]))
-            .label_style((FONT, 14))
-            .axis_desc_style((FONT, 16))
-            .draw()
-            .map_err(e)?;
+        let x = axis(ke[0], ke[nk], "wall stiffness (N/m)");
+        let mut chart = frame(panel, caption, false, false, x, axis(ne[0], ne[nn], runs.noise_label))?;
         for a in 0..nk {
             for b in 0..nn {
                 let c = &cells[a * nn + b];
@@ -396,25 +392,8 @@ pub fn traces<DB: DrawingBackend>(
             "{}: run {} (|e| max {:.3} N; k = {:.0} N/m, σ_k = {:.0} N/m)",
             sh.label, sh.run, sh.value, s.wall_stiffness, s.stiffness_noise_std
         );
-        let mut chart = ChartBuilder::on(&left)
-            .margin(10)
-            .caption(caption, (FONT, 17))
-            .x_label_area_size(42)
-            .y_label_area_size(55)
-            .build_cartesian_2d(0.0..t_end, 0.0..ytop)
-            .map_err(e)?;
-        chart
-            .configure_mesh()
-            .x_desc("time (s)")
-            .y_desc("normal force (N)")
-            .x_labels(6)
-            .y_labels(5)
-            .x_label_formatter(&ticker(0.0, t_end))
-            .y_label_formatter(&ticker(0.0, ytop))
-            .label_style((FONT, 13))
-            .axis_desc_style((FONT, 15))
-            .draw()
-            .map_err(e)?;
+        let x = axis(0.0, t_end, "time (s)");
+        let mut chart = frame(&left, &caption, true, true, x, axis(0.0, ytop, "normal force (N)"))?;
         let measured: Vec<(f64, f64)> = tr.iter().map(|r| (r.t, (-r.fhat_x).clamp(0.0, ytop))).collect();
         chart
             .draw_series(LineSeries::new(thin(&measured, 3000), RGBColor(160, 160, 160).stroke_width(1)))
@@ -455,25 +434,8 @@ pub fn traces<DB: DrawingBackend>(
             .map(|r| [(r.t, (r.q[0] - r.q_ref[0]).to_degrees()), (r.t, (r.q[2] - r.q_ref[2]).to_degrees())])
             .collect();
         let (alo, ahi) = span(ang.iter().flat_map(|a| [a[0].1, a[1].1]), Some(0.0));
-        let mut chart = ChartBuilder::on(&mid)
-            .margin(10)
-            .caption("revolute joint errors", (FONT, 17))
-            .x_label_area_size(42)
-            .y_label_area_size(62)
-            .build_cartesian_2d(0.0..t_end, alo..ahi)
-            .map_err(e)?;
-        chart
-            .configure_mesh()
-            .x_desc("time (s)")
-            .y_desc("q − q_ref (°)")
-            .x_labels(6)
-            .y_labels(5)
-            .x_label_formatter(&ticker(0.0, t_end))
-            .y_label_formatter(&ticker(alo, ahi))
-            .label_style((FONT, 13))
-            .axis_desc_style((FONT, 15))
-            .draw()
-            .map_err(e)?;
+        let x = axis(0.0, t_end, "time (s)");
+        let mut chart = frame(&mid, "revolute joint errors", true, true, x, axis(alo, ahi, "q − q_ref (°)"))?;
         for (j, (name, colour)) in [("θ1", RGBColor(200, 80, 0)), ("θ3", RGBColor(0, 130, 90))].into_iter().enumerate()
         {
             let pts: Vec<(f64, f64)> = ang.iter().map(|a| a[j]).collect();
@@ -494,25 +456,8 @@ pub fn traces<DB: DrawingBackend>(
 
         let d2: Vec<(f64, f64)> = tr.iter().map(|r| (r.t, (r.q[1] - r.q_ref[1]) * 1e3)).collect();
         let (dlo, dhi) = span(d2.iter().map(|p| p.1), Some(0.0));
-        let mut chart = ChartBuilder::on(&last)
-            .margin(10)
-            .caption("prismatic joint error", (FONT, 17))
-            .x_label_area_size(42)
-            .y_label_area_size(62)
-            .build_cartesian_2d(0.0..t_end, dlo..dhi)
-            .map_err(e)?;
-        chart
-            .configure_mesh()
-            .x_desc("time (s)")
-            .y_desc("d2 − d2_ref (mm)")
-            .x_labels(6)
-            .y_labels(5)
-            .x_label_formatter(&ticker(0.0, t_end))
-            .y_label_formatter(&ticker(dlo, dhi))
-            .label_style((FONT, 13))
-            .axis_desc_style((FONT, 15))
-            .draw()
-            .map_err(e)?;
+        let x = axis(0.0, t_end, "time (s)");
+        let mut chart = frame(&last, "prismatic joint error", true, true, x, axis(dlo, dhi, "d2 − d2_ref (mm)"))?;
         chart.draw_series(LineSeries::new(thin(&d2, 3000), RGBColor(120, 60, 160).stroke_width(2))).map_err(e)?;
     }
     Ok(())
