@@ -298,7 +298,13 @@ pub fn scatter<DB: DrawingBackend>(
 }
 
 /// Pass rate and median steady-state error over (stiffness × noise) bins.
-pub fn heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, runs: &Runs, idx: &[usize], gain: &str) -> Drawn {
+pub fn heatmap<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    runs: &Runs,
+    idx: &[usize],
+    bound: Option<f64>,
+    gain: &str,
+) -> Drawn {
     root.fill(&WHITE).map_err(e)?;
     let area = root.titled(&format!("gain set {gain}: over wall stiffness × noise"), (FONT, 26)).map_err(e)?;
     let panels = area.split_evenly((1, 2));
@@ -323,12 +329,16 @@ pub fn heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, runs: &Runs, i
         v.sort_by(f64::total_cmp);
         (!v.is_empty()).then(|| v[v.len() / 2])
     };
-    let worst_median = cells.iter().filter_map(|c| median(c)).fold(0.0, f64::max).max(1e-12);
+    // Colour scale of the error: red at the tolerance (or at the worst cell without one).
+    let red_at = bound.filter(|b| *b > 0.0).unwrap_or_else(|| cells.iter().filter_map(|c| median(c)).fold(0.0, f64::max)).max(1e-12);
     for (panel, which) in panels.iter().zip([0, 1]) {
-        let caption =
-            if which == 0 { "pass rate (runs per cell in brackets)" } else { "median steady-state |error| max (N)" };
+        let caption = match (which, bound) {
+            (0, _) => "pass rate (runs per cell in brackets)".to_string(),
+            (_, Some(b)) => format!("median steady-state |error| max (N), red at the tolerance {b}"),
+            _ => "median steady-state |error| max (N)".to_string(),
+        };
         let x = axis(ke[0], ke[nk], "wall stiffness (N/m)");
-        let mut chart = frame(panel, caption, false, false, x, axis(ne[0], ne[nn], runs.noise_label))?;
+        let mut chart = frame(panel, &caption, false, false, x, axis(ne[0], ne[nn], runs.noise_label))?;
         for a in 0..nk {
             for b in 0..nn {
                 let c = &cells[a * nn + b];
@@ -339,7 +349,7 @@ pub fn heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, runs: &Runs, i
                     (good_colour(rate), format!("{rate:.2} ({})", c.len()))
                 } else {
                     match median(c) {
-                        Some(m) => (good_colour(1.0 - m / worst_median), format!("{m:.3}")),
+                        Some(m) => (good_colour(1.0 - m / red_at), format!("{m:.3}")),
                         None => (RGBColor(200, 200, 200), "none".to_string()),
                     }
                 };

@@ -283,7 +283,7 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6
         ));
         figs.push((
             "Over stiffness × noise",
-            both!(tmp, format!("{s}-heatmap"), (1500, 650), figures::heatmap, &runs, &idx, &g.name),
+            both!(tmp, format!("{s}-heatmap"), (1500, 650), figures::heatmap, &runs, &idx, bounds.get("ss_error_max_abs").copied(), &g.name),
         ));
 
         // Best, median and worst run by steady-state error, re-simulated.
