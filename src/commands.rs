@@ -1,6 +1,11 @@
 //! What each subcommand does: reading studies, running them, writing the
 //! result folder, checking tolerances, re-running and merging. The command
 //! line (`cli`) only parses arguments and calls these.
+//!
+//! This is the application edge: like `cli`, it adds context to errors with
+//! anyhow, while the modules below it return typed errors ([`StudyError`],
+//! polars errors, [`crate::report::ReportError`]). Bad input is an
+//! [`InputError`] (exit code 2).
 
 use std::fmt::Write as _;
 use std::io::IsTerminal;

@@ -330,7 +330,10 @@ pub fn heatmap<DB: DrawingBackend>(
         (!v.is_empty()).then(|| v[v.len() / 2])
     };
     // Colour scale of the error: red at the tolerance (or at the worst cell without one).
-    let red_at = bound.filter(|b| *b > 0.0).unwrap_or_else(|| cells.iter().filter_map(|c| median(c)).fold(0.0, f64::max)).max(1e-12);
+    let red_at = bound
+        .filter(|b| *b > 0.0)
+        .unwrap_or_else(|| cells.iter().filter_map(|c| median(c)).fold(0.0, f64::max))
+        .max(1e-12);
     for (panel, which) in panels.iter().zip([0, 1]) {
         let caption = match (which, bound) {
             (0, _) => "pass rate (runs per cell in brackets)".to_string(),

@@ -15,14 +15,63 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
 use plotters::prelude::*;
-use polars::prelude::DataType;
+use polars::prelude::{DataType, PolarsError};
 
 use crate::metrics::METRIC_NAMES;
 use crate::output::read_parquet;
 use crate::sim::TraceRow;
-use crate::study::{Plan, Study, run_one};
+use crate::study::{Plan, Study, StudyError, run_one};
+
+/// Why a report could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// The result folder's study file is unusable.
+    #[error(transparent)]
+    Study(#[from] StudyError),
+    /// A table could not be read, or lacks a column.
+    #[error("{path}: {source}")]
+    Table {
+        /// The table.
+        path: PathBuf,
+        /// What polars said.
+        source: PolarsError,
+    },
+    /// A summary column is missing or mistyped.
+    #[error("summary.parquet: {0}")]
+    Summary(#[from] PolarsError),
+    /// Writing the report's files failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// Drawing a figure failed.
+    #[error("drawing {0}")]
+    Draw(String),
+    /// A re-simulated run does not reproduce its row.
+    #[error(
+        "re-simulated run {run} gives {metric} = {got:?}, its row says {row:?}: the tables do not come from this study"
+    )]
+    Mismatch {
+        /// Run index.
+        run: u64,
+        /// The first metric that differs.
+        metric: &'static str,
+        /// Re-simulated value.
+        got: Option<f64>,
+        /// Value in the table.
+        row: Option<f64>,
+    },
+}
+
+type Result<T> = std::result::Result<T, ReportError>;
+
+fn io_at(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
+    move |source| ReportError::Io { path: path.to_path_buf(), source }
+}
 
 /// Metrics drawn as histograms and scatter plots: (column, axis label).
 pub const PLOTTED: [(&str, &str); 5] = [
@@ -47,9 +96,13 @@ pub(crate) struct Runs {
 
 impl Runs {
     fn load(path: &Path) -> Result<Runs> {
-        let df = read_parquet(path).with_context(|| format!("reading {}", path.display()))?;
+        let table = |source| ReportError::Table { path: path.to_path_buf(), source };
+        let df = read_parquet(path).map_err(table)?;
         let f64s = |name: &str| -> Result<Vec<Option<f64>>> {
-            Ok(df.column(name)?.cast(&DataType::Float64)?.f64()?.iter().collect())
+            let col = || -> std::result::Result<Vec<Option<f64>>, PolarsError> {
+                Ok(df.column(name)?.cast(&DataType::Float64)?.f64()?.iter().collect())
+            };
+            col().map_err(table)
         };
         let dense = |v: Vec<Option<f64>>| v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect::<Vec<f64>>();
         let sk = dense(f64s("stiffness_noise_std")?);
@@ -102,14 +155,14 @@ macro_rules! both {
         let png = $dir.join(format!("{}.png", $stem));
         {
             let root = BitMapBackend::new(&png, $size).into_drawing_area();
-            $draw(&root, $($arg),*).map_err(anyhow::Error::msg)?;
-            root.present().map_err(|e| anyhow::anyhow!("{}: {e:?}", png.display()))?;
+            $draw(&root, $($arg),*).map_err(|e| ReportError::Draw(format!("{}: {e}", png.display())))?;
+            root.present().map_err(|e| ReportError::Draw(format!("{}: {e:?}", png.display())))?;
         }
         let svg = $dir.join(format!("{}.svg", $stem));
         {
             let root = SVGBackend::new(&svg, $size).into_drawing_area();
-            $draw(&root, $($arg),*).map_err(anyhow::Error::msg)?;
-            root.present().map_err(|e| anyhow::anyhow!("{}: {e:?}", svg.display()))?;
+            $draw(&root, $($arg),*).map_err(|e| ReportError::Draw(format!("{}: {e}", svg.display())))?;
+            root.present().map_err(|e| ReportError::Draw(format!("{}: {e:?}", svg.display())))?;
         }
         format!("{}.png", $stem)
     }};
@@ -137,17 +190,18 @@ fn html_escape(s: &str) -> String {
 /// it whole: the new report is built beside it and renamed into place).
 pub fn write_report(results: &Path, out: &Path) -> Result<PathBuf> {
     register_font();
-    let study = Study::load(&results.join("study.toml")).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let study = Study::load(&results.join("study.toml"))?;
     let runs = Runs::load(&results.join("runs.parquet"))?;
-    let summary = read_parquet(&results.join("summary.parquet")).context("reading summary.parquet")?;
+    let summary_path = results.join("summary.parquet");
+    let summary = read_parquet(&summary_path).map_err(|source| ReportError::Table { path: summary_path, source })?;
     let plan = Plan::new(&study);
 
     let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent)?;
+    std::fs::create_dir_all(parent).map_err(io_at(parent))?;
     let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "report".into());
     let tmp = parent.join(format!(".{name}.{}.tmp", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(&tmp)?;
+    std::fs::create_dir_all(&tmp).map_err(io_at(&tmp))?;
 
     let mut html = String::new();
     let mut md = String::new();
@@ -283,7 +337,16 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6
         ));
         figs.push((
             "Over stiffness × noise",
-            both!(tmp, format!("{s}-heatmap"), (1500, 650), figures::heatmap, &runs, &idx, bounds.get("ss_error_max_abs").copied(), &g.name),
+            both!(
+                tmp,
+                format!("{s}-heatmap"),
+                (1500, 650),
+                figures::heatmap,
+                &runs,
+                &idx,
+                bounds.get("ss_error_max_abs").copied(),
+                &g.name
+            ),
         ));
 
         // Best, median and worst run by steady-state error, re-simulated.
@@ -301,9 +364,7 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6
                 for m in METRIC_NAMES {
                     let (a, b) = (row.outcome.metrics.get(m), runs.metrics[m][i]);
                     if a.map(f64::to_bits) != b.map(f64::to_bits) {
-                        bail!(
-                            "re-simulated run {run} gives {m} = {a:?}, its row says {b:?}: the tables do not come from this study"
-                        );
+                        return Err(ReportError::Mismatch { run, metric: m, got: a, row: b });
                     }
                 }
                 shown.push(Shown { label, run, value, trace });
@@ -321,14 +382,17 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6
         }
     }
 
-    let resolved = std::fs::read_to_string(results.join("study.toml"))?;
+    let study_path = results.join("study.toml");
+    let resolved = std::fs::read_to_string(&study_path).map_err(io_at(&study_path))?;
     let _ = writeln!(html, "<h2>Study parameters</h2>\n<pre>{}</pre>\n</body></html>", html_escape(&resolved));
     let _ = writeln!(md, "## Study parameters\n\n```toml\n{resolved}```");
-    std::fs::write(tmp.join("index.html"), html)?;
-    std::fs::write(tmp.join("report.md"), md)?;
-    if out.exists() {
-        std::fs::remove_dir_all(out).with_context(|| format!("replacing {}", out.display()))?;
+    for (file, text) in [("index.html", html), ("report.md", md)] {
+        let path = tmp.join(file);
+        std::fs::write(&path, text).map_err(io_at(&path))?;
     }
-    std::fs::rename(&tmp, out).with_context(|| format!("moving the report into {}", out.display()))?;
+    if out.exists() {
+        std::fs::remove_dir_all(out).map_err(io_at(out))?;
+    }
+    std::fs::rename(&tmp, out).map_err(io_at(out))?;
     Ok(out.join("index.html"))
 }

@@ -256,3 +256,23 @@ fn the_trace_follows_the_run() {
     let first_engaged = rows.iter().find(|r| r.engaged).unwrap();
     assert_eq!(Some(first_engaged.t), out.metrics.engage_time);
 }
+
+/// MODEL.md's controller-timing facts from an independent implementation:
+/// the seed gains chatter against a 60000 N/m wall once T_c passes about
+/// 10.9 ms, and the peak force tends to 43.4 N as T_c → 0.
+#[test]
+fn control_period_is_physics_stability_limit_and_continuous_limit() {
+    let at = |tc: f64| {
+        let s = Scenario { control_period: tc, wall_stiffness: 60_000.0, ..Scenario::default() };
+        simulate_scenario(&s, &Gains::default(), rng(1), None)
+    };
+    let stable = at(0.0105);
+    assert_eq!(stable.metrics.contact_losses, Some(0));
+    assert!(stable.metrics.ss_error_max_abs.unwrap() < 0.5);
+    let chatter = at(0.0115);
+    assert!(!chatter.diverged, "chatter is not divergence");
+    assert!(chatter.metrics.contact_losses.unwrap() > 100, "{:?}", chatter.metrics.contact_losses);
+    let fast = Scenario { control_period: 1e-4, ..Scenario::default() };
+    let peak = simulate_scenario(&fast, &Gains::default(), rng(1), None).metrics.peak_force.unwrap();
+    assert!((peak - 43.4).abs() < 0.15, "peak at T_c = 0.1 ms: {peak}");
+}
