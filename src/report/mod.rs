@@ -178,7 +178,10 @@ fn fmt_opt(v: Option<f64>) -> String {
         None => "–".into(),
         Some(x) if x.is_nan() => "–".into(),
         Some(x) if x != 0.0 && (x.abs() >= 1e5 || x.abs() < 1e-3) => format!("{x:.3e}"),
-        Some(x) => format!("{x:.4}"),
+        Some(x) => {
+            let t = format!("{x:.4}");
+            if t.contains('.') { t.trim_end_matches('0').trim_end_matches('.').to_string() } else { t }
+        }
     }
 }
 
@@ -210,7 +213,7 @@ pub fn write_report(results: &Path, out: &Path) -> Result<PathBuf> {
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>forcesweep: {0}</title>\n<style>\
 body{{font-family:sans-serif;margin:2em;max-width:1500px}} table{{border-collapse:collapse;margin:1em 0}} \
 td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}} th{{background:#eee}} td:first-child{{text-align:left}} \
-img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6f6;padding:1em;overflow:auto}}</style></head><body>\n\
+img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:auto}} pre{{background:#f6f6f6;padding:1em;overflow:auto}}</style></head><body>\n\
 <h1>Study <code>{0}</code></h1>\n<p>{1}</p>",
         html_escape(&study.name),
         html_escape(&study.description)
@@ -228,8 +231,22 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6
     };
     let gain_names: Vec<String> =
         summary.column("gain_set")?.str()?.iter().map(|s| s.unwrap_or("").to_string()).collect();
-    let group_cols: Vec<String> =
-        summary.get_column_names().iter().map(|s| s.to_string()).take_while(|c| c != "runs").skip(1).collect();
+    // One column per group_by parameter: its value, or its bin as "lo–hi"; "all" on the overall rows.
+    let mut groups: Vec<(String, Vec<String>)> = Vec::new();
+    for name in &study.group_by {
+        let cells = match (sum_cols(&format!("{name}_bin_lo")), sum_cols(&format!("{name}_bin_hi"))) {
+            (Ok(l), Ok(h)) => l
+                .iter()
+                .zip(&h)
+                .map(|(l, h)| match (l, h) {
+                    (Some(l), Some(h)) => format!("{}–{}", fmt_opt(Some(*l)), fmt_opt(Some(*h))),
+                    _ => "all".into(),
+                })
+                .collect(),
+            _ => sum_cols(name)?.iter().map(|v| v.map_or_else(|| "all".to_string(), |x| fmt_opt(Some(x)))).collect(),
+        };
+        groups.push((name.clone(), cells));
+    }
     let (n_runs, n_div, rate, lo, hi) = (
         sum_cols("runs")?,
         sum_cols("diverged")?,
@@ -239,27 +256,26 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6
     );
     let conf = study.tolerance.confidence * 100.0;
     let mut head = vec!["gain set".to_string()];
-    head.extend(group_cols.iter().cloned());
+    head.extend(groups.iter().map(|(n, _)| n.clone()));
     head.extend(["runs".into(), "diverged".into(), format!("pass rate [{conf:.0} % CI]")]);
     for (m, _) in PLOTTED {
         head.push(format!("{m} p50 / p95"));
     }
     let _ = writeln!(
         html,
-        "<h2>Summary</h2>\n<table><tr>{}</tr>",
+        "<h2>Summary</h2>\n<div class=\"wide\"><table><tr>{}</tr>",
         head.iter().map(|h| format!("<th>{}</th>", html_escape(h))).collect::<String>()
     );
     let _ = writeln!(md, "## Summary\n\n| {} |\n|{}", head.join(" | "), "---|".repeat(head.len()));
-    let group_vals: Vec<Vec<Option<f64>>> = group_cols.iter().map(|c| sum_cols(c)).collect::<Result<_>>()?;
     let p50: Vec<Vec<Option<f64>>> =
         PLOTTED.iter().map(|(m, _)| sum_cols(&format!("{m}_p50"))).collect::<Result<_>>()?;
     let p95: Vec<Vec<Option<f64>>> =
         PLOTTED.iter().map(|(m, _)| sum_cols(&format!("{m}_p95"))).collect::<Result<_>>()?;
     for i in 0..summary.height() {
         let mut cells = vec![gain_names[i].clone()];
-        cells.extend(group_vals.iter().map(|v| v[i].map_or_else(|| "all".to_string(), |x| fmt_opt(Some(x)))));
-        cells.push(fmt_opt(n_runs[i]).trim_end_matches(".0000").to_string());
-        cells.push(fmt_opt(n_div[i]).trim_end_matches(".0000").to_string());
+        cells.extend(groups.iter().map(|(_, c)| c[i].clone()));
+        cells.push(fmt_opt(n_runs[i]));
+        cells.push(fmt_opt(n_div[i]));
         cells.push(format!(
             "{:.3} [{:.3}, {:.3}]",
             rate[i].unwrap_or(f64::NAN),
@@ -276,19 +292,17 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} pre{{background:#f6f6
         );
         let _ = writeln!(md, "| {} |", cells.join(" | "));
     }
-    html.push_str("</table>\n");
+    html.push_str("</table></div>\n");
     md.push('\n');
 
     // Full quantiles per gain set (first summary row of each gain set when grouped).
     let _ = writeln!(html, "<h2>Metric quantiles</h2>");
     let _ = writeln!(md, "## Metric quantiles\n");
     for g in &study.gains {
+        // The first row of a gain set is its ungrouped one.
         let Some(i) = gain_names.iter().position(|n| *n == g.name) else {
             continue;
         };
-        if !group_cols.is_empty() {
-            break;
-        }
         let _ = writeln!(
             html,
             "<h3>{}</h3>\n<table><tr><th>metric</th><th>mean</th><th>p5</th><th>p50</th><th>p95</th><th>max</th></tr>",
