@@ -72,8 +72,8 @@ pub struct RunArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Worker threads [default: all cores].
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
+    #[arg(long)]
+    pub threads: Option<usize>,
     /// Overwrite existing results.
     #[arg(long)]
     pub force: bool,
@@ -108,8 +108,8 @@ pub struct CheckArgs {
     #[arg(long, default_value_t = 20)]
     pub max_lines: usize,
     /// Worker threads [default: all cores].
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
+    #[arg(long)]
+    pub threads: Option<usize>,
     /// Output folder when running [default: results/<study name>].
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -261,7 +261,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 .map_err(InputError)?;
             let opts = RunOptions {
                 out: a.out,
-                threads: a.threads,
+                threads: a.threads.unwrap_or(0),
                 force: a.force,
                 no_report: a.no_report,
                 quiet: a.quiet,
@@ -289,7 +289,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 results: a.results,
                 junit: a.junit,
                 max_lines: a.max_lines,
-                threads: a.threads,
+                threads: a.threads.unwrap_or(0),
                 out: a.out,
                 quiet: a.quiet,
             };
