@@ -113,6 +113,14 @@ fn good_colour(f: f64) -> RGBColor {
     RGBColor(r, g, b)
 }
 
+/// Lines of explanatory text in a panel.
+fn text_block<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, lines: &[&str]) -> Drawn {
+    for (i, l) in lines.iter().enumerate() {
+        area.draw(&Text::new(*l, (30, 60 + 26 * i as i32), (FONT, 17).into_font())).map_err(e)?;
+    }
+    Ok(())
+}
+
 fn message<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, text: &str) -> Drawn {
     area.draw(&Text::new(title.to_string(), (20, 20), (FONT, 20).into_font())).map_err(e)?;
     area.draw(&Text::new(text.to_string(), (20, 50), (FONT, 16).into_font())).map_err(e)?;
@@ -187,18 +195,16 @@ pub fn histograms<DB: DrawingBackend>(
         let (v, missing) = values_of(runs, idx, m);
         hist_panel(p, label, &v, missing, bounds.get(m).copied())?;
     }
-    let info = &panels[5];
-    let lines = [
-        "Histograms over the runs of this gain set.".to_string(),
-        "Red line: the study's tolerance on the metric.".into(),
-        "Runs without a value: diverged, never reached".into(),
-        "90 % of F_d (rise) or never stayed in the band".into(),
-        "(settling).".into(),
-    ];
-    for (i, l) in lines.iter().enumerate() {
-        info.draw(&Text::new(l.clone(), (30, 60 + 26 * i as i32), (FONT, 17).into_font())).map_err(e)?;
-    }
-    Ok(())
+    text_block(
+        &panels[5],
+        &[
+            "Histograms over the runs of this gain set.",
+            "Red line: the study's tolerance on the metric.",
+            "Runs without a value: diverged, never reached",
+            "90 % of F_d (rise) or never stayed in the band",
+            "(settling).",
+        ],
+    )
 }
 
 /// Each response metric against wall stiffness, coloured by noise level,
@@ -253,16 +259,15 @@ pub fn scatter<DB: DrawingBackend>(
     }
     let legend = &panels[5];
     if !by_stiffness {
-        let lines = [
-            "Each dot is a run.",
-            "× the run fails the tolerance.",
-            "Red line: the tolerance.",
-            "The wall stiffness is fixed in this study.",
-        ];
-        for (i, l) in lines.iter().enumerate() {
-            legend.draw(&Text::new(*l, (30, 60 + 26 * i as i32), (FONT, 17).into_font())).map_err(e)?;
-        }
-        return Ok(());
+        return text_block(
+            legend,
+            &[
+                "Each dot is a run.",
+                "× the run fails the tolerance.",
+                "Red line: the tolerance.",
+                "The wall stiffness is fixed in this study.",
+            ],
+        );
     }
     // Legend: noise colour bar and markers.
     let mut bar = ChartBuilder::on(legend)
