@@ -81,7 +81,7 @@ fn frame<'a, DB: DrawingBackend>(
         .margin(margin)
         .caption(caption, (FONT, cap))
         .x_label_area_size(48)
-        .y_label_area_size(62)
+        .y_label_area_size(if small { 62 } else { 78 })
         .build_cartesian_2d(x.lo..x.hi, y.lo..y.hi)
         .map_err(e)?;
     let (fx, fy) = (ticker(x.lo, x.hi), ticker(y.lo, y.hi));
@@ -232,6 +232,8 @@ pub fn scatter<DB: DrawingBackend>(
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
         (a, if b > a { b } else { a + 1.0 })
     };
+    // Failing runs: black crosses on the noise colours, red on plain dots.
+    let cross = if by_stiffness { BLACK } else { RED };
     let shade = |i: usize| {
         if by_stiffness { noise_colour((runs.noise[i] - nlo) / (nhi - nlo)) } else { noise_colour(0.0) }
     };
@@ -250,7 +252,7 @@ pub fn scatter<DB: DrawingBackend>(
             .draw_series(
                 pts.iter()
                     .filter(|(i, _)| !runs.pass[*i])
-                    .map(|&(i, v)| Cross::new((xs[i], v), 4, BLACK.stroke_width(1))),
+                    .map(|&(i, v)| Cross::new((xs[i], v), 5, cross.stroke_width(2))),
             )
             .map_err(e)?;
         if let Some(b) = bound {
@@ -263,7 +265,7 @@ pub fn scatter<DB: DrawingBackend>(
             legend,
             &[
                 "Each dot is a run.",
-                "× the run fails the tolerance.",
+                "Red ×: the run fails the tolerance.",
                 "Red line: the tolerance.",
                 "The wall stiffness is fixed in this study.",
             ],
