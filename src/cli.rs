@@ -83,7 +83,7 @@ pub struct RunArgs {
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
-    /// Run only shard I of N (`I/N`), or `auto/N` to read I from the
+    /// Run only shard I of N (`I/N`), or `auto/N` (`auto`: N too) to read I from the
     /// scheduler (SLURM_ARRAY_TASK_ID, PBS_ARRAY_INDEX, SGE_TASK_ID,
     /// LSB_JOBINDEX, JOB_COMPLETION_INDEX).
     #[arg(long, value_name = "I/N")]

@@ -146,11 +146,22 @@ pub const SCHEDULER_VARS: [(&str, bool); 5] = [
 ];
 
 impl Shard {
-    /// Parses `I/N`, `auto/N` or `N` (auto), reading the index of `auto` from
-    /// the scheduler's environment through `env`.
+    /// Parses `I/N`, `auto/N`, `N` (auto) or `auto` (index and count from the
+    /// scheduler: the count from `SLURM_ARRAY_TASK_COUNT`), reading the index
+    /// of `auto` from the scheduler's environment through `env`.
     pub fn parse(spec: &str, env: impl Fn(&str) -> Option<String>) -> Result<Shard, String> {
-        let (i, n) = spec.split_once('/').unwrap_or(("auto", spec));
-        let count: u64 = n.parse().map_err(|_| format!("--shard {spec}: `{n}` is not a shard count"))?;
+        let slurm_count = env("SLURM_ARRAY_TASK_COUNT");
+        let (i, n) = match spec.split_once('/') {
+            Some(parts) => parts,
+            None if spec == "auto" => match slurm_count.as_deref() {
+                Some(c) => ("auto", c),
+                None => {
+                    return Err("--shard auto: give the shard count (auto/N); SLURM_ARRAY_TASK_COUNT is not set".into());
+                }
+            },
+            None => ("auto", spec),
+        };
+        let count: u64 = n.trim().parse().map_err(|_| format!("--shard {spec}: `{n}` is not a shard count"))?;
         if count == 0 {
             return Err(format!("--shard {spec}: the shard count must be >= 1"));
         }
@@ -831,5 +842,12 @@ mod tests {
         assert_eq!(Shard::parse("4", lsf).unwrap(), Shard { index: 0, count: 4 });
         let k8s = |k: &str| (k == "JOB_COMPLETION_INDEX").then(|| "3".to_string());
         assert_eq!(Shard::parse("auto/4", k8s).unwrap().index, 3);
+        let array = |k: &str| match k {
+            "SLURM_ARRAY_TASK_ID" => Some("5".to_string()),
+            "SLURM_ARRAY_TASK_COUNT" => Some("8".to_string()),
+            _ => None,
+        };
+        assert_eq!(Shard::parse("auto", array).unwrap(), Shard { index: 5, count: 8 });
+        assert!(Shard::parse("auto", slurm).is_err());
     }
 }

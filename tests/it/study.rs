@@ -249,3 +249,39 @@ fn table_schemas_match_the_snapshot() {
     let lo = summary.column("pass_rate_lo").unwrap().f64().unwrap().get(0).unwrap();
     assert!(lo <= rate);
 }
+
+/// A diverged run is a row with `diverged = true` and null metrics, counted
+/// in the summary, never dropped.
+#[test]
+fn diverged_runs_are_rows_with_null_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = r#"
+[study]
+name = "div"
+sampler = "grid"
+[scenario]
+duration = 3.0
+ss_window = 1.0
+wall_stiffness = 60000.0
+[vary.control_period]
+values = [0.001, 0.05]
+"#;
+    let study = study_file(dir.path(), "d.toml", text);
+    let out = dir.path().join("d");
+    run(&study, &opts(&out, 2)).unwrap();
+    let df = read_parquet(&out.join("runs.parquet")).unwrap();
+    assert_eq!(df.height(), 2);
+    let diverged: Vec<bool> = df.column("diverged").unwrap().bool().unwrap().iter().map(|x| x.unwrap()).collect();
+    assert_eq!(diverged, [false, true]);
+    let pass: Vec<bool> = df.column("pass").unwrap().bool().unwrap().iter().map(|x| x.unwrap()).collect();
+    assert_eq!(pass, [true, false]);
+    for m in forcesweep::metrics::METRIC_NAMES {
+        assert!(df.column(m).unwrap().get(1).unwrap().is_null(), "{m} of the diverged run is not null");
+        assert!(
+            !df.column(m).unwrap().get(0).unwrap().is_null() || m == "settling_time",
+            "{m} of the stable run is null"
+        );
+    }
+    let summary = read_parquet(&out.join("summary.parquet")).unwrap();
+    assert_eq!(summary.column("diverged").unwrap().u64().unwrap().get(0), Some(1));
+}
