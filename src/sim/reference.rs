@@ -91,23 +91,26 @@ impl Reference {
     /// The parameters a reference depends on, as bits (runs whose keys are
     /// equal share one reference).
     pub fn key(s: &Scenario) -> [u64; 12] {
-        [
-            s.duration,
-            s.control_period,
-            s.substeps as f64,
-            s.a3,
-            s.desired_force,
-            s.model_stiffness,
-            s.x_start,
-            s.approach_distance,
-            s.approach_rate,
-            s.y_center,
-            s.y_amplitude,
-            s.y_frequency,
-        ]
-        .map(f64::to_bits)
+        REFERENCE_PARAMS.map(|p| s.get(p).expect("a scenario parameter").to_bits())
     }
 }
+
+/// The scenario parameters the reference trajectory (and the time grid)
+/// depends on.
+pub const REFERENCE_PARAMS: [&str; 12] = [
+    "duration",
+    "control_period",
+    "substeps",
+    "a3",
+    "desired_force",
+    "model_stiffness",
+    "x_start",
+    "approach_distance",
+    "approach_rate",
+    "y_center",
+    "y_amplitude",
+    "y_frequency",
+];
 
 #[cfg(test)]
 mod tests {

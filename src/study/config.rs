@@ -12,6 +12,7 @@ use crate::control::{GAIN_KEYS, Gains};
 use crate::metrics::METRIC_NAMES;
 use crate::model::{PARAMS, ParamKind, Scenario};
 use crate::sim::Reference;
+use crate::sim::reference::REFERENCE_PARAMS;
 
 /// A study file that cannot be used, with the key at fault.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -530,13 +531,7 @@ impl Study {
 
     /// Whether any varied parameter changes the reference trajectory.
     pub fn trajectory_varies(&self) -> bool {
-        let base = Reference::key(&self.scenario);
-        self.vary.iter().any(|(name, d)| {
-            let (lo, _) = d.support();
-            let mut s = self.scenario.clone();
-            s.set(name, if lo.is_finite() { lo + 1.0 } else { 1.0 });
-            Reference::key(&s) != base
-        })
+        self.vary.iter().any(|(name, _)| REFERENCE_PARAMS.contains(&name.as_str()))
     }
 
     /// Scenario parameters written as table columns: the always-shown ones,

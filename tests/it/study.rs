@@ -285,3 +285,45 @@ values = [0.001, 0.05]
     let summary = read_parquet(&out.join("summary.parquet")).unwrap();
     assert_eq!(summary.column("diverged").unwrap().u64().unwrap().get(0), Some(1));
 }
+
+/// Varying a trajectory parameter gives each run its own reference, and the
+/// batch path still equals the scalar path run by run.
+#[test]
+fn studies_that_vary_the_trajectory_reproduce_run_by_run() {
+    let text = r#"
+[study]
+name = "traj"
+seed = 5
+runs = 5
+[scenario]
+duration = 2.0
+ss_window = 0.5
+[vary.a3]
+normal = { mean = 1.0, std = 0.05, min = 0.9, max = 1.1 }
+[vary.desired_force]
+values = [30.0, 40.0]
+[[gains]]
+name = "a"
+position_omega_n = 50.0
+position_zeta = 1.0
+force_kp = 0.5
+force_ki = 0.5
+force_kd = 50.0
+[[gains]]
+name = "b"
+position_omega_n = 40.0
+position_zeta = 1.0
+force_kp = 1.0
+force_ki = 5.0
+force_kd = 200.0
+"#;
+    let study = Study::parse(text, "traj.toml").unwrap();
+    assert!(study.trajectory_varies());
+    let plan = Plan::new(&study);
+    let rows = forcesweep::study::run_range(&study, &plan, 0..10, 2, &forcesweep::study::NoProgress).unwrap();
+    for r in &rows {
+        let one = forcesweep::study::run_one(&study, &plan, r.run, None);
+        assert_eq!(&one, r, "run {}", r.run);
+    }
+    assert!(rows.iter().all(|r| !r.outcome.diverged));
+}
