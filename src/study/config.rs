@@ -148,6 +148,11 @@ pub fn suggest<'a>(key: &str, known: impl IntoIterator<Item = &'a str>) -> Optio
     known.into_iter().map(|k| (levenshtein(key, k), k)).filter(|(d, k)| *d <= 2.max(k.len() / 4)).min().map(|(_, k)| k)
 }
 
+/// ` (did you mean `x`?)` when a known key is close to `key`, else empty.
+fn did_you_mean<'a>(key: &str, known: impl IntoIterator<Item = &'a str>) -> String {
+    suggest(key, known).map(|s| format!(" (did you mean `{s}`?)")).unwrap_or_default()
+}
+
 struct Ctx<'a> {
     file: &'a str,
 }
@@ -164,8 +169,7 @@ impl Ctx<'_> {
         known: impl IntoIterator<Item = &'k str>,
         what: &str,
     ) -> Result<T, StudyError> {
-        let hint = suggest(key, known).map(|s| format!(" (did you mean `{s}`?)")).unwrap_or_default();
-        self.err(join(path, key), format!("unknown {what}{hint}"))
+        self.err(join(path, key), format!("unknown {what}{}", did_you_mean(key, known)))
     }
 
     fn table<'v>(&self, key: &str, v: &'v Value) -> Result<&'v Table, StudyError> {
@@ -275,9 +279,7 @@ impl Study {
             Some("lhs") => Sampler::Lhs,
             Some("grid") => Sampler::Grid,
             Some(other) => {
-                let hint = suggest(other, ["random", "lhs", "grid"])
-                    .map(|s| format!(" (did you mean `{s}`?)"))
-                    .unwrap_or_default();
+                let hint = did_you_mean(other, ["random", "lhs", "grid"]);
                 return cx.err("study.sampler", format!("`{other}` is not one of random, lhs, grid{hint}"));
             }
         };
@@ -491,9 +493,7 @@ impl Study {
                     let key = format!("study.group_by[{i}]");
                     let g = cx.string(&key, g)?;
                     if !vary.iter().any(|(n, _)| n == g) {
-                        let hint = suggest(g, vary.iter().map(|(n, _)| n.as_str()))
-                            .map(|s| format!(" (did you mean `{s}`?)"))
-                            .unwrap_or_default();
+                        let hint = did_you_mean(g, vary.iter().map(|(n, _)| n.as_str()));
                         return cx.err(key, format!("`{g}` is not a varied parameter{hint}"));
                     }
                     out.push(g.to_string());
