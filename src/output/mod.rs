@@ -116,6 +116,15 @@ pub fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
 }
 
+/// The Arrow schema stored in the file's metadata, at the oldest Arrow
+/// compatibility level: strings as `large_string` rather than the
+/// `string_view` polars writes by default, which some pyarrow kernels (sort,
+/// group by) reject. The Parquet data itself is the same either way.
+fn arrow_schema_hint(df: &DataFrame) -> KeyValueMetadata {
+    let kv = polars_parquet::write::schema_to_metadata_key(&df.schema().to_arrow(CompatLevel::oldest()));
+    KeyValueMetadata::from_static(vec![(kv.key, kv.value.unwrap_or_default())])
+}
+
 /// Writes `df` to `path` via a temporary file and a rename, so `path` is
 /// either the previous complete table or the new complete one.
 pub fn write_parquet(df: &mut DataFrame, path: &Path) -> PolarsResult<()> {
@@ -125,6 +134,7 @@ pub fn write_parquet(df: &mut DataFrame, path: &Path) -> PolarsResult<()> {
         ParquetWriter::new(file)
             .with_compression(ParquetCompression::Zstd(None))
             .with_statistics(StatisticsOptions::default())
+            .with_key_value_metadata(Some(arrow_schema_hint(df)))
             .finish(df)?;
         File::open(&tmp)?.sync_all()?;
         std::fs::rename(&tmp, path)?;

@@ -5,7 +5,7 @@ use std::path::Path;
 use forcesweep::commands::{RunOptions, run};
 use forcesweep::output::read_parquet;
 use forcesweep::study::{Plan, Study};
-use polars::prelude::DataType;
+use polars::prelude::{CompatLevel, DataType, SchemaExt};
 
 use crate::common::{root, run_in, small_study, study_file, text};
 
@@ -239,6 +239,18 @@ fn table_schemas_match_the_snapshot() {
     }
     let want = std::fs::read_to_string(&path).expect("tests/data/schema.txt (create it with UPDATE_SNAPSHOTS=1)");
     assert_eq!(snap, want);
+    // The Arrow schema hint in the files uses plain (large) strings, which
+    // every Arrow reader handles, not string_view.
+    // (pyarrow reads `gain_set` as large_string and can sort on it.)
+    for t in ["runs.parquet", "summary.parquet"] {
+        let mut f = std::fs::File::open(out.join(t)).unwrap();
+        let meta = polars_parquet::read::read_metadata(&mut f).unwrap();
+        let stored = meta.key_value_metadata.as_ref().unwrap().iter().find(|kv| kv.key == "ARROW:schema").unwrap();
+        let schema = read_parquet(&out.join(t)).unwrap().schema().clone();
+        let hint = |level| polars_parquet::write::schema_to_metadata_key(&schema.to_arrow(level)).value;
+        assert_eq!(stored.value, hint(CompatLevel::oldest()), "{t}: not the large_string schema");
+        assert_ne!(stored.value, hint(CompatLevel::newest()), "{t}");
+    }
     // And the values read back typed.
     let df = read_parquet(&out.join("runs.parquet")).unwrap();
     assert_eq!(df.column("contact_losses").unwrap().dtype(), &DataType::UInt32);
