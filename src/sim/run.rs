@@ -56,6 +56,13 @@ pub struct RunOutcome {
     pub diverged: bool,
 }
 
+impl RunOutcome {
+    /// A diverged run: every metric null.
+    pub fn divergent() -> Self {
+        RunOutcome { metrics: Metrics::default(), diverged: true }
+    }
+}
+
 /// One row of a recorded time series, at a control sample.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TraceRow {
@@ -182,7 +189,7 @@ impl LaneState {
 
     fn outcome(&self) -> RunOutcome {
         if self.diverged {
-            RunOutcome { metrics: Metrics::default(), diverged: true }
+            RunOutcome::divergent()
         } else {
             RunOutcome { metrics: self.tracker.finish(), diverged: false }
         }
@@ -348,6 +355,6 @@ pub fn simulate_scenario(
 ) -> RunOutcome {
     match Reference::new(scenario) {
         Ok(reference) => simulate(scenario, gains, &reference, rng, trace),
-        Err(_) => RunOutcome { metrics: Metrics::default(), diverged: true },
+        Err(_) => RunOutcome::divergent(),
     }
 }

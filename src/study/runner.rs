@@ -126,14 +126,13 @@ impl Shared<'_> {
         let mut start = 0;
         while start < inputs.len() {
             // A batch is a maximal run of consecutive runs sharing a reference.
-            let key = Reference::key(&inputs[start].3);
-            let mut end = start + 1;
-            while self.reference.is_none() && end < inputs.len() && Reference::key(&inputs[end].3) == key {
-                end += 1;
-            }
-            if self.reference.is_some() {
-                end = inputs.len();
-            }
+            let end = match self.reference {
+                Some(_) => inputs.len(),
+                None => {
+                    let key = Reference::key(&inputs[start].3);
+                    start + inputs[start..].iter().take_while(|i| Reference::key(&i.3) == key).count()
+                }
+            };
             let part = &inputs[start..end];
             let reference = match &self.reference {
                 Some(r) => Ok(r.clone()),
@@ -151,7 +150,7 @@ impl Shared<'_> {
                         .collect();
                     simulate_batch(&lanes, &reference)
                 }
-                Err(_) => vec![RunOutcome { metrics: Metrics::default(), diverged: true }; part.len()],
+                Err(_) => vec![RunOutcome::divergent(); part.len()],
             };
             for ((run, seed, gain, _), outcome) in part.iter().zip(outcomes) {
                 let pass = self.study.tolerance.passes(&outcome);
@@ -209,7 +208,7 @@ pub fn run_one(study: &Study, plan: &Plan, run: u64, trace: Option<&mut Vec<Trac
     let gains = &study.gains[(run % g) as usize];
     let outcome = match Reference::new(&scenario) {
         Ok(reference) => simulate(&scenario, gains, &reference, stream(seed, NOISE_STREAM), trace),
-        Err(_) => RunOutcome { metrics: Metrics::default(), diverged: true },
+        Err(_) => RunOutcome::divergent(),
     };
     let pass = study.tolerance.passes(&outcome);
     RunRow { run, seed, gain: (run % g) as usize, outcome, pass }
