@@ -127,6 +127,12 @@ const DIST_KEYS: [&str; 4] = ["uniform", "log_uniform", "normal", "values"];
 pub const ALWAYS_COLUMNS: [&str; 5] =
     ["wall_stiffness", "stiffness_noise_std", "force_noise_std", "desired_force", "control_period"];
 
+/// Most sample points of a study (at about 1000 runs/s per core, a billion
+/// points is months of computing).
+pub const MAX_POINTS: u64 = 1_000_000_000;
+/// Most sample points of a Latin-hypercube study.
+pub const MAX_LHS_POINTS: u64 = 100_000_000;
+
 /// Edit distance, for "did you mean".
 fn levenshtein(a: &str, b: &str) -> usize {
     let b: Vec<char> = b.chars().collect();
@@ -389,6 +395,14 @@ impl Study {
                 None => return cx.err("study.runs", "missing (how many sample points to draw)"),
             },
         };
+        // LHS keeps one stratum index (u32) per point and parameter in memory.
+        let limit = if sampler == Sampler::Lhs { MAX_LHS_POINTS } else { MAX_POINTS };
+        if points > limit {
+            return cx.err(
+                "study.runs",
+                format!("{points} points is more than this sampler allows ({limit}); split the study"),
+            );
+        }
 
         // [[gains]]
         let mut gains = Vec::new();

@@ -125,6 +125,11 @@ fn bad_studies_name_the_file_key_and_reason() {
         ),
         (good.replace("duration = 2.0", "duration = 2.0\nm2 = -1.0"), "scenario.m2", "must be > 0"),
         (good.replace("runs = 4", "runs = 0"), "study.runs", ">= 1"),
+        (
+            good.replace("runs = 4", "runs = 200000000").replace("\"random\"", "\"lhs\""),
+            "study.runs",
+            "split the study",
+        ),
         (good.replacen("name = \"seed\"\n", "", 1), "gains[0].name", "needs a name"),
         (good.replace("force_kd = 200.0", ""), "gains[1].force_kd", "missing"),
         (good.replace("sampler = \"random\"", "sampler = \"lhc\""), "study.sampler", "did you mean `lhs`"),
