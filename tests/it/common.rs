@@ -24,6 +24,26 @@ pub fn study_file(dir: &Path, name: &str, text: &str) -> PathBuf {
     p
 }
 
+/// The seed report's gain set, as a study-file table.
+pub const SEED_GAINS: &str = r#"[[gains]]
+name = "seed"
+position_omega_n = 50.0
+position_zeta = 1.0
+force_kp = 0.5
+force_ki = 0.5
+force_kd = 50.0
+"#;
+
+/// The tuned gain set of studies/ci.toml, as a study-file table.
+pub const UNIT_KP_GAINS: &str = r#"[[gains]]
+name = "unit-kp"
+position_omega_n = 50.0
+position_zeta = 1.0
+force_kp = 1.0
+force_ki = 5.0
+force_kd = 200.0
+"#;
+
 /// A small noisy study over both random parameters with two gain sets.
 pub fn small_study(name: &str, runs: u32, sampler: &str) -> String {
     format!(
@@ -46,22 +66,8 @@ uniform = [6000.0, 60000.0]
 [vary.stiffness_noise_std]
 uniform = [0.0, 1000.0]
 
-[[gains]]
-name = "seed"
-position_omega_n = 50.0
-position_zeta = 1.0
-force_kp = 0.5
-force_ki = 0.5
-force_kd = 50.0
-
-[[gains]]
-name = "unit-kp"
-position_omega_n = 50.0
-position_zeta = 1.0
-force_kp = 1.0
-force_ki = 5.0
-force_kd = 200.0
-
+{SEED_GAINS}
+{UNIT_KP_GAINS}
 [tolerance]
 ss_error_max_abs = 0.5
 "#

@@ -4,8 +4,8 @@ use forcesweep::commands::{CheckOptions, RunOptions, check, rerun, run};
 
 use crate::common::{root, run_in, small_study, study_file, text};
 
-/// The seed gains on soft walls miss ±0.5 N (MODEL.md): `check` must fail
-/// and name the runs.
+/// The seed gains (the default gain set) on soft walls miss ±0.5 N
+/// (MODEL.md): `check` must fail and name the runs.
 #[test]
 fn a_study_known_to_fail_makes_check_exit_1_and_names_the_runs() {
     let dir = tempfile::tempdir().unwrap();
@@ -19,13 +19,6 @@ sampler = "lhs"
 uniform = [6000.0, 9000.0]
 [vary.stiffness_noise_std]
 uniform = [0.0, 1000.0]
-[[gains]]
-name = "seed"
-position_omega_n = 50.0
-position_zeta = 1.0
-force_kp = 0.5
-force_ki = 0.5
-force_kd = 50.0
 [tolerance]
 ss_error_max_abs = 0.5
 "#;

@@ -7,7 +7,7 @@ use forcesweep::output::read_parquet;
 use forcesweep::study::{Plan, Study};
 use polars::prelude::{CompatLevel, DataType, SchemaExt};
 
-use crate::common::{root, run_in, small_study, study_file, text};
+use crate::common::{SEED_GAINS, UNIT_KP_GAINS, root, run_in, small_study, study_file, text};
 
 fn opts(out: &Path, threads: usize) -> RunOptions {
     RunOptions { out: Some(out.to_path_buf()), threads, no_report: true, quiet: true, ..RunOptions::default() }
@@ -307,7 +307,8 @@ values = [0.001, 0.05]
 /// batch path still equals the scalar path run by run.
 #[test]
 fn studies_that_vary_the_trajectory_reproduce_run_by_run() {
-    let text = r#"
+    let text = format!(
+        r#"
 [study]
 name = "traj"
 seed = 5
@@ -316,25 +317,13 @@ runs = 5
 duration = 2.0
 ss_window = 0.5
 [vary.a3]
-normal = { mean = 1.0, std = 0.05, min = 0.9, max = 1.1 }
+normal = {{ mean = 1.0, std = 0.05, min = 0.9, max = 1.1 }}
 [vary.desired_force]
 values = [30.0, 40.0]
-[[gains]]
-name = "a"
-position_omega_n = 50.0
-position_zeta = 1.0
-force_kp = 0.5
-force_ki = 0.5
-force_kd = 50.0
-[[gains]]
-name = "b"
-position_omega_n = 40.0
-position_zeta = 1.0
-force_kp = 1.0
-force_ki = 5.0
-force_kd = 200.0
-"#;
-    let study = Study::parse(text, "traj.toml").unwrap();
+{SEED_GAINS}
+{UNIT_KP_GAINS}"#
+    );
+    let study = Study::parse(&text, "traj.toml").unwrap();
     assert!(study.trajectory_varies());
     let plan = Plan::new(&study);
     let rows = forcesweep::study::run_range(&study, &plan, 0..10, 2, &forcesweep::study::NoProgress).unwrap();
