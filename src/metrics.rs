@@ -22,7 +22,8 @@ pub struct Metrics {
     pub engage_time: Option<f64>,
     /// From first contact until `f_n` first reaches 90 % of `F_d` (s).
     pub rise_time: Option<f64>,
-    /// Largest true normal force (N).
+    /// Largest true normal force (N); 0 for a run that never touches the
+    /// wall (its overshoot is then −100 %).
     pub peak_force: Option<f64>,
     /// `(peak_force − F_d) / F_d` (%).
     pub overshoot_pct: Option<f64>,

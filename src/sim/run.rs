@@ -2,7 +2,9 @@
 //!
 //! The control loop is digital: at each sample `t_k = k T_c` the sensor is
 //! read (two standard normals `z_k`, `z_f` drawn from the run's RNG, in or out
-//! of contact), the force loop's engagement and integral are updated, and the
+//! of contact, and after a lane has diverged too, so a run's noise sequence
+//! never depends on its trajectory), the force loop's engagement and integral
+//! are updated, and the
 //! torque `U` is formed and held while `substeps` RK4 steps integrate the
 //! plant. Metrics are observed at every grid point `n h`.
 //!
