@@ -80,14 +80,16 @@ impl<T: Real> Body<T> {
     }
 }
 
+/// `a · b`.
+#[inline(always)]
+pub fn dot<T: Real>(a: &Vec3<T>, b: &Vec3<T>) -> T {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
 /// `M v`.
 #[inline(always)]
 pub fn mat_vec<T: Real>(m: &Mat3<T>, v: &Vec3<T>) -> Vec3<T> {
-    [
-        m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2],
-        m[1][0] * v[0] + m[1][1] * v[1] + m[1][2] * v[2],
-        m[2][0] * v[0] + m[2][1] * v[1] + m[2][2] * v[2],
-    ]
+    [dot(&m[0], v), dot(&m[1], v), dot(&m[2], v)]
 }
 
 /// Solves `D x = b` for a symmetric 3×3 `D` by its adjugate (closed form,

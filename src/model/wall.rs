@@ -6,6 +6,7 @@
 //! `f_y = −c v_y`; it never pulls.
 
 use super::Vec3;
+use super::dynamics::dot;
 use super::kinematics::Pose;
 use super::real::Real;
 
@@ -41,7 +42,7 @@ impl<T: Real> Wall<T> {
         let zero = T::splat(0.0);
         let penetration = p.x(a3) - self.position;
         let touching = penetration.gt(zero);
-        let vy = jy[0] * qd[0] + jy[1] * qd[1] + jy[2] * qd[2];
+        let vy = dot(jy, qd);
         Contact {
             penetration,
             touching,

@@ -16,7 +16,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
-use polars::prelude::{DataType, PolarsError};
+use polars::prelude::{DataFrame, DataType, PolarsError};
 
 use crate::metrics::METRIC_NAMES;
 use crate::output::read_parquet;
@@ -69,6 +69,11 @@ pub enum ReportError {
 
 type Result<T> = std::result::Result<T, ReportError>;
 
+/// Column `name` of `df` as floats (nulls kept).
+fn floats(df: &DataFrame, name: &str) -> std::result::Result<Vec<Option<f64>>, PolarsError> {
+    Ok(df.column(name)?.cast(&DataType::Float64)?.f64()?.iter().collect())
+}
+
 fn io_at(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
     move |source| ReportError::Io { path: path.to_path_buf(), source }
 }
@@ -98,12 +103,7 @@ impl Runs {
     fn load(path: &Path) -> Result<Runs> {
         let table = |source| ReportError::Table { path: path.to_path_buf(), source };
         let df = read_parquet(path).map_err(table)?;
-        let f64s = |name: &str| -> Result<Vec<Option<f64>>> {
-            let col = || -> std::result::Result<Vec<Option<f64>>, PolarsError> {
-                Ok(df.column(name)?.cast(&DataType::Float64)?.f64()?.iter().collect())
-            };
-            col().map_err(table)
-        };
+        let f64s = |name: &str| -> Result<Vec<Option<f64>>> { floats(&df, name).map_err(table) };
         let dense = |v: Vec<Option<f64>>| v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect::<Vec<f64>>();
         let sk = dense(f64s("stiffness_noise_std")?);
         let sf = dense(f64s("force_noise_std")?);
@@ -226,9 +226,7 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
     let gate = if tol.is_empty() { "not diverged".to_string() } else { format!("not diverged, {}", tol.join(", ")) };
     let _ = writeln!(html, "<p>{total} runs. A run passes when: {}.</p>", html_escape(&gate));
     let _ = writeln!(md, "{total} runs. A run passes when: {gate}.\n");
-    let sum_cols = |name: &str| -> Result<Vec<Option<f64>>> {
-        Ok(summary.column(name)?.cast(&DataType::Float64)?.f64()?.iter().collect())
-    };
+    let sum_cols = |name: &str| -> Result<Vec<Option<f64>>> { Ok(floats(&summary, name)?) };
     let gain_names: Vec<String> =
         summary.column("gain_set")?.str()?.iter().map(|s| s.unwrap_or("").to_string()).collect();
     // One column per group_by parameter: its value, or its bin as "lo–hi"; "all" on the overall rows.

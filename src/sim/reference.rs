@@ -6,6 +6,7 @@
 //! trajectory and shares it between runs.
 
 use crate::control::JointRef;
+use crate::model::dynamics::mat_vec;
 use crate::model::kinematics::{Pose, ik};
 use crate::model::{Scenario, Vec3};
 
@@ -36,7 +37,8 @@ pub fn joint_reference(s: &Scenario, t: f64, near: Option<&Vec3<f64>>) -> JointR
     let pose = Pose::new(&q);
     let qd = pose.jacobian_solve(s.a3, &v);
     let jd = pose.jacobian_dot(s.a3, &qd);
-    let rhs: Vec3<f64> = std::array::from_fn(|r| a[r] - (jd[r][0] * qd[0] + jd[r][1] * qd[1] + jd[r][2] * qd[2]));
+    let jdq = mat_vec(&jd, &qd);
+    let rhs: Vec3<f64> = std::array::from_fn(|r| a[r] - jdq[r]);
     JointRef { q, qd, qdd: pose.jacobian_solve(s.a3, &rhs) }
 }
 

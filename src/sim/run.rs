@@ -25,7 +25,7 @@ use super::reference::{D2_MAX, D2_MIN, Reference};
 use super::rk4;
 use crate::control::{Gains, LawGains, ModelTerms, force_command, position_torque};
 use crate::metrics::{Metrics, Tracker, TrackerSettings};
-use crate::model::dynamics::{Body, solve_symmetric};
+use crate::model::dynamics::{Body, dot, solve_symmetric};
 use crate::model::kinematics::Pose;
 use crate::model::real::{F64x4, Real, abs};
 use crate::model::wall::{Contact, Wall, sensed_normal_force};
@@ -217,13 +217,13 @@ fn run_lanes<T: Real>(
         stiffness: gather(inputs, |r| r.scenario.wall_stiffness),
         friction: gather(inputs, |r| r.scenario.wall_friction),
     };
-    let gains = inputs.iter().map(|r| LawGains::from_gains(r.gains)).collect::<Vec<_>>();
+    let law_of = |r: &RunInput| LawGains::from_gains(r.gains);
     let law = LawGains {
-        kp: T::from_lanes(&gains.iter().map(|g| g.kp).collect::<Vec<_>>()),
-        kd: T::from_lanes(&gains.iter().map(|g| g.kd).collect::<Vec<_>>()),
-        fkp: T::from_lanes(&gains.iter().map(|g| g.fkp).collect::<Vec<_>>()),
-        fki: T::from_lanes(&gains.iter().map(|g| g.fki).collect::<Vec<_>>()),
-        fkd: T::from_lanes(&gains.iter().map(|g| g.fkd).collect::<Vec<_>>()),
+        kp: gather(inputs, |r| law_of(r).kp),
+        kd: gather(inputs, |r| law_of(r).kd),
+        fkp: gather(inputs, |r| law_of(r).fkp),
+        fki: gather(inputs, |r| law_of(r).fki),
+        fkd: gather(inputs, |r| law_of(r).fkd),
     };
     let fd: T = gather(inputs, |r| r.scenario.desired_force);
     let s0 = inputs[0].scenario;
@@ -284,7 +284,7 @@ fn run_lanes<T: Real>(
         let on = T::from_lanes(&engaged[..T::LANES]).gt(T::splat(0.5));
         let e_f = fd + fhat_x;
         integral = T::select(on, integral + e_f * T::splat(tc), integral);
-        let vx = jx[0] * qd[0] + jx[1] * qd[1] + jx[2] * qd[2];
+        let vx = dot(&jx, &qd);
         let (fux, fuy) = force_command(fhat_x, contact.fy, e_f, integral, vx, &law);
         let (fux, fuy) = (T::select(on, fux, zero), T::select(on, fuy, zero));
         let terms = ModelTerms::new(&body, &pose, &qd);
