@@ -399,20 +399,41 @@ pub fn simulate(scenario: &Scenario, gains: &Gains, seed: u64, trace: Option<&Pa
     Ok(metrics_table(&out))
 }
 
-/// Reads the metrics of row `run` of a runs table.
-pub fn row_metrics(df: &DataFrame, run: u64) -> Result<Option<(RunOutcome, bool)>> {
-    let runs = df.column("run")?.u64()?;
-    let Some(i) = runs.iter().position(|r| r == Some(run)) else {
-        return Ok(None);
-    };
-    let mut values = std::collections::HashMap::new();
+/// One row of a runs table, read back.
+pub struct TableRow {
+    /// Run index.
+    pub run: u64,
+    /// The run's seed.
+    pub seed: u64,
+    /// Gain-set name.
+    pub gain_set: String,
+    /// Metrics and divergence.
+    pub outcome: RunOutcome,
+    /// The stored `pass`.
+    pub pass: bool,
+}
+
+/// Every row of a runs table (each column read once).
+pub fn table_rows(df: &DataFrame) -> Result<Vec<TableRow>> {
+    let mut metric_cols = std::collections::HashMap::new();
     for name in METRIC_NAMES {
-        values.insert(name, df.column(name)?.cast(&DataType::Float64)?.f64()?.get(i));
+        metric_cols.insert(name, df.column(name)?.cast(&DataType::Float64)?.f64()?.clone());
     }
-    let m = Metrics::from_values(|name| values[name]);
-    let diverged = df.column("diverged")?.bool()?.get(i).unwrap_or(false);
-    let pass = df.column("pass")?.bool()?.get(i).unwrap_or(false);
-    Ok(Some((RunOutcome { metrics: m, diverged }, pass)))
+    let (runs, seeds) = (df.column("run")?.u64()?, df.column("seed")?.u64()?);
+    let names = df.column("gain_set")?.str()?;
+    let (diverged, pass) = (df.column("diverged")?.bool()?, df.column("pass")?.bool()?);
+    Ok((0..df.height())
+        .map(|i| TableRow {
+            run: runs.get(i).unwrap_or(0),
+            seed: seeds.get(i).unwrap_or(0),
+            gain_set: names.get(i).unwrap_or("").to_string(),
+            outcome: RunOutcome {
+                metrics: Metrics::from_values(|name| metric_cols[name].get(i)),
+                diverged: diverged.get(i).unwrap_or(false),
+            },
+            pass: pass.get(i).unwrap_or(false),
+        })
+        .collect())
 }
 
 /// Loads the resolved study of a result folder.
@@ -451,10 +472,10 @@ pub fn rerun(dir: &Path, run: u64, trace: Option<&Path>) -> Result<(String, bool
     let table = dir.join("runs.parquet");
     let mut same = true;
     if table.exists() {
-        let df = read_parquet(&table)?;
-        match row_metrics(&df, run)? {
-            Some((o, pass)) => {
-                same = bits(&o) == bits(&row.outcome) && pass == row.pass;
+        let rows = table_rows(&read_parquet(&table)?)?;
+        match rows.into_iter().find(|r| r.run == run) {
+            Some(stored) => {
+                same = bits(&stored.outcome) == bits(&row.outcome) && stored.pass == row.pass;
                 let verdict = if same { "identical, bit for bit, to its row in" } else { "DIFFERENT from its row in" };
                 let _ = writeln!(text, "{verdict} {}", table.display());
             }
@@ -551,19 +572,15 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
                     dir.display()
                 )));
             }
-            let df = read_parquet(&table)?;
-            let runs = df.column("run")?.u64()?.clone();
-            let seeds = df.column("seed")?.u64()?.clone();
-            let names = df.column("gain_set")?.str()?.clone();
-            let mut rows = Vec::with_capacity(df.height());
-            for i in 0..df.height() {
-                let run = runs.get(i).unwrap_or(0);
-                let (outcome, _) = row_metrics(&df, run)?.expect("row exists");
-                let gain = study.gains.iter().position(|g| Some(g.name.as_str()) == names.get(i)).unwrap_or(0);
-                // Judge against this study's tolerance, not the stored `pass`.
-                let pass = study.tolerance.passes(&outcome);
-                rows.push(RunRow { run, seed: seeds.get(i).unwrap_or(0), gain, outcome, pass });
-            }
+            let rows = table_rows(&read_parquet(&table)?)?
+                .into_iter()
+                .map(|t| {
+                    let gain = study.gains.iter().position(|g| g.name == t.gain_set).unwrap_or(0);
+                    // Judge against this study's tolerance, not the stored `pass`.
+                    let pass = study.tolerance.passes(&t.outcome);
+                    RunRow { run: t.run, seed: t.seed, gain, outcome: t.outcome, pass }
+                })
+                .collect();
             (study, dir.clone(), rows)
         }
         None => {
