@@ -9,15 +9,17 @@
 //! - [`sim`]: the reference, RK4, the digital control loop, one run;
 //! - [`metrics`]: a run's metrics, accumulated on the fly;
 //! - [`study`]: study files, sampling, seeds and the parallel runner;
+//! - [`analysis`]: statistics that read finished tables (Wilson, bootstrap);
 //! - [`output`]: the Parquet tables; [`report`]: the figures and page;
-//! - [`commands`]: what each subcommand does; [`cli`]: the command line.
+//! - [`commands`]: one file per subcommand; [`cli`]: the command line.
 //!
 //! Dependencies point one way: `model → control → sim → metrics → study →
-//! {output, report} → cli`. The simulation layers do no I/O and never create
+//! analysis → output → report → commands → cli`. The simulation layers do no I/O and never create
 //! an RNG: a run's RNG is handed in.
 
 #![warn(missing_docs)]
 
+pub mod analysis;
 pub mod cli;
 pub mod commands;
 pub mod control;

@@ -6,15 +6,17 @@
 //! `diverged` and `pass` (see [`runs_schema`]). `summary.parquet` aggregates
 //! it per gain set (and per the study's `group_by`).
 
+pub mod manifest;
+
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use polars::prelude::*;
 
+use crate::analysis::wilson;
 use crate::metrics::METRIC_NAMES;
 use crate::model::{PARAMS, ParamKind};
 use crate::sim::TraceRow;
-use crate::study::sampling::normal_quantile;
 use crate::study::{Dist, Plan, RunRow, Study};
 
 /// Column names and types of `runs.parquet` for `study` (a stable interface).
@@ -169,20 +171,6 @@ fn bin_edges(d: &Dist, bins: u32) -> Vec<f64> {
         .collect()
 }
 
-/// Wilson score interval of `k` successes in `n` trials at `confidence`.
-pub fn wilson(k: u64, n: u64, confidence: f64) -> (f64, f64) {
-    if n == 0 {
-        return (0.0, 1.0);
-    }
-    let z = normal_quantile(1.0 - (1.0 - confidence) / 2.0);
-    let (n, p) = (n as f64, k as f64 / n as f64);
-    let z2 = z * z;
-    let denom = 1.0 + z2 / n;
-    let center = (p + z2 / (2.0 * n)) / denom;
-    let half = z * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt() / denom;
-    ((center - half).max(0.0), (center + half).min(1.0))
-}
-
 /// Aggregates `lf` per `keys`: runs, diverged, passed and the quantiles of
 /// every metric, in the order of `keys`.
 fn aggregate(lf: LazyFrame, keys: &[&str]) -> PolarsResult<DataFrame> {
@@ -291,18 +279,4 @@ pub fn write_trace(rows: &[TraceRow], path: &Path) -> PolarsResult<()> {
     cols.push(Column::new("engaged".into(), rows.iter().map(|r| r.engaged).collect::<Vec<bool>>()));
     let mut df = DataFrame::new(rows.len(), cols)?;
     write_parquet(&mut df, path)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn wilson_matches_a_worked_example() {
-        // 8 of 10 at 95 %: (0.4902, 0.9433).
-        let (lo, hi) = wilson(8, 10, 0.95);
-        assert!((lo - 0.4902).abs() < 1e-4 && (hi - 0.9433).abs() < 1e-4, "{lo} {hi}");
-        let (lo, hi) = wilson(100, 100, 0.95);
-        assert!(lo > 0.96 && hi == 1.0);
-    }
 }

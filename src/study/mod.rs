@@ -4,7 +4,9 @@
 pub mod config;
 pub mod runner;
 pub mod sampling;
+pub mod shard;
 
 pub use config::{Dist, Sampler, Study, StudyError, Tolerance};
 pub use runner::{NoProgress, Progress, RunRow, Violation, run_one, run_range};
 pub use sampling::Plan;
+pub use shard::{SCHEDULER_VARS, Shard};

@@ -1,0 +1,239 @@
+//! `forcesweep check`: the CI gate.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+
+use super::{RunOptions, input_err, load_results_study, load_study, run, table_rows, write_text};
+use crate::analysis::wilson;
+use crate::output::read_parquet;
+use crate::study::{Plan, RunRow, Violation};
+
+/// One failing run, for `check`.
+#[derive(Clone, Debug)]
+pub struct Failure {
+    /// Run index.
+    pub run: u64,
+    /// Its seed.
+    pub seed: u64,
+    /// Gain set name.
+    pub gain_set: String,
+    /// Varied parameters and values.
+    pub params: Vec<(String, f64)>,
+    /// Broken bounds, worst first.
+    pub violations: Vec<Violation>,
+}
+
+impl Failure {
+    fn severity(&self) -> f64 {
+        self.violations.iter().map(Violation::severity).fold(0.0, f64::max)
+    }
+
+    fn message(&self) -> String {
+        self.violations
+            .iter()
+            .map(|v| match (v.metric.as_str(), v.value) {
+                ("diverged", _) => "diverged".to_string(),
+                (m, None) => format!("{m} = null (never reached), bound {}", v.bound),
+                (m, Some(x)) => format!("{m} = {x} exceeds {} ({:.2}x)", v.bound, v.severity()),
+            })
+            .collect::<Vec<_>>()
+            .join("; ")
+    }
+}
+
+/// What `check` found.
+pub struct CheckReport {
+    /// Text to print.
+    pub text: String,
+    /// Whether the gate passed.
+    pub ok: bool,
+}
+
+/// Options of `check`.
+#[derive(Clone, Debug, Default)]
+pub struct CheckOptions {
+    /// Check these existing results instead of running.
+    pub results: Option<PathBuf>,
+    /// Write a JUnit XML report here.
+    pub junit: Option<PathBuf>,
+    /// Most failing runs to print.
+    pub max_lines: usize,
+    /// Worker threads.
+    pub threads: usize,
+    /// Output folder when running.
+    pub out: Option<PathBuf>,
+    /// No progress.
+    pub quiet: bool,
+}
+
+fn xml_escape(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+}
+
+/// `forcesweep check`: exit 0 only when every run passes (or, with
+/// `min_pass_rate`, when the Wilson lower bound of the pass rate exceeds it).
+pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckReport> {
+    let (study, dir, rows) = match &opts.results {
+        Some(dir) => {
+            let study = match study_path {
+                Some(p) => load_study(p)?,
+                None => load_results_study(dir)?,
+            };
+            let table = dir.join("runs.parquet");
+            if !table.exists() {
+                return Err(input_err(format!(
+                    "{}: no runs.parquet (run the study first, or merge its shards)",
+                    dir.display()
+                )));
+            }
+            let rows = table_rows(&read_parquet(&table)?)?
+                .into_iter()
+                .map(|t| {
+                    let gain = study.gains.iter().position(|g| g.name == t.gain_set).unwrap_or(0);
+                    // Judge against this study's tolerance, not the stored `pass`.
+                    let pass = study.tolerance.passes(&t.outcome);
+                    RunRow { run: t.run, seed: t.seed, gain, outcome: t.outcome, pass }
+                })
+                .collect();
+            (study, dir.clone(), rows)
+        }
+        None => {
+            let path = study_path.ok_or_else(|| input_err("check: give a study file or --results DIR"))?;
+            let ro = RunOptions {
+                out: opts.out.clone(),
+                threads: opts.threads,
+                force: true,
+                no_report: true,
+                quiet: opts.quiet,
+                ..RunOptions::default()
+            };
+            let r = run(path, &ro)?;
+            (r.study, r.dir, r.rows)
+        }
+    };
+    let plan = Plan::new(&study);
+    let g = study.gains.len() as u64;
+    let mut failures: Vec<Failure> = rows
+        .iter()
+        .filter(|r| !r.pass)
+        .map(|r| {
+            let s = plan.scenario(r.run / g);
+            Failure {
+                run: r.run,
+                seed: r.seed,
+                gain_set: study.gains[r.gain].name.clone(),
+                params: study.vary.iter().map(|(n, _)| (n.clone(), s.get(n).expect("known"))).collect(),
+                violations: {
+                    let mut v = study.tolerance.violations(&r.outcome);
+                    v.sort_by(|a, b| b.severity().total_cmp(&a.severity()));
+                    v
+                },
+            }
+        })
+        .collect();
+    failures.sort_by(|a, b| b.severity().total_cmp(&a.severity()).then(a.run.cmp(&b.run)));
+
+    let n = rows.len() as u64;
+    let passed = n - failures.len() as u64;
+    let conf = study.tolerance.confidence;
+    let (lo, hi) = wilson(passed, n, conf);
+    let ok = match study.tolerance.min_pass_rate {
+        Some(min) => lo > min,
+        None => failures.is_empty(),
+    };
+    let mut text = String::new();
+    let bounds: Vec<String> = study.tolerance.bounds.iter().map(|(m, b)| format!("|{m}| <= {b}")).collect();
+    let _ = writeln!(
+        text,
+        "{}: {passed} of {n} runs pass ({}; not diverged); pass rate {:.4}, {:.0} % Wilson interval [{lo:.4}, {hi:.4}]",
+        study.name,
+        if bounds.is_empty() { "no bounds".to_string() } else { bounds.join(", ") },
+        passed as f64 / n.max(1) as f64,
+        conf * 100.0
+    );
+    let dir_s = dir.display().to_string();
+    for f in failures.iter().take(opts.max_lines) {
+        let params: Vec<String> = f.params.iter().map(|(k, v)| format!("{k}={v}")).collect();
+        let _ = writeln!(
+            text,
+            "FAIL run {} (seed {}, gain_set {}{}{}): {}",
+            f.run,
+            f.seed,
+            f.gain_set,
+            if params.is_empty() { "" } else { ", " },
+            params.join(", "),
+            f.message()
+        );
+        let _ = writeln!(text, "     reproduce: forcesweep rerun {dir_s} --run {}", f.run);
+    }
+    if failures.len() > opts.max_lines {
+        let _ = writeln!(
+            text,
+            "... and {} more failing runs ({} of {n} fail in all)",
+            failures.len() - opts.max_lines,
+            failures.len()
+        );
+    }
+    match study.tolerance.min_pass_rate {
+        Some(min) => {
+            let _ = writeln!(
+                text,
+                "gate: lower {:.0} % Wilson bound {lo:.4} {} min_pass_rate {min} → {}",
+                conf * 100.0,
+                if lo > min { ">" } else { "<=" },
+                if ok { "PASS" } else { "FAIL" }
+            );
+        }
+        None => {
+            let _ = writeln!(text, "gate: every run must pass → {}", if ok { "PASS" } else { "FAIL" });
+        }
+    }
+    if let Some(path) = &opts.junit {
+        let by_run: std::collections::HashMap<u64, &Failure> = failures.iter().map(|f| (f.run, f)).collect();
+        let mut x = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
+        let _ = writeln!(x, "<testsuites name=\"forcesweep\" tests=\"{n}\" failures=\"{}\">", failures.len());
+        let _ = writeln!(
+            x,
+            "  <testsuite name=\"{}\" tests=\"{n}\" failures=\"{}\">",
+            xml_escape(&study.name),
+            failures.len()
+        );
+        for r in &rows {
+            let name = format!("run {} (seed {})", r.run, r.seed);
+            let class = format!("{}.{}", study.name, study.gains[r.gain].name);
+            match by_run.get(&r.run) {
+                None => {
+                    let _ = writeln!(
+                        x,
+                        "    <testcase classname=\"{}\" name=\"{}\"/>",
+                        xml_escape(&class),
+                        xml_escape(&name)
+                    );
+                }
+                Some(f) => {
+                    let msg = f.message();
+                    let _ = writeln!(
+                        x,
+                        "    <testcase classname=\"{}\" name=\"{}\">",
+                        xml_escape(&class),
+                        xml_escape(&name)
+                    );
+                    let _ = writeln!(
+                        x,
+                        "      <failure message=\"{}\">{}\nreproduce: forcesweep rerun {} --run {}</failure>",
+                        xml_escape(&msg),
+                        xml_escape(&msg),
+                        xml_escape(&dir_s),
+                        f.run
+                    );
+                    x.push_str("    </testcase>\n");
+                }
+            }
+        }
+        x.push_str("  </testsuite>\n</testsuites>\n");
+        write_text(path, &x)?;
+    }
+    Ok(CheckReport { text, ok })
+}

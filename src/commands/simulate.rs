@@ -1,0 +1,26 @@
+//! `forcesweep simulate`.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+
+use super::{input_err, metrics_table};
+use crate::control::Gains;
+use crate::model::Scenario;
+use crate::output::write_trace;
+use crate::sim::simulate_scenario;
+use crate::study::sampling::{NOISE_STREAM, stream};
+
+/// `forcesweep simulate`: one run of a scenario; prints its metrics and
+/// optionally writes its trace.
+pub fn simulate(scenario: &Scenario, gains: &Gains, seed: u64, trace: Option<&Path>) -> Result<String> {
+    scenario.validate().map_err(|e| input_err(format!("--{}: {}", e.key.replace('_', "-"), e.reason)))?;
+    gains.validate().map_err(|(k, r)| input_err(format!("--{}: {r}", k.replace('_', "-"))))?;
+    crate::sim::Reference::new(scenario).map_err(input_err)?;
+    let mut rows = Vec::new();
+    let out = simulate_scenario(scenario, gains, stream(seed, NOISE_STREAM), trace.is_some().then_some(&mut rows));
+    if let Some(path) = trace {
+        write_trace(&rows, path).with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(metrics_table(&out))
+}

@@ -1,0 +1,118 @@
+//! Shards: which contiguous range of a study's runs one process runs, and how
+//! the index is read from a cluster scheduler's job-array variables.
+
+use serde::{Deserialize, Serialize};
+
+/// Which part of a study one process runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shard {
+    /// 0-based shard index.
+    pub index: u64,
+    /// Number of shards.
+    pub count: u64,
+}
+
+/// Array-index variables of common schedulers, and whether each is 1-based.
+pub const SCHEDULER_VARS: [(&str, bool); 5] = [
+    ("SLURM_ARRAY_TASK_ID", false),
+    ("PBS_ARRAY_INDEX", false),
+    ("SGE_TASK_ID", true),
+    ("LSB_JOBINDEX", true),
+    ("JOB_COMPLETION_INDEX", false),
+];
+
+impl Shard {
+    /// Parses `I/N`, `auto/N`, `N` (auto) or `auto` (index and count from the
+    /// scheduler: the count from `SLURM_ARRAY_TASK_COUNT`), reading the index
+    /// of `auto` from the scheduler's environment through `env`.
+    pub fn parse(spec: &str, env: impl Fn(&str) -> Option<String>) -> Result<Shard, String> {
+        let slurm_count = env("SLURM_ARRAY_TASK_COUNT");
+        let (i, n) = match spec.split_once('/') {
+            Some(parts) => parts,
+            None if spec == "auto" => match slurm_count.as_deref() {
+                Some(c) => ("auto", c),
+                None => {
+                    return Err("--shard auto: give the shard count (auto/N); SLURM_ARRAY_TASK_COUNT is not set".into());
+                }
+            },
+            None => ("auto", spec),
+        };
+        let count: u64 = n.trim().parse().map_err(|_| format!("--shard {spec}: `{n}` is not a shard count"))?;
+        if count == 0 {
+            return Err(format!("--shard {spec}: the shard count must be >= 1"));
+        }
+        let index = if i == "auto" {
+            let (var, value, one_based) =
+                SCHEDULER_VARS.iter().find_map(|(v, one)| env(v).map(|x| (*v, x, *one))).ok_or_else(|| {
+                    format!(
+                        "--shard {spec}: no array index in the environment (looked for {})",
+                        SCHEDULER_VARS.map(|v| v.0).join(", ")
+                    )
+                })?;
+            let raw: u64 =
+                value.trim().parse().map_err(|_| format!("--shard {spec}: {var}={value} is not an index"))?;
+            if one_based {
+                raw.checked_sub(1).ok_or_else(|| format!("--shard {spec}: {var}=0 but it counts from 1"))?
+            } else {
+                raw
+            }
+        } else {
+            i.parse().map_err(|_| format!("--shard {spec}: `{i}` is not a shard index"))?
+        };
+        if index >= count {
+            return Err(format!(
+                "--shard {spec}: index {index} is not below the count {count} (indices run 0..{})",
+                count - 1
+            ));
+        }
+        Ok(Shard { index, count })
+    }
+
+    /// This shard's contiguous range of run indices out of `total`.
+    pub fn range(&self, total: u64) -> std::ops::Range<u64> {
+        let at = |i: u64| ((total as u128 * i as u128) / self.count as u128) as u64;
+        at(self.index)..at(self.index + 1)
+    }
+
+    /// The file-name tag of this shard, `I-of-N`.
+    pub fn suffix(&self) -> String {
+        format!("{}-of-{}", self.index, self.count)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_cover_the_runs_once() {
+        let env = |_: &str| None;
+        let total = 103;
+        let mut next = 0;
+        for i in 0..4 {
+            let r = Shard::parse(&format!("{i}/4"), env).unwrap().range(total);
+            assert_eq!(r.start, next);
+            next = r.end;
+        }
+        assert_eq!(next, total);
+        assert!(Shard::parse("4/4", env).is_err());
+        assert!(Shard::parse("auto/4", env).is_err());
+    }
+
+    #[test]
+    fn auto_shards_read_the_scheduler() {
+        let slurm = |k: &str| (k == "SLURM_ARRAY_TASK_ID").then(|| "2".to_string());
+        assert_eq!(Shard::parse("auto/4", slurm).unwrap(), Shard { index: 2, count: 4 });
+        let lsf = |k: &str| (k == "LSB_JOBINDEX").then(|| "1".to_string());
+        assert_eq!(Shard::parse("4", lsf).unwrap(), Shard { index: 0, count: 4 });
+        let k8s = |k: &str| (k == "JOB_COMPLETION_INDEX").then(|| "3".to_string());
+        assert_eq!(Shard::parse("auto/4", k8s).unwrap().index, 3);
+        let array = |k: &str| match k {
+            "SLURM_ARRAY_TASK_ID" => Some("5".to_string()),
+            "SLURM_ARRAY_TASK_COUNT" => Some("8".to_string()),
+            _ => None,
+        };
+        assert_eq!(Shard::parse("auto", array).unwrap(), Shard { index: 5, count: 8 });
+        assert!(Shard::parse("auto", slurm).is_err());
+    }
+}
