@@ -280,7 +280,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 Some(o) => o,
                 None => PathBuf::from("report").join(commands::load_results_study(&results)?.name),
             };
-            let index = crate::report::write_report(&results, &out)?;
+            let index = commands::report(&results, &out)?;
             println!("{}", index.display());
             Ok(ExitCode::SUCCESS)
         }

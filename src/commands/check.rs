@@ -5,9 +5,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 
-use super::{RunOptions, input_err, load_results_study, load_study, run, table_rows, write_text};
+use super::{RunOptions, input_err, load_study, open_results, read_rows, refusal, run, write_text};
 use crate::analysis::wilson;
-use crate::output::read_parquet;
+use crate::output::results;
 use crate::study::{Plan, RunRow, Violation};
 
 /// One failing run, for `check`.
@@ -68,31 +68,57 @@ pub struct CheckOptions {
     pub quiet: bool,
 }
 
+/// Escapes text for an XML attribute or element. Control characters that
+/// XML 1.0 cannot hold at all (even as references) become U+FFFD.
 fn xml_escape(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+    s.chars()
+        .map(|c| match c {
+            '&' => "&amp;".to_string(),
+            '<' => "&lt;".to_string(),
+            '>' => "&gt;".to_string(),
+            '"' => "&quot;".to_string(),
+            '\t' | '\n' | '\r' => format!("&#{};", c as u32),
+            c if c.is_control() => "\u{FFFD}".to_string(),
+            c => c.to_string(),
+        })
+        .collect()
 }
 
 /// `forcesweep check`: exit 0 only when every run passes (or, with
 /// `min_pass_rate`, when the Wilson lower bound of the pass rate exceeds it).
 pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckReport> {
+    if let Some(path) = &opts.junit {
+        results::refuse_inside_results(path, "--junit").map_err(refusal)?;
+    }
     let (study, dir, rows) = match &opts.results {
         Some(dir) => {
+            let (study, manifest) = open_results(dir)?;
+            // A given study file may judge the folder against its own
+            // tolerance, but must otherwise be the study that made it.
             let study = match study_path {
-                Some(p) => load_study(p)?,
-                None => load_results_study(dir)?,
+                None => study,
+                Some(p) => {
+                    let given = load_study(p)?;
+                    let mut same_plan = given.clone();
+                    same_plan.tolerance = study.tolerance.clone();
+                    if same_plan.hash() != manifest.study_hash {
+                        return Err(input_err(format!(
+                            "{}: holds the results of another study than {} (they differ in more than \
+                             [tolerance]): run `forcesweep check {}` to simulate it, or check the folder alone",
+                            dir.display(),
+                            p.display(),
+                            p.display()
+                        )));
+                    }
+                    given
+                }
             };
-            let table = dir.join("runs.parquet");
-            if !table.exists() {
-                return Err(input_err(format!(
-                    "{}: no runs.parquet (run the study first, or merge its shards)",
-                    dir.display()
-                )));
-            }
-            let rows = table_rows(&read_parquet(&table)?)?
+            let g = study.gains.len() as u64;
+            let rows = read_rows(dir, &study)?
                 .into_iter()
                 .map(|t| {
-                    let gain = study.gains.iter().position(|g| g.name == t.gain_set).unwrap_or(0);
-                    // Judge against this study's tolerance, not the stored `pass`.
+                    let gain = (t.run % g) as usize;
+                    // Judge against the study's tolerance, not the stored `pass`.
                     let pass = study.tolerance.passes(&t.outcome);
                     RunRow { run: t.run, seed: t.seed, gain, outcome: t.outcome, pass }
                 })

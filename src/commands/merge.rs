@@ -3,20 +3,36 @@
 use std::path::{Path, PathBuf};
 use std::time::SystemTime;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 
-use super::{load_results_study, remove_stale_temps, write_text};
+use super::run::report_dir_of;
+use super::{check_rows, input_err, load_results_study, refusal, table_rows};
 use crate::output::manifest::{Manifest, utc_iso};
-use crate::output::{read_parquet, summary_frame, write_parquet};
-use crate::report;
+use crate::output::results::{self, LockMode};
+use crate::output::{read_parquet, summary_frame, write_parquet_file};
 use crate::study::Shard;
 
-/// `forcesweep merge`: checks that the folder holds every shard of one study
-/// exactly once, then writes `runs.parquet`, `summary.parquet`, the manifest
-/// and (unless `no_report`) the report.
+/// `forcesweep merge`: under the folder's exclusive lock (refused while any
+/// shard is still running), checks that the folder holds every shard of one
+/// study exactly once, each table unchanged since its shard wrote it (content
+/// hash) and holding exactly its run range, then commits `runs.parquet`,
+/// `summary.parquet` and the manifest (last), and (unless `no_report`) draws
+/// the report. On any error it writes nothing.
 pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<PathBuf> {
     let study = load_results_study(dir)?;
     let hash = study.hash();
+    let rdir = (!no_report).then(|| report_dir_of(report_dir, &study));
+    if let Some(r) = &rdir {
+        results::check_report_target(r).map_err(refusal)?;
+    }
+    let _lock =
+        results::lock_folder(dir, LockMode::Exclusive, &format!("merge of study {}", study.name)).map_err(refusal)?;
+    if results::folder_study_hash(dir).map_err(refusal)?.as_deref() != Some(hash.as_str()) {
+        return Err(input_err(format!(
+            "{}: study.toml is not in its resolved form; run the study again",
+            dir.display()
+        )));
+    }
     let mut shards: Vec<(Shard, Manifest)> = Vec::new();
     let mut counts = std::collections::BTreeSet::new();
     for e in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
@@ -25,70 +41,83 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
             continue;
         };
         let path = dir.join(&name);
-        let m: Manifest = serde_json::from_str(&std::fs::read_to_string(&path)?)
-            .with_context(|| format!("reading {}", path.display()))?;
-        let Some(s) = m.shard else { bail!("{}: not a shard manifest", path.display()) };
-        if format!("{}-of-{}", s.index, s.count) != mid {
-            bail!("{}: names shard {mid} but holds shard {}-of-{}", path.display(), s.index, s.count);
+        let m = results::read_manifest(&path).map_err(refusal)?;
+        let Some(s) = m.shard else { return Err(input_err(format!("{}: not a shard manifest", path.display()))) };
+        if s.suffix() != mid {
+            return Err(input_err(format!("{}: names shard {mid} but holds shard {}", path.display(), s.suffix())));
         }
         if m.study_hash != hash {
-            bail!(
+            return Err(input_err(format!(
                 "{}: shard of another study (hash {} ≠ {hash} of {}/study.toml)",
                 path.display(),
                 m.study_hash,
                 dir.display()
-            );
+            )));
         }
         counts.insert(s.count);
         shards.push((s, m));
     }
     if shards.is_empty() {
-        bail!("{}: no shard manifests (manifest-I-of-N.json) to merge", dir.display());
+        return Err(input_err(format!("{}: no shard manifests (manifest-I-of-N.json) to merge", dir.display())));
     }
     if counts.len() > 1 {
-        bail!("{}: shards of different splits ({:?} shards); keep one split", dir.display(), counts);
+        return Err(input_err(format!(
+            "{}: shards of different splits ({:?} shards); keep one split",
+            dir.display(),
+            counts
+        )));
     }
     let count = *counts.first().expect("one count");
     shards.sort_by_key(|(s, _)| s.index);
     let missing: Vec<String> =
         (0..count).filter(|i| !shards.iter().any(|(s, _)| s.index == *i)).map(|i| i.to_string()).collect();
     if !missing.is_empty() {
-        bail!(
+        return Err(input_err(format!(
             "{}: shard(s) {} of {count} missing or not finished (no manifest-I-of-{count}.json); rerun them with --shard I/{count}",
             dir.display(),
             missing.join(", ")
-        );
+        )));
     }
     let total = study.total_runs();
-    let mut frames = Vec::new();
+    let mut all: Option<polars::prelude::DataFrame> = None;
     for (s, m) in &shards {
         let range = s.range(total);
-        let path = dir.join(format!("runs-{}.parquet", s.suffix()));
-        let df =
-            read_parquet(&path).with_context(|| format!("shard {} of {count}: reading {}", s.index, path.display()))?;
-        if df.height() as u64 != range.end - range.start || m.first_run != range.start {
-            bail!(
-                "{}: holds {} rows from run {}, expected runs {}..{}",
+        let table = format!("runs-{}.parquet", s.suffix());
+        let manifest_name = format!("manifest-{}.json", s.suffix());
+        results::verify_tables(dir, &manifest_name, m, &[table.as_str()]).map_err(refusal)?;
+        let path = dir.join(&table);
+        if m.run_range() != range {
+            return Err(input_err(format!(
+                "{}: holds runs {}..{}, shard {} of {count} is runs {}..{}",
                 path.display(),
-                df.height(),
-                m.first_run,
+                m.run_range().start,
+                m.run_range().end,
+                s.index,
                 range.start,
                 range.end
-            );
+            )));
         }
-        frames.push(df);
+        let df = read_parquet(&path)?;
+        check_rows(&path, &table_rows(&df)?, &study, range)?;
+        match &mut all {
+            None => all = Some(df),
+            Some(a) => {
+                a.vstack_mut(&df)?;
+            }
+        }
     }
-    let mut all = frames.remove(0);
-    for f in &frames {
-        all.vstack_mut(f)?;
-    }
+    let mut all = all.expect("at least one shard");
     all.rechunk_mut();
-    remove_stale_temps(dir);
-    let _ = std::fs::remove_file(dir.join("manifest.json"));
+    results::remove_stale_temps(dir, None);
     let runs_path = dir.join("runs.parquet");
-    write_parquet(&mut all, &runs_path)?;
-    let mut summary = summary_frame(&runs_path, &study)?;
-    write_parquet(&mut summary, &dir.join("summary.parquet"))?;
+    let runs_tmp = results::temp_path(&runs_path);
+    write_parquet_file(&mut all, &runs_tmp)?;
+    drop(all);
+    let mut summary = summary_frame(&runs_tmp, &study)?;
+    let summary_tmp = results::temp_path(&dir.join("summary.parquet"));
+    write_parquet_file(&mut summary, &summary_tmp)?;
+    let study_tmp = results::temp_path(&dir.join(results::STUDY_FILE));
+    std::fs::write(&study_tmp, study.resolved_toml()).with_context(|| format!("writing {}", study_tmp.display()))?;
     let elapsed: f64 = shards.iter().map(|(_, m)| m.elapsed_s).sum();
     let manifest = Manifest {
         tool: "forcesweep".into(),
@@ -106,11 +135,15 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
         runs_per_s: total as f64 / elapsed.max(1e-9),
         diverged: shards.iter().map(|(_, m)| m.diverged).sum(),
         passed: shards.iter().map(|(_, m)| m.passed).sum(),
+        host: String::new(),
+        pid: 0,
+        tables: Default::default(),
     };
-    write_text(&dir.join("manifest.json"), &serde_json::to_string_pretty(&manifest)?)?;
-    if !no_report {
-        let rdir = report_dir.map(Path::to_path_buf).unwrap_or_else(|| Path::new("report").join(&study.name));
-        report::write_report(dir, &rdir)?;
+    let files = [("runs.parquet", runs_tmp), ("summary.parquet", summary_tmp), (results::STUDY_FILE, study_tmp)];
+    results::commit(dir, &files, results::MANIFEST, manifest).map_err(refusal)?;
+    drop(_lock);
+    if let Some(rdir) = rdir {
+        super::report(dir, &rdir)?;
     }
     Ok(runs_path)
 }

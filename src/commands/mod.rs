@@ -10,28 +10,32 @@
 mod check;
 mod merge;
 mod progress;
+mod report;
 mod rerun;
 mod run;
 mod simulate;
 
 use std::fmt::Write as _;
+use std::ops::Range;
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use polars::prelude::{DataFrame, DataType};
 
 pub use check::{CheckOptions, CheckReport, Failure, check};
 pub use merge::merge;
 pub use progress::Reporter;
+pub use report::report;
 pub use rerun::rerun;
 pub use run::{RunOptions, RunSummary, run};
 pub use simulate::simulate;
 
 pub use crate::output::manifest::{Manifest, utc_iso};
+use crate::output::read_parquet;
 pub use crate::study::shard::{SCHEDULER_VARS, Shard};
 
 use crate::metrics::{METRIC_NAMES, Metrics};
-use crate::output;
+use crate::output::results::{self, ResultsError};
 use crate::sim::RunOutcome;
 use crate::study::{Study, StudyError};
 
@@ -57,9 +61,16 @@ pub fn load_study(path: &Path) -> Result<Study> {
 
 /// Writes `text` to `path` atomically.
 pub fn write_text(path: &Path, text: &str) -> Result<()> {
-    let tmp = output::temp_path(path);
-    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+    results::write_atomic(path, text.as_bytes()).map_err(refusal)
+}
+
+/// A results-folder error for the command line: a refusal is bad input
+/// (exit 2), an I/O failure is not.
+pub(crate) fn refusal(e: ResultsError) -> anyhow::Error {
+    match e {
+        ResultsError::Refused(m) => InputError(m).into(),
+        io => io.into(),
+    }
 }
 
 /// Formats a metric for printing: shortest round-trip form, `null` if absent.
@@ -126,21 +137,66 @@ pub fn load_results_study(dir: &Path) -> Result<Study> {
     load_study(&path)
 }
 
+/// A complete results folder, verified against its manifest: the study it
+/// holds and the manifest.
+pub fn open_results(dir: &Path) -> Result<(Study, Manifest)> {
+    let manifest = results::verify_complete(dir).map_err(refusal)?;
+    let study = load_results_study(dir)?;
+    if study.hash() != manifest.study_hash {
+        return Err(input_err(format!(
+            "{}: study.toml does not resolve to the study its manifest records; run the study again",
+            dir.display()
+        )));
+    }
+    Ok((study, manifest))
+}
+
+/// The rows of the verified runs table of `dir`, checked to be exactly the
+/// study's runs `0..N`, once each, in order, each with its own gain set.
+pub fn read_rows(dir: &Path, study: &Study) -> Result<Vec<TableRow>> {
+    let table = dir.join("runs.parquet");
+    let rows = table_rows(&read_parquet(&table)?)?;
+    check_rows(&table, &rows, study, 0..study.total_runs())?;
+    Ok(rows)
+}
+
+/// Refuses a table whose rows are not exactly `range`, once each and in
+/// order, with the gain set each run index stands for.
+pub(crate) fn check_rows(table: &Path, rows: &[TableRow], study: &Study, range: Range<u64>) -> Result<()> {
+    let want = range.end - range.start;
+    if rows.len() as u64 != want {
+        return Err(input_err(format!(
+            "{}: holds {} rows where runs {}..{} need {want}; the table is not complete",
+            table.display(),
+            rows.len(),
+            range.start,
+            range.end
+        )));
+    }
+    let g = study.gains.len() as u64;
+    for (r, want) in rows.iter().zip(range) {
+        if r.run != want {
+            return Err(input_err(format!(
+                "{}: run {want} expected, found run {} (rows missing, duplicated or out of order)",
+                table.display(),
+                r.run
+            )));
+        }
+        let gain = &study.gains[(want % g) as usize].name;
+        if r.gain_set != *gain {
+            return Err(input_err(format!(
+                "{}: run {want} has gain_set `{}`, the study gives it `{gain}`",
+                table.display(),
+                r.gain_set
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// A comparable bit pattern of an outcome.
 pub fn bits(o: &RunOutcome) -> Vec<Option<u64>> {
     let mut v: Vec<Option<u64>> = METRIC_NAMES.iter().map(|m| o.metrics.get(m).map(f64::to_bits)).collect();
     v.push(Some(u64::from(o.diverged)));
     v
-}
-
-/// Removes temporary files a killed earlier run left in `dir`.
-pub(crate) fn remove_stale_temps(dir: &Path) {
-    if let Ok(entries) = std::fs::read_dir(dir) {
-        for e in entries.flatten() {
-            let name = e.file_name().to_string_lossy().into_owned();
-            if name.starts_with('.') && name.ends_with(".tmp") {
-                let _ = std::fs::remove_file(e.path());
-            }
-        }
-    }
 }

@@ -5,17 +5,22 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 
-use super::{bits, input_err, load_results_study, metrics_table, table_rows};
-use crate::output::{read_parquet, write_trace};
+use super::{bits, input_err, metrics_table, open_results, read_rows, refusal};
+use crate::output::results;
+use crate::output::write_trace;
 use crate::study::{Plan, run_one};
 
 /// `forcesweep rerun`: re-simulates run `run` from the resolved study alone,
 /// prints its metrics and compares them with its row.
 pub fn rerun(dir: &Path, run: u64, trace: Option<&Path>) -> Result<(String, bool)> {
-    let study = load_results_study(dir)?;
+    let (study, _) = open_results(dir)?;
     if run >= study.total_runs() {
         return Err(input_err(format!("--run {run}: the study has runs 0..{}", study.total_runs() - 1)));
     }
+    if let Some(path) = trace {
+        results::refuse_inside_results(path, "--trace").map_err(refusal)?;
+    }
+    let stored = read_rows(dir, &study)?.swap_remove(run as usize);
     let plan = Plan::new(&study);
     let mut rows = Vec::new();
     let row = run_one(&study, &plan, run, trace.is_some().then_some(&mut rows));
@@ -31,19 +36,8 @@ pub fn rerun(dir: &Path, run: u64, trace: Option<&Path>) -> Result<(String, bool
     text.push_str(&metrics_table(&row.outcome));
     let _ = writeln!(text, "{:<22} {}", "pass", row.pass);
     let table = dir.join("runs.parquet");
-    let mut same = true;
-    if table.exists() {
-        let rows = table_rows(&read_parquet(&table)?)?;
-        match rows.into_iter().find(|r| r.run == run) {
-            Some(stored) => {
-                same = bits(&stored.outcome) == bits(&row.outcome) && stored.pass == row.pass;
-                let verdict = if same { "identical, bit for bit, to its row in" } else { "DIFFERENT from its row in" };
-                let _ = writeln!(text, "{verdict} {}", table.display());
-            }
-            None => {
-                let _ = writeln!(text, "run {run} is not in {}", table.display());
-            }
-        }
-    }
+    let same = bits(&stored.outcome) == bits(&row.outcome) && stored.pass == row.pass;
+    let verdict = if same { "identical, bit for bit, to its row in" } else { "DIFFERENT from its row in" };
+    let _ = writeln!(text, "{verdict} {}", table.display());
     Ok((text, same))
 }

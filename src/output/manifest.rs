@@ -1,29 +1,23 @@
-//! `manifest.json`: what a finished results table holds and how it was made.
+//! `manifest.json` (or `manifest-I-of-N.json` for a shard): written last,
+//! it is what makes a results folder complete. It records the study hash,
+//! the run range its table holds, and a BLAKE3 content hash of every table
+//! it vouches for, so that a missing, truncated, duplicated or edited table
+//! is detected by every reader (see [`super::results::verify_complete`]).
 
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::collections::BTreeMap;
+use std::time::SystemTime;
 
 use serde::{Deserialize, Serialize};
 
 use crate::study::Shard;
 
-/// A UTC timestamp in RFC 3339 form.
+/// A UTC timestamp in RFC 3339 form with milliseconds
+/// (`2026-06-09T10:13:20.123Z`).
 pub fn utc_iso(t: SystemTime) -> String {
-    let secs = t.duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0) as i64;
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    // Howard Hinnant's civil-from-days.
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z", rem / 3600, rem % 3600 / 60, rem % 60)
+    humantime::format_rfc3339_millis(t).to_string()
 }
 
-/// `manifest.json` (or `manifest-I-of-N.json` for a shard).
+/// What one finished table (a whole study or one shard) holds and how it was made.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Manifest {
     /// Always "forcesweep".
@@ -32,7 +26,7 @@ pub struct Manifest {
     pub version: String,
     /// Study name.
     pub study: String,
-    /// BLAKE3 of the resolved study.
+    /// BLAKE3 of the resolved study (the bytes of the folder's `study.toml`).
     pub study_hash: String,
     /// Runs in this table.
     pub runs: u64,
@@ -56,16 +50,33 @@ pub struct Manifest {
     pub diverged: u64,
     /// Runs that passed.
     pub passed: u64,
+    /// Host that wrote the table.
+    #[serde(default)]
+    pub host: String,
+    /// Process id that wrote the table.
+    #[serde(default)]
+    pub pid: u32,
+    /// BLAKE3 content hash (hex) of every file this manifest vouches for, by
+    /// file name within the folder.
+    #[serde(default)]
+    pub tables: BTreeMap<String, String>,
+}
+
+impl Manifest {
+    /// The run indices this table holds.
+    pub fn run_range(&self) -> std::ops::Range<u64> {
+        self.first_run..self.first_run + self.runs
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::time::Duration;
+    use std::time::{Duration, UNIX_EPOCH};
 
     #[test]
     fn iso_dates() {
-        assert_eq!(utc_iso(UNIX_EPOCH), "1970-01-01T00:00:00Z");
-        assert_eq!(utc_iso(UNIX_EPOCH + Duration::from_secs(1_781_000_000)), "2026-06-09T10:13:20Z");
+        assert_eq!(utc_iso(UNIX_EPOCH), "1970-01-01T00:00:00.000Z");
+        assert_eq!(utc_iso(UNIX_EPOCH + Duration::from_millis(1_781_000_000_123)), "2026-06-09T10:13:20.123Z");
     }
 }

@@ -7,9 +7,10 @@
 //! it per gain set (and per the study's `group_by`).
 
 pub mod manifest;
+pub mod results;
 
 use std::fs::File;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use polars::prelude::*;
 
@@ -18,6 +19,7 @@ use crate::metrics::METRIC_NAMES;
 use crate::model::{PARAMS, ParamKind};
 use crate::sim::TraceRow;
 use crate::study::{Dist, Plan, RunRow, Study};
+pub use results::temp_path;
 
 /// Column names and types of `runs.parquet` for `study` (a stable interface).
 pub fn runs_schema(study: &Study) -> Vec<(String, DataType)> {
@@ -111,13 +113,6 @@ pub fn runs_frame(study: &Study, plan: &Plan, rows: &[RunRow]) -> PolarsResult<D
     DataFrame::new(n, cols)
 }
 
-/// A temporary name beside `path` (dot-prefixed, so it never looks like a
-/// finished table).
-pub fn temp_path(path: &Path) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
-}
-
 /// The Arrow schema stored in the file's metadata, at the oldest Arrow
 /// compatibility level: strings as `large_string` rather than the
 /// `string_view` polars writes by default, which some pyarrow kernels (sort,
@@ -127,30 +122,45 @@ fn arrow_schema_hint(df: &DataFrame) -> KeyValueMetadata {
     KeyValueMetadata::from_static(vec![(kv.key, kv.value.unwrap_or_default())])
 }
 
-/// Writes `df` to `path` via a temporary file and a rename, so `path` is
-/// either the previous complete table or the new complete one.
-pub fn write_parquet(df: &mut DataFrame, path: &Path) -> PolarsResult<()> {
-    let tmp = temp_path(path);
+/// Writes `df` as Parquet to exactly `path` and syncs it (the caller gives a
+/// temporary name and renames it into place; see [`results::commit`]).
+pub fn write_parquet_file(df: &mut DataFrame, path: &Path) -> PolarsResult<()> {
     let result = (|| {
-        let file = File::create(&tmp)?;
+        let file = File::create(path)?;
         ParquetWriter::new(file)
             .with_compression(ParquetCompression::Zstd(None))
             .with_statistics(StatisticsOptions::default())
             .with_key_value_metadata(Some(arrow_schema_hint(df)))
             .finish(df)?;
-        File::open(&tmp)?.sync_all()?;
-        std::fs::rename(&tmp, path)?;
+        File::open(path)?.sync_all()?;
         Ok(())
     })();
     if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
+        let _ = std::fs::remove_file(path);
     }
-    result
+    result.map_err(|e| at_path(path, e))
+}
+
+/// Writes `df` to `path` via a temporary file and a rename, so `path` is
+/// either the previous complete table or the new complete one.
+pub fn write_parquet(df: &mut DataFrame, path: &Path) -> PolarsResult<()> {
+    let tmp = temp_path(path);
+    write_parquet_file(df, &tmp)?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        at_path(path, e.into())
+    })
+}
+
+/// `e` with the file it concerns named first.
+fn at_path(path: &Path, e: PolarsError) -> PolarsError {
+    PolarsError::ComputeError(format!("{}: {e}", path.display()).into())
 }
 
 /// Reads a whole Parquet table.
 pub fn read_parquet(path: &Path) -> PolarsResult<DataFrame> {
-    ParquetReader::new(File::open(path)?).finish()
+    let file = File::open(path).map_err(|e| at_path(path, e.into()))?;
+    ParquetReader::new(file).finish().map_err(|e| at_path(path, e))
 }
 
 /// Bin edges of a continuous `group_by` parameter.

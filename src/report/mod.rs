@@ -20,12 +20,16 @@ use polars::prelude::{DataFrame, DataType, PolarsError};
 
 use crate::metrics::METRIC_NAMES;
 use crate::output::read_parquet;
+use crate::output::results::{self, ResultsError};
 use crate::sim::TraceRow;
 use crate::study::{Plan, Study, StudyError, run_one};
 
 /// Why a report could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
+    /// The results folder is incomplete or changed, or `out` may not be replaced.
+    #[error(transparent)]
+    Results(#[from] ResultsError),
     /// The result folder's study file is unusable.
     #[error(transparent)]
     Study(#[from] StudyError),
@@ -189,22 +193,26 @@ fn html_escape(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
 
-/// Writes the report of the result folder `results` into `out` (replacing
+/// Writes the report of the complete result folder `results_dir` into `out` (replacing
 /// it whole: the new report is built beside it and renamed into place).
-pub fn write_report(results: &Path, out: &Path) -> Result<PathBuf> {
+pub fn write_report(results_dir: &Path, out: &Path) -> Result<PathBuf> {
+    results::check_report_target(out)?;
+    results::verify_complete(results_dir)?;
     register_font();
-    let study = Study::load(&results.join("study.toml"))?;
-    let runs = Runs::load(&results.join("runs.parquet"))?;
-    let summary_path = results.join("summary.parquet");
+    let study = Study::load(&results_dir.join("study.toml"))?;
+    let runs = Runs::load(&results_dir.join("runs.parquet"))?;
+    let summary_path = results_dir.join("summary.parquet");
     let summary = read_parquet(&summary_path).map_err(|source| ReportError::Table { path: summary_path, source })?;
     let plan = Plan::new(&study);
 
     let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent).map_err(io_at(parent))?;
     let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "report".into());
-    let tmp = parent.join(format!(".{name}.{}.tmp", std::process::id()));
-    let _ = std::fs::remove_dir_all(&tmp);
+    let tmp = results::temp_path(&parent.join(&name));
     std::fs::create_dir_all(&tmp).map_err(io_at(&tmp))?;
+    let marker = tmp.join(results::REPORT_MARKER);
+    std::fs::write(&marker, "This folder is a forcesweep report; forcesweep replaces it whole.\n")
+        .map_err(io_at(&marker))?;
 
     let mut html = String::new();
     let mut md = String::new();
@@ -394,7 +402,7 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
         }
     }
 
-    let study_path = results.join("study.toml");
+    let study_path = results_dir.join("study.toml");
     let resolved = std::fs::read_to_string(&study_path).map_err(io_at(&study_path))?;
     let _ = writeln!(html, "<h2>Study parameters</h2>\n<pre>{}</pre>\n</body></html>", html_escape(&resolved));
     let _ = writeln!(md, "## Study parameters\n\n```toml\n{resolved}```");
@@ -402,9 +410,9 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
         let path = tmp.join(file);
         std::fs::write(&path, text).map_err(io_at(&path))?;
     }
-    if out.exists() {
-        std::fs::remove_dir_all(out).map_err(io_at(out))?;
+    if let Err(e) = results::replace_report_dir(&tmp, out) {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(e.into());
     }
-    std::fs::rename(&tmp, out).map_err(io_at(out))?;
     Ok(out.join("index.html"))
 }

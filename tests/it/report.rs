@@ -75,6 +75,17 @@ fn the_report_refuses_tables_that_are_not_from_its_study() {
             .unwrap();
     std::fs::write(out.join("study.toml"), other.resolved_toml()).unwrap();
     let err = forcesweep::report::write_report(&out, &dir.path().join("r")).unwrap_err();
+    assert!(err.to_string().contains("has been changed since forcesweep wrote it"), "{err}");
+    assert!(!dir.path().join("r").exists());
+    // Even with the manifest forged to vouch for it, the re-simulated runs
+    // give the swap away.
+    let manifest_path = out.join("manifest.json");
+    let mut m: forcesweep::commands::Manifest =
+        serde_json::from_str(&std::fs::read_to_string(&manifest_path).unwrap()).unwrap();
+    m.study_hash = other.hash();
+    m.tables.insert("study.toml".into(), other.hash());
+    std::fs::write(&manifest_path, serde_json::to_string(&m).unwrap()).unwrap();
+    let err = forcesweep::report::write_report(&out, &dir.path().join("r")).unwrap_err();
     assert!(err.to_string().contains("re-simulated run"), "{err}");
     assert!(!dir.path().join("r").exists());
 }

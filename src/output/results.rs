@@ -1,0 +1,537 @@
+//! A results folder: whether the tool made it, who is writing it, and how
+//! its tables are committed so that it is always complete or visibly
+//! incomplete.
+//!
+//! - **Ownership.** A folder the tool writes carries the marker file
+//!   [`RESULTS_MARKER`]; a report folder carries [`REPORT_MARKER`]. The tool
+//!   writes only into a folder that is new, empty or marked as its own, and
+//!   replaces a report folder only when it carries the report marker, so no
+//!   flag ever deletes what the tool did not make.
+//! - **Writers.** Every writer holds an advisory lock on the folder's
+//!   [`LOCK_FILE`]: a whole-study `run` or a `merge` exclusively, each shard
+//!   shared (plus an exclusive lock of its own shard). A second writer that
+//!   cannot have its lock is refused at once, naming the folder and the
+//!   holder. Locks die with their process, so a killed run never blocks the
+//!   next one.
+//! - **Temporary names** carry the host name, the process id and a random
+//!   part ([`temp_path`]). A temporary file is removed only when it is
+//!   provably stale: by the holder of the exclusive lock (no other writer can
+//!   exist), or by a shard for its own files while it holds its shard's lock.
+//! - **Commit.** New tables are written beside the old ones under temporary
+//!   names; then the old manifest is removed (the folder is now visibly
+//!   incomplete), the tables are renamed into place, and the new manifest,
+//!   with the content hash of every table, is written last. A kill at any
+//!   moment leaves either the old complete folder, or a folder without a
+//!   manifest, which every reader refuses ([`verify_complete`]).
+
+use std::fs::{File, OpenOptions, TryLockError};
+use std::io::{self, Write as _};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use super::manifest::Manifest;
+
+/// Marker file of a results folder made by this tool.
+pub const RESULTS_MARKER: &str = ".forcesweep-results";
+/// Marker file of a report folder made by this tool.
+pub const REPORT_MARKER: &str = ".forcesweep-report";
+/// The advisory lock file of a results folder (never deleted, so every
+/// process locks the same file).
+pub const LOCK_FILE: &str = ".forcesweep.lock";
+/// The lock held while a shard compares or writes the folder's `study.toml`.
+const CLAIM_LOCK_FILE: &str = ".forcesweep-claim.lock";
+/// The complete folder's manifest.
+pub const MANIFEST: &str = "manifest.json";
+/// The resolved study of a results folder.
+pub const STUDY_FILE: &str = "study.toml";
+
+/// Why a results folder cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ResultsError {
+    /// The folder is not usable as asked: someone else's folder, another
+    /// study, a table that does not match its manifest, another writer.
+    #[error("{0}")]
+    Refused(String),
+    /// Reading or writing a file failed.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The I/O error.
+        source: io::Error,
+    },
+}
+
+type Result<T> = std::result::Result<T, ResultsError>;
+
+fn io_at(path: &Path) -> impl FnOnce(io::Error) -> ResultsError + '_ {
+    move |source| ResultsError::Io { path: path.to_path_buf(), source }
+}
+
+fn refused(msg: impl Into<String>) -> ResultsError {
+    ResultsError::Refused(msg.into())
+}
+
+/// This host's name, as used in temporary names and manifests.
+pub fn host_name() -> String {
+    let h = gethostname::gethostname().to_string_lossy().into_owned();
+    let clean: String = h.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' }).collect();
+    if clean.is_empty() { "host".into() } else { clean }
+}
+
+/// A tag unique across hosts, processes and calls: `host.pid.random`.
+pub fn unique_tag() -> String {
+    static CALLS: AtomicU64 = AtomicU64::new(0);
+    let nanos = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or(0);
+    let local = 0u8;
+    let mut h = blake3::Hasher::new();
+    h.update(&nanos.to_le_bytes());
+    h.update(&std::process::id().to_le_bytes());
+    h.update(&CALLS.fetch_add(1, Ordering::Relaxed).to_le_bytes());
+    h.update(&(&local as *const u8 as usize).to_le_bytes());
+    h.update(host_name().as_bytes());
+    let random = &h.finalize().to_hex()[..12];
+    format!("{}.{}.{random}", host_name(), std::process::id())
+}
+
+/// A temporary name beside `path`: `.NAME.host.pid.random.tmp`, dot-prefixed
+/// so it never looks like a finished table, and unique across hosts.
+pub fn temp_path(path: &Path) -> PathBuf {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    path.with_file_name(format!(".{name}.{}.tmp", unique_tag()))
+}
+
+/// The file a temporary name stands for (`.runs.parquet.h.1.ab.tmp` →
+/// `runs.parquet`), if `name` is one of ours.
+fn temp_target(name: &str) -> Option<&str> {
+    let inner = name.strip_prefix('.')?.strip_suffix(".tmp")?;
+    // inner = NAME.host.pid.random: drop the last three dot-separated parts.
+    let mut cut = inner.len();
+    for _ in 0..3 {
+        cut = inner[..cut].rfind('.')?;
+    }
+    Some(&inner[..cut])
+}
+
+/// Removes the temporary files in `dir` that stand for one of `targets`
+/// (every one of ours when `targets` is `None`). Call it only while holding
+/// the lock that makes them stale: the exclusive folder lock for `None`, a
+/// shard's lock for that shard's files.
+pub fn remove_stale_temps(dir: &Path, targets: Option<&[&str]>) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(target) = temp_target(&name) else { continue };
+        if targets.is_none_or(|t| t.contains(&target)) {
+            let p = e.path();
+            let _ = if p.is_dir() { std::fs::remove_dir_all(&p) } else { std::fs::remove_file(&p) };
+        }
+    }
+}
+
+/// Writes `bytes` to `path` atomically (temporary file, sync, rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = temp_path(path);
+    let result = (|| {
+        let mut f = File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.map_err(io_at(path))
+}
+
+/// BLAKE3 (hex) of a file's bytes.
+pub fn file_hash(path: &Path) -> Result<String> {
+    let mut h = blake3::Hasher::new();
+    let f = File::open(path).map_err(io_at(path))?;
+    h.update_reader(f).map_err(io_at(path))?;
+    Ok(h.finalize().to_hex().to_string())
+}
+
+/// Whether `dir` holds files this tool made as results: its marker, or
+/// (folders written before the marker existed) a `study.toml` beside a
+/// manifest.
+pub fn is_results_folder(dir: &Path) -> bool {
+    if dir.join(RESULTS_MARKER).is_file() {
+        return true;
+    }
+    let has_manifest = std::fs::read_dir(dir).is_ok_and(|es| {
+        es.flatten().any(|e| {
+            let n = e.file_name().to_string_lossy().into_owned();
+            n.starts_with("manifest") && n.ends_with(".json")
+        })
+    });
+    dir.join(STUDY_FILE).is_file() && has_manifest
+}
+
+fn is_empty_dir(dir: &Path) -> bool {
+    std::fs::read_dir(dir).is_ok_and(|mut es| es.next().is_none())
+}
+
+/// Makes `dir` ready to hold results: creates it (with parents) and its
+/// marker, or adopts an existing folder that is empty or already ours.
+/// Refuses a file, and a non-empty folder the tool did not make (such as
+/// `.` or a folder of documents), before anything is written into it.
+pub fn prepare_results_dir(dir: &Path) -> Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(refused(format!("--out {}: is a file, not a folder", dir.display())));
+    }
+    if dir.is_dir() && !is_empty_dir(dir) && !is_results_folder(dir) {
+        if dir.join(REPORT_MARKER).is_file() {
+            return Err(refused(format!(
+                "--out {}: is a report folder; results need a folder of their own",
+                dir.display()
+            )));
+        }
+        return Err(refused(format!(
+            "--out {}: exists and holds files that forcesweep did not write (no {RESULTS_MARKER}); \
+             refusing to write into it: choose a new or empty folder",
+            dir.display()
+        )));
+    }
+    std::fs::create_dir_all(dir).map_err(io_at(dir))?;
+    let marker = dir.join(RESULTS_MARKER);
+    if !marker.is_file() {
+        std::fs::write(&marker, "This folder holds forcesweep results.\n").map_err(io_at(&marker))?;
+    }
+    Ok(())
+}
+
+/// How a writer holds a results folder.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LockMode {
+    /// A whole-study run or a merge: no other writer at all.
+    Exclusive,
+    /// One shard among others of the same study.
+    Shared,
+}
+
+/// An advisory lock on a results folder, released when dropped (or when the
+/// process dies).
+#[derive(Debug)]
+pub struct FolderLock {
+    file: File,
+    mode: LockMode,
+}
+
+impl Drop for FolderLock {
+    fn drop(&mut self) {
+        if self.mode == LockMode::Exclusive {
+            let _ = self.file.set_len(0);
+        }
+        let _ = self.file.unlock();
+    }
+}
+
+fn open_lock(path: &Path) -> Result<File> {
+    OpenOptions::new().read(true).write(true).create(true).truncate(false).open(path).map_err(io_at(path))
+}
+
+/// Takes the folder's lock in `mode` for `doing` (e.g. "run of study s"),
+/// or refuses at once, naming the folder and the process that holds it.
+pub fn lock_folder(dir: &Path, mode: LockMode, doing: &str) -> Result<FolderLock> {
+    let path = dir.join(LOCK_FILE);
+    let mut file = open_lock(&path)?;
+    let got = match mode {
+        LockMode::Exclusive => file.try_lock(),
+        LockMode::Shared => file.try_lock_shared(),
+    };
+    match got {
+        Ok(()) => {}
+        Err(TryLockError::WouldBlock) => {
+            let holder = std::fs::read_to_string(&path).unwrap_or_default();
+            let holder = holder.trim();
+            let who = if holder.is_empty() {
+                "shards of a study are running in it".to_string()
+            } else {
+                format!("{holder} holds it")
+            };
+            return Err(refused(format!(
+                "{}: another forcesweep process is writing this folder ({who}); wait for it to finish or choose another --out",
+                dir.display()
+            )));
+        }
+        Err(TryLockError::Error(e)) => return Err(io_at(&path)(e)),
+    }
+    if mode == LockMode::Exclusive {
+        let info = format!("pid {} on host {} ({doing})", std::process::id(), host_name());
+        let _ = file.set_len(0);
+        let _ = file.write_all(info.as_bytes());
+    }
+    Ok(FolderLock { file, mode })
+}
+
+/// Takes the exclusive lock of one shard's files (`.forcesweep-I-of-N.lock`),
+/// or refuses when that shard is already running.
+pub fn lock_shard(dir: &Path, tag: &str) -> Result<FolderLock> {
+    let path = dir.join(format!(".forcesweep-{tag}.lock"));
+    let mut file = open_lock(&path)?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(TryLockError::WouldBlock) => {
+            let holder = std::fs::read_to_string(&path).unwrap_or_default();
+            return Err(refused(format!(
+                "{}: shard {tag} is already being run here ({}); wait for it to finish",
+                dir.display(),
+                holder.trim()
+            )));
+        }
+        Err(TryLockError::Error(e)) => return Err(io_at(&path)(e)),
+    }
+    let _ = file.set_len(0);
+    let _ = file.write_all(format!("pid {} on host {}", std::process::id(), host_name()).as_bytes());
+    Ok(FolderLock { file, mode: LockMode::Exclusive })
+}
+
+/// The study hash of the folder's `study.toml`, if it has one.
+pub fn folder_study_hash(dir: &Path) -> Result<Option<String>> {
+    let path = dir.join(STUDY_FILE);
+    if !path.is_file() {
+        return Ok(None);
+    }
+    file_hash(&path).map(Some)
+}
+
+/// For a shard: under a short exclusive claim lock, checks that the folder
+/// holds no other study (refusing it with its hash) and writes `resolved`
+/// as its `study.toml` if it has none. Stale temporary copies of
+/// `study.toml` are removed under the same lock.
+pub fn claim_study(dir: &Path, resolved: &str, hash: &str) -> Result<()> {
+    let path = dir.join(CLAIM_LOCK_FILE);
+    let file = open_lock(&path)?;
+    file.lock().map_err(io_at(&path))?;
+    let result = (|| {
+        remove_stale_temps(dir, Some(&[STUDY_FILE]));
+        match folder_study_hash(dir)? {
+            Some(h) if h == hash => Ok(()),
+            Some(h) => Err(refused(format!(
+                "{}: holds results of another study (study.toml hash {} ≠ {}); shards join only a folder of \
+                 their own study: choose another --out, or run the whole study with --force to replace it",
+                dir.display(),
+                &h[..12],
+                &hash[..12]
+            ))),
+            None => write_atomic(&dir.join(STUDY_FILE), resolved.as_bytes()),
+        }
+    })();
+    let _ = file.unlock();
+    result
+}
+
+/// Commits finished files into `dir`: `files` are `(final name, temporary
+/// path)` pairs already written and synced; the manifest `manifest_name`
+/// is removed first, the files renamed into place, and `manifest` (with the
+/// content hash of every file filled in) written last.
+pub fn commit(dir: &Path, files: &[(&str, PathBuf)], manifest_name: &str, mut manifest: Manifest) -> Result<Manifest> {
+    for (name, tmp) in files {
+        manifest.tables.insert((*name).to_string(), file_hash(tmp)?);
+    }
+    manifest.host = host_name();
+    manifest.pid = std::process::id();
+    let manifest_path = dir.join(manifest_name);
+    match std::fs::remove_file(&manifest_path) {
+        Ok(()) => {}
+        Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+        Err(e) => return Err(io_at(&manifest_path)(e)),
+    }
+    for (name, tmp) in files {
+        let to = dir.join(name);
+        std::fs::rename(tmp, &to).map_err(io_at(&to))?;
+    }
+    let text = serde_json::to_string_pretty(&manifest).map_err(|e| io_at(&manifest_path)(io::Error::other(e)))?;
+    write_atomic(&manifest_path, text.as_bytes())?;
+    if let Ok(d) = File::open(dir) {
+        let _ = d.sync_all();
+    }
+    Ok(manifest)
+}
+
+/// Reads a manifest file.
+pub fn read_manifest(path: &Path) -> Result<Manifest> {
+    let text = std::fs::read_to_string(path).map_err(io_at(path))?;
+    serde_json::from_str(&text).map_err(|e| refused(format!("{}: not a forcesweep manifest ({e})", path.display())))
+}
+
+/// Checks that every file `manifest` vouches for is present in `dir` and
+/// unchanged (content hash), and that it includes `required`.
+pub fn verify_tables(dir: &Path, manifest_name: &str, manifest: &Manifest, required: &[&str]) -> Result<()> {
+    if manifest.tables.is_empty() {
+        return Err(refused(format!(
+            "{}: lists no content hashes (written by an older forcesweep); run the study again",
+            dir.join(manifest_name).display()
+        )));
+    }
+    for r in required {
+        if !manifest.tables.contains_key(*r) {
+            return Err(refused(format!("{}: does not vouch for {r}", dir.join(manifest_name).display())));
+        }
+    }
+    for (name, want) in &manifest.tables {
+        let path = dir.join(name);
+        if !path.is_file() {
+            return Err(refused(format!(
+                "{}: is missing, though {manifest_name} lists it; the folder is incomplete: run the study again",
+                path.display()
+            )));
+        }
+        if file_hash(&path)? != *want {
+            return Err(refused(format!(
+                "{}: has been changed since forcesweep wrote it (its content hash differs from {manifest_name}); \
+                 run the study again to get tables that can be trusted",
+                path.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Checks that `dir` holds a complete, unchanged set of results: a
+/// `manifest.json` (written last), the `study.toml`, `runs.parquet` and
+/// `summary.parquet` it vouches for with their content hashes, and a
+/// `study.toml` whose hash is the manifest's study hash. Returns the
+/// manifest. A folder that is interrupted, still being written, holds only
+/// shards, or whose tables were edited is refused with the reason.
+pub fn verify_complete(dir: &Path) -> Result<Manifest> {
+    if !dir.is_dir() {
+        return Err(refused(format!("{}: no such results folder", dir.display())));
+    }
+    let path = dir.join(MANIFEST);
+    if !path.is_file() {
+        let shards = std::fs::read_dir(dir)
+            .is_ok_and(|es| es.flatten().any(|e| e.file_name().to_string_lossy().starts_with("manifest-")));
+        let why = if shards {
+            "it holds shards: run `forcesweep merge` on it first"
+        } else if dir.join(STUDY_FILE).is_file() {
+            "the run was interrupted or is still running"
+        } else {
+            "is it a folder written by `forcesweep run`?"
+        };
+        return Err(refused(format!("{}: incomplete results, no {MANIFEST} ({why})", dir.display())));
+    }
+    let manifest = read_manifest(&path)?;
+    if manifest.shard.is_some() || manifest.first_run != 0 || manifest.runs != manifest.total_runs {
+        return Err(refused(format!("{}: does not describe a whole study", path.display())));
+    }
+    verify_tables(dir, MANIFEST, &manifest, &[STUDY_FILE, "runs.parquet", "summary.parquet"])?;
+    if manifest.tables[STUDY_FILE] != manifest.study_hash {
+        return Err(refused(format!("{}: its study hash does not match {STUDY_FILE}", path.display())));
+    }
+    Ok(manifest)
+}
+
+/// Refuses `path` as an output file for a trace or JUnit report when it
+/// would land inside a results folder (where it could replace a table).
+pub fn refuse_inside_results(path: &Path, flag: &str) -> Result<()> {
+    let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if is_results_folder(parent) {
+        return Err(refused(format!(
+            "{flag} {}: is inside the results folder {}; write it elsewhere",
+            path.display(),
+            parent.display()
+        )));
+    }
+    Ok(())
+}
+
+/// Checks that `out` may be written as a report folder: it does not exist
+/// yet, or it is a report folder this tool made (it carries
+/// [`REPORT_MARKER`]). A results folder, `.`, or any folder of someone
+/// else's files is refused, so a report never replaces what the tool did not
+/// make.
+pub fn check_report_target(out: &Path) -> Result<()> {
+    if !out.exists() {
+        return Ok(());
+    }
+    if !out.is_dir() {
+        return Err(refused(format!("report folder {}: is a file", out.display())));
+    }
+    if out.join(REPORT_MARKER).is_file() {
+        return Ok(());
+    }
+    let what = if is_results_folder(out) {
+        "is a results folder".to_string()
+    } else {
+        format!("exists and was not written by forcesweep (no {REPORT_MARKER})")
+    };
+    Err(refused(format!(
+        "report folder {}: {what}; refusing to replace it: choose another --out / --report-dir",
+        out.display()
+    )))
+}
+
+/// Replaces the report folder `out` with the finished folder `built` (which
+/// must already hold its [`REPORT_MARKER`]): refuses as
+/// [`check_report_target`] does, then swaps the two with renames and removes
+/// the old report.
+pub fn replace_report_dir(built: &Path, out: &Path) -> Result<()> {
+    check_report_target(out)?;
+    if out.exists() {
+        let old = temp_path(out);
+        std::fs::rename(out, &old).map_err(io_at(out))?;
+        std::fs::rename(built, out).map_err(io_at(out))?;
+        let _ = std::fs::remove_dir_all(&old);
+    } else {
+        std::fs::rename(built, out).map_err(io_at(out))?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn temporary_names_are_unique_and_map_back_to_their_file() {
+        let a = temp_path(Path::new("d/runs-1-of-4.parquet"));
+        let b = temp_path(Path::new("d/runs-1-of-4.parquet"));
+        assert_ne!(a, b);
+        let name = a.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(name.starts_with(".runs-1-of-4.parquet.") && name.ends_with(".tmp"), "{name}");
+        assert!(name.contains(&format!(".{}.", std::process::id())), "{name}");
+        assert_eq!(temp_target(&name), Some("runs-1-of-4.parquet"));
+        assert_eq!(temp_target(".gitkeep"), None);
+        assert_eq!(temp_target(".x.tmp"), None);
+    }
+
+    #[test]
+    fn a_second_exclusive_writer_is_refused_and_shards_share() {
+        let d = tempfile::tempdir().unwrap();
+        let first = lock_folder(d.path(), LockMode::Exclusive, "run of a").unwrap();
+        let e = lock_folder(d.path(), LockMode::Exclusive, "run of b").unwrap_err().to_string();
+        assert!(e.contains("another forcesweep process") && e.contains("run of a"), "{e}");
+        assert!(lock_folder(d.path(), LockMode::Shared, "shard").is_err());
+        drop(first);
+        let s1 = lock_folder(d.path(), LockMode::Shared, "shard 0").unwrap();
+        let _s2 = lock_folder(d.path(), LockMode::Shared, "shard 1").unwrap();
+        let e = lock_folder(d.path(), LockMode::Exclusive, "merge").unwrap_err().to_string();
+        assert!(e.contains("shards of a study are running"), "{e}");
+        drop(s1);
+        let _k = lock_shard(d.path(), "0-of-2").unwrap();
+        assert!(lock_shard(d.path(), "0-of-2").unwrap_err().to_string().contains("already being run"));
+    }
+
+    #[test]
+    fn only_our_folders_are_written_or_replaced() {
+        let d = tempfile::tempdir().unwrap();
+        let docs = d.path().join("docs");
+        std::fs::create_dir(&docs).unwrap();
+        std::fs::write(docs.join("thesis.txt"), "mine").unwrap();
+        assert!(prepare_results_dir(&docs).is_err());
+        let file = d.path().join("f");
+        std::fs::write(&file, "x").unwrap();
+        assert!(prepare_results_dir(&file).unwrap_err().to_string().contains("is a file"));
+        let fresh = d.path().join("a/b");
+        prepare_results_dir(&fresh).unwrap();
+        assert!(is_results_folder(&fresh));
+        let built = d.path().join("built");
+        std::fs::create_dir(&built).unwrap();
+        assert!(replace_report_dir(&built, &docs).is_err());
+        assert!(replace_report_dir(&built, &fresh).unwrap_err().to_string().contains("results folder"));
+        assert_eq!(std::fs::read_to_string(docs.join("thesis.txt")).unwrap(), "mine");
+    }
+}
