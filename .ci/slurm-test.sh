@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # A real Slurm job array on a single-node cluster started here on localhost:
-# studies/ci.toml as a 4-task array (sbatch --wait) plus the dependent merge
-# job, compared byte for byte with a single-process run.
+# studies/ci.toml (with more runs, so that its tasks take seconds) as a
+# 4-task array (sbatch --wait) plus the dependent merge job, compared byte
+# for byte with a single-process run. The node declares 8 CPUs, so all four
+# 2-CPU tasks run at the same time into one folder, as on a real cluster;
+# the test checks from their manifests that they truly overlapped.
 #
 #   .ci/slurm-test.sh PATH/TO/forcesweep
 #
@@ -64,7 +67,8 @@ SelectTypeParameters=CR_Core
 ReturnToService=2
 JobAcctGatherType=jobacct_gather/none
 AccountingStorageType=accounting_storage/none
-NodeName=localhost CPUs=2 State=UNKNOWN
+SlurmdParameters=config_overrides
+NodeName=localhost CPUs=8 State=UNKNOWN
 PartitionName=ci Nodes=localhost Default=YES MaxTime=INFINITE State=UP
 CONF
 export SLURM_CONF="$work/slurm.conf"
@@ -83,8 +87,9 @@ fi
 echo "slurm-test: single-node cluster up"
 
 cd "$work"
+sed 's/^runs = .*/runs = 1500/' "$repo/studies/ci.toml" >"$work/overlap.toml"
 start=$(date +%s)
-FORCESWEEP="$bin" "$repo/studies/slurm/submit.sh" "$repo/studies/ci.toml" "$work/out" 4 --wait --chdir="$work"
+FORCESWEEP="$bin" "$repo/studies/slurm/submit.sh" "$work/overlap.toml" "$work/out" 4 --wait --chdir="$work"
 # `sbatch --wait` on the merge job returns once it has finished.
 for _ in $(seq 1 120); do
     [ -f "$work/out/manifest.json" ] && break
@@ -95,8 +100,20 @@ if [ ! -f "$work/out/manifest.json" ]; then
     cat "$work"/forcesweep-*.out 2>/dev/null || true
     exit 1
 fi
-"$bin" run "$repo/studies/ci.toml" --out "$work/single" --no-report --quiet
+# The four tasks must have run at the same time: every task started before
+# any finished (manifest times have millisecond resolution).
+python3 - "$work/out" <<'PY'
+import json, sys, glob
+ms = [json.load(open(p)) for p in sorted(glob.glob(sys.argv[1] + "/manifest-*-of-4.json"))]
+assert len(ms) == 4, f"{len(ms)} shard manifests"
+last_start = max(m["started"] for m in ms)
+first_end = min(m["finished"] for m in ms)
+print(f"slurm-test: last task started {last_start}, first finished {first_end}")
+if not last_start < first_end:
+    sys.exit("slurm-test: the array tasks did not overlap in time")
+PY
+"$bin" run "$work/overlap.toml" --out "$work/single" --no-report --quiet
 for t in runs.parquet summary.parquet; do
     cmp "$work/out/$t" "$work/single/$t"
 done
-echo "slurm-test: 4-task array + merge equal the single-process run byte for byte ($(( $(date +%s) - start )) s)"
+echo "slurm-test: 4 overlapping array tasks + merge equal the single-process run byte for byte ($(( $(date +%s) - start )) s)"

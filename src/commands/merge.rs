@@ -19,14 +19,16 @@ use crate::study::Shard;
 /// `summary.parquet` and the manifest (last), and (unless `no_report`) draws
 /// the report. On any error it writes nothing.
 pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<PathBuf> {
+    if !results::is_results_folder(dir) {
+        return Err(input_err(format!("{}: not a results folder written by forcesweep", dir.display())));
+    }
+    let _lock = results::lock_folder(dir, LockMode::Exclusive, "merge").map_err(refusal)?;
     let study = load_results_study(dir)?;
     let hash = study.hash();
     let rdir = (!no_report).then(|| report_dir_of(report_dir, &study));
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;
     }
-    let _lock =
-        results::lock_folder(dir, LockMode::Exclusive, &format!("merge of study {}", study.name)).map_err(refusal)?;
     if results::folder_study_hash(dir).map_err(refusal)?.as_deref() != Some(hash.as_str()) {
         return Err(input_err(format!(
             "{}: study.toml is not in its resolved form; run the study again",

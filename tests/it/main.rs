@@ -2,6 +2,7 @@
 //! studies, tables, the command line.
 
 mod common;
+mod folders;
 mod gate;
 mod physics;
 mod report;
