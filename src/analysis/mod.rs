@@ -6,3 +6,4 @@
 pub mod stats;
 
 pub use stats::{bootstrap_interval, quantile_sorted, wilson};
+pub mod sensitivity;

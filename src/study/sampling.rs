@@ -46,6 +46,14 @@ fn open_unit(rng: &mut ChaCha8Rng) -> f64 {
     ((rng.next_u64() >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
 }
 
+/// Dimension `dim` of point `index` of the Owen-scrambled Sobol' sequence
+/// scrambled by `scramble` (Burley's hash-based scrambling, `sobol_burley`),
+/// strictly inside (0, 1): the generator's 24-bit value moved to the middle
+/// of its cell. `index < 2^16`, `dim < 256`.
+pub fn sobol_unit(index: u32, dim: u32, scramble: u32) -> f64 {
+    (sobol_burley::sample(index, dim, scramble) as f64) + 0.5 / (1u64 << 24) as f64
+}
+
 /// Standard normal CDF Φ, from the complementary error function (Numerical
 /// Recipes' Chebyshev fit, fractional error < 1.2e-7: ample for truncating a
 /// sampling distribution).
