@@ -7,3 +7,4 @@ pub mod stats;
 
 pub use stats::{bootstrap_interval, quantile_sorted, wilson};
 pub mod sensitivity;
+pub mod regions;

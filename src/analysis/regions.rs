@@ -1,0 +1,367 @@
+//! Failure regions by PRIM, the patient rule induction method (Friedman &
+//! Fisher 1999), as used in scenario discovery.
+//!
+//! Inputs are the varied parameters of each run (one column per parameter)
+//! and whether it failed. One box is found at a time:
+//!
+//! 1. **Peeling.** Starting from the box holding every run, each step tries,
+//!    for every parameter, to cut off the `alpha` share (5 %) of the runs in
+//!    the box with the lowest values, and the share with the highest (ties
+//!    go together, so a discrete parameter loses its whole end value), and
+//!    keeps the cut that leaves the highest failure density. It stops when
+//!    no cut keeps at least the minimum support (5 % of all runs) or the
+//!    density is already 1. Each step's box is one point of the *peeling
+//!    trajectory*, from large and diluted to small and pure.
+//! 2. **Choosing the box.** On the trajectory, the box with the highest
+//!    F1 score, the harmonic mean `2 c d / (c + d)` of its coverage `c`
+//!    (share of the searched failures inside) and density `d` (share of the
+//!    runs inside that fail): the box that best trades losing failures
+//!    against admitting passes, both counted equally.
+//! 3. **Pasting.** The chosen box is then widened, one `alpha` share of its
+//!    runs at a time along one side of one parameter, while that does not
+//!    lower the density (the densest widening first, then the largest).
+//!
+//! **Covering.** The runs in the box are set aside and the search repeats
+//! on the rest, for up to `max_boxes` boxes. A further box is kept only if
+//! it holds at least 5 % of all failures and the lower end of the 95 %
+//! Wilson interval of its density is above the failure rate of the runs it
+//! was searched among (it is a real concentration of failures, not noise);
+//! a box that restricts nothing (failures everywhere, e.g. every run fails)
+//! is returned alone. The numbers of a box count the runs it was searched
+//! among (those outside earlier boxes), so coverages add up.
+
+use super::stats::wilson;
+
+/// Settings of the search.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PrimOptions {
+    /// Share of the box's runs one peeling or pasting step moves (0.05).
+    pub alpha: f64,
+    /// Least share of all runs a box must hold (0.05).
+    pub min_support: f64,
+    /// Most boxes (3).
+    pub max_boxes: usize,
+}
+
+impl Default for PrimOptions {
+    fn default() -> Self {
+        PrimOptions { alpha: 0.05, min_support: 0.05, max_boxes: 3 }
+    }
+}
+
+/// One failure region.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FailureBox {
+    /// Per parameter, the inclusive bounds `(lo, hi)`; `None` where the box
+    /// does not restrict that side.
+    pub bounds: Vec<(Option<f64>, Option<f64>)>,
+    /// Share of all failures inside the box.
+    pub coverage: f64,
+    /// Share of the runs inside that fail.
+    pub density: f64,
+    /// Runs inside (not counting runs of earlier boxes).
+    pub runs: usize,
+    /// Failing runs inside (not counting runs of earlier boxes).
+    pub failures: usize,
+}
+
+impl FailureBox {
+    /// Whether the box restricts any parameter.
+    pub fn is_restricted(&self) -> bool {
+        self.bounds.iter().any(|(lo, hi)| lo.is_some() || hi.is_some())
+    }
+}
+
+type Bounds = Vec<(Option<f64>, Option<f64>)>;
+
+fn inside(x: &[Vec<f64>], bounds: &Bounds, r: usize) -> bool {
+    bounds.iter().zip(x).all(|((lo, hi), col)| lo.is_none_or(|l| col[r] >= l) && hi.is_none_or(|h| col[r] <= h))
+}
+
+/// Inside on every parameter but `skip`.
+fn inside_but(x: &[Vec<f64>], bounds: &Bounds, r: usize, skip: usize) -> bool {
+    bounds.iter().zip(x).enumerate().all(|(j, ((lo, hi), col))| {
+        j == skip || (lo.is_none_or(|l| col[r] >= l) && hi.is_none_or(|h| col[r] <= h))
+    })
+}
+
+fn count(rows: &[usize], fail: &[bool]) -> (usize, usize) {
+    (rows.len(), rows.iter().filter(|&&r| fail[r]).count())
+}
+
+/// One candidate cut: the new bound on one side of one parameter, and what
+/// it removes.
+struct Cut {
+    dim: usize,
+    upper: bool,
+    bound: f64,
+    removed: usize,
+    removed_fail: usize,
+}
+
+/// The cuts of `alpha` of `rows` from both ends of parameter `dim`.
+fn cuts(col: &[f64], rows: &[usize], fail: &[bool], dim: usize, alpha: f64, scratch: &mut Vec<f64>) -> [Option<Cut>; 2] {
+    let n = rows.len();
+    scratch.clear();
+    scratch.extend(rows.iter().map(|&r| col[r]));
+    let m = ((alpha * n as f64).ceil() as usize).clamp(1, n.saturating_sub(1).max(1));
+    let (min, max) = scratch.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    if n < 2 || min == max {
+        return [None, None];
+    }
+    let mut side = |upper: bool| -> Option<Cut> {
+        let k = if upper { n - 1 - m } else { m };
+        let (_, v, _) = scratch.select_nth_unstable_by(k, f64::total_cmp);
+        let mut v = *v;
+        // Ties go together: the cut removes values strictly beyond `v`; if
+        // that is nothing, the whole end value goes.
+        if upper && v == max {
+            v = scratch.iter().copied().filter(|&x| x < max).fold(f64::NEG_INFINITY, f64::max);
+        } else if !upper && v == min {
+            v = scratch.iter().copied().filter(|&x| x > min).fold(f64::INFINITY, f64::min);
+        }
+        let gone = |x: f64| if upper { x > v } else { x < v };
+        let (mut removed, mut removed_fail) = (0, 0);
+        for &r in rows {
+            if gone(col[r]) {
+                removed += 1;
+                removed_fail += usize::from(fail[r]);
+            }
+        }
+        (removed > 0).then_some(Cut { dim, upper, bound: v, removed, removed_fail })
+    };
+    [side(false), side(true)]
+}
+
+fn apply(bounds: &mut Bounds, c: &Cut) {
+    if c.upper {
+        bounds[c.dim].1 = Some(c.bound);
+    } else {
+        bounds[c.dim].0 = Some(c.bound);
+    }
+}
+
+fn f1(fails: usize, n: usize, total_fail: usize) -> f64 {
+    if fails == 0 {
+        return 0.0;
+    }
+    let (c, d) = (fails as f64 / total_fail as f64, fails as f64 / n as f64);
+    2.0 * c * d / (c + d)
+}
+
+/// The box of `active` runs found by peeling, choosing and pasting.
+fn find_box(x: &[Vec<f64>], fail: &[bool], active: &[usize], min_n: usize, alpha: f64) -> Bounds {
+    let k = x.len();
+    let total_fail = count(active, fail).1;
+    let mut bounds: Bounds = vec![(None, None); k];
+    let mut rows = active.to_vec();
+    let mut best = (f1(total_fail, rows.len(), total_fail), bounds.clone());
+    let mut scratch = Vec::with_capacity(rows.len());
+    loop {
+        let (n, nf) = count(&rows, fail);
+        if nf == n {
+            break;
+        }
+        let mut pick: Option<(f64, Cut)> = None;
+        for (dim, col) in x.iter().enumerate() {
+            for c in cuts(col, &rows, fail, dim, alpha, &mut scratch).into_iter().flatten() {
+                let left = n - c.removed;
+                if left < min_n {
+                    continue;
+                }
+                let density = (nf - c.removed_fail) as f64 / left as f64;
+                let better = match &pick {
+                    None => true,
+                    Some((d, p)) => density > *d || (density == *d && c.removed < p.removed),
+                };
+                if better {
+                    pick = Some((density, c));
+                }
+            }
+        }
+        let Some((_, c)) = pick else { break };
+        apply(&mut bounds, &c);
+        let col = &x[c.dim];
+        rows.retain(|&r| if c.upper { col[r] <= c.bound } else { col[r] >= c.bound });
+        let (n, nf) = count(&rows, fail);
+        let score = f1(nf, n, total_fail);
+        if score > best.0 {
+            best = (score, bounds.clone());
+        }
+    }
+    paste(x, fail, active, best.1, alpha)
+}
+
+/// Widens `bounds` while that does not lower the density of the box among `active`.
+fn paste(x: &[Vec<f64>], fail: &[bool], active: &[usize], mut bounds: Bounds, alpha: f64) -> Bounds {
+    loop {
+        let rows: Vec<usize> = active.iter().copied().filter(|&r| inside(x, &bounds, r)).collect();
+        let (n, nf) = count(&rows, fail);
+        let density = nf as f64 / n as f64;
+        let step = ((alpha * n as f64).ceil() as usize).max(1);
+        let mut pick: Option<(f64, usize, bool, Option<f64>, usize)> = None;
+        for (dim, col) in x.iter().enumerate() {
+            for upper in [false, true] {
+                let bound = if upper { bounds[dim].1 } else { bounds[dim].0 };
+                let Some(b) = bound else { continue };
+                // Runs just beyond this side, nearest first.
+                let mut beyond: Vec<usize> = active
+                    .iter()
+                    .copied()
+                    .filter(|&r| inside_but(x, &bounds, r, dim) && if upper { col[r] > b } else { col[r] < b })
+                    .collect();
+                if beyond.is_empty() {
+                    continue;
+                }
+                beyond.sort_by(|&p, &q| {
+                    let o = col[p].total_cmp(&col[q]);
+                    if upper { o } else { o.reverse() }
+                });
+                let edge = col[beyond[step.min(beyond.len()) - 1]];
+                let added: Vec<usize> =
+                    beyond.iter().copied().filter(|&r| if upper { col[r] <= edge } else { col[r] >= edge }).collect();
+                let (an, af) = count(&added, fail);
+                let d = (nf + af) as f64 / (n + an) as f64;
+                let new = if added.len() == beyond.len() { None } else { Some(edge) };
+                // Strictly denser, or as dense and larger (a pure box grows
+                // while what it adds all fails).
+                if d >= density && pick.as_ref().is_none_or(|p| d > p.0 || (d == p.0 && an > p.4)) {
+                    pick = Some((d, dim, upper, new, an));
+                }
+            }
+        }
+        let Some((_, dim, upper, new, _)) = pick else { return bounds };
+        if upper {
+            bounds[dim].1 = new;
+        } else {
+            bounds[dim].0 = new;
+        }
+    }
+}
+
+/// Up to `opts.max_boxes` boxes that hold most of the failing runs.
+/// `x[j][r]` is parameter `j` of run `r`; `fail[r]` whether run `r` failed.
+/// No failures: no boxes.
+pub fn prim(x: &[Vec<f64>], fail: &[bool], opts: PrimOptions) -> Vec<FailureBox> {
+    let n_all = fail.len();
+    let all_fail = fail.iter().filter(|f| **f).count();
+    if all_fail == 0 {
+        return Vec::new();
+    }
+    let min_n = ((opts.min_support * n_all as f64).ceil() as usize).max(1);
+    let mut active: Vec<usize> = (0..n_all).collect();
+    let mut boxes = Vec::new();
+    while boxes.len() < opts.max_boxes {
+        let (n, nf) = count(&active, fail);
+        if nf == 0 || n < min_n {
+            break;
+        }
+        let mut bounds = find_box(x, fail, &active, min_n, opts.alpha);
+        let (inside_rows, rest): (Vec<usize>, Vec<usize>) =
+            active.iter().copied().partition(|&r| inside(x, &bounds, r));
+        // A side that excludes none of the searched runs is no restriction.
+        for (j, (lo, hi)) in bounds.iter_mut().enumerate() {
+            let (min, max) =
+                active.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &r| (a.min(x[j][r]), b.max(x[j][r])));
+            if lo.is_some_and(|l| l <= min) {
+                *lo = None;
+            }
+            if hi.is_some_and(|h| h >= max) {
+                *hi = None;
+            }
+        }
+        let (bn, bf) = count(&inside_rows, fail);
+        let b = FailureBox {
+            bounds,
+            coverage: bf as f64 / all_fail as f64,
+            density: bf as f64 / bn.max(1) as f64,
+            runs: bn,
+            failures: bf,
+        };
+        if !b.is_restricted() {
+            if boxes.is_empty() {
+                boxes.push(b);
+            }
+            break;
+        }
+        let base = nf as f64 / n as f64;
+        if !boxes.is_empty() && (b.coverage < 0.05 || wilson(bf as u64, bn as u64, 0.95).0 <= base) {
+            break;
+        }
+        boxes.push(b);
+        active = rest;
+    }
+    boxes
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::study::sampling::stream;
+    use rand::Rng;
+
+    /// 5000 runs on a grid of step 0.02 in three parameters; failures where
+    /// x0 < 0.5 and x1 ≥ 0.5, with 2 % of the labels flipped.
+    fn planted() -> (Vec<Vec<f64>>, Vec<bool>) {
+        let mut rng = stream(42, 0);
+        let n = 5000;
+        let x: Vec<Vec<f64>> =
+            (0..3).map(|_| (0..n).map(|_| rng.random_range(0..50) as f64 * 0.02).collect()).collect();
+        let fail = (0..n)
+            .map(|r| {
+                let f = x[0][r] < 0.5 && x[1][r] >= 0.5;
+                if rng.random_range(0.0..1.0) < 0.02 { !f } else { f }
+            })
+            .collect();
+        (x, fail)
+    }
+
+    #[test]
+    fn a_planted_box_is_recovered_within_one_grid_step() {
+        let (x, fail) = planted();
+        let boxes = prim(&x, &fail, PrimOptions::default());
+        let b = &boxes[0];
+        assert!(b.coverage >= 0.9 && b.density >= 0.9, "{b:?}");
+        assert_eq!(b.bounds[0].0, None, "{b:?}");
+        assert_eq!(b.bounds[1].1, None, "{b:?}");
+        assert_eq!(b.bounds[2], (None, None), "{b:?}");
+        // Largest value inside is 0.48, smallest 0.5 (one step = 0.02).
+        let hi0 = b.bounds[0].1.expect("x0 is bounded above");
+        let lo1 = b.bounds[1].0.expect("x1 is bounded below");
+        assert!((hi0 - 0.48).abs() <= 0.02 + 1e-9 && (lo1 - 0.5).abs() <= 0.02 + 1e-9, "{b:?}");
+        // The scattered flipped labels make no further box.
+        assert_eq!(boxes.len(), 1, "{boxes:?}");
+        assert_eq!(b.failures, (0..fail.len()).filter(|&r| fail[r] && inside(&x, &b.bounds, r)).count());
+    }
+
+    #[test]
+    fn two_planted_boxes_are_found_by_covering() {
+        let (x, _) = planted();
+        let fail: Vec<bool> =
+            (0..x[0].len()).map(|r| (x[0][r] < 0.3 && x[1][r] < 0.3) || (x[2][r] >= 0.7 && x[0][r] >= 0.6)).collect();
+        let boxes = prim(&x, &fail, PrimOptions::default());
+        assert_eq!(boxes.len(), 2, "{boxes:?}");
+        let total: f64 = boxes.iter().map(|b| b.coverage).sum();
+        assert!(total > 0.95 && boxes.iter().all(|b| b.density > 0.95), "{boxes:?}");
+    }
+
+    #[test]
+    fn no_failures_give_no_boxes_and_all_failing_one_unrestricted() {
+        let (x, _) = planted();
+        assert!(prim(&x, &vec![false; x[0].len()], PrimOptions::default()).is_empty());
+        let all = prim(&x, &vec![true; x[0].len()], PrimOptions::default());
+        assert_eq!(all.len(), 1);
+        assert!(!all[0].is_restricted());
+        assert_eq!((all[0].coverage, all[0].density, all[0].runs), (1.0, 1.0, x[0].len()));
+    }
+
+    #[test]
+    fn a_box_keeps_the_minimum_support() {
+        // A single failing run cannot make a box smaller than 5 % of the runs.
+        let (x, _) = planted();
+        let mut fail = vec![false; x[0].len()];
+        fail[17] = true;
+        let b = &prim(&x, &fail, PrimOptions::default())[0];
+        assert!(b.runs >= 250 && b.failures == 1, "{b:?}");
+    }
+}
