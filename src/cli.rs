@@ -50,6 +50,18 @@ pub enum Command {
         #[arg(long)]
         trace: Option<PathBuf>,
     },
+    /// Recompute the sensitivity indices and failure regions of a result
+    /// folder from its tables (no simulation) and redraw its report.
+    Analyze {
+        /// Result folder (with study.toml and runs.parquet).
+        results: PathBuf,
+        /// Do not draw the report.
+        #[arg(long)]
+        no_report: bool,
+        /// Report folder [default: report/<study name>].
+        #[arg(long)]
+        report_dir: Option<PathBuf>,
+    },
     /// Merge the shards of a study in DIR into runs.parquet and summary.parquet.
     Merge {
         /// Folder the shards wrote into.
@@ -301,6 +313,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             let (text, same) = commands::rerun(&results, run, trace.as_deref())?;
             print!("{text}");
             Ok(if same { ExitCode::SUCCESS } else { ExitCode::from(1) })
+        }
+        Command::Analyze { results, no_report, report_dir } => {
+            let (rdir, secs) = commands::analyze(&results, no_report, report_dir.as_deref())?;
+            eprintln!("analyses of {} in {secs:.2} s", results.display());
+            if let Some(r) = rdir {
+                println!("{}", r.join("index.html").display());
+            }
+            Ok(ExitCode::SUCCESS)
         }
         Command::Merge { dir, no_report, report_dir } => {
             let path = commands::merge(&dir, no_report, report_dir.as_deref())?;

@@ -6,5 +6,5 @@
 pub mod stats;
 
 pub use stats::{bootstrap_interval, quantile_sorted, wilson};
-pub mod sensitivity;
 pub mod regions;
+pub mod sensitivity;

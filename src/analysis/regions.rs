@@ -80,9 +80,11 @@ fn inside(x: &[Vec<f64>], bounds: &Bounds, r: usize) -> bool {
 
 /// Inside on every parameter but `skip`.
 fn inside_but(x: &[Vec<f64>], bounds: &Bounds, r: usize, skip: usize) -> bool {
-    bounds.iter().zip(x).enumerate().all(|(j, ((lo, hi), col))| {
-        j == skip || (lo.is_none_or(|l| col[r] >= l) && hi.is_none_or(|h| col[r] <= h))
-    })
+    bounds
+        .iter()
+        .zip(x)
+        .enumerate()
+        .all(|(j, ((lo, hi), col))| j == skip || (lo.is_none_or(|l| col[r] >= l) && hi.is_none_or(|h| col[r] <= h)))
 }
 
 fn count(rows: &[usize], fail: &[bool]) -> (usize, usize) {
@@ -100,7 +102,14 @@ struct Cut {
 }
 
 /// The cuts of `alpha` of `rows` from both ends of parameter `dim`.
-fn cuts(col: &[f64], rows: &[usize], fail: &[bool], dim: usize, alpha: f64, scratch: &mut Vec<f64>) -> [Option<Cut>; 2] {
+fn cuts(
+    col: &[f64],
+    rows: &[usize],
+    fail: &[bool],
+    dim: usize,
+    alpha: f64,
+    scratch: &mut Vec<f64>,
+) -> [Option<Cut>; 2] {
     let n = rows.len();
     scratch.clear();
     scratch.extend(rows.iter().map(|&r| col[r]));

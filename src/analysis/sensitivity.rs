@@ -110,11 +110,13 @@ impl Design {
             if self.is_empty() || boot.resamples == 0 {
                 return (f64::NAN, f64::NAN);
             }
-            bootstrap_interval(self.len(), boot.resamples, boot.confidence, boot.seed, f).unwrap_or((f64::NAN, f64::NAN))
+            bootstrap_interval(self.len(), boot.resamples, boot.confidence, boot.seed, f)
+                .unwrap_or((f64::NAN, f64::NAN))
         };
         (0..self.ab.len())
             .map(|i| {
-                let (s1, st) = if self.is_empty() { (f64::NAN, f64::NAN) } else { (self.s1(i, &all), self.st(i, &all)) };
+                let (s1, st) =
+                    if self.is_empty() { (f64::NAN, f64::NAN) } else { (self.s1(i, &all), self.st(i, &all)) };
                 let (s1_lo, s1_hi) = interval(&|idx| self.s1(i, idx));
                 let (st_lo, st_hi) = interval(&|idx| self.st(i, idx));
                 SobolIndex { s1, s1_lo, s1_hi, st, st_lo, st_hi }
@@ -171,9 +173,9 @@ mod tests {
     const ISHIGAMI_ST: [f64; 3] = [0.5576, 0.4424, 0.2437];
 
     fn covers(ix: &[SobolIndex]) -> bool {
-        ix.iter().zip(ISHIGAMI_S1.iter().zip(ISHIGAMI_ST)).all(|(x, (s1, st))| {
-            x.s1_lo <= *s1 && *s1 <= x.s1_hi && x.st_lo <= st && st <= x.st_hi
-        })
+        ix.iter()
+            .zip(ISHIGAMI_S1.iter().zip(ISHIGAMI_ST))
+            .all(|(x, (s1, st))| x.s1_lo <= *s1 && *s1 <= x.s1_hi && x.st_lo <= st && st <= x.st_hi)
     }
 
     #[test]
@@ -191,11 +193,13 @@ mod tests {
     #[test]
     fn ishigami_intervals_cover_the_truth_in_90_of_100_seeds() {
         let hits = (0..100u32)
-            .filter(|&s| covers(&design(1024, 3, s, ishigami).indices(Bootstrap {
-                resamples: 500,
-                confidence: 0.95,
-                seed: s as u64,
-            })))
+            .filter(|&s| {
+                covers(&design(1024, 3, s, ishigami).indices(Bootstrap {
+                    resamples: 500,
+                    confidence: 0.95,
+                    seed: s as u64,
+                }))
+            })
             .count();
         assert!(hits >= 90, "{hits} of 100");
     }

@@ -89,6 +89,7 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
     write_parquet(&mut all, &runs_path)?;
     let mut summary = summary_frame(&runs_path, &study)?;
     write_parquet(&mut summary, &dir.join("summary.parquet"))?;
+    super::analyze_tables(dir, &study)?;
     let elapsed: f64 = shards.iter().map(|(_, m)| m.elapsed_s).sum();
     let manifest = Manifest {
         tool: "forcesweep".into(),

@@ -7,6 +7,7 @@
 //! polars errors, [`crate::report::ReportError`]). Bad input is an
 //! [`InputError`] (exit code 2).
 
+mod analyze;
 mod check;
 mod merge;
 mod progress;
@@ -20,6 +21,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use polars::prelude::{DataFrame, DataType};
 
+pub use analyze::{analyze, analyze_tables};
 pub use check::{CheckOptions, CheckReport, Failure, check};
 pub use merge::merge;
 pub use progress::Reporter;

@@ -83,6 +83,7 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     if opts.shard.is_none() {
         let mut summary = summary_frame(&runs_path, &study)?;
         write_parquet(&mut summary, &dir.join("summary.parquet"))?;
+        super::analyze_tables(&dir, &study)?;
     }
     let manifest = Manifest {
         tool: "forcesweep".into(),

@@ -6,6 +6,7 @@
 //! `diverged` and `pass` (see [`runs_schema`]). `summary.parquet` aggregates
 //! it per gain set (and per the study's `group_by`).
 
+pub mod analyses;
 pub mod manifest;
 
 use std::fs::File;

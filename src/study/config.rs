@@ -36,6 +36,12 @@ pub enum Sampler {
     Lhs,
     /// Full factorial of every `values` list.
     Grid,
+    /// Owen-scrambled Sobol' quasi-random points (at most 2^16).
+    Sobol,
+    /// Saltelli's design for Sobol' indices: `runs = N` base points (a power
+    /// of two), each giving the rows A, B and one AB_i per factor (the
+    /// varied parameters and the sensor noise), `N (d + 2)` points in all.
+    Saltelli,
 }
 
 /// The distribution of one varied parameter.
@@ -112,12 +118,50 @@ pub struct Study {
     pub group_by: Vec<String>,
     /// Bins for continuous `group_by` parameters.
     pub group_bins: u32,
+    /// Settings of the sensitivity analysis (`[sensitivity]`).
+    pub sensitivity: SensitivitySettings,
     /// Path the study was read from (not part of its identity).
     pub source: String,
 }
 
+/// The `[sensitivity]` table: which outputs get Sobol' indices, and their
+/// bootstrap.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SensitivitySettings {
+    /// Metric names, or `pass` (as a 0/1 output). Default: the metrics under
+    /// `[tolerance]`, then `pass`.
+    pub metrics: Vec<String>,
+    /// Bootstrap resamples of the intervals (default 500).
+    pub bootstrap: u64,
+    /// Confidence level of the intervals (default 0.95).
+    pub confidence: f64,
+}
+
+impl SensitivitySettings {
+    /// The defaults for a study with `tolerance`.
+    pub fn default_for(tolerance: &Tolerance) -> Self {
+        SensitivitySettings {
+            metrics: tolerance.bounds.keys().cloned().chain(["pass".to_string()]).collect(),
+            bootstrap: 500,
+            confidence: 0.95,
+        }
+    }
+}
+
+/// Most base points of a saltelli study, and points of a sobol study (the
+/// length of `sobol_burley`'s sequence).
+pub const MAX_SOBOL_POINTS: u64 = 1 << 16;
+/// Most Sobol' dimensions (`sobol_burley`'s).
+pub const MAX_SOBOL_DIMS: usize = 256;
+
+/// The powers of two around `n`, for the message refusing it.
+fn nearest_powers(n: u64) -> String {
+    let up = n.next_power_of_two();
+    if up / 2 >= 1 && up / 2 != n { format!("{} or {up}", up / 2) } else { up.to_string() }
+}
+
 /// Top-level tables of a study file.
-const TOP_KEYS: [&str; 5] = ["study", "scenario", "vary", "gains", "tolerance"];
+const TOP_KEYS: [&str; 6] = ["study", "scenario", "vary", "gains", "tolerance", "sensitivity"];
 /// Keys of `[study]`.
 const STUDY_KEYS: [&str; 7] = ["name", "description", "seed", "runs", "sampler", "group_by", "group_bins"];
 /// Distribution keys of `[vary.<param>]`.
@@ -284,9 +328,12 @@ impl Study {
             None | Some("random") => Sampler::Random,
             Some("lhs") => Sampler::Lhs,
             Some("grid") => Sampler::Grid,
+            Some("sobol") => Sampler::Sobol,
+            Some("saltelli") => Sampler::Saltelli,
             Some(other) => {
-                let hint = did_you_mean(other, ["random", "lhs", "grid"]);
-                return cx.err("study.sampler", format!("`{other}` is not one of random, lhs, grid{hint}"));
+                let hint = did_you_mean(other, ["random", "lhs", "grid", "sobol", "saltelli"]);
+                return cx
+                    .err("study.sampler", format!("`{other}` is not one of random, lhs, grid, sobol, saltelli{hint}"));
             }
         };
         let runs = st.get("runs").map(|v| cx.integer("study.runs", v, 1)).transpose()?;
@@ -387,6 +434,49 @@ impl Study {
                         "study.runs",
                         format!("is {r} but the grid has {n} points; remove `runs` or make it {n}"),
                     );
+                }
+                n
+            }
+            Sampler::Saltelli => {
+                let Some(n) = runs.map(|r| r as u64) else {
+                    return cx.err("study.runs", "missing (how many base points N; the study runs N (d + 2) points)");
+                };
+                if vary.len() < 2 {
+                    return cx.err(
+                        "study.sampler",
+                        format!("sampler = \"saltelli\" needs at least 2 varied parameters, found {}", vary.len()),
+                    );
+                }
+                if 2 * vary.len() > MAX_SOBOL_DIMS {
+                    return cx.err("vary", format!("saltelli varies at most {} parameters", MAX_SOBOL_DIMS / 2));
+                }
+                if !n.is_power_of_two() {
+                    return cx.err(
+                        "study.runs",
+                        format!(
+                            "saltelli needs a power of two base points (the Sobol' sequence is balanced only then): \
+                             {n} is not; use {}",
+                            nearest_powers(n)
+                        ),
+                    );
+                }
+                if n > MAX_SOBOL_POINTS {
+                    return cx.err(
+                        "study.runs",
+                        format!("{n} base points is more than saltelli allows ({MAX_SOBOL_POINTS})"),
+                    );
+                }
+                n * (vary.len() as u64 + 3)
+            }
+            Sampler::Sobol => {
+                let Some(n) = runs.map(|r| r as u64) else {
+                    return cx.err("study.runs", "missing (how many sample points to draw)");
+                };
+                if n > MAX_SOBOL_POINTS {
+                    return cx.err("study.runs", format!("{n} points is more than sobol allows ({MAX_SOBOL_POINTS})"));
+                }
+                if vary.len() > MAX_SOBOL_DIMS {
+                    return cx.err("vary", format!("sobol varies at most {MAX_SOBOL_DIMS} parameters"));
                 }
                 n
             }
@@ -516,6 +606,8 @@ impl Study {
             }
         };
 
+        let sensitivity = parse_sensitivity(&cx, doc.get("sensitivity"), &tolerance, sampler)?;
+
         let study = Study {
             name,
             description,
@@ -528,6 +620,7 @@ impl Study {
             tolerance,
             group_by,
             group_bins,
+            sensitivity,
             source: file.to_string(),
         };
         if !study.trajectory_varies()
@@ -536,6 +629,17 @@ impl Study {
             return cx.err("scenario", e);
         }
         Ok(study)
+    }
+
+    /// For a saltelli study, the number of base points `N` (its `runs`).
+    pub fn base_points(&self) -> Option<u64> {
+        (self.sampler == Sampler::Saltelli).then(|| self.points / self.saltelli_stride())
+    }
+
+    /// Points per base point of a saltelli study: A, B, one AB_i per varied
+    /// parameter and AB_noise.
+    pub fn saltelli_stride(&self) -> u64 {
+        self.vary.len() as u64 + 3
     }
 
     /// Total number of runs: points × gain sets.
@@ -587,6 +691,8 @@ impl Study {
             vary: BTreeMap<&'a str, &'a Dist>,
             gains: &'a [Gains],
             tolerance: BTreeMap<String, f64>,
+            #[serde(skip_serializing_if = "Option::is_none")]
+            sensitivity: Option<&'a SensitivitySettings>,
         }
         let mut tol = self.tolerance.bounds.clone();
         if let Some(r) = self.tolerance.min_pass_rate {
@@ -598,7 +704,7 @@ impl Study {
                 name: &self.name,
                 description: &self.description,
                 seed: self.seed,
-                runs: self.points,
+                runs: self.base_points().unwrap_or(self.points),
                 sampler: self.sampler,
                 group_by: &self.group_by,
                 group_bins: self.group_bins,
@@ -614,6 +720,8 @@ impl Study {
             vary: self.vary.iter().map(|(n, d)| (n.as_str(), d)).collect(),
             gains: &self.gains,
             tolerance: tol,
+            sensitivity: (self.sensitivity != SensitivitySettings::default_for(&self.tolerance))
+                .then_some(&self.sensitivity),
         };
         toml::to_string(&out).expect("a study always serializes")
     }
@@ -696,4 +804,59 @@ fn parse_dist(cx: &Ctx, path: &str, t: &Table, kind: ParamKind) -> Result<Dist, 
             Dist::Normal { mean, std, min, max }
         }
     })
+}
+
+/// The `[sensitivity]` table, validated (metrics that exist, at least one
+/// resample, a confidence level in (0, 1)); only a saltelli study has one.
+fn parse_sensitivity(
+    cx: &Ctx,
+    v: Option<&Value>,
+    tolerance: &Tolerance,
+    sampler: Sampler,
+) -> Result<SensitivitySettings, StudyError> {
+    let mut out = SensitivitySettings::default_for(tolerance);
+    let Some(v) = v else { return Ok(out) };
+    let t = cx.table("sensitivity", v)?;
+    if sampler != Sampler::Saltelli {
+        return cx.err(
+            "sensitivity",
+            "Sobol' indices need sampler = \"saltelli\"; remove [sensitivity] or change the sampler",
+        );
+    }
+    let known = ["metrics", "bootstrap", "confidence"];
+    for (key, val) in t {
+        let path = join("sensitivity", key);
+        match key.as_str() {
+            "metrics" => {
+                let arr = val.as_array().map_or_else(
+                    || cx.err(&path, format!("expected an array of metric names, found {}", val.type_str())),
+                    Ok,
+                )?;
+                if arr.is_empty() {
+                    return cx.err(&path, "needs at least one metric");
+                }
+                let mut names = Vec::new();
+                for (i, m) in arr.iter().enumerate() {
+                    let key = format!("{path}[{i}]");
+                    let m = cx.string(&key, m)?;
+                    if m != "pass" && !METRIC_NAMES.contains(&m) {
+                        let hint = did_you_mean(m, METRIC_NAMES.iter().copied().chain(["pass"]));
+                        return cx.err(key, format!("`{m}` is not a metric (nor `pass`){hint}"));
+                    }
+                    names.push(m.to_string());
+                }
+                out.metrics = names;
+            }
+            "bootstrap" => out.bootstrap = cx.integer(&path, val, 1)? as u64,
+            "confidence" => {
+                let c = cx.number(&path, val)?;
+                if !(c > 0.0 && c < 1.0) {
+                    return cx.err(path, "must be strictly between 0 and 1");
+                }
+                out.confidence = c;
+            }
+            other => return cx.unknown("sensitivity", other, known, "key"),
+        }
+    }
+    Ok(out)
 }

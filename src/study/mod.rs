@@ -6,7 +6,7 @@ pub mod runner;
 pub mod sampling;
 pub mod shard;
 
-pub use config::{Dist, Sampler, Study, StudyError, Tolerance};
+pub use config::{Dist, Sampler, SensitivitySettings, Study, StudyError, Tolerance};
 pub use runner::{NoProgress, Progress, RunRow, Violation, run_one, run_range};
-pub use sampling::Plan;
+pub use sampling::{Plan, SaltelliRole};
 pub use shard::{SCHEDULER_VARS, Shard};

@@ -12,7 +12,7 @@ use std::sync::Arc;
 use rayon::prelude::*;
 
 use super::config::{Study, Tolerance};
-use super::sampling::{NOISE_STREAM, Plan, point_seed, stream};
+use super::sampling::{NOISE_STREAM, Plan, stream};
 use crate::metrics::Metrics;
 use crate::model::Scenario;
 use crate::sim::{BATCH, Reference, RunInput, RunOutcome, TraceRow, simulate, simulate_batch};
@@ -115,7 +115,7 @@ impl Shared<'_> {
                 Some((r, _, _, s)) if r / g == point => s.clone(),
                 _ => self.plan.scenario(point),
             };
-            out.push((run, point_seed(self.study.seed, point), (run % g) as usize, scenario));
+            out.push((run, self.plan.seed(point), (run % g) as usize, scenario));
         }
         out
     }
@@ -204,7 +204,7 @@ pub fn run_one(study: &Study, plan: &Plan, run: u64, trace: Option<&mut Vec<Trac
     let g = study.gains.len() as u64;
     let point = run / g;
     let scenario = plan.scenario(point);
-    let seed = point_seed(study.seed, point);
+    let seed = plan.seed(point);
     let gains = &study.gains[(run % g) as usize];
     let outcome = match Reference::new(&scenario) {
         Ok(reference) => simulate(&scenario, gains, &reference, stream(seed, NOISE_STREAM), trace),

@@ -7,6 +7,19 @@
 //! parameters, stream 1 the sensor noise. All gain sets of a point therefore
 //! meet the same wall and the same noise sequence (common random numbers),
 //! which makes gain sets directly comparable run by run.
+//!
+//! The `sobol` sampler takes point `p`'s parameters from point `p` of an
+//! Owen-scrambled Sobol' sequence (the study seed chooses the scrambling).
+//! The `saltelli` sampler groups its points by base point: with `k` varied
+//! parameters, point `p` is base point `j = p / (k + 3)` in role
+//! `p % (k + 3)`: 0 = A (dimensions `0..k` of Sobol' point `j`), 1 = B
+//! (dimensions `k..2k`), `2 + i` = AB_i (A with parameter `i` from B),
+//! `k + 2` = AB_noise (A's parameters). The sensor noise is the factor
+//! `noise`: A and every AB_i (i ≠ noise) draw the noise of the base point's
+//! A seed (`point_seed` of its role-0 point), B and AB_noise that of its B
+//! seed (role 1), so a parameter without effect gives identical A and AB_i
+//! runs. Each point's seed ([`Plan::seed`]) is the one its noise comes from,
+//! so `rerun` repeats any row exactly.
 
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -142,7 +155,39 @@ pub struct Plan {
     dists: Vec<(String, Dist)>,
     /// Latin-hypercube stratum of each point, per varied parameter.
     strata: Vec<Vec<u32>>,
+    /// Owen scrambling of the Sobol' sequence (sobol and saltelli).
+    scramble: u32,
     base: Scenario,
+}
+
+/// Role of a point within its saltelli base point.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SaltelliRole {
+    /// Row of matrix A.
+    A,
+    /// Row of matrix B.
+    B,
+    /// Row of AB_i for the varied parameter with this index.
+    Ab(usize),
+    /// Row of AB_noise: A's parameters with B's sensor noise.
+    AbNoise,
+}
+
+impl SaltelliRole {
+    /// The role of position `r` (0 ≤ r < k + 3) among `k` varied parameters.
+    pub fn of(r: u64, k: usize) -> SaltelliRole {
+        match r {
+            0 => SaltelliRole::A,
+            1 => SaltelliRole::B,
+            r if (r as usize) < k + 2 => SaltelliRole::Ab(r as usize - 2),
+            _ => SaltelliRole::AbNoise,
+        }
+    }
+
+    /// Whether this row takes B's sensor noise.
+    pub fn noise_of_b(self) -> bool {
+        matches!(self, SaltelliRole::B | SaltelliRole::AbNoise)
+    }
 }
 
 impl Plan {
@@ -170,8 +215,32 @@ impl Plan {
             points: study.points,
             dists: study.vary.clone(),
             strata,
+            scramble: splitmix64(study.seed ^ 0x5A17_E111_50B0_1000) as u32,
             base: study.scenario.clone(),
         }
+    }
+
+    /// Stride of a saltelli study: points per base point.
+    fn stride(&self) -> u64 {
+        self.dists.len() as u64 + 3
+    }
+
+    /// Seed of `point`: its sensor-noise stream (and, for random and LHS,
+    /// its parameter draws). A saltelli point uses its base point's A or B
+    /// seed, as its role says.
+    pub fn seed(&self, point: u64) -> u64 {
+        match self.sampler {
+            Sampler::Saltelli => {
+                let (j, role) = (point / self.stride(), SaltelliRole::of(point % self.stride(), self.dists.len()));
+                point_seed(self.seed, j * self.stride() + u64::from(role.noise_of_b()))
+            }
+            _ => point_seed(self.seed, point),
+        }
+    }
+
+    /// Sobol' coordinate `dim` of sequence point `index`.
+    fn sobol(&self, index: u64, dim: usize) -> f64 {
+        sobol_unit(index as u32, dim as u32, self.scramble)
     }
 
     /// Values of the varied parameters at `point`, in study order.
@@ -187,6 +256,23 @@ impl Plan {
                     d.quantile((perm[point as usize] as f64 + open_unit(&mut rng)) / self.points as f64)
                 })
                 .collect(),
+            Sampler::Sobol => {
+                self.dists.iter().enumerate().map(|(i, (_, d))| d.quantile(self.sobol(point, i))).collect()
+            }
+            Sampler::Saltelli => {
+                let k = self.dists.len();
+                let (j, role) = (point / self.stride(), SaltelliRole::of(point % self.stride(), k));
+                let from_b = |i: usize| match role {
+                    SaltelliRole::B => true,
+                    SaltelliRole::Ab(c) => c == i,
+                    SaltelliRole::A | SaltelliRole::AbNoise => false,
+                };
+                self.dists
+                    .iter()
+                    .enumerate()
+                    .map(|(i, (_, d))| d.quantile(self.sobol(j, if from_b(i) { k + i } else { i })))
+                    .collect()
+            }
             Sampler::Grid => {
                 // Mixed radix, the last varied parameter fastest.
                 let mut rest = point;
@@ -240,5 +326,104 @@ mod tests {
         assert_eq!(Dist::Values(vec![1.0, 2.0, 3.0]).quantile(0.999), 3.0);
         let l = Dist::LogUniform([10.0, 1000.0]);
         assert!((l.quantile(0.5) - 100.0).abs() < 1e-9);
+    }
+
+    fn saltelli(runs: u64) -> Study {
+        Study::parse(
+            &format!(
+                r#"
+[study]
+name = "s"
+seed = 3
+runs = {runs}
+sampler = "saltelli"
+[vary.wall_stiffness]
+uniform = [6000.0, 60000.0]
+[vary.stiffness_noise_std]
+values = [0.0, 100.0, 200.0, 300.0]
+[vary.force_noise_std]
+log_uniform = [0.01, 1.0]
+"#
+            ),
+            "s.toml",
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn saltelli_rows_swap_one_column_and_share_the_noise_of_a() {
+        let study = saltelli(8);
+        assert_eq!(study.points, 8 * 6);
+        assert_eq!(study.base_points(), Some(8));
+        let plan = Plan::new(&study);
+        for j in 0..8u64 {
+            let p = |r: u64| j * 6 + r;
+            let (a, b) = (plan.values(p(0)), plan.values(p(1)));
+            for i in 0..3 {
+                if i != 1 {
+                    // (the discrete parameter may draw the same value twice)
+                    assert_ne!(a[i], b[i], "base {j} parameter {i}");
+                }
+                let ab = plan.values(p(2 + i as u64));
+                for c in 0..3 {
+                    assert_eq!(ab[c], if c == i { b[c] } else { a[c] });
+                }
+                assert_eq!(plan.seed(p(2 + i as u64)), plan.seed(p(0)));
+            }
+            assert_eq!(plan.values(p(5)), a);
+            assert_eq!(plan.seed(p(5)), plan.seed(p(1)));
+            assert_ne!(plan.seed(p(0)), plan.seed(p(1)));
+            assert!(plan.values(p(0))[1] % 100.0 == 0.0);
+        }
+        // Different base points differ; the study seed changes the scrambling.
+        assert_ne!(plan.values(0), plan.values(6));
+        let other = Plan::new(&Study { seed: 4, ..study.clone() });
+        assert_ne!(plan.values(0), other.values(0));
+    }
+
+    #[test]
+    fn saltelli_a_columns_are_stratified_like_a_sobol_net() {
+        // 16 base points: every parameter's A column has one value in each of
+        // the 16 equal-probability strata (a (0, m, s)-net property of Sobol').
+        let study = saltelli(16);
+        let plan = Plan::new(&study);
+        let mut seen = vec![false; 16];
+        for j in 0..16 {
+            let v = plan.values(j * 6)[0];
+            seen[((v - 6000.0) / 54000.0 * 16.0) as usize] = true;
+        }
+        assert!(seen.iter().all(|s| *s));
+    }
+
+    #[test]
+    fn saltelli_refuses_bad_runs_and_too_few_parameters() {
+        let text =
+            |runs: u64, vary: &str| format!("[study]\nname = \"s\"\nruns = {runs}\nsampler = \"saltelli\"\n{vary}");
+        let two = "[vary.wall_stiffness]\nuniform = [6000.0, 60000.0]\n[vary.force_noise_std]\nuniform = [0.0, 1.0]\n";
+        let e = Study::parse(&text(1000, two), "s.toml").unwrap_err();
+        assert_eq!(e.key, "study.runs");
+        assert!(e.reason.contains("512 or 1024"), "{}", e.reason);
+        let one = "[vary.wall_stiffness]\nuniform = [6000.0, 60000.0]\n";
+        assert_eq!(Study::parse(&text(1024, one), "s.toml").unwrap_err().key, "study.sampler");
+        assert_eq!(Study::parse(&text(1 << 17, two), "s.toml").unwrap_err().key, "study.runs");
+        let bad = format!("{}[sensitivity]\nmetrics = [\"ss_error_rms\", \"nope\"]\n", text(64, two));
+        let e = Study::parse(&bad, "s.toml").unwrap_err();
+        assert_eq!(e.key, "sensitivity.metrics[1]");
+        let ok = Study::parse(&text(64, two), "s.toml").unwrap();
+        assert_eq!(ok.sensitivity.metrics, vec!["pass".to_string()]);
+        // The resolved study loads back to itself (runs stays N).
+        assert_eq!(Study::parse(&ok.resolved_toml(), "s.toml").unwrap().points, ok.points);
+    }
+
+    #[test]
+    fn sobol_points_are_quasi_random_and_seeded() {
+        let text = "[study]\nname = \"s\"\nruns = 64\nsampler = \"sobol\"\n[vary.wall_stiffness]\nuniform = [1000.0, 2000.0]\n";
+        let study = Study::parse(text, "s.toml").unwrap();
+        let plan = Plan::new(&study);
+        let mut v: Vec<f64> = (0..64).map(|p| plan.values(p)[0]).collect();
+        v.sort_by(f64::total_cmp);
+        for (i, x) in v.iter().enumerate() {
+            assert!(((*x - 1000.0) / 1000.0 * 64.0).floor() as usize == i, "point {i}: {x}");
+        }
     }
 }

@@ -1,6 +1,7 @@
 //! Integration tests (one binary): physics against independent answers,
 //! studies, tables, the command line.
 
+mod analysis;
 mod common;
 mod gate;
 mod physics;

@@ -1,0 +1,183 @@
+//! The analysis tables, computed from `runs.parquet` alone (no simulation):
+//!
+//! - `sensitivity.parquet` (saltelli studies): one row per gain set, output
+//!   and factor (each varied parameter, then `noise`): `gain_set, metric,
+//!   parameter, s1, s1_lo, s1_hi, st, st_lo, st_hi, base_points_used`;
+//!   indices are null where the output does not vary;
+//! - `regions.parquet` (studies with a tolerance): one row per gain set,
+//!   failure box and restricted parameter: `gain_set, box, parameter, lo,
+//!   hi, coverage, density, runs_in_box, failures_in_box`; `lo`/`hi` null
+//!   where the box is open on that side, `parameter` null for a box that
+//!   restricts nothing (failures everywhere).
+
+use std::path::Path;
+
+use polars::prelude::*;
+
+use super::{read_parquet, write_parquet};
+use crate::analysis::regions::{PrimOptions, prim};
+use crate::analysis::sensitivity::{Bootstrap, Design};
+use crate::study::Study;
+use crate::study::sampling::splitmix64;
+
+/// Name of the sensitivity table.
+pub const SENSITIVITY_TABLE: &str = "sensitivity.parquet";
+/// Name of the regions table.
+pub const REGIONS_TABLE: &str = "regions.parquet";
+
+/// A numeric column as `f64` (booleans as 0/1).
+fn numbers(df: &DataFrame, name: &str) -> PolarsResult<Vec<Option<f64>>> {
+    let c = df.column(name)?.as_materialized_series().cast(&DataType::Float64)?;
+    Ok(c.f64()?.iter().collect())
+}
+
+fn run_and_gain(df: &DataFrame) -> PolarsResult<(Vec<u64>, Vec<String>)> {
+    let run = df.column("run")?.u64()?.iter().map(|r| r.unwrap_or(u64::MAX)).collect();
+    let gain = df.column("gain_set")?.str()?.iter().map(|g| g.unwrap_or_default().to_string()).collect();
+    Ok((run, gain))
+}
+
+/// The Sobol' indices of a saltelli study's runs table `df`, or `None` for
+/// another sampler.
+pub fn sensitivity_frame(df: &DataFrame, study: &Study) -> PolarsResult<Option<DataFrame>> {
+    let Some(n) = study.base_points() else { return Ok(None) };
+    let (n, stride, g) = (n as usize, study.saltelli_stride() as usize, study.gains.len() as u64);
+    let (runs, _) = run_and_gain(df)?;
+    let factors: Vec<&str> = study.vary.iter().map(|(p, _)| p.as_str()).chain(["noise"]).collect();
+    let settings = &study.sensitivity;
+    let mut out: [Vec<Option<f64>>; 6] = Default::default();
+    let (mut gain_col, mut metric_col, mut param_col, mut used_col) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for (mi, metric) in settings.metrics.iter().enumerate() {
+        let values = numbers(df, metric)?;
+        for (gi, gains) in study.gains.iter().enumerate() {
+            // value[point] of this gain set (None where the table has no row).
+            let mut v = vec![None; n * stride];
+            for (row, &run) in runs.iter().enumerate() {
+                if run % g == gi as u64 && ((run / g) as usize) < v.len() {
+                    v[(run / g) as usize] = values[row];
+                }
+            }
+            let at = |r: usize| (0..n).map(|j| v[j * stride + r]).collect::<Vec<_>>();
+            let ab: Vec<Vec<Option<f64>>> = (0..factors.len()).map(|i| at(2 + i)).collect();
+            let (design, _dropped) = Design::complete(&at(0), &at(1), &ab);
+            let boot = Bootstrap {
+                resamples: settings.bootstrap as usize,
+                confidence: settings.confidence,
+                seed: splitmix64(study.seed ^ splitmix64((mi as u64) << 32 | gi as u64)),
+            };
+            for (f, ix) in factors.iter().zip(design.indices(boot)) {
+                gain_col.push(gains.name.clone());
+                metric_col.push(metric.clone());
+                param_col.push(f.to_string());
+                used_col.push(design.len() as u64);
+                for (slot, x) in out.iter_mut().zip([ix.s1, ix.s1_lo, ix.s1_hi, ix.st, ix.st_lo, ix.st_hi]) {
+                    slot.push(x.is_finite().then_some(x));
+                }
+            }
+        }
+    }
+    let h = gain_col.len();
+    let mut cols = vec![
+        Column::new("gain_set".into(), gain_col),
+        Column::new("metric".into(), metric_col),
+        Column::new("parameter".into(), param_col),
+    ];
+    for (name, v) in ["s1", "s1_lo", "s1_hi", "st", "st_lo", "st_hi"].into_iter().zip(out) {
+        cols.push(Column::new(name.into(), v));
+    }
+    cols.push(Column::new("base_points_used".into(), used_col));
+    DataFrame::new(h, cols).map(Some)
+}
+
+/// The failure regions of the runs table `df` per gain set (PRIM on the
+/// varied parameters, failing = not `pass`), or `None` for a study without
+/// a tolerance or without varied parameters.
+pub fn regions_frame(df: &DataFrame, study: &Study) -> PolarsResult<Option<DataFrame>> {
+    if study.tolerance.bounds.is_empty() || study.vary.is_empty() {
+        return Ok(None);
+    }
+    let (_, gains) = run_and_gain(df)?;
+    // joint_damping, varied, is one value on all three joints: its first column stands for it.
+    let names: Vec<(String, String)> = study
+        .vary
+        .iter()
+        .map(|(p, _)| (p.clone(), if p == "joint_damping" { "joint_damping_1".to_string() } else { p.clone() }))
+        .collect();
+    let cols: Vec<Vec<Option<f64>>> = names.iter().map(|(_, c)| numbers(df, c)).collect::<PolarsResult<_>>()?;
+    let pass: Vec<bool> = df.column("pass")?.bool()?.iter().map(|p| p.unwrap_or(false)).collect();
+    let mut o = Rows::default();
+    for gs in &study.gains {
+        let rows: Vec<usize> = (0..gains.len()).filter(|&r| gains[r] == gs.name).collect();
+        let x: Vec<Vec<f64>> = cols.iter().map(|c| rows.iter().map(|&r| c[r].unwrap_or(f64::NAN)).collect()).collect();
+        let fail: Vec<bool> = rows.iter().map(|&r| !pass[r]).collect();
+        for (b, bx) in prim(&x, &fail, PrimOptions::default()).iter().enumerate() {
+            let restricted: Vec<(usize, (Option<f64>, Option<f64>))> =
+                bx.bounds.iter().copied().enumerate().filter(|(_, (lo, hi))| lo.is_some() || hi.is_some()).collect();
+            let mut push = |param: Option<String>, lo, hi| {
+                o.gain.push(gs.name.clone());
+                o.bx.push(b as u32 + 1);
+                o.param.push(param);
+                o.lo.push(lo);
+                o.hi.push(hi);
+                o.coverage.push(bx.coverage);
+                o.density.push(bx.density);
+                o.runs.push(bx.runs as u64);
+                o.failures.push(bx.failures as u64);
+            };
+            if restricted.is_empty() {
+                push(None, None, None);
+            }
+            for (j, (lo, hi)) in restricted {
+                push(Some(names[j].0.clone()), lo, hi);
+            }
+        }
+    }
+    let h = o.gain.len();
+    DataFrame::new(
+        h,
+        vec![
+            Column::new("gain_set".into(), o.gain),
+            Column::new("box".into(), o.bx),
+            Column::new("parameter".into(), o.param),
+            Column::new("lo".into(), o.lo),
+            Column::new("hi".into(), o.hi),
+            Column::new("coverage".into(), o.coverage),
+            Column::new("density".into(), o.density),
+            Column::new("runs_in_box".into(), o.runs),
+            Column::new("failures_in_box".into(), o.failures),
+        ],
+    )
+    .map(Some)
+}
+
+#[derive(Default)]
+struct Rows {
+    gain: Vec<String>,
+    bx: Vec<u32>,
+    param: Vec<Option<String>>,
+    lo: Vec<Option<f64>>,
+    hi: Vec<Option<f64>>,
+    coverage: Vec<f64>,
+    density: Vec<f64>,
+    runs: Vec<u64>,
+    failures: Vec<u64>,
+}
+
+/// Recomputes both analysis tables of the results folder `dir` from its
+/// `runs.parquet` and writes them (a table that does not apply is removed,
+/// so none is left from an earlier study of the same name).
+pub fn write_analyses(dir: &Path, study: &Study) -> PolarsResult<()> {
+    let df = read_parquet(&dir.join("runs.parquet"))?;
+    for (name, frame) in
+        [(SENSITIVITY_TABLE, sensitivity_frame(&df, study)?), (REGIONS_TABLE, regions_frame(&df, study)?)]
+    {
+        let path = dir.join(name);
+        match frame {
+            Some(mut f) => write_parquet(&mut f, &path)?,
+            None => {
+                let _ = std::fs::remove_file(&path);
+            }
+        }
+    }
+    Ok(())
+}
