@@ -6,5 +6,6 @@
 pub mod stats;
 
 pub use stats::{bootstrap_interval, quantile_sorted, wilson};
+pub mod bins;
 pub mod regions;
 pub mod sensitivity;

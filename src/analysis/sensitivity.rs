@@ -147,8 +147,7 @@ mod tests {
     /// `0..k`, B from `k..2k` of a scrambled Sobol' sequence.
     fn design(n: u32, k: u32, scramble: u32, f: impl Fn(&[f64]) -> f64) -> Design {
         let row = |j: u32, off: u32| (0..k).map(|i| sobol_unit(j, off + i, scramble)).collect::<Vec<f64>>();
-        let mut d = Design::default();
-        d.ab = vec![Vec::new(); k as usize];
+        let mut d = Design { ab: vec![Vec::new(); k as usize], ..Design::default() };
         for j in 0..n {
             let (a, b) = (row(j, 0), row(j, k));
             d.a.push(f(&a));

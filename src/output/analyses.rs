@@ -111,7 +111,7 @@ pub fn regions_frame(df: &DataFrame, study: &Study) -> PolarsResult<Option<DataF
         let x: Vec<Vec<f64>> = cols.iter().map(|c| rows.iter().map(|&r| c[r].unwrap_or(f64::NAN)).collect()).collect();
         let fail: Vec<bool> = rows.iter().map(|&r| !pass[r]).collect();
         for (b, bx) in prim(&x, &fail, PrimOptions::default()).iter().enumerate() {
-            let restricted: Vec<(usize, (Option<f64>, Option<f64>))> =
+            let restricted: Vec<(usize, Bound)> =
                 bx.bounds.iter().copied().enumerate().filter(|(_, (lo, hi))| lo.is_some() || hi.is_some()).collect();
             let mut push = |param: Option<String>, lo, hi| {
                 o.gain.push(gs.name.clone());
@@ -149,6 +149,9 @@ pub fn regions_frame(df: &DataFrame, study: &Study) -> PolarsResult<Option<DataF
     )
     .map(Some)
 }
+
+/// Inclusive bounds of one parameter of a box, `None` where open.
+type Bound = (Option<f64>, Option<f64>);
 
 #[derive(Default)]
 struct Rows {

@@ -154,24 +154,6 @@ pub fn read_parquet(path: &Path) -> PolarsResult<DataFrame> {
     ParquetReader::new(File::open(path)?).finish()
 }
 
-/// Bin edges of a continuous `group_by` parameter.
-fn bin_edges(d: &Dist, bins: u32) -> Vec<f64> {
-    let (lo, hi, log) = match d {
-        Dist::Uniform([a, b]) => (*a, *b, false),
-        Dist::LogUniform([a, b]) => (*a, *b, true),
-        Dist::Normal { mean, std, min, max } => {
-            (min.unwrap_or(mean - 2.0 * std), max.unwrap_or(mean + 2.0 * std), false)
-        }
-        Dist::Values(_) => unreachable!("values are grouped by value"),
-    };
-    (0..=bins)
-        .map(|i| {
-            let f = i as f64 / bins as f64;
-            if log { (lo.ln() + f * (hi.ln() - lo.ln())).exp() } else { lo + f * (hi - lo) }
-        })
-        .collect()
-}
-
 /// Aggregates `lf` per `keys`: runs, diverged, passed and the quantiles of
 /// every metric, in the order of `keys`.
 fn aggregate(lf: LazyFrame, keys: &[&str]) -> PolarsResult<DataFrame> {
@@ -217,7 +199,7 @@ pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame>
             keys.push(name.clone());
             continue;
         }
-        let edges = bin_edges(d, study.group_bins);
+        let edges = crate::analysis::bins::dist_edges(d, study.group_bins).expect("values are grouped by value");
         let bins = edges.len() - 1;
         let (mut lo, mut hi) = (lit(edges[bins - 1]), lit(edges[bins]));
         for b in (0..bins - 1).rev() {

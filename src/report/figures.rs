@@ -7,6 +7,7 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use super::{PLOTTED, Runs, Shown};
+use crate::analysis::bins::{bin_of, data_edges};
 use crate::model::Scenario;
 
 type Drawn = Result<(), String>;
@@ -315,16 +316,9 @@ pub fn heatmap<DB: DrawingBackend>(
     root.fill(&WHITE).map_err(e)?;
     let area = root.titled(&format!("gain set {gain}: over wall stiffness × noise"), (FONT, 26)).map_err(e)?;
     let panels = area.split_evenly((1, 2));
-    let edges = |vals: Vec<f64>, bins: usize| -> Vec<f64> {
-        let (lo, hi) = vals.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(*v), h.max(*v)));
-        if hi <= lo {
-            return vec![lo - 0.5 * lo.abs().max(1.0), lo + 0.5 * lo.abs().max(1.0)];
-        }
-        (0..=bins).map(|b| lo + (hi - lo) * b as f64 / bins as f64).collect()
-    };
-    let ke = edges(idx.iter().map(|&i| runs.stiffness[i]).collect(), 6);
-    let ne = edges(idx.iter().map(|&i| runs.noise[i]).collect(), 5);
-    let bin = |edges: &[f64], v: f64| ((edges.partition_point(|x| *x <= v)).saturating_sub(1)).min(edges.len() - 2);
+    let ke = data_edges(idx.iter().map(|&i| runs.stiffness[i]), 6);
+    let ne = data_edges(idx.iter().map(|&i| runs.noise[i]), 5);
+    let bin = bin_of;
     let (nk, nn) = (ke.len() - 1, ne.len() - 1);
     let mut cells: Vec<Vec<usize>> = vec![Vec::new(); nk * nn];
     for &i in idx {
@@ -479,6 +473,68 @@ pub fn traces<DB: DrawingBackend>(
         let x = axis(0.0, t_end, "time (s)");
         let mut chart = frame(&last, "prismatic joint error", true, true, x, axis(dlo, dhi, "d2 − d2_ref (mm)"))?;
         chart.draw_series(LineSeries::new(thin(&d2, 3000), RGBColor(120, 60, 160).stroke_width(2))).map_err(e)?;
+    }
+    Ok(())
+}
+
+/// One factor's indices for [`sobol_bars`]: name, (S1, lo, hi), (ST, lo, hi).
+pub type Bar = (String, [Option<f64>; 3], [Option<f64>; 3]);
+
+/// Sobol' indices of one gain set: one panel per output, S1 (blue) and ST
+/// (orange) side by side per factor, whiskers at the bootstrap interval.
+pub fn sobol_bars<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    panels: &[(String, Vec<Bar>)],
+    gain: &str,
+) -> Drawn {
+    root.fill(&WHITE).map_err(e)?;
+    let area = root
+        .titled(&format!("gain set {gain}: Sobol' indices (S1 blue, ST orange, 95 % bootstrap whiskers)"), (FONT, 24))
+        .map_err(e)?;
+    let areas = area.split_evenly((panels.len().max(1), 1));
+    for (a, (metric, bars)) in areas.iter().zip(panels) {
+        let n = bars.len().max(1);
+        let mut c = ChartBuilder::on(a)
+            .caption(metric, (FONT, 20))
+            .margin(12)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0f64..n as f64, 0f64..1.05)
+            .map_err(e)?;
+        let names: Vec<String> = bars.iter().map(|b| b.0.clone()).collect();
+        c.configure_mesh()
+            .disable_x_mesh()
+            .x_labels(n * 2 + 1)
+            .x_label_formatter(&|x| {
+                let i = x.floor() as usize;
+                if (x - x.floor() - 0.5).abs() < 1e-6 && i < names.len() { names[i].clone() } else { String::new() }
+            })
+            .x_label_style((FONT, 15))
+            .y_desc("share of variance")
+            .label_style((FONT, 14))
+            .draw()
+            .map_err(e)?;
+        let blue = RGBColor(50, 100, 200);
+        let orange = RGBColor(230, 130, 30);
+        for (i, (_, s1, st)) in bars.iter().enumerate() {
+            for (k, (v, colour)) in [(s1, blue), (st, orange)].into_iter().enumerate() {
+                let x0 = i as f64 + 0.12 + 0.38 * k as f64;
+                let Some(y) = v[0] else { continue };
+                let y = y.clamp(0.0, 1.05);
+                c.draw_series(std::iter::once(Rectangle::new([(x0, 0.0), (x0 + 0.36, y)], colour.filled())))
+                    .map_err(e)?;
+                if let (Some(lo), Some(hi)) = (v[1], v[2]) {
+                    let xm = x0 + 0.18;
+                    let (lo, hi) = (lo.clamp(0.0, 1.05), hi.clamp(0.0, 1.05));
+                    c.draw_series(std::iter::once(PathElement::new(vec![(xm, lo), (xm, hi)], BLACK.stroke_width(2))))
+                        .map_err(e)?;
+                    for yy in [lo, hi] {
+                        c.draw_series(std::iter::once(PathElement::new(vec![(xm - 0.08, yy), (xm + 0.08, yy)], BLACK)))
+                            .map_err(e)?;
+                    }
+                }
+            }
+        }
     }
     Ok(())
 }

@@ -168,6 +168,8 @@ macro_rules! both {
     }};
 }
 
+mod analyses;
+
 /// File-name-safe form of a gain-set name.
 fn slug(s: &str) -> String {
     s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect()
@@ -393,6 +395,8 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
             let _ = writeln!(md, "### {title}\n\n![{title}]({file})\n");
         }
     }
+
+    analyses::section(results, &study, &tmp, &mut html, &mut md)?;
 
     let study_path = results.join("study.toml");
     let resolved = std::fs::read_to_string(&study_path).map_err(io_at(&study_path))?;

@@ -387,7 +387,7 @@ log_uniform = [0.01, 1.0]
         // the 16 equal-probability strata (a (0, m, s)-net property of Sobol').
         let study = saltelli(16);
         let plan = Plan::new(&study);
-        let mut seen = vec![false; 16];
+        let mut seen = [false; 16];
         for j in 0..16 {
             let v = plan.values(j * 6)[0];
             seen[((v - 6000.0) / 54000.0 * 16.0) as usize] = true;
