@@ -141,8 +141,11 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
         pid: 0,
         tables: Default::default(),
     };
-    let files = [("runs.parquet", runs_tmp), ("summary.parquet", summary_tmp), (results::STUDY_FILE, study_tmp)];
-    results::commit(dir, &files, results::MANIFEST, manifest).map_err(refusal)?;
+    let mut files =
+        vec![("runs.parquet", runs_tmp.clone()), ("summary.parquet", summary_tmp), (results::STUDY_FILE, study_tmp)];
+    let mut obsolete = Vec::new();
+    super::analyze::stage_analyses(dir, &runs_tmp, &study, &mut files, &mut obsolete)?;
+    results::commit(dir, &files, &obsolete, results::MANIFEST, manifest).map_err(refusal)?;
     drop(_lock);
     if let Some(rdir) = rdir {
         super::report(dir, &rdir)?;

@@ -7,6 +7,7 @@
 //! polars errors, [`crate::report::ReportError`]). Bad input is an
 //! [`InputError`] (exit code 2).
 
+mod analyze;
 mod check;
 mod merge;
 mod progress;
@@ -22,6 +23,7 @@ use std::path::Path;
 use anyhow::Result;
 use polars::prelude::{DataFrame, DataType};
 
+pub use analyze::analyze;
 pub use check::{CheckOptions, CheckReport, Failure, check};
 pub use merge::merge;
 pub use progress::Reporter;
@@ -140,7 +142,12 @@ pub fn load_results_study(dir: &Path) -> Result<Study> {
 /// A complete results folder, verified against its manifest: the study it
 /// holds and the manifest.
 pub fn open_results(dir: &Path) -> Result<(Study, Manifest)> {
-    let manifest = results::verify_complete(dir).map_err(refusal)?;
+    open_results_except(dir, &[])
+}
+
+/// [`open_results`], allowing the `derived` tables to be missing or changed.
+pub(crate) fn open_results_except(dir: &Path, derived: &[&str]) -> Result<(Study, Manifest)> {
+    let manifest = results::verify_complete_except(dir, derived).map_err(refusal)?;
     let study = load_results_study(dir)?;
     if study.hash() != manifest.study_hash {
         return Err(input_err(format!(

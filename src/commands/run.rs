@@ -127,6 +127,10 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
         write_parquet_file(&mut summary, &tmp)?;
         files.insert(0, ("summary.parquet", tmp));
     }
+    let mut obsolete = Vec::new();
+    if opts.shard.is_none() {
+        super::analyze::stage_analyses(&dir, &runs_tmp, &study, &mut files, &mut obsolete)?;
+    }
     files.insert(0, (table.as_str(), runs_tmp));
     let manifest = Manifest {
         tool: "forcesweep".into(),
@@ -148,7 +152,7 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
         pid: 0,
         tables: Default::default(),
     };
-    let manifest = results::commit(&dir, &files, &manifest_name, manifest).map_err(refusal)?;
+    let manifest = results::commit(&dir, &files, &obsolete, &manifest_name, manifest).map_err(refusal)?;
     drop(_locks);
     if !opts.quiet {
         eprintln!(

@@ -325,9 +325,20 @@ pub fn claim_study(dir: &Path, resolved: &str, hash: &str) -> Result<()> {
 
 /// Commits finished files into `dir`: `files` are `(final name, temporary
 /// path)` pairs already written and synced; the manifest `manifest_name`
-/// is removed first, the files renamed into place, and `manifest` (with the
-/// content hash of every file filled in) written last.
-pub fn commit(dir: &Path, files: &[(&str, PathBuf)], manifest_name: &str, mut manifest: Manifest) -> Result<Manifest> {
+/// is removed first, then the `obsolete` files (tables an earlier study left
+/// that this one does not have), the files are renamed into place, and
+/// `manifest` (with the content hash of every file filled in) is written
+/// last.
+pub fn commit(
+    dir: &Path,
+    files: &[(&str, PathBuf)],
+    obsolete: &[&str],
+    manifest_name: &str,
+    mut manifest: Manifest,
+) -> Result<Manifest> {
+    for name in obsolete {
+        manifest.tables.remove(*name);
+    }
     for (name, tmp) in files {
         manifest.tables.insert((*name).to_string(), file_hash(tmp)?);
     }
@@ -338,6 +349,9 @@ pub fn commit(dir: &Path, files: &[(&str, PathBuf)], manifest_name: &str, mut ma
         Ok(()) => {}
         Err(e) if e.kind() == io::ErrorKind::NotFound => {}
         Err(e) => return Err(io_at(&manifest_path)(e)),
+    }
+    for name in obsolete {
+        let _ = std::fs::remove_file(dir.join(name));
     }
     for (name, tmp) in files {
         let to = dir.join(name);
@@ -360,6 +374,16 @@ pub fn read_manifest(path: &Path) -> Result<Manifest> {
 /// Checks that every file `manifest` vouches for is present in `dir` and
 /// unchanged (content hash), and that it includes `required`.
 pub fn verify_tables(dir: &Path, manifest_name: &str, manifest: &Manifest, required: &[&str]) -> Result<()> {
+    verify_tables_except(dir, manifest_name, manifest, required, &[])
+}
+
+fn verify_tables_except(
+    dir: &Path,
+    manifest_name: &str,
+    manifest: &Manifest,
+    required: &[&str],
+    except: &[&str],
+) -> Result<()> {
     if manifest.tables.is_empty() {
         return Err(refused(format!(
             "{}: lists no content hashes (written by an older forcesweep); run the study again",
@@ -371,7 +395,7 @@ pub fn verify_tables(dir: &Path, manifest_name: &str, manifest: &Manifest, requi
             return Err(refused(format!("{}: does not vouch for {r}", dir.join(manifest_name).display())));
         }
     }
-    for (name, want) in &manifest.tables {
+    for (name, want) in manifest.tables.iter().filter(|(n, _)| !except.contains(&n.as_str())) {
         let path = dir.join(name);
         if !path.is_file() {
             return Err(refused(format!(
@@ -397,6 +421,12 @@ pub fn verify_tables(dir: &Path, manifest_name: &str, manifest: &Manifest, requi
 /// manifest. A folder that is interrupted, still being written, holds only
 /// shards, or whose tables were edited is refused with the reason.
 pub fn verify_complete(dir: &Path) -> Result<Manifest> {
+    verify_complete_except(dir, &[])
+}
+
+/// [`verify_complete`], but the files named in `derived` (tables computed
+/// from the runs table, about to be recomputed) may be missing or changed.
+pub fn verify_complete_except(dir: &Path, derived: &[&str]) -> Result<Manifest> {
     if !dir.is_dir() {
         return Err(refused(format!("{}: no such results folder", dir.display())));
     }
@@ -417,7 +447,7 @@ pub fn verify_complete(dir: &Path) -> Result<Manifest> {
     if manifest.shard.is_some() || manifest.first_run != 0 || manifest.runs != manifest.total_runs {
         return Err(refused(format!("{}: does not describe a whole study", path.display())));
     }
-    verify_tables(dir, MANIFEST, &manifest, &[STUDY_FILE, "runs.parquet", "summary.parquet"])?;
+    verify_tables_except(dir, MANIFEST, &manifest, &[STUDY_FILE, "runs.parquet", "summary.parquet"], derived)?;
     if manifest.tables[STUDY_FILE] != manifest.study_hash {
         return Err(refused(format!("{}: its study hash does not match {STUDY_FILE}", path.display())));
     }

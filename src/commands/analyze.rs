@@ -1,0 +1,69 @@
+//! `forcesweep analyze`: recomputes the analyses of a result folder from its
+//! tables (no simulation) and redraws its report.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+
+use super::run::report_dir_of;
+use super::{open_results_except, refusal};
+use crate::output::analyses::{REGIONS_TABLE, SENSITIVITY_TABLE, analysis_tables};
+use crate::output::results::{self, LockMode};
+use crate::output::write_parquet_file;
+use crate::study::Study;
+
+/// Computes the analysis tables (`sensitivity.parquet`, `regions.parquet`)
+/// of the runs table at `runs_path` and writes them under temporary names
+/// in `dir`: they are pushed onto `files` to be committed, and the names of
+/// those that do not apply onto `obsolete`.
+pub(crate) fn stage_analyses<'a>(
+    dir: &Path,
+    runs_path: &Path,
+    study: &Study,
+    files: &mut Vec<(&'a str, PathBuf)>,
+    obsolete: &mut Vec<&'a str>,
+) -> Result<()> {
+    let tables = analysis_tables(runs_path, study).with_context(|| format!("analysing {}", runs_path.display()))?;
+    for (name, frame) in tables {
+        match frame {
+            Some(mut f) => {
+                let tmp = results::temp_path(&dir.join(name));
+                write_parquet_file(&mut f, &tmp)?;
+                files.push((name, tmp));
+            }
+            None => obsolete.push(name),
+        }
+    }
+    Ok(())
+}
+
+/// `forcesweep analyze DIR`: recomputes the analysis tables of the complete
+/// results folder `DIR` from its runs table (no simulation), commits them
+/// with an updated manifest under the folder's exclusive lock, then (unless
+/// `no_report`) redraws the report. Returns the report folder, if drawn, and
+/// the seconds the analyses took.
+pub fn analyze(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<(Option<PathBuf>, f64)> {
+    let derived = [SENSITIVITY_TABLE, REGIONS_TABLE];
+    let (study, _) = open_results_except(dir, &derived)?;
+    let rdir = (!no_report).then(|| report_dir_of(report_dir, &study));
+    if let Some(r) = &rdir {
+        results::check_report_target(r).map_err(refusal)?;
+    }
+    let lock = results::lock_folder(dir, LockMode::Exclusive, "analyze").map_err(refusal)?;
+    // Verified again under the lock: no writer can have changed it since.
+    let (study, manifest) = open_results_except(dir, &derived)?;
+    let t = Instant::now();
+    let (mut files, mut obsolete) = (Vec::new(), Vec::new());
+    stage_analyses(dir, &dir.join("runs.parquet"), &study, &mut files, &mut obsolete)?;
+    let secs = t.elapsed().as_secs_f64();
+    results::commit(dir, &files, &obsolete, results::MANIFEST, manifest).map_err(refusal)?;
+    drop(lock);
+    match rdir {
+        Some(r) => {
+            super::report(dir, &r)?;
+            Ok((Some(r), secs))
+        }
+        None => Ok((None, secs)),
+    }
+}
