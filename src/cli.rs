@@ -187,7 +187,11 @@ impl Args for SimulateArgs {
         let gd = [g.position_omega_n, g.position_zeta, g.force_kp, g.force_ki, g.force_kd];
         for (k, d) in GAIN_KEYS.iter().zip(gd) {
             cmd = cmd.arg(
-                Arg::new(*k).long(flag(k)).value_parser(value_parser!(f64)).help(format!("Gain {k} [default: {d}]")),
+                Arg::new(*k)
+                    .long(flag(k))
+                    .allow_negative_numbers(true)
+                    .value_parser(value_parser!(f64))
+                    .help(format!("Gain {k} [default: {d}]")),
             );
         }
         cmd
@@ -254,6 +258,14 @@ impl FromArgMatches for SimulateArgs {
     }
 }
 
+/// Writes `text` to standard output. A reader that went away (`| head`)
+/// ends the output quietly, as other Unix tools do, instead of a panic.
+fn emit(text: &str) {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    let _ = out.write_all(text.as_bytes()).and_then(|()| out.flush());
+}
+
 /// Inserts `run` when the first argument is a study file.
 pub fn normalize(mut args: Vec<OsString>) -> Vec<OsString> {
     if args.get(1).is_some_and(|a| a.to_string_lossy().ends_with(".toml")) {
@@ -284,7 +296,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Simulate(a) => {
-            print!("{}", commands::simulate(&a.scenario, &a.gains, a.seed, a.trace.as_deref())?);
+            emit(&commands::simulate(&a.scenario, &a.gains, a.seed, a.trace.as_deref())?);
             Ok(ExitCode::SUCCESS)
         }
         Command::Report { results, out } => {
@@ -293,7 +305,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 None => PathBuf::from("report").join(commands::load_results_study(&results)?.name),
             };
             let index = commands::report(&results, &out)?;
-            println!("{}", index.display());
+            emit(&format!("{}\n", index.display()));
             Ok(ExitCode::SUCCESS)
         }
         Command::Check(a) => {
@@ -306,25 +318,25 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 quiet: a.quiet,
             };
             let r = commands::check(a.study.as_deref(), &opts)?;
-            print!("{}", r.text);
+            emit(&r.text);
             Ok(if r.ok { ExitCode::SUCCESS } else { ExitCode::from(1) })
         }
         Command::Rerun { results, run, trace } => {
             let (text, same) = commands::rerun(&results, run, trace.as_deref())?;
-            print!("{text}");
+            emit(&text);
             Ok(if same { ExitCode::SUCCESS } else { ExitCode::from(1) })
         }
         Command::Analyze { results, no_report, report_dir } => {
             let (rdir, secs) = commands::analyze(&results, no_report, report_dir.as_deref())?;
             eprintln!("analyses of {} in {secs:.2} s", results.display());
             if let Some(r) = rdir {
-                println!("{}", r.join("index.html").display());
+                emit(&format!("{}\n", r.join("index.html").display()));
             }
             Ok(ExitCode::SUCCESS)
         }
         Command::Merge { dir, no_report, report_dir } => {
             let path = commands::merge(&dir, no_report, report_dir.as_deref())?;
-            println!("{}", path.display());
+            emit(&format!("{}\n", path.display()));
             Ok(ExitCode::SUCCESS)
         }
     }

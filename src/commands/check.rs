@@ -36,6 +36,7 @@ impl Failure {
             .map(|v| match (v.metric.as_str(), v.value) {
                 ("diverged", _) => "diverged".to_string(),
                 (m, None) => format!("{m} = null (never reached), bound {}", v.bound),
+                (m, Some(x)) if v.bound == 0.0 => format!("{m} = {x} exceeds 0"),
                 (m, Some(x)) => format!("{m} = {x} exceeds {} ({:.2}x)", v.bound, v.severity()),
             })
             .collect::<Vec<_>>()

@@ -40,8 +40,16 @@ pub struct RunSummary {
     pub study: Study,
 }
 
-fn threads_used(threads: usize) -> usize {
-    if threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { threads }
+/// Worker threads for `--threads N` (0: all cores); more than eight per
+/// core (at least 64) is refused: it only adds overhead, and a typo such as
+/// `--threads 20000` would exhaust the machine.
+pub(crate) fn threads_used(threads: usize) -> Result<usize> {
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let limit = (8 * cores).max(64);
+    if threads > limit {
+        return Err(input_err(format!("--threads {threads}: more than {limit} (8 per core on {cores} cores)")));
+    }
+    Ok(if threads == 0 { cores } else { threads })
 }
 
 /// The report folder of a study: `--report-dir`, or `report/<name>`.
@@ -55,6 +63,7 @@ pub(crate) fn report_dir_of(given: Option<&Path>, study: &Study) -> PathBuf {
 /// temporary names and commits them with the manifest last, then the report.
 pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     let study = load_study(study_path)?;
+    let threads = threads_used(opts.threads)?;
     let dir = opts.out.clone().unwrap_or_else(|| Path::new("results").join(&study.name));
     let hash = study.hash();
     let rdir = (opts.shard.is_none() && !opts.no_report).then(|| report_dir_of(opts.report_dir.as_deref(), &study));
@@ -100,7 +109,6 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     };
     let total = study.total_runs();
     let range = opts.shard.map_or(0..total, |s| s.range(total));
-    let threads = threads_used(opts.threads);
     let plan = Plan::new(&study);
 
     let started = SystemTime::now();

@@ -115,9 +115,12 @@ pub struct ScenarioError {
     pub reason: String,
 }
 
-/// Largest number of integrator steps a run may take (keeps a typo such as
-/// `control_period = 1e-9` from running for days).
-pub const MAX_STEPS: f64 = 1e9;
+/// Largest number of integrator steps a run may take. The reference
+/// trajectory is kept for every step (about 100 bytes a step), so this keeps
+/// a typo such as `duration = 400000` or `control_period = 1e-9` from asking
+/// for gigabytes or running for days: 2e7 steps is 10,000 s at the default
+/// timing.
+pub const MAX_STEPS: f64 = 2e7;
 
 impl Scenario {
     /// Number of control periods, `round(duration / control_period)`.
@@ -184,8 +187,14 @@ impl Scenario {
         if self.control_period > self.duration {
             return err("control_period", "must not exceed duration");
         }
-        if self.duration / self.step() > MAX_STEPS {
-            return err("control_period", "duration / (control_period / substeps) exceeds 1e9 integrator steps");
+        let steps = self.duration / self.step();
+        if steps > MAX_STEPS {
+            let reason = format!(
+                "{} s at control_period {} s and {} substeps is {steps:.3e} integrator steps, more than {MAX_STEPS:.0e} \
+                 (about 100 bytes of reference trajectory each)",
+                self.duration, self.control_period, self.substeps
+            );
+            return Err(ScenarioError { key: "duration", reason });
         }
         if self.settle_band_pct >= 100.0 {
             return err("settle_band_pct", "must be < 100");

@@ -174,10 +174,7 @@ macro_rules! both {
 
 mod analyses;
 
-/// File-name-safe form of a gain-set name.
-fn slug(s: &str) -> String {
-    s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect()
-}
+use crate::study::config::file_stem as slug;
 
 fn fmt_opt(v: Option<f64>) -> String {
     match v {

@@ -171,6 +171,18 @@ const DIST_KEYS: [&str; 4] = ["uniform", "log_uniform", "normal", "values"];
 pub const ALWAYS_COLUMNS: [&str; 5] =
     ["wall_stiffness", "stiffness_noise_std", "force_noise_std", "desired_force", "control_period"];
 
+/// Most bins of a continuous `group_by` parameter.
+pub const MAX_GROUP_BINS: i64 = 64;
+/// Longest study or gain-set name (they become file and folder names).
+pub const MAX_NAME_LEN: usize = 64;
+
+/// The file-name form of a gain-set name in report figures: letters, digits,
+/// `-` and `_` kept, anything else `_`. Two gain sets of a study never share
+/// one (validation refuses it).
+pub fn file_stem(name: &str) -> String {
+    name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect()
+}
+
 /// Most sample points of a study (at about 1000 runs/s per core, a billion
 /// points is months of computing).
 pub const MAX_POINTS: u64 = 1_000_000_000;
@@ -321,6 +333,9 @@ impl Study {
             return cx
                 .err("study.name", "must be a folder name: letters, digits, '-', '_', '.', not starting with '.'");
         }
+        if name.len() > MAX_NAME_LEN {
+            return cx.err("study.name", format!("is {} characters long; at most {MAX_NAME_LEN}", name.len()));
+        }
         let description =
             st.get("description").map(|v| cx.string("study.description", v)).transpose()?.unwrap_or("").to_string();
         let seed = st.get("seed").map(|v| cx.integer("study.seed", v, 0)).transpose()?.unwrap_or(0) as u64;
@@ -337,8 +352,16 @@ impl Study {
             }
         };
         let runs = st.get("runs").map(|v| cx.integer("study.runs", v, 1)).transpose()?;
-        let group_bins =
-            st.get("group_bins").map(|v| cx.integer("study.group_bins", v, 1)).transpose()?.unwrap_or(4) as u32;
+        let group_bins = st.get("group_bins").map(|v| cx.integer("study.group_bins", v, 1)).transpose()?.unwrap_or(4);
+        if group_bins > MAX_GROUP_BINS {
+            return cx.err(
+                "study.group_bins",
+                format!(
+                    "{group_bins} bins is more than {MAX_GROUP_BINS} (each bin is a summary row per gain set and cell)"
+                ),
+            );
+        }
+        let group_bins = group_bins as u32;
 
         // [scenario]
         let mut scenario = Scenario::default();
@@ -354,7 +377,11 @@ impl Study {
                         scenario.set(key, cx.number(&path, val)?);
                     }
                     ParamKind::Count => {
-                        scenario.set(key, cx.integer(&path, val, 1)? as f64);
+                        let n = cx.integer(&path, val, 1)?;
+                        if n > i64::from(u32::MAX) {
+                            return cx.err(path, format!("{n} is more than {} (a 32-bit count)", u32::MAX));
+                        }
+                        scenario.set(key, n as f64);
                     }
                     ParamKind::PerJoint => match val {
                         Value::Array(_) => {
@@ -413,6 +440,8 @@ impl Study {
                 vary.push((spec.name.to_string(), dist));
             }
         }
+
+        check_box(&cx, &scenario, &vary)?;
 
         // Sample-point count.
         let points = match sampler {
@@ -539,6 +568,23 @@ impl Study {
                     if gains.iter().any(|g: &Gains| g.name == set.name) {
                         return cx.err(join(&path, "name"), format!("`{}` names two gain sets", set.name));
                     }
+                    if set.name.len() > MAX_NAME_LEN
+                        || !set.name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.+ ".contains(c))
+                    {
+                        return cx.err(
+                            join(&path, "name"),
+                            format!(
+                                "must be at most {MAX_NAME_LEN} characters of letters, digits, ' ', '-', '_', '.', '+' \
+                                 (it names report files)"
+                            ),
+                        );
+                    }
+                    if let Some(g) = gains.iter().find(|g: &&Gains| file_stem(&g.name) == file_stem(&set.name)) {
+                        return cx.err(
+                            join(&path, "name"),
+                            format!("`{}` and `{}` would name the same report files; rename one", g.name, set.name),
+                        );
+                    }
                     gains.push(set);
                 }
             }
@@ -555,8 +601,17 @@ impl Study {
                 match key.as_str() {
                     "min_pass_rate" => {
                         let r = cx.number(&path, val)?;
-                        if !(0.0..=1.0).contains(&r) {
-                            return cx.err(path, "must be within 0–1");
+                        if !(0.0..1.0).contains(&r) {
+                            return cx.err(
+                                path,
+                                if r == 1.0 {
+                                    "1 can never be passed: the gate needs the lower Wilson bound to exceed it, \
+                                     and that bound is below 1 for any finite number of runs; use a value below 1, \
+                                     or drop min_pass_rate to require every run to pass"
+                                } else {
+                                    "must be within 0–1 (below 1)"
+                                },
+                            );
                         }
                         tolerance.min_pass_rate = Some(r);
                     }
@@ -599,6 +654,12 @@ impl Study {
                     if !vary.iter().any(|(n, _)| n == g) {
                         let hint = did_you_mean(g, vary.iter().map(|(n, _)| n.as_str()));
                         return cx.err(key, format!("`{g}` is not a varied parameter{hint}"));
+                    }
+                    if PARAMS.iter().any(|p| p.name == g && p.kind == ParamKind::PerJoint) {
+                        return cx.err(key, format!("`{g}` has one column per joint; it cannot be grouped by"));
+                    }
+                    if out.iter().any(|o| o == g) {
+                        return cx.err(key, format!("`{g}` is named twice"));
                     }
                     out.push(g.to_string());
                 }
@@ -778,6 +839,9 @@ fn parse_dist(cx: &Ctx, path: &str, t: &Table, kind: ParamKind) -> Result<Dist, 
             if kind == ParamKind::Count && vals.iter().any(|x| x.fract() != 0.0 || *x < 1.0) {
                 return cx.err(&kpath, "a whole-number parameter takes whole values >= 1");
             }
+            if kind == ParamKind::Count && vals.iter().any(|x| *x > f64::from(u32::MAX)) {
+                return cx.err(&kpath, format!("a count must be at most {} (32 bits)", u32::MAX));
+            }
             Dist::Values(vals)
         }
         _ => {
@@ -804,6 +868,100 @@ fn parse_dist(cx: &Ctx, path: &str, t: &Table, kind: ParamKind) -> Result<Dist, 
             Dist::Normal { mean, std, min, max }
         }
     })
+}
+
+/// Checks limits that couple parameters over the whole box of the varied
+/// ranges: the scenario must be valid at every corner of every set of up to
+/// three varied parameters (each at an end of its range, the rest as in
+/// `[scenario]`), so that for instance a varied `ss_window` never exceeds a
+/// varied `duration`; and the reference trajectory must stay in the
+/// workspace at every corner of the varied reference parameters (at the
+/// longest duration).
+fn check_box(cx: &Ctx, scenario: &Scenario, vary: &[(String, Dist)]) -> Result<(), StudyError> {
+    let ends: Vec<(&str, [f64; 2])> = vary
+        .iter()
+        .map(|(n, d)| {
+            let (lo, hi) = d.support();
+            (n.as_str(), [lo, hi])
+        })
+        .collect();
+    let describe =
+        |set: &[(&str, f64)]| set.iter().map(|(n, v)| format!("{n} = {v}")).collect::<Vec<_>>().join(" and ");
+    // Every subset of at most three parameters, every corner of it.
+    let mut subsets: Vec<Vec<usize>> = Vec::new();
+    let d = ends.len();
+    for i in 0..d {
+        for j in i + 1..d {
+            subsets.push(vec![i, j]);
+            for k in j + 1..d {
+                subsets.push(vec![i, j, k]);
+            }
+        }
+    }
+    let corner = |subset: &[usize], bits: usize| -> (Scenario, Vec<(&str, f64)>) {
+        let mut s = scenario.clone();
+        let mut set = Vec::new();
+        for (b, &i) in subset.iter().enumerate() {
+            let v = ends[i].1[(bits >> b) & 1];
+            s.set(ends[i].0, v);
+            set.push((ends[i].0, v));
+        }
+        (s, set)
+    };
+    for subset in &subsets {
+        for bits in 0..1usize << subset.len() {
+            let (s, set) = corner(subset, bits);
+            if let Err(e) = s.validate() {
+                let key = set.iter().find(|(n, _)| *n == e.key).map_or(set[0].0, |(n, _)| *n);
+                return cx.err(
+                    join("vary", key),
+                    format!(
+                        "the varied ranges reach {} together, where {}: {} (limits that couple parameters must hold \
+                         over the whole box of the ranges; narrow one of them)",
+                        describe(&set),
+                        e.key,
+                        e.reason
+                    ),
+                );
+            }
+        }
+    }
+    // The reference at the corners of its varied parameters (timing held at
+    // its longest duration, which sees the most of the sweep).
+    let timing = ["duration", "control_period", "substeps"];
+    let refs: Vec<usize> =
+        (0..d).filter(|&i| REFERENCE_PARAMS.contains(&ends[i].0) && !timing.contains(&ends[i].0)).collect();
+    if refs.is_empty() {
+        return Ok(());
+    }
+    let mut base = scenario.clone();
+    for (n, [_, hi]) in &ends {
+        if *n == "duration" {
+            base.set(n, *hi);
+        }
+    }
+    let grid = (base.duration / base.step()).max(1.0);
+    let mut sets: Vec<Vec<usize>> = refs.iter().map(|&i| vec![i]).collect();
+    if refs.len() <= 4 && grid * f64::from(1u32 << refs.len()) <= 5e7 {
+        sets = vec![refs.clone()];
+    }
+    for subset in &sets {
+        for bits in 0..1usize << subset.len() {
+            let mut s = base.clone();
+            let mut set = Vec::new();
+            for (b, &i) in subset.iter().enumerate() {
+                let v = ends[i].1[(bits >> b) & 1];
+                s.set(ends[i].0, v);
+                set.push((ends[i].0, v));
+            }
+            if s.validate().is_ok()
+                && let Err(e) = Reference::new(&s)
+            {
+                return cx.err(join("vary", set[0].0), format!("with {}: {e}; narrow the range", describe(&set)));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The `[sensitivity]` table, validated (metrics that exist, at least one

@@ -128,6 +128,28 @@ pub fn normal_quantile(p: f64) -> f64 {
     }
 }
 
+/// The `u`-quantile of the standard normal truncated to `[a, b]`, accurate
+/// far into either tail. Φ(a) rounds to 1 for `a` above about 8.3, so an
+/// interval in the upper tail is reflected into the lower one, where the
+/// tail probabilities Φ(−x) are computed directly and stay accurate down to
+/// about 1e-300. Beyond that (`a` above about 37) the tail is exponential to
+/// within 1/a²: `a + Exp(a)`, truncated at `b`.
+fn truncated_standard_normal_quantile(a: f64, b: f64, u: f64) -> f64 {
+    if a > 0.0 {
+        return -truncated_standard_normal_quantile(-b, -a, 1.0 - u);
+    }
+    // Now a <= 0: if b is far in the lower tail too, so is a.
+    let (lo, hi) = (normal_cdf(a), normal_cdf(b));
+    if hi > 0.0 && hi > lo {
+        let p = (lo + u * (hi - lo)).clamp(f64::MIN_POSITIVE, 1.0 - 1e-16);
+        return normal_quantile(p);
+    }
+    // Both ends beyond Φ's range, in the lower tail (b < -37): mirror of the
+    // exponential upper tail, e^{-|b| (|b| - x)} on (a, b].
+    let (t, w) = (-b, b - a);
+    b + (-(1.0 - u) * (1.0 - (-t * w).exp())).ln_1p() / t
+}
+
 impl Dist {
     /// The value at quantile `u ∈ (0, 1)`.
     pub fn quantile(&self, u: f64) -> f64 {
@@ -135,10 +157,9 @@ impl Dist {
             Dist::Uniform([a, b]) => a + u * (b - a),
             Dist::LogUniform([a, b]) => (a.ln() + u * (b.ln() - a.ln())).exp(),
             Dist::Normal { mean, std, min, max } => {
-                let lo = normal_cdf(min.map_or(f64::NEG_INFINITY, |m| (m - mean) / std));
-                let hi = normal_cdf(max.map_or(f64::INFINITY, |m| (m - mean) / std));
-                let p = (lo + u * (hi - lo)).clamp(1e-300, 1.0 - 1e-16);
-                let v = mean + std * normal_quantile(p);
+                let a = min.map_or(f64::NEG_INFINITY, |m| (m - mean) / std);
+                let b = max.map_or(f64::INFINITY, |m| (m - mean) / std);
+                let v = mean + std * truncated_standard_normal_quantile(a, b, u);
                 v.clamp(min.unwrap_or(f64::NEG_INFINITY), max.unwrap_or(f64::INFINITY))
             }
             Dist::Values(v) => v[((u * v.len() as f64) as usize).min(v.len() - 1)],
@@ -314,6 +335,37 @@ mod tests {
         assert_ne!(point_seed(1, 0), point_seed(1, 1));
         assert_ne!(point_seed(1, 0), point_seed(2, 0));
         assert_eq!(point_seed(7, 42), point_seed(7, 42));
+    }
+
+    #[test]
+    fn far_tail_truncated_normals_have_their_closed_form_mean() {
+        // E[X | a < X < b] = (φ(a) − φ(b)) / (Q(a) − Q(b)) for X ~ N(0, 1),
+        // evaluated with Python's math.erfc (independent of this module).
+        for (a, b, mean) in [
+            (9.0, f64::INFINITY, 9.108523105002858),
+            (9.0, 10.0, 9.108456288012398),
+            (4.0, 4.5, 4.1680795895783085),
+            (20.0, f64::INFINITY, 20.04975306852714),
+        ] {
+            let d = Dist::Normal { mean: 0.0, std: 1.0, min: Some(a), max: b.is_finite().then_some(b) };
+            let n = 20_000;
+            let vals: Vec<f64> = (0..n).map(|i| d.quantile((i as f64 + 0.5) / n as f64)).collect();
+            let m = vals.iter().sum::<f64>() / n as f64;
+            assert!((m - mean).abs() < 2e-3, "[{a}, {b}]: mean {m}, closed form {mean}");
+            assert!(vals.windows(2).all(|w| w[0] <= w[1]), "the quantile function is monotone");
+            let distinct = vals.windows(2).filter(|w| w[0] != w[1]).count();
+            assert!(distinct > n / 2, "[{a}, {b}]: draws pile up on the bound");
+            // The lower tail, mirrored.
+            let d = Dist::Normal { mean: 0.0, std: 1.0, min: b.is_finite().then_some(-b), max: Some(-a) };
+            let m = (0..n).map(|i| d.quantile((i as f64 + 0.5) / n as f64)).sum::<f64>() / n as f64;
+            assert!((m + mean).abs() < 2e-3, "[-{b}, -{a}]: mean {m}");
+        }
+        // Beyond Φ's range the exponential tail takes over.
+        let d = Dist::Normal { mean: 0.0, std: 1.0, min: Some(45.0), max: None };
+        let vals: Vec<f64> = (0..1000).map(|i| d.quantile((i as f64 + 0.5) / 1000.0)).collect();
+        let m = vals.iter().sum::<f64>() / 1000.0;
+        assert!((m - (45.0 + 1.0 / 45.0)).abs() < 1e-3, "{m}");
+        assert!(vals.windows(2).all(|w| w[0] < w[1]), "monotone in the exponential tail");
     }
 
     #[test]

@@ -27,8 +27,9 @@ impl Shard {
     /// of `auto` from the scheduler's environment through `env`.
     pub fn parse(spec: &str, env: impl Fn(&str) -> Option<String>) -> Result<Shard, String> {
         let slurm_count = env("SLURM_ARRAY_TASK_COUNT");
+        let spec = spec.trim();
         let (i, n) = match spec.split_once('/') {
-            Some(parts) => parts,
+            Some((i, n)) => (i.trim(), n.trim()),
             None if spec == "auto" => match slurm_count.as_deref() {
                 Some(c) => ("auto", c),
                 None => {

@@ -5,6 +5,7 @@ mod analysis;
 mod common;
 mod folders;
 mod gate;
+mod hostile;
 mod physics;
 mod report;
 mod shards;
