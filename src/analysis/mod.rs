@@ -3,6 +3,11 @@
 //! (columns in, numbers out): `output` reads and writes the files, `report`
 //! draws the results.
 
+pub mod compare;
 pub mod stats;
 
-pub use stats::{bootstrap_interval, quantile_sorted, wilson};
+pub use compare::{Arm, CompareError, CompareSettings, Comparison, GateOutcome, MetricChange, Verdict, sig3, sig3_opt};
+pub use stats::{
+    binomial_half_cdf, bootstrap_interval, fisher_exact, mcnemar_exact, mcnemar_exact_worse, newcombe_paired,
+    newcombe_unpaired, quantile_sorted, wilson,
+};

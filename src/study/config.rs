@@ -622,6 +622,34 @@ impl Study {
     pub fn hash(&self) -> String {
         blake3::hash(self.resolved_toml().as_bytes()).to_hex().to_string()
     }
+
+    /// The identity of the study's sample plan: BLAKE3 (hex) of its sampler,
+    /// seed, point count, varied parameters and base scenario, and nothing
+    /// else (not its name, gains or tolerance). Two studies with the same plan
+    /// hash meet the same walls and noise sequences at every point, so their
+    /// runs can be paired point by point.
+    pub fn plan_hash(&self) -> String {
+        #[derive(Serialize)]
+        struct PlanKey<'a> {
+            sampler: Sampler,
+            seed: u64,
+            runs: u64,
+            scenario: Table,
+            vary: BTreeMap<&'a str, &'a Dist>,
+        }
+        let mut scenario = Table::try_from(&self.scenario).expect("a scenario serializes");
+        for (name, _) in &self.vary {
+            scenario.remove(name);
+        }
+        let key = PlanKey {
+            sampler: self.sampler,
+            seed: self.seed,
+            runs: self.points,
+            scenario,
+            vary: self.vary.iter().map(|(n, d)| (n.as_str(), d)).collect(),
+        };
+        blake3::hash(toml::to_string(&key).expect("a plan serializes").as_bytes()).to_hex().to_string()
+    }
 }
 
 fn parse_dist(cx: &Ctx, path: &str, t: &Table, kind: ParamKind) -> Result<Dist, StudyError> {
