@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Arg, ArgMatches, Args, FromArgMatches, Parser, Subcommand, value_parser};
 
-use crate::commands::{self, CheckOptions, InputError, RunOptions, Shard};
+use crate::commands::{self, Baseline, CheckOptions, CompareOptions, InputError, Pairing, RunOptions, Shard};
 use crate::control::{GAIN_KEYS, Gains};
 use crate::model::{PARAMS, ParamKind, Scenario};
 
@@ -15,7 +15,7 @@ use crate::model::{PARAMS, ParamKind, Scenario};
 #[derive(Parser, Debug)]
 #[command(name = "forcesweep", version, about, long_about = None, after_help = "\
 `forcesweep STUDY.toml` is short for `forcesweep run STUDY.toml`.\n\
-Exit codes: 0 success, 1 `check` found runs out of tolerance (or a rerun differs), 2 bad input, 3 other failure.")]
+Exit codes: 0 success, 1 `check` found runs out of tolerance or a regression against --baseline (or a rerun differs), 2 bad input, 3 other failure.")]
 pub struct Cli {
     /// What to do.
     #[command(subcommand)]
@@ -37,8 +37,12 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// Run a study (or read its results) and fail when runs leave tolerance.
+    /// Run a study (or read its results) and fail when runs leave tolerance
+    /// (or, with --baseline, when it is worse than a baseline).
     Check(CheckArgs),
+    /// Compare two gain sets (BASE and CANDIDATE, each DIR or DIR:GAIN_SET),
+    /// paired by sample point when both come from the same sample plan.
+    Compare(CompareArgs),
     /// Re-simulate one run of a result folder and compare with its row.
     Rerun {
         /// Result folder.
@@ -116,6 +120,42 @@ pub struct CheckArgs {
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+    /// Gate on a comparison with these results (DIR or DIR:GAIN_SET): fail
+    /// when significantly worse or when the pass rate drops by more than
+    /// --max-drop, instead of when any run fails.
+    #[arg(long, value_name = "DIR[:GAIN_SET]", conflicts_with = "junit")]
+    pub baseline: Option<String>,
+    /// One-sided significance level of "worse" (with --baseline).
+    #[arg(long, default_value_t = 0.05, requires = "baseline")]
+    pub alpha: f64,
+    /// Largest allowed drop in pass rate, as a fraction (with --baseline).
+    #[arg(long, default_value_t = 0.0, requires = "baseline")]
+    pub max_drop: f64,
+}
+
+/// Arguments of `compare`.
+#[derive(Args, Debug)]
+pub struct CompareArgs {
+    /// The base: a result folder, or FOLDER:GAIN_SET.
+    pub base: String,
+    /// The candidate: a result folder, or FOLDER:GAIN_SET.
+    pub candidate: String,
+    /// Judge both by this study file's (or result folder's) tolerance
+    /// [default: the candidate's].
+    #[arg(long, value_name = "STUDY_OR_DIR")]
+    pub tolerance_from: Option<PathBuf>,
+    /// Significance level of the verdict (two-sided).
+    #[arg(long, default_value_t = 0.05)]
+    pub alpha: f64,
+    /// Require pairing by sample point (exit 2 when the sample plans differ).
+    #[arg(long, conflicts_with = "unpaired")]
+    pub paired: bool,
+    /// Compare as independent samples even when the plans match.
+    #[arg(long)]
+    pub unpaired: bool,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Arguments of `simulate`: one flag per scenario parameter and gain
@@ -292,10 +332,31 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 threads: a.threads.unwrap_or(0),
                 out: a.out,
                 quiet: a.quiet,
+                baseline: a.baseline.map(|spec| Baseline { spec, alpha: a.alpha, max_drop: a.max_drop }),
             };
             let r = commands::check(a.study.as_deref(), &opts)?;
             print!("{}", r.text);
             Ok(if r.ok { ExitCode::SUCCESS } else { ExitCode::from(1) })
+        }
+        Command::Compare(a) => {
+            let opts = CompareOptions {
+                tolerance_from: a.tolerance_from,
+                alpha: a.alpha,
+                pairing: if a.paired {
+                    Pairing::Require
+                } else if a.unpaired {
+                    Pairing::Never
+                } else {
+                    Pairing::Auto
+                },
+            };
+            let r = commands::compare(&a.base, &a.candidate, &opts)?;
+            if a.json {
+                println!("{}", r.json);
+            } else {
+                print!("{}", r.text);
+            }
+            Ok(ExitCode::SUCCESS)
         }
         Command::Rerun { results, run, trace } => {
             let (text, same) = commands::rerun(&results, run, trace.as_deref())?;

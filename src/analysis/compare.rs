@@ -399,10 +399,11 @@ mod tests {
     fn paired_counts_follow_the_points_not_the_row_order() {
         // Base passes at points 0..10 except 9; candidate's rows are in reverse
         // order and fail at 0, 1, 2 and pass at 9: b = 3, c = 1.
-        let base = arm(&(0..10).collect::<Vec<_>>(), &[true, true, true, true, true, true, true, true, true, false], &[
-            Some(0.2);
-            10
-        ]);
+        let base = arm(
+            &(0..10).collect::<Vec<_>>(),
+            &[true, true, true, true, true, true, true, true, true, false],
+            &[Some(0.2); 10],
+        );
         let pts: Vec<u64> = (0..10).rev().collect();
         let pass: Vec<bool> = pts.iter().map(|p| *p >= 3).collect();
         let metric: Vec<Option<f64>> = pts.iter().map(|p| Some(if *p < 5 { 0.1 } else { 0.3 })).collect();

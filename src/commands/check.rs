@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 
+use super::compare::{Baseline, baseline_check};
 use super::{RunOptions, input_err, load_results_study, load_study, run, table_rows, write_text};
 use crate::analysis::wilson;
 use crate::output::read_parquet;
@@ -26,11 +27,13 @@ pub struct Failure {
 }
 
 impl Failure {
-    fn severity(&self) -> f64 {
+    /// The worst violation's severity (bound multiples).
+    pub fn severity(&self) -> f64 {
         self.violations.iter().map(Violation::severity).fold(0.0, f64::max)
     }
 
-    fn message(&self) -> String {
+    /// The violations, worst first, as one line.
+    pub fn message(&self) -> String {
         self.violations
             .iter()
             .map(|v| match (v.metric.as_str(), v.value) {
@@ -66,6 +69,8 @@ pub struct CheckOptions {
     pub out: Option<PathBuf>,
     /// No progress.
     pub quiet: bool,
+    /// Gate on a comparison with these results instead of "every run passes".
+    pub baseline: Option<Baseline>,
 }
 
 fn xml_escape(s: &str) -> String {
@@ -113,6 +118,9 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
             (r.study, r.dir, r.rows)
         }
     };
+    if let Some(b) = &opts.baseline {
+        return baseline_check(&study, &dir, &rows, b, opts.max_lines);
+    }
     let plan = Plan::new(&study);
     let g = study.gains.len() as u64;
     let mut failures: Vec<Failure> = rows

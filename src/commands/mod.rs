@@ -8,6 +8,7 @@
 //! [`InputError`] (exit code 2).
 
 mod check;
+mod compare;
 mod merge;
 mod progress;
 mod rerun;
@@ -21,6 +22,7 @@ use anyhow::{Context, Result};
 use polars::prelude::{DataFrame, DataType};
 
 pub use check::{CheckOptions, CheckReport, Failure, check};
+pub use compare::{Baseline, CompareOptions, CompareReport, Pairing, compare};
 pub use merge::merge;
 pub use progress::Reporter;
 pub use rerun::rerun;

@@ -2,6 +2,7 @@
 //! studies, tables, the command line.
 
 mod common;
+mod compare;
 mod gate;
 mod physics;
 mod report;

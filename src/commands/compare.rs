@@ -1,0 +1,518 @@
+//! `forcesweep compare BASE CANDIDATE` and the baseline gate of
+//! `forcesweep check --baseline`: read two gain sets' runs, pair them by
+//! sample point when they come from the same sample plan, and hand the
+//! columns to [`crate::analysis::compare`].
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+
+use super::check::{CheckReport, Failure};
+use super::{input_err, load_results_study, load_study, table_rows};
+use crate::analysis::compare::{self as cmp, Arm, CompareSettings, Comparison, sig3, sig3_opt};
+use crate::metrics::METRIC_NAMES;
+use crate::output::read_parquet;
+use crate::sim::RunOutcome;
+use crate::study::{Plan, RunRow, Study, Tolerance};
+
+/// Whether to pair runs by sample point.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Pairing {
+    /// Pair when both sides have the same plan hash.
+    #[default]
+    Auto,
+    /// Pair, and refuse (exit 2) when the plans differ.
+    Require,
+    /// Never pair.
+    Never,
+}
+
+/// Options of `compare`.
+#[derive(Clone, Debug)]
+pub struct CompareOptions {
+    /// Judge both sides by this study's (or result folder's) tolerance
+    /// instead of the candidate's.
+    pub tolerance_from: Option<PathBuf>,
+    /// Significance level of the verdict.
+    pub alpha: f64,
+    /// Pairing.
+    pub pairing: Pairing,
+}
+
+impl Default for CompareOptions {
+    fn default() -> Self {
+        CompareOptions { tolerance_from: None, alpha: 0.05, pairing: Pairing::Auto }
+    }
+}
+
+/// The baseline of `check --baseline DIR[:gain_set]`.
+#[derive(Clone, Debug)]
+pub struct Baseline {
+    /// `DIR` or `DIR:gain_set`.
+    pub spec: String,
+    /// One-sided significance level of "worse".
+    pub alpha: f64,
+    /// Largest allowed drop in pass rate (a fraction).
+    pub max_drop: f64,
+}
+
+/// What `compare` found.
+pub struct CompareReport {
+    /// The text report.
+    pub text: String,
+    /// The same as one JSON object.
+    pub json: String,
+    /// The comparison itself.
+    pub comparison: Comparison,
+}
+
+/// One run of one side.
+struct SideRun {
+    run: u64,
+    seed: u64,
+    point: u64,
+    outcome: RunOutcome,
+}
+
+/// One side: a gain set of a result folder.
+struct Side {
+    dir: PathBuf,
+    gain_set: String,
+    study: Study,
+    runs: Vec<SideRun>,
+}
+
+impl Side {
+    fn label(&self) -> String {
+        format!("{}:{}", self.dir.display(), self.gain_set)
+    }
+
+    fn arm(&self, tol: &Tolerance) -> Arm {
+        Arm {
+            point: self.runs.iter().map(|r| r.point).collect(),
+            pass: self.runs.iter().map(|r| tol.passes(&r.outcome)).collect(),
+            metrics: METRIC_NAMES
+                .iter()
+                .map(|m| (*m, self.runs.iter().map(|r| r.outcome.metrics.get(m)).collect()))
+                .collect(),
+        }
+    }
+}
+
+/// Splits `DIR[:gain_set]`; a path that is an existing folder is taken whole.
+fn parse_spec(spec: &str) -> (PathBuf, Option<String>) {
+    if Path::new(spec).is_dir() {
+        return (PathBuf::from(spec), None);
+    }
+    match spec.rsplit_once(':') {
+        Some((d, g)) if !d.is_empty() && !g.is_empty() => (PathBuf::from(d), Some(g.to_string())),
+        _ => (PathBuf::from(spec), None),
+    }
+}
+
+/// A result folder's study and every row of its runs table.
+fn read_folder(dir: &Path) -> Result<(Study, Vec<super::TableRow>)> {
+    if !dir.is_dir() {
+        return Err(input_err(format!("{}: no such result folder", dir.display())));
+    }
+    let study = load_results_study(dir)?;
+    let table = dir.join("runs.parquet");
+    if !table.exists() {
+        return Err(input_err(format!(
+            "{}: no runs.parquet (run the study first, or merge its shards)",
+            dir.display()
+        )));
+    }
+    let rows = table_rows(&read_parquet(&table).with_context(|| format!("reading {}", table.display()))?)
+        .with_context(|| format!("reading {}", table.display()))?;
+    Ok((study, rows))
+}
+
+/// The gain set a side names, or the folder's only one.
+fn pick_gain_set(dir: &Path, study: &Study, wanted: Option<&str>) -> Result<String> {
+    let names: Vec<&str> = study.gains.iter().map(|g| g.name.as_str()).collect();
+    match wanted {
+        Some(g) if names.contains(&g) => Ok(g.to_string()),
+        Some(g) => {
+            Err(input_err(format!("{}: no gain set `{g}` in this study (it has: {})", dir.display(), names.join(", "))))
+        }
+        None if names.len() == 1 => Ok(names[0].to_string()),
+        None => Err(input_err(format!(
+            "{0}: the study has {1} gain sets ({2}); name one as {0}:GAIN_SET",
+            dir.display(),
+            names.len(),
+            names.join(", ")
+        ))),
+    }
+}
+
+fn side_from_table(dir: PathBuf, study: Study, rows: &[super::TableRow], gain_set: String) -> Side {
+    let g = study.gains.len() as u64;
+    let runs = rows
+        .iter()
+        .filter(|t| t.gain_set == gain_set)
+        .map(|t| SideRun { run: t.run, seed: t.seed, point: t.run / g, outcome: t.outcome.clone() })
+        .collect();
+    Side { dir, gain_set, study, runs }
+}
+
+fn load_side(spec: &str) -> Result<Side> {
+    let (dir, wanted) = parse_spec(spec);
+    let (study, rows) = read_folder(&dir)?;
+    let gain_set = pick_gain_set(&dir, &study, wanted.as_deref())?;
+    Ok(side_from_table(dir, study, &rows, gain_set))
+}
+
+/// Compares two sides judged by `tol`.
+fn compare_sides(base: &Side, cand: &Side, tol: &Tolerance, pairing: Pairing, alpha: f64) -> Result<Comparison> {
+    if !(alpha > 0.0 && alpha < 1.0) {
+        return Err(input_err(format!("--alpha {alpha}: must be between 0 and 1")));
+    }
+    let (hb, hc) = (base.study.plan_hash(), cand.study.plan_hash());
+    let paired = match pairing {
+        Pairing::Auto => hb == hc,
+        Pairing::Never => false,
+        Pairing::Require if hb == hc => true,
+        Pairing::Require => {
+            return Err(input_err(format!(
+                "cannot pair {} with {}: they come from different sample plans (plan hash {} vs {}: the \
+                 sampler, seed, runs, varied parameters or scenario differ); compare them unpaired instead",
+                base.label(),
+                cand.label(),
+                &hb[..12],
+                &hc[..12]
+            )));
+        }
+    };
+    let settings = CompareSettings { alpha, confidence: tol.confidence, ..CompareSettings::default() };
+    cmp::compare(&base.arm(tol), &cand.arm(tol), paired, &settings)
+        .map_err(|e| input_err(format!("{} against {}: {e}", cand.label(), base.label())))
+}
+
+fn interval(iv: [f64; 2]) -> String {
+    format!("[{}, {}]", sig3(iv[0]), sig3(iv[1]))
+}
+
+fn signed(x: f64) -> String {
+    if x > 0.0 { format!("+{}", sig3(x)) } else { sig3(x) }
+}
+
+fn p_text(p: f64) -> String {
+    if p == 0.0 { "< 1e-300".into() } else { sig3(p) }
+}
+
+/// The text form of a comparison.
+fn render(base: &Side, cand: &Side, c: &Comparison) -> String {
+    let mut t = String::new();
+    let conf = format!("{:.0} %", c.confidence * 100.0);
+    let w = base.label().len().max(cand.label().len());
+    for (role, side, k, n, r, iv) in [
+        ("base", base, c.base_passes, c.base_runs, c.base_pass_rate, c.base_interval),
+        ("candidate", cand, c.candidate_passes, c.candidate_runs, c.candidate_pass_rate, c.candidate_interval),
+    ] {
+        let _ = writeln!(
+            t,
+            "{role:<10} {:<w$}  {k} of {n} pass, pass rate {} {} ({conf} Wilson)",
+            side.label(),
+            sig3(r),
+            interval(iv)
+        );
+    }
+    if c.paired {
+        let _ = writeln!(
+            t,
+            "paired by sample point: {} points (same sample plan {})",
+            c.points.unwrap_or(0),
+            &cand.study.plan_hash()[..12]
+        );
+        let _ = writeln!(
+            t,
+            "discordant points: base passes and candidate fails {}; candidate passes and base fails {}",
+            c.base_only_pass.unwrap_or(0),
+            c.candidate_only_pass.unwrap_or(0)
+        );
+        let _ = writeln!(
+            t,
+            "exact McNemar test: p = {} (two-sided), {} (one-sided, candidate worse)",
+            p_text(c.p_value),
+            p_text(c.p_value_worse)
+        );
+        let _ = writeln!(
+            t,
+            "difference in pass rate (candidate − base): {} {} ({conf} Newcombe, paired)",
+            signed(c.difference),
+            interval(c.difference_interval)
+        );
+    } else {
+        let _ =
+            writeln!(t, "unpaired: the two come from different sample plans, so runs cannot be matched point by point");
+        let _ = writeln!(
+            t,
+            "Fisher's exact test: p = {} (two-sided), {} (one-sided, candidate worse)",
+            p_text(c.p_value),
+            p_text(c.p_value_worse)
+        );
+        let _ = writeln!(
+            t,
+            "difference in pass rate (candidate − base): {} {} ({conf} Newcombe, independent)",
+            signed(c.difference),
+            interval(c.difference_interval)
+        );
+    }
+    if c.paired {
+        let _ = writeln!(
+            t,
+            "\n{:<22} {:>6} {:>10} {:>10} {:>10} {:>22} {:>7} {:>7}",
+            "metric |value|",
+            "pairs",
+            "base p50",
+            "cand p50",
+            "Δ p50",
+            format!("{conf} bootstrap"),
+            "better",
+            "worse"
+        );
+    } else {
+        let _ = writeln!(t, "\n{:<22} {:>10} {:>10} {:>10}", "metric |value|", "base p50", "cand p50", "Δ");
+    }
+    for m in &c.metrics {
+        if m.pairs == 0 {
+            continue;
+        }
+        if c.paired {
+            let _ = writeln!(
+                t,
+                "{:<22} {:>6} {:>10} {:>10} {:>10} {:>22} {:>7} {:>7}",
+                m.metric,
+                m.pairs,
+                sig3_opt(m.base_median),
+                sig3_opt(m.candidate_median),
+                m.median_difference.map_or_else(|| "–".into(), signed),
+                m.interval.map_or_else(|| "–".into(), interval),
+                m.better.unwrap_or(0),
+                m.worse.unwrap_or(0)
+            );
+        } else {
+            let _ = writeln!(
+                t,
+                "{:<22} {:>10} {:>10} {:>10}",
+                m.metric,
+                sig3_opt(m.base_median),
+                sig3_opt(m.candidate_median),
+                m.median_difference.map_or_else(|| "–".into(), signed)
+            );
+        }
+    }
+    let _ = writeln!(
+        t,
+        "\nverdict: {} ({}, p = {} {} α = {})",
+        match c.verdict {
+            cmp::Verdict::Better => "candidate is better",
+            cmp::Verdict::Worse => "candidate is worse",
+            cmp::Verdict::NoSignificantDifference => "no significant difference",
+        },
+        if c.paired { "exact McNemar" } else { "Fisher's exact" },
+        p_text(c.p_value),
+        if c.p_value < c.alpha { "<" } else { "≥" },
+        c.alpha
+    );
+    t
+}
+
+/// The JSON object of `compare --json`: the sides, then every field of the
+/// [`Comparison`].
+#[derive(Serialize)]
+struct JsonOut<'a> {
+    base: String,
+    base_gain_set: &'a str,
+    candidate: String,
+    candidate_gain_set: &'a str,
+    #[serde(flatten)]
+    comparison: &'a Comparison,
+}
+
+/// `forcesweep compare BASE CANDIDATE`: each side a result folder or
+/// `folder:gain_set`; judged by the candidate's tolerance (or
+/// `tolerance_from`).
+pub fn compare(base: &str, candidate: &str, opts: &CompareOptions) -> Result<CompareReport> {
+    let base = load_side(base)?;
+    let cand = load_side(candidate)?;
+    let tol = match &opts.tolerance_from {
+        None => cand.study.tolerance.clone(),
+        Some(p) if p.is_dir() => load_results_study(p)?.tolerance,
+        Some(p) => load_study(p)?.tolerance,
+    };
+    let comparison = compare_sides(&base, &cand, &tol, opts.pairing, opts.alpha)?;
+    let text = render(&base, &cand, &comparison);
+    let json = serde_json::to_string_pretty(&JsonOut {
+        base: base.dir.display().to_string(),
+        base_gain_set: &base.gain_set,
+        candidate: cand.dir.display().to_string(),
+        candidate_gain_set: &cand.gain_set,
+        comparison: &comparison,
+    })?;
+    Ok(CompareReport { text, json, comparison })
+}
+
+/// `check --baseline`: every gain set of the candidate study (its rows
+/// `rows`, written in `dir`) against the baseline's gain set of the same
+/// name (or the one named in the spec, or the baseline's only one). Fails
+/// when one is significantly worse (one-sided exact McNemar, or Fisher when
+/// unpaired, at α), drops its pass rate by more than `max_drop`, or (when the
+/// study sets `min_pass_rate`) the Wilson lower bound of the pass rate is not
+/// above it. Lists the points each newly fails, worst first, with the
+/// command that re-runs them.
+pub fn baseline_check(
+    study: &Study,
+    dir: &Path,
+    rows: &[RunRow],
+    baseline: &Baseline,
+    max_lines: usize,
+) -> Result<CheckReport> {
+    if !(baseline.max_drop >= 0.0 && baseline.max_drop <= 1.0) {
+        return Err(input_err(format!("--max-drop {}: must be a fraction between 0 and 1", baseline.max_drop)));
+    }
+    let (bdir, wanted) = parse_spec(&baseline.spec);
+    let (bstudy, brows) = read_folder(&bdir)?;
+    let g = study.gains.len() as u64;
+    let plan = Plan::new(study);
+    let mut text = String::new();
+    let mut ok = true;
+    let _ = writeln!(text, "{}: {} against baseline {}", study.name, dir.display(), bdir.display());
+    for (gi, gains) in study.gains.iter().enumerate() {
+        let bname = match (&wanted, bstudy.gains.len(), study.gains.len()) {
+            (Some(w), _, _) => pick_gain_set(&bdir, &bstudy, Some(w))?,
+            (None, 1, 1) => bstudy.gains[0].name.clone(),
+            (None, _, _) => pick_gain_set(&bdir, &bstudy, Some(&gains.name))?,
+        };
+        let base = side_from_table(bdir.clone(), bstudy.clone(), &brows, bname);
+        let cand = Side {
+            dir: dir.to_path_buf(),
+            gain_set: gains.name.clone(),
+            study: study.clone(),
+            runs: rows
+                .iter()
+                .filter(|r| r.gain == gi)
+                .map(|r| SideRun { run: r.run, seed: r.seed, point: r.run / g, outcome: r.outcome.clone() })
+                .collect(),
+        };
+        let c = compare_sides(&base, &cand, &study.tolerance, Pairing::Auto, baseline.alpha)?;
+        let gate = c.gate(baseline.max_drop);
+        ok &= gate.ok();
+        let _ = writeln!(
+            text,
+            "gain set {} against baseline {}: {}",
+            cand.gain_set,
+            base.gain_set,
+            if c.paired {
+                format!("paired on {} points", c.points.unwrap_or(0))
+            } else {
+                "unpaired (different sample plans)".to_string()
+            }
+        );
+        let _ = writeln!(
+            text,
+            "  pass rate {} {} against {} {}; difference {} {}",
+            sig3(c.candidate_pass_rate),
+            interval(c.candidate_interval),
+            sig3(c.base_pass_rate),
+            interval(c.base_interval),
+            signed(c.difference),
+            interval(c.difference_interval)
+        );
+        if c.paired {
+            let _ = writeln!(
+                text,
+                "  newly failing points {}, newly passing {}; one-sided exact McNemar p = {}",
+                c.base_only_pass.unwrap_or(0),
+                c.candidate_only_pass.unwrap_or(0),
+                p_text(c.p_value_worse)
+            );
+        } else {
+            let _ = writeln!(text, "  one-sided Fisher's exact p = {}", p_text(c.p_value_worse));
+        }
+        // The points the candidate newly fails, worst first.
+        let by_point: std::collections::HashMap<u64, &SideRun> = cand.runs.iter().map(|r| (r.point, r)).collect();
+        let mut newly: Vec<Failure> = c
+            .newly_failing
+            .iter()
+            .filter_map(|p| by_point.get(p))
+            .map(|r| {
+                let s = plan.scenario(r.point);
+                let mut violations = study.tolerance.violations(&r.outcome);
+                violations.sort_by(|a, b| b.severity().total_cmp(&a.severity()));
+                Failure {
+                    run: r.run,
+                    seed: r.seed,
+                    gain_set: cand.gain_set.clone(),
+                    params: study.vary.iter().map(|(n, _)| (n.clone(), s.get(n).expect("known"))).collect(),
+                    violations,
+                }
+            })
+            .collect();
+        newly.sort_by(|a, b| b.severity().total_cmp(&a.severity()).then(a.run.cmp(&b.run)));
+        for f in newly.iter().take(max_lines) {
+            let params: Vec<String> = f.params.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            let _ = writeln!(
+                text,
+                "  NEW FAIL run {} (point {}, seed {}{}{}): {}",
+                f.run,
+                f.run / g,
+                f.seed,
+                if params.is_empty() { "" } else { ", " },
+                params.join(", "),
+                f.message()
+            );
+            let _ = writeln!(text, "       reproduce: forcesweep rerun {} --run {}", dir.display(), f.run);
+        }
+        if newly.len() > max_lines {
+            let _ = writeln!(text, "  ... and {} more newly failing points", newly.len() - max_lines);
+        }
+        let _ = writeln!(
+            text,
+            "  gate: {} (one-sided p {} {} α = {}); pass-rate drop {} {} max-drop {} → {}",
+            if gate.significantly_worse { "significantly worse" } else { "not significantly worse" },
+            p_text(c.p_value_worse),
+            if gate.significantly_worse { "<" } else { "≥" },
+            c.alpha,
+            sig3(c.base_pass_rate - c.candidate_pass_rate),
+            if gate.dropped_too_far { ">" } else { "≤" },
+            baseline.max_drop,
+            if gate.ok() { "PASS" } else { "FAIL" }
+        );
+    }
+    if let Some(min) = study.tolerance.min_pass_rate {
+        let n = rows.len() as u64;
+        let passed = rows.iter().filter(|r| r.pass).count() as u64;
+        let (lo, _) = crate::analysis::wilson(passed, n, study.tolerance.confidence);
+        ok &= lo > min;
+        let _ = writeln!(
+            text,
+            "min_pass_rate: lower {:.0} % Wilson bound {} {} {min} → {}",
+            study.tolerance.confidence * 100.0,
+            sig3(lo),
+            if lo > min { ">" } else { "≤" },
+            if lo > min { "PASS" } else { "FAIL" }
+        );
+    }
+    let _ = writeln!(text, "gate: no regression against the baseline → {}", if ok { "PASS" } else { "FAIL" });
+    Ok(CheckReport { text, ok })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn specs_split_on_the_last_colon_unless_the_whole_is_a_folder() {
+        assert_eq!(parse_spec("results/x:seed"), (PathBuf::from("results/x"), Some("seed".into())));
+        assert_eq!(parse_spec("a:b:unit-kp"), (PathBuf::from("a:b"), Some("unit-kp".into())));
+        assert_eq!(parse_spec("results/x"), (PathBuf::from("results/x"), None));
+        let dir = tempfile::tempdir().unwrap();
+        let odd = dir.path().join("with:colon");
+        std::fs::create_dir(&odd).unwrap();
+        assert_eq!(parse_spec(odd.to_str().unwrap()), (odd.clone(), None));
+    }
+}
