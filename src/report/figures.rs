@@ -11,11 +11,11 @@ use crate::model::Scenario;
 
 type Drawn = Result<(), String>;
 
-fn e<E: std::fmt::Debug>(x: E) -> String {
+pub(super) fn e<E: std::fmt::Debug>(x: E) -> String {
     format!("{x:?}")
 }
 
-const FONT: &str = "sans-serif";
+pub(super) const FONT: &str = "sans-serif";
 
 /// Tick labels for an axis spanning `[lo, hi]`: as many decimals as the tick
 /// spacing needs, thousands as `k`, and an exact `0`.
@@ -38,7 +38,7 @@ fn ticker(lo: f64, hi: f64) -> impl Fn(&f64) -> String {
 }
 
 /// `[lo, hi]` of `values` (and `extra`), padded so it is never empty.
-fn span(values: impl Iterator<Item = f64>, extra: Option<f64>) -> (f64, f64) {
+pub(super) fn span(values: impl Iterator<Item = f64>, extra: Option<f64>) -> (f64, f64) {
     let (mut lo, mut hi) =
         values.chain(extra).fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
     if !lo.is_finite() {
@@ -54,21 +54,21 @@ fn span(values: impl Iterator<Item = f64>, extra: Option<f64>) -> (f64, f64) {
 }
 
 /// One axis of a chart: its range and its label (with unit).
-struct Axis<'a> {
+pub(super) struct Axis<'a> {
     lo: f64,
     hi: f64,
     desc: &'a str,
 }
 
-fn axis(lo: f64, hi: f64, desc: &str) -> Axis<'_> {
+pub(super) fn axis(lo: f64, hi: f64, desc: &str) -> Axis<'_> {
     Axis { lo, hi, desc }
 }
 
-type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+pub(super) type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// A captioned chart on `area` with labelled axes, tick labels fitted to the
 /// ranges, and a grid unless `grid` is false; `small` for the three-up panels.
-fn frame<'a, DB: DrawingBackend>(
+pub(super) fn frame<'a, DB: DrawingBackend>(
     area: &'a DrawingArea<DB, Shift>,
     caption: &str,
     small: bool,
@@ -121,7 +121,7 @@ fn text_block<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, lines: &[&str])
     Ok(())
 }
 
-fn message<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, text: &str) -> Drawn {
+pub(super) fn message<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, text: &str) -> Drawn {
     area.draw(&Text::new(title.to_string(), (20, 20), (FONT, 20).into_font())).map_err(e)?;
     area.draw(&Text::new(text.to_string(), (20, 50), (FONT, 16).into_font())).map_err(e)?;
     Ok(())

@@ -9,6 +9,7 @@
 //! checked bit for bit against their rows. Text is drawn with the bundled
 //! DejaVu Sans, so no system fonts are needed.
 
+mod comparison;
 mod figures;
 
 use std::collections::BTreeMap;
@@ -173,16 +174,14 @@ fn slug(s: &str) -> String {
     s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect()
 }
 
+/// A table number at three significant figures; "–" when absent.
 fn fmt_opt(v: Option<f64>) -> String {
-    match v {
-        None => "–".into(),
-        Some(x) if x.is_nan() => "–".into(),
-        Some(x) if x != 0.0 && (x.abs() >= 1e5 || x.abs() < 1e-3) => format!("{x:.3e}"),
-        Some(x) => {
-            let t = format!("{x:.4}");
-            if t.contains('.') { t.trim_end_matches('0').trim_end_matches('.').to_string() } else { t }
-        }
-    }
+    crate::analysis::sig3_opt(v)
+}
+
+/// A count (whole number), as is.
+fn fmt_count(v: Option<f64>) -> String {
+    v.map_or_else(|| "–".into(), |x| format!("{}", x as u64))
 }
 
 fn html_escape(s: &str) -> String {
@@ -213,19 +212,47 @@ pub fn write_report(results: &Path, out: &Path) -> Result<PathBuf> {
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>forcesweep: {0}</title>\n<style>\
 body{{font-family:sans-serif;margin:2em;max-width:1500px}} table{{border-collapse:collapse;margin:1em 0}} \
 td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}} th{{background:#eee}} td:first-child{{text-align:left}} \
-img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:auto}} pre{{background:#f6f6f6;padding:1em;overflow:auto}}</style></head><body>\n\
+img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:auto}} pre{{background:#f6f6f6;padding:1em;overflow:auto}} ul.answer{{font-size:1.1em;line-height:1.6}}</style></head><body>\n\
 <h1>Study <code>{0}</code></h1>\n<p>{1}</p>",
         html_escape(&study.name),
         html_escape(&study.description)
     );
     let _ = writeln!(md, "# Study `{}`\n\n{}\n", study.name, study.description);
 
-    // Summary table.
+    // What passing means.
     let total = runs.run.len();
     let tol: Vec<String> = study.tolerance.bounds.iter().map(|(m, b)| format!("|{m}| ≤ {b}")).collect();
     let gate = if tol.is_empty() { "not diverged".to_string() } else { format!("not diverged, {}", tol.join(", ")) };
     let _ = writeln!(html, "<p>{total} runs. A run passes when: {}.</p>", html_escape(&gate));
     let _ = writeln!(md, "{total} runs. A run passes when: {gate}.\n");
+
+    // The answer first: one line per gain set, best first, and the comparison figure.
+    if let Some(o) = comparison::overview(&study, &runs) {
+        let best = o.lines[0].name.clone();
+        let _ = writeln!(html, "<h2>Gain sets</h2>\n<ul class=\"answer\">");
+        let _ = writeln!(md, "## Gain sets\n");
+        for l in &o.lines {
+            let (head, tail) = comparison::line_text(l, &best, o.confidence);
+            let _ = writeln!(
+                html,
+                "<li><b>{}</b>: {}; {}</li>",
+                html_escape(&l.name),
+                html_escape(&head),
+                html_escape(&tail)
+            );
+            let _ = writeln!(md, "- **{}**: {head}; {tail}", l.name);
+        }
+        html.push_str("</ul>\n");
+        md.push('\n');
+        if o.lines.len() > 1 {
+            let file = both!(tmp, "comparison", (1800, 620), comparison::figure, &o);
+            let svg = file.replace(".png", ".svg");
+            let _ = writeln!(html, "<a href=\"{svg}\"><img src=\"{file}\" alt=\"gain sets compared\"></a>");
+            let _ = writeln!(md, "![gain sets compared]({file})\n");
+        }
+    }
+
+    // Summary table.
     let sum_cols = |name: &str| -> Result<Vec<Option<f64>>> { Ok(floats(&summary, name)?) };
     let gain_names: Vec<String> =
         summary.column("gain_set")?.str()?.iter().map(|s| s.unwrap_or("").to_string()).collect();
@@ -272,14 +299,9 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
     for i in 0..summary.height() {
         let mut cells = vec![gain_names[i].clone()];
         cells.extend(groups.iter().map(|(_, c)| c[i].clone()));
-        cells.push(fmt_opt(n_runs[i]));
-        cells.push(fmt_opt(n_div[i]));
-        cells.push(format!(
-            "{:.3} [{:.3}, {:.3}]",
-            rate[i].unwrap_or(f64::NAN),
-            lo[i].unwrap_or(f64::NAN),
-            hi[i].unwrap_or(f64::NAN)
-        ));
+        cells.push(fmt_count(n_runs[i]));
+        cells.push(fmt_count(n_div[i]));
+        cells.push(format!("{} [{}, {}]", fmt_opt(rate[i]), fmt_opt(lo[i]), fmt_opt(hi[i])));
         for j in 0..PLOTTED.len() {
             cells.push(format!("{} / {}", fmt_opt(p50[j][i]), fmt_opt(p95[j][i])));
         }

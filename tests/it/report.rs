@@ -78,3 +78,48 @@ fn the_report_refuses_tables_that_are_not_from_its_study() {
     assert!(err.to_string().contains("re-simulated run"), "{err}");
     assert!(!dir.path().join("r").exists());
 }
+
+/// Significant digits of a printed number ("0.0370" → 3, "19500" → 3).
+fn significant(s: &str) -> usize {
+    let s = s.trim_start_matches('-');
+    let mantissa = s.split('e').next().unwrap_or(s);
+    let digits: String = mantissa.chars().filter(|c| c.is_ascii_digit()).collect();
+    let digits = digits.trim_start_matches('0');
+    let digits = if mantissa.contains('.') { digits } else { digits.trim_end_matches('0') };
+    digits.len()
+}
+
+#[test]
+fn the_report_opens_with_the_gain_sets_compared_at_three_significant_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = study_file(dir.path(), "s.toml", &small_study("cmp", 12, "lhs"));
+    let rdir = dir.path().join("cmp-report");
+    run(
+        &study,
+        &RunOptions { out: Some(dir.path().join("res")), report_dir: Some(rdir.clone()), quiet: true, ..RunOptions::default() },
+    )
+    .unwrap();
+    let html = std::fs::read_to_string(rdir.join("index.html")).unwrap();
+    let (open, summary) = (html.find("<h2>Gain sets</h2>").unwrap(), html.find("<h2>Summary</h2>").unwrap());
+    assert!(open < summary, "the answer comes first");
+    let opening = &html[open..summary];
+    assert_eq!(opening.matches("<li>").count(), 2, "{opening}");
+    assert!(opening.contains("the best") && opening.contains("exact McNemar p = "), "{opening}");
+    assert!(opening.find("comparison.png").is_some(), "{opening}");
+    assert_eq!(png_size(&rdir.join("comparison.png")), (1800, 620));
+    assert!(std::fs::read_to_string(rdir.join("comparison.svg")).unwrap().contains("<svg"));
+    // Every number in the summary and quantile tables has at most three significant figures.
+    let tables = &html[summary..html.find("<h2>Gain set <code>").unwrap()];
+    let mut seen = 0;
+    for cell in tables.split("<td>").skip(1) {
+        let cell = cell.split("</td>").next().unwrap();
+        for tok in cell.split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-' || c == 'e')) {
+            let tok = tok.trim_matches(|c| c == '-' || c == 'e');
+            if tok.chars().any(|c| c.is_ascii_digit()) {
+                seen += 1;
+                assert!(significant(tok) <= 3, "{tok} in {cell}");
+            }
+        }
+    }
+    assert!(seen > 100, "{seen} numbers checked");
+}

@@ -1,0 +1,325 @@
+//! The comparison of a study's gain sets, which opens the report: one line
+//! per gain set (pass rate with its Wilson interval and how it compares with
+//! the best, paired by sample point) and one figure: pass rate per gain set
+//! with intervals, a paired scatter of a metric (base against best, the
+//! diagonal drawn) and pass rate per wall-stiffness bin for every gain set.
+
+use std::collections::HashMap;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use super::Runs;
+use super::figures::{FONT, axis, e, frame, span};
+use crate::analysis::compare::{Arm, CompareSettings, Comparison, Verdict, compare};
+use crate::analysis::{sig3, wilson};
+use crate::study::Study;
+
+/// One gain set's line in the opening.
+pub(crate) struct Line {
+    /// Gain-set name.
+    pub name: String,
+    /// Passing runs and runs.
+    pub passes: u64,
+    /// Runs.
+    pub runs: u64,
+    /// Wilson interval.
+    pub interval: (f64, f64),
+    /// Against the best (none for the best itself).
+    pub vs_best: Option<Comparison>,
+}
+
+/// Everything the opening and its figure show.
+pub(crate) struct Overview {
+    /// Lines in descending pass rate (the best first).
+    pub lines: Vec<Line>,
+    /// Metric of the paired scatter, its label and bound.
+    pub metric: (&'static str, &'static str, Option<f64>),
+    /// The scatter's base (the study's first gain set, or the runner-up when
+    /// that is the best) and candidate (the best).
+    pub pair: (String, String),
+    /// Paired (base, candidate) values of the metric.
+    pub points: Vec<(f64, f64)>,
+    /// Stiffness bin edges (N/m).
+    pub edges: Vec<f64>,
+    /// Per gain set in study order: pass rate per stiffness bin (none when empty).
+    pub binned: Vec<(String, Vec<Option<f64>>)>,
+    /// Confidence level of the intervals.
+    pub confidence: f64,
+}
+
+impl Line {
+    /// Pass rate.
+    pub fn rate(&self) -> f64 {
+        self.passes as f64 / self.runs.max(1) as f64
+    }
+}
+
+/// Summarises every gain set of `study` against the best.
+pub(crate) fn overview(study: &Study, runs: &Runs) -> Option<Overview> {
+    let g = study.gains.len() as u64;
+    let conf = study.tolerance.confidence;
+    let arms: Vec<(String, Vec<usize>, Arm)> = study
+        .gains
+        .iter()
+        .map(|gs| {
+            let idx = runs.of(&gs.name);
+            let arm = Arm {
+                point: idx.iter().map(|&i| runs.run[i] / g).collect(),
+                pass: idx.iter().map(|&i| runs.pass[i]).collect(),
+                metrics: Vec::new(),
+            };
+            (gs.name.clone(), idx, arm)
+        })
+        .filter(|(_, idx, _)| !idx.is_empty())
+        .collect();
+    if arms.is_empty() {
+        return None;
+    }
+    let rate = |a: &Arm| a.pass.iter().filter(|p| **p).count() as f64 / a.pass.len() as f64;
+    // The best: highest pass rate, the earlier gain set on ties.
+    let best = (0..arms.len()).fold(0, |b, i| if rate(&arms[i].2) > rate(&arms[b].2) { i } else { b });
+    let settings = CompareSettings { confidence: conf, ..CompareSettings::default() };
+    let mut lines: Vec<Line> = arms
+        .iter()
+        .enumerate()
+        .map(|(i, (name, _, arm))| {
+            let passes = arm.pass.iter().filter(|p| **p).count() as u64;
+            let runs_n = arm.pass.len() as u64;
+            Line {
+                name: name.clone(),
+                passes,
+                runs: runs_n,
+                interval: wilson(passes, runs_n, conf),
+                vs_best: (i != best).then(|| compare(&arms[best].2, arm, true, &settings).ok()).flatten(),
+            }
+        })
+        .collect();
+    lines.sort_by(|a, b| b.rate().total_cmp(&a.rate()));
+
+    let metric = study
+        .tolerance
+        .bounds
+        .keys()
+        .find_map(|k| super::PLOTTED.iter().find(|(m, _)| m == k))
+        .copied()
+        .unwrap_or(super::PLOTTED[3]);
+    let bound = study.tolerance.bounds.get(metric.0).copied();
+    let base = if best == 0 { arms.len().min(2) - 1 } else { 0 };
+    let col = &runs.metrics[metric.0];
+    let by_point: HashMap<u64, usize> = arms[best].1.iter().map(|&i| (runs.run[i] / g, i)).collect();
+    let points: Vec<(f64, f64)> = arms[base]
+        .1
+        .iter()
+        .filter_map(|&i| {
+            let j = *by_point.get(&(runs.run[i] / g))?;
+            Some((col[i]?, col[j]?))
+        })
+        .filter(|(a, b)| a.is_finite() && b.is_finite())
+        .collect();
+
+    let (klo, khi) = arms
+        .iter()
+        .flat_map(|a| a.1.iter().map(|&i| runs.stiffness[i]))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
+    let bins = if khi > klo { 6 } else { 1 };
+    let edges: Vec<f64> = if khi > klo {
+        (0..=bins).map(|b| klo + (khi - klo) * b as f64 / bins as f64).collect()
+    } else {
+        vec![klo - 0.5 * klo.abs().max(1.0), klo + 0.5 * klo.abs().max(1.0)]
+    };
+    let bin = |v: f64| (edges.partition_point(|x| *x <= v).saturating_sub(1)).min(edges.len() - 2);
+    let binned = arms
+        .iter()
+        .map(|(name, idx, _)| {
+            let mut counts = vec![(0u64, 0u64); edges.len() - 1];
+            for &i in idx {
+                let c = &mut counts[bin(runs.stiffness[i])];
+                c.0 += u64::from(runs.pass[i]);
+                c.1 += 1;
+            }
+            (name.clone(), counts.iter().map(|&(k, n)| (n > 0).then(|| k as f64 / n as f64)).collect())
+        })
+        .collect();
+    Some(Overview {
+        lines,
+        metric: (metric.0, metric.1, bound),
+        pair: (arms[base].0.clone(), arms[best].0.clone()),
+        points,
+        edges,
+        binned,
+        confidence: conf,
+    })
+}
+
+/// The opening sentence of a gain set: pass rate, interval and how it
+/// compares with the best (plain text; the caller escapes it).
+pub(crate) fn line_text(l: &Line, best: &str, conf: f64) -> (String, String) {
+    let head = format!(
+        "pass rate {} [{}, {}] ({} of {} runs; {:.0} % Wilson interval)",
+        sig3(l.rate()),
+        sig3(l.interval.0),
+        sig3(l.interval.1),
+        l.passes,
+        l.runs,
+        conf * 100.0
+    );
+    let tail = match &l.vs_best {
+        None if l.name == best => "the best".to_string(),
+        None => "not compared".to_string(),
+        Some(c) => {
+            let p = if c.p_value == 0.0 { "< 1e-300".to_string() } else { sig3(c.p_value) };
+            let how = match c.verdict {
+                Verdict::Worse => "significantly worse",
+                Verdict::Better => "significantly better",
+                Verdict::NoSignificantDifference => "no significant difference",
+            };
+            format!(
+                "{how} than {best}: {} [{}, {}] in pass rate; {best} passes {} points this one fails and fails {} it passes (exact McNemar p = {p})",
+                sig3(c.difference),
+                sig3(c.difference_interval[0]),
+                sig3(c.difference_interval[1]),
+                c.base_only_pass.unwrap_or(0),
+                c.candidate_only_pass.unwrap_or(0),
+            )
+        }
+    };
+    (head, tail)
+}
+
+/// Colour of gain set `i`.
+fn colour(i: usize) -> RGBColor {
+    const C: [RGBColor; 8] = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+    ];
+    C[i % C.len()]
+}
+
+/// The comparison figure: three panels side by side.
+pub(crate) fn figure<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, o: &Overview) -> Result<(), String> {
+    root.fill(&WHITE).map_err(e)?;
+    let area = root.titled("gain sets compared (every gain set meets the same sample points)", (FONT, 26)).map_err(e)?;
+    let panels = area.split_evenly((1, 3));
+    // Study order of the gain sets (for colours), from the binned list.
+    let order: Vec<&str> = o.binned.iter().map(|(n, _)| n.as_str()).collect();
+    let col_of = |name: &str| colour(order.iter().position(|n| *n == name).unwrap_or(0));
+
+    // 1. Pass rate per gain set with its interval, best at the left.
+    let n = o.lines.len();
+    let ylo = o.lines.iter().map(|l| l.interval.0).fold(1.0, f64::min);
+    let ylo = ((ylo - 0.05) * 10.0).floor().max(0.0) / 10.0;
+    let names: Vec<String> = o.lines.iter().map(|l| l.name.clone()).collect();
+    let label = move |x: &f64| {
+        let i = x.round();
+        if (x - i).abs() < 1e-6 && i >= 0.0 { names.get(i as usize).cloned().unwrap_or_default() } else { String::new() }
+    };
+    let mut c = ChartBuilder::on(&panels[0])
+        .margin(14)
+        .caption(format!("pass rate, {:.0} % Wilson interval", o.confidence * 100.0), (FONT, 19))
+        .x_label_area_size(48)
+        .y_label_area_size(70)
+        .build_cartesian_2d(-0.5..(n as f64 - 0.5), ylo..1.0)
+        .map_err(e)?;
+    c.configure_mesh()
+        .disable_x_mesh()
+        .x_labels(n.max(2) * 2 + 1)
+        .x_label_formatter(&label)
+        .y_labels(6)
+        .y_label_formatter(&|v| format!("{v:.2}"))
+        .y_desc("pass rate")
+        .label_style((FONT, 14))
+        .axis_desc_style((FONT, 16))
+        .draw()
+        .map_err(e)?;
+    for (i, l) in o.lines.iter().enumerate() {
+        let x = i as f64;
+        let col = col_of(&l.name);
+        c.draw_series([PathElement::new([(x, l.interval.0), (x, l.interval.1)], col.stroke_width(3))]).map_err(e)?;
+        for y in [l.interval.0, l.interval.1] {
+            c.draw_series([PathElement::new([(x - 0.12, y), (x + 0.12, y)], col.stroke_width(3))]).map_err(e)?;
+        }
+        c.draw_series([Circle::new((x, l.rate()), 6, col.filled())]).map_err(e)?;
+        let style = TextStyle::from((FONT, 15).into_font()).pos(plotters::style::text_anchor::Pos::new(
+            plotters::style::text_anchor::HPos::Left,
+            plotters::style::text_anchor::VPos::Center,
+        ));
+        c.draw_series([Text::new(sig3(l.rate()), (x + 0.15, l.rate()), style)]).map_err(e)?;
+    }
+
+    // 2. Paired scatter of the metric, base against the best.
+    let (m, mlabel, bound) = o.metric;
+    let (base, cand) = &o.pair;
+    if o.points.is_empty() || base == cand {
+        super::figures::message(&panels[1], mlabel, "one gain set only: nothing to pair")?;
+    } else {
+        let (lo, hi) = span(o.points.iter().flat_map(|p| [p.0, p.1]), bound);
+        let lo = lo.max(0.0);
+        let mut c = frame(
+            &panels[1],
+            &format!("{m}, paired by sample point"),
+            false,
+            true,
+            axis(lo, hi, &format!("{base}: {mlabel}")),
+            axis(lo, hi, &format!("{cand}: {mlabel}")),
+        )?;
+        c.draw_series(o.points.iter().map(|&(a, b)| Circle::new((a, b), 2, col_of(cand).mix(0.5).filled())))
+            .map_err(e)?;
+        c.draw_series(LineSeries::new([(lo, lo), (hi, hi)], BLACK.stroke_width(1)))
+            .map_err(e)?
+            .label("diagonal: no change")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(1)));
+        if let Some(b) = bound {
+            c.draw_series(LineSeries::new([(b, lo), (b, hi)], RED.stroke_width(1)))
+                .map_err(e)?
+                .label(format!("tolerance {b}"))
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(1)));
+            c.draw_series(LineSeries::new([(lo, b), (hi, b)], RED.stroke_width(1))).map_err(e)?;
+        }
+        c.configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .label_font((FONT, 13))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(e)?;
+    }
+
+    // 3. Pass rate per stiffness bin, every gain set.
+    let edges = &o.edges;
+    let mut c = frame(
+        &panels[2],
+        "pass rate per wall-stiffness bin",
+        false,
+        true,
+        axis(edges[0], edges[edges.len() - 1], "wall stiffness (N/m)"),
+        axis(0.0, 1.02, "pass rate"),
+    )?;
+    for (i, (name, rates)) in o.binned.iter().enumerate() {
+        let col = colour(i);
+        let pts: Vec<(f64, f64)> = rates
+            .iter()
+            .enumerate()
+            .filter_map(|(b, r)| r.map(|r| ((edges[b] + edges[b + 1]) / 2.0, r)))
+            .collect();
+        c.draw_series(LineSeries::new(pts.clone(), col.stroke_width(2)))
+            .map_err(e)?
+            .label(name.clone())
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], col.stroke_width(2)));
+        c.draw_series(pts.iter().map(|&p| Circle::new(p, 4, col.filled()))).map_err(e)?;
+    }
+    c.configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .label_font((FONT, 13))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(e)?;
+    Ok(())
+}
