@@ -123,7 +123,7 @@ pub struct CheckArgs {
     /// Gate on a comparison with these results (DIR or DIR:GAIN_SET): fail
     /// when significantly worse or when the pass rate drops by more than
     /// --max-drop, instead of when any run fails.
-    #[arg(long, value_name = "DIR[:GAIN_SET]", conflicts_with = "junit")]
+    #[arg(long, value_name = "DIR[:GAIN_SET]")]
     pub baseline: Option<String>,
     /// One-sided significance level of "worse" (with --baseline).
     #[arg(long, default_value_t = 0.05, requires = "baseline")]

@@ -73,7 +73,7 @@ pub struct CheckOptions {
     pub baseline: Option<Baseline>,
 }
 
-fn xml_escape(s: &str) -> String {
+pub(super) fn xml_escape(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
 
@@ -114,12 +114,15 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
                 quiet: opts.quiet,
                 ..RunOptions::default()
             };
+            if let Some(b) = &opts.baseline {
+                super::compare::refuse_overwriting(b, path, opts.out.as_deref())?;
+            }
             let r = run(path, &ro)?;
             (r.study, r.dir, r.rows)
         }
     };
     if let Some(b) = &opts.baseline {
-        return baseline_check(&study, &dir, &rows, b, opts.max_lines);
+        return baseline_check(&study, &dir, &rows, b, opts.max_lines, opts.junit.as_deref());
     }
     let plan = Plan::new(&study);
     let g = study.gains.len() as u64;

@@ -9,8 +9,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use serde::Serialize;
 
-use super::check::{CheckReport, Failure};
-use super::{input_err, load_results_study, load_study, table_rows};
+use super::check::{CheckReport, Failure, xml_escape};
+use super::{input_err, load_results_study, load_study, table_rows, write_text};
 use crate::analysis::compare::{self as cmp, Arm, CompareSettings, Comparison, sig3, sig3_opt};
 use crate::metrics::METRIC_NAMES;
 use crate::output::read_parquet;
@@ -163,6 +163,30 @@ fn load_side(spec: &str) -> Result<Side> {
     let (study, rows) = read_folder(&dir)?;
     let gain_set = pick_gain_set(&dir, &study, wanted.as_deref())?;
     Ok(side_from_table(dir, study, &rows, gain_set))
+}
+
+/// Refuses a `check --baseline` whose run would write over the baseline
+/// (the study's output folder is the baseline folder): the gate would then
+/// compare the new results with themselves.
+pub(super) fn refuse_overwriting(b: &Baseline, study_path: &Path, out: Option<&Path>) -> Result<()> {
+    let (bdir, _) = parse_spec(&b.spec);
+    let out = match out {
+        Some(o) => o.to_path_buf(),
+        None => Path::new("results").join(load_study(study_path)?.name),
+    };
+    let same = match (bdir.canonicalize(), out.canonicalize()) {
+        (Ok(a), Ok(o)) => a == o,
+        _ => bdir == out,
+    };
+    if same {
+        return Err(input_err(format!(
+            "--baseline {}: this is where the run writes its results ({}); keep the baseline elsewhere \
+             (e.g. `forcesweep run STUDY --out baseline/NAME` on main)",
+            b.spec,
+            out.display()
+        )));
+    }
+    Ok(())
 }
 
 /// Compares two sides judged by `tol`.
@@ -363,13 +387,14 @@ pub fn compare(base: &str, candidate: &str, opts: &CompareOptions) -> Result<Com
 /// unpaired, at α), drops its pass rate by more than `max_drop`, or (when the
 /// study sets `min_pass_rate`) the Wilson lower bound of the pass rate is not
 /// above it. Lists the points each newly fails, worst first, with the
-/// command that re-runs them.
+/// command that re-runs them; `junit` gets one test case per gain set.
 pub fn baseline_check(
     study: &Study,
     dir: &Path,
     rows: &[RunRow],
     baseline: &Baseline,
     max_lines: usize,
+    junit: Option<&Path>,
 ) -> Result<CheckReport> {
     if !(baseline.max_drop >= 0.0 && baseline.max_drop <= 1.0) {
         return Err(input_err(format!("--max-drop {}: must be a fraction between 0 and 1", baseline.max_drop)));
@@ -380,6 +405,29 @@ pub fn baseline_check(
     let plan = Plan::new(study);
     let mut text = String::new();
     let mut ok = true;
+    // JUnit: one test case per gain set (its gate, the failure holding its
+    // lines of the report) and one for `min_pass_rate`.
+    let mut cases = String::new();
+    let mut n_cases = 0usize;
+    let mut n_failed = 0usize;
+    let mut case = |class: &str, name: &str, failure: Option<(String, String)>| {
+        n_cases += 1;
+        let (class, name) = (xml_escape(class), xml_escape(name));
+        match failure {
+            None => {
+                let _ = writeln!(cases, "    <testcase classname=\"{class}\" name=\"{name}\"/>");
+            }
+            Some((msg, body)) => {
+                n_failed += 1;
+                let _ = writeln!(
+                    cases,
+                    "    <testcase classname=\"{class}\" name=\"{name}\">\n      <failure message=\"{}\">{}</failure>\n    </testcase>",
+                    xml_escape(&msg),
+                    xml_escape(&body)
+                );
+            }
+        }
+    };
     let _ = writeln!(text, "{}: {} against baseline {}", study.name, dir.display(), bdir.display());
     for (gi, gains) in study.gains.iter().enumerate() {
         let bname = match (&wanted, bstudy.gains.len(), study.gains.len()) {
@@ -398,6 +446,7 @@ pub fn baseline_check(
                 .map(|r| SideRun { run: r.run, seed: r.seed, point: r.run / g, outcome: r.outcome.clone() })
                 .collect(),
         };
+        let start = text.len();
         let c = compare_sides(&base, &cand, &study.tolerance, Pairing::Auto, baseline.alpha)?;
         let gate = c.gate(baseline.max_drop);
         ok &= gate.ok();
@@ -482,12 +531,20 @@ pub fn baseline_check(
             baseline.max_drop,
             if gate.ok() { "PASS" } else { "FAIL" }
         );
+        let verdict = text.lines().last().unwrap_or_default().trim().to_string();
+        let section = text[start..].to_string();
+        case(
+            &format!("{}.{}", study.name, cand.gain_set),
+            &format!("no regression against {}", base.label()),
+            (!gate.ok()).then_some((verdict, section)),
+        );
     }
     if let Some(min) = study.tolerance.min_pass_rate {
         let n = rows.len() as u64;
         let passed = rows.iter().filter(|r| r.pass).count() as u64;
         let (lo, _) = crate::analysis::wilson(passed, n, study.tolerance.confidence);
         ok &= lo > min;
+        let start = text.len();
         let _ = writeln!(
             text,
             "min_pass_rate: lower {:.0} % Wilson bound {} {} {min} → {}",
@@ -496,8 +553,23 @@ pub fn baseline_check(
             if lo > min { ">" } else { "≤" },
             if lo > min { "PASS" } else { "FAIL" }
         );
+        let line = text[start..].trim().to_string();
+        case(&study.name, "min_pass_rate", (lo <= min).then(|| (line.clone(), line)));
     }
     let _ = writeln!(text, "gate: no regression against the baseline → {}", if ok { "PASS" } else { "FAIL" });
+    if let Some(path) = junit {
+        let mut x = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
+        let _ = writeln!(x, "<testsuites name=\"forcesweep\" tests=\"{n_cases}\" failures=\"{n_failed}\">");
+        let _ = writeln!(
+            x,
+            "  <testsuite name=\"{} against {}\" tests=\"{n_cases}\" failures=\"{n_failed}\">",
+            xml_escape(&study.name),
+            xml_escape(&bdir.display().to_string())
+        );
+        x.push_str(&cases);
+        x.push_str("  </testsuite>\n</testsuites>\n");
+        write_text(path, &x)?;
+    }
     Ok(CheckReport { text, ok })
 }
 

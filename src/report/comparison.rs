@@ -154,7 +154,7 @@ pub(crate) fn overview(study: &Study, runs: &Runs) -> Option<Overview> {
 
 /// The opening sentence of a gain set: pass rate, interval and how it
 /// compares with the best (plain text; the caller escapes it).
-pub(crate) fn line_text(l: &Line, best: &str, conf: f64) -> (String, String) {
+pub(crate) fn line_text(l: &Line, best: &str, is_only: bool, conf: f64) -> (String, String) {
     let head = format!(
         "pass rate {} [{}, {}] ({} of {} runs; {:.0} % Wilson interval)",
         sig3(l.rate()),
@@ -165,6 +165,7 @@ pub(crate) fn line_text(l: &Line, best: &str, conf: f64) -> (String, String) {
         conf * 100.0
     );
     let tail = match &l.vs_best {
+        None if is_only => "the only gain set".to_string(),
         None if l.name == best => "the best".to_string(),
         None => "not compared".to_string(),
         Some(c) => {
@@ -205,7 +206,8 @@ fn colour(i: usize) -> RGBColor {
 /// The comparison figure: three panels side by side.
 pub(crate) fn figure<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, o: &Overview) -> Result<(), String> {
     root.fill(&WHITE).map_err(e)?;
-    let area = root.titled("gain sets compared (every gain set meets the same sample points)", (FONT, 26)).map_err(e)?;
+    let area =
+        root.titled("gain sets compared (every gain set meets the same sample points)", (FONT, 26)).map_err(e)?;
     let panels = area.split_evenly((1, 3));
     // Study order of the gain sets (for colours), from the binned list.
     let order: Vec<&str> = o.binned.iter().map(|(n, _)| n.as_str()).collect();
@@ -218,7 +220,11 @@ pub(crate) fn figure<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, o: &Over
     let names: Vec<String> = o.lines.iter().map(|l| l.name.clone()).collect();
     let label = move |x: &f64| {
         let i = x.round();
-        if (x - i).abs() < 1e-6 && i >= 0.0 { names.get(i as usize).cloned().unwrap_or_default() } else { String::new() }
+        if (x - i).abs() < 1e-6 && i >= 0.0 {
+            names.get(i as usize).cloned().unwrap_or_default()
+        } else {
+            String::new()
+        }
     };
     let mut c = ChartBuilder::on(&panels[0])
         .margin(14)
@@ -303,16 +309,15 @@ pub(crate) fn figure<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, o: &Over
     )?;
     for (i, (name, rates)) in o.binned.iter().enumerate() {
         let col = colour(i);
-        let pts: Vec<(f64, f64)> = rates
-            .iter()
-            .enumerate()
-            .filter_map(|(b, r)| r.map(|r| ((edges[b] + edges[b + 1]) / 2.0, r)))
-            .collect();
-        c.draw_series(LineSeries::new(pts.clone(), col.stroke_width(2)))
+        // Later gain sets drawn thinner, so one that lies on an earlier one leaves it visible.
+        let (width, radius) = (4 - i.min(2) as u32, 6 - i.min(3) as i32);
+        let pts: Vec<(f64, f64)> =
+            rates.iter().enumerate().filter_map(|(b, r)| r.map(|r| ((edges[b] + edges[b + 1]) / 2.0, r))).collect();
+        c.draw_series(LineSeries::new(pts.clone(), col.stroke_width(width)))
             .map_err(e)?
             .label(name.clone())
-            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], col.stroke_width(2)));
-        c.draw_series(pts.iter().map(|&p| Circle::new(p, 4, col.filled()))).map_err(e)?;
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], col.stroke_width(width)));
+        c.draw_series(pts.iter().map(|&p| Circle::new(p, radius, col.filled()))).map_err(e)?;
     }
     c.configure_series_labels()
         .position(SeriesLabelPosition::LowerRight)

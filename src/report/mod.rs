@@ -232,7 +232,7 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
         let _ = writeln!(html, "<h2>Gain sets</h2>\n<ul class=\"answer\">");
         let _ = writeln!(md, "## Gain sets\n");
         for l in &o.lines {
-            let (head, tail) = comparison::line_text(l, &best, o.confidence);
+            let (head, tail) = comparison::line_text(l, &best, o.lines.len() == 1, o.confidence);
             let _ = writeln!(
                 html,
                 "<li><b>{}</b>: {}; {}</li>",

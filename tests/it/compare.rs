@@ -106,6 +106,13 @@ fn paired_counts_and_p_value_match_an_independent_count_of_the_table() {
     assert!((p - expect).abs() <= 1e-12 * expect, "{p} vs {expect}");
     let kb = base.iter().filter(|x| x.1).count() as f64;
     assert_eq!(j["base_pass_rate"].as_f64(), Some(kb / 16.0));
+    // Judged by a looser tolerance, everything passes.
+    let loose = soft_study("loose", 5, SEED_GAINS).replace("ss_error_max_abs = 0.5", "ss_error_max_abs = 1000.0");
+    study_file(dir.path(), "loose.toml", &loose);
+    let args = ["compare", "results/pair:seed", "results/pair:unit-kp", "--json", "--tolerance-from", "loose.toml"];
+    let l = json(dir.path(), &args);
+    assert_eq!((l["base_pass_rate"].as_f64(), l["candidate_pass_rate"].as_f64()), (Some(1.0), Some(1.0)));
+    assert_eq!(l["p_value"], 1.0);
     // Reversed, the discordant counts swap and the p-value stays.
     let r = json(dir.path(), &["compare", "results/pair:unit-kp", "results/pair:seed", "--json"]);
     assert_eq!((r["base_only_pass"].as_u64(), r["candidate_only_pass"].as_u64()), (Some(c), Some(b)));
@@ -196,8 +203,16 @@ fn the_baseline_gate_fails_a_regression_and_names_the_new_failures() {
     study_file(dir.path(), "main.toml", &soft_study("main", 5, &named(UNIT_KP_GAINS)));
     study_file(dir.path(), "branch.toml", &soft_study("branch", 5, &named(SEED_GAINS)));
     assert!(run_in(dir.path(), &["run", "main.toml", "--quiet", "--no-report"]).status.success());
-    let out =
-        run_in(dir.path(), &["check", "branch.toml", "--quiet", "--baseline", "results/main", "--max-lines", "3"]);
+    // A run that would write over its own baseline is refused before it starts.
+    let before = std::fs::read(dir.path().join("results/main/runs.parquet")).unwrap();
+    let own = run_in(dir.path(), &["check", "main.toml", "--quiet", "--baseline", "results/main"]);
+    assert_eq!(own.status.code(), Some(2), "{}", text(&own));
+    assert!(text(&own).contains("this is where the run writes its results"), "{}", text(&own));
+    assert_eq!(std::fs::read(dir.path().join("results/main/runs.parquet")).unwrap(), before);
+    let out = run_in(
+        dir.path(),
+        &["check", "branch.toml", "--quiet", "--baseline", "results/main", "--max-lines", "3", "--junit", "j.xml"],
+    );
     let t = text(&out);
     assert_eq!(out.status.code(), Some(1), "{t}");
     assert!(t.contains("paired on 16 points") && t.contains("NEW FAIL run ") && t.contains("→ FAIL"), "{t}");
@@ -207,6 +222,8 @@ fn the_baseline_gate_fails_a_regression_and_names_the_new_failures() {
         .filter_map(|l| l.split('(').next_back()?.strip_suffix("x)")?.parse().ok())
         .collect();
     assert!(!sev.is_empty() && sev.windows(2).all(|w| w[0] >= w[1]), "{sev:?}\n{t}");
+    let junit = std::fs::read_to_string(dir.path().join("j.xml")).unwrap();
+    assert!(junit.contains("tests=\"1\" failures=\"1\"") && junit.contains("NEW FAIL run "), "{junit}");
     let first = t.lines().find_map(|l| l.trim().strip_prefix("reproduce: forcesweep ")).unwrap();
     let args: Vec<&str> = first.split_whitespace().collect();
     let re = run_in(dir.path(), &args);

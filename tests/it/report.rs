@@ -96,7 +96,12 @@ fn the_report_opens_with_the_gain_sets_compared_at_three_significant_figures() {
     let rdir = dir.path().join("cmp-report");
     run(
         &study,
-        &RunOptions { out: Some(dir.path().join("res")), report_dir: Some(rdir.clone()), quiet: true, ..RunOptions::default() },
+        &RunOptions {
+            out: Some(dir.path().join("res")),
+            report_dir: Some(rdir.clone()),
+            quiet: true,
+            ..RunOptions::default()
+        },
     )
     .unwrap();
     let html = std::fs::read_to_string(rdir.join("index.html")).unwrap();
