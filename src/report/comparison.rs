@@ -310,7 +310,7 @@ pub(crate) fn figure<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, o: &Over
     for (i, (name, rates)) in o.binned.iter().enumerate() {
         let col = colour(i);
         // Later gain sets drawn thinner, so one that lies on an earlier one leaves it visible.
-        let (width, radius) = (4 - i.min(2) as u32, 6 - i.min(3) as i32);
+        let (width, radius) = (5 - i.min(3) as u32, 7 - i.min(3) as i32);
         let pts: Vec<(f64, f64)> =
             rates.iter().enumerate().filter_map(|(b, r)| r.map(|r| ((edges[b] + edges[b + 1]) / 2.0, r))).collect();
         c.draw_series(LineSeries::new(pts.clone(), col.stroke_width(width)))

@@ -211,7 +211,7 @@ pub fn write_report(results: &Path, out: &Path) -> Result<PathBuf> {
         html,
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>forcesweep: {0}</title>\n<style>\
 body{{font-family:sans-serif;margin:2em;max-width:1500px}} table{{border-collapse:collapse;margin:1em 0}} \
-td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}} th{{background:#eee}} td:first-child{{text-align:left}} \
+td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}} td{{white-space:nowrap}} th{{background:#eee}} td:first-child{{text-align:left}} \
 img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:auto}} pre{{background:#f6f6f6;padding:1em;overflow:auto}} ul.answer{{font-size:1.1em;line-height:1.6}}</style></head><body>\n\
 <h1>Study <code>{0}</code></h1>\n<p>{1}</p>",
         html_escape(&study.name),
