@@ -356,10 +356,10 @@ pub fn heatmap<DB: DrawingBackend>(
                     (RGBColor(235, 235, 235), "–".to_string())
                 } else if which == 0 {
                     let rate = c.iter().filter(|&&i| runs.pass[i]).count() as f64 / c.len() as f64;
-                    (good_colour(rate), format!("{rate:.2} ({})", c.len()))
+                    (good_colour(rate), format!("{} ({})", crate::analysis::sig3(rate), c.len()))
                 } else {
                     match median(c) {
-                        Some(m) => (good_colour(1.0 - m / red_at), format!("{m:.3}")),
+                        Some(m) => (good_colour(1.0 - m / red_at), crate::analysis::sig3(m)),
                         None => (RGBColor(200, 200, 200), "none".to_string()),
                     }
                 };
