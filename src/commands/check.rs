@@ -79,6 +79,8 @@ pub(super) fn xml_escape(s: &str) -> String {
 
 /// `forcesweep check`: exit 0 only when every run passes (or, with
 /// `min_pass_rate`, when the Wilson lower bound of the pass rate exceeds it).
+/// With `opts.baseline`, the gate is instead the comparison with the
+/// baseline's results (no significant or too-large drop in pass rate).
 pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckReport> {
     let (study, dir, rows) = match &opts.results {
         Some(dir) => {

@@ -113,6 +113,18 @@ fn paired_counts_and_p_value_match_an_independent_count_of_the_table() {
     let l = json(dir.path(), &args);
     assert_eq!((l["base_pass_rate"].as_f64(), l["candidate_pass_rate"].as_f64()), (Some(1.0), Some(1.0)));
     assert_eq!(l["p_value"], 1.0);
+    // The same answer, bootstrap intervals included, on one thread or two.
+    let on = |threads: &str| {
+        let o = crate::common::bin()
+            .current_dir(dir.path())
+            .env("RAYON_NUM_THREADS", threads)
+            .args(["compare", "results/pair:seed", "results/pair:unit-kp", "--json"])
+            .output()
+            .unwrap();
+        assert!(o.status.success());
+        o.stdout
+    };
+    assert_eq!(on("1"), on("2"));
     // Reversed, the discordant counts swap and the p-value stays.
     let r = json(dir.path(), &["compare", "results/pair:unit-kp", "results/pair:seed", "--json"]);
     assert_eq!((r["base_only_pass"].as_u64(), r["candidate_only_pass"].as_u64()), (Some(c), Some(b)));
