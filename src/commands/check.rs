@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 
+use super::compare::{Baseline, baseline_check};
 use super::{RunOptions, input_err, load_study, open_results, read_rows, refusal, run, write_text};
 use crate::analysis::wilson;
 use crate::output::results;
@@ -26,11 +27,13 @@ pub struct Failure {
 }
 
 impl Failure {
-    fn severity(&self) -> f64 {
+    /// The worst violation's severity (bound multiples).
+    pub fn severity(&self) -> f64 {
         self.violations.iter().map(Violation::severity).fold(0.0, f64::max)
     }
 
-    fn message(&self) -> String {
+    /// The violations, worst first, as one line.
+    pub fn message(&self) -> String {
         self.violations
             .iter()
             .map(|v| match (v.metric.as_str(), v.value) {
@@ -67,11 +70,13 @@ pub struct CheckOptions {
     pub out: Option<PathBuf>,
     /// No progress.
     pub quiet: bool,
+    /// Gate on a comparison with these results instead of "every run passes".
+    pub baseline: Option<Baseline>,
 }
 
 /// Escapes text for an XML attribute or element. Control characters that
 /// XML 1.0 cannot hold at all (even as references) become U+FFFD.
-fn xml_escape(s: &str) -> String {
+pub(super) fn xml_escape(s: &str) -> String {
     s.chars()
         .map(|c| match c {
             '&' => "&amp;".to_string(),
@@ -87,6 +92,8 @@ fn xml_escape(s: &str) -> String {
 
 /// `forcesweep check`: exit 0 only when every run passes (or, with
 /// `min_pass_rate`, when the Wilson lower bound of the pass rate exceeds it).
+/// With `opts.baseline`, the gate is instead the comparison with the
+/// baseline's results (no significant or too-large drop in pass rate).
 pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckReport> {
     if let Some(path) = &opts.junit {
         results::refuse_inside_results(path, "--junit").map_err(refusal)?;
@@ -136,10 +143,16 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
                 quiet: opts.quiet,
                 ..RunOptions::default()
             };
+            if let Some(b) = &opts.baseline {
+                super::compare::refuse_overwriting(b, path, opts.out.as_deref())?;
+            }
             let r = run(path, &ro)?;
             (r.study, r.dir, r.rows)
         }
     };
+    if let Some(b) = &opts.baseline {
+        return baseline_check(&study, &dir, &rows, b, opts.max_lines, opts.junit.as_deref());
+    }
     let plan = Plan::new(&study);
     let g = study.gains.len() as u64;
     let mut failures: Vec<Failure> = rows

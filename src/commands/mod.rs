@@ -9,6 +9,7 @@
 
 mod analyze;
 mod check;
+mod compare;
 mod merge;
 mod progress;
 mod report;
@@ -25,6 +26,7 @@ use polars::prelude::{DataFrame, DataType};
 
 pub use analyze::analyze;
 pub use check::{CheckOptions, CheckReport, Failure, check};
+pub use compare::{Baseline, CompareOptions, CompareReport, Pairing, compare};
 pub use merge::merge;
 pub use progress::Reporter;
 pub use report::report;

@@ -3,6 +3,7 @@
 
 mod analysis;
 mod common;
+mod compare;
 mod folders;
 mod gate;
 mod hostile;
