@@ -3,7 +3,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 
 use super::{bits, input_err, metrics_table, open_results, read_rows, refusal};
 use crate::output::results;
@@ -25,7 +25,7 @@ pub fn rerun(dir: &Path, run: u64, trace: Option<&Path>) -> Result<(String, bool
     let mut rows = Vec::new();
     let row = run_one(&study, &plan, run, trace.is_some().then_some(&mut rows));
     if let Some(path) = trace {
-        write_trace(&rows, path).with_context(|| format!("writing {}", path.display()))?;
+        write_trace(&rows, path)?;
     }
     let mut text =
         format!("run {run} of {} (seed {}, gain set {})\n", study.name, row.seed, study.gains[row.gain].name);

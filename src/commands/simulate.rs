@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 
 use super::{input_err, metrics_table};
 use crate::control::Gains;
@@ -20,7 +20,7 @@ pub fn simulate(scenario: &Scenario, gains: &Gains, seed: u64, trace: Option<&Pa
     let mut rows = Vec::new();
     let out = simulate_scenario(scenario, gains, stream(seed, NOISE_STREAM), trace.is_some().then_some(&mut rows));
     if let Some(path) = trace {
-        write_trace(&rows, path).with_context(|| format!("writing {}", path.display()))?;
+        write_trace(&rows, path)?;
     }
     Ok(metrics_table(&out))
 }

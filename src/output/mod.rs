@@ -126,6 +126,10 @@ fn arrow_schema_hint(df: &DataFrame) -> KeyValueMetadata {
 /// Writes `df` as Parquet to exactly `path` and syncs it (the caller gives a
 /// temporary name and renames it into place; see [`results::commit`]).
 pub fn write_parquet_file(df: &mut DataFrame, path: &Path) -> PolarsResult<()> {
+    write_unnamed(df, path).map_err(|e| at_path(path, e))
+}
+
+fn write_unnamed(df: &mut DataFrame, path: &Path) -> PolarsResult<()> {
     let result = (|| {
         let file = File::create(path)?;
         ParquetWriter::new(file)
@@ -139,14 +143,14 @@ pub fn write_parquet_file(df: &mut DataFrame, path: &Path) -> PolarsResult<()> {
     if result.is_err() {
         let _ = std::fs::remove_file(path);
     }
-    result.map_err(|e| at_path(path, e))
+    result
 }
 
 /// Writes `df` to `path` via a temporary file and a rename, so `path` is
 /// either the previous complete table or the new complete one.
 pub fn write_parquet(df: &mut DataFrame, path: &Path) -> PolarsResult<()> {
     let tmp = temp_path(path);
-    write_parquet_file(df, &tmp)?;
+    write_unnamed(df, &tmp).map_err(|e| at_path(path, e))?;
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
         at_path(path, e.into())

@@ -54,19 +54,19 @@ pub enum ResultsError {
     #[error("{0}")]
     Refused(String),
     /// Reading or writing a file failed.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file or folder.
         path: PathBuf,
-        /// The I/O error.
-        source: io::Error,
+        /// The I/O error (in the message, not chained, so it is said once).
+        error: io::Error,
     },
 }
 
 type Result<T> = std::result::Result<T, ResultsError>;
 
 fn io_at(path: &Path) -> impl FnOnce(io::Error) -> ResultsError + '_ {
-    move |source| ResultsError::Io { path: path.to_path_buf(), source }
+    move |error| ResultsError::Io { path: path.to_path_buf(), error }
 }
 
 fn refused(msg: impl Into<String>) -> ResultsError {

@@ -46,12 +46,12 @@ pub enum ReportError {
     #[error("summary.parquet: {0}")]
     Summary(#[from] PolarsError),
     /// Writing the report's files failed.
-    #[error("{path}: {source}")]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file or folder.
         path: PathBuf,
         /// The I/O error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// Drawing a figure failed.
     #[error("drawing {0}")]
@@ -80,7 +80,7 @@ fn floats(df: &DataFrame, name: &str) -> std::result::Result<Vec<Option<f64>>, P
 }
 
 fn io_at(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
-    move |source| ReportError::Io { path: path.to_path_buf(), source }
+    move |error| ReportError::Io { path: path.to_path_buf(), error }
 }
 
 /// Metrics drawn as histograms and scatter plots: (column, axis label).
@@ -107,7 +107,8 @@ pub(crate) struct Runs {
 impl Runs {
     fn load(path: &Path) -> Result<Runs> {
         let table = |source| ReportError::Table { path: path.to_path_buf(), source };
-        let df = read_parquet(path).map_err(table)?;
+        // read_parquet's errors name the file already.
+        let df = read_parquet(path)?;
         let f64s = |name: &str| -> Result<Vec<Option<f64>>> { floats(&df, name).map_err(table) };
         let dense = |v: Vec<Option<f64>>| v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect::<Vec<f64>>();
         let sk = dense(f64s("stiffness_noise_std")?);
@@ -200,7 +201,7 @@ pub fn write_report(results_dir: &Path, out: &Path) -> Result<PathBuf> {
     let study = Study::load(&results_dir.join("study.toml"))?;
     let runs = Runs::load(&results_dir.join("runs.parquet"))?;
     let summary_path = results_dir.join("summary.parquet");
-    let summary = read_parquet(&summary_path).map_err(|source| ReportError::Table { path: summary_path, source })?;
+    let summary = read_parquet(&summary_path)?;
     let plan = Plan::new(&study);
 
     let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
