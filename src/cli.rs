@@ -154,8 +154,12 @@ impl Args for SimulateArgs {
                     .help("Write the time series to this Parquet file"),
             );
         for p in PARAMS {
-            let default = if p.kind == ParamKind::PerJoint {
-                defaults.joint_damping.map(|b| b.to_string()).join(",")
+            let default = if let Some(per_joint) = defaults.joints(p.name) {
+                if per_joint.iter().all(|v| v.is_infinite()) {
+                    "none".to_string()
+                } else {
+                    per_joint.map(|b| b.to_string()).join(",")
+                }
             } else {
                 defaults.get(p.name).expect("known").to_string()
             };
@@ -164,7 +168,7 @@ impl Args for SimulateArgs {
                     .long(flag(p.name))
                     .allow_negative_numbers(true)
                     .value_name(if p.kind == ParamKind::PerJoint {
-                        "B1,B2,B3".to_string()
+                        "J1,J2,J3".to_string()
                     } else {
                         "VALUE".to_string()
                     })
@@ -207,13 +211,12 @@ impl FromArgMatches for SimulateArgs {
                         .collect::<Result<_, _>>()
                         .map_err(|_| bad(p.name, v, "not numbers"))?;
                     match vals.as_slice() {
-                        [b] => scenario.joint_damping = [*b; 3],
-                        [a, b, c] => scenario.joint_damping = [*a, *b, *c],
+                        [b] => scenario.set_joints(p.name, [*b; 3]),
+                        [a, b, c] => scenario.set_joints(p.name, [*a, *b, *c]),
                         _ => {
                             return Err(bad(p.name, v, "give one value or three, comma-separated"));
                         }
                     }
-                    true
                 }
             };
         }

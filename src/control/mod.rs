@@ -1,6 +1,16 @@
 //! The digital hybrid force controller (MODEL.md, "Controller"): a
 //! feedback-linearizing joint-space PD position loop plus a latched force PID
 //! acting through `Jᵀ`, evaluated once per control period and held (ZOH).
+//!
+//! The controller owns what it knows and remembers ([`Controller`]): its own
+//! model of the arm (`model_m2`, `model_m3`, `model_a3`, which may differ
+//! from the plant), its gains, its torque limits, and its state (latch,
+//! integral, the sensor's delay line and filter, [`signal`]).
+
+mod controller;
+pub mod signal;
+
+pub use controller::{Controller, PlantAt};
 
 use serde::{Deserialize, Serialize};
 

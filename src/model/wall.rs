@@ -52,14 +52,29 @@ impl<T: Real> Wall<T> {
     }
 }
 
-/// One sensor reading of the normal force:
-/// `f̂_x = −(k + σ_k z_k) δ` in contact (0 out of it), plus `σ_f z_f` always.
-///
-/// `z_k`, `z_f` are the two standard normals drawn for this control sample.
-#[inline(always)]
-pub fn sensed_normal_force(stiffness: f64, penetration: f64, sigma_k: f64, sigma_f: f64, z_k: f64, z_f: f64) -> f64 {
-    let spring = if penetration > 0.0 { -((stiffness + sigma_k * z_k) * penetration) } else { 0.0 };
-    spring + sigma_f * z_f
+/// The force sensor's parameters, for one run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sensor {
+    /// Stiffness noise σ_k (N/m) per sample.
+    pub sigma_k: f64,
+    /// Additive force noise σ_f (N) per sample.
+    pub sigma_f: f64,
+    /// Bias `b_f` (N), read in and out of contact (an untared sensor).
+    pub bias: f64,
+}
+
+impl Sensor {
+    /// One raw reading of the normal force (MODEL.md, "What the controller
+    /// does not know", step 1):
+    /// `f̂_x = −(k + σ_k z_k) δ [δ > 0] + σ_f z_f + b_f`.
+    ///
+    /// `z_k`, `z_f` are the two standard normals drawn for this control
+    /// sample. With `b_f = 0` the reading is bit for bit the unbiased one.
+    #[inline(always)]
+    pub fn normal_force(&self, stiffness: f64, penetration: f64, z_k: f64, z_f: f64) -> f64 {
+        let spring = if penetration > 0.0 { -((stiffness + self.sigma_k * z_k) * penetration) } else { 0.0 };
+        spring + self.sigma_f * z_f + self.bias
+    }
 }
 
 #[cfg(test)]
@@ -97,7 +112,22 @@ mod tests {
 
     #[test]
     fn sensor_adds_stiffness_and_force_noise() {
-        assert_eq!(sensed_normal_force(1000.0, 0.01, 100.0, 0.0, 1.0, 5.0), -11.0);
-        assert_eq!(sensed_normal_force(1000.0, -0.01, 100.0, 0.5, 1.0, 2.0), 1.0);
+        let quiet = Sensor { sigma_k: 100.0, sigma_f: 0.0, bias: 0.0 };
+        assert_eq!(quiet.normal_force(1000.0, 0.01, 1.0, 5.0), -11.0);
+        let noisy = Sensor { sigma_k: 100.0, sigma_f: 0.5, bias: 0.0 };
+        assert_eq!(noisy.normal_force(1000.0, -0.01, 1.0, 2.0), 1.0);
+    }
+
+    #[test]
+    fn an_untared_sensor_reads_its_bias_in_free_air() {
+        let biased = Sensor { sigma_k: 0.0, sigma_f: 0.0, bias: 0.3 };
+        assert_eq!(biased.normal_force(1000.0, -0.01, 0.7, -1.2), 0.3);
+        assert_eq!(biased.normal_force(1000.0, 0.01, 0.7, -1.2), -10.0 + 0.3);
+        // A zero bias changes no bit of any reading.
+        let plain = Sensor { sigma_k: 300.0, sigma_f: 0.05, bias: 0.0 };
+        for (pen, zk, zf) in [(0.001, 0.3, -0.2), (-0.02, 1.0, 0.0), (0.0, -1.0, -0.0)] {
+            let spring = if pen > 0.0 { -((1000.0 + 300.0 * zk) * pen) } else { 0.0 };
+            assert_eq!(plain.normal_force(1000.0, pen, zk, zf).to_bits(), (spring + 0.05 * zf).to_bits());
+        }
     }
 }

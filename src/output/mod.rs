@@ -15,7 +15,7 @@ use polars::prelude::*;
 
 use crate::analysis::wilson;
 use crate::metrics::METRIC_NAMES;
-use crate::model::{PARAMS, ParamKind};
+use crate::model::{PARAMS, ParamKind, Scenario};
 use crate::sim::TraceRow;
 use crate::study::{Dist, Plan, RunRow, Study};
 
@@ -38,14 +38,15 @@ pub fn runs_schema(study: &Study) -> Vec<(String, DataType)> {
     cols
 }
 
-/// Scenario column names (`joint_damping` split per joint).
+/// Scenario column names (per-joint parameters such as `joint_damping` split
+/// into `<name>_1..3`).
 pub fn param_columns(study: &Study) -> Vec<String> {
     study
         .columns()
         .into_iter()
         .flat_map(|p| {
-            if p == "joint_damping" {
-                (1..=3).map(|j| format!("joint_damping_{j}")).collect()
+            if Scenario::default().joints(p).is_some() {
+                (1..=3).map(|j| format!("{p}_{j}")).collect()
             } else {
                 vec![p.to_string()]
             }
@@ -75,8 +76,8 @@ pub fn runs_frame(study: &Study, plan: &Plan, rows: &[RunRow]) -> PolarsResult<D
         let s = &last.as_ref().expect("set above").1;
         let mut i = 0;
         for name in &names {
-            if *name == "joint_damping" {
-                for b in s.joint_damping {
+            if let Some(per_joint) = s.joints(name) {
+                for b in per_joint {
                     values[i].push(b);
                     i += 1;
                 }

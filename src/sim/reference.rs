@@ -24,22 +24,25 @@ pub fn task_reference(s: &Scenario, t: f64) -> [Vec3<f64>; 3] {
     ]
 }
 
-/// Joint reference at time `t`: `q = IK(p)` (θ1, θ3 unwrapped to stay within
-/// π of `near`), `q̇ = J⁻¹ v`, `q̈ = J⁻¹ (a − J̇ q̇)`.
+/// The controller's joint reference at time `t`, computed with its model of
+/// the arm (`Ĵ = J(q; model_a3)`, MODEL.md "What the controller does not
+/// know"): `q = IK_model(p)` (θ1, θ3 unwrapped to stay within π of `near`),
+/// `q̇ = Ĵ⁻¹ v`, `q̈ = Ĵ⁻¹ (a − Ĵ̇ q̇)`.
 pub fn joint_reference(s: &Scenario, t: f64, near: Option<&Vec3<f64>>) -> JointRef {
     let [p, v, a] = task_reference(s, t);
-    let mut q = ik(&p, s.a3);
+    let a3 = s.model_a3;
+    let mut q = ik(&p, a3);
     if let Some(prev) = near {
         let tau = std::f64::consts::TAU;
         let th1 = q[0] + tau * ((prev[0] - q[0]) / tau).round();
         q = [th1, q[1], p[2] - th1];
     }
     let pose = Pose::new(&q);
-    let qd = pose.jacobian_solve(s.a3, &v);
-    let jd = pose.jacobian_dot(s.a3, &qd);
+    let qd = pose.jacobian_solve(a3, &v);
+    let jd = pose.jacobian_dot(a3, &qd);
     let jdq = mat_vec(&jd, &qd);
     let rhs: Vec3<f64> = std::array::from_fn(|r| a[r] - jdq[r]);
-    JointRef { q, qd, qdd: pose.jacobian_solve(s.a3, &rhs) }
+    JointRef { q, qd, qdd: pose.jacobian_solve(a3, &rhs) }
 }
 
 /// The reference on the grid of one run.
@@ -98,12 +101,13 @@ impl Reference {
 }
 
 /// The scenario parameters the reference trajectory (and the time grid)
-/// depends on.
+/// depends on. The reference is the controller's, so it depends on its model
+/// `model_a3`, not on the true `a3`.
 pub const REFERENCE_PARAMS: [&str; 12] = [
     "duration",
     "control_period",
     "substeps",
-    "a3",
+    "model_a3",
     "desired_force",
     "model_stiffness",
     "x_start",
@@ -164,7 +168,7 @@ mod tests {
     fn unwraps_across_the_branch_cut() {
         // With a3 = 0.4 the wrist point crosses w_x = 0 above the base:
         // θ1 passes through π and must stay continuous.
-        let s = Scenario { a3: 0.4, x_start: 0.2, ..Scenario::default() };
+        let s = Scenario { a3: 0.4, model_a3: 0.4, x_start: 0.2, ..Scenario::default() };
         let r = Reference::new(&s).unwrap();
         for w in r.grid.windows(2) {
             assert!((w[1][0] - w[0][0]).abs() < 0.01);

@@ -3,10 +3,15 @@
 //! The control loop is digital: at each sample `t_k = k T_c` the sensor is
 //! read (two standard normals `z_k`, `z_f` drawn from the run's RNG, in or out
 //! of contact, and after a lane has diverged too, so a run's noise sequence
-//! never depends on its trajectory), the force loop's engagement and integral
-//! are updated, and the
-//! torque `U` is formed and held while `substeps` RK4 steps integrate the
+//! never depends on its trajectory), the [`Controller`] turns the reading into
+//! the torque `U`, which is held while `substeps` RK4 steps integrate the
 //! plant. Metrics are observed at every grid point `n h`.
+//!
+//! The loop keeps no controller state: the plant here always uses the true
+//! `m2`, `m3`, `a3`; the controller holds its own model, latch, integral,
+//! delay line and filter. When its model is the plant, the plant's `D`, `C`,
+//! `G` at the sample are computed once and serve both the law and the first
+//! RK4 stage.
 //!
 //! A run is diverged when a state is non-finite, `d2` leaves [0.05, 5] m, a
 //! joint rate exceeds 1e3, or the penetration exceeds 5 cm; it stops there and
@@ -23,12 +28,12 @@ use rand_distr::StandardNormal;
 
 use super::reference::{D2_MAX, D2_MIN, Reference};
 use super::rk4;
-use crate::control::{Gains, LawGains, ModelTerms, force_command, position_torque};
+use crate::control::{Controller, Gains, ModelTerms, PlantAt};
 use crate::metrics::{Metrics, Tracker, TrackerSettings};
-use crate::model::dynamics::{Body, dot, solve_symmetric};
+use crate::model::dynamics::{Body, solve_symmetric};
 use crate::model::kinematics::Pose;
 use crate::model::real::{F64x4, Real, abs};
-use crate::model::wall::{Contact, Wall, sensed_normal_force};
+use crate::model::wall::{Contact, Sensor, Wall};
 use crate::model::{Scenario, Vec3};
 
 /// Runs per SIMD batch.
@@ -78,7 +83,8 @@ pub struct TraceRow {
     pub q_ref: Vec3<f64>,
     /// True normal force `max(0, k δ)` (N).
     pub f_n: f64,
-    /// Sensor reading `f̂_x` (N, negative while pushing).
+    /// Raw sensor reading `f̂_x` at this sample, before delay and filter
+    /// (N, negative while pushing).
     pub fhat_x: f64,
     /// Whether the force loop is engaged.
     pub engaged: bool,
@@ -139,14 +145,10 @@ fn diverged<T: Real>(q: &Vec3<T>, qd: &Vec3<T>, pen: T) -> T::Mask {
     !(finite & d2_ok & rates_ok & rates_finite & pen_ok)
 }
 
-/// Per-lane bookkeeping that is not SIMD: noise, engagement, metrics.
+/// Per-lane bookkeeping that is not SIMD: the sensor's noise, metrics.
 struct LaneState {
     stiffness: f64,
-    sigma_k: f64,
-    sigma_f: f64,
-    threshold: f64,
-    engage_samples: u32,
-    above: u32,
+    sensor: Sensor,
     engaged: bool,
     done: bool,
     diverged: bool,
@@ -160,11 +162,7 @@ impl LaneState {
         let index_at = |t: f64| ((t / h) - 1e-9).ceil().max(0.0) as usize;
         LaneState {
             stiffness: s.wall_stiffness,
-            sigma_k: s.stiffness_noise_std,
-            sigma_f: s.force_noise_std,
-            threshold: s.contact_threshold,
-            engage_samples: s.engage_samples,
-            above: 0,
+            sensor: Sensor { sigma_k: s.stiffness_noise_std, sigma_f: s.force_noise_std, bias: s.force_bias },
             engaged: false,
             done: false,
             diverged: false,
@@ -217,15 +215,8 @@ fn run_lanes<T: Real>(
         stiffness: gather(inputs, |r| r.scenario.wall_stiffness),
         friction: gather(inputs, |r| r.scenario.wall_friction),
     };
-    let law_of = |r: &RunInput| LawGains::from_gains(r.gains);
-    let law = LawGains {
-        kp: gather(inputs, |r| law_of(r).kp),
-        kd: gather(inputs, |r| law_of(r).kd),
-        fkp: gather(inputs, |r| law_of(r).fkp),
-        fki: gather(inputs, |r| law_of(r).fki),
-        fkd: gather(inputs, |r| law_of(r).fkd),
-    };
-    let fd: T = gather(inputs, |r| r.scenario.desired_force);
+    let runs: Vec<(&Scenario, &Gains)> = inputs.iter().map(|r| (r.scenario, r.gains)).collect();
+    let mut controller = Controller::<T>::new(&runs);
     let s0 = inputs[0].scenario;
     let tc = s0.control_period;
     let substeps = reference.substeps;
@@ -235,10 +226,7 @@ fn run_lanes<T: Real>(
     let r0 = &reference.control[0];
     let mut q: Vec3<T> = r0.q.map(T::splat);
     let mut qd: Vec3<T> = r0.qd.map(T::splat);
-    let mut integral = T::splat(0.0);
-    let zero = T::splat(0.0);
-    let mut fhat = [0.0; 8];
-    let mut engaged = [0.0; 8];
+    let mut raw = [[0.0; 2]; 8];
 
     let observe_all = |lanes: &mut [LaneState], n: usize, q: &Vec3<T>, qd: &Vec3<T>, pen: T| {
         let q_ref = &reference.grid[n];
@@ -268,28 +256,18 @@ fn run_lanes<T: Real>(
         for (l, (lane, inp)) in lanes.iter_mut().zip(inputs.iter_mut()).enumerate() {
             let z_k: f64 = inp.rng.sample(StandardNormal);
             let z_f: f64 = inp.rng.sample(StandardNormal);
-            let f =
-                sensed_normal_force(lane.stiffness, contact.penetration.lane(l), lane.sigma_k, lane.sigma_f, z_k, z_f);
-            if !lane.engaged {
-                lane.above = if f.abs() > lane.threshold { lane.above + 1 } else { 0 };
-                if lane.above >= lane.engage_samples {
-                    lane.engaged = true;
-                    lane.tracker.engaged(t);
-                }
-            }
-            fhat[l] = f;
-            engaged[l] = if lane.engaged { 1.0 } else { 0.0 };
+            raw[l] =
+                [lane.sensor.normal_force(lane.stiffness, contact.penetration.lane(l), z_k, z_f), contact.fy.lane(l)];
         }
-        let fhat_x = T::from_lanes(&fhat[..T::LANES]);
-        let on = T::from_lanes(&engaged[..T::LANES]).gt(T::splat(0.5));
-        let e_f = fd + fhat_x;
-        integral = T::select(on, integral + e_f * T::splat(tc), integral);
-        let vx = dot(&jx, &qd);
-        let (fux, fuy) = force_command(fhat_x, contact.fy, e_f, integral, vx, &law);
-        let (fux, fuy) = (T::select(on, fux, zero), T::select(on, fuy, zero));
         let terms = ModelTerms::new(&body, &pose, &qd);
-        let u_pos = position_torque(&terms, &q, &qd, r, &law);
-        let u: Vec3<T> = std::array::from_fn(|i| u_pos[i] + jx[i] * fux + jy[i] * fuy);
+        let plant = PlantAt { terms: &terms, jx: &jx, jy: &jy };
+        let u = controller.update(&pose, &q, &qd, r, &raw[..T::LANES], &plant);
+        for (l, lane) in lanes.iter_mut().enumerate() {
+            if !lane.engaged && controller.engaged(l) {
+                lane.engaged = true;
+                lane.tracker.engaged(t);
+            }
+        }
 
         if let Some(rows) = trace.as_deref_mut() {
             rows.push(TraceRow {
@@ -298,7 +276,7 @@ fn run_lanes<T: Real>(
                 qd: qd.map(|v| v.lane(0)),
                 q_ref: r.q,
                 f_n: (lanes[0].stiffness * contact.penetration.lane(0)).max(0.0),
-                fhat_x: fhat[0],
+                fhat_x: raw[0][0],
                 engaged: lanes[0].engaged,
             });
         }

@@ -307,7 +307,7 @@ impl Study {
                         scenario.set(key, cx.number(&path, val)?);
                     }
                     ParamKind::Count => {
-                        scenario.set(key, cx.integer(&path, val, 1)? as f64);
+                        scenario.set(key, cx.integer(&path, val, 0)? as f64);
                     }
                     ParamKind::PerJoint => match val {
                         Value::Array(_) => {
@@ -315,7 +315,7 @@ impl Study {
                             let Ok(b) = <[f64; 3]>::try_from(v) else {
                                 return cx.err(path, "expected three values, one per joint");
                             };
-                            scenario.joint_damping = b;
+                            scenario.set_joints(key, b);
                         }
                         other => {
                             scenario.set(key, cx.number(&path, other)?);
@@ -550,7 +550,8 @@ impl Study {
 
     /// Scenario parameters written as table columns: the always-shown ones,
     /// the varied ones and the ones that differ from MODEL.md's defaults, in
-    /// [`PARAMS`] order. `joint_damping` becomes three columns.
+    /// [`PARAMS`] order. A per-joint parameter (`joint_damping`,
+    /// `torque_limit`) becomes three columns.
     pub fn columns(&self) -> Vec<&'static str> {
         let default = Scenario::default();
         PARAMS
@@ -558,7 +559,7 @@ impl Study {
             .filter(|p| {
                 ALWAYS_COLUMNS.contains(&p.name)
                     || self.vary.iter().any(|(n, _)| n == p.name)
-                    || (p.name == "joint_damping" && self.scenario.joint_damping != default.joint_damping)
+                    || self.scenario.joints(p.name) != default.joints(p.name)
                     || self.scenario.get(p.name) != default.get(p.name)
             })
             .map(|p| p.name)
@@ -608,6 +609,10 @@ impl Study {
                 let mut t = Table::try_from(&self.scenario).expect("a scenario serializes");
                 for (name, _) in &self.vary {
                     t.remove(name);
+                }
+                // "No torque limit" is +inf, which a study file cannot state.
+                if !self.scenario.torque_limited() {
+                    t.remove("torque_limit");
                 }
                 t
             },
@@ -667,8 +672,8 @@ fn parse_dist(cx: &Ctx, path: &str, t: &Table, kind: ParamKind) -> Result<Dist, 
             if vals.is_empty() {
                 return cx.err(&kpath, "needs at least one value");
             }
-            if kind == ParamKind::Count && vals.iter().any(|x| x.fract() != 0.0 || *x < 1.0) {
-                return cx.err(&kpath, "a whole-number parameter takes whole values >= 1");
+            if kind == ParamKind::Count && vals.iter().any(|x| x.fract() != 0.0 || *x < 0.0) {
+                return cx.err(&kpath, "a whole-number parameter takes whole values >= 0");
             }
             Dist::Values(vals)
         }
