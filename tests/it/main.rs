@@ -7,3 +7,4 @@ mod physics;
 mod report;
 mod shards;
 mod study;
+mod uncertainty;
