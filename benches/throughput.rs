@@ -1,6 +1,8 @@
 //! Runs per second at the default scenario (10 s, T_c = 1 ms, substeps = 2,
 //! stiffness noise on): one scalar run, one four-lane SIMD batch, and a
-//! study on 1 and 2 threads.
+//! study on 1 and 2 threads; and one scalar run and one batch with every
+//! kind of controller uncertainty on (`*_mismatch`: the controller computes
+//! its own model terms, delays, filters and limits).
 //!
 //! `cargo bench --bench throughput`
 
@@ -27,6 +29,46 @@ fn single_run_scalar(b: Bencher) {
     let g = Gains::default();
     let r = Reference::new(&s).unwrap();
     b.counter(ItemsCount::new(1usize)).bench(|| simulate(black_box(&s), &g, &r, stream(1, NOISE_STREAM), None));
+}
+
+/// The default scenario with an unknown payload, a link 3 mm long, a
+/// delayed, filtered, biased sensor and torque limits.
+fn mismatched() -> Scenario {
+    Scenario {
+        m3: 1.5,
+        a3: 1.003,
+        sensor_delay: 2,
+        force_filter_time_constant: 0.005,
+        force_bias: 0.1,
+        torque_limit: [60.0, 80.0, 20.0],
+        ..noisy()
+    }
+}
+
+/// Latency of one run with controller uncertainty on, scalar path.
+#[divan::bench(sample_count = 20)]
+fn single_run_scalar_mismatch(b: Bencher) {
+    let s = mismatched();
+    let g = Gains::default();
+    let r = Reference::new(&s).unwrap();
+    b.counter(ItemsCount::new(1usize)).bench(|| simulate(black_box(&s), &g, &r, stream(1, NOISE_STREAM), None));
+}
+
+/// Four mismatched runs on SIMD lanes.
+#[divan::bench(sample_count = 20)]
+fn batch_of_four_mismatch(b: Bencher) {
+    let scen: Vec<Scenario> =
+        (0..BATCH).map(|i| Scenario { wall_stiffness: 6000.0 + 15000.0 * i as f64, ..mismatched() }).collect();
+    let g = Gains::default();
+    let r = Reference::new(&scen[0]).unwrap();
+    b.counter(ItemsCount::new(BATCH)).bench(|| {
+        let lanes: Vec<RunInput> = scen
+            .iter()
+            .enumerate()
+            .map(|(i, s)| RunInput { scenario: s, gains: &g, rng: stream(i as u64, NOISE_STREAM) })
+            .collect();
+        simulate_batch(black_box(&lanes), &r)
+    });
 }
 
 /// Four runs in lock-step on SIMD lanes.

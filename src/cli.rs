@@ -28,7 +28,7 @@ pub enum Command {
     /// Run every run of a study and write its tables and report.
     Run(RunArgs),
     /// Simulate one run of a scenario and print its metrics.
-    Simulate(SimulateArgs),
+    Simulate(Box<SimulateArgs>),
     /// Draw the report of a result folder.
     Report {
         /// Result folder (holds runs.parquet, summary.parquet, study.toml).

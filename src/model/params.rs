@@ -112,7 +112,7 @@ scenario! {
     model_a3: f64 = 1.0, Real, "m", "Controller's model of a3 (reference IK, Jacobian, D̂ Ĉ Ĝ); a3 is the true plant";
     model_m2: f64 = 1.0, Real, "kg", "Controller's model of m2 (D̂ Ĉ Ĝ); m2 is the true plant";
     model_m3: f64 = 1.0, Real, "kg", "Controller's model of m3 (D̂ Ĉ Ĝ); m3 is the true plant (payload)";
-    torque_limit: [f64; 3] = [f64::INFINITY; 3], PerJoint, "N·m, N, N·m", "Actuator limits |U_i| <= U_i,max after the full law (default inf: none)";
+    torque_limit: [f64; 3] = [f64::INFINITY; 3], PerJoint, "N·m, N, N·m", "Actuator limits, U_i clamped to ±U_i,max after the full law; each > 0";
     wall_position: f64 = 0.6005, Real, "m", "Wall plane x_w";
     wall_stiffness: f64 = 56_769.789_4, Real, "N/m", "True wall stiffness k";
     wall_friction: f64 = 1.0, Real, "N·s/m", "Wall drag c along y";

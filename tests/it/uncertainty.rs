@@ -409,3 +409,15 @@ fn the_uncertainty_study_is_valid_and_large_enough() {
     let again = Study::parse(&study.resolved_toml(), "resolved.toml").unwrap();
     assert_eq!(study.hash(), again.hash());
 }
+
+#[test]
+fn every_scenario_parameter_is_documented_in_the_readme_and_the_help() {
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let help = text(&run_in(&root(), &["simulate", "--help"]));
+    for p in forcesweep::model::PARAMS {
+        let row = format!("| `{}` | {} |", p.name, p.unit);
+        assert!(readme.contains(&row), "README's parameter table lacks `{row}`");
+        let flag = format!("--{}", p.name.replace('_', "-"));
+        assert!(help.contains(&flag), "simulate --help lacks {flag}");
+    }
+}
