@@ -11,3 +11,4 @@ mod physics;
 mod report;
 mod shards;
 mod study;
+mod uncertainty;
