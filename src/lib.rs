@@ -27,5 +27,6 @@ pub mod metrics;
 pub mod model;
 pub mod output;
 pub mod report;
+pub mod search;
 pub mod sim;
 pub mod study;

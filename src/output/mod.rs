@@ -9,6 +9,7 @@
 pub mod analyses;
 pub mod manifest;
 pub mod results;
+pub mod search;
 
 use std::fs::File;
 use std::path::Path;

@@ -120,6 +120,8 @@ pub struct Study {
     pub group_bins: u32,
     /// Settings of the sensitivity analysis (`[sensitivity]`).
     pub sensitivity: SensitivitySettings,
+    /// Settings of the worst-case search (`[search]`).
+    pub search: SearchSettings,
     /// Path the study was read from (not part of its identity).
     pub source: String,
 }
@@ -148,6 +150,27 @@ impl SensitivitySettings {
     }
 }
 
+/// The `[search]` table: how `forcesweep search` judges and budgets its
+/// candidates.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct SearchSettings {
+    /// Noise streams every candidate is simulated on; the worst counts
+    /// (default 4).
+    pub noise_seeds: u64,
+    /// Evaluations per method and gain set (default 400; `--budget`
+    /// overrides it).
+    pub budget: u64,
+}
+
+impl Default for SearchSettings {
+    fn default() -> Self {
+        SearchSettings { noise_seeds: 4, budget: 400 }
+    }
+}
+
+/// Most noise streams per search candidate.
+pub const MAX_NOISE_SEEDS: u64 = 64;
+
 /// Most base points of a saltelli study, and points of a sobol study (the
 /// length of `sobol_burley`'s sequence).
 pub const MAX_SOBOL_POINTS: u64 = 1 << 16;
@@ -161,7 +184,7 @@ fn nearest_powers(n: u64) -> String {
 }
 
 /// Top-level tables of a study file.
-const TOP_KEYS: [&str; 6] = ["study", "scenario", "vary", "gains", "tolerance", "sensitivity"];
+const TOP_KEYS: [&str; 7] = ["study", "scenario", "vary", "gains", "tolerance", "sensitivity", "search"];
 /// Keys of `[study]`.
 const STUDY_KEYS: [&str; 7] = ["name", "description", "seed", "runs", "sampler", "group_by", "group_bins"];
 /// Distribution keys of `[vary.<param>]`.
@@ -607,6 +630,7 @@ impl Study {
         };
 
         let sensitivity = parse_sensitivity(&cx, doc.get("sensitivity"), &tolerance, sampler)?;
+        let search = parse_search(&cx, doc.get("search"))?;
 
         let study = Study {
             name,
@@ -621,6 +645,7 @@ impl Study {
             group_by,
             group_bins,
             sensitivity,
+            search,
             source: file.to_string(),
         };
         if !study.trajectory_varies()
@@ -693,6 +718,8 @@ impl Study {
             tolerance: BTreeMap<String, f64>,
             #[serde(skip_serializing_if = "Option::is_none")]
             sensitivity: Option<&'a SensitivitySettings>,
+            #[serde(skip_serializing_if = "Option::is_none")]
+            search: Option<&'a SearchSettings>,
         }
         let mut tol = self.tolerance.bounds.clone();
         if let Some(r) = self.tolerance.min_pass_rate {
@@ -722,6 +749,7 @@ impl Study {
             tolerance: tol,
             sensitivity: (self.sensitivity != SensitivitySettings::default_for(&self.tolerance))
                 .then_some(&self.sensitivity),
+            search: (self.search != SearchSettings::default()).then_some(&self.search),
         };
         toml::to_string(&out).expect("a study always serializes")
     }
@@ -856,6 +884,28 @@ fn parse_sensitivity(
                 out.confidence = c;
             }
             other => return cx.unknown("sensitivity", other, known, "key"),
+        }
+    }
+    Ok(out)
+}
+
+/// The `[search]` table, validated (at least one noise stream, at most
+/// [`MAX_NOISE_SEEDS`]; a budget of at least one evaluation).
+fn parse_search(cx: &Ctx, v: Option<&Value>) -> Result<SearchSettings, StudyError> {
+    let mut out = SearchSettings::default();
+    let Some(v) = v else { return Ok(out) };
+    let known = ["noise_seeds", "budget"];
+    for (key, val) in cx.table("search", v)? {
+        let path = join("search", key);
+        match key.as_str() {
+            "noise_seeds" => {
+                out.noise_seeds = cx.integer(&path, val, 1)? as u64;
+                if out.noise_seeds > MAX_NOISE_SEEDS {
+                    return cx.err(path, format!("at most {MAX_NOISE_SEEDS} noise streams per candidate"));
+                }
+            }
+            "budget" => out.budget = cx.integer(&path, val, 1)? as u64,
+            other => return cx.unknown("search", other, known, "key"),
         }
     }
     Ok(out)

@@ -6,7 +6,7 @@ pub mod runner;
 pub mod sampling;
 pub mod shard;
 
-pub use config::{Dist, Sampler, SensitivitySettings, Study, StudyError, Tolerance};
-pub use runner::{NoProgress, Progress, RunRow, Violation, run_one, run_range};
+pub use config::{Dist, Sampler, SearchSettings, SensitivitySettings, Study, StudyError, Tolerance};
+pub use runner::{Job, NoProgress, Progress, RunRow, Violation, run_one, run_range, simulate_jobs};
 pub use sampling::{Plan, SaltelliRole};
 pub use shard::{SCHEDULER_VARS, Shard};

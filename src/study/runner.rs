@@ -213,3 +213,55 @@ pub fn run_one(study: &Study, plan: &Plan, run: u64, trace: Option<&mut Vec<Trac
     let pass = study.tolerance.passes(&outcome);
     RunRow { run, seed, gain: (run % g) as usize, outcome, pass }
 }
+
+/// One run outside a study's plan: a scenario, its gains and its noise seed
+/// (the run's noise is stream [`NOISE_STREAM`] of `seed`, as in a study, so
+/// `forcesweep simulate --seed SEED` repeats it).
+#[derive(Clone, Debug)]
+pub struct Job<'a> {
+    /// The scenario.
+    pub scenario: Scenario,
+    /// The gains.
+    pub gains: &'a crate::control::Gains,
+    /// The noise seed.
+    pub seed: u64,
+}
+
+/// Simulates `jobs` on `threads` threads (0: all cores) and returns their
+/// outcomes in order. Consecutive jobs sharing a reference trajectory are
+/// simulated together on the SIMD lanes, [`BATCH`] at a time; the split into
+/// batches depends on the jobs alone, so the outcomes are the same for any
+/// thread count (and, bit for bit, those of [`simulate`] run one by one).
+pub fn simulate_jobs(jobs: &[Job], threads: usize) -> Result<Vec<RunOutcome>, String> {
+    let mut batches: Vec<Range<usize>> = Vec::new();
+    let mut start = 0;
+    while start < jobs.len() {
+        let key = Reference::key(&jobs[start].scenario);
+        let mut end = start + 1;
+        while end < jobs.len() && end - start < BATCH && Reference::key(&jobs[end].scenario) == key {
+            end += 1;
+        }
+        batches.push(start..end);
+        start = end;
+    }
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| e.to_string())?;
+    let out: Vec<Vec<RunOutcome>> = pool.install(|| {
+        batches
+            .into_par_iter()
+            .map(|r| {
+                let part = &jobs[r];
+                match Reference::new(&part[0].scenario) {
+                    Ok(reference) => {
+                        let lanes: Vec<RunInput> = part
+                            .iter()
+                            .map(|j| RunInput { scenario: &j.scenario, gains: j.gains, rng: stream(j.seed, NOISE_STREAM) })
+                            .collect();
+                        simulate_batch(&lanes, &reference)
+                    }
+                    Err(_) => vec![RunOutcome::divergent(); part.len()],
+                }
+            })
+            .collect()
+    });
+    Ok(out.into_iter().flatten().collect())
+}

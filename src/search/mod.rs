@@ -1,0 +1,501 @@
+//! The worst case: for each gain set, a search of the box of a study's
+//! varied parameters for the point that breaks the controller most.
+//!
+//! **Box.** Every varied parameter is one dimension of the unit box
+//! `[0, 1]^d`: a uniform range maps linearly, a log-uniform range
+//! logarithmically, a truncated normal linearly onto its `[min, max]`, and a
+//! `values` list is a discrete choice (the sorted values, each an equal
+//! share of `[0, 1]`).
+//!
+//! **Objective** ([`margin`]): for each bound of the study's `[tolerance]`,
+//! `(|metric| − bound) / bound`, or the metric itself for a zero bound; the
+//! largest of them. Positive means the run fails; negative values inside the
+//! tolerance still tell the optimizer which way is worse. A diverged run or
+//! a missing metric counts as [`MISSING_MARGIN`]. Each candidate is
+//! simulated on the same [`noise_seeds`] (derived from the study seed) and
+//! the worst stream counts, so a search is deterministic and every point it
+//! evaluates can be re-run exactly with `forcesweep simulate`.
+//!
+//! **Methods.** [`Method::Cmaes`] (IPOP-CMA-ES, [`cmaes`]) and
+//! [`Method::Random`] (uniform sampling, the baseline), on the same budget
+//! of evaluations; each CMA-ES generation is one batch of runs through
+//! [`crate::study::simulate_jobs`] (SIMD lanes, rayon), and the random
+//! baseline is evaluated in batches of [`RANDOM_BATCH`]. Results are the
+//! same for any thread count.
+
+pub mod cmaes;
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+pub use cmaes::Evaluated;
+
+use crate::control::Gains;
+use crate::model::{PARAMS, ParamKind, Scenario};
+use crate::output::search::SearchRecord;
+use crate::sim::RunOutcome;
+use crate::study::sampling::{point_seed, splitmix64, stream};
+use crate::study::{Dist, Job, Study, StudyError, Tolerance, simulate_jobs};
+
+/// The margin of a diverged run or of a run missing a bounded metric.
+pub const MISSING_MARGIN: f64 = 1e3;
+/// Points per batch of the random baseline.
+pub const RANDOM_BATCH: usize = 64;
+/// The least budget per dimension.
+pub const MIN_BUDGET_PER_DIM: u64 = 10;
+/// Mixed into the study seed for the search's own seeds, so they are
+/// distinct from the study's sample-point seeds.
+const SEARCH_TAG: u64 = 0x5EA2_C4ED_0000_0001;
+
+/// A search method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Method {
+    /// CMA-ES with IPOP restarts.
+    Cmaes,
+    /// Uniform random sampling of the box.
+    Random,
+}
+
+impl Method {
+    /// Both methods, in report order.
+    pub const ALL: [Method; 2] = [Method::Cmaes, Method::Random];
+
+    /// The name in tables and JSON (`cmaes`, `random`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Cmaes => "cmaes",
+            Method::Random => "random",
+        }
+    }
+
+    /// Maximizes `f` over `[0, 1]^d` with exactly `budget` evaluations,
+    /// drawing every random number from `rng`. `f` gets one batch at a time
+    /// and returns a value per point.
+    pub fn maximize(
+        self,
+        d: usize,
+        budget: usize,
+        rng: &mut ChaCha8Rng,
+        f: &mut dyn FnMut(&[Vec<f64>]) -> Vec<f64>,
+    ) -> Vec<Evaluated> {
+        match self {
+            Method::Cmaes => cmaes::maximize(d, budget, rng, f),
+            Method::Random => {
+                let mut out = Vec::with_capacity(budget);
+                while out.len() < budget {
+                    let n = RANDOM_BATCH.min(budget - out.len());
+                    let xs: Vec<Vec<f64>> = (0..n).map(|_| (0..d).map(|_| rng.random::<f64>()).collect()).collect();
+                    let vs = f(&xs);
+                    out.extend(xs.into_iter().zip(vs).map(|(u, value)| Evaluated { u, value }));
+                }
+                out
+            }
+        }
+    }
+}
+
+/// One dimension of the search box.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dimension {
+    /// The scenario parameter.
+    pub name: String,
+    /// How `[0, 1]` maps onto it.
+    pub map: DimMap,
+}
+
+/// How a unit coordinate becomes a parameter value.
+#[derive(Clone, Debug, PartialEq)]
+pub enum DimMap {
+    /// `a + u (b − a)`.
+    Linear(f64, f64),
+    /// `a (b / a)^u`.
+    Log(f64, f64),
+    /// The `⌊u n⌋`-th of `n` sorted values.
+    Choice(Vec<f64>),
+}
+
+impl Dimension {
+    /// The parameter value at unit coordinate `u ∈ [0, 1]`.
+    pub fn value(&self, u: f64) -> f64 {
+        let u = u.clamp(0.0, 1.0);
+        match &self.map {
+            DimMap::Linear(a, b) => a + u * (b - a),
+            DimMap::Log(a, b) => (a.ln() + u * (b.ln() - a.ln())).exp().clamp(*a, *b),
+            DimMap::Choice(v) => v[((u * v.len() as f64) as usize).min(v.len() - 1)],
+        }
+    }
+}
+
+/// The box of a study's varied parameters.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SearchBox {
+    /// One dimension per varied parameter, in the study's order.
+    pub dims: Vec<Dimension>,
+}
+
+impl SearchBox {
+    /// The box of `study`'s varied parameters; refuses (naming the file and
+    /// key) a study without `[tolerance]` bounds, without varied parameters,
+    /// or with an unbounded distribution.
+    pub fn of(study: &Study) -> Result<SearchBox, StudyError> {
+        let err = |key: &str, reason: String| StudyError { file: study.source.clone(), key: key.into(), reason };
+        if study.tolerance.bounds.is_empty() {
+            return Err(err(
+                "tolerance",
+                "a search maximizes the violation of the [tolerance] bounds; the study has none".into(),
+            ));
+        }
+        if study.vary.is_empty() {
+            return Err(err("vary", "a search needs at least one [vary.<param>] to search over; the study has none".into()));
+        }
+        let mut dims = Vec::new();
+        for (name, dist) in &study.vary {
+            let key = format!("vary.{name}");
+            let map = match dist {
+                Dist::Uniform([a, b]) => DimMap::Linear(*a, *b),
+                Dist::LogUniform([a, b]) => DimMap::Log(*a, *b),
+                Dist::Normal { min: Some(a), max: Some(b), .. } => DimMap::Linear(*a, *b),
+                Dist::Normal { .. } => {
+                    return Err(err(
+                        &key,
+                        "an unbounded normal has no box to search; give it both `min` and `max`".into(),
+                    ));
+                }
+                Dist::Values(v) => {
+                    let mut v = v.clone();
+                    v.sort_by(f64::total_cmp);
+                    v.dedup();
+                    DimMap::Choice(v)
+                }
+            };
+            dims.push(Dimension { name: name.clone(), map });
+        }
+        Ok(SearchBox { dims })
+    }
+
+    /// The number of dimensions.
+    pub fn len(&self) -> usize {
+        self.dims.len()
+    }
+
+    /// Whether the box has no dimension (never, for a box from [`SearchBox::of`]).
+    pub fn is_empty(&self) -> bool {
+        self.dims.is_empty()
+    }
+
+    /// `base` with every varied parameter set from the unit point `u`.
+    pub fn scenario(&self, base: &Scenario, u: &[f64]) -> Scenario {
+        let mut s = base.clone();
+        for (d, x) in self.dims.iter().zip(u) {
+            s.set(&d.name, d.value(*x));
+        }
+        s
+    }
+
+    /// The parameter names.
+    pub fn names(&self) -> Vec<String> {
+        self.dims.iter().map(|d| d.name.clone()).collect()
+    }
+}
+
+/// Checks a search budget: at least [`MIN_BUDGET_PER_DIM`] evaluations per
+/// dimension. `key` names where it came from (`--budget` or `search.budget`).
+pub fn check_budget(study: &Study, sbox: &SearchBox, budget: u64, key: &str) -> Result<(), StudyError> {
+    let least = MIN_BUDGET_PER_DIM * sbox.len() as u64;
+    if budget < least {
+        return Err(StudyError {
+            file: study.source.clone(),
+            key: key.into(),
+            reason: format!(
+                "a budget of {budget} evaluations is under {MIN_BUDGET_PER_DIM} × the {} searched dimensions; give at least {least}",
+                sbox.len()
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// The violation margin of each bound of `tol` for `outcome`:
+/// `(|metric| − bound) / bound`, the metric itself for a zero bound, and
+/// [`MISSING_MARGIN`] for a missing metric or a diverged run.
+pub fn margins(tol: &Tolerance, outcome: &RunOutcome) -> Vec<(String, f64)> {
+    tol.bounds
+        .iter()
+        .map(|(name, &bound)| {
+            let m = match outcome.metrics.get(name) {
+                _ if outcome.diverged => MISSING_MARGIN,
+                None => MISSING_MARGIN,
+                Some(v) if bound > 0.0 => (v.abs() - bound) / bound,
+                Some(v) => v.abs(),
+            };
+            (name.clone(), m)
+        })
+        .collect()
+}
+
+/// The objective: the largest of [`margins`] (positive: the run fails).
+pub fn margin(tol: &Tolerance, outcome: &RunOutcome) -> f64 {
+    margins(tol, outcome).into_iter().map(|(_, m)| m).fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// The bounds `outcome` breaks (margin > 0), by metric name.
+pub fn violated(tol: &Tolerance, outcome: &RunOutcome) -> Vec<String> {
+    margins(tol, outcome).into_iter().filter(|(_, m)| *m > 0.0).map(|(n, _)| n).collect()
+}
+
+/// The noise seeds every candidate of `study`'s search is simulated on.
+pub fn noise_seeds(study: &Study) -> Vec<u64> {
+    (0..study.search.noise_seeds).map(|j| point_seed(study.seed ^ SEARCH_TAG, j)).collect()
+}
+
+/// The RNG of `method`'s own draws (the same for every gain set, so the
+/// random baseline tries the same points on each).
+pub fn method_rng(study: &Study, method: Method) -> ChaCha8Rng {
+    stream(splitmix64(study.seed ^ SEARCH_TAG), 16 + method as u64)
+}
+
+/// Searches gain set `gain` of `study` over `sbox` with `method` for
+/// `budget` evaluations on `threads` threads (0: all cores); returns every
+/// evaluation as a table row, in order.
+pub fn search_gain(
+    study: &Study,
+    sbox: &SearchBox,
+    gain: usize,
+    method: Method,
+    budget: usize,
+    threads: usize,
+) -> Result<Vec<SearchRecord>, String> {
+    let gains: &Gains = &study.gains[gain];
+    let seeds = noise_seeds(study);
+    let mut records: Vec<SearchRecord> = Vec::with_capacity(budget);
+    let mut failure: Option<String> = None;
+    let mut f = |us: &[Vec<f64>]| -> Vec<f64> {
+        if failure.is_some() {
+            return vec![f64::NAN; us.len()];
+        }
+        let scenarios: Vec<Scenario> = us.iter().map(|u| sbox.scenario(&study.scenario, u)).collect();
+        let jobs: Vec<Job> = scenarios
+            .iter()
+            .flat_map(|s| seeds.iter().map(move |&seed| Job { scenario: s.clone(), gains, seed }))
+            .collect();
+        let outcomes = match simulate_jobs(&jobs, threads) {
+            Ok(o) => o,
+            Err(e) => {
+                failure = Some(e);
+                return vec![f64::NAN; us.len()];
+            }
+        };
+        let mut values = Vec::with_capacity(us.len());
+        for (c, s) in scenarios.iter().enumerate() {
+            let mut worst = (f64::NEG_INFINITY, 0usize);
+            for k in 0..seeds.len() {
+                let m = margin(&study.tolerance, &outcomes[c * seeds.len() + k]);
+                if m > worst.0 {
+                    worst = (m, k);
+                }
+            }
+            let (objective, k) = worst;
+            records.push(SearchRecord {
+                gain_set: gains.name.clone(),
+                method: method.name().to_string(),
+                evaluation: records.len() as u64,
+                params: sbox.dims.iter().map(|d| s.get(&d.name).expect("a scenario parameter")).collect(),
+                objective,
+                seed: seeds[k],
+                outcome: outcomes[c * seeds.len() + k].clone(),
+            });
+            values.push(objective);
+        }
+        values
+    };
+    let mut rng = method_rng(study, method);
+    method.maximize(sbox.len(), budget, &mut rng, &mut f);
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(records),
+    }
+}
+
+/// The worst evaluation of one method on one gain set.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Worst {
+    /// The evaluation.
+    pub record: SearchRecord,
+    /// Evaluations until it was first reached (its index + 1).
+    pub evaluations: u64,
+    /// Evaluations until the first failing point (objective > 0), if any.
+    pub first_failure: Option<u64>,
+    /// Evaluations made.
+    pub budget: u64,
+}
+
+/// The worst of `records` (the first of equals), with how many evaluations
+/// it took; `None` for no records.
+pub fn worst_of(records: &[SearchRecord]) -> Option<Worst> {
+    let first = records.first()?;
+    let best = records.iter().fold(first, |b, r| if r.objective > b.objective { r } else { b });
+    Some(Worst {
+        record: best.clone(),
+        evaluations: best.evaluation + 1,
+        first_failure: records.iter().find(|r| r.objective > 0.0).map(|r| r.evaluation + 1),
+        budget: records.len() as u64,
+    })
+}
+
+/// The `forcesweep simulate` command line that repeats `record` of `study`
+/// (gain set `gains`): a flag for every scenario parameter that differs from
+/// the defaults (the study's fixed ones and the point's), the five gains and
+/// `--seed`. Values print in shortest round-trip form, so the command gives
+/// the record's metrics bit for bit.
+pub fn simulate_command(study: &Study, sbox: &SearchBox, gains: &Gains, record: &SearchRecord) -> String {
+    let mut s = study.scenario.clone();
+    for (d, v) in sbox.dims.iter().zip(&record.params) {
+        s.set(&d.name, *v);
+    }
+    simulate_args(&s, gains, record.seed).join(" ")
+}
+
+/// The arguments (after the program name) of `forcesweep simulate` for
+/// scenario `s`, `gains` and noise seed `seed`.
+pub fn simulate_args(s: &Scenario, gains: &Gains, seed: u64) -> Vec<String> {
+    let default = Scenario::default();
+    let mut args = vec!["forcesweep".to_string(), "simulate".to_string()];
+    for p in PARAMS {
+        let flag = format!("--{}", p.name.replace('_', "-"));
+        if p.kind == ParamKind::PerJoint {
+            if s.joint_damping != default.joint_damping {
+                args.push(flag);
+                args.push(s.joint_damping.map(|b| format!("{b}")).join(","));
+            }
+        } else if s.get(p.name) != default.get(p.name) {
+            args.push(flag);
+            args.push(format!("{}", s.get(p.name).expect("a scenario parameter")));
+        }
+    }
+    let g = [
+        ("position-omega-n", gains.position_omega_n),
+        ("position-zeta", gains.position_zeta),
+        ("force-kp", gains.force_kp),
+        ("force-ki", gains.force_ki),
+        ("force-kd", gains.force_kd),
+    ];
+    for (k, v) in g {
+        args.push(format!("--{k}"));
+        args.push(format!("{v}"));
+    }
+    args.push("--seed".into());
+    args.push(seed.to_string());
+    args
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metrics::Metrics;
+
+    fn tol(bounds: &[(&str, f64)]) -> Tolerance {
+        Tolerance { bounds: bounds.iter().map(|(n, b)| (n.to_string(), *b)).collect(), ..Tolerance::default() }
+    }
+
+    #[test]
+    fn margins_are_relative_absolute_for_zero_bounds_and_fixed_when_missing() {
+        let t = tol(&[("ss_error_max_abs", 0.5), ("contact_losses", 0.0)]);
+        let mut o = RunOutcome {
+            metrics: Metrics { ss_error_max_abs: Some(-0.75), contact_losses: Some(2), ..Metrics::default() },
+            diverged: false,
+        };
+        assert_eq!(margins(&t, &o), vec![("contact_losses".into(), 2.0), ("ss_error_max_abs".into(), 0.5)]);
+        assert_eq!(margin(&t, &o), 2.0);
+        o.metrics.contact_losses = Some(0);
+        o.metrics.ss_error_max_abs = Some(0.25);
+        assert_eq!(margin(&t, &o), 0.0);
+        assert!(violated(&t, &o).is_empty());
+        o.metrics.ss_error_max_abs = None;
+        assert_eq!(margin(&t, &o), MISSING_MARGIN);
+        assert_eq!(violated(&t, &o), vec!["ss_error_max_abs".to_string()]);
+        assert_eq!(margin(&t, &RunOutcome::divergent()), MISSING_MARGIN);
+    }
+
+    use rand::SeedableRng;
+
+    fn best_of(evals: &[Evaluated]) -> &Evaluated {
+        evals.iter().fold(&evals[0], |b, e| if e.value > b.value { e } else { b })
+    }
+
+    fn run(method: Method, d: usize, budget: usize, seed: u64, f: impl Fn(&[f64]) -> f64) -> Vec<Evaluated> {
+        let mut batch = |xs: &[Vec<f64>]| xs.iter().map(|x| f(x)).collect::<Vec<f64>>();
+        method.maximize(d, budget, &mut ChaCha8Rng::seed_from_u64(seed), &mut batch)
+    }
+
+    #[test]
+    fn cmaes_finds_a_corner_maximum_within_one_percent_of_the_box() {
+        let corner = [1.0, 0.0, 1.0];
+        for seed in 0..5 {
+            let evals = run(Method::Cmaes, 3, 300, seed, |x| {
+                // Rising toward the corner along every axis, with a ridge in between.
+                x.iter().zip(corner).map(|(v, c)| -(v - c).powi(2) - 0.2 * (v - c).abs()).sum::<f64>()
+                    + 0.05 * (6.0 * x[0]).sin() * (x[1] - corner[1])
+            });
+            let b = best_of(&evals);
+            assert!(b.u.iter().zip(corner).all(|(v, c)| (v - c).abs() <= 0.01), "seed {seed}: {:?}", b.u);
+        }
+    }
+
+    #[test]
+    fn cmaes_finds_an_interior_maximum_within_one_percent_of_the_box() {
+        let peak = [0.3, 0.72, 0.55, 0.1];
+        for seed in 0..5 {
+            let evals = run(Method::Cmaes, 4, 400, seed, |x| {
+                // A tilted, coupled quadratic: its maximum is `peak`.
+                let e: Vec<f64> = x.iter().zip(peak).map(|(v, c)| v - c).collect();
+                -(e[0] * e[0] + 4.0 * e[1] * e[1] + 0.5 * e[2] * e[2] + 2.0 * e[3] * e[3] + 1.5 * e[0] * e[1])
+            });
+            let b = best_of(&evals);
+            assert!(b.u.iter().zip(peak).all(|(v, c)| (v - c).abs() <= 0.01), "seed {seed}: {:?}", b.u);
+        }
+    }
+
+    /// A failure region covering 1 % of the 4-dimensional box: the cube of
+    /// side 0.01^(1/4) around `c`; outside it the objective is the negative
+    /// distance in units of the half-side (as a margin inside tolerance).
+    fn narrow(c: [f64; 4]) -> impl Fn(&[f64]) -> f64 {
+        let h = 0.01f64.powf(0.25) / 2.0;
+        move |x: &[f64]| 1.0 - x.iter().zip(c).map(|(v, c)| (v - c).abs() / h).fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn a_narrow_failure_region_is_found_by_cmaes_in_most_seeds() {
+        let (seeds, budget) = (50u64, 120usize);
+        let h = 0.01f64.powf(0.25) / 2.0;
+        let mut found = [0u32; 2];
+        for seed in 0..seeds {
+            let mut place = ChaCha8Rng::seed_from_u64(1000 + seed);
+            let c: [f64; 4] = std::array::from_fn(|_| h + (1.0 - 2.0 * h) * place.random::<f64>());
+            for (i, m) in Method::ALL.into_iter().enumerate() {
+                let evals = run(m, 4, budget, seed, narrow(c));
+                assert_eq!(evals.len(), budget);
+                if best_of(&evals).value > 0.0 {
+                    found[i] += 1;
+                }
+            }
+        }
+        eprintln!(
+            "narrow region (1 % of [0,1]^4), {budget} evaluations, {seeds} seeds: CMA-ES found it {} times, random {}",
+            found[0], found[1]
+        );
+        assert!(found[0] as f64 >= 0.8 * seeds as f64, "CMA-ES found it in {} of {seeds} seeds", found[0]);
+        // Random sampling finds it with probability 1 − 0.99^120 ≈ 0.70 per seed.
+        assert!(found[1] > 0 && found[1] < seeds as u32, "random found it in {} of {seeds} seeds", found[1]);
+    }
+
+    #[test]
+    fn dimensions_map_the_unit_interval_onto_their_ranges() {
+        let lin = Dimension { name: "a".into(), map: DimMap::Linear(2.0, 4.0) };
+        assert_eq!((lin.value(0.0), lin.value(0.5), lin.value(1.0)), (2.0, 3.0, 4.0));
+        let log = Dimension { name: "b".into(), map: DimMap::Log(1.0, 100.0) };
+        assert!((log.value(0.5) - 10.0).abs() < 1e-12);
+        assert_eq!(log.value(1.0), 100.0);
+        let choice = Dimension { name: "c".into(), map: DimMap::Choice(vec![1.0, 2.0, 3.0]) };
+        assert_eq!([0.0, 0.34, 0.99, 1.0].map(|u| choice.value(u)), [1.0, 2.0, 3.0, 3.0]);
+    }
+}
