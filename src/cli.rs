@@ -62,6 +62,9 @@ pub enum Command {
         #[arg(long)]
         report_dir: Option<PathBuf>,
     },
+    /// Search each gain set's box of varied parameters for the point that
+    /// breaks the tolerance most (CMA-ES and random sampling, same budget).
+    Search(SearchArgs),
     /// Merge the shards of a study in DIR into runs.parquet and summary.parquet.
     Merge {
         /// Folder the shards wrote into.
@@ -103,6 +106,34 @@ pub struct RunArgs {
     /// Report folder [default: report/<study name>].
     #[arg(long)]
     pub report_dir: Option<PathBuf>,
+}
+
+/// Arguments of `search`.
+#[derive(Args, Debug)]
+pub struct SearchArgs {
+    /// Study file (TOML) with [tolerance] bounds and at least one [vary.<param>].
+    pub study: PathBuf,
+    /// Evaluations per method and gain set [default: the study's `[search] budget`, else 400].
+    #[arg(long)]
+    pub budget: Option<u64>,
+    /// Output folder [default: results/<study name>-search].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print the worst points as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Worker threads [default: all cores].
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Skip the report.
+    #[arg(long)]
+    pub no_report: bool,
+    /// Report folder [default: report/<study name>-search].
+    #[arg(long)]
+    pub report_dir: Option<PathBuf>,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// Arguments of `check`.
@@ -319,6 +350,23 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             eprintln!("analyses of {} in {secs:.2} s", results.display());
             if let Some(r) = rdir {
                 println!("{}", r.join("index.html").display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Search(a) => {
+            let opts = commands::SearchOptions {
+                budget: a.budget,
+                out: a.out,
+                threads: a.threads.unwrap_or(0),
+                no_report: a.no_report,
+                report_dir: a.report_dir,
+                quiet: a.quiet,
+            };
+            let r = commands::search(&a.study, &opts)?;
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&r.json).map_err(anyhow::Error::from)?);
+            } else {
+                print!("{}", r.text);
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -14,6 +14,7 @@ mod progress;
 mod report;
 mod rerun;
 mod run;
+mod search;
 mod simulate;
 
 use std::fmt::Write as _;
@@ -30,6 +31,7 @@ pub use progress::Reporter;
 pub use report::report;
 pub use rerun::rerun;
 pub use run::{RunOptions, RunSummary, run};
+pub use search::{SearchOptions, SearchSummary, search, search_plan};
 pub use simulate::simulate;
 
 pub use crate::output::manifest::{Manifest, utc_iso};

@@ -15,6 +15,14 @@ use polars::prelude::*;
 use crate::metrics::METRIC_NAMES;
 use crate::sim::RunOutcome;
 
+/// The table of every evaluation.
+pub const SEARCH_TABLE: &str = "search.parquet";
+/// The worst points, as `forcesweep search --json` prints them.
+pub const SEARCH_SUMMARY: &str = "search.json";
+/// The manifest of a search folder (written last; it vouches for
+/// `study.toml`, [`SEARCH_TABLE`] and [`SEARCH_SUMMARY`]).
+pub const SEARCH_MANIFEST: &str = "search-manifest.json";
+
 /// One evaluation of a search, as a table row.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SearchRecord {
@@ -48,7 +56,10 @@ pub fn search_frame(params: &[String], records: &[SearchRecord]) -> PolarsResult
     cols.push(Column::new("seed".into(), records.iter().map(|r| r.seed).collect::<Vec<u64>>()));
     for m in METRIC_NAMES {
         cols.push(if m == "contact_losses" {
-            Column::new(m.into(), records.iter().map(|r| r.outcome.metrics.contact_losses).collect::<Vec<Option<u32>>>())
+            Column::new(
+                m.into(),
+                records.iter().map(|r| r.outcome.metrics.contact_losses).collect::<Vec<Option<u32>>>(),
+            )
         } else {
             Column::new(m.into(), records.iter().map(|r| r.outcome.metrics.get(m)).collect::<Vec<Option<f64>>>())
         });

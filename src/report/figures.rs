@@ -386,12 +386,10 @@ pub fn traces<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     shown: &[Shown],
     scen: &[Scenario],
-    gain: &str,
+    title: &str,
 ) -> Drawn {
     root.fill(&WHITE).map_err(e)?;
-    let area = root
-        .titled(&format!("gain set {gain}: best, median and worst run by steady-state |error| max"), (FONT, 26))
-        .map_err(e)?;
+    let area = root.titled(title, (FONT, 26)).map_err(e)?;
     let rows = area.split_evenly((shown.len(), 1));
     for ((row, sh), s) in rows.iter().zip(shown).zip(scen) {
         let (left, right) = row.split_horizontally(row.dim_in_pixel().0 as i32 / 2);
@@ -403,8 +401,8 @@ pub fn traces<DB: DrawingBackend>(
         let peak = tr.iter().map(|r| r.f_n).fold(0.0, f64::max);
         let ytop = (peak.max(fd + band) * 1.15).max(1.0);
         let caption = format!(
-            "{}: run {} (|e| max {:.3} N; k = {:.0} N/m, σ_k = {:.0} N/m)",
-            sh.label, sh.run, sh.value, s.wall_stiffness, s.stiffness_noise_std
+            "{}: {} (|e| max {:.3} N; k = {:.0} N/m, σ_k = {:.0} N/m)",
+            sh.label, sh.tag, sh.value, s.wall_stiffness, s.stiffness_noise_std
         );
         let x = axis(0.0, t_end, "time (s)");
         let mut chart = frame(&left, &caption, true, true, x, axis(0.0, ytop, "normal force (N)"))?;
@@ -535,6 +533,67 @@ pub fn sobol_bars<DB: DrawingBackend>(
                 }
             }
         }
+    }
+    Ok(())
+}
+
+/// One line of [`search_progress`]: a method's name and the objective of each
+/// of its evaluations, in order.
+pub type Progress = (&'static str, Vec<f64>);
+
+/// The worst objective found so far against evaluations, one panel per gain
+/// set, one line per method; the tolerance edge (objective 0) dashed.
+pub fn search_progress<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, panels: &[(String, Vec<Progress>)]) -> Drawn {
+    root.fill(&WHITE).map_err(e)?;
+    let area = root.titled("worst violation margin found so far against evaluations", (FONT, 24)).map_err(e)?;
+    let cols = panels.len().clamp(1, 2);
+    let areas = area.split_evenly((panels.len().div_ceil(cols).max(1), cols));
+    let colours = [RGBColor(200, 60, 30), RGBColor(40, 90, 200)];
+    for (a, (gain, lines)) in areas.iter().zip(panels) {
+        let best: Vec<Vec<(f64, f64)>> = lines
+            .iter()
+            .map(|(_, v)| {
+                let mut m = f64::NEG_INFINITY;
+                v.iter()
+                    .enumerate()
+                    .map(|(i, x)| {
+                        m = m.max(*x);
+                        ((i + 1) as f64, m)
+                    })
+                    .collect()
+            })
+            .collect();
+        let n = lines.iter().map(|(_, v)| v.len()).max().unwrap_or(1).max(1) as f64;
+        let (lo, hi) = span(best.iter().flatten().map(|p| p.1).filter(|v| v.is_finite()), Some(0.0));
+        let mut chart = frame(
+            a,
+            &format!("gain set {gain}"),
+            true,
+            true,
+            axis(1.0, n, "evaluations"),
+            axis(lo, hi, "worst margin so far"),
+        )?;
+        chart
+            .draw_series(DashedLineSeries::new([(1.0, 0.0), (n, 0.0)], 8, 6, BLACK.stroke_width(1)))
+            .map_err(e)?
+            .label("tolerance edge")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(1)));
+        for (((name, _), pts), colour) in lines.iter().zip(&best).zip(colours.iter().cycle()) {
+            let c = *colour;
+            chart
+                .draw_series(LineSeries::new(pts.iter().copied().filter(|p| p.1.is_finite()), c.stroke_width(2)))
+                .map_err(e)?
+                .label(*name)
+                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .label_font((FONT, 14))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(e)?;
     }
     Ok(())
 }

@@ -139,6 +139,8 @@ impl Runs {
 /// A re-simulated run shown in the report.
 pub(crate) struct Shown {
     pub label: &'static str,
+    /// What identifies it in its caption (`run 12`).
+    pub tag: String,
     pub run: u64,
     pub value: f64,
     pub trace: Vec<TraceRow>,
@@ -173,6 +175,9 @@ macro_rules! both {
 }
 
 mod analyses;
+mod search;
+
+pub use search::write_search_report;
 
 /// File-name-safe form of a gain-set name.
 fn slug(s: &str) -> String {
@@ -389,12 +394,20 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
                         return Err(ReportError::Mismatch { run, metric: m, got: a, row: b });
                     }
                 }
-                shown.push(Shown { label, run, value, trace });
+                shown.push(Shown { label, tag: format!("run {run}"), run, value, trace });
             }
             let scen: Vec<_> = shown.iter().map(|sh| plan.scenario(sh.run / study.gains.len() as u64)).collect();
             figs.push((
                 "Best, median and worst run",
-                both!(tmp, format!("{s}-traces"), (1500, 1150), figures::traces, &shown, &scen, &g.name),
+                both!(
+                    tmp,
+                    format!("{s}-traces"),
+                    (1500, 1150),
+                    figures::traces,
+                    &shown,
+                    &scen,
+                    &format!("gain set {}: best, median and worst run by steady-state |error| max", g.name)
+                ),
             ));
         }
         for (title, file) in figs {

@@ -62,7 +62,8 @@ pub fn maximize(
             }
             let (xs, ys) = run.ask(rng);
             let take = left.min(lambda);
-            let values: Vec<f64> = f(&xs[..take]).into_iter().map(|v| if v.is_nan() { f64::NEG_INFINITY } else { v }).collect();
+            let values: Vec<f64> =
+                f(&xs[..take]).into_iter().map(|v| if v.is_nan() { f64::NEG_INFINITY } else { v }).collect();
             assert_eq!(values.len(), take, "the objective returns one value per point");
             for (x, v) in xs.iter().zip(&values) {
                 out.push(Evaluated { u: x.clone(), value: *v });
@@ -170,7 +171,8 @@ impl Run {
         }
         // C^{-1/2} y_w = B D^{-1} Bᵀ y_w.
         let inv_sqrt = &self.b * (self.b.transpose() * &y_w).component_div(&self.diag);
-        self.p_sigma = &self.p_sigma * (1.0 - self.c_sigma) + inv_sqrt * (self.c_sigma * (2.0 - self.c_sigma) * self.mu_eff).sqrt();
+        self.p_sigma = &self.p_sigma * (1.0 - self.c_sigma)
+            + inv_sqrt * (self.c_sigma * (2.0 - self.c_sigma) * self.mu_eff).sqrt();
         self.generation += 1;
         let norm = self.p_sigma.norm();
         let denom = (1.0 - (1.0 - self.c_sigma).powi(2 * self.generation.min(1 << 20) as i32)).sqrt();

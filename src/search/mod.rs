@@ -146,7 +146,10 @@ impl SearchBox {
             ));
         }
         if study.vary.is_empty() {
-            return Err(err("vary", "a search needs at least one [vary.<param>] to search over; the study has none".into()));
+            return Err(err(
+                "vary",
+                "a search needs at least one [vary.<param>] to search over; the study has none".into(),
+            ));
         }
         let mut dims = Vec::new();
         for (name, dist) in &study.vary {

@@ -254,7 +254,11 @@ pub fn simulate_jobs(jobs: &[Job], threads: usize) -> Result<Vec<RunOutcome>, St
                     Ok(reference) => {
                         let lanes: Vec<RunInput> = part
                             .iter()
-                            .map(|j| RunInput { scenario: &j.scenario, gains: j.gains, rng: stream(j.seed, NOISE_STREAM) })
+                            .map(|j| RunInput {
+                                scenario: &j.scenario,
+                                gains: j.gains,
+                                rng: stream(j.seed, NOISE_STREAM),
+                            })
                             .collect();
                         simulate_batch(&lanes, &reference)
                     }

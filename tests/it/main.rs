@@ -7,5 +7,6 @@ mod folders;
 mod gate;
 mod physics;
 mod report;
+mod search;
 mod shards;
 mod study;
