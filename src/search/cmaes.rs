@@ -252,6 +252,6 @@ mod tests {
         };
         let evals = maximize(2, 600, &mut ChaCha8Rng::seed_from_u64(2), &mut f);
         assert_eq!(evals.len(), 600);
-        assert!(sizes.iter().any(|s| *s == 12) && sizes.iter().any(|s| *s == 24), "{sizes:?}");
+        assert!(sizes.contains(&12) && sizes.contains(&24), "{sizes:?}");
     }
 }
