@@ -10,7 +10,8 @@
 //! - [`metrics`]: a run's metrics, accumulated on the fly;
 //! - [`study`]: study files, sampling, seeds and the parallel runner;
 //! - [`analysis`]: statistics that read finished tables (Wilson, bootstrap);
-//! - [`output`]: the Parquet tables; [`report`]: the figures and page;
+//! - [`output`]: the Parquet tables; [`search`]: the worst case of a study's
+//!   box (CMA-ES and a random baseline); [`report`]: the figures and page;
 //! - [`commands`]: one file per subcommand; [`cli`]: the command line.
 //!
 //! Dependencies point one way: `model → control → sim → metrics → study →
