@@ -9,6 +9,7 @@ mod gate;
 mod hostile;
 mod physics;
 mod report;
+mod search;
 mod shards;
 mod study;
 mod uncertainty;
