@@ -136,7 +136,8 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
                 ..RunOptions::default()
             };
             let r = run(path, &ro)?;
-            (r.study, r.dir, r.rows)
+            let rows = table_run_rows(&r.dir, &r.study)?;
+            (r.study, r.dir, rows)
         }
     };
     let plan = Plan::new(&study);
@@ -262,4 +263,17 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
         write_text(path, &x)?;
     }
     Ok(CheckReport { text, ok })
+}
+
+/// The rows of the complete results folder `dir`, judged against `study`'s
+/// tolerance.
+fn table_run_rows(dir: &Path, study: &crate::study::Study) -> Result<Vec<RunRow>> {
+    let g = study.gains.len() as u64;
+    Ok(read_rows(dir, study)?
+        .into_iter()
+        .map(|t| {
+            let pass = study.tolerance.passes(&t.outcome);
+            RunRow { run: t.run, seed: t.seed, gain: (t.run % g) as usize, outcome: t.outcome, pass }
+        })
+        .collect())
 }

@@ -6,10 +6,11 @@ use std::time::SystemTime;
 use anyhow::{Context, Result};
 
 use super::run::report_dir_of;
-use super::{check_rows, input_err, load_results_study, refusal, table_rows};
+use super::{check_run_column, input_err, load_results_study, refusal};
+use crate::output::chunks::assemble_runs;
 use crate::output::manifest::{Manifest, utc_iso};
 use crate::output::results::{self, LockMode};
-use crate::output::{read_parquet, summary_frame, write_parquet_file};
+use crate::output::{runs_frame, summary_frame, write_parquet_file};
 use crate::study::Shard;
 
 /// `forcesweep merge`: under the folder's exclusive lock (refused while any
@@ -81,7 +82,7 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
         )));
     }
     let total = study.total_runs();
-    let mut all: Option<polars::prelude::DataFrame> = None;
+    let mut sources: Vec<(u64, u64, PathBuf)> = Vec::new();
     for (s, m) in &shards {
         let range = s.range(total);
         let table = format!("runs-{}.parquet", s.suffix());
@@ -99,22 +100,25 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
                 range.end
             )));
         }
-        let df = read_parquet(&path)?;
-        check_rows(&path, &table_rows(&df)?, &study, range)?;
-        match &mut all {
-            None => all = Some(df),
-            Some(a) => {
-                a.vstack_mut(&df)?;
-            }
-        }
+        check_run_column(&path, &study, range.clone())?;
+        sources.push((range.start, range.end - range.start, path));
     }
-    let mut all = all.expect("at least one shard");
-    all.rechunk_mut();
+    // Every run of the study in exactly one shard, in order.
+    let mut next = 0;
+    for (first, n, path) in &sources {
+        if *first != next {
+            return Err(input_err(format!("{}: starts at run {first}, run {next} was expected", path.display())));
+        }
+        next = first + n;
+    }
+    if next != total {
+        return Err(input_err(format!("{}: the shards hold runs 0..{next} of {total}", dir.display())));
+    }
     results::remove_stale_temps(dir, None);
     let runs_path = dir.join("runs.parquet");
     let runs_tmp = results::temp_path(&runs_path);
-    write_parquet_file(&mut all, &runs_tmp)?;
-    drop(all);
+    let plan = crate::study::Plan::new(&study);
+    assemble_runs(&sources, &runs_tmp, || runs_frame(&study, &plan, &[]))?;
     let mut summary = summary_frame(&runs_tmp, &study)?;
     let summary_tmp = results::temp_path(&dir.join("summary.parquet"));
     write_parquet_file(&mut summary, &summary_tmp)?;
@@ -145,7 +149,9 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
         vec![("runs.parquet", runs_tmp.clone()), ("summary.parquet", summary_tmp), (results::STUDY_FILE, study_tmp)];
     let mut obsolete = Vec::new();
     super::analyze::stage_analyses(dir, &runs_tmp, &study, &mut files, &mut obsolete)?;
-    results::commit(dir, &files, &obsolete, results::MANIFEST, manifest).map_err(refusal)?;
+    let rd = results::ResultsDir::new(dir);
+    rd.commit(&files, &obsolete, results::MANIFEST, manifest).map_err(refusal)?;
+    rd.remove_chunks(None);
     drop(_lock);
     if let Some(rdir) = rdir {
         super::report(dir, &rdir)?;

@@ -10,7 +10,6 @@
 mod analyze;
 mod check;
 mod merge;
-mod progress;
 mod report;
 mod rerun;
 mod run;
@@ -26,10 +25,9 @@ use polars::prelude::{DataFrame, DataType};
 pub use analyze::analyze;
 pub use check::{CheckOptions, CheckReport, Failure, check};
 pub use merge::merge;
-pub use progress::Reporter;
 pub use report::report;
 pub use rerun::rerun;
-pub use run::{RunOptions, RunSummary, run};
+pub use run::{ProgressHandle, RunOptions, RunSummary, run};
 pub use simulate::simulate;
 
 pub use crate::output::manifest::{Manifest, utc_iso};
@@ -169,6 +167,26 @@ pub fn read_rows(dir: &Path, study: &Study) -> Result<Vec<TableRow>> {
 
 /// Refuses a table whose rows are not exactly `range`, once each and in
 /// order, with the gain set each run index stands for.
+/// Checks the `run` and `gain_set` columns of the runs table at `table`
+/// (read alone, not the whole table) against `range` of `study`, as
+/// [`check_rows`] does.
+pub(crate) fn check_run_column(table: &Path, study: &Study, range: Range<u64>) -> Result<()> {
+    let df = crate::output::read_columns(table, &["run", "gain_set"])?;
+    let (runs, names) = (df.column("run")?.u64()?, df.column("gain_set")?.str()?);
+    let rows: Vec<TableRow> = runs
+        .iter()
+        .zip(names.iter())
+        .map(|(r, g)| TableRow {
+            run: r.unwrap_or(u64::MAX),
+            seed: 0,
+            gain_set: g.unwrap_or("").to_string(),
+            outcome: RunOutcome::divergent(),
+            pass: false,
+        })
+        .collect();
+    check_rows(table, &rows, study, range)
+}
+
 pub(crate) fn check_rows(table: &Path, rows: &[TableRow], study: &Study, range: Range<u64>) -> Result<()> {
     let want = range.end - range.start;
     if rows.len() as u64 != want {

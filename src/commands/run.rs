@@ -1,15 +1,35 @@
 //! `forcesweep run`.
 
+use std::ops::Range;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::{Instant, SystemTime};
 
 use anyhow::{Context, Result};
 
-use super::{Reporter, input_err, load_study, refusal};
+use super::{input_err, load_study, refusal};
+use crate::output::chunks::{CHUNK_RUNS, ChunkRecord, ChunkWriter, assemble_runs};
 use crate::output::manifest::{Manifest, utc_iso};
-use crate::output::results::{self, LockMode};
+use crate::output::results::{self, LockMode, ResultsDir};
 use crate::output::{runs_frame, summary_frame, write_parquet_file};
-use crate::study::{Plan, RunRow, Shard, Study, run_range};
+use crate::study::{NoProgress, Plan, Progress, Shard, Study, run_into};
+
+/// Where `run` reports progress (handed in by the command line; commands
+/// do not draw it themselves).
+#[derive(Clone)]
+pub struct ProgressHandle(pub Arc<dyn Progress>);
+
+impl Default for ProgressHandle {
+    fn default() -> Self {
+        ProgressHandle(Arc::new(NoProgress))
+    }
+}
+
+impl std::fmt::Debug for ProgressHandle {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ProgressHandle")
+    }
+}
 
 /// Options of `run`.
 #[derive(Clone, Debug, Default)]
@@ -28,20 +48,37 @@ pub struct RunOptions {
     pub shard: Option<Shard>,
     /// Report folder (default `report/<name>`).
     pub report_dir: Option<PathBuf>,
+    /// Progress of the runs.
+    pub progress: ProgressHandle,
 }
 
 /// What `run` produced.
 pub struct RunSummary {
     /// The result folder.
     pub dir: PathBuf,
-    /// The rows.
-    pub rows: Vec<RunRow>,
+    /// The manifest it committed.
+    pub manifest: Manifest,
     /// The study.
     pub study: Study,
+    /// Runs found already done in the folder (a resume), not run again.
+    pub resumed: u64,
 }
 
 fn threads_used(threads: usize) -> usize {
     if threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { threads }
+}
+
+/// `n` with thousands separators (`96,000`).
+pub(crate) fn thousands(n: u64) -> String {
+    let s = n.to_string();
+    let mut out = String::new();
+    for (i, c) in s.chars().enumerate() {
+        if i > 0 && (s.len() - i) % 3 == 0 {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
 }
 
 /// The report folder of a study: `--report-dir`, or `report/<name>`.
@@ -51,28 +88,34 @@ pub(crate) fn report_dir_of(given: Option<&Path>, study: &Study) -> PathBuf {
 
 /// `forcesweep run`: validates, claims the results folder (refusing one it
 /// did not make, another writer, or another study's results without
-/// `--force`), runs every run (or one shard), writes the tables under
-/// temporary names and commits them with the manifest last, then the report.
+/// `--force`), runs every run (or one shard) with the rows committed to disk
+/// chunk by chunk as they finish, resuming from the chunks an interrupted
+/// run of the same study left, assembles the tables from the chunks under
+/// temporary names and commits them with the manifest last, then the
+/// report.
 pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     let study = load_study(study_path)?;
     let dir = opts.out.clone().unwrap_or_else(|| Path::new("results").join(&study.name));
+    let rd = ResultsDir::new(&dir);
     let hash = study.hash();
     let rdir = (opts.shard.is_none() && !opts.no_report).then(|| report_dir_of(opts.report_dir.as_deref(), &study));
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;
     }
-    results::prepare_results_dir(&dir).map_err(refusal)?;
+    rd.prepare().map_err(refusal)?;
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;
     }
+    let total = study.total_runs();
+    let range = opts.shard.map_or(0..total, |s| s.range(total));
     let doing = format!("run of study {}", study.name);
     let (table, manifest_name, _locks) = match opts.shard {
         Some(s) => {
-            let folder = results::lock_folder(&dir, LockMode::Shared, &doing).map_err(refusal)?;
-            let own = results::lock_shard(&dir, &s.suffix()).map_err(refusal)?;
-            results::claim_study(&dir, &study.resolved_toml(), &hash).map_err(refusal)?;
+            let folder = rd.lock(LockMode::Shared, &doing).map_err(refusal)?;
+            let own = rd.lock_shard(&s.suffix()).map_err(refusal)?;
+            rd.claim_study(&study.resolved_toml(), &hash).map_err(refusal)?;
             let (table, manifest) = (format!("runs-{}.parquet", s.suffix()), format!("manifest-{}.json", s.suffix()));
-            if dir.join(&manifest).exists() && !opts.force {
+            if rd.file(&manifest).exists() && !opts.force {
                 return Err(input_err(format!(
                     "{}: shard {} of this study is already complete; pass --force to run it again",
                     dir.display(),
@@ -80,12 +123,15 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
                 )));
             }
             results::remove_stale_temps(&dir, Some(&[table.as_str(), manifest.as_str()]));
+            if opts.force {
+                rd.remove_chunks(Some(range.clone()));
+            }
             (table, manifest, vec![folder, own])
         }
         None => {
-            let folder = results::lock_folder(&dir, LockMode::Exclusive, &doing).map_err(refusal)?;
-            let complete = dir.join(results::MANIFEST).exists();
-            let other = results::folder_study_hash(&dir).map_err(refusal)?.filter(|h| *h != hash);
+            let folder = rd.lock(LockMode::Exclusive, &doing).map_err(refusal)?;
+            let complete = rd.is_complete();
+            let other = rd.study_hash().map_err(refusal)?.filter(|h| *h != hash);
             if !opts.force && (complete || other.is_some()) {
                 let what = match (complete, other.is_some()) {
                     (true, false) => "holds the finished results of this study",
@@ -95,35 +141,66 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
                 return Err(input_err(format!("{}: {what}; pass --force to replace them", dir.display())));
             }
             results::remove_stale_temps(&dir, None);
+            if opts.force {
+                // Starting over: the folder is visibly incomplete from here on.
+                rd.retract(results::MANIFEST).map_err(refusal)?;
+                rd.remove_chunks(None);
+            }
+            // The folder names its study from the start, so an interrupted
+            // run is resumed only by the same study.
+            if rd.study_hash().map_err(refusal)?.as_deref() != Some(hash.as_str()) {
+                results::write_atomic(&rd.file(results::STUDY_FILE), study.resolved_toml().as_bytes())
+                    .map_err(refusal)?;
+            }
+            let keep: Vec<_> = crate::study::chunk_ranges(range.clone(), CHUNK_RUNS);
+            crate::output::chunks::remove_chunks_except(&rd.chunks(), &keep);
             ("runs.parquet".to_string(), results::MANIFEST.to_string(), vec![folder])
         }
     };
-    let total = study.total_runs();
-    let range = opts.shard.map_or(0..total, |s| s.range(total));
     let threads = threads_used(opts.threads);
     let plan = Plan::new(&study);
 
+    let chunks = rd.completed_chunks(range.clone(), &hash);
+    let done: u64 = chunks.iter().filter_map(|(_, r)| r.as_ref()).map(|r| r.runs).sum();
+    let todo: Vec<Range<u64>> = chunks.iter().filter(|(_, r)| r.is_none()).map(|(c, _)| c.clone()).collect();
+    let runs_n = range.end - range.start;
+    if done > 0 && !opts.quiet {
+        eprintln!("resuming: {} of {} runs already done", thousands(done), thousands(runs_n));
+    }
+
     let started = SystemTime::now();
     let clock = Instant::now();
-    let progress = Reporter::new(range.end - range.start, &study.name, opts.quiet);
-    let rows = run_range(&study, &plan, range.clone(), threads, &progress).map_err(anyhow::Error::msg)?;
+    let progress = &*opts.progress.0;
+    progress.begin(&study.name, runs_n, done);
+    let mut writer = ChunkWriter::new(&rd.chunks(), &study, &plan, &hash).map_err(refusal)?;
+    let ran = run_into(&study, &plan, &todo, CHUNK_RUNS, threads, progress, &mut writer);
     progress.finish();
+    ran.map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
     let elapsed = clock.elapsed().as_secs_f64();
+    let mut records: Vec<ChunkRecord> = chunks.into_iter().filter_map(|(_, r)| r).collect();
+    records.append(&mut writer.records);
+    records.sort_by_key(|r| r.first_run);
+    drop(writer);
 
     let mut files: Vec<(&str, PathBuf)> = Vec::new();
     if opts.shard.is_none() {
-        let tmp = results::temp_path(&dir.join(results::STUDY_FILE));
+        let tmp = rd.temp(results::STUDY_FILE);
         std::fs::write(&tmp, study.resolved_toml()).with_context(|| format!("writing {}", tmp.display()))?;
         files.push((results::STUDY_FILE, tmp));
     }
-    let runs_path = dir.join(&table);
-    let runs_tmp = results::temp_path(&runs_path);
-    let mut df = runs_frame(&study, &plan, &rows)?;
-    write_parquet_file(&mut df, &runs_tmp)?;
-    drop(df);
+    let runs_path = rd.file(&table);
+    let runs_tmp = rd.temp(&table);
+    let sources: Vec<(u64, u64, PathBuf)> =
+        records.iter().map(|r| (r.first_run, r.runs, rd.chunk_path(&(r.first_run..r.first_run + r.runs)))).collect();
+    assemble_runs(&sources, &runs_tmp, || runs_frame(&study, &plan, &[])).with_context(|| {
+        format!(
+            "{}: assembling {table} from its chunks (they are kept: run the same command again to resume)",
+            dir.display()
+        )
+    })?;
     if opts.shard.is_none() {
         let mut summary = summary_frame(&runs_tmp, &study)?;
-        let tmp = results::temp_path(&dir.join("summary.parquet"));
+        let tmp = rd.temp("summary.parquet");
         write_parquet_file(&mut summary, &tmp)?;
         files.insert(0, ("summary.parquet", tmp));
     }
@@ -137,7 +214,7 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
         version: env!("CARGO_PKG_VERSION").into(),
         study: study.name.clone(),
         study_hash: hash,
-        runs: rows.len() as u64,
+        runs: runs_n,
         first_run: range.start,
         total_runs: total,
         shard: opts.shard,
@@ -145,14 +222,19 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
         finished: utc_iso(SystemTime::now()),
         elapsed_s: elapsed,
         threads,
-        runs_per_s: rows.len() as f64 / elapsed.max(1e-9),
-        diverged: rows.iter().filter(|r| r.outcome.diverged).count() as u64,
-        passed: rows.iter().filter(|r| r.pass).count() as u64,
+        runs_per_s: (runs_n - done) as f64 / elapsed.max(1e-9),
+        diverged: records.iter().map(|r| r.diverged).sum(),
+        passed: records.iter().map(|r| r.passed).sum(),
         host: String::new(),
         pid: 0,
         tables: Default::default(),
     };
-    let manifest = results::commit(&dir, &files, &obsolete, &manifest_name, manifest).map_err(refusal)?;
+    let manifest = rd.commit(&files, &obsolete, &manifest_name, manifest).map_err(refusal)?;
+    // The committed table holds the rows now; the chunks are spent.
+    rd.remove_chunks(match opts.shard {
+        Some(_) => Some(range.clone()),
+        None => None,
+    });
     drop(_locks);
     if !opts.quiet {
         eprintln!(
@@ -172,5 +254,5 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
             eprintln!("report: {}", rdir.join("index.html").display());
         }
     }
-    Ok(RunSummary { dir, rows, study })
+    Ok(RunSummary { dir, manifest, study, resumed: done })
 }

@@ -7,6 +7,7 @@
 //! it per gain set (and per the study's `group_by`).
 
 pub mod analyses;
+pub mod chunks;
 pub mod manifest;
 pub mod results;
 
@@ -123,16 +124,21 @@ fn arrow_schema_hint(df: &DataFrame) -> KeyValueMetadata {
     KeyValueMetadata::from_static(vec![(kv.key, kv.value.unwrap_or_default())])
 }
 
+/// The one Parquet writer configuration of every table (Zstd, statistics,
+/// the Arrow schema hint of `df`).
+pub(crate) fn parquet_writer(file: File, df: &DataFrame) -> ParquetWriter<File> {
+    ParquetWriter::new(file)
+        .with_compression(ParquetCompression::Zstd(None))
+        .with_statistics(StatisticsOptions::default())
+        .with_key_value_metadata(Some(arrow_schema_hint(df)))
+}
+
 /// Writes `df` as Parquet to exactly `path` and syncs it (the caller gives a
 /// temporary name and renames it into place; see [`results::commit`]).
 pub fn write_parquet_file(df: &mut DataFrame, path: &Path) -> PolarsResult<()> {
     let result = (|| {
         let file = File::create(path)?;
-        ParquetWriter::new(file)
-            .with_compression(ParquetCompression::Zstd(None))
-            .with_statistics(StatisticsOptions::default())
-            .with_key_value_metadata(Some(arrow_schema_hint(df)))
-            .finish(df)?;
+        parquet_writer(file, df).finish(df)?;
         File::open(path)?.sync_all()?;
         Ok(())
     })();
@@ -164,27 +170,50 @@ pub fn read_parquet(path: &Path) -> PolarsResult<DataFrame> {
     ParquetReader::new(file).finish().map_err(|e| at_path(path, e))
 }
 
+/// Reads only the columns `names` of a Parquet table.
+pub fn read_columns(path: &Path, names: &[&str]) -> PolarsResult<DataFrame> {
+    let p = path.to_string_lossy().into_owned();
+    LazyFrame::scan_parquet(PlRefPath::new(p.as_str()), ScanArgsParquet::default())?
+        .select(names.iter().map(|n| col(*n)).collect::<Vec<_>>())
+        .collect()
+        .map_err(|e| at_path(path, e))
+}
+
 /// Aggregates `lf` per `keys`: runs, diverged, passed and the quantiles of
 /// every metric, in the order of `keys`.
+///
+/// Exact quantiles need every value of a group at once, so the metrics are
+/// aggregated one at a time: each pass reads only the keys and one metric
+/// column (projection pushdown), so memory is about 30 bytes per run instead
+/// of the whole table's. The keys are unique per row of the result and
+/// sorted, so the passes line up row for row.
 fn aggregate(lf: LazyFrame, keys: &[&str]) -> PolarsResult<DataFrame> {
-    let mut aggs = vec![
+    let order: Vec<PlSmallStr> = keys.iter().map(|k| (*k).into()).collect();
+    let by = || keys.iter().map(|k| col(*k)).collect::<Vec<_>>();
+    let run = |aggs: Vec<Expr>| {
+        lf.clone()
+            .group_by(by())
+            .agg(aggs)
+            .sort(order.clone(), SortMultipleOptions::default().with_maintain_order(true))
+            .collect()
+    };
+    let mut df = run(vec![
         len().cast(DataType::UInt64).alias("runs"),
         col("diverged").cast(DataType::UInt64).sum().alias("diverged"),
         col("pass").cast(DataType::UInt64).sum().alias("passed"),
-    ];
+    ])?;
     for m in METRIC_NAMES {
         let c = || col(m).cast(DataType::Float64);
-        aggs.push(c().mean().alias(format!("{m}_mean").as_str()));
+        let mut aggs = vec![c().mean().alias(format!("{m}_mean").as_str())];
         for (q, tag) in [(0.05, "p5"), (0.5, "p50"), (0.95, "p95")] {
             aggs.push(c().quantile(lit(q), QuantileMethod::Linear).alias(format!("{m}_{tag}").as_str()));
         }
         aggs.push(c().max().alias(format!("{m}_max").as_str()));
+        let part = run(aggs)?;
+        let cols: Vec<Column> = part.columns()[keys.len()..].to_vec();
+        df.hstack_mut(&cols)?;
     }
-    let order: Vec<PlSmallStr> = keys.iter().map(|k| (*k).into()).collect();
-    lf.group_by(keys.iter().map(|k| col(*k)).collect::<Vec<_>>())
-        .agg(aggs)
-        .sort(order, SortMultipleOptions::default().with_maintain_order(true))
-        .collect()
+    Ok(df)
 }
 
 /// The summary of the runs table at `runs_path`: one row per gain set, then
@@ -272,4 +301,78 @@ pub fn write_trace(rows: &[TraceRow], path: &Path) -> PolarsResult<()> {
     cols.push(Column::new("engaged".into(), rows.iter().map(|r| r.engaged).collect::<Vec<bool>>()));
     let mut df = DataFrame::new(rows.len(), cols)?;
     write_parquet(&mut df, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The aggregation as one pass over all columns (what `summary.parquet`
+    /// was computed with before the metrics were aggregated one by one).
+    fn aggregate_at_once(lf: LazyFrame, keys: &[&str]) -> PolarsResult<DataFrame> {
+        let mut aggs = vec![
+            len().cast(DataType::UInt64).alias("runs"),
+            col("diverged").cast(DataType::UInt64).sum().alias("diverged"),
+            col("pass").cast(DataType::UInt64).sum().alias("passed"),
+        ];
+        for m in METRIC_NAMES {
+            let c = || col(m).cast(DataType::Float64);
+            aggs.push(c().mean().alias(format!("{m}_mean").as_str()));
+            for (q, tag) in [(0.05, "p5"), (0.5, "p50"), (0.95, "p95")] {
+                aggs.push(c().quantile(lit(q), QuantileMethod::Linear).alias(format!("{m}_{tag}").as_str()));
+            }
+            aggs.push(c().max().alias(format!("{m}_max").as_str()));
+        }
+        let order: Vec<PlSmallStr> = keys.iter().map(|k| (*k).into()).collect();
+        lf.group_by(keys.iter().map(|k| col(*k)).collect::<Vec<_>>())
+            .agg(aggs)
+            .sort(order, SortMultipleOptions::default().with_maintain_order(true))
+            .collect()
+    }
+
+    #[test]
+    fn metrics_aggregated_one_by_one_equal_one_pass_bit_for_bit() {
+        let n = 5000usize;
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let mut cols = vec![
+            Column::new("g".into(), (0..n).map(|i| ["b", "a", "c"][i % 3]).collect::<Vec<_>>()),
+            Column::new("k".into(), (0..n).map(|_| (next() % 4) as u32).collect::<Vec<u32>>()),
+            Column::new("diverged".into(), (0..n).map(|_| next() % 7 == 0).collect::<Vec<bool>>()),
+            Column::new("pass".into(), (0..n).map(|_| next() % 2 == 0).collect::<Vec<bool>>()),
+        ];
+        for m in METRIC_NAMES {
+            let v: Vec<Option<f64>> = (0..n)
+                .map(|_| {
+                    let r = next();
+                    (r % 11 != 0).then(|| (r >> 11) as f64 / (1u64 << 53) as f64 * 1e3 - 17.0)
+                })
+                .collect();
+            cols.push(Column::new(m.into(), v));
+        }
+        let mut df = DataFrame::new(n, cols).unwrap();
+        // Through a Parquet file of several row groups, as summaries are read.
+        let d = tempfile::tempdir().unwrap();
+        let path = d.path().join("t.parquet");
+        ParquetWriter::new(File::create(&path).unwrap()).with_row_group_size(Some(777)).finish(&mut df).unwrap();
+        let p = path.to_string_lossy().into_owned();
+        let lf = LazyFrame::scan_parquet(PlRefPath::new(p.as_str()), ScanArgsParquet::default()).unwrap();
+        for keys in [&["g"][..], &["g", "k"][..]] {
+            let a = aggregate(lf.clone(), keys).unwrap();
+            let b = aggregate_at_once(lf.clone(), keys).unwrap();
+            assert_eq!(a.get_column_names(), b.get_column_names());
+            assert!(a.equals_missing(&b), "{keys:?}");
+            for (x, y) in a.columns().iter().zip(b.columns()) {
+                if let (Ok(x), Ok(y)) = (x.f64(), y.f64()) {
+                    let bits = |c: &Float64Chunked| c.iter().map(|v| v.map(f64::to_bits)).collect::<Vec<_>>();
+                    assert_eq!(bits(x), bits(y), "{}", x.name());
+                }
+            }
+        }
+    }
 }

@@ -511,6 +511,128 @@ pub fn replace_report_dir(built: &Path, out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// A results folder: the one place that knows its paths (tables, manifest,
+/// study file, temporary names, the chunks of an unfinished run) and the
+/// guarantees above (ownership, locks, commit with the manifest last,
+/// verification); the free functions of this module are its parts.
+#[derive(Clone, Debug)]
+pub struct ResultsDir {
+    dir: PathBuf,
+}
+
+impl ResultsDir {
+    /// The results folder at `dir` (nothing is touched yet).
+    pub fn new(dir: &Path) -> Self {
+        ResultsDir { dir: dir.to_path_buf() }
+    }
+
+    /// The folder.
+    pub fn path(&self) -> &Path {
+        &self.dir
+    }
+
+    /// The path of the file `name` in the folder.
+    pub fn file(&self, name: &str) -> PathBuf {
+        self.dir.join(name)
+    }
+
+    /// A fresh temporary name for the file `name` (see [`temp_path`]).
+    pub fn temp(&self, name: &str) -> PathBuf {
+        temp_path(&self.file(name))
+    }
+
+    /// The folder of finished chunks of an unfinished run.
+    pub fn chunks(&self) -> PathBuf {
+        self.dir.join(super::chunks::CHUNKS_DIR)
+    }
+
+    /// See [`prepare_results_dir`].
+    pub fn prepare(&self) -> Result<()> {
+        prepare_results_dir(&self.dir)
+    }
+
+    /// See [`lock_folder`].
+    pub fn lock(&self, mode: LockMode, doing: &str) -> Result<FolderLock> {
+        lock_folder(&self.dir, mode, doing)
+    }
+
+    /// See [`lock_shard`].
+    pub fn lock_shard(&self, tag: &str) -> Result<FolderLock> {
+        lock_shard(&self.dir, tag)
+    }
+
+    /// See [`folder_study_hash`].
+    pub fn study_hash(&self) -> Result<Option<String>> {
+        folder_study_hash(&self.dir)
+    }
+
+    /// See [`claim_study`].
+    pub fn claim_study(&self, resolved: &str, hash: &str) -> Result<()> {
+        claim_study(&self.dir, resolved, hash)
+    }
+
+    /// Whether the folder holds the whole study's manifest.
+    pub fn is_complete(&self) -> bool {
+        self.file(MANIFEST).exists()
+    }
+
+    /// Removes the manifest `name`, so the folder is visibly incomplete
+    /// before it is rewritten.
+    pub fn retract(&self, name: &str) -> Result<()> {
+        let path = self.file(name);
+        match std::fs::remove_file(&path) {
+            Ok(()) => Ok(()),
+            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(()),
+            Err(e) => Err(io_at(&path)(e)),
+        }
+    }
+
+    /// The chunks of `runs` and the trusted record of each one already on
+    /// disk; others of those runs are removed (see
+    /// [`super::chunks::completed_chunks`]). Call it under the lock that owns
+    /// `runs`.
+    pub fn completed_chunks(
+        &self,
+        runs: std::ops::Range<u64>,
+        study_hash: &str,
+    ) -> Vec<(std::ops::Range<u64>, Option<super::chunks::ChunkRecord>)> {
+        super::chunks::completed_chunks(&self.chunks(), runs, study_hash)
+    }
+
+    /// The path of the chunk holding `runs`.
+    pub fn chunk_path(&self, runs: &std::ops::Range<u64>) -> PathBuf {
+        self.chunks().join(super::chunks::chunk_name(runs))
+    }
+
+    /// Removes the chunks of `runs` (under that shard's lock), or with
+    /// `None` all of them and the chunks folder (under the exclusive lock).
+    pub fn remove_chunks(&self, runs: Option<std::ops::Range<u64>>) {
+        let chunks = self.chunks();
+        match runs {
+            None => {
+                let _ = std::fs::remove_dir_all(&chunks);
+            }
+            Some(r) => {
+                for c in crate::study::chunk_ranges(r, super::chunks::CHUNK_RUNS) {
+                    super::chunks::remove_chunk(&chunks, &c);
+                }
+                // The folder stays: other shards may be writing into it.
+            }
+        }
+    }
+
+    /// See [`commit`].
+    pub fn commit(
+        &self,
+        files: &[(&str, PathBuf)],
+        obsolete: &[&str],
+        manifest_name: &str,
+        manifest: Manifest,
+    ) -> Result<Manifest> {
+        commit(&self.dir, files, obsolete, manifest_name, manifest)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,6 +7,8 @@ pub mod sampling;
 pub mod shard;
 
 pub use config::{Dist, Sampler, SensitivitySettings, Study, StudyError, Tolerance};
-pub use runner::{NoProgress, Progress, RunRow, Violation, run_one, run_range};
+pub use runner::{
+    NoProgress, Progress, RowSink, RunRow, SinkError, Violation, chunk_ranges, run_into, run_one, run_range,
+};
 pub use sampling::{Plan, SaltelliRole};
 pub use shard::{SCHEDULER_VARS, Shard};

@@ -34,9 +34,14 @@ pub struct RunRow {
 }
 
 /// Reports progress; implementations must be cheap and thread-safe.
-pub trait Progress: Sync {
+pub trait Progress: Sync + Send {
+    /// Work on `total` runs of `label` begins, `done` of them already done
+    /// (a resumed run counts from where it resumes).
+    fn begin(&self, _label: &str, _total: u64, _done: u64) {}
     /// `runs` more runs are done.
     fn advance(&self, runs: u64);
+    /// The work is over.
+    fn finish(&self) {}
 }
 
 /// Progress that reports nothing.
@@ -44,6 +49,40 @@ pub struct NoProgress;
 
 impl Progress for NoProgress {
     fn advance(&self, _runs: u64) {}
+}
+
+/// Why a [`RowSink`] could not take rows (the runner stops at once).
+pub type SinkError = Box<dyn std::error::Error + Send + Sync>;
+
+/// Receives finished rows, in run order, one chunk at a time (argmin's
+/// observers, hyperfine's exporters): the runner keeps no rows once they are
+/// handed over, so its memory does not grow with the number of runs.
+pub trait RowSink: Send {
+    /// `rows` are the runs `rows[0].run ..= rows.last().run`, following the
+    /// previous call's.
+    fn accept(&mut self, rows: Vec<RunRow>) -> Result<(), SinkError>;
+}
+
+/// A sink that keeps every row (tests, small studies).
+impl RowSink for Vec<RunRow> {
+    fn accept(&mut self, rows: Vec<RunRow>) -> Result<(), SinkError> {
+        self.extend(rows);
+        Ok(())
+    }
+}
+
+/// The chunks of `runs` cut at multiples of `chunk` (absolute run indices, so
+/// a resumed run, a shard and a whole run cut the same boundaries).
+pub fn chunk_ranges(runs: Range<u64>, chunk: u64) -> Vec<Range<u64>> {
+    let chunk = chunk.max(1);
+    let mut out = Vec::new();
+    let mut at = runs.start;
+    while at < runs.end {
+        let end = ((at / chunk + 1) * chunk).min(runs.end);
+        out.push(at..end);
+        at = end;
+    }
+    out
 }
 
 /// A bound a run does not meet.
@@ -180,22 +219,60 @@ pub fn run_range(
     threads: usize,
     progress: &dyn Progress,
 ) -> Result<Vec<RunRow>, String> {
+    let mut rows = Vec::with_capacity((runs.end - runs.start) as usize);
+    let chunk = (runs.end - runs.start).max(1);
+    run_into(study, plan, std::slice::from_ref(&runs), chunk, threads, progress, &mut rows)
+        .map_err(|e| e.to_string())?;
+    Ok(rows)
+}
+
+/// Runs the runs of `ranges` (in order) of `study` on `threads` threads (0:
+/// all cores), cut into chunks at multiples of `chunk` runs, and hands each
+/// finished chunk to `sink` in run order. The sink works on its own thread
+/// while the next chunk is simulated; its first error stops the run and is
+/// returned.
+pub fn run_into(
+    study: &Study,
+    plan: &Plan,
+    ranges: &[Range<u64>],
+    chunk: u64,
+    threads: usize,
+    progress: &dyn Progress,
+    sink: &mut dyn RowSink,
+) -> Result<(), SinkError> {
     let sh = shared(study, plan);
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| e.to_string())?;
-    let chunks: Vec<Range<u64>> =
-        (runs.start..runs.end).step_by(BATCH).map(|s| s..(s + BATCH as u64).min(runs.end)).collect();
-    let rows: Vec<Vec<RunRow>> = pool.install(|| {
-        chunks
-            .into_par_iter()
-            .map(|c| {
-                let n = c.end - c.start;
-                let r = sh.chunk(c);
-                progress.advance(n);
-                r
-            })
-            .collect()
-    });
-    Ok(rows.into_iter().flatten().collect())
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+    let windows: Vec<Range<u64>> = ranges.iter().flat_map(|r| chunk_ranges(r.clone(), chunk)).collect();
+    std::thread::scope(|scope| {
+        // One chunk in the channel, one being written, one being simulated.
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<RunRow>>(1);
+        let writer = scope.spawn(move || -> Result<(), SinkError> {
+            for rows in rx {
+                sink.accept(rows)?;
+            }
+            Ok(())
+        });
+        for w in windows {
+            let batches: Vec<Range<u64>> =
+                (w.start..w.end).step_by(BATCH).map(|s| s..(s + BATCH as u64).min(w.end)).collect();
+            let rows: Vec<Vec<RunRow>> = pool.install(|| {
+                batches
+                    .into_par_iter()
+                    .map(|c| {
+                        let n = c.end - c.start;
+                        let r = sh.chunk(c);
+                        progress.advance(n);
+                        r
+                    })
+                    .collect()
+            });
+            if tx.send(rows.into_iter().flatten().collect()).is_err() {
+                break; // the sink failed: its error is returned below
+            }
+        }
+        drop(tx);
+        writer.join().unwrap_or_else(|p| std::panic::resume_unwind(p))
+    })
 }
 
 /// Re-simulates run `run` alone on the scalar path, optionally recording its

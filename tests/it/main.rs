@@ -7,5 +7,6 @@ mod folders;
 mod gate;
 mod physics;
 mod report;
+mod resume;
 mod shards;
 mod study;

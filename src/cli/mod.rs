@@ -1,6 +1,10 @@
 //! The command line: clap definitions and dispatch to [`crate::commands`];
 //! no logic of its own.
 
+mod progress;
+
+pub use progress::Reporter;
+
 use std::ffi::OsString;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -279,6 +283,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 quiet: a.quiet,
                 shard,
                 report_dir: a.report_dir,
+                progress: commands::ProgressHandle(std::sync::Arc::new(Reporter::new(a.quiet))),
             };
             commands::run(&a.study, &opts)?;
             Ok(ExitCode::SUCCESS)

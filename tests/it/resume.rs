@@ -1,0 +1,220 @@
+//! Rows streamed to disk in chunks, and resuming an interrupted study: the
+//! tables of a resumed run are byte for byte those of an uninterrupted one.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Stdio};
+use std::time::{Duration, Instant};
+
+use forcesweep::output::chunks::CHUNK_RUNS;
+use forcesweep::output::{runs_frame, write_parquet_file};
+use forcesweep::study::{NoProgress, Plan, Study, run_range};
+
+use crate::common::{SEED_GAINS, UNIT_KP_GAINS, bin, run_in, study_file, text};
+
+/// A study of `points` × 2 gain sets short runs over two random parameters.
+fn short_study(name: &str, points: u64) -> String {
+    format!(
+        r#"
+[study]
+name = "{name}"
+seed = 5
+runs = {points}
+sampler = "lhs"
+
+[scenario]
+duration = 0.3
+joint_error_skip = 0.1
+ss_window = 0.1
+force_noise_std = 0.05
+contact_threshold = 1.0
+engage_samples = 2
+
+[vary.wall_stiffness]
+uniform = [6000.0, 60000.0]
+[vary.stiffness_noise_std]
+uniform = [0.0, 1000.0]
+
+{SEED_GAINS}
+{UNIT_KP_GAINS}
+[tolerance]
+ss_error_max_abs = 0.5
+"#
+    )
+}
+
+fn same_tables(a: &Path, b: &Path) {
+    for t in ["runs.parquet", "summary.parquet"] {
+        let (x, y) = (std::fs::read(a.join(t)).unwrap(), std::fs::read(b.join(t)).unwrap());
+        assert!(x == y, "{t} of {} and {} differ", a.display(), b.display());
+    }
+}
+
+fn spawn(dir: &Path, args: &[&str]) -> Child {
+    bin().current_dir(dir).args(args).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap()
+}
+
+fn chunk_records(out: &Path) -> Vec<PathBuf> {
+    let Ok(es) = std::fs::read_dir(out.join("chunks")) else { return vec![] };
+    let mut v: Vec<PathBuf> =
+        es.flatten().map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "json")).collect();
+    v.sort();
+    v
+}
+
+fn assembling(out: &Path) -> bool {
+    std::fs::read_dir(out).is_ok_and(|es| {
+        es.flatten().any(|e| {
+            let n = e.file_name().to_string_lossy().into_owned();
+            n.starts_with(".runs.parquet.") && n.ends_with(".tmp")
+        })
+    })
+}
+
+#[test]
+fn a_chunked_table_is_byte_identical_to_one_frame_written_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    // 2 × 9001 runs: more than one chunk and not a multiple of it.
+    let points = 9001;
+    assert!(2 * points > CHUNK_RUNS && (2 * points) % CHUNK_RUNS != 0);
+    let path = study_file(dir.path(), "s.toml", &short_study("chunked", points));
+    let o = run_in(dir.path(), &["run", "s.toml", "--out", "out", "--no-report", "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let study = Study::load(&path).unwrap();
+    let plan = Plan::new(&study);
+    let rows = run_range(&study, &plan, 0..study.total_runs(), 0, &NoProgress).unwrap();
+    let mut df = runs_frame(&study, &plan, &rows).unwrap();
+    let once = dir.path().join("once.parquet");
+    write_parquet_file(&mut df, &once).unwrap();
+    assert!(std::fs::read(&once).unwrap() == std::fs::read(dir.path().join("out/runs.parquet")).unwrap());
+    assert!(!dir.path().join("out/chunks").exists(), "spent chunks are removed");
+}
+
+/// Kills the run at a moment `when` picks (polled on the folder), resumes it
+/// with the same command, and compares the tables with an uninterrupted run.
+#[test]
+fn sigkill_at_any_stage_then_the_same_command_resumes_to_identical_tables() {
+    let dir = tempfile::tempdir().unwrap();
+    study_file(dir.path(), "s.toml", &short_study("resume", 3 * CHUNK_RUNS / 2 + 77));
+    let o = run_in(dir.path(), &["run", "s.toml", "--out", "whole", "--no-report", "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    type Stage = (&'static str, fn(&Path) -> bool);
+    let stages: [Stage; 4] = [
+        ("before the first chunk", |o| o.join("study.toml").exists()),
+        ("mid-chunk", |o| chunk_records(o).is_empty() && o.join("chunks").exists()),
+        ("between chunks", |o| !chunk_records(o).is_empty()),
+        ("while assembling", assembling),
+    ];
+    let mut killed = 0;
+    for (i, (stage, when)) in stages.iter().enumerate() {
+        let out = format!("k{i}");
+        let o_path = dir.path().join(&out);
+        let mut child = spawn(dir.path(), &["run", "s.toml", "--out", &out, "--no-report", "--threads", "1"]);
+        let t = Instant::now();
+        let mut hit = false;
+        while t.elapsed() < Duration::from_secs(300) {
+            if when(&o_path) {
+                hit = child.try_wait().unwrap().is_none();
+                let _ = child.kill();
+                break;
+            }
+            if child.try_wait().unwrap().is_some() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+        killed += hit as u32;
+        let chunks_before = chunk_records(&o_path).len();
+        let o = run_in(dir.path(), &["run", "s.toml", "--out", &out, "--no-report"]);
+        assert!(o.status.success(), "{stage}: {}", text(&o));
+        if chunks_before > 0 {
+            assert!(text(&o).contains("resuming: "), "{stage}: {}", text(&o));
+        }
+        same_tables(&dir.path().join("whole"), &o_path);
+        let v = run_in(dir.path(), &["check", "--results", &out]);
+        assert!(v.status.code() != Some(2), "{stage}: {}", text(&v));
+    }
+    eprintln!("{killed} of {} kills landed on their stage", stages.len());
+}
+
+#[test]
+fn a_spoiled_chunk_is_run_again_never_merged() {
+    let dir = tempfile::tempdir().unwrap();
+    study_file(dir.path(), "s.toml", &short_study("spoil", 3 * CHUNK_RUNS / 2 + 5));
+    let o = run_in(dir.path(), &["run", "s.toml", "--out", "whole", "--no-report", "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let out = dir.path().join("part");
+    let mut child = spawn(dir.path(), &["run", "s.toml", "--out", "part", "--no-report", "--threads", "1"]);
+    let t = Instant::now();
+    while chunk_records(&out).len() < 2 && child.try_wait().unwrap().is_none() {
+        assert!(t.elapsed() < Duration::from_secs(600));
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    if out.join("manifest.json").exists() {
+        eprintln!("the run finished before it could be killed");
+        return;
+    }
+    let recs = chunk_records(&out);
+    assert!(recs.len() >= 2, "{recs:?}");
+    // Truncate one chunk (a power cut) and flip a byte of the other (bad disk).
+    let first = recs[0].with_extension("parquet");
+    let len = std::fs::metadata(&first).unwrap().len();
+    std::fs::OpenOptions::new().write(true).open(&first).unwrap().set_len(len / 2).unwrap();
+    let second = recs[1].with_extension("parquet");
+    let mut bytes = std::fs::read(&second).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x55;
+    std::fs::write(&second, bytes).unwrap();
+    let o = run_in(dir.path(), &["run", "s.toml", "--out", "part", "--no-report"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(!text(&o).contains("resuming: "), "spoiled chunks must not count as done: {}", text(&o));
+    same_tables(&dir.path().join("whole"), &out);
+}
+
+#[test]
+fn another_study_or_a_finished_one_is_refused_and_force_starts_over() {
+    let dir = tempfile::tempdir().unwrap();
+    study_file(dir.path(), "a.toml", &short_study("a", CHUNK_RUNS / 2 + 10));
+    study_file(dir.path(), "b.toml", &short_study("a", CHUNK_RUNS / 2 + 11));
+    let o = run_in(dir.path(), &["run", "a.toml", "--out", "o", "--no-report", "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let again = run_in(dir.path(), &["run", "a.toml", "--out", "o", "--no-report", "--quiet"]);
+    assert_eq!(again.status.code(), Some(2), "{}", text(&again));
+    assert!(text(&again).contains("finished results of this study"), "{}", text(&again));
+    // An interrupted run of a (a chunk, no manifest) and then study b.
+    std::fs::remove_file(dir.path().join("o/manifest.json")).unwrap();
+    let b = run_in(dir.path(), &["run", "b.toml", "--out", "o", "--no-report", "--quiet"]);
+    assert_eq!(b.status.code(), Some(2), "{}", text(&b));
+    assert!(text(&b).contains("unfinished results of another study"), "{}", text(&b));
+    let f = run_in(dir.path(), &["run", "b.toml", "--out", "o", "--no-report", "--force"]);
+    assert!(f.status.success(), "{}", text(&f));
+    assert!(!text(&f).contains("resuming"), "{}", text(&f));
+}
+
+#[test]
+fn a_killed_shard_resumes_and_merge_gives_the_whole_run() {
+    let dir = tempfile::tempdir().unwrap();
+    study_file(dir.path(), "s.toml", &short_study("sh", 2 * CHUNK_RUNS));
+    let o = run_in(dir.path(), &["run", "s.toml", "--out", "whole", "--no-report", "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let out = dir.path().join("sh");
+    let mut child = spawn(dir.path(), &["run", "s.toml", "--out", "sh", "--shard", "0/2", "--threads", "1"]);
+    let t = Instant::now();
+    while chunk_records(&out).is_empty() && child.try_wait().unwrap().is_none() {
+        assert!(t.elapsed() < Duration::from_secs(600));
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    for s in ["0/2", "1/2"] {
+        let o = run_in(dir.path(), &["run", "s.toml", "--out", "sh", "--shard", s, "--quiet"]);
+        assert!(o.status.success(), "{s}: {}", text(&o));
+    }
+    let m = run_in(dir.path(), &["merge", "sh", "--no-report"]);
+    assert!(m.status.success(), "{}", text(&m));
+    same_tables(&dir.path().join("whole"), &out);
+    assert!(!out.join("chunks").exists(), "merge removes the spent chunks");
+}
