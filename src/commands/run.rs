@@ -73,7 +73,7 @@ pub(crate) fn thousands(n: u64) -> String {
     let s = n.to_string();
     let mut out = String::new();
     for (i, c) in s.chars().enumerate() {
-        if i > 0 && (s.len() - i) % 3 == 0 {
+        if i > 0 && (s.len() - i).is_multiple_of(3) {
             out.push(',');
         }
         out.push(c);
@@ -142,13 +142,12 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
             }
             results::remove_stale_temps(&dir, None);
             if opts.force {
-                // Starting over: the folder is visibly incomplete from here on.
-                rd.retract(results::MANIFEST).map_err(refusal)?;
+                // Starting over; finished tables stay until the new ones commit.
                 rd.remove_chunks(None);
             }
-            // The folder names its study from the start, so an interrupted
-            // run is resumed only by the same study.
-            if rd.study_hash().map_err(refusal)?.as_deref() != Some(hash.as_str()) {
+            // An unfinished folder names its study from the start, so an
+            // interrupted run is resumed only by the same study.
+            if !complete && rd.study_hash().map_err(refusal)?.as_deref() != Some(hash.as_str()) {
                 results::write_atomic(&rd.file(results::STUDY_FILE), study.resolved_toml().as_bytes())
                     .map_err(refusal)?;
             }
@@ -231,10 +230,7 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     };
     let manifest = rd.commit(&files, &obsolete, &manifest_name, manifest).map_err(refusal)?;
     // The committed table holds the rows now; the chunks are spent.
-    rd.remove_chunks(match opts.shard {
-        Some(_) => Some(range.clone()),
-        None => None,
-    });
+    rd.remove_chunks(opts.shard.map(|_| range.clone()));
     drop(_locks);
     if !opts.quiet {
         eprintln!(

@@ -14,7 +14,6 @@ use std::path::Path;
 
 use polars::prelude::*;
 
-use super::read_parquet;
 use crate::analysis::regions::{PrimOptions, prim};
 use crate::analysis::sensitivity::{Bootstrap, Design};
 use crate::study::Study;
@@ -170,6 +169,18 @@ struct Rows {
 /// `None` where one does not apply to the study (its file, if an earlier
 /// study left one, is then obsolete).
 pub fn analysis_tables(runs_path: &Path, study: &Study) -> PolarsResult<[(&'static str, Option<DataFrame>); 2]> {
-    let df = read_parquet(runs_path)?;
+    if study.base_points().is_none() && (study.tolerance.bounds.is_empty() || study.vary.is_empty()) {
+        return Ok([(SENSITIVITY_TABLE, None), (REGIONS_TABLE, None)]);
+    }
+    // Only the columns the analyses read, not the whole table.
+    let mut names: Vec<String> = vec!["run".into(), "gain_set".into(), "pass".into()];
+    for (p, _) in &study.vary {
+        names.push(if p == "joint_damping" { "joint_damping_1".into() } else { p.clone() });
+    }
+    names.extend(study.sensitivity.metrics.iter().cloned());
+    let mut seen = std::collections::HashSet::new();
+    names.retain(|n| seen.insert(n.clone()));
+    let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+    let df = super::read_columns(runs_path, &refs)?;
     Ok([(SENSITIVITY_TABLE, sensitivity_frame(&df, study)?), (REGIONS_TABLE, regions_frame(&df, study)?)])
 }

@@ -576,17 +576,6 @@ impl ResultsDir {
         self.file(MANIFEST).exists()
     }
 
-    /// Removes the manifest `name`, so the folder is visibly incomplete
-    /// before it is rewritten.
-    pub fn retract(&self, name: &str) -> Result<()> {
-        let path = self.file(name);
-        match std::fs::remove_file(&path) {
-            Ok(()) => Ok(()),
-            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(()),
-            Err(e) => Err(io_at(&path)(e)),
-        }
-    }
-
     /// The chunks of `runs` and the trusted record of each one already on
     /// disk; others of those runs are removed (see
     /// [`super::chunks::completed_chunks`]). Call it under the lock that owns
