@@ -11,7 +11,7 @@ use polars::prelude::DataFrame;
 
 use super::{ReportError, Result, figures, floats, html_escape, slug};
 use crate::output::analyses::{REGIONS_TABLE, SENSITIVITY_TABLE};
-use crate::output::read_parquet;
+use crate::output::{read_columns, read_parquet};
 use crate::study::Study;
 
 fn strings(df: &DataFrame, name: &str) -> Result<Vec<String>> {
@@ -26,7 +26,7 @@ fn pct(v: Option<f64>) -> String {
     v.map_or_else(|| "–".into(), |x| format!("{:.0}", 100.0 * x))
 }
 
-/// A bound for prose: 11,900 rather than 11900.123.
+/// A bound for prose: 11,900 rather than 11900.123, 2 rather than 2.000.
 fn num(x: f64) -> String {
     let a = x.abs();
     if a >= 1000.0 {
@@ -40,6 +40,8 @@ fn num(x: f64) -> String {
             out.push(ch);
         }
         if r < 0 { format!("-{out}") } else { out }
+    } else if x.fract() == 0.0 {
+        format!("{x:.0}")
     } else if a >= 10.0 {
         format!("{x:.1}")
     } else {
@@ -62,7 +64,7 @@ pub(super) fn section(results: &Path, study: &Study, tmp: &Path, html: &mut Stri
     }
     if regions.exists() {
         let df = read_parquet(&regions).map_err(|source| ReportError::Table { path: regions.clone(), source })?;
-        boxes(&df, study, html, md)?;
+        boxes(&df, study, results, tmp, html, md)?;
     }
     Ok(())
 }
@@ -147,7 +149,168 @@ fn sensitivity(df: &DataFrame, study: &Study, tmp: &Path, html: &mut String, md:
     Ok(())
 }
 
-fn boxes(df: &DataFrame, study: &Study, html: &mut String, md: &mut String) -> Result<()> {
+/// Most runs one box figure draws (every k-th run above that), so a
+/// 100,000-run study still draws quickly and its SVG stays small.
+const MAX_BOX_POINTS: usize = 12_000;
+
+/// The varied parameters' columns of the runs table, with the gain sets and
+/// the verdicts: what the box figures scatter.
+struct VariedRuns {
+    gain: Vec<String>,
+    pass: Vec<bool>,
+    /// Per varied parameter (study order), its value in each run.
+    x: Vec<Vec<f64>>,
+}
+
+impl VariedRuns {
+    fn load(results: &Path, study: &Study) -> Result<VariedRuns> {
+        let path = results.join("runs.parquet");
+        let cols: Vec<String> = study
+            .vary
+            .iter()
+            .map(|(p, _)| if p == "joint_damping" { "joint_damping_1".to_string() } else { p.clone() })
+            .collect();
+        let mut names: Vec<&str> = vec!["gain_set", "pass"];
+        names.extend(cols.iter().map(String::as_str));
+        let df = read_columns(&path, &names).map_err(|source| ReportError::Table { path: path.clone(), source })?;
+        let x = cols
+            .iter()
+            .map(|c| Ok(floats(&df, c)?.into_iter().map(|v| v.unwrap_or(f64::NAN)).collect()))
+            .collect::<Result<Vec<Vec<f64>>>>()?;
+        Ok(VariedRuns {
+            gain: strings(&df, "gain_set")?,
+            pass: df.column("pass")?.bool()?.iter().map(|p| p.unwrap_or(false)).collect(),
+            x,
+        })
+    }
+}
+
+/// A deterministic jitter in `[-0.5, 0.5)` for row `i` (the golden-ratio
+/// sequence), to spread a discrete parameter's stacked points.
+fn jitter(i: usize) -> f64 {
+    (i as f64 * 0.618_033_988_749_895).fract() - 0.5
+}
+
+/// The figure of box `b` of gain set `g`: its two most restricted
+/// parameters (narrowest share of their range over the gain set's runs)
+/// against each other, or `None` when the study varies one parameter only.
+fn box_view(
+    study: &Study,
+    runs: &VariedRuns,
+    g: &str,
+    b: u64,
+    sides: &[(usize, Option<f64>, Option<f64>)],
+    headline: &str,
+) -> Option<figures::BoxView> {
+    if study.vary.len() < 2 || sides.is_empty() {
+        return None;
+    }
+    let rows: Vec<usize> = (0..runs.gain.len()).filter(|&r| runs.gain[r] == g).collect();
+    let range = |j: usize| {
+        rows.iter().map(|&r| runs.x[j][r]).filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, z), v| {
+            (a.min(v), z.max(v))
+        })
+    };
+    // The share of the gain set's runs each parameter's sides keep (on a
+    // discrete parameter, or a non-uniform one, that is what "restricted" means).
+    let mut share: Vec<(f64, usize)> = (0..study.vary.len())
+        .map(|j| {
+            let kept = match sides.iter().find(|s| s.0 == j) {
+                Some(&(_, l, h)) => {
+                    let n = rows
+                        .iter()
+                        .filter(|&&r| l.is_none_or(|l| runs.x[j][r] >= l) && h.is_none_or(|h| runs.x[j][r] <= h))
+                        .count();
+                    n as f64 / rows.len().max(1) as f64
+                }
+                None => 1.0,
+            };
+            (kept, j)
+        })
+        .collect();
+    share.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let (jx, jy) = (share[0].1, share[1].1);
+    let unit = |p: &str| crate::model::PARAMS.iter().find(|s| s.name == p).map_or("", |s| s.unit);
+    let label = |j: usize| {
+        let p = &study.vary[j].0;
+        match unit(p) {
+            "" | "1" => p.clone(),
+            u => format!("{p} ({u})"),
+        }
+    };
+    // A discrete parameter's points spread over ±0.3 of its smallest step.
+    let spread = |j: usize| match &study.vary[j].1 {
+        crate::study::config::Dist::Values(v) if v.len() > 1 => {
+            let mut s = v.clone();
+            s.sort_by(f64::total_cmp);
+            s.windows(2).map(|w| w[1] - w[0]).filter(|d| *d > 0.0).fold(f64::INFINITY, f64::min) * 0.6
+        }
+        _ => 0.0,
+    };
+    let (wx, wy) = (spread(jx), spread(jy));
+    let values = |j: usize| match &study.vary[j].1 {
+        crate::study::config::Dist::Values(v) => {
+            let mut s = v.clone();
+            s.sort_by(f64::total_cmp);
+            s.dedup();
+            Some(s)
+        }
+        _ => None,
+    };
+    let step = rows.len().div_ceil(MAX_BOX_POINTS).max(1);
+    let inside = |r: usize| {
+        sides.iter().all(|&(j, l, h)| l.is_none_or(|l| runs.x[j][r] >= l) && h.is_none_or(|h| runs.x[j][r] <= h))
+    };
+    let points = rows
+        .iter()
+        .step_by(step)
+        .enumerate()
+        .map(|(k, &r)| {
+            (runs.x[jx][r] + wx * jitter(2 * k), runs.x[jy][r] + wy * jitter(2 * k + 1), !runs.pass[r], inside(r))
+        })
+        .collect();
+    let side_of = |j: usize, w: f64| {
+        sides.iter().find(|s| s.0 == j).map_or((None, None), |&(_, l, h)| (l.map(|l| l - w / 2.0), h.map(|h| h + w / 2.0)))
+    };
+    let widen = |(lo, hi): (f64, f64), w: f64| (lo - w / 2.0, hi + w / 2.0);
+    let shown = if step > 1 { format!(" (every {step}th run shown)") } else { String::new() };
+    let mut notes = vec!["The box also restricts:".to_string()];
+    for &(j, l, h) in sides.iter().filter(|s| s.0 != jx && s.0 != jy) {
+        let p = &study.vary[j].0;
+        let u = match unit(p) {
+            "" | "1" => String::new(),
+            u => format!(" {u}"),
+        };
+        notes.push(match (l, h) {
+            (Some(l), Some(h)) => format!("  {} ≤ {p} ≤ {}{u}", num(l), num(h)),
+            (Some(l), None) => format!("  {p} ≥ {}{u}", num(l)),
+            (None, Some(h)) => format!("  {p} ≤ {}{u}", num(h)),
+            (None, None) => format!("  {p}"),
+        });
+    }
+    if notes.len() == 1 {
+        notes[0] = "The box restricts nothing else.".into();
+    }
+    Some(figures::BoxView {
+        title: format!("gain set {g}, failure box {b}: {}{shown}", headline),
+        labels: [label(jx), label(jy)],
+        points,
+        sides: [side_of(jx, wx), side_of(jy, wy)],
+        ranges: [widen(range(jx), wx), widen(range(jy), wy)],
+        discrete: [values(jx), values(jy)],
+        notes,
+    })
+}
+
+fn boxes(
+    df: &DataFrame,
+    study: &Study,
+    results: &Path,
+    tmp: &Path,
+    html: &mut String,
+    md: &mut String,
+) -> Result<()> {
+    let runs = if study.vary.len() >= 2 && df.height() > 0 { Some(VariedRuns::load(results, study)?) } else { None };
     let (gain, param) = (
         strings(df, "gain_set")?,
         df.column("parameter")?.str()?.iter().map(|s| s.map(str::to_string)).collect::<Vec<_>>(),
@@ -171,9 +334,9 @@ fn boxes(df: &DataFrame, study: &Study, html: &mut String, md: &mut String) -> R
     );
     for g in &study.gains {
         let rows: Vec<usize> = (0..gain.len()).filter(|&i| gain[i] == g.name).collect();
-        let mut said = Vec::new();
+        let mut said: Vec<(String, Option<String>)> = Vec::new();
         if rows.is_empty() {
-            said.push(format!("{}: no run fails, so there is no failure region.", g.name));
+            said.push((format!("{}: no run fails, so there is no failure region.", g.name), None));
         }
         let mut b = 0;
         while let Some(&first) = rows.iter().find(|&&i| bx[i] > b) {
@@ -194,7 +357,22 @@ fn boxes(df: &DataFrame, study: &Study, html: &mut String, md: &mut String) -> R
                 })
                 .collect();
             let (c, d) = (pct(cov[first]), pct(dens[first]));
-            said.push(if conds.is_empty() {
+            let headline = format!("{c} % of the failures, {d} % of its runs fail");
+            let sides: Vec<(usize, Option<f64>, Option<f64>)> = of
+                .iter()
+                .filter_map(|&i| {
+                    let j = study.vary.iter().position(|(p, _)| Some(p.as_str()) == param[i].as_deref())?;
+                    Some((j, lo[i], hi[i]))
+                })
+                .collect();
+            let figure = match runs.as_ref().and_then(|r| box_view(study, r, &g.name, b, &sides, &headline)) {
+                Some(view) => {
+                    let stem = format!("{}-box-{b}", slug(&g.name));
+                    Some(both!(tmp, stem, (1000, 760), figures::failure_box, &view))
+                }
+                None => None,
+            };
+            let text = if conds.is_empty() {
                 format!(
                     "{}: failures are spread over the whole varied range ({} of {} runs fail, {d} %); no region isolates them.",
                     g.name, fails_in[first], runs_in[first]
@@ -207,11 +385,18 @@ fn boxes(df: &DataFrame, study: &Study, html: &mut String, md: &mut String) -> R
                     fails_in[first],
                     runs_in[first]
                 )
-            });
+            };
+            said.push((text, figure));
         }
-        for s in said {
-            let _ = writeln!(html, "<li>{}</li>", html_escape(&s));
+        for (s, figure) in said {
+            let _ = writeln!(html, "<li>{}", html_escape(&s));
             let _ = writeln!(md, "- {s}");
+            if let Some(file) = figure {
+                let svg = file.replace(".png", ".svg");
+                let _ = writeln!(html, "<br><a href=\"{svg}\"><img src=\"{file}\" alt=\"failure box\"></a>");
+                let _ = writeln!(md, "\n  ![failure box]({file})\n");
+            }
+            html.push_str("</li>\n");
         }
     }
     html.push_str("</ul>\n");
