@@ -92,6 +92,7 @@ fn sensitivity(df: &DataFrame, study: &Study, tmp: &Path, html: &mut String, md:
     for g in &study.gains {
         let mut panels = Vec::new();
         let mut lines = Vec::new();
+        let mut tables: Vec<(String, String, String, String)> = Vec::new();
         for m in &study.sensitivity.metrics {
             let rows: Vec<usize> = (0..gain.len()).filter(|&i| gain[i] == g.name && metric[i] == *m).collect();
             if rows.is_empty() {
@@ -123,6 +124,15 @@ fn sensitivity(df: &DataFrame, study: &Study, tmp: &Path, html: &mut String, md:
                     pct(st_hi[i])
                 ),
             });
+            let ci = |v: [Option<f64>; 3]| format!("{} [{}, {}]", pct(v[0]), pct(v[1]), pct(v[2]));
+            for &i in &rows {
+                tables.push((
+                    m.clone(),
+                    param[i].clone(),
+                    ci([s1[i], s1_lo[i], s1_hi[i]]),
+                    ci([st[i], st_lo[i], st_hi[i]]),
+                ));
+            }
             let bars = rows
                 .iter()
                 .map(|&i| (param[i].clone(), [s1[i], s1_lo[i], s1_hi[i]], [st[i], st_lo[i], st_hi[i]]))
@@ -137,6 +147,25 @@ fn sensitivity(df: &DataFrame, study: &Study, tmp: &Path, html: &mut String, md:
         }
         html.push_str("</ul>\n");
         md.push('\n');
+        // Every factor's indices, for the numbers behind the sentences.
+        if !tables.is_empty() {
+            let _ = writeln!(md, "| output | factor | S1 [interval] (%) | ST [interval] (%) |\n|---|---|---|---|");
+            let _ = writeln!(
+                html,
+                "<table><tr><th>output</th><th>factor</th><th>S1 [interval] (%)</th><th>ST [interval] (%)</th></tr>"
+            );
+            for (m, f, a, b) in &tables {
+                let _ = writeln!(md, "| {m} | {f} | {a} | {b} |");
+                let _ = writeln!(
+                    html,
+                    "<tr><td>{}</td><td>{}</td><td>{a}</td><td>{b}</td></tr>",
+                    html_escape(m),
+                    html_escape(f)
+                );
+            }
+            html.push_str("</table>\n");
+            md.push('\n');
+        }
         if !panels.is_empty() {
             let height = 60 + 280 * panels.len() as u32;
             let file =
@@ -207,9 +236,10 @@ fn box_view(
     }
     let rows: Vec<usize> = (0..runs.gain.len()).filter(|&r| runs.gain[r] == g).collect();
     let range = |j: usize| {
-        rows.iter().map(|&r| runs.x[j][r]).filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, z), v| {
-            (a.min(v), z.max(v))
-        })
+        rows.iter()
+            .map(|&r| runs.x[j][r])
+            .filter(|v| v.is_finite())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, z), v| (a.min(v), z.max(v)))
     };
     // The share of the gain set's runs each parameter's sides keep (on a
     // discrete parameter, or a non-uniform one, that is what "restricted" means).
@@ -270,7 +300,10 @@ fn box_view(
         })
         .collect();
     let side_of = |j: usize, w: f64| {
-        sides.iter().find(|s| s.0 == j).map_or((None, None), |&(_, l, h)| (l.map(|l| l - w / 2.0), h.map(|h| h + w / 2.0)))
+        sides
+            .iter()
+            .find(|s| s.0 == j)
+            .map_or((None, None), |&(_, l, h)| (l.map(|l| l - w / 2.0), h.map(|h| h + w / 2.0)))
     };
     let widen = |(lo, hi): (f64, f64), w: f64| (lo - w / 2.0, hi + w / 2.0);
     let shown = if step > 1 { format!(" (every {step}th run shown)") } else { String::new() };
@@ -302,14 +335,7 @@ fn box_view(
     })
 }
 
-fn boxes(
-    df: &DataFrame,
-    study: &Study,
-    results: &Path,
-    tmp: &Path,
-    html: &mut String,
-    md: &mut String,
-) -> Result<()> {
+fn boxes(df: &DataFrame, study: &Study, results: &Path, tmp: &Path, html: &mut String, md: &mut String) -> Result<()> {
     let runs = if study.vary.len() >= 2 && df.height() > 0 { Some(VariedRuns::load(results, study)?) } else { None };
     let (gain, param) = (
         strings(df, "gain_set")?,
@@ -334,7 +360,7 @@ fn boxes(
     );
     for g in &study.gains {
         let rows: Vec<usize> = (0..gain.len()).filter(|&i| gain[i] == g.name).collect();
-        let mut said: Vec<(String, Option<String>)> = Vec::new();
+        let mut said: Vec<(String, Option<(String, String)>)> = Vec::new();
         if rows.is_empty() {
             said.push((format!("{}: no run fails, so there is no failure region.", g.name), None));
         }
@@ -368,7 +394,8 @@ fn boxes(
             let figure = match runs.as_ref().and_then(|r| box_view(study, r, &g.name, b, &sides, &headline)) {
                 Some(view) => {
                     let stem = format!("{}-box-{b}", slug(&g.name));
-                    Some(both!(tmp, stem, (1000, 760), figures::failure_box, &view))
+                    let alt = format!("failure box {b}: {} against {}", view.labels[1], view.labels[0]);
+                    Some((both!(tmp, stem, (1000, 760), figures::failure_box, &view), alt))
                 }
                 None => None,
             };
@@ -391,10 +418,10 @@ fn boxes(
         for (s, figure) in said {
             let _ = writeln!(html, "<li>{}", html_escape(&s));
             let _ = writeln!(md, "- {s}");
-            if let Some(file) = figure {
+            if let Some((file, alt)) = figure {
                 let svg = file.replace(".png", ".svg");
-                let _ = writeln!(html, "<br><a href=\"{svg}\"><img src=\"{file}\" alt=\"failure box\"></a>");
-                let _ = writeln!(md, "\n  ![failure box]({file})\n");
+                let _ = writeln!(html, "<br><a href=\"{svg}\"><img src=\"{file}\" alt=\"{}\"></a>", html_escape(&alt));
+                let _ = writeln!(md, "\n  ![{alt}]({file})\n");
             }
             html.push_str("</li>\n");
         }

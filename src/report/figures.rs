@@ -684,11 +684,8 @@ pub fn failure_box<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, v: &BoxVie
     .map_err(e)?;
     // The legend, beside the chart so it hides no run.
     let font = (FONT, 15).into_font();
-    let entries: [(&str, ShapeStyle); 3] = [
-        ("passes", grey.filled()),
-        ("fails, outside the box", pale.filled()),
-        ("fails, inside the box", red.filled()),
-    ];
+    let entries: [(&str, ShapeStyle); 3] =
+        [("passes", grey.filled()), ("fails, outside the box", pale.filled()), ("fails, inside the box", red.filled())];
     let mut y = 40;
     for (text, style) in entries {
         side.draw(&Circle::new((16, y), 5, style)).map_err(e)?;

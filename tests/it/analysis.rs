@@ -117,3 +117,60 @@ fn bad_sensitivity_input_exits_2_naming_the_key() {
     let o = run_in(dir.path(), &["analyze", "nowhere"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
 }
+
+#[test]
+fn each_failure_box_is_drawn_over_its_two_most_restricted_parameters() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = study_file(dir.path(), "s.toml", &saltelli(""));
+    let (out, rep) = (dir.path().join("res"), dir.path().join("rep"));
+    let opts = RunOptions {
+        out: Some(out.clone()),
+        report_dir: Some(rep.clone()),
+        threads: 2,
+        quiet: true,
+        ..RunOptions::default()
+    };
+    run(&path, &opts).unwrap();
+    let rg = read_parquet(&out.join("regions.parquet")).unwrap();
+    let s = |c: &str| rg.column(c).unwrap().str().unwrap().iter().map(|x| x.map(str::to_string)).collect::<Vec<_>>();
+    let (gain, param) = (s("gain_set"), s("parameter"));
+    let bx: Vec<u32> = rg.column("box").unwrap().u32().unwrap().iter().map(|b| b.unwrap()).collect();
+    let md = std::fs::read_to_string(rep.join("report.md")).unwrap();
+    let mut drawn = 0;
+    for (g, b) in gain.iter().zip(&bx).map(|(g, b)| (g.clone().unwrap(), *b)).collect::<std::collections::BTreeSet<_>>()
+    {
+        let restricted: Vec<String> = (0..rg.height())
+            .filter(|&i| gain[i].as_deref() == Some(g.as_str()) && bx[i] == b)
+            .filter_map(|i| param[i].clone())
+            .collect();
+        if restricted.is_empty() {
+            continue;
+        }
+        let file = format!("{g}-box-{b}.png");
+        assert!(rep.join(&file).is_file() && rep.join(format!("{g}-box-{b}.svg")).is_file(), "{file}");
+        let line = md
+            .lines()
+            .find(|l| l.contains(&format!("]({file})")))
+            .unwrap_or_else(|| panic!("{file} not in the report"));
+        // `![failure box B: Y (unit) against X (unit)](file)`: both axes are
+        // varied parameters, and every one the box restricts is an axis when
+        // it restricts two or fewer.
+        let alt = &line[line.find("![").unwrap() + 2..line.find("](").unwrap()];
+        let axes: Vec<&str> =
+            alt.split_once(": ").unwrap().1.split(" against ").map(|a| a.split(" (").next().unwrap()).collect();
+        assert_eq!(axes.len(), 2, "{alt}");
+        assert_ne!(axes[0], axes[1], "{alt}");
+        for a in &axes {
+            assert!(["wall_stiffness", "stiffness_noise_std", "joint_error_skip"].contains(a), "{alt}");
+        }
+        if restricted.len() <= 2 {
+            for p in &restricted {
+                assert!(axes.contains(&p.as_str()), "{p} restricted but not drawn: {alt}");
+            }
+        } else {
+            assert!(axes.iter().all(|a| restricted.iter().any(|p| p == a)), "{alt} vs {restricted:?}");
+        }
+        drawn += 1;
+    }
+    assert!(drawn >= 1, "no failure box drawn:\n{md}");
+}
