@@ -220,28 +220,40 @@ fn jitter(i: usize) -> f64 {
     (i as f64 * 0.618_033_988_749_895).fract() - 0.5
 }
 
-/// The figure of box `b` of gain set `g`: its two most restricted
-/// parameters (narrowest share of their range over the gain set's runs)
-/// against each other, or `None` when the study varies one parameter only.
+/// One side set of a failure box: a varied parameter's index and its
+/// inclusive bounds (`None` where open).
+type Sides = (usize, Option<f64>, Option<f64>);
+
+/// The figure of box `b` of gain set `g`, over the runs it was searched
+/// among (the gain set's runs outside its `earlier` boxes): its two most
+/// restricted parameters (whose sides keep the smallest share of those
+/// runs) against each other, or `None` when the study varies one parameter
+/// only or the box restricts nothing.
 fn box_view(
     study: &Study,
     runs: &VariedRuns,
     g: &str,
     b: u64,
-    sides: &[(usize, Option<f64>, Option<f64>)],
+    sides: &[Sides],
+    earlier: &[Vec<Sides>],
     headline: &str,
 ) -> Option<figures::BoxView> {
     if study.vary.len() < 2 || sides.is_empty() {
         return None;
     }
-    let rows: Vec<usize> = (0..runs.gain.len()).filter(|&r| runs.gain[r] == g).collect();
+    let within = |r: usize, sides: &[Sides]| {
+        sides.iter().all(|&(j, l, h)| l.is_none_or(|l| runs.x[j][r] >= l) && h.is_none_or(|h| runs.x[j][r] <= h))
+    };
+    // The gain set's runs the box was searched among: those outside its earlier boxes.
+    let rows: Vec<usize> =
+        (0..runs.gain.len()).filter(|&r| runs.gain[r] == g && !earlier.iter().any(|e| within(r, e))).collect();
     let range = |j: usize| {
         rows.iter()
             .map(|&r| runs.x[j][r])
             .filter(|v| v.is_finite())
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, z), v| (a.min(v), z.max(v)))
     };
-    // The share of the gain set's runs each parameter's sides keep (on a
+    // The share of those runs each parameter's sides keep (on a
     // discrete parameter, or a non-uniform one, that is what "restricted" means).
     let mut share: Vec<(f64, usize)> = (0..study.vary.len())
         .map(|j| {
@@ -288,9 +300,7 @@ fn box_view(
         _ => None,
     };
     let step = rows.len().div_ceil(MAX_BOX_POINTS).max(1);
-    let inside = |r: usize| {
-        sides.iter().all(|&(j, l, h)| l.is_none_or(|l| runs.x[j][r] >= l) && h.is_none_or(|h| runs.x[j][r] <= h))
-    };
+    let inside = |r: usize| within(r, sides);
     let points = rows
         .iter()
         .step_by(step)
@@ -323,6 +333,12 @@ fn box_view(
     }
     if notes.len() == 1 {
         notes[0] = "The box restricts nothing else.".into();
+    }
+    if !earlier.is_empty() {
+        let of = if b == 2 { "box 1".to_string() } else { format!("boxes 1–{}", b - 1) };
+        notes.push(String::new());
+        notes.push(format!("Runs in {of} are not shown:"));
+        notes.push("this box was searched among the rest.".into());
     }
     Some(figures::BoxView {
         title: format!("gain set {g}, failure box {b}: {}{shown}", headline),
@@ -365,6 +381,7 @@ fn boxes(df: &DataFrame, study: &Study, results: &Path, tmp: &Path, html: &mut S
             said.push((format!("{}: no run fails, so there is no failure region.", g.name), None));
         }
         let mut b = 0;
+        let mut earlier: Vec<Vec<Sides>> = Vec::new();
         while let Some(&first) = rows.iter().find(|&&i| bx[i] > b) {
             b = bx[first];
             let of: Vec<usize> = rows.iter().copied().filter(|&i| bx[i] == b).collect();
@@ -384,14 +401,14 @@ fn boxes(df: &DataFrame, study: &Study, results: &Path, tmp: &Path, html: &mut S
                 .collect();
             let (c, d) = (pct(cov[first]), pct(dens[first]));
             let headline = format!("{c} % of the failures, {d} % of its runs fail");
-            let sides: Vec<(usize, Option<f64>, Option<f64>)> = of
+            let sides: Vec<Sides> = of
                 .iter()
                 .filter_map(|&i| {
                     let j = study.vary.iter().position(|(p, _)| Some(p.as_str()) == param[i].as_deref())?;
                     Some((j, lo[i], hi[i]))
                 })
                 .collect();
-            let figure = match runs.as_ref().and_then(|r| box_view(study, r, &g.name, b, &sides, &headline)) {
+            let figure = match runs.as_ref().and_then(|r| box_view(study, r, &g.name, b, &sides, &earlier, &headline)) {
                 Some(view) => {
                     let stem = format!("{}-box-{b}", slug(&g.name));
                     let alt = format!("failure box {b}: {} against {}", view.labels[1], view.labels[0]);
@@ -414,6 +431,9 @@ fn boxes(df: &DataFrame, study: &Study, results: &Path, tmp: &Path, html: &mut S
                 )
             };
             said.push((text, figure));
+            if !sides.is_empty() {
+                earlier.push(sides);
+            }
         }
         for (s, figure) in said {
             let _ = writeln!(html, "<li>{}", html_escape(&s));
