@@ -8,10 +8,10 @@ use std::time::{Instant, SystemTime};
 use anyhow::{Context, Result};
 
 use super::{input_err, load_study, refusal};
-use crate::output::chunks::{CHUNK_RUNS, ChunkRecord, ChunkWriter, assemble_runs};
+use crate::output::chunks::{CHUNK_RUNS, ChunkRecord, ChunkWriter, assemble_chunks};
 use crate::output::manifest::{Manifest, utc_iso};
 use crate::output::results::{self, LockMode, ResultsDir};
-use crate::output::{runs_frame, summary_frame, write_parquet_file};
+use crate::output::{summary_frame, write_parquet_file};
 use crate::study::{NoProgress, Plan, Progress, Shard, Study, run_into};
 
 /// Where `run` reports progress (handed in by the command line; commands
@@ -179,7 +179,7 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     let clock = Instant::now();
     let progress = &*opts.progress.0;
     progress.begin(&study.name, runs_n, done);
-    let mut writer = ChunkWriter::new(&rd.chunks(), &study, &plan, &hash).map_err(refusal)?;
+    let mut writer = ChunkWriter::new(&rd.chunks(), &hash).map_err(refusal)?;
     let ran = run_into(&study, &plan, &todo, CHUNK_RUNS, threads, progress, &mut writer);
     progress.finish();
     ran.map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
@@ -199,7 +199,7 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     let runs_tmp = rd.temp(&table);
     let sources: Vec<(u64, u64, PathBuf)> =
         records.iter().map(|r| (r.first_run, r.runs, rd.chunk_path(&(r.first_run..r.first_run + r.runs)))).collect();
-    assemble_runs(&sources, &runs_tmp, || runs_frame(&study, &plan, &[])).with_context(|| {
+    assemble_chunks(&sources, &runs_tmp, &study, &plan).with_context(|| {
         format!(
             "{}: assembling {table} from its chunks (they are kept: run the same command again to resume)",
             dir.display()

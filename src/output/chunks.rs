@@ -25,7 +25,9 @@ use polars::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::results::{self, ResultsError, file_hash, temp_path, write_atomic};
-use super::{parquet_writer, runs_frame, write_parquet_file};
+use super::{RunsBuilder, parquet_writer, write_parquet_file};
+use crate::metrics::{METRIC_NAMES, Metrics};
+use crate::sim::RunOutcome;
 use crate::study::{Plan, RowSink, RunRow, SinkError, Study};
 
 /// The folder (inside a results folder) that holds finished chunks.
@@ -56,7 +58,111 @@ pub struct ChunkRecord {
 
 /// File name of the chunk holding `runs`.
 pub fn chunk_name(runs: &Range<u64>) -> String {
-    format!("runs-{:012}-{:012}.parquet", runs.start, runs.end)
+    format!("runs-{:012}-{:012}.rows", runs.start, runs.end)
+}
+
+/// First bytes of a chunk file (the format's version is its last digit).
+const CHUNK_MAGIC: &[u8; 8] = b"FSROWS1\n";
+/// Zstd level of chunk files: the fastest, as a chunk lives only until the
+/// table is assembled.
+const CHUNK_ZSTD_LEVEL: i32 = 1;
+
+/// The bytes of `rows` in a chunk file: [`CHUNK_MAGIC`], then Zstd of each
+/// row in turn: run, seed (u64), gain set (u32), flags (u8: 1 diverged, 2
+/// pass), a u16 mask of the metrics present (bit `i` for
+/// `METRIC_NAMES[i]`), then each present metric (f64, `contact_losses`
+/// u32), all little-endian. Every value of a row is kept exactly (bit for
+/// bit), so the assembled table is the one the rows give.
+pub fn encode_rows(rows: &[RunRow]) -> std::io::Result<Vec<u8>> {
+    let mut raw = Vec::with_capacity(rows.len() * 96);
+    for r in rows {
+        raw.extend_from_slice(&r.run.to_le_bytes());
+        raw.extend_from_slice(&r.seed.to_le_bytes());
+        raw.extend_from_slice(&(r.gain as u32).to_le_bytes());
+        raw.push(u8::from(r.outcome.diverged) | (u8::from(r.pass) << 1));
+        let m = &r.outcome.metrics;
+        let mut mask = 0u16;
+        for (i, name) in METRIC_NAMES.iter().enumerate() {
+            let present = if *name == "contact_losses" { m.contact_losses.is_some() } else { m.get(name).is_some() };
+            if present {
+                mask |= 1 << i;
+            }
+        }
+        raw.extend_from_slice(&mask.to_le_bytes());
+        for name in METRIC_NAMES {
+            if name == "contact_losses" {
+                if let Some(v) = m.contact_losses {
+                    raw.extend_from_slice(&v.to_le_bytes());
+                }
+            } else if let Some(v) = m.get(name) {
+                raw.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+    }
+    let mut out = CHUNK_MAGIC.to_vec();
+    out.extend(zstd::bulk::compress(&raw, CHUNK_ZSTD_LEVEL)?);
+    Ok(out)
+}
+
+fn set_metric(m: &mut Metrics, name: &str, v: f64) {
+    let slot = match name {
+        "contact_time" => &mut m.contact_time,
+        "engage_time" => &mut m.engage_time,
+        "rise_time" => &mut m.rise_time,
+        "peak_force" => &mut m.peak_force,
+        "overshoot_pct" => &mut m.overshoot_pct,
+        "settling_time" => &mut m.settling_time,
+        "ss_error_mean" => &mut m.ss_error_mean,
+        "ss_error_rms" => &mut m.ss_error_rms,
+        "ss_error_max_abs" => &mut m.ss_error_max_abs,
+        "joint1_error_max_deg" => &mut m.joint1_error_max_deg,
+        "joint2_error_max_mm" => &mut m.joint2_error_max_mm,
+        "joint3_error_max_deg" => &mut m.joint3_error_max_deg,
+        "joint3_settle_time" => &mut m.joint3_settle_time,
+        other => unreachable!("{other} is not an f64 metric"),
+    };
+    *slot = Some(v);
+}
+
+/// The rows of a chunk file's bytes (see [`encode_rows`]); `runs` rows are
+/// expected.
+pub fn decode_rows(bytes: &[u8], runs: usize) -> Result<Vec<RunRow>, String> {
+    let body = bytes.strip_prefix(CHUNK_MAGIC.as_slice()).ok_or("not a forcesweep chunk file")?;
+    let raw = zstd::bulk::decompress(body, runs * (8 + 8 + 4 + 1 + 2 + 8 * METRIC_NAMES.len()))
+        .map_err(|e| format!("cannot decompress: {e}"))?;
+    let mut at = 0usize;
+    let mut take = |n: usize| -> Result<&[u8], String> {
+        let s = raw.get(at..at + n).ok_or("cut short")?;
+        at += n;
+        Ok(s)
+    };
+    let u64_of = |b: &[u8]| u64::from_le_bytes(b.try_into().expect("8 bytes"));
+    let mut rows = Vec::with_capacity(runs);
+    for _ in 0..runs {
+        let run = u64_of(take(8)?);
+        let seed = u64_of(take(8)?);
+        let gain = u32::from_le_bytes(take(4)?.try_into().expect("4 bytes")) as usize;
+        let flags = take(1)?[0];
+        let mask = u16::from_le_bytes(take(2)?.try_into().expect("2 bytes"));
+        let mut m = Metrics::default();
+        for (i, name) in METRIC_NAMES.iter().enumerate() {
+            if mask & (1 << i) == 0 {
+                continue;
+            }
+            if *name == "contact_losses" {
+                m.contact_losses = Some(u32::from_le_bytes(take(4)?.try_into().expect("4 bytes")));
+            } else {
+                let v = f64::from_bits(u64_of(take(8)?));
+                set_metric(&mut m, name, v);
+            }
+        }
+        let outcome = RunOutcome { metrics: m, diverged: flags & 1 != 0 };
+        rows.push(RunRow { run, seed, gain, outcome, pass: flags & 2 != 0 });
+    }
+    if at != raw.len() {
+        return Err("holds more rows than recorded".into());
+    }
+    Ok(rows)
 }
 
 fn record_name(runs: &Range<u64>) -> String {
@@ -99,24 +205,20 @@ pub fn remove_chunks_except(chunks: &Path, keep: &[Range<u64>]) {
 }
 
 /// A [`RowSink`] that commits every chunk it is handed into a chunks folder.
-pub struct ChunkWriter<'a> {
+pub struct ChunkWriter {
     dir: PathBuf,
-    study: &'a Study,
-    plan: &'a Plan,
     study_hash: String,
     /// The records of the chunks written so far.
     pub records: Vec<ChunkRecord>,
 }
 
-impl<'a> ChunkWriter<'a> {
+impl ChunkWriter {
     /// A writer into `chunks` (created if missing) for the study with hash
     /// `study_hash`.
-    pub fn new(chunks: &Path, study: &'a Study, plan: &'a Plan, study_hash: &str) -> Result<Self, ResultsError> {
+    pub fn new(chunks: &Path, study_hash: &str) -> Result<Self, ResultsError> {
         std::fs::create_dir_all(chunks).map_err(|error| ResultsError::Io { path: chunks.to_path_buf(), error })?;
         Ok(ChunkWriter {
             dir: chunks.to_path_buf(),
-            study,
-            plan,
             study_hash: study_hash.to_string(),
             records: Vec::new(),
         })
@@ -130,20 +232,28 @@ impl<'a> ChunkWriter<'a> {
         let runs = first.run..last.run + 1;
         let path = self.dir.join(chunk_name(&runs));
         let tmp = temp_path(&path);
-        let mut df = runs_frame(self.study, self.plan, rows)?;
-        write_parquet_file(&mut df, &tmp).map_err(|e| full_disk_hint(&self.dir, e.to_string()))?;
+        let bytes = encode_rows(rows)?;
+        let written = (|| {
+            let mut f = File::create(&tmp)?;
+            std::io::Write::write_all(&mut f, &bytes)?;
+            f.sync_all()
+        })();
+        if let Err(e) = written {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(full_disk_hint(&self.dir, format!("{}: {e}", tmp.display())));
+        }
         let rec = ChunkRecord {
             study_hash: self.study_hash.clone(),
             first_run: runs.start,
             runs: rows.len() as u64,
-            bytes: std::fs::metadata(&tmp)?.len(),
-            content_hash: file_hash(&tmp)?,
+            bytes: bytes.len() as u64,
+            content_hash: blake3::hash(&bytes).to_hex().to_string(),
             passed: rows.iter().filter(|r| r.pass).count() as u64,
             diverged: rows.iter().filter(|r| r.outcome.diverged).count() as u64,
         };
         if let Err(e) = std::fs::rename(&tmp, &path) {
             let _ = std::fs::remove_file(&tmp);
-            return Err(e.into());
+            return Err(full_disk_hint(&self.dir, format!("{}: {e}", path.display())));
         }
         let text = serde_json::to_string(&rec)?;
         write_atomic(&self.dir.join(record_name(&runs)), text.as_bytes())
@@ -167,7 +277,7 @@ fn full_disk_hint(dir: &Path, msg: String) -> SinkError {
     }
 }
 
-impl RowSink for ChunkWriter<'_> {
+impl RowSink for ChunkWriter {
     fn accept(&mut self, rows: Vec<RunRow>) -> Result<(), SinkError> {
         let rec = self.write(&rows)?;
         self.records.push(rec);
@@ -208,11 +318,69 @@ pub fn assemble_runs(
     out: &Path,
     empty: impl FnOnce() -> PolarsResult<DataFrame>,
 ) -> PolarsResult<()> {
+    assemble(sources, out, empty, |group, parts| {
+        let mut df: Option<DataFrame> = None;
+        for (path, rows, _) in parts {
+            let part = read_slice(path, rows.clone())?;
+            if part.height() != rows.len() {
+                return Err(PolarsError::ComputeError(
+                    format!("{}: holds fewer rows than recorded", path.display()).into(),
+                ));
+            }
+            match &mut df {
+                None => df = Some(part),
+                Some(d) => {
+                    d.vstack_mut(&part)?;
+                }
+            }
+        }
+        let mut df = df.expect("every row group has rows");
+        debug_assert_eq!(df.height(), group.len());
+        df.rechunk_mut();
+        Ok(df)
+    })
+}
+
+/// Writes the runs table of `study` at `out` (a temporary name; synced)
+/// from chunk files (see [`encode_rows`]), each `(first run, runs, path)`,
+/// in run order: the rows of one row group are decoded a chunk at a time
+/// into its columns, so at most one row group's columns and one chunk's rows
+/// are in memory, and the file is byte for byte what [`write_parquet_file`]
+/// writes for the frame of all the rows.
+pub fn assemble_chunks(sources: &[(u64, u64, PathBuf)], out: &Path, study: &Study, plan: &Plan) -> PolarsResult<()> {
+    let empty = || RunsBuilder::new(study, plan, 0).finish();
+    assemble(sources, out, empty, |group, parts| {
+        let mut b = RunsBuilder::new(study, plan, group.len());
+        for (path, rows, len) in parts {
+            let bytes = std::fs::read(path)?;
+            let all = decode_rows(&bytes, *len)
+                .map_err(|e| PolarsError::ComputeError(format!("{}: {e}", path.display()).into()))?;
+            let Some(part) = all.get(rows.clone()) else {
+                return Err(PolarsError::ComputeError(
+                    format!("{}: holds fewer rows than recorded", path.display()).into(),
+                ));
+            };
+            b.extend(part);
+        }
+        b.finish()
+    })
+}
+
+/// The row groups of the table of `sources`, each written from the frame
+/// `group_frame` gives for its rows: the group's range, and the parts of the
+/// sources it takes (path, rows within that source, and that source's
+/// length).
+fn assemble(
+    sources: &[(u64, u64, PathBuf)],
+    out: &Path,
+    empty: impl FnOnce() -> PolarsResult<DataFrame>,
+    mut group_frame: impl FnMut(Range<usize>, &[(&Path, Range<usize>, usize)]) -> PolarsResult<DataFrame>,
+) -> PolarsResult<()> {
     let n: u64 = sources.iter().map(|s| s.1).sum();
     if n == 0 {
         return write_parquet_file(&mut empty()?, out);
     }
-    let result = (|| {
+    let result = (|| -> PolarsResult<()> {
         // Offsets of every source in the whole table.
         let mut starts = Vec::with_capacity(sources.len());
         let mut at = 0usize;
@@ -222,28 +390,15 @@ pub fn assemble_runs(
         }
         let mut writer = None;
         for group in row_groups(n as usize) {
-            let mut df: Option<DataFrame> = None;
+            let mut parts: Vec<(&Path, Range<usize>, usize)> = Vec::new();
             for (i, (_, len, path)) in sources.iter().enumerate() {
                 let (s, e) = (starts[i], starts[i] + *len as usize);
                 let (a, b) = (group.start.max(s), group.end.min(e));
-                if a >= b {
-                    continue;
-                }
-                let part = read_slice(path, a - s..b - s)?;
-                if part.height() != b - a {
-                    return Err(PolarsError::ComputeError(
-                        format!("{}: holds fewer rows than recorded", path.display()).into(),
-                    ));
-                }
-                match &mut df {
-                    None => df = Some(part),
-                    Some(d) => {
-                        d.vstack_mut(&part)?;
-                    }
+                if a < b {
+                    parts.push((path.as_path(), a - s..b - s, *len as usize));
                 }
             }
-            let mut df = df.expect("every row group has rows");
-            df.rechunk_mut();
+            let df = group_frame(group, &parts)?;
             if writer.is_none() {
                 writer = Some(parquet_writer(File::create(out)?, &df).batched(df.schema())?);
             }

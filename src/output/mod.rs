@@ -61,60 +61,128 @@ pub fn param_columns(study: &Study) -> Vec<String> {
 
 /// The runs table of `rows` (rows in run order).
 pub fn runs_frame(study: &Study, plan: &Plan, rows: &[RunRow]) -> PolarsResult<DataFrame> {
-    let n = rows.len();
-    let mut cols: Vec<Column> = vec![
-        Column::new("run".into(), rows.iter().map(|r| r.run).collect::<Vec<u64>>()),
-        Column::new("seed".into(), rows.iter().map(|r| r.seed).collect::<Vec<u64>>()),
-        Column::new("gain_set".into(), rows.iter().map(|r| study.gains[r.gain].name.as_str()).collect::<Vec<&str>>()),
-    ];
-    // Scenario values, recomputed per point from the plan.
-    let g = study.gains.len() as u64;
-    let names = study.columns();
-    let n_cols = param_columns(study).len();
-    let mut values: Vec<Vec<f64>> = vec![Vec::with_capacity(n); n_cols];
-    let mut last: Option<(u64, crate::model::Scenario)> = None;
-    for r in rows {
-        let point = r.run / g;
-        if last.as_ref().is_none_or(|(p, _)| *p != point) {
-            last = Some((point, plan.scenario(point)));
+    let mut b = RunsBuilder::new(study, plan, rows.len());
+    b.extend(rows);
+    b.finish()
+}
+
+/// Builds the runs table from rows handed over a few at a time (in run
+/// order), so a caller never holds more than the table's own columns: the
+/// frame is the one [`runs_frame`] gives for all the rows at once.
+pub struct RunsBuilder<'a> {
+    study: &'a Study,
+    plan: &'a Plan,
+    run: Vec<u64>,
+    seed: Vec<u64>,
+    gain: Vec<u32>,
+    values: Vec<Vec<f64>>,
+    metrics: Vec<Vec<Option<f64>>>,
+    losses: Vec<Option<u32>>,
+    diverged: Vec<bool>,
+    pass: Vec<bool>,
+    last: Option<(u64, Scenario)>,
+}
+
+impl<'a> RunsBuilder<'a> {
+    /// An empty table of `study`, with room for `capacity` rows.
+    pub fn new(study: &'a Study, plan: &'a Plan, capacity: usize) -> Self {
+        let n_cols = param_columns(study).len();
+        RunsBuilder {
+            study,
+            plan,
+            run: Vec::with_capacity(capacity),
+            seed: Vec::with_capacity(capacity),
+            gain: Vec::with_capacity(capacity),
+            values: (0..n_cols).map(|_| Vec::with_capacity(capacity)).collect(),
+            metrics: (0..METRIC_NAMES.len() - 1).map(|_| Vec::with_capacity(capacity)).collect(),
+            losses: Vec::with_capacity(capacity),
+            diverged: Vec::with_capacity(capacity),
+            pass: Vec::with_capacity(capacity),
+            last: None,
         }
-        let s = &last.as_ref().expect("set above").1;
-        let mut i = 0;
-        for name in &names {
-            if let Some(per_joint) = s.joints(name) {
-                for b in per_joint {
-                    values[i].push(b);
+    }
+
+    /// Appends `rows` (following the rows appended so far).
+    pub fn extend(&mut self, rows: &[RunRow]) {
+        let g = self.study.gains.len() as u64;
+        let names = self.study.columns();
+        for r in rows {
+            self.run.push(r.run);
+            self.seed.push(r.seed);
+            self.gain.push(r.gain as u32);
+            // Scenario values, recomputed per point from the plan.
+            let point = r.run / g;
+            if self.last.as_ref().is_none_or(|(p, _)| *p != point) {
+                self.last = Some((point, self.plan.scenario(point)));
+            }
+            let s = &self.last.as_ref().expect("set above").1;
+            let mut i = 0;
+            for name in &names {
+                if let Some(per_joint) = s.joints(name) {
+                    for b in per_joint {
+                        self.values[i].push(b);
+                        i += 1;
+                    }
+                } else {
+                    self.values[i].push(s.get(name).expect("known parameter"));
                     i += 1;
                 }
+            }
+            let mut i = 0;
+            for m in METRIC_NAMES {
+                if m == "contact_losses" {
+                    self.losses.push(r.outcome.metrics.contact_losses);
+                } else {
+                    self.metrics[i].push(r.outcome.metrics.get(m));
+                    i += 1;
+                }
+            }
+            self.diverged.push(r.outcome.diverged);
+            self.pass.push(r.pass);
+        }
+    }
+
+    /// Rows appended so far.
+    pub fn len(&self) -> usize {
+        self.run.len()
+    }
+
+    /// Whether no row was appended.
+    pub fn is_empty(&self) -> bool {
+        self.run.is_empty()
+    }
+
+    /// The table of the rows appended.
+    pub fn finish(self) -> PolarsResult<DataFrame> {
+        let n = self.run.len();
+        let study = self.study;
+        let gains: Vec<&str> = self.gain.iter().map(|&g| study.gains[g as usize].name.as_str()).collect();
+        let mut cols: Vec<Column> = vec![
+            Column::new("run".into(), self.run),
+            Column::new("seed".into(), self.seed),
+            Column::new("gain_set".into(), gains),
+        ];
+        let n_cols = self.values.len();
+        for ((name, dtype), v) in runs_schema(study).into_iter().skip(3).take(n_cols).zip(self.values) {
+            if dtype == DataType::UInt32 {
+                cols.push(Column::new(name.into(), v.iter().map(|x| *x as u32).collect::<Vec<u32>>()));
             } else {
-                values[i].push(s.get(name).expect("known parameter"));
-                i += 1;
+                cols.push(Column::new(name.into(), v));
             }
         }
-    }
-    for ((name, dtype), v) in runs_schema(study).into_iter().skip(3).take(n_cols).zip(values) {
-        if dtype == DataType::UInt32 {
-            cols.push(Column::new(name.into(), v.iter().map(|x| *x as u32).collect::<Vec<u32>>()));
-        } else {
-            cols.push(Column::new(name.into(), v));
+        let mut metrics = self.metrics.into_iter();
+        let mut losses = self.losses;
+        for m in METRIC_NAMES {
+            if m == "contact_losses" {
+                cols.push(Column::new(m.into(), std::mem::take(&mut losses)));
+            } else {
+                cols.push(Column::new(m.into(), metrics.next().expect("one per metric")));
+            }
         }
+        cols.push(Column::new("diverged".into(), self.diverged));
+        cols.push(Column::new("pass".into(), self.pass));
+        DataFrame::new(n, cols)
     }
-    for m in METRIC_NAMES {
-        if m == "contact_losses" {
-            cols.push(Column::new(
-                m.into(),
-                rows.iter().map(|r| r.outcome.metrics.contact_losses).collect::<Vec<Option<u32>>>(),
-            ));
-        } else {
-            cols.push(Column::new(
-                m.into(),
-                rows.iter().map(|r| r.outcome.metrics.get(m)).collect::<Vec<Option<f64>>>(),
-            ));
-        }
-    }
-    cols.push(Column::new("diverged".into(), rows.iter().map(|r| r.outcome.diverged).collect::<Vec<bool>>()));
-    cols.push(Column::new("pass".into(), rows.iter().map(|r| r.pass).collect::<Vec<bool>>()));
-    DataFrame::new(n, cols)
 }
 
 /// The Arrow schema stored in the file's metadata, at the oldest Arrow
@@ -185,38 +253,61 @@ pub fn read_columns(path: &Path, names: &[&str]) -> PolarsResult<DataFrame> {
         .map_err(|e| at_path(path, e))
 }
 
-/// Aggregates `lf` per `keys`: runs, diverged, passed and the quantiles of
-/// every metric, in the order of `keys`.
+/// Aggregates `lf` (a scan of the runs table at `runs_path`) per `keys`:
+/// runs, diverged, passed and the quantiles of every metric, in the order of
+/// `keys`.
 ///
 /// Exact quantiles need every value of a group at once, so the metrics are
-/// aggregated one at a time: each pass reads only the keys and one metric
-/// column (projection pushdown), so memory is about 30 bytes per run instead
-/// of the whole table's. The keys are unique per row of the result and
-/// sorted, so the passes line up row for row.
-fn aggregate(lf: LazyFrame, keys: &[&str]) -> PolarsResult<DataFrame> {
+/// aggregated one at a time, and the keys are grouped only once: the first
+/// pass (keys, `diverged`, `pass`) also gives the rows of every group, as a
+/// group number per row (4 bytes a run). Each metric is then read alone from
+/// the file and grouped by that number, so a pass holds one metric column
+/// and the group numbers (about 13 bytes a run, 26 MB at 2·10⁶ runs) and
+/// never the key columns (strings) or the rest of the table. The groups hold
+/// the same rows in the same (ascending) order as a group by on the keys,
+/// so every aggregate is the same bit for bit.
+fn aggregate(lf: LazyFrame, runs_path: &Path, keys: &[&str]) -> PolarsResult<DataFrame> {
     let order: Vec<PlSmallStr> = keys.iter().map(|k| (*k).into()).collect();
     let by = || keys.iter().map(|k| col(*k)).collect::<Vec<_>>();
-    let run = |aggs: Vec<Expr>| {
-        lf.clone()
-            .group_by(by())
-            .agg(aggs)
-            .sort(order.clone(), SortMultipleOptions::default().with_maintain_order(true))
-            .collect()
-    };
-    let mut df = run(vec![
-        len().cast(DataType::UInt64).alias("runs"),
-        col("diverged").cast(DataType::UInt64).sum().alias("diverged"),
-        col("pass").cast(DataType::UInt64).sum().alias("passed"),
-    ])?;
+    let mut df = lf
+        .with_row_index("__row", None)
+        .group_by(by())
+        .agg([
+            len().cast(DataType::UInt64).alias("runs"),
+            col("diverged").cast(DataType::UInt64).sum().alias("diverged"),
+            col("pass").cast(DataType::UInt64).sum().alias("passed"),
+            col("__row"),
+        ])
+        .sort(order, SortMultipleOptions::default().with_maintain_order(true))
+        .collect()?;
+    let rows: u64 = df.column("runs")?.u64()?.into_no_null_iter().sum();
+    let mut group = vec![0u32; rows as usize];
+    let lists = df.column("__row")?.list()?;
+    for g in 0..lists.len() {
+        let members = lists.get_as_series(g).expect("every group has rows");
+        for r in members.idx()?.into_no_null_iter() {
+            group[r as usize] = g as u32;
+        }
+    }
+    df = df.drop("__row")?;
+    let group = Column::new("__group".into(), group);
     for m in METRIC_NAMES {
+        let values = read_columns(runs_path, &[m])?;
+        let part = DataFrame::new(group.len(), vec![group.clone(), values.columns()[0].clone()])?;
+        drop(values);
         let c = || col(m).cast(DataType::Float64);
         let mut aggs = vec![c().mean().alias(format!("{m}_mean").as_str())];
         for (q, tag) in [(0.05, "p5"), (0.5, "p50"), (0.95, "p95")] {
             aggs.push(c().quantile(lit(q), QuantileMethod::Linear).alias(format!("{m}_{tag}").as_str()));
         }
         aggs.push(c().max().alias(format!("{m}_max").as_str()));
-        let part = run(aggs)?;
-        let cols: Vec<Column> = part.columns()[keys.len()..].to_vec();
+        let part = part
+            .lazy()
+            .group_by([col("__group")])
+            .agg(aggs)
+            .sort(["__group"], SortMultipleOptions::default())
+            .collect()?;
+        let cols: Vec<Column> = part.columns()[1..].to_vec();
         df.hstack_mut(&cols)?;
     }
     Ok(df)
@@ -257,10 +348,10 @@ pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame>
         keys.push(lo_name);
         keys.push(hi_name);
     }
-    let mut df = aggregate(lf.clone(), &["gain_index", "gain_set"])?;
+    let mut df = aggregate(lf.clone(), runs_path, &["gain_index", "gain_set"])?;
     if !keys.is_empty() {
         let all: Vec<&str> = ["gain_index", "gain_set"].into_iter().chain(keys.iter().map(String::as_str)).collect();
-        let grouped = aggregate(lf.clone(), &all)?;
+        let grouped = aggregate(lf.clone(), runs_path, &all)?;
         let schema = lf.collect_schema()?;
         for (i, k) in keys.iter().enumerate() {
             let dtype = schema.get(k.as_str()).cloned().unwrap_or(DataType::Float64);
@@ -369,7 +460,7 @@ mod tests {
         let p = path.to_string_lossy().into_owned();
         let lf = LazyFrame::scan_parquet(PlRefPath::new(p.as_str()), ScanArgsParquet::default()).unwrap();
         for keys in [&["g"][..], &["g", "k"][..]] {
-            let a = aggregate(lf.clone(), keys).unwrap();
+            let a = aggregate(lf.clone(), &path, keys).unwrap();
             let b = aggregate_at_once(lf.clone(), keys).unwrap();
             assert_eq!(a.get_column_names(), b.get_column_names());
             assert!(a.equals_missing(&b), "{keys:?}");

@@ -160,10 +160,10 @@ fn a_spoiled_chunk_is_run_again_never_merged() {
     let recs = chunk_records(&out);
     assert!(recs.len() >= 2, "{recs:?}");
     // Truncate one chunk (a power cut) and flip a byte of the other (bad disk).
-    let first = recs[0].with_extension("parquet");
+    let first = recs[0].with_extension("rows");
     let len = std::fs::metadata(&first).unwrap().len();
     std::fs::OpenOptions::new().write(true).open(&first).unwrap().set_len(len / 2).unwrap();
-    let second = recs[1].with_extension("parquet");
+    let second = recs[1].with_extension("rows");
     let mut bytes = std::fs::read(&second).unwrap();
     let mid = bytes.len() / 2;
     bytes[mid] ^= 0x55;
