@@ -30,18 +30,17 @@ fn numbers(df: &DataFrame, name: &str) -> PolarsResult<Vec<Option<f64>>> {
     Ok(c.f64()?.iter().collect())
 }
 
-fn run_and_gain(df: &DataFrame) -> PolarsResult<(Vec<u64>, Vec<String>)> {
-    let run = df.column("run")?.u64()?.iter().map(|r| r.unwrap_or(u64::MAX)).collect();
-    let gain = df.column("gain_set")?.str()?.iter().map(|g| g.unwrap_or_default().to_string()).collect();
-    Ok((run, gain))
+fn runs_of(df: &DataFrame) -> PolarsResult<Vec<u64>> {
+    Ok(df.column("run")?.u64()?.iter().map(|r| r.unwrap_or(u64::MAX)).collect())
 }
 
-/// The Sobol' indices of a saltelli study's runs table `df`, or `None` for
-/// another sampler.
+/// The Sobol' indices of a saltelli study's runs table `df` (at least its
+/// `run` column and the metrics of `[sensitivity]`), or `None` for another
+/// sampler.
 pub fn sensitivity_frame(df: &DataFrame, study: &Study) -> PolarsResult<Option<DataFrame>> {
     let Some(n) = study.base_points() else { return Ok(None) };
     let (n, stride, g) = (n as usize, study.saltelli_stride() as usize, study.gains.len() as u64);
-    let (runs, _) = run_and_gain(df)?;
+    let runs = runs_of(df)?;
     let factors: Vec<&str> = study.vary.iter().map(|(p, _)| p.as_str()).chain(["noise"]).collect();
     let settings = &study.sensitivity;
     let mut out: [Vec<Option<f64>>; 6] = Default::default();
@@ -88,27 +87,40 @@ pub fn sensitivity_frame(df: &DataFrame, study: &Study) -> PolarsResult<Option<D
     DataFrame::new(h, cols).map(Some)
 }
 
-/// The failure regions of the runs table `df` per gain set (PRIM on the
-/// varied parameters, failing = not `pass`), or `None` for a study without
-/// a tolerance or without varied parameters.
-pub fn regions_frame(df: &DataFrame, study: &Study) -> PolarsResult<Option<DataFrame>> {
+/// The failure regions of the runs table at `runs_path` per gain set (PRIM
+/// on the varied parameters, failing = not `pass`), or `None` for a study
+/// without a tolerance or without varied parameters.
+///
+/// PRIM needs every run of a gain set at once, so the table is read one gain
+/// set at a time, and only its varied parameters (as plain `f64`) and
+/// `pass`: 8 bytes a run per varied parameter and one for `pass`, of one gain
+/// set. The rows are those of the whole table in the same order, so the
+/// boxes are the same as from the whole table read at once.
+pub fn regions_frame(runs_path: &Path, study: &Study) -> PolarsResult<Option<DataFrame>> {
     if study.tolerance.bounds.is_empty() || study.vary.is_empty() {
         return Ok(None);
     }
-    let (_, gains) = run_and_gain(df)?;
     // joint_damping, varied, is one value on all three joints: its first column stands for it.
     let names: Vec<(String, String)> = study
         .vary
         .iter()
         .map(|(p, _)| (p.clone(), if p == "joint_damping" { "joint_damping_1".to_string() } else { p.clone() }))
         .collect();
-    let cols: Vec<Vec<Option<f64>>> = names.iter().map(|(_, c)| numbers(df, c)).collect::<PolarsResult<_>>()?;
-    let pass: Vec<bool> = df.column("pass")?.bool()?.iter().map(|p| p.unwrap_or(false)).collect();
+    let p = runs_path.to_string_lossy().into_owned();
     let mut o = Rows::default();
     for gs in &study.gains {
-        let rows: Vec<usize> = (0..gains.len()).filter(|&r| gains[r] == gs.name).collect();
-        let x: Vec<Vec<f64>> = cols.iter().map(|c| rows.iter().map(|&r| c[r].unwrap_or(f64::NAN)).collect()).collect();
-        let fail: Vec<bool> = rows.iter().map(|&r| !pass[r]).collect();
+        let mut select: Vec<Expr> = names.iter().map(|(_, c)| col(c.as_str()).cast(DataType::Float64)).collect();
+        select.push(col("pass"));
+        let df = LazyFrame::scan_parquet(PlRefPath::new(p.as_str()), ScanArgsParquet::default())?
+            .filter(col("gain_set").eq(lit(gs.name.as_str())))
+            .select(select)
+            .collect()?;
+        let x: Vec<Vec<f64>> = names
+            .iter()
+            .map(|(_, c)| Ok(df.column(c)?.f64()?.iter().map(|v| v.unwrap_or(f64::NAN)).collect()))
+            .collect::<PolarsResult<_>>()?;
+        let fail: Vec<bool> = df.column("pass")?.bool()?.iter().map(|p| !p.unwrap_or(false)).collect();
+        drop(df);
         for (b, bx) in prim(&x, &fail, PrimOptions::default()).iter().enumerate() {
             let restricted: Vec<(usize, Bound)> =
                 bx.bounds.iter().copied().enumerate().filter(|(_, (lo, hi))| lo.is_some() || hi.is_some()).collect();
@@ -172,15 +184,16 @@ pub fn analysis_tables(runs_path: &Path, study: &Study) -> PolarsResult<[(&'stat
     if study.base_points().is_none() && (study.tolerance.bounds.is_empty() || study.vary.is_empty()) {
         return Ok([(SENSITIVITY_TABLE, None), (REGIONS_TABLE, None)]);
     }
-    // Only the columns the analyses read, not the whole table.
-    let mut names: Vec<String> = vec!["run".into(), "gain_set".into(), "pass".into()];
-    for (p, _) in &study.vary {
-        names.push(if p == "joint_damping" { "joint_damping_1".into() } else { p.clone() });
-    }
-    names.extend(study.sensitivity.metrics.iter().cloned());
-    let mut seen = std::collections::HashSet::new();
-    names.retain(|n| seen.insert(n.clone()));
-    let refs: Vec<&str> = names.iter().map(String::as_str).collect();
-    let df = super::read_columns(runs_path, &refs)?;
-    Ok([(SENSITIVITY_TABLE, sensitivity_frame(&df, study)?), (REGIONS_TABLE, regions_frame(&df, study)?)])
+    let sensitivity = match study.base_points() {
+        None => None,
+        Some(_) => {
+            // Only the columns the indices read, not the whole table.
+            let mut names: Vec<&str> = vec!["run"];
+            names.extend(study.sensitivity.metrics.iter().map(String::as_str).filter(|m| *m != "run"));
+            let mut seen = std::collections::HashSet::new();
+            names.retain(|n| seen.insert(*n));
+            sensitivity_frame(&super::read_columns(runs_path, &names)?, study)?
+        }
+    };
+    Ok([(SENSITIVITY_TABLE, sensitivity), (REGIONS_TABLE, regions_frame(runs_path, study)?)])
 }

@@ -217,11 +217,7 @@ impl ChunkWriter {
     /// `study_hash`.
     pub fn new(chunks: &Path, study_hash: &str) -> Result<Self, ResultsError> {
         std::fs::create_dir_all(chunks).map_err(|error| ResultsError::Io { path: chunks.to_path_buf(), error })?;
-        Ok(ChunkWriter {
-            dir: chunks.to_path_buf(),
-            study_hash: study_hash.to_string(),
-            records: Vec::new(),
-        })
+        Ok(ChunkWriter { dir: chunks.to_path_buf(), study_hash: study_hash.to_string(), records: Vec::new() })
     }
 
     /// Commits `rows` (consecutive runs) as one chunk.
@@ -403,6 +399,8 @@ fn assemble(
                 writer = Some(parquet_writer(File::create(out)?, &df).batched(df.schema())?);
             }
             writer.as_mut().expect("set above").write_batch(&df)?;
+            drop(df);
+            super::release_free_memory();
         }
         writer.expect("at least one row group").finish()?;
         File::open(out)?.sync_all()?;

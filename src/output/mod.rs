@@ -24,6 +24,18 @@ use crate::sim::TraceRow;
 use crate::study::{Dist, Plan, RunRow, Study};
 pub use results::temp_path;
 
+/// Hands memory freed by a finished phase back to the system (glibc keeps
+/// freed memory of its arenas cached, so the resident size of a long study
+/// would otherwise be the sum of its phases' peaks, not the largest).
+pub fn release_free_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only returns unused pages of the allocator's own
+    // arenas to the system; it is safe to call at any time from any thread.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+}
+
 /// Column names and types of `runs.parquet` for `study` (a stable interface).
 pub fn runs_schema(study: &Study) -> Vec<(String, DataType)> {
     let mut cols = vec![
@@ -309,6 +321,7 @@ fn aggregate(lf: LazyFrame, runs_path: &Path, keys: &[&str]) -> PolarsResult<Dat
             .collect()?;
         let cols: Vec<Column> = part.columns()[1..].to_vec();
         df.hstack_mut(&cols)?;
+        release_free_memory();
     }
     Ok(df)
 }

@@ -218,3 +218,58 @@ fn a_killed_shard_resumes_and_merge_gives_the_whole_run() {
     same_tables(&dir.path().join("whole"), &out);
     assert!(!out.join("chunks").exists(), "merge removes the spent chunks");
 }
+
+/// Mounts a tmpfs of `bytes` at `at`, or says why not (not root, no mount).
+fn mount_tmpfs(at: &Path, bytes: u64) -> Result<(), String> {
+    let o = std::process::Command::new("mount")
+        .args(["-t", "tmpfs", "-o", &format!("size={bytes}"), "tmpfs"])
+        .arg(at)
+        .output()
+        .map_err(|e| format!("cannot run mount: {e}"))?;
+    if o.status.success() { Ok(()) } else { Err(String::from_utf8_lossy(&o.stderr).trim().to_string()) }
+}
+
+/// Unmounts `at` when dropped.
+struct Mounted(PathBuf);
+
+impl Drop for Mounted {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn a_full_disk_names_the_folder_and_keeps_the_chunks_for_a_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let toml = short_study("full", 3 * CHUNK_RUNS / 2);
+    let path = study_file(dir.path(), "s.toml", &toml);
+    // A filesystem with room for the first chunk and not the second.
+    let study = Study::load(&path).unwrap();
+    let plan = Plan::new(&study);
+    let rows = run_range(&study, &plan, 0..CHUNK_RUNS, 0, &NoProgress).unwrap();
+    let chunk = forcesweep::output::chunks::encode_rows(&rows).unwrap().len() as u64;
+    let disk = dir.path().join("disk");
+    std::fs::create_dir(&disk).unwrap();
+    if let Err(why) = mount_tmpfs(&disk, chunk + chunk / 2 + 64 * 1024) {
+        eprintln!("skipped: cannot mount a small tmpfs to fill ({why}); needs root");
+        return;
+    }
+    let _mounted = Mounted(disk.clone());
+    let out = disk.join("out");
+    let o = run_in(dir.path(), &["run", "s.toml", "--out", out.to_str().unwrap(), "--no-report", "--quiet"]);
+    assert!(!o.status.success(), "a full disk must fail the run");
+    let err = text(&o);
+    assert!(err.contains(&out.display().to_string()), "the folder is named: {err}");
+    assert!(err.contains("disk is full"), "the cause is said: {err}");
+    assert_eq!(chunk_records(&out).len(), 1, "the first chunk is kept: {err}");
+    // With room again, the same command resumes from the kept chunk.
+    let o = std::process::Command::new("mount").args(["-o", "remount,size=256m"]).arg(&disk).status().unwrap();
+    assert!(o.success());
+    let o = run_in(dir.path(), &["run", "s.toml", "--out", out.to_str().unwrap(), "--no-report"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(CHUNK_RUNS, 16_384);
+    assert!(text(&o).contains("resuming: 16,384 of"), "{}", text(&o));
+    let o = run_in(dir.path(), &["run", "s.toml", "--out", "whole", "--no-report", "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    same_tables(&dir.path().join("whole"), &out);
+}
