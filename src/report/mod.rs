@@ -197,6 +197,21 @@ fn html_escape(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
 
+/// A new, empty report folder beside `out` under a unique temporary name,
+/// carrying the report marker; [`results::replace_report_dir`] later swaps
+/// it into place.
+fn new_report_dir(out: &Path) -> Result<PathBuf> {
+    let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent).map_err(io_at(parent))?;
+    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "report".into());
+    let tmp = results::temp_path(&parent.join(&name));
+    std::fs::create_dir_all(&tmp).map_err(io_at(&tmp))?;
+    let marker = tmp.join(results::REPORT_MARKER);
+    std::fs::write(&marker, "This folder is a forcesweep report; forcesweep replaces it whole.\n")
+        .map_err(io_at(&marker))?;
+    Ok(tmp)
+}
+
 /// Writes the report of the complete result folder `results_dir` into `out` (replacing
 /// it whole: the new report is built beside it and renamed into place).
 pub fn write_report(results_dir: &Path, out: &Path) -> Result<PathBuf> {
@@ -209,14 +224,7 @@ pub fn write_report(results_dir: &Path, out: &Path) -> Result<PathBuf> {
     let summary = read_parquet(&summary_path)?;
     let plan = Plan::new(&study);
 
-    let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).map_err(io_at(parent))?;
-    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "report".into());
-    let tmp = results::temp_path(&parent.join(&name));
-    std::fs::create_dir_all(&tmp).map_err(io_at(&tmp))?;
-    let marker = tmp.join(results::REPORT_MARKER);
-    std::fs::write(&marker, "This folder is a forcesweep report; forcesweep replaces it whole.\n")
-        .map_err(io_at(&marker))?;
+    let tmp = new_report_dir(out)?;
 
     let mut html = String::new();
     let mut md = String::new();

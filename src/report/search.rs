@@ -30,14 +30,7 @@ pub fn write_search_report(dir: &Path, out: &Path) -> Result<PathBuf> {
     let records =
         read_search(&table, &sbox.names()).map_err(|source| ReportError::Table { path: table.clone(), source })?;
 
-    let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).map_err(io_at(parent))?;
-    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "report".into());
-    let tmp = results::temp_path(&parent.join(&name));
-    std::fs::create_dir_all(&tmp).map_err(io_at(&tmp))?;
-    let marker = tmp.join(results::REPORT_MARKER);
-    std::fs::write(&marker, "This folder is a forcesweep report; forcesweep replaces it whole.\n")
-        .map_err(io_at(&marker))?;
+    let tmp = super::new_report_dir(out)?;
     let built = (|| {
         let mut html = String::new();
         let mut md = String::new();
