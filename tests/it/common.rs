@@ -93,3 +93,12 @@ pub fn text(o: &Output) -> String {
 pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
+
+/// Asserts that two results folders hold byte-identical `runs.parquet` and
+/// `summary.parquet`.
+pub fn same_tables(a: &Path, b: &Path) {
+    for t in ["runs.parquet", "summary.parquet"] {
+        let (x, y) = (std::fs::read(a.join(t)).unwrap(), std::fs::read(b.join(t)).unwrap());
+        assert!(x == y, "{t} of {} and {} differ", a.display(), b.display());
+    }
+}

@@ -8,16 +8,10 @@ use std::time::{Duration, Instant};
 use forcesweep::output::{read_parquet, write_parquet};
 use polars::prelude::*;
 
-use crate::common::{bin, run_in, small_study, study_file, text};
+use crate::common::{bin, run_in, same_tables, small_study, study_file, text};
 
 fn spawn(dir: &Path, args: &[&str]) -> Child {
     bin().current_dir(dir).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
-}
-
-fn same_bytes(a: &Path, b: &Path) {
-    for t in ["runs.parquet", "summary.parquet"] {
-        assert!(std::fs::read(a.join(t)).unwrap() == std::fs::read(b.join(t)).unwrap(), "{t} differs");
-    }
 }
 
 /// Waits until a process holds the folder's lock (it wrote its name into
@@ -56,7 +50,7 @@ fn eight_shards_started_at_once_merge_to_the_single_run_every_time() {
         }
         let m = run_in(dir.path(), &["merge", &out, "--no-report"]);
         assert!(m.status.success(), "rep {rep}: {}", text(&m));
-        same_bytes(&dir.path().join("single"), &dir.path().join(&out));
+        same_tables(&dir.path().join("single"), &dir.path().join(&out));
         let temps: Vec<String> = std::fs::read_dir(dir.path().join(&out))
             .unwrap()
             .flatten()

@@ -9,7 +9,7 @@ use forcesweep::output::chunks::CHUNK_RUNS;
 use forcesweep::output::{runs_frame, write_parquet_file};
 use forcesweep::study::{NoProgress, Plan, Study, run_range};
 
-use crate::common::{SEED_GAINS, UNIT_KP_GAINS, bin, run_in, study_file, text};
+use crate::common::{SEED_GAINS, UNIT_KP_GAINS, bin, run_in, same_tables, study_file, text};
 
 /// A study of `points` × 2 gain sets short runs over two random parameters.
 fn short_study(name: &str, points: u64) -> String {
@@ -40,13 +40,6 @@ uniform = [0.0, 1000.0]
 ss_error_max_abs = 0.5
 "#
     )
-}
-
-fn same_tables(a: &Path, b: &Path) {
-    for t in ["runs.parquet", "summary.parquet"] {
-        let (x, y) = (std::fs::read(a.join(t)).unwrap(), std::fs::read(b.join(t)).unwrap());
-        assert!(x == y, "{t} of {} and {} differ", a.display(), b.display());
-    }
 }
 
 fn spawn(dir: &Path, args: &[&str]) -> Child {
