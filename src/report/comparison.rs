@@ -10,7 +10,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::Runs;
-use super::figures::{FONT, axis, e, frame, span};
+use super::figures::{FONT, axis, e, frame, legend, span};
 use crate::analysis::compare::{Arm, CompareSettings, Comparison, Verdict, compare};
 use crate::analysis::{sig3, wilson};
 use crate::study::Study;
@@ -288,13 +288,7 @@ pub(crate) fn figure<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, o: &Over
                 .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(1)));
             c.draw_series(LineSeries::new([(lo, b), (hi, b)], RED.stroke_width(1))).map_err(e)?;
         }
-        c.configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .label_font((FONT, 13))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(e)?;
+        legend(&mut c, SeriesLabelPosition::UpperLeft, 13)?;
     }
 
     // 3. Pass rate per stiffness bin, every gain set.
@@ -319,12 +313,6 @@ pub(crate) fn figure<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, o: &Over
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], col.stroke_width(width)));
         c.draw_series(pts.iter().map(|&p| Circle::new(p, radius, col.filled()))).map_err(e)?;
     }
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .label_font((FONT, 13))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(e)?;
+    legend(&mut c, SeriesLabelPosition::LowerRight, 13)?;
     Ok(())
 }

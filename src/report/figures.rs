@@ -18,6 +18,23 @@ pub(super) fn e<E: std::fmt::Debug>(x: E) -> String {
 
 pub(super) const FONT: &str = "sans-serif";
 
+/// Draws the series legend of `chart` at `pos` in the report's one style:
+/// `size`-point labels on a white, bordered box.
+pub(super) fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    pos: SeriesLabelPosition,
+    size: u32,
+) -> Drawn {
+    chart
+        .configure_series_labels()
+        .position(pos)
+        .label_font((FONT, size))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(e)
+}
+
 /// Tick labels for an axis spanning `[lo, hi]`: as many decimals as the tick
 /// spacing needs, thousands as `k`, and an exact `0`.
 fn ticker(lo: f64, hi: f64) -> impl Fn(&f64) -> String {
@@ -160,13 +177,7 @@ fn hist_panel<DB: DrawingBackend>(
             .map_err(e)?
             .label(format!("tolerance {b}"))
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(3)));
-        chart
-            .configure_series_labels()
-            .label_font((FONT, 14))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(e)?;
+        legend(&mut chart, SeriesLabelPosition::MiddleRight, 14)?;
     }
     Ok(())
 }
@@ -431,14 +442,7 @@ pub fn traces<DB: DrawingBackend>(
             .map_err(e)?
             .label(format!("band ±{} %", s.settle_band_pct))
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], GREEN.stroke_width(1)));
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .label_font((FONT, 13))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(e)?;
+        legend(&mut chart, SeriesLabelPosition::LowerRight, 13)?;
 
         // Joint errors: the two revolute joints in degrees, the prismatic in mm.
         let ang: Vec<[(f64, f64); 2]> = tr
@@ -457,14 +461,7 @@ pub fn traces<DB: DrawingBackend>(
                 .label(name)
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(2)));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font((FONT, 13))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(e)?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight, 13)?;
 
         let d2: Vec<(f64, f64)> = tr.iter().map(|r| (r.t, (r.q[1] - r.q_ref[1]) * 1e3)).collect();
         let (dlo, dhi) = span(d2.iter().map(|p| p.1), Some(0.0));
@@ -586,14 +583,7 @@ pub fn search_progress<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, panels
                 .label(*name)
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2)));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .label_font((FONT, 14))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(e)?;
+        legend(&mut chart, SeriesLabelPosition::LowerRight, 14)?;
     }
     Ok(())
 }
