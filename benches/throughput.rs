@@ -1,8 +1,11 @@
 //! Runs per second at the default scenario (10 s, T_c = 1 ms, substeps = 2,
-//! stiffness noise on): one scalar run, one four-lane SIMD batch, and a
-//! study on 1 and 2 threads; and one scalar run and one batch with every
-//! kind of controller uncertainty on (`*_mismatch`: the controller computes
-//! its own model terms, delays, filters and limits).
+//! stiffness noise on): one scalar run, a batch of eight runs on each SIMD
+//! path the CPU has (`batch_of_eight(avx512|avx2|portable)`: one eight-lane
+//! kernel call on AVX-512, two four-lane ones otherwise; runs/s on one core),
+//! and a study on 1 and 2 threads on the path chosen at start-up; and one
+//! scalar run and one batch per path with every kind of controller
+//! uncertainty on (`*_mismatch`: the controller computes its own model terms,
+//! delays, filters and limits).
 //!
 //! `cargo bench --bench throughput`
 
@@ -10,7 +13,7 @@ use divan::counter::ItemsCount;
 use divan::{Bencher, black_box};
 use forcesweep::control::Gains;
 use forcesweep::model::Scenario;
-use forcesweep::sim::{BATCH, Reference, RunInput, simulate, simulate_batch};
+use forcesweep::sim::{BATCH, Reference, RunInput, SimdPath, simulate, simulate_batch_on};
 use forcesweep::study::sampling::{NOISE_STREAM, stream};
 use forcesweep::study::{NoProgress, Plan, Study, run_range};
 
@@ -54,11 +57,16 @@ fn single_run_scalar_mismatch(b: Bencher) {
     b.counter(ItemsCount::new(1usize)).bench(|| simulate(black_box(&s), &g, &r, stream(1, NOISE_STREAM), None));
 }
 
-/// Four mismatched runs on SIMD lanes.
-#[divan::bench(sample_count = 20)]
-fn batch_of_four_mismatch(b: Bencher) {
+/// The SIMD paths this CPU has (the others are not benchmarked).
+fn paths() -> Vec<&'static str> {
+    SimdPath::ALL.into_iter().filter(|p| p.available()).map(SimdPath::name).collect()
+}
+
+/// [`BATCH`] runs on `path`'s lanes, with wall stiffness spread over lanes.
+fn bench_batch(b: Bencher, path: &str, scenario: fn() -> Scenario) {
+    let path = SimdPath::parse(path).expect("a path name");
     let scen: Vec<Scenario> =
-        (0..BATCH).map(|i| Scenario { wall_stiffness: 6000.0 + 15000.0 * i as f64, ..mismatched() }).collect();
+        (0..BATCH).map(|i| Scenario { wall_stiffness: 6000.0 + 7000.0 * i as f64, ..scenario() }).collect();
     let g = Gains::default();
     let r = Reference::new(&scen[0]).unwrap();
     b.counter(ItemsCount::new(BATCH)).bench(|| {
@@ -67,25 +75,20 @@ fn batch_of_four_mismatch(b: Bencher) {
             .enumerate()
             .map(|(i, s)| RunInput { scenario: s, gains: &g, rng: stream(i as u64, NOISE_STREAM) })
             .collect();
-        simulate_batch(black_box(&lanes), &r)
+        simulate_batch_on(path, black_box(&lanes), &r)
     });
 }
 
-/// Four runs in lock-step on SIMD lanes.
-#[divan::bench(sample_count = 20)]
-fn batch_of_four(b: Bencher) {
-    let scen: Vec<Scenario> =
-        (0..BATCH).map(|i| Scenario { wall_stiffness: 6000.0 + 15000.0 * i as f64, ..noisy() }).collect();
-    let g = Gains::default();
-    let r = Reference::new(&scen[0]).unwrap();
-    b.counter(ItemsCount::new(BATCH)).bench(|| {
-        let lanes: Vec<RunInput> = scen
-            .iter()
-            .enumerate()
-            .map(|(i, s)| RunInput { scenario: s, gains: &g, rng: stream(i as u64, NOISE_STREAM) })
-            .collect();
-        simulate_batch(black_box(&lanes), &r)
-    });
+/// Eight mismatched runs on SIMD lanes, per path.
+#[divan::bench(args = paths(), sample_count = 20)]
+fn batch_of_eight_mismatch(b: Bencher, path: &str) {
+    bench_batch(b, path, mismatched);
+}
+
+/// Eight runs in lock-step on SIMD lanes, per path.
+#[divan::bench(args = paths(), sample_count = 20)]
+fn batch_of_eight(b: Bencher, path: &str) {
+    bench_batch(b, path, noisy);
 }
 
 const STUDY: &str = r#"
@@ -99,7 +102,8 @@ uniform = [6000.0, 60000.0]
 uniform = [0.0, 1000.0]
 "#;
 
-/// A 64-run study (reference shared, SIMD batches, rayon) on 1 and 2 threads.
+/// A 64-run study (reference shared, SIMD batches on the path chosen at
+/// start-up, rayon) on 1 and 2 threads.
 #[divan::bench(args = [1, 2], sample_count = 10)]
 fn study_throughput(b: Bencher, threads: usize) {
     let study = Study::parse(STUDY, "bench.toml").unwrap();

@@ -469,6 +469,11 @@ pub fn main_with(args: Vec<OsString>) -> ExitCode {
             return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
         }
     };
+    // A forced SIMD path this CPU lacks is refused before any work starts.
+    if let Err(e) = crate::sim::SimdPath::from_env() {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
     match dispatch(cli) {
         Ok(code) => code,
         Err(e) => {

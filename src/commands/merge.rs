@@ -139,6 +139,7 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
         elapsed_s: elapsed,
         threads: shards.iter().map(|(_, m)| m.threads).sum(),
         runs_per_s: total as f64 / elapsed.max(1e-9),
+        simd: merged_simd(&shards),
         diverged: shards.iter().map(|(_, m)| m.diverged).sum(),
         passed: shards.iter().map(|(_, m)| m.passed).sum(),
         host: String::new(),
@@ -157,4 +158,15 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
         super::report(dir, &rdir)?;
     }
     Ok(runs_path)
+}
+
+/// The distinct SIMD paths of the shards, in first-seen order, joined by `+`.
+fn merged_simd(shards: &[(Shard, Manifest)]) -> String {
+    let mut seen: Vec<&str> = Vec::new();
+    for (_, m) in shards {
+        if !m.simd.is_empty() && !seen.contains(&m.simd.as_str()) {
+            seen.push(&m.simd);
+        }
+    }
+    seen.join("+")
 }

@@ -230,6 +230,7 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
         elapsed_s: elapsed,
         threads,
         runs_per_s: (runs_n - done) as f64 / elapsed.max(1e-9),
+        simd: crate::sim::SimdPath::active().name().into(),
         diverged: records.iter().map(|r| r.diverged).sum(),
         passed: records.iter().map(|r| r.passed).sum(),
         host: String::new(),

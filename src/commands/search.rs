@@ -206,6 +206,7 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
             opts.threads
         },
         runs_per_s: runs as f64 / elapsed.max(1e-9),
+        simd: crate::sim::SimdPath::active().name().into(),
         diverged: records.iter().filter(|r| r.outcome.diverged).count() as u64,
         passed: records.iter().filter(|r| r.objective <= 0.0).count() as u64,
         host: String::new(),

@@ -121,7 +121,7 @@ impl<T: Real> Controller<T> {
     /// Per lane the reading is delayed, then filtered; the engagement test
     /// and the force law use the result. The force integral is updated
     /// before `F_u` is formed; the torques are clamped to the limits last.
-    #[inline]
+    #[inline(always)]
     pub fn update(
         &mut self,
         pose: &Pose<T>,

@@ -1,8 +1,8 @@
 //! The scalar type the physics is written in.
 //!
 //! Every formula of the model is written once, generic over [`Real`], and
-//! instantiated for plain `f64` (one run) and for [`wide::f64x4`] (four runs
-//! advanced in lock-step, one per SIMD lane). Only IEEE-754 basic operations
+//! instantiated for plain `f64` (one run) and for [`Lanes`] (four or eight
+//! runs advanced in lock-step, one per SIMD lane). Only IEEE-754 basic operations
 //! (`+ − × ÷`, comparisons, selection) are used, including inside
 //! [`sin_cos`], so each lane of a batch computes exactly the bits the scalar
 //! path computes for the same run: the batch path is bit-identical by
@@ -88,47 +88,142 @@ impl Real for f64 {
     }
 }
 
-/// Four `f64` lanes.
-pub use wide::f64x4 as F64x4;
+/// `N` lanes of `f64`, one run per lane, as a plain array.
+///
+/// Every operation is written element by element with `#[inline(always)]`,
+/// so that LLVM vectorizes it for whatever instruction set the function it
+/// is inlined into is compiled for: the batch kernel is instantiated once per
+/// target (`src/sim/simd.rs`), and `Lanes<8>` inside an AVX-512F function
+/// becomes one zmm register, `Lanes<4>` inside an AVX2 function one ymm.
+/// Element-wise IEEE operations have one correctly rounded result whatever
+/// the vector width, so every lane computes the bits of the scalar path.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(transparent)]
+pub struct Lanes<const N: usize>(pub [f64; N]);
 
-impl Real for F64x4 {
-    type Mask = F64x4;
-    const LANES: usize = 4;
+/// Per-lane truth values of [`Lanes`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(transparent)]
+pub struct LaneMask<const N: usize>(pub [bool; N]);
+
+/// Four `f64` lanes.
+pub type F64x4 = Lanes<4>;
+/// Eight `f64` lanes.
+pub type F64x8 = Lanes<8>;
+
+macro_rules! lanewise {
+    ($tr:ident, $f:ident, $op:tt, $atr:ident, $af:ident, $aop:tt) => {
+        impl<const N: usize> std::ops::$tr for Lanes<N> {
+            type Output = Self;
+            #[inline(always)]
+            fn $f(self, o: Self) -> Self {
+                Lanes(std::array::from_fn(|i| self.0[i] $op o.0[i]))
+            }
+        }
+        impl<const N: usize> std::ops::$atr for Lanes<N> {
+            #[inline(always)]
+            fn $af(&mut self, o: Self) {
+                for (a, b) in self.0.iter_mut().zip(o.0) {
+                    *a $aop b;
+                }
+            }
+        }
+    };
+}
+lanewise!(Add, add, +, AddAssign, add_assign, +=);
+lanewise!(Sub, sub, -, SubAssign, sub_assign, -=);
+lanewise!(Mul, mul, *, MulAssign, mul_assign, *=);
+
+impl<const N: usize> Div for Lanes<N> {
+    type Output = Self;
+    #[inline(always)]
+    fn div(self, o: Self) -> Self {
+        Lanes(std::array::from_fn(|i| self.0[i] / o.0[i]))
+    }
+}
+
+impl<const N: usize> Neg for Lanes<N> {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        let mut r = self.0;
+        for v in r.iter_mut() {
+            *v = -*v;
+        }
+        Lanes(r)
+    }
+}
+
+macro_rules! maskwise {
+    ($tr:ident, $f:ident, $op:tt) => {
+        impl<const N: usize> $tr for LaneMask<N> {
+            type Output = Self;
+            #[inline(always)]
+            fn $f(self, o: Self) -> Self {
+                LaneMask(std::array::from_fn(|i| self.0[i] $op o.0[i]))
+            }
+        }
+    };
+}
+maskwise!(BitAnd, bitand, &);
+maskwise!(BitOr, bitor, |);
+
+impl<const N: usize> Not for LaneMask<N> {
+    type Output = Self;
+    #[inline(always)]
+    fn not(self) -> Self {
+        let mut r = self.0;
+        for v in r.iter_mut() {
+            *v = !*v;
+        }
+        LaneMask(r)
+    }
+}
+
+impl<const N: usize> Real for Lanes<N> {
+    type Mask = LaneMask<N>;
+    const LANES: usize = N;
     #[inline(always)]
     fn splat(v: f64) -> Self {
-        F64x4::splat(v)
+        Lanes([v; N])
     }
     #[inline(always)]
     fn lane(self, i: usize) -> f64 {
-        self.to_array()[i]
+        self.0[i]
     }
     #[inline(always)]
     fn from_lanes(v: &[f64]) -> Self {
-        F64x4::new([v[0], v[1], v[2], v[3]])
+        let mut r = [0.0; N];
+        r.copy_from_slice(&v[..N]);
+        Lanes(r)
     }
     #[inline(always)]
     fn write_lanes(self, out: &mut [f64]) {
-        out[..4].copy_from_slice(&self.to_array());
+        out[..N].copy_from_slice(&self.0);
     }
     #[inline(always)]
-    fn gt(self, o: Self) -> Self {
-        self.simd_gt(o)
+    fn gt(self, o: Self) -> LaneMask<N> {
+        LaneMask(std::array::from_fn(|i| self.0[i] > o.0[i]))
     }
     #[inline(always)]
-    fn lt(self, o: Self) -> Self {
-        self.simd_lt(o)
+    fn lt(self, o: Self) -> LaneMask<N> {
+        LaneMask(std::array::from_fn(|i| self.0[i] < o.0[i]))
     }
     #[inline(always)]
-    fn select(m: Self, a: Self, b: Self) -> Self {
-        m.bitselect(a, b)
+    fn select(m: LaneMask<N>, a: Self, b: Self) -> Self {
+        Lanes(std::array::from_fn(|i| if m.0[i] { a.0[i] } else { b.0[i] }))
     }
     #[inline(always)]
     fn sqrt(self) -> Self {
-        F64x4::sqrt(self)
+        let mut r = self.0;
+        for v in r.iter_mut() {
+            *v = v.sqrt();
+        }
+        Lanes(r)
     }
     #[inline(always)]
-    fn mask_lane(m: Self, i: usize) -> bool {
-        m.to_bitmask() & (1 << i) != 0
+    fn mask_lane(m: LaneMask<N>, i: usize) -> bool {
+        m.0[i]
     }
 }
 
@@ -219,12 +314,17 @@ mod tests {
 
     #[test]
     fn lanes_compute_the_scalar_bits() {
-        let xs = [-3.7, 0.2, 1.9e3, -std::f64::consts::FRAC_PI_4];
-        let (s4, c4) = sin_cos(F64x4::from_lanes(&xs));
+        let xs = [-3.7, 0.2, 1.9e3, -std::f64::consts::FRAC_PI_4, 7.5, -0.0, 1e-300, 2.0e4];
+        let (s4, c4) = sin_cos(F64x4::from_lanes(&xs[..4]));
+        let (s8, c8) = sin_cos(F64x8::from_lanes(&xs));
         for (i, &x) in xs.iter().enumerate() {
             let (s, c) = sin_cos(x);
-            assert_eq!(s4.lane(i).to_bits(), s.to_bits());
-            assert_eq!(c4.lane(i).to_bits(), c.to_bits());
+            if i < 4 {
+                assert_eq!(s4.lane(i).to_bits(), s.to_bits());
+                assert_eq!(c4.lane(i).to_bits(), c.to_bits());
+            }
+            assert_eq!(s8.lane(i).to_bits(), s.to_bits());
+            assert_eq!(c8.lane(i).to_bits(), c.to_bits());
         }
     }
 
@@ -232,8 +332,8 @@ mod tests {
     fn masks_select_per_lane() {
         let a = F64x4::from_lanes(&[1.0, -2.0, 0.0, 4.0]);
         let p = pos(a);
-        assert_eq!(p.to_array(), [1.0, 0.0, 0.0, 4.0]);
-        assert_eq!(abs(a).to_array(), [1.0, 2.0, 0.0, 4.0]);
+        assert_eq!(p.0, [1.0, 0.0, 0.0, 4.0]);
+        assert_eq!(abs(a).0, [1.0, 2.0, 0.0, 4.0]);
         let m = a.gt(F64x4::splat(0.5));
         assert!(F64x4::mask_lane(m, 0) && !F64x4::mask_lane(m, 1) && F64x4::mask_lane(m, 3));
     }

@@ -46,6 +46,10 @@ pub struct Manifest {
     pub threads: usize,
     /// Runs per second of wall time.
     pub runs_per_s: f64,
+    /// The SIMD path the runs ran on (`avx512`, `avx2`, `portable`; a merge
+    /// lists its shards' paths joined by `+`). The tables do not depend on it.
+    #[serde(default)]
+    pub simd: String,
     /// Runs that diverged.
     pub diverged: u64,
     /// Runs that passed.

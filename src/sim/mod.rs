@@ -4,6 +4,8 @@
 pub mod reference;
 pub mod rk4;
 pub mod run;
+pub mod simd;
 
 pub use reference::Reference;
-pub use run::{BATCH, RunInput, RunOutcome, TraceRow, simulate, simulate_batch, simulate_scenario};
+pub use run::{BATCH, RunInput, RunOutcome, TraceRow, simulate, simulate_batch, simulate_batch_on, simulate_scenario};
+pub use simd::{SIMD_ENV, SimdPath};

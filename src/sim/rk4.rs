@@ -2,28 +2,50 @@
 
 use crate::model::real::Real;
 
+/// A right-hand side `ẋ = f(x)` that also returns a side value (e.g. the
+/// wall penetration it computed).
+///
+/// Closures are systems. The simulation kernel passes a struct whose
+/// [`System::deriv`] is `#[inline(always)]`: unlike a closure's body, it is
+/// then compiled inside each per-target instantiation of the kernel (a
+/// closure called three times may be left out of line, compiled for the
+/// baseline instruction set).
+pub trait System<T: Real, const N: usize> {
+    /// The side value.
+    type Aux;
+    /// `(ẋ, side value)` at `x`.
+    fn deriv(&mut self, x: &[T; N]) -> ([T; N], Self::Aux);
+}
+
+impl<T: Real, A, const N: usize, F: FnMut(&[T; N]) -> ([T; N], A)> System<T, N> for F {
+    type Aux = A;
+    #[inline(always)]
+    fn deriv(&mut self, x: &[T; N]) -> ([T; N], A) {
+        self(x)
+    }
+}
+
 /// One RK4 step of `ẋ = f(x)` from `x` with step `h`.
 ///
-/// `f` returns the derivative and a side value (e.g. the wall penetration it
-/// computed); the side value of the first stage, which is evaluated at `x`
-/// itself, is returned with the new state so that callers observe the grid
-/// point without evaluating the model again. `first` may supply that first
-/// stage when it is already known.
+/// `f` returns the derivative and a side value; the side value of the first
+/// stage, which is evaluated at `x` itself, is returned with the new state so
+/// that callers observe the grid point without evaluating the model again.
+/// `first` may supply that first stage when it is already known.
 #[inline(always)]
-pub fn step<T: Real, A, const N: usize>(
+pub fn step<T: Real, const N: usize, S: System<T, N>>(
     x: &[T; N],
     h: T,
-    first: ([T; N], A),
-    mut f: impl FnMut(&[T; N]) -> ([T; N], A),
-) -> ([T; N], A) {
+    first: ([T; N], S::Aux),
+    mut f: S,
+) -> ([T; N], S::Aux) {
     let half = T::splat(0.5) * h;
     let (k1, aux) = first;
     let x2: [T; N] = std::array::from_fn(|i| x[i] + half * k1[i]);
-    let (k2, _) = f(&x2);
+    let (k2, _) = f.deriv(&x2);
     let x3: [T; N] = std::array::from_fn(|i| x[i] + half * k2[i]);
-    let (k3, _) = f(&x3);
+    let (k3, _) = f.deriv(&x3);
     let x4: [T; N] = std::array::from_fn(|i| x[i] + h * k3[i]);
-    let (k4, _) = f(&x4);
+    let (k4, _) = f.deriv(&x4);
     let sixth = h / T::splat(6.0);
     let two = T::splat(2.0);
     (std::array::from_fn(|i| x[i] + sixth * (k1[i] + two * (k2[i] + k3[i]) + k4[i])), aux)

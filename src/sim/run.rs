@@ -18,9 +18,10 @@
 //! its metrics are null.
 //!
 //! The kernel is generic over [`Real`]: [`simulate`] runs it on `f64`,
-//! [`simulate_batch`] on four lanes at once. Lanes never interact and use the
-//! same operations, so a run's result does not depend on which lane, batch or
-//! thread it ran in.
+//! [`simulate_batch`] on eight lanes at once (AVX-512F) or four (AVX2 and the
+//! portable path; see [`super::simd`]). Lanes never interact and use the
+//! same operations, so a run's result does not depend on which lane, batch,
+//! thread or SIMD path it ran in.
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -28,16 +29,19 @@ use rand_distr::StandardNormal;
 
 use super::reference::{D2_MAX, D2_MIN, Reference};
 use super::rk4;
+use super::simd::SimdPath;
 use crate::control::{Controller, Gains, ModelTerms, PlantAt};
 use crate::metrics::{Metrics, Tracker, TrackerSettings};
 use crate::model::dynamics::{Body, solve_symmetric};
 use crate::model::kinematics::Pose;
-use crate::model::real::{F64x4, Real, abs};
+use crate::model::real::{F64x4, F64x8, Real, abs};
 use crate::model::wall::{Contact, Sensor, Wall};
 use crate::model::{Scenario, Vec3};
 
-/// Runs per SIMD batch.
-pub const BATCH: usize = 4;
+/// Most runs per [`simulate_batch`] call: the widest path's lane count. The
+/// runner groups runs by this on every path, so the grouping (and with it
+/// every table) does not depend on the path.
+pub const BATCH: usize = 8;
 /// Largest joint rate before a run counts as diverged (rad/s or m/s).
 pub const RATE_LIMIT: f64 = 1e3;
 /// Largest penetration before a run counts as diverged (m).
@@ -130,6 +134,22 @@ fn deriv<T: Real>(body: &Body<T>, wall: &Wall<T>, u: &Vec3<T>, x: &[T; 6]) -> ([
     (accel(body, &ModelTerms::new(body, &pose, &qd), &jx, &jy, &c, &qd, u), c.penetration)
 }
 
+/// The plant under a held torque, as an RK4 right-hand side (a struct, not a
+/// closure, so that it is always inlined into the per-target kernel).
+struct Plant<'a, T: Real> {
+    body: &'a Body<T>,
+    wall: &'a Wall<T>,
+    u: &'a Vec3<T>,
+}
+
+impl<T: Real> rk4::System<T, 6> for &Plant<'_, T> {
+    type Aux = T;
+    #[inline(always)]
+    fn deriv(&mut self, x: &[T; 6]) -> ([T; 6], T) {
+        deriv(self.body, self.wall, self.u, x)
+    }
+}
+
 /// Lanes whose state has diverged: a non-finite value, `d2` outside
 /// [0.05, 5] m, a joint rate above 1e3 or a penetration above 5 cm.
 /// (Comparisons with NaN are false, so `!(|x| < limit)` also flags NaN.)
@@ -196,7 +216,38 @@ impl LaneState {
     }
 }
 
+/// Records grid point `n` of every running lane; whether all have stopped.
+#[inline(always)]
+fn observe_all<T: Real>(
+    lanes: &mut [LaneState],
+    reference: &Reference,
+    n: usize,
+    q: &Vec3<T>,
+    qd: &Vec3<T>,
+    pen: T,
+) -> bool {
+    let q_ref = &reference.grid[n];
+    let bad = diverged(q, qd, pen);
+    let mut col = [[0.0; 8]; 4];
+    pen.write_lanes(&mut col[0]);
+    for i in 0..3 {
+        (q[i] - T::splat(q_ref[i])).write_lanes(&mut col[i + 1]);
+    }
+    let mut all_done = true;
+    for (l, lane) in lanes.iter_mut().enumerate() {
+        if !lane.done {
+            lane.observe(n, T::mask_lane(bad, l), col[0][l], [col[1][l], col[2][l], col[3][l]]);
+            all_done &= lane.done;
+        }
+    }
+    all_done
+}
+
 /// The kernel: `inputs.len() == T::LANES` runs sharing `reference`.
+///
+/// Always inlined, so that each per-target instantiation below compiles the
+/// whole kernel for its target.
+#[inline(always)]
 fn run_lanes<T: Real>(
     inputs: &mut [RunInput],
     reference: &Reference,
@@ -227,24 +278,6 @@ fn run_lanes<T: Real>(
     let mut q: Vec3<T> = r0.q.map(T::splat);
     let mut qd: Vec3<T> = r0.qd.map(T::splat);
     let mut raw = [[0.0; 2]; 8];
-
-    let observe_all = |lanes: &mut [LaneState], n: usize, q: &Vec3<T>, qd: &Vec3<T>, pen: T| {
-        let q_ref = &reference.grid[n];
-        let bad = diverged(q, qd, pen);
-        let mut col = [[0.0; 8]; 4];
-        pen.write_lanes(&mut col[0]);
-        for i in 0..3 {
-            (q[i] - T::splat(q_ref[i])).write_lanes(&mut col[i + 1]);
-        }
-        let mut all_done = true;
-        for (l, lane) in lanes.iter_mut().enumerate() {
-            if !lane.done {
-                lane.observe(n, T::mask_lane(bad, l), col[0][l], [col[1][l], col[2][l], col[3][l]]);
-                all_done &= lane.done;
-            }
-        }
-        all_done
-    };
 
     'run: for (k, r) in reference.control.iter().enumerate() {
         let t = k as f64 * tc;
@@ -281,14 +314,18 @@ fn run_lanes<T: Real>(
             });
         }
 
+        let plant = Plant { body: &body, wall: &wall, u: &u };
         let mut first = Some((accel(&body, &terms, &jx, &jy, &contact, &qd, &u), contact.penetration));
         for j in 0..substeps {
             let x = [q[0], q[1], q[2], qd[0], qd[1], qd[2]];
-            let stage1 = first.take().unwrap_or_else(|| deriv(&body, &wall, &u, &x));
-            if observe_all(&mut lanes, k * substeps + j, &q, &qd, stage1.1) {
+            let stage1 = match first.take() {
+                Some(s) => s,
+                None => deriv(&body, &wall, &u, &x),
+            };
+            if observe_all(&mut lanes, reference, k * substeps + j, &q, &qd, stage1.1) {
                 break 'run;
             }
-            let (xn, _) = rk4::step(&x, h, stage1, |s| deriv(&body, &wall, &u, s));
+            let (xn, _) = rk4::step(&x, h, stage1, &plant);
             q = [xn[0], xn[1], xn[2]];
             qd = [xn[3], xn[4], xn[5]];
         }
@@ -296,7 +333,7 @@ fn run_lanes<T: Real>(
     let n_last = reference.control.len() * substeps;
     if lanes.iter().any(|l| !l.done) {
         let pen = Pose::new(&q).x(body.a3) - wall.position;
-        observe_all(&mut lanes, n_last, &q, &qd, pen);
+        observe_all(&mut lanes, reference, n_last, &q, &qd, pen);
     }
     lanes.iter().map(LaneState::outcome).collect()
 }
@@ -315,14 +352,73 @@ pub fn simulate(
     run_lanes::<f64>(&mut inputs, reference, trace).pop().expect("one lane")
 }
 
-/// Simulates up to [`BATCH`] runs sharing one reference in lock-step on SIMD
-/// lanes; identical, bit for bit, to calling [`simulate`] on each.
-pub fn simulate_batch(inputs: &[RunInput], reference: &Reference) -> Vec<RunOutcome> {
-    assert!(!inputs.is_empty() && inputs.len() <= BATCH, "a batch holds 1 to {BATCH} runs");
-    let mut lanes: Vec<RunInput> = (0..BATCH).map(|i| inputs[i.min(inputs.len() - 1)].clone()).collect();
-    let mut out = run_lanes::<F64x4>(&mut lanes, reference, None);
+/// Eight lanes, compiled for AVX-512F.
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn kernel_avx512(inputs: &mut [RunInput], reference: &Reference) -> Vec<RunOutcome> {
+    run_lanes::<F64x8>(inputs, reference, None)
+}
+
+/// Four lanes, compiled for AVX2.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn kernel_avx2(inputs: &mut [RunInput], reference: &Reference) -> Vec<RunOutcome> {
+    run_lanes::<F64x4>(inputs, reference, None)
+}
+
+/// Four lanes at the baseline instruction set.
+#[inline(never)]
+fn kernel_portable(inputs: &mut [RunInput], reference: &Reference) -> Vec<RunOutcome> {
+    run_lanes::<F64x4>(inputs, reference, None)
+}
+
+/// Runs `inputs` (at most `lanes` of them) as one kernel call of `lanes`
+/// lanes, padding with copies of the last run.
+fn padded(
+    inputs: &[RunInput],
+    lanes: usize,
+    kernel: impl FnOnce(&mut [RunInput]) -> Vec<RunOutcome>,
+) -> Vec<RunOutcome> {
+    let mut all: Vec<RunInput> = (0..lanes).map(|i| inputs[i.min(inputs.len() - 1)].clone()).collect();
+    let mut out = kernel(&mut all);
     out.truncate(inputs.len());
     out
+}
+
+/// Simulates up to [`BATCH`] runs sharing one reference in lock-step on SIMD
+/// lanes, on the path [`SimdPath::active`] chose; identical, bit for bit, to
+/// calling [`simulate`] on each.
+pub fn simulate_batch(inputs: &[RunInput], reference: &Reference) -> Vec<RunOutcome> {
+    simulate_batch_on(SimdPath::active(), inputs, reference)
+}
+
+/// [`simulate_batch`] on a given path.
+///
+/// # Panics
+/// When the CPU cannot run `path` (see [`SimdPath::available`]), or when
+/// `inputs` is empty or longer than [`BATCH`].
+pub fn simulate_batch_on(path: SimdPath, inputs: &[RunInput], reference: &Reference) -> Vec<RunOutcome> {
+    assert!(!inputs.is_empty() && inputs.len() <= BATCH, "a batch holds 1 to {BATCH} runs");
+    assert!(path.available(), "this CPU cannot run the {path} path");
+    match path {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `path.available()` checked that the CPU has AVX-512F. Four
+        // runs or fewer go on four AVX2 lanes (AVX-512F implies AVX2) rather
+        // than eight half-empty ones: the same bits, half the work.
+        SimdPath::Avx512 if inputs.len() > 4 => padded(inputs, 8, |l| unsafe { kernel_avx512(l, reference) }),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: AVX2 was checked (directly, or implied by AVX-512F).
+        SimdPath::Avx512 | SimdPath::Avx2 => {
+            inputs.chunks(4).flat_map(|c| padded(c, 4, |l| unsafe { kernel_avx2(l, reference) })).collect()
+        }
+        _ => inputs.chunks(4).flat_map(|c| padded(c, 4, |l| kernel_portable(l, reference))).collect(),
+    }
 }
 
 /// Tabulates the reference and simulates one run. A trajectory that leaves

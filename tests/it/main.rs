@@ -12,5 +12,6 @@ mod report;
 mod resume;
 mod search;
 mod shards;
+mod simd;
 mod study;
 mod uncertainty;

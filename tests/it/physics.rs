@@ -7,7 +7,9 @@ use forcesweep::metrics::METRIC_NAMES;
 use forcesweep::model::Scenario;
 use forcesweep::model::dynamics::{Body, solve_symmetric};
 use forcesweep::model::kinematics::{Pose, ik};
-use forcesweep::sim::{Reference, RunInput, rk4, simulate, simulate_batch, simulate_scenario};
+use forcesweep::sim::{
+    Reference, RunInput, SimdPath, rk4, simulate, simulate_batch, simulate_batch_on, simulate_scenario,
+};
 use serde_json::Value;
 
 use crate::common::{close, rng};
@@ -225,6 +227,52 @@ fn a_batch_computes_each_lane_bit_for_bit_like_a_single_run() {
     // A partial batch gives the same lanes.
     let part = simulate_batch(&inputs[1..3], &reference);
     assert_eq!(part, batch[1..3].to_vec());
+}
+
+#[test]
+fn batches_of_up_to_eight_equal_single_runs_on_every_path_the_cpu_has() {
+    let gains = [
+        Gains::default(),
+        Gains { force_ki: 5.0, name: "fast".into(), ..Gains::default() },
+        Gains { force_kp: 5000.0, force_kd: 0.0, name: "wild".into(), ..Gains::default() },
+    ];
+    let scen: Vec<Scenario> = (0..8)
+        .map(|i| Scenario {
+            duration: 1.5,
+            wall_stiffness: 6000.0 + 7_000.0 * i as f64,
+            stiffness_noise_std: 150.0 * i as f64,
+            force_noise_std: 0.02 * i as f64,
+            m3: 1.0 + 0.05 * i as f64,
+            ..Scenario::default()
+        })
+        .collect();
+    let reference = Reference::new(&scen[0]).unwrap();
+    let inputs: Vec<RunInput> = scen
+        .iter()
+        .enumerate()
+        // Lane 7's force loop is violently unstable: it stops alone as
+        // diverged, its neighbours unaffected.
+        .map(|(i, s)| RunInput { scenario: s, gains: &gains[if i == 7 { 2 } else { i % 2 }], rng: rng(100 + i as u64) })
+        .collect();
+    let singles: Vec<_> = inputs
+        .iter()
+        .enumerate()
+        .map(|(i, inp)| simulate(inp.scenario, inp.gains, &reference, rng(100 + i as u64), None))
+        .collect();
+    assert!(singles[7].diverged && !singles[6].diverged, "{:?}", singles[7]);
+    let mut ran = Vec::new();
+    for path in SimdPath::ALL {
+        if !path.available() {
+            eprintln!("SKIPPED: the {path} path (this CPU lacks it); lanes checked on the others only");
+            continue;
+        }
+        ran.push(path);
+        for (a, b) in [(0, 8), (0, 7), (1, 6), (2, 5), (4, 8), (3, 4), (7, 8)] {
+            let got = simulate_batch_on(path, &inputs[a..b], &reference);
+            assert_eq!(got, singles[a..b].to_vec(), "{path}: runs {a}..{b}");
+        }
+    }
+    assert!(ran.contains(&SimdPath::Portable), "the portable path always runs");
 }
 
 #[test]

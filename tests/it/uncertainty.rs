@@ -6,7 +6,9 @@
 use forcesweep::control::Gains;
 use forcesweep::metrics::{METRIC_NAMES, Metrics};
 use forcesweep::model::Scenario;
-use forcesweep::sim::{Reference, RunInput, RunOutcome, simulate, simulate_batch, simulate_scenario};
+use forcesweep::sim::{
+    Reference, RunInput, RunOutcome, SimdPath, simulate, simulate_batch, simulate_batch_on, simulate_scenario,
+};
 use forcesweep::study::sampling::{NOISE_STREAM, stream};
 use forcesweep::study::{NoProgress, Plan, Study, run_one, run_range};
 
@@ -289,6 +291,21 @@ fn mismatch_on_the_simd_lanes_equals_the_scalar_path_lane_by_lane() {
     }
     // Lanes alone (a partial batch, other neighbours) give the same bits.
     assert_eq!(simulate_batch(&inputs[2..], &reference), batch[2..].to_vec());
+    // Eight lanes (the AVX-512 width) on every path the CPU has: the same
+    // bits in every lane, whatever its neighbours and the batch's length.
+    let eight: Vec<RunInput> =
+        (0..8).map(|i| RunInput { scenario: &scen[i % 4], gains: &gains[i / 4], rng: rng(60 + i as u64) }).collect();
+    let singles: Vec<RunOutcome> =
+        (0..8).map(|i| simulate(&scen[i % 4], &gains[i / 4], &reference, rng(60 + i as u64), None)).collect();
+    for path in SimdPath::ALL.into_iter().filter(|p| p.available()) {
+        for r in [0..8, 0..5, 3..8, 6..8] {
+            assert_eq!(
+                simulate_batch_on(path, &eight[r.clone()], &reference),
+                singles[r.clone()],
+                "{path}, runs {r:?}"
+            );
+        }
+    }
     // The mismatch is real: lane 3 (model = plant but a delayed, biased,
     // filtered sensor) differs from the ideal sensor.
     let ideal = Scenario { sensor_delay: 0, force_bias: 0.0, force_filter_time_constant: 0.0, ..scen[3].clone() };

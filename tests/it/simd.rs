@@ -1,0 +1,126 @@
+//! The SIMD paths: byte-identical tables whichever path ran, the environment
+//! variable that forces one, the manifest that records it, and no fused
+//! multiply-add in any compiled kernel.
+
+use std::path::Path;
+
+use forcesweep::sim::{SIMD_ENV, SimdPath};
+
+use crate::common::{bin, root, small_study, study_file, text};
+
+/// Runs `study` with `FORCESWEEP_SIMD=path` into `dir/out`; returns the bytes
+/// of its runs and summary tables, after checking the manifest names `path`.
+fn tables_on(path: SimdPath, study: &Path, dir: &Path, out: &str) -> (Vec<u8>, Vec<u8>) {
+    let o = bin()
+        .current_dir(dir)
+        .env(SIMD_ENV, path.name())
+        .args(["run", study.to_str().unwrap(), "--out", out, "--no-report", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{path}: {}", text(&o));
+    let d = dir.join(out);
+    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["simd"], path.name(), "the manifest records the path that ran");
+    (std::fs::read(d.join("runs.parquet")).unwrap(), std::fs::read(d.join("summary.parquet")).unwrap())
+}
+
+/// The studies compared: the CI gate (32 runs: four full batches of eight),
+/// and a 13-point study with two gain sets (26 runs: three batches of eight
+/// and a partial last batch) with payload, link length, sensor delay, filter
+/// and bias varied per run.
+fn studies(dir: &Path) -> Vec<std::path::PathBuf> {
+    let uncertain = small_study("simd", 13, "random").replace(
+        "[tolerance]",
+        "[vary.m3]\nuniform = [0.8, 1.6]\n[vary.a3]\nuniform = [0.996, 1.004]\n\
+         [vary.sensor_delay]\nvalues = [0, 1, 2, 3]\n[vary.force_bias]\nuniform = [-0.3, 0.3]\n\
+         [vary.force_filter_time_constant]\nuniform = [0.0, 0.01]\n\n[tolerance]",
+    );
+    vec![root().join("studies/ci.toml"), study_file(dir, "u.toml", &uncertain)]
+}
+
+/// Compares the tables of `path` with the portable path's on every study.
+fn same_tables_as_portable(path: SimdPath) {
+    let dir = tempfile::tempdir().unwrap();
+    for (i, study) in studies(dir.path()).iter().enumerate() {
+        let base = tables_on(SimdPath::Portable, study, dir.path(), &format!("portable-{i}"));
+        let got = tables_on(path, study, dir.path(), &format!("{}-{i}", path.name()));
+        assert!(base.0 == got.0, "{}: runs.parquet differs between portable and {path}", study.display());
+        assert!(base.1 == got.1, "{}: summary.parquet differs between portable and {path}", study.display());
+    }
+}
+
+#[test]
+fn avx512_tables_are_byte_identical_to_the_portable_path() {
+    if !SimdPath::Avx512.available() {
+        eprintln!(
+            "SKIPPED: avx512 byte-identity: this CPU has no AVX-512F (is_x86_feature_detected!(\"avx512f\") is false)"
+        );
+        return;
+    }
+    same_tables_as_portable(SimdPath::Avx512);
+}
+
+#[test]
+fn avx2_tables_are_byte_identical_to_the_portable_path() {
+    if !SimdPath::Avx2.available() {
+        eprintln!("SKIPPED: avx2 byte-identity: this CPU has no AVX2 (is_x86_feature_detected!(\"avx2\") is false)");
+        return;
+    }
+    same_tables_as_portable(SimdPath::Avx2);
+}
+
+#[test]
+fn a_path_the_cpu_lacks_or_an_unknown_name_is_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = study_file(dir.path(), "s.toml", &small_study("refuse", 2, "random"));
+    let mut names: Vec<&str> = SimdPath::ALL.iter().filter(|p| !p.available()).map(|p| p.name()).collect();
+    names.push("sse9");
+    for name in names {
+        let o = bin()
+            .current_dir(dir.path())
+            .env(SIMD_ENV, name)
+            .args(["run", study.to_str().unwrap(), "--out", "d", "--no-report", "--quiet"])
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{name}: {}", text(&o));
+        assert!(text(&o).contains(SIMD_ENV), "{name}: {}", text(&o));
+        assert!(!dir.path().join("d").exists(), "{name}: wrote output");
+    }
+}
+
+/// The instructions of the function whose symbol contains `name`, from
+/// `objdump -d` of the binary.
+fn disassembly<'a>(dump: &'a str, name: &str) -> Vec<&'a str> {
+    let mut out = Vec::new();
+    let mut inside = false;
+    for line in dump.lines() {
+        if line.ends_with(">:") {
+            inside = line.contains("forcesweep") && line.contains(name);
+        } else if inside {
+            out.push(line);
+        }
+    }
+    out
+}
+
+#[test]
+fn no_fma_in_the_kernel_and_each_path_uses_its_registers() {
+    let exe = env!("CARGO_BIN_EXE_forcesweep");
+    let dump = match std::process::Command::new("objdump").args(["-d", "--no-show-raw-insn", exe]).output() {
+        Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout).into_owned(),
+        other => {
+            eprintln!("SKIPPED: no-FMA check: objdump (binutils) could not disassemble the binary: {other:?}");
+            return;
+        }
+    };
+    for (kernel, register) in [("kernel_avx512", "%zmm"), ("kernel_avx2", "%ymm"), ("kernel_portable", "%xmm")] {
+        let code = disassembly(&dump, kernel);
+        assert!(code.len() > 1000, "{kernel}: not found in the binary (or not the whole kernel): {} lines", code.len());
+        let fused: Vec<&&str> =
+            code.iter().filter(|l| l.contains("vfmadd") || l.contains("vfmsub") || l.contains("vfnm")).collect();
+        assert!(fused.is_empty(), "{kernel}: fused multiply-add changes results: {:?}", &fused[..fused.len().min(5)]);
+        assert!(code.iter().any(|l| l.contains(register)), "{kernel}: no {register} registers");
+    }
+    let portable = disassembly(&dump, "kernel_portable");
+    assert!(!portable.iter().any(|l| l.contains("%ymm") || l.contains("%zmm")), "the portable path needs AVX");
+}
