@@ -101,10 +101,13 @@ impl Real for f64 {
 #[repr(transparent)]
 pub struct Lanes<const N: usize>(pub [f64; N]);
 
-/// Per-lane truth values of [`Lanes`].
+/// Per-lane truth values of [`Lanes`]: all 64 bits set for true, none for
+/// false (the form a vector compare produces), so masks have the lanes'
+/// width and selection is bitwise, which keeps the vectorizer on one lane
+/// width throughout.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(transparent)]
-pub struct LaneMask<const N: usize>(pub [bool; N]);
+pub struct LaneMask<const N: usize>(pub [u64; N]);
 
 /// Four `f64` lanes.
 pub type F64x4 = Lanes<4>;
@@ -172,11 +175,7 @@ impl<const N: usize> Not for LaneMask<N> {
     type Output = Self;
     #[inline(always)]
     fn not(self) -> Self {
-        let mut r = self.0;
-        for v in r.iter_mut() {
-            *v = !*v;
-        }
-        LaneMask(r)
+        LaneMask(self.0.map(|v| !v))
     }
 }
 
@@ -203,15 +202,15 @@ impl<const N: usize> Real for Lanes<N> {
     }
     #[inline(always)]
     fn gt(self, o: Self) -> LaneMask<N> {
-        LaneMask(std::array::from_fn(|i| self.0[i] > o.0[i]))
+        LaneMask(std::array::from_fn(|i| if self.0[i] > o.0[i] { u64::MAX } else { 0 }))
     }
     #[inline(always)]
     fn lt(self, o: Self) -> LaneMask<N> {
-        LaneMask(std::array::from_fn(|i| self.0[i] < o.0[i]))
+        LaneMask(std::array::from_fn(|i| if self.0[i] < o.0[i] { u64::MAX } else { 0 }))
     }
     #[inline(always)]
     fn select(m: LaneMask<N>, a: Self, b: Self) -> Self {
-        Lanes(std::array::from_fn(|i| if m.0[i] { a.0[i] } else { b.0[i] }))
+        Lanes(std::array::from_fn(|i| f64::from_bits((a.0[i].to_bits() & m.0[i]) | (b.0[i].to_bits() & !m.0[i]))))
     }
     #[inline(always)]
     fn sqrt(self) -> Self {
@@ -223,7 +222,7 @@ impl<const N: usize> Real for Lanes<N> {
     }
     #[inline(always)]
     fn mask_lane(m: LaneMask<N>, i: usize) -> bool {
-        m.0[i]
+        m.0[i] != 0
     }
 }
 
