@@ -62,11 +62,12 @@ fn paths() -> Vec<&'static str> {
     SimdPath::ALL.into_iter().filter(|p| p.available()).map(SimdPath::name).collect()
 }
 
-/// [`BATCH`] runs on `path`'s lanes, with wall stiffness spread over lanes.
+/// [`BATCH`] runs on `path`'s lanes: the four wall stiffnesses of the former
+/// four-lane benchmark, twice.
 fn bench_batch(b: Bencher, path: &str, scenario: fn() -> Scenario) {
     let path = SimdPath::parse(path).expect("a path name");
     let scen: Vec<Scenario> =
-        (0..BATCH).map(|i| Scenario { wall_stiffness: 6000.0 + 7000.0 * i as f64, ..scenario() }).collect();
+        (0..BATCH).map(|i| Scenario { wall_stiffness: 6000.0 + 15000.0 * (i % 4) as f64, ..scenario() }).collect();
     let g = Gains::default();
     let r = Reference::new(&scen[0]).unwrap();
     b.counter(ItemsCount::new(BATCH)).bench(|| {
