@@ -6,6 +6,8 @@ pub mod kinematics;
 pub mod params;
 pub mod real;
 pub mod wall;
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod x86;
 
 pub use params::{PARAMS, ParamKind, ParamSpec, Scenario, ScenarioError};
 
