@@ -8,6 +8,8 @@
 
 use serde::Serialize;
 
+use crate::model::real::Real;
+
 /// Joint-3 band for `joint3_settle_time` (MODEL.md: 0.1°), in radians.
 pub const JOINT3_SETTLE_TOL: f64 = 0.1 * std::f64::consts::PI / 180.0;
 
@@ -125,67 +127,42 @@ pub struct TrackerSettings {
     pub joint_start: usize,
 }
 
-/// Running state of the metrics of one run.
+/// The per-lane part of a [`Tracker`]: the events of one run (first contact,
+/// losses, rise, settling-band and joint-3 band entries), which are rare and
+/// branchy, so each lane handles its own in scalar code.
 #[derive(Clone, Debug)]
-pub struct Tracker {
-    cfg: TrackerSettings,
-    prev: Option<(f64, f64, f64, f64)>, // t, δ, f_n, |e3|
+struct Events {
     contact_time: Option<f64>,
     in_contact: bool,
     losses: u32,
     rise_at: Option<f64>,
-    peak: f64,
     in_band: bool,
     band_entry: f64,
-    ss: (f64, f64, f64, usize), // sum, sum of squares, max |e|, count
-    joint_max: [f64; 3],
     j3_in: bool,
     j3_entry: f64,
     engage_time: Option<f64>,
 }
 
-/// Time where a linear segment from `(t0, v0)` to `(t1, v1)` reaches `level`.
-#[inline]
-fn cross(t0: f64, v0: f64, t1: f64, v1: f64, level: f64) -> f64 {
-    if v1 == v0 { t1 } else { (t0 + (t1 - t0) * (level - v0) / (v1 - v0)).clamp(t0, t1) }
-}
-
-impl Tracker {
-    /// A tracker before the first grid point.
-    pub fn new(cfg: TrackerSettings) -> Self {
-        Tracker {
-            cfg,
-            prev: None,
+impl Events {
+    fn new() -> Self {
+        Events {
             contact_time: None,
             in_contact: false,
             losses: 0,
             rise_at: None,
-            peak: 0.0,
             in_band: false,
             band_entry: 0.0,
-            ss: (0.0, 0.0, 0.0, 0),
-            joint_max: [0.0; 3],
             j3_in: false,
             j3_entry: 0.0,
             engage_time: None,
         }
     }
 
-    /// Records that the force loop engaged at time `t` (s).
-    pub fn engaged(&mut self, t: f64) {
-        self.engage_time.get_or_insert(t);
-    }
-
-    /// Observes grid point `n` (time `n h`): penetration `δ` (m), true
-    /// stiffness `k` (N/m) and joint errors `q − q_ref`.
-    #[inline]
-    pub fn observe(&mut self, n: usize, penetration: f64, stiffness: f64, joint_err: [f64; 3]) {
-        let cfg = self.cfg;
-        let t = n as f64 * cfg.step;
-        let f = (stiffness * penetration).max(0.0);
-        let e3 = joint_err[2].abs();
-        let (t0, d0, f0, e30) = self.prev.unwrap_or((t, penetration, f, e3));
-
+    /// Grid point `n` at time `t` with penetration `d`, normal force `f` and
+    /// `|e3|`, after the previous point `(t0, d0, f0, e30)`.
+    #[allow(clippy::too_many_arguments)]
+    fn observe(&mut self, cfg: &TrackerSettings, n: usize, prev: (f64, f64, f64, f64), now: (f64, f64, f64, f64)) {
+        let ((t0, d0, f0, e30), (t, penetration, f, e3)) = (prev, now);
         let touching = penetration > 0.0;
         if touching && !self.in_contact {
             if self.contact_time.is_none() {
@@ -210,48 +187,192 @@ impl Tracker {
             }
             self.in_band = inside;
         }
-        self.peak = self.peak.max(f);
-
-        if n >= cfg.ss_start {
-            let e = f - cfg.desired_force;
-            self.ss.0 += e;
-            self.ss.1 += e * e;
-            self.ss.2 = self.ss.2.max(e.abs());
-            self.ss.3 += 1;
-        }
-        if n >= cfg.joint_start {
-            let [a, b, c] = joint_err.map(f64::abs);
-            let m = &mut self.joint_max;
-            (m[0], m[1], m[2]) = (m[0].max(a), m[1].max(b), m[2].max(c));
-        }
         let j3_inside = e3 <= JOINT3_SETTLE_TOL;
         if j3_inside && !self.j3_in {
             self.j3_entry = if n == 0 { 0.0 } else { cross(t0, e30, t, e3, JOINT3_SETTLE_TOL) };
         }
         self.j3_in = j3_inside;
+    }
+}
+
+/// Running state of the metrics of `T::LANES` runs advanced in lock-step.
+///
+/// The sums and maxima (peak force, steady-state error, joint errors) are
+/// accumulated in SIMD lanes at every grid point. The events are found with
+/// lane masks, and only when some lane has one (a few grid points per run)
+/// does scalar code handle it, lane by lane. Each lane computes the bits of a
+/// one-lane (`f64`) tracker fed the same run, and `Tracker<f64>` is the
+/// reference implementation the tests check.
+#[derive(Clone, Debug)]
+pub struct Tracker<T: Real> {
+    cfg: Vec<TrackerSettings>,
+    step: f64,
+    stiffness: T,
+    desired_force: T,
+    band: T,
+    ss_start: T,
+    joint_start: T,
+    /// `(t, δ, f_n, |e3|)` at the previous grid point (`None` before the first).
+    prev: Option<(f64, T, T, T)>,
+    peak: T,
+    ss: (T, T, T, T), // sum, sum of squares, max |e|, count
+    joint_max: [T; 3],
+    events: Vec<Events>,
+    /// Lane masks of the events' state, as 1.0 / 0.0 per lane: in contact,
+    /// touched, rise pending, in the band, joint 3 in its band.
+    state: [T; 5],
+}
+
+/// Time where a linear segment from `(t0, v0)` to `(t1, v1)` reaches `level`.
+#[inline]
+fn cross(t0: f64, v0: f64, t1: f64, v1: f64, level: f64) -> f64 {
+    if v1 == v0 { t1 } else { (t0 + (t1 - t0) * (level - v0) / (v1 - v0)).clamp(t0, t1) }
+}
+
+/// The larger of `a` and `b` (`b` when they are equal).
+#[inline(always)]
+fn max<T: Real>(a: T, b: T) -> T {
+    T::select(a.gt(b), a, b)
+}
+
+/// Builds a lane value from one `f64` per lane.
+fn lanes_of<T: Real>(v: impl Iterator<Item = f64>) -> T {
+    let mut out = [0.0; 8];
+    for (slot, x) in out.iter_mut().zip(v) {
+        *slot = x;
+    }
+    T::from_lanes(&out[..T::LANES])
+}
+
+impl<T: Real> Tracker<T> {
+    /// A tracker before the first grid point, for runs with settings `cfg`
+    /// (one per lane, all with the same `step`) on walls of `stiffness`.
+    pub fn new(cfg: &[TrackerSettings], stiffness: T) -> Self {
+        assert_eq!(cfg.len(), T::LANES, "one setting per lane");
+        assert!(cfg.iter().all(|c| c.step == cfg[0].step), "the lanes share one grid");
+        let z = T::splat(0.0);
+        let mut t = Tracker {
+            cfg: cfg.to_vec(),
+            step: cfg[0].step,
+            stiffness,
+            desired_force: lanes_of(cfg.iter().map(|c| c.desired_force)),
+            band: lanes_of(cfg.iter().map(|c| c.band)),
+            ss_start: lanes_of(cfg.iter().map(|c| c.ss_start as f64)),
+            joint_start: lanes_of(cfg.iter().map(|c| c.joint_start as f64)),
+            prev: None,
+            peak: z,
+            ss: (z, z, z, z),
+            joint_max: [z; 3],
+            events: vec![Events::new(); T::LANES],
+            state: [z; 5],
+        };
+        t.sync_state();
+        t
+    }
+
+    /// Records that the force loop of `lane` engaged at time `t` (s).
+    pub fn engaged(&mut self, lane: usize, t: f64) {
+        self.events[lane].engage_time.get_or_insert(t);
+    }
+
+    /// Observes grid point `n` (time `n h`) in the lanes whose bit is set in
+    /// `live`: penetration `δ` (m) and joint errors `q − q_ref`. Other lanes
+    /// (stopped runs) may be updated with meaningless values; their results
+    /// are never read.
+    #[inline(always)]
+    pub fn observe(&mut self, n: usize, live: u32, penetration: T, joint_err: [T; 3]) {
+        let s = T::splat;
+        let t = n as f64 * self.step;
+        let nf = s(n as f64);
+        let f = crate::model::real::pos(self.stiffness * penetration);
+        let e3 = crate::model::real::abs(joint_err[2]);
+
+        // The events, as lane masks (exactly the scalar tests, NaN included).
+        let on = |i: usize| self.state[i].gt(s(0.5));
+        let (in_contact, touched, rise_pending, in_band, j3_in) = (on(0), on(1), on(2), on(3), on(4));
+        let differ = |a: T::Mask, b: T::Mask| (a & !b) | (!a & b);
+        let touching = penetration.gt(s(0.0));
+        let inside = crate::model::real::abs(f - self.desired_force).le(self.band);
+        let j3_inside = e3.le(s(JOINT3_SETTLE_TOL));
+        let rises = rise_pending & f.ge(s(0.9) * self.desired_force);
+        let event =
+            differ(touching, in_contact) | rises | (touched & differ(inside, in_band)) | differ(j3_inside, j3_in);
+        let mut todo = T::mask_bits(event) & live;
+        if self.prev.is_none() {
+            todo = live;
+        }
+        if todo != 0 {
+            let (t0, d0, f0, e30) = self.prev.unwrap_or((t, penetration, f, e3));
+            let mut v = [[0.0; 8]; 6];
+            for (col, x) in v.iter_mut().zip([d0, f0, e30, penetration, f, e3]) {
+                x.write_lanes(col);
+            }
+            self.lane_events(n, todo, t0, t, &v);
+            self.sync_state();
+        }
+
+        self.peak = max(f, self.peak);
+        let in_ss = nf.ge(self.ss_start);
+        let e = f - self.desired_force;
+        self.ss.0 = T::select(in_ss, self.ss.0 + e, self.ss.0);
+        self.ss.1 = T::select(in_ss, self.ss.1 + e * e, self.ss.1);
+        self.ss.2 = T::select(in_ss, max(crate::model::real::abs(e), self.ss.2), self.ss.2);
+        self.ss.3 = T::select(in_ss, self.ss.3 + s(1.0), self.ss.3);
+        let in_joint = nf.ge(self.joint_start);
+        for (m, e) in self.joint_max.iter_mut().zip(joint_err) {
+            *m = T::select(in_joint, max(crate::model::real::abs(e), *m), *m);
+        }
         self.prev = Some((t, penetration, f, e3));
     }
 
-    /// The metrics after the last grid point.
-    pub fn finish(&self) -> Metrics {
-        let fd = self.cfg.desired_force;
-        let tc = self.contact_time;
-        let n = self.ss.3.max(1) as f64;
+    /// The scalar event handling of the lanes in `todo`; `v` holds, per lane,
+    /// `δ, f_n, |e3|` at the previous point, then at this one.
+    #[cold]
+    #[inline(never)]
+    fn lane_events(&mut self, n: usize, todo: u32, t0: f64, t: f64, v: &[[f64; 8]; 6]) {
+        for (l, (ev, cfg)) in self.events.iter_mut().zip(&self.cfg).enumerate() {
+            if (todo >> l) & 1 != 0 {
+                ev.observe(cfg, n, (t0, v[0][l], v[1][l], v[2][l]), (t, v[3][l], v[4][l], v[5][l]));
+            }
+        }
+    }
+
+    /// Rebuilds the lane masks of the events' state from the lanes.
+    fn sync_state(&mut self) {
+        let flag = |b: bool| if b { 1.0 } else { 0.0 };
+        let ev = &self.events;
+        self.state = [
+            lanes_of(ev.iter().map(|e| flag(e.in_contact))),
+            lanes_of(ev.iter().map(|e| flag(e.contact_time.is_some()))),
+            lanes_of(ev.iter().map(|e| flag(e.contact_time.is_some() && e.rise_at.is_none()))),
+            lanes_of(ev.iter().map(|e| flag(e.in_band))),
+            lanes_of(ev.iter().map(|e| flag(e.j3_in))),
+        ];
+    }
+
+    /// The metrics of `lane` after the last grid point.
+    pub fn finish(&self, lane: usize) -> Metrics {
+        let ev = &self.events[lane];
+        let fd = self.cfg[lane].desired_force;
+        let tc = ev.contact_time;
+        let peak = self.peak.lane(lane);
+        let n = self.ss.3.lane(lane).max(1.0);
+        let joint_max = self.joint_max.map(|m| m.lane(lane));
         Metrics {
             contact_time: tc,
-            engage_time: self.engage_time,
-            rise_time: tc.and_then(|tc| self.rise_at.map(|t| t - tc)),
-            peak_force: Some(self.peak),
-            overshoot_pct: Some((self.peak - fd) / fd * 100.0),
-            settling_time: tc.filter(|_| self.in_band).map(|tc| self.band_entry - tc),
-            ss_error_mean: Some(self.ss.0 / n),
-            ss_error_rms: Some((self.ss.1 / n).sqrt()),
-            ss_error_max_abs: Some(self.ss.2),
-            joint1_error_max_deg: Some(self.joint_max[0].to_degrees()),
-            joint2_error_max_mm: Some(self.joint_max[1] * 1e3),
-            joint3_error_max_deg: Some(self.joint_max[2].to_degrees()),
-            joint3_settle_time: self.j3_in.then_some(self.j3_entry),
-            contact_losses: Some(self.losses),
+            engage_time: ev.engage_time,
+            rise_time: tc.and_then(|tc| ev.rise_at.map(|t| t - tc)),
+            peak_force: Some(peak),
+            overshoot_pct: Some((peak - fd) / fd * 100.0),
+            settling_time: tc.filter(|_| ev.in_band).map(|tc| ev.band_entry - tc),
+            ss_error_mean: Some(self.ss.0.lane(lane) / n),
+            ss_error_rms: Some((self.ss.1.lane(lane) / n).sqrt()),
+            ss_error_max_abs: Some(self.ss.2.lane(lane)),
+            joint1_error_max_deg: Some(joint_max[0].to_degrees()),
+            joint2_error_max_mm: Some(joint_max[1] * 1e3),
+            joint3_error_max_deg: Some(joint_max[2].to_degrees()),
+            joint3_settle_time: ev.j3_in.then_some(ev.j3_entry),
+            contact_losses: Some(ev.losses),
         }
     }
 }
@@ -267,10 +388,10 @@ mod tests {
     #[test]
     fn crossings_are_interpolated() {
         // δ: −0.1 at t=0, +0.1 at t=0.1 → contact at 0.05; k = 100 → f = 10 at 0.1.
-        let mut tr = Tracker::new(settings());
-        tr.observe(0, -0.1, 100.0, [0.0; 3]);
-        tr.observe(1, 0.1, 100.0, [0.0; 3]);
-        let m = tr.finish();
+        let mut tr = Tracker::<f64>::new(&[settings()], 100.0);
+        tr.observe(0, 1, -0.1, [0.0; 3]);
+        tr.observe(1, 1, 0.1, [0.0; 3]);
+        let m = tr.finish(0);
         assert!((m.contact_time.unwrap() - 0.05).abs() < 1e-15);
         // f goes 0 → 10 over [0, 0.1] by the grid (f at t0 is 0): 9 N at t = 0.09.
         assert!((m.rise_time.unwrap() - 0.04).abs() < 1e-12);
@@ -282,13 +403,13 @@ mod tests {
 
     #[test]
     fn losses_window_and_joint_maxima() {
-        let mut tr = Tracker::new(settings());
+        let mut tr = Tracker::<f64>::new(&[settings()], 100.0);
         let pen = [-0.1, 0.1, 0.12, -0.01, 0.1, 0.1, 0.1, 0.1, 0.11, 0.09, 0.105];
         for (n, &d) in pen.iter().enumerate() {
             let e = if n == 1 { [1.0, 1.0, 1.0] } else { [0.0, 0.001, -0.01] };
-            tr.observe(n, d, 100.0, e);
+            tr.observe(n, 1, d, e);
         }
-        let m = tr.finish();
+        let m = tr.finish(0);
         assert_eq!(m.contact_losses, Some(1));
         // Window n = 8, 9, 10: errors +1, −1, +0.5.
         assert!((m.ss_error_mean.unwrap() - 0.5 / 3.0).abs() < 1e-12);
@@ -304,23 +425,107 @@ mod tests {
 
     #[test]
     fn from_values_inverts_get() {
-        let mut tr = Tracker::new(settings());
+        let mut tr = Tracker::<f64>::new(&[settings()], 100.0);
         for (n, d) in [-0.1, 0.1, 0.11, 0.1].into_iter().enumerate() {
-            tr.observe(n, d, 100.0, [0.01, 0.0, 0.02]);
+            tr.observe(n, 1, d, [0.01, 0.0, 0.02]);
         }
-        let m = tr.finish();
+        let m = tr.finish(0);
         assert_eq!(Metrics::from_values(|name| m.get(name)), m);
     }
 
     #[test]
     fn no_contact_leaves_contact_metrics_empty() {
-        let mut tr = Tracker::new(settings());
+        let mut tr = Tracker::<f64>::new(&[settings()], 100.0);
         for n in 0..10 {
-            tr.observe(n, -0.5, 100.0, [0.0; 3]);
+            tr.observe(n, 1, -0.5, [0.0; 3]);
         }
-        let m = tr.finish();
+        let m = tr.finish(0);
         assert_eq!((m.contact_time, m.rise_time, m.settling_time), (None, None, None));
         assert_eq!(m.peak_force, Some(0.0));
         assert_eq!(m.joint3_settle_time, Some(0.0));
+    }
+}
+
+#[cfg(test)]
+mod lane_tests {
+    use super::*;
+    use crate::model::real::Lanes;
+
+    /// A run's grid: penetration and joint errors at point `n`, with contact,
+    /// losses, overshoot, band entries and exits, and joint-3 band crossings.
+    fn signal(run: usize, n: usize) -> (f64, [f64; 3]) {
+        let (r, x) = (run as f64, n as f64);
+        let d = -0.02 + 0.0005 * x * (1.0 + 0.1 * r) + 0.004 * (0.37 * x + r).sin() * (-0.02 * x).exp();
+        let e = [
+            0.01 * (0.1 * x + r).cos(),
+            1e-4 * (0.2 * x).sin(),
+            0.004 * (0.05 * x + 0.3 * r).cos() * (-0.01 * x).exp(),
+        ];
+        (d, e)
+    }
+
+    fn settings(run: usize) -> TrackerSettings {
+        TrackerSettings { step: 0.01, desired_force: 10.0 + run as f64, band: 0.5, ss_start: 150 + run, joint_start: 3 }
+    }
+
+    fn bits(m: &Metrics) -> Vec<Option<u64>> {
+        crate::metrics::METRIC_NAMES.iter().map(|k| m.get(k).map(f64::to_bits)).collect()
+    }
+
+    /// Every lane of a `T` tracker against one `f64` tracker per run, bit for
+    /// bit, with lanes that stop early (their bit leaves `live`).
+    pub(crate) fn lanes_match_the_scalar_tracker<T: Real>() {
+        let lanes = T::LANES;
+        let k = |run: usize| 600.0 + 150.0 * run as f64;
+        let cfg: Vec<TrackerSettings> = (0..lanes).map(settings).collect();
+        let mut batch = Tracker::<T>::new(&cfg, lanes_of((0..lanes).map(k)));
+        let mut single: Vec<Tracker<f64>> = (0..lanes).map(|r| Tracker::new(&[settings(r)], k(r))).collect();
+        let stop = |run: usize| if run == 1 { 120 } else { usize::MAX };
+        for n in 0..300 {
+            let sig: Vec<(f64, [f64; 3])> = (0..lanes).map(|r| signal(r, n)).collect();
+            let live = (0..lanes).filter(|&r| n < stop(r)).fold(0, |b, r| b | 1 << r);
+            let e: [T; 3] = std::array::from_fn(|i| lanes_of(sig.iter().map(|s| s.1[i])));
+            batch.observe(n, live, lanes_of(sig.iter().map(|s| s.0)), e);
+            if n == 40 {
+                batch.engaged(0, 0.4);
+                single[0].engaged(0, 0.4);
+            }
+            for (r, tr) in single.iter_mut().enumerate() {
+                if n < stop(r) {
+                    tr.observe(n, 1, sig[r].0, sig[r].1);
+                }
+            }
+        }
+        for (r, tr) in single.iter().enumerate() {
+            let (one, many) = (tr.finish(0), batch.finish(r));
+            if r != 1 {
+                assert_eq!(bits(&one), bits(&many), "lane {r} of {lanes}: {one:?} vs {many:?}");
+            }
+        }
+        // The signals do exercise every event.
+        let m = single[0].finish(0);
+        assert!(m.contact_losses.unwrap() > 0 && m.settling_time.is_some() && m.rise_time.is_some(), "{m:?}");
+        assert!(m.joint3_settle_time.is_some() && m.engage_time == Some(0.4), "{m:?}");
+    }
+
+    #[test]
+    fn portable_lanes_match_the_scalar_tracker() {
+        lanes_match_the_scalar_tracker::<Lanes<4>>();
+        lanes_match_the_scalar_tracker::<Lanes<8>>();
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn vector_register_lanes_match_the_scalar_tracker() {
+        if is_x86_feature_detected!("avx2") {
+            lanes_match_the_scalar_tracker::<crate::model::x86::Avx2x4>();
+        } else {
+            eprintln!("vector_register_lanes_match_the_scalar_tracker: AVX2 part skipped, this CPU has no AVX2");
+        }
+        if is_x86_feature_detected!("avx512f") {
+            lanes_match_the_scalar_tracker::<crate::model::x86::Avx512x8>();
+        } else {
+            eprintln!("vector_register_lanes_match_the_scalar_tracker: AVX-512 part skipped, this CPU has no AVX-512F");
+        }
     }
 }

@@ -39,12 +39,18 @@ pub trait Real:
     fn gt(self, o: Self) -> Self::Mask;
     /// `self < o`, per lane.
     fn lt(self, o: Self) -> Self::Mask;
+    /// `self >= o`, per lane (false where either is NaN).
+    fn ge(self, o: Self) -> Self::Mask;
+    /// `self <= o`, per lane (false where either is NaN).
+    fn le(self, o: Self) -> Self::Mask;
     /// `if m { a } else { b }`, per lane.
     fn select(m: Self::Mask, a: Self, b: Self) -> Self;
     /// Correctly rounded square root.
     fn sqrt(self) -> Self;
     /// Whether lane `i` of a mask is set.
     fn mask_lane(m: Self::Mask, i: usize) -> bool;
+    /// The mask as bits: bit `i` for lane `i`.
+    fn mask_bits(m: Self::Mask) -> u32;
 }
 
 impl Real for f64 {
@@ -75,6 +81,14 @@ impl Real for f64 {
         self < o
     }
     #[inline(always)]
+    fn ge(self, o: Self) -> bool {
+        self >= o
+    }
+    #[inline(always)]
+    fn le(self, o: Self) -> bool {
+        self <= o
+    }
+    #[inline(always)]
     fn select(m: bool, a: Self, b: Self) -> Self {
         if m { a } else { b }
     }
@@ -85,6 +99,10 @@ impl Real for f64 {
     #[inline(always)]
     fn mask_lane(m: bool, _i: usize) -> bool {
         m
+    }
+    #[inline(always)]
+    fn mask_bits(m: bool) -> u32 {
+        u32::from(m)
     }
 }
 
@@ -209,6 +227,14 @@ impl<const N: usize> Real for Lanes<N> {
         LaneMask(std::array::from_fn(|i| if self.0[i] < o.0[i] { u64::MAX } else { 0 }))
     }
     #[inline(always)]
+    fn ge(self, o: Self) -> LaneMask<N> {
+        LaneMask(std::array::from_fn(|i| if self.0[i] >= o.0[i] { u64::MAX } else { 0 }))
+    }
+    #[inline(always)]
+    fn le(self, o: Self) -> LaneMask<N> {
+        LaneMask(std::array::from_fn(|i| if self.0[i] <= o.0[i] { u64::MAX } else { 0 }))
+    }
+    #[inline(always)]
     fn select(m: LaneMask<N>, a: Self, b: Self) -> Self {
         Lanes(std::array::from_fn(|i| f64::from_bits((a.0[i].to_bits() & m.0[i]) | (b.0[i].to_bits() & !m.0[i]))))
     }
@@ -223,6 +249,16 @@ impl<const N: usize> Real for Lanes<N> {
     #[inline(always)]
     fn mask_lane(m: LaneMask<N>, i: usize) -> bool {
         m.0[i] != 0
+    }
+    #[inline(always)]
+    fn mask_bits(m: LaneMask<N>) -> u32 {
+        let mut bits = 0;
+        let mut i = 0;
+        while i < N {
+            bits |= u32::from(m.0[i] != 0) << i;
+            i += 1;
+        }
+        bits
     }
 }
 

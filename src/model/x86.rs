@@ -223,6 +223,16 @@ impl Real for Avx2x4 {
         Avx2Mask(unsafe { _mm256_cmp_pd::<_CMP_LT_OQ>(self.0, o.0) })
     }
     #[inline(always)]
+    fn ge(self, o: Self) -> Avx2Mask {
+        // SAFETY: see the module docs.
+        Avx2Mask(unsafe { _mm256_cmp_pd::<_CMP_GE_OQ>(self.0, o.0) })
+    }
+    #[inline(always)]
+    fn le(self, o: Self) -> Avx2Mask {
+        // SAFETY: see the module docs.
+        Avx2Mask(unsafe { _mm256_cmp_pd::<_CMP_LE_OQ>(self.0, o.0) })
+    }
+    #[inline(always)]
     fn select(m: Avx2Mask, a: Self, b: Self) -> Self {
         // SAFETY: see the module docs. Lanes of `m` are all ones or all zeros.
         Avx2x4(unsafe { _mm256_blendv_pd(b.0, a.0, m.0) })
@@ -234,8 +244,12 @@ impl Real for Avx2x4 {
     }
     #[inline(always)]
     fn mask_lane(m: Avx2Mask, i: usize) -> bool {
+        (Self::mask_bits(m) >> i) & 1 != 0
+    }
+    #[inline(always)]
+    fn mask_bits(m: Avx2Mask) -> u32 {
         // SAFETY: see the module docs.
-        (unsafe { _mm256_movemask_pd(m.0) } >> i) & 1 != 0
+        unsafe { _mm256_movemask_pd(m.0) as u32 }
     }
 }
 
@@ -277,6 +291,16 @@ impl Real for Avx512x8 {
         Avx512Mask(unsafe { _mm512_cmp_pd_mask::<_CMP_LT_OQ>(self.0, o.0) })
     }
     #[inline(always)]
+    fn ge(self, o: Self) -> Avx512Mask {
+        // SAFETY: see the module docs.
+        Avx512Mask(unsafe { _mm512_cmp_pd_mask::<_CMP_GE_OQ>(self.0, o.0) })
+    }
+    #[inline(always)]
+    fn le(self, o: Self) -> Avx512Mask {
+        // SAFETY: see the module docs.
+        Avx512Mask(unsafe { _mm512_cmp_pd_mask::<_CMP_LE_OQ>(self.0, o.0) })
+    }
+    #[inline(always)]
     fn select(m: Avx512Mask, a: Self, b: Self) -> Self {
         // SAFETY: see the module docs. Takes `a` where the bit is set.
         Avx512x8(unsafe { _mm512_mask_blend_pd(m.0, b.0, a.0) })
@@ -289,6 +313,10 @@ impl Real for Avx512x8 {
     #[inline(always)]
     fn mask_lane(m: Avx512Mask, i: usize) -> bool {
         (m.0 >> i) & 1 != 0
+    }
+    #[inline(always)]
+    fn mask_bits(m: Avx512Mask) -> u32 {
+        u32::from(m.0)
     }
 }
 
@@ -330,17 +358,21 @@ mod tests {
         same("abs", abs(a), &|x, _| if x < 0.0 { -x } else { x });
         same("sin", sin_cos(a).0, &|x, _| sin_cos(x).0);
         same("cos", sin_cos(a).1, &|x, _| sin_cos(x).1);
-        let (gt, lt) = (a.gt(b), a.lt(b));
+        let (gt, lt, ge, le) = (a.gt(b), a.lt(b), a.ge(b), a.le(b));
         for i in 0..n {
             let (g, l) = (XS[i] > ys[i], XS[i] < ys[i]);
             assert_eq!(T::mask_lane(gt, i), g, "{name} gt lane {i}");
             assert_eq!(T::mask_lane(lt, i), l, "{name} lt lane {i}");
+            assert_eq!(T::mask_lane(ge, i), XS[i] >= ys[i], "{name} ge lane {i}");
+            assert_eq!(T::mask_lane(le, i), XS[i] <= ys[i], "{name} le lane {i}");
+            assert_eq!((T::mask_bits(gt) >> i) & 1 == 1, g, "{name} mask_bits lane {i}");
             assert_eq!(T::mask_lane(!gt, i), !g, "{name} !gt lane {i}");
             assert_eq!(T::mask_lane(gt | lt, i), g || l, "{name} | lane {i}");
             assert_eq!(T::mask_lane(!gt & !lt, i), !g && !l, "{name} & lane {i}");
             let sel = T::select(gt, a, b).lane(i);
             assert_eq!(sel.to_bits(), if g { XS[i] } else { ys[i] }.to_bits(), "{name} select lane {i}");
         }
+        assert_eq!(T::mask_bits(!gt & !lt) >> n, 0, "{name} mask_bits: no bit past the lanes");
         let mut out = [0.0; 8];
         a.write_lanes(&mut out);
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();

@@ -165,82 +165,85 @@ fn diverged<T: Real>(q: &Vec3<T>, qd: &Vec3<T>, pen: T) -> T::Mask {
     !(finite & d2_ok & rates_ok & rates_finite & pen_ok)
 }
 
-/// Per-lane bookkeeping that is not SIMD: the sensor's noise, metrics.
+/// Per-lane bookkeeping that is not SIMD: the sensor's noise, engagement,
+/// whether the run stopped.
 struct LaneState {
     stiffness: f64,
     sensor: Sensor,
     engaged: bool,
-    done: bool,
     diverged: bool,
-    tracker: Tracker,
 }
 
 impl LaneState {
-    fn new(s: &Scenario, reference: &Reference) -> Self {
-        let h = reference.step;
-        let n_last = s.samples() * s.substeps as usize;
-        let index_at = |t: f64| ((t / h) - 1e-9).ceil().max(0.0) as usize;
+    fn new(s: &Scenario) -> Self {
         LaneState {
             stiffness: s.wall_stiffness,
             sensor: Sensor { sigma_k: s.stiffness_noise_std, sigma_f: s.force_noise_std, bias: s.force_bias },
             engaged: false,
-            done: false,
             diverged: false,
-            tracker: Tracker::new(TrackerSettings {
-                step: h,
-                desired_force: s.desired_force,
-                band: s.settle_band_pct / 100.0 * s.desired_force,
-                ss_start: index_at(n_last as f64 * h - s.ss_window).min(n_last),
-                joint_start: index_at(s.joint_error_skip),
-            }),
-        }
-    }
-
-    /// Records grid point `n`, or stops the run when `bad` (diverged).
-    #[inline]
-    fn observe(&mut self, n: usize, bad: bool, penetration: f64, joint_err: [f64; 3]) {
-        if bad {
-            self.done = true;
-            self.diverged = true;
-            return;
-        }
-        self.tracker.observe(n, penetration, self.stiffness, joint_err);
-    }
-
-    fn outcome(&self) -> RunOutcome {
-        if self.diverged {
-            RunOutcome::divergent()
-        } else {
-            RunOutcome { metrics: self.tracker.finish(), diverged: false }
         }
     }
 }
 
-/// Records grid point `n` of every running lane; whether all have stopped.
-#[inline(always)]
-fn observe_all<T: Real>(
-    lanes: &mut [LaneState],
-    reference: &Reference,
-    n: usize,
-    q: &Vec3<T>,
-    qd: &Vec3<T>,
-    pen: T,
-) -> bool {
-    let q_ref = &reference.grid[n];
-    let bad = diverged(q, qd, pen);
-    let mut col = [[0.0; 8]; 4];
-    pen.write_lanes(&mut col[0]);
-    for i in 0..3 {
-        (q[i] - T::splat(q_ref[i])).write_lanes(&mut col[i + 1]);
+/// The metric settings of run `s` on the grid of `reference`.
+fn tracker_settings(s: &Scenario, reference: &Reference) -> TrackerSettings {
+    let h = reference.step;
+    let n_last = s.samples() * s.substeps as usize;
+    let index_at = |t: f64| ((t / h) - 1e-9).ceil().max(0.0) as usize;
+    TrackerSettings {
+        step: h,
+        desired_force: s.desired_force,
+        band: s.settle_band_pct / 100.0 * s.desired_force,
+        ss_start: index_at(n_last as f64 * h - s.ss_window).min(n_last),
+        joint_start: index_at(s.joint_error_skip),
     }
-    let mut all_done = true;
-    for (l, lane) in lanes.iter_mut().enumerate() {
-        if !lane.done {
-            lane.observe(n, T::mask_lane(bad, l), col[0][l], [col[1][l], col[2][l], col[3][l]]);
-            all_done &= lane.done;
+}
+
+/// The lanes still running (bit `l` for lane `l`) and their metrics.
+struct Observer<T: Real> {
+    live: u32,
+    tracker: Tracker<T>,
+}
+
+impl<T: Real> Observer<T> {
+    /// Records grid point `n` of every running lane, stopping the lanes that
+    /// diverged; whether all have stopped.
+    #[inline(always)]
+    fn observe(
+        &mut self,
+        lanes: &mut [LaneState],
+        reference: &Reference,
+        n: usize,
+        q: &Vec3<T>,
+        qd: &Vec3<T>,
+        pen: T,
+    ) -> bool {
+        let bad = T::mask_bits(diverged(q, qd, pen)) & self.live;
+        if bad != 0 {
+            for (l, lane) in lanes.iter_mut().enumerate() {
+                lane.diverged |= (bad >> l) & 1 != 0;
+            }
+            self.live &= !bad;
         }
+        let q_ref = &reference.grid[n];
+        let err = array(|i| q[i] - T::splat(q_ref[i]));
+        self.tracker.observe(n, self.live, pen, err);
+        self.live == 0
     }
-    all_done
+
+    fn outcomes(&self, lanes: &[LaneState]) -> Vec<RunOutcome> {
+        lanes
+            .iter()
+            .enumerate()
+            .map(|(l, lane)| {
+                if lane.diverged {
+                    RunOutcome::divergent()
+                } else {
+                    RunOutcome { metrics: self.tracker.finish(l), diverged: false }
+                }
+            })
+            .collect()
+    }
 }
 
 /// The kernel: `inputs.len() == T::LANES` runs sharing `reference`.
@@ -272,7 +275,9 @@ fn run_lanes<T: Real>(
     let tc = s0.control_period;
     let substeps = reference.substeps;
     let h = T::splat(reference.step);
-    let mut lanes: Vec<LaneState> = inputs.iter().map(|r| LaneState::new(r.scenario, reference)).collect();
+    let mut lanes: Vec<LaneState> = inputs.iter().map(|r| LaneState::new(r.scenario)).collect();
+    let settings: Vec<TrackerSettings> = inputs.iter().map(|r| tracker_settings(r.scenario, reference)).collect();
+    let mut obs = Observer { live: (1u32 << T::LANES) - 1, tracker: Tracker::new(&settings, wall.stiffness) };
 
     let r0 = &reference.control[0];
     let mut q: Vec3<T> = r0.q.map(T::splat);
@@ -298,7 +303,7 @@ fn run_lanes<T: Real>(
         for (l, lane) in lanes.iter_mut().enumerate() {
             if !lane.engaged && controller.engaged(l) {
                 lane.engaged = true;
-                lane.tracker.engaged(t);
+                obs.tracker.engaged(l, t);
             }
         }
 
@@ -322,7 +327,7 @@ fn run_lanes<T: Real>(
                 Some(s) => s,
                 None => deriv(&body, &wall, &u, &x),
             };
-            if observe_all(&mut lanes, reference, k * substeps + j, &q, &qd, stage1.1) {
+            if obs.observe(&mut lanes, reference, k * substeps + j, &q, &qd, stage1.1) {
                 break 'run;
             }
             let (xn, _) = rk4::step(&x, h, stage1, &plant);
@@ -331,11 +336,11 @@ fn run_lanes<T: Real>(
         }
     }
     let n_last = reference.control.len() * substeps;
-    if lanes.iter().any(|l| !l.done) {
+    if obs.live != 0 {
         let pen = Pose::new(&q).x(body.a3) - wall.position;
-        observe_all(&mut lanes, reference, n_last, &q, &qd, pen);
+        obs.observe(&mut lanes, reference, n_last, &q, &qd, pen);
     }
-    lanes.iter().map(LaneState::outcome).collect()
+    obs.outcomes(&lanes)
 }
 
 /// Simulates one run on `reference` (which must be `Reference::new` of the
