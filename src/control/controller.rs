@@ -87,7 +87,7 @@ impl<T: Real> Controller<T> {
             },
             desired_force: gather(runs, |s, _| s.desired_force),
             period,
-            limit: limited.then(|| [0, 1, 2].map(|i| gather(runs, |s, _| s.torque_limit[i]))),
+            limit: limited.then(|| array(|i| gather(runs, |s, _| s.torque_limit[i]))),
             integral: T::splat(0.0),
             lanes: runs
                 .iter()

@@ -3,6 +3,7 @@
 
 pub mod dynamics;
 pub mod kinematics;
+pub mod libm;
 pub mod params;
 pub mod real;
 pub mod wall;

@@ -262,7 +262,7 @@ fn run_lanes<T: Real>(
         m2: gather(inputs, |r| r.scenario.m2),
         m3: gather(inputs, |r| r.scenario.m3),
         g: gather(inputs, |r| r.scenario.gravity),
-        b: [0, 1, 2].map(|i| gather(inputs, |r| r.scenario.joint_damping[i])),
+        b: array(|i| gather(inputs, |r| r.scenario.joint_damping[i])),
     };
     let wall = Wall {
         position: gather(inputs, |r| r.scenario.wall_position),
@@ -280,8 +280,8 @@ fn run_lanes<T: Real>(
     let mut obs = Observer { live: (1u32 << T::LANES) - 1, tracker: Tracker::new(&settings, wall.stiffness) };
 
     let r0 = &reference.control[0];
-    let mut q: Vec3<T> = r0.q.map(T::splat);
-    let mut qd: Vec3<T> = r0.qd.map(T::splat);
+    let mut q: Vec3<T> = array(|i| T::splat(r0.q[i]));
+    let mut qd: Vec3<T> = array(|i| T::splat(r0.qd[i]));
     let mut raw = [[0.0; 2]; 8];
 
     'run: for (k, r) in reference.control.iter().enumerate() {

@@ -106,7 +106,7 @@ fn disassembly<'a>(dump: &'a str, name: &str) -> Vec<&'a str> {
 #[test]
 fn no_fma_in_the_kernel_and_each_path_uses_its_registers() {
     let exe = env!("CARGO_BIN_EXE_forcesweep");
-    let dump = match std::process::Command::new("objdump").args(["-d", "--no-show-raw-insn", exe]).output() {
+    let dump = match std::process::Command::new("objdump").args(["-d", "-C", "--no-show-raw-insn", exe]).output() {
         Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout).into_owned(),
         other => {
             eprintln!("SKIPPED: no-FMA check: objdump (binutils) could not disassemble the binary: {other:?}");
@@ -121,6 +121,89 @@ fn no_fma_in_the_kernel_and_each_path_uses_its_registers() {
         assert!(fused.is_empty(), "{kernel}: fused multiply-add changes results: {:?}", &fused[..fused.len().min(5)]);
         assert!(code.iter().any(|l| l.contains(register)), "{kernel}: no {register} registers");
     }
+    // Every lane operation is inlined into its kernel: a generic function
+    // left out of line is compiled without the kernel's instruction set, so
+    // its intrinsics become calls (an order of magnitude slower, same bits).
+    // Calls left are to scalar code: the noise RNG, allocation, the rare
+    // per-lane metric events.
+    for kernel in ["kernel_avx512", "kernel_avx2"] {
+        let calls: Vec<&str> = disassembly(&dump, kernel)
+            .into_iter()
+            .filter(|l| l.contains("call"))
+            .filter(|l| {
+                // The callee's path, `<path<generics>>` or `<<type as trait>::fn>`.
+                let callee = l.split_once('<').map_or("", |(_, c)| c.trim_start_matches('<'));
+                ["core::core_arch", "core::array", "forcesweep::model", "forcesweep::control", "forcesweep::sim"]
+                    .iter()
+                    .any(|bad| callee.starts_with(bad))
+            })
+            .collect();
+        assert!(calls.is_empty(), "{kernel}: lane operations called out of line: {calls:?}");
+    }
     let portable = disassembly(&dump, "kernel_portable");
     assert!(!portable.iter().any(|l| l.contains("%ymm") || l.contains("%zmm")), "the portable path needs AVX");
+}
+
+/// Runs `study` under `qemu-x86_64 -cpu CPU` into `dir/out`; the manifest's
+/// SIMD path and the runs table, or `None` when qemu-user is not installed.
+fn under_qemu(cpu: &str, study: &Path, dir: &Path, out: &str) -> Option<(String, Vec<u8>)> {
+    let o = std::process::Command::new("qemu-x86_64")
+        .current_dir(dir)
+        .args(["-cpu", cpu, env!("CARGO_BIN_EXE_forcesweep")])
+        .args(["run", study.to_str().unwrap(), "--out", out, "--no-report", "--quiet"])
+        .env_remove(SIMD_ENV)
+        .output()
+        .ok()?;
+    assert!(o.status.success(), "under qemu -cpu {cpu}: {}", text(&o));
+    let d = dir.join(out);
+    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("manifest.json")).unwrap()).unwrap();
+    Some((manifest["simd"].as_str().unwrap().to_owned(), std::fs::read(d.join("runs.parquet")).unwrap()))
+}
+
+#[test]
+fn on_a_cpu_without_avx2_the_binary_runs_the_portable_path_with_the_same_bits() {
+    // qemu-user (Debian's qemu-user, installed by .ci/run) emulates a CPU of
+    // our choosing: `qemu64` has SSE2 and no AVX, `max` has AVX2 (QEMU's
+    // emulator has no AVX-512: it drops that flag with a warning).
+    let dir = tempfile::tempdir().unwrap();
+    let study = study_file(dir.path(), "s.toml", &small_study("qemu", 6, "random"));
+    let native = tables_on(SimdPath::Portable, &study, dir.path(), "native").0;
+    let Some((path, runs)) = under_qemu("qemu64", &study, dir.path(), "qemu64") else {
+        eprintln!("SKIPPED: the pre-AVX2 CPU check: qemu-x86_64 (Debian's qemu-user) is not installed");
+        return;
+    };
+    assert_eq!(path, "portable", "a CPU without AVX2 runs the portable path");
+    assert!(runs == native, "runs.parquet differs between the emulated pre-AVX2 CPU and this one");
+    let (path, runs) = under_qemu("max", &study, dir.path(), "max").unwrap();
+    assert_eq!(path, "avx2", "QEMU's `max` CPU has AVX2 and no AVX-512");
+    assert!(runs == native, "runs.parquet differs between the emulated AVX2 CPU and this one");
+}
+
+#[test]
+fn no_binary_takes_its_elementary_functions_from_the_c_library() {
+    // glibc's exp, log, sin, ... differ in the last bit between CPUs with and
+    // without FMA; src/model/libm.rs defines them, and the linker must have
+    // bound every reference to those definitions, in the program and in this
+    // test binary alike.
+    let names = ["exp", "log", "log1p", "expm1", "pow", "sin", "cos", "sincos", "tan", "atan", "atan2", "hypot"];
+    for exe in [std::path::PathBuf::from(env!("CARGO_BIN_EXE_forcesweep")), std::env::current_exe().unwrap()] {
+        let o = match std::process::Command::new("nm").args(["-D", "--undefined-only"]).arg(&exe).output() {
+            Ok(o) if o.status.success() => o,
+            other => {
+                eprintln!("SKIPPED: libm binding check: nm (binutils) could not read {}: {other:?}", exe.display());
+                return;
+            }
+        };
+        let imports = String::from_utf8_lossy(&o.stdout);
+        let from_libc: Vec<&str> = imports
+            .lines()
+            .filter_map(|l| l.split_whitespace().last())
+            .filter(|sym| names.contains(&sym.split('@').next().unwrap_or("")))
+            .collect();
+        assert!(from_libc.is_empty(), "{} imports {from_libc:?} from the C library", exe.display());
+        // And the definitions are there (a check that reads the right table).
+        let defined = std::process::Command::new("nm").arg("--defined-only").arg(&exe).output().unwrap();
+        let defined = String::from_utf8_lossy(&defined.stdout);
+        assert!(defined.lines().any(|l| l.ends_with(" T log")), "{}: no `log` defined", exe.display());
+    }
 }
