@@ -454,8 +454,13 @@ mod lane_tests {
     /// A run's grid: penetration and joint errors at point `n`, with contact,
     /// losses, overshoot, band entries and exits, and joint-3 band crossings.
     fn signal(run: usize, n: usize) -> (f64, [f64; 3]) {
-        let (r, x) = (run as f64, n as f64);
-        let d = -0.02 + 0.0005 * x * (1.0 + 0.1 * r) + 0.004 * (0.37 * x + r).sin() * (-0.02 * x).exp();
+        // Five grid points per unit of `x`, so successive events fall on
+        // different grid points.
+        let (r, x) = (run as f64, n as f64 / 5.0);
+        // A damped oscillation about the penetration of F_d: it touches, loses
+        // contact once, overshoots, then settles into the band.
+        let (k, fd) = (600.0 + 150.0 * r, 10.0 + r);
+        let d = fd / k * (1.0 - 2.2 * (-x / 40.0).exp() * (0.25 * x + 0.1 * r).cos());
         let e = [
             0.01 * (0.1 * x + r).cos(),
             1e-4 * (0.2 * x).sin(),
@@ -465,51 +470,113 @@ mod lane_tests {
     }
 
     fn settings(run: usize) -> TrackerSettings {
-        TrackerSettings { step: 0.01, desired_force: 10.0 + run as f64, band: 0.5, ss_start: 150 + run, joint_start: 3 }
+        TrackerSettings {
+            step: 0.01,
+            desired_force: 10.0 + run as f64,
+            band: 0.5,
+            ss_start: 750 + run,
+            joint_start: 15,
+        }
     }
 
     fn bits(m: &Metrics) -> Vec<Option<u64>> {
         crate::metrics::METRIC_NAMES.iter().map(|k| m.get(k).map(f64::to_bits)).collect()
     }
 
-    /// Every lane of a `T` tracker against one `f64` tracker per run, bit for
-    /// bit, with lanes that stop early (their bit leaves `live`).
+    /// The metrics of one run computed the plain way: every event test at
+    /// every grid point, scalar sums and maxima.
+    struct Oracle {
+        cfg: TrackerSettings,
+        k: f64,
+        ev: Events,
+        prev: Option<(f64, f64, f64, f64)>,
+        peak: f64,
+        ss: (f64, f64, f64, usize),
+        joint_max: [f64; 3],
+    }
+
+    impl Oracle {
+        fn new(cfg: TrackerSettings, k: f64) -> Self {
+            Oracle { cfg, k, ev: Events::new(), prev: None, peak: 0.0, ss: (0.0, 0.0, 0.0, 0), joint_max: [0.0; 3] }
+        }
+
+        fn observe(&mut self, n: usize, d: f64, err: [f64; 3]) {
+            let t = n as f64 * self.cfg.step;
+            let f = if self.k * d > 0.0 { self.k * d } else { 0.0 };
+            let now = (t, d, f, err[2].abs());
+            self.ev.observe(&self.cfg, n, self.prev.unwrap_or(now), now);
+            self.peak = self.peak.max(f);
+            if n >= self.cfg.ss_start {
+                let e = f - self.cfg.desired_force;
+                self.ss = (self.ss.0 + e, self.ss.1 + e * e, self.ss.2.max(e.abs()), self.ss.3 + 1);
+            }
+            if n >= self.cfg.joint_start {
+                self.joint_max = std::array::from_fn(|i| self.joint_max[i].max(err[i].abs()));
+            }
+            self.prev = Some(now);
+        }
+
+        fn finish(&self) -> Metrics {
+            let (ev, fd, n) = (&self.ev, self.cfg.desired_force, self.ss.3.max(1) as f64);
+            let tc = ev.contact_time;
+            Metrics {
+                contact_time: tc,
+                engage_time: ev.engage_time,
+                rise_time: tc.and_then(|tc| ev.rise_at.map(|t| t - tc)),
+                peak_force: Some(self.peak),
+                overshoot_pct: Some((self.peak - fd) / fd * 100.0),
+                settling_time: tc.filter(|_| ev.in_band).map(|tc| ev.band_entry - tc),
+                ss_error_mean: Some(self.ss.0 / n),
+                ss_error_rms: Some((self.ss.1 / n).sqrt()),
+                ss_error_max_abs: Some(self.ss.2),
+                joint1_error_max_deg: Some(self.joint_max[0].to_degrees()),
+                joint2_error_max_mm: Some(self.joint_max[1] * 1e3),
+                joint3_error_max_deg: Some(self.joint_max[2].to_degrees()),
+                joint3_settle_time: ev.j3_in.then_some(ev.j3_entry),
+                contact_losses: Some(ev.losses),
+            }
+        }
+    }
+
+    /// Every lane of a `T` tracker against the plain computation of its run,
+    /// bit for bit, with a lane that stops early (its bit leaves `live`).
     pub(crate) fn lanes_match_the_scalar_tracker<T: Real>() {
         let lanes = T::LANES;
         let k = |run: usize| 600.0 + 150.0 * run as f64;
         let cfg: Vec<TrackerSettings> = (0..lanes).map(settings).collect();
         let mut batch = Tracker::<T>::new(&cfg, lanes_of((0..lanes).map(k)));
-        let mut single: Vec<Tracker<f64>> = (0..lanes).map(|r| Tracker::new(&[settings(r)], k(r))).collect();
-        let stop = |run: usize| if run == 1 { 120 } else { usize::MAX };
-        for n in 0..300 {
+        let mut single: Vec<Oracle> = (0..lanes).map(|r| Oracle::new(settings(r), k(r))).collect();
+        let stop = |run: usize| if run == 1 { 600 } else { usize::MAX };
+        for n in 0..1500 {
             let sig: Vec<(f64, [f64; 3])> = (0..lanes).map(|r| signal(r, n)).collect();
             let live = (0..lanes).filter(|&r| n < stop(r)).fold(0, |b, r| b | 1 << r);
             let e: [T; 3] = std::array::from_fn(|i| lanes_of(sig.iter().map(|s| s.1[i])));
             batch.observe(n, live, lanes_of(sig.iter().map(|s| s.0)), e);
-            if n == 40 {
+            if n == 200 {
                 batch.engaged(0, 0.4);
-                single[0].engaged(0, 0.4);
+                single[0].ev.engage_time = Some(0.4);
             }
             for (r, tr) in single.iter_mut().enumerate() {
                 if n < stop(r) {
-                    tr.observe(n, 1, sig[r].0, sig[r].1);
+                    tr.observe(n, sig[r].0, sig[r].1);
                 }
             }
         }
         for (r, tr) in single.iter().enumerate() {
-            let (one, many) = (tr.finish(0), batch.finish(r));
+            let (one, many) = (tr.finish(), batch.finish(r));
             if r != 1 {
                 assert_eq!(bits(&one), bits(&many), "lane {r} of {lanes}: {one:?} vs {many:?}");
             }
         }
         // The signals do exercise every event.
-        let m = single[0].finish(0);
+        let m = single[0].finish();
         assert!(m.contact_losses.unwrap() > 0 && m.settling_time.is_some() && m.rise_time.is_some(), "{m:?}");
         assert!(m.joint3_settle_time.is_some() && m.engage_time == Some(0.4), "{m:?}");
     }
 
     #[test]
     fn portable_lanes_match_the_scalar_tracker() {
+        lanes_match_the_scalar_tracker::<f64>();
         lanes_match_the_scalar_tracker::<Lanes<4>>();
         lanes_match_the_scalar_tracker::<Lanes<8>>();
     }
