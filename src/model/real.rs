@@ -1,8 +1,10 @@
 //! The scalar type the physics is written in.
 //!
 //! Every formula of the model is written once, generic over [`Real`], and
-//! instantiated for plain `f64` (one run) and for [`Lanes`] (four or eight
-//! runs advanced in lock-step, one per SIMD lane). Only IEEE-754 basic operations
+//! instantiated for plain `f64` (one run) and for SIMD lanes (four or eight
+//! runs advanced in lock-step, one per lane): [`Lanes`] arrays on any CPU, and
+//! AVX2 and AVX-512F registers (`model::x86`), chosen at run time by
+//! `sim::SimdPath`. Only IEEE-754 basic operations
 //! (`+ − × ÷`, comparisons, selection) are used, including inside
 //! [`sin_cos`], so each lane of a batch computes exactly the bits the scalar
 //! path computes for the same run: the batch path is bit-identical by
@@ -106,15 +108,14 @@ impl Real for f64 {
     }
 }
 
-/// `N` lanes of `f64`, one run per lane, as a plain array.
+/// `N` lanes of `f64`, one run per lane, as a plain array: the portable
+/// path's lanes (and the reference the x86 lane types are tested against).
 ///
 /// Every operation is written element by element with `#[inline(always)]`,
-/// so that LLVM vectorizes it for whatever instruction set the function it
-/// is inlined into is compiled for: the batch kernel is instantiated once per
-/// target (`src/sim/simd.rs`), and `Lanes<8>` inside an AVX-512F function
-/// becomes one zmm register, `Lanes<4>` inside an AVX2 function one ymm.
-/// Element-wise IEEE operations have one correctly rounded result whatever
-/// the vector width, so every lane computes the bits of the scalar path.
+/// and LLVM vectorizes it for the baseline instruction set (two SSE2
+/// operations per four lanes). Element-wise IEEE operations have one
+/// correctly rounded result whatever the vector width, so every lane
+/// computes the bits of the scalar path.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[repr(transparent)]
 pub struct Lanes<const N: usize>(pub [f64; N]);

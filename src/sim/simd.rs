@@ -4,25 +4,34 @@
 //! batch kernel ([`super::run`]'s `run_lanes`, generic over
 //! [`Real`](crate::model::real::Real)) is instantiated three times:
 //!
-//! - [`SimdPath::Avx512`]: eight lanes ([`Lanes<8>`](crate::model::real::Lanes)),
-//!   inside a function compiled with `#[target_feature(enable = "avx512f")]`,
-//!   so one value of a batch is one zmm register;
-//! - [`SimdPath::Avx2`]: four lanes inside an `avx2` function (one ymm);
-//! - [`SimdPath::Portable`]: four lanes at the baseline instruction set
+//! - [`SimdPath::Avx512`]: eight lanes, one `zmm` register per value
+//!   (`model::x86::Avx512x8`, AVX-512F intrinsics, `k`-register masks), inside
+//!   a function compiled with `#[target_feature(enable = "avx512f")]`;
+//! - [`SimdPath::Avx2`]: four lanes, one `ymm` register per value
+//!   (`model::x86::Avx2x4`), inside an `avx2` function;
+//! - [`SimdPath::Portable`]: four lanes as a plain array
+//!   ([`Lanes<4>`](crate::model::real::Lanes)) at the baseline instruction set
 //!   (SSE2 on x86-64), for any CPU.
+//!
+//! Every lane operation is `#[inline(always)]`, so the whole kernel compiles
+//! into its one `#[target_feature]` function and each operation is one
+//! instruction (a test disassembles the kernels and fails on any lane
+//! operation left out of line).
 //!
 //! The fastest path the CPU has is chosen once, at first use, with
 //! `is_x86_feature_detected!`; the environment variable
 //! [`SIMD_ENV`] (`avx512`, `avx2` or `portable`) forces one.
 //!
 //! Every path computes the same bits. Each lane does the same element-wise
-//! IEEE-754 operations (`+ − × ÷ √`, comparisons, selection), which have one
-//! correctly rounded result whatever the vector width, and no path ever fuses
-//! a multiply and an add: Rust never allows LLVM to contract `a * b + c` into
-//! an FMA, and the kernel calls no `mul_add`. (AVX-512F implies the FMA
-//! instructions exist; the `no_fma_in_the_kernel` test disassembles the
-//! kernels and fails on any `vfmadd`.) So a study's tables are byte-identical
-//! whichever path ran.
+//! IEEE-754 operations (`+ − × ÷ √`, ordered comparisons, selection), which
+//! have one correctly rounded result whatever the vector width, and no path
+//! ever fuses a multiply and an add: Rust never allows LLVM to contract
+//! `a * b + c` into an FMA, and the kernel calls no `mul_add`. (AVX-512F
+//! implies the FMA instructions exist; the `no_fma_in_the_kernel` test
+//! disassembles the kernels and fails on any `vfmadd`.) The elementary
+//! functions outside the kernel (`exp`, `ln`, ...) come from the libm crate,
+//! not from glibc's CPU-dependent builds (`model::libm`). So a study's tables
+//! are byte-identical whichever path, and whichever x86-64 CPU, ran.
 
 use std::sync::OnceLock;
 
