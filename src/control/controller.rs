@@ -12,7 +12,7 @@ use super::signal::{DelayLine, LowPass};
 use super::{Gains, JointRef, LawGains, ModelTerms, force_command, position_torque};
 use crate::model::dynamics::{Body, dot};
 use crate::model::kinematics::Pose;
-use crate::model::real::Real;
+use crate::model::real::{Real, array};
 use crate::model::{Scenario, Vec3};
 
 /// The plant's terms at the current state, which the controller may use in
@@ -87,7 +87,7 @@ impl<T: Real> Controller<T> {
             },
             desired_force: gather(runs, |s, _| s.desired_force),
             period,
-            limit: limited.then(|| [0, 1, 2].map(|i| gather(runs, |s, _| s.torque_limit[i]))),
+            limit: limited.then(|| array(|i| gather(runs, |s, _| s.torque_limit[i]))),
             integral: T::splat(0.0),
             lanes: runs
                 .iter()
@@ -121,7 +121,7 @@ impl<T: Real> Controller<T> {
     /// Per lane the reading is delayed, then filtered; the engagement test
     /// and the force law use the result. The force integral is updated
     /// before `F_u` is formed; the torques are clamped to the limits last.
-    #[inline]
+    #[inline(always)]
     pub fn update(
         &mut self,
         pose: &Pose<T>,
@@ -166,10 +166,10 @@ impl<T: Real> Controller<T> {
         let (fux, fuy) = force_command(fhat_x, fhat_y, e_f, self.integral, vx, &self.law);
         let (fux, fuy) = (T::select(on, fux, zero), T::select(on, fuy, zero));
         let u_pos = position_torque(terms, q, qd, r, &self.law);
-        let u: Vec3<T> = std::array::from_fn(|i| u_pos[i] + jx[i] * fux + jy[i] * fuy);
+        let u: Vec3<T> = array(|i| u_pos[i] + jx[i] * fux + jy[i] * fuy);
         match &self.limit {
             None => u,
-            Some(max) => std::array::from_fn(|i| {
+            Some(max) => array(|i| {
                 let (hi, lo) = (max[i], -max[i]);
                 T::select(u[i].gt(hi), hi, T::select(u[i].lt(lo), lo, u[i]))
             }),

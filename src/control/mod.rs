@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::model::dynamics::{Body, mat_vec};
 use crate::model::kinematics::Pose;
-use crate::model::real::Real;
+use crate::model::real::{Real, array};
 use crate::model::{Mat3, Vec3};
 
 /// A named gain set.
@@ -146,7 +146,7 @@ pub fn position_torque<T: Real>(
     g: &LawGains<T>,
 ) -> Vec3<T> {
     let s = T::splat;
-    let v = [0, 1, 2].map(|i| s(r.qdd[i]) + g.kd * (s(r.qd[i]) - qd[i]) + g.kp * (s(r.q[i]) - q[i]));
+    let v: Vec3<T> = array(|i| s(r.qdd[i]) + g.kd * (s(r.qd[i]) - qd[i]) + g.kp * (s(r.q[i]) - q[i]));
     let dv = mat_vec(&m.d, &v);
     [dv[0] + m.c[0] + m.g[0], dv[1] + m.c[1] + m.g[1], dv[2] + m.c[2] + m.g[2]]
 }

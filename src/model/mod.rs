@@ -3,9 +3,12 @@
 
 pub mod dynamics;
 pub mod kinematics;
+pub mod libm;
 pub mod params;
 pub mod real;
 pub mod wall;
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod x86;
 
 pub use params::{PARAMS, ParamKind, ParamSpec, Scenario, ScenarioError};
 

@@ -6,7 +6,9 @@
 use forcesweep::control::Gains;
 use forcesweep::metrics::{METRIC_NAMES, Metrics};
 use forcesweep::model::Scenario;
-use forcesweep::sim::{Reference, RunInput, RunOutcome, simulate, simulate_batch, simulate_scenario};
+use forcesweep::sim::{
+    Reference, RunInput, RunOutcome, SimdPath, simulate, simulate_batch, simulate_batch_on, simulate_scenario,
+};
 use forcesweep::study::sampling::{NOISE_STREAM, stream};
 use forcesweep::study::{NoProgress, Plan, Study, run_one, run_range};
 
@@ -15,7 +17,10 @@ use crate::common::{rng, root, run_in, study_file, text};
 /// Metrics of a few rows of `runs.parquet` for `studies/seed.toml` and
 /// `studies/ci.toml` as the tool wrote them before the controller had a
 /// model of its own (printed by `rerun` at full precision, so each literal
-/// is the exact f64). NaN stands for a null metric.
+/// is the exact f64), re-pinned when the elementary functions (`exp`, `sin`,
+/// ...) moved from glibc to the libm crate (`src/model/libm.rs`): values
+/// then moved in the eleventh significant digit or later. NaN stands for a
+/// null metric.
 const SEED_PINS: [(u64, [f64; 14]); 3] = [
     (
         0,
@@ -26,8 +31,8 @@ const SEED_PINS: [(u64, [f64; 14]); 3] = [
             42.31740894609657,
             5.793522365241426,
             0.14176633571684671,
-            0.05544083912910144,
-            0.06066202725590991,
+            0.05544083912826497,
+            0.06066202725510703,
             0.1331144448762842,
             0.032379377996904386,
             0.263463852311574,
@@ -42,14 +47,14 @@ const SEED_PINS: [(u64, [f64; 14]); 3] = [
             0.5714419634897063,
             0.5730000000000001,
             0.019120755612469287,
-            42.29031594595102,
-            5.725789864877555,
+            42.290315945957325,
+            5.725789864893311,
             0.14232758113227462,
-            0.05214667952498976,
-            0.07152967238875214,
-            0.19893637347576032,
+            0.052146679524944096,
+            0.07152967238861133,
+            0.1989363734631553,
             0.032366215518904076,
-            0.263362121656896,
+            0.263362121657007,
             0.0323692256544786,
             0.0,
             0.0,
@@ -63,9 +68,9 @@ const SEED_PINS: [(u64, [f64; 14]); 3] = [
             0.019102262836368178,
             42.330917252473924,
             5.82729313118481,
-            0.15576111947137639,
-            0.053974989300329616,
-            0.12939860492303618,
+            0.15576111947125115,
+            0.05397498930020679,
+            0.12939860492315064,
             0.34267797631675023,
             0.032386148984705335,
             0.2635287977780232,
@@ -82,14 +87,14 @@ const CI_PINS: [(u64, [f64; 14]); 3] = [
             0.5714419634897063,
             0.5750000000000001,
             0.031312612009842256,
-            40.14851513719558,
-            0.3712878429889521,
+            40.14851513719864,
+            0.3712878429966082,
             0.1461066905068611,
-            0.017641440202722302,
-            0.07393661195747386,
+            0.017641440202683302,
+            0.07393661195757023,
             0.19106861409513698,
             0.06421030551072633,
-            0.706831049313128,
+            0.7068310493130725,
             0.0640112809178398,
             0.0,
             0.0,
@@ -104,8 +109,8 @@ const CI_PINS: [(u64, [f64; 14]); 3] = [
             40.47492018751773,
             1.18730046879433,
             0.06256638072361842,
-            0.012870706698017008,
-            0.0363213463322898,
+            0.012870706697959424,
+            0.036321346332368804,
             0.08598877140438077,
             0.04704777445722776,
             0.3771280451693171,
@@ -123,11 +128,11 @@ const CI_PINS: [(u64, [f64; 14]); 3] = [
             40.185957655487165,
             0.46489413871791285,
             0.3464809230486253,
-            -0.03644962398830345,
-            0.08698288827140041,
+            -0.03644962398822842,
+            0.08698288827142252,
             0.1799699833578785,
             0.12594395731513408,
-            1.5003241821617275,
+            1.500324182161783,
             0.1246760437335771,
             f64::NAN,
             0.0,
@@ -217,7 +222,8 @@ fn torque_limits_above_the_need_change_no_bit_and_tight_ones_saturate() {
 fn a_model_equal_to_the_plant_reproduces_the_previous_behaviour() {
     // Before the controller had its own model, varying m2, m3, a3 changed the
     // controller's model too. `simulate --m3 1.5 --m2 0.8 --a3 1.02
-    // --stiffness-noise-std 400 --seed 9 --duration 3 --ss-window 1` printed:
+    // --stiffness-noise-std 400 --seed 9 --duration 3 --ss-window 1` printed
+    // (re-pinned with the libm crate's elementary functions, as above):
     let before = [
         0.5713519322401682,
         0.5730000000000001,
@@ -225,8 +231,8 @@ fn a_model_equal_to_the_plant_reproduces_the_previous_behaviour() {
         41.683073861803315,
         4.207684654508288,
         0.1646430310489091,
-        0.08374316335886911,
-        0.10213487514844798,
+        0.08374316335868344,
+        0.10213487514795785,
         0.24644999747540908,
         0.030511264329725098,
         0.26681369293890533,
@@ -289,6 +295,21 @@ fn mismatch_on_the_simd_lanes_equals_the_scalar_path_lane_by_lane() {
     }
     // Lanes alone (a partial batch, other neighbours) give the same bits.
     assert_eq!(simulate_batch(&inputs[2..], &reference), batch[2..].to_vec());
+    // Eight lanes (the AVX-512 width) on every path the CPU has: the same
+    // bits in every lane, whatever its neighbours and the batch's length.
+    let eight: Vec<RunInput> =
+        (0..8).map(|i| RunInput { scenario: &scen[i % 4], gains: &gains[i / 4], rng: rng(60 + i as u64) }).collect();
+    let singles: Vec<RunOutcome> =
+        (0..8).map(|i| simulate(&scen[i % 4], &gains[i / 4], &reference, rng(60 + i as u64), None)).collect();
+    for path in SimdPath::ALL.into_iter().filter(|p| p.available()) {
+        for r in [0..8, 0..5, 3..8, 6..8] {
+            assert_eq!(
+                simulate_batch_on(path, &eight[r.clone()], &reference),
+                singles[r.clone()],
+                "{path}, runs {r:?}"
+            );
+        }
+    }
     // The mismatch is real: lane 3 (model = plant but a delayed, biased,
     // filtered sensor) differs from the ideal sensor.
     let ideal = Scenario { sensor_delay: 0, force_bias: 0.0, force_filter_time_constant: 0.0, ..scen[3].clone() };
