@@ -9,6 +9,7 @@ pub mod stats;
 pub mod bins;
 pub mod regions;
 pub mod sensitivity;
+pub mod summary;
 
 pub use compare::{Arm, CompareError, CompareSettings, Comparison, GateOutcome, MetricChange, Verdict, sig3, sig3_opt};
 pub use stats::{

@@ -21,7 +21,7 @@ use crate::analysis::wilson;
 use crate::metrics::METRIC_NAMES;
 use crate::model::{PARAMS, ParamKind, Scenario};
 use crate::sim::TraceRow;
-use crate::study::{Dist, Plan, RunRow, Study};
+use crate::study::{Plan, RunRow, Study};
 pub use results::temp_path;
 
 /// Hands memory freed by a finished phase back to the system (glibc keeps
@@ -88,8 +88,9 @@ pub struct RunsBuilder<'a> {
     seed: Vec<u64>,
     gain: Vec<u32>,
     values: Vec<Vec<f64>>,
-    metrics: Vec<Vec<Option<f64>>>,
-    losses: Vec<Option<u32>>,
+    /// Per `f64` metric its values (0 where null) and whether each is set.
+    metrics: Vec<(Vec<f64>, Vec<bool>)>,
+    losses: (Vec<u32>, Vec<bool>),
     diverged: Vec<bool>,
     pass: Vec<bool>,
     last: Option<(u64, Scenario)>,
@@ -106,8 +107,10 @@ impl<'a> RunsBuilder<'a> {
             seed: Vec::with_capacity(capacity),
             gain: Vec::with_capacity(capacity),
             values: (0..n_cols).map(|_| Vec::with_capacity(capacity)).collect(),
-            metrics: (0..METRIC_NAMES.len() - 1).map(|_| Vec::with_capacity(capacity)).collect(),
-            losses: Vec::with_capacity(capacity),
+            metrics: (0..METRIC_NAMES.len() - 1)
+                .map(|_| (Vec::with_capacity(capacity), Vec::with_capacity(capacity)))
+                .collect(),
+            losses: (Vec::with_capacity(capacity), Vec::with_capacity(capacity)),
             diverged: Vec::with_capacity(capacity),
             pass: Vec::with_capacity(capacity),
             last: None,
@@ -143,9 +146,13 @@ impl<'a> RunsBuilder<'a> {
             let mut i = 0;
             for m in METRIC_NAMES {
                 if m == "contact_losses" {
-                    self.losses.push(r.outcome.metrics.contact_losses);
+                    let v = r.outcome.metrics.contact_losses;
+                    self.losses.0.push(v.unwrap_or(0));
+                    self.losses.1.push(v.is_some());
                 } else {
-                    self.metrics[i].push(r.outcome.metrics.get(m));
+                    let v = r.outcome.metrics.get(m);
+                    self.metrics[i].0.push(v.unwrap_or(0.0));
+                    self.metrics[i].1.push(v.is_some());
                     i += 1;
                 }
             }
@@ -164,16 +171,17 @@ impl<'a> RunsBuilder<'a> {
         self.run.is_empty()
     }
 
-    /// The table of the rows appended.
+    /// The table of the rows appended. Its columns take over the builder's
+    /// buffers (no copy of the values), so a row group costs its columns
+    /// once: about 9 bytes a row per metric.
     pub fn finish(self) -> PolarsResult<DataFrame> {
         let n = self.run.len();
         let study = self.study;
-        let gains: Vec<&str> = self.gain.iter().map(|&g| study.gains[g as usize].name.as_str()).collect();
-        let mut cols: Vec<Column> = vec![
-            Column::new("run".into(), self.run),
-            Column::new("seed".into(), self.seed),
-            Column::new("gain_set".into(), gains),
-        ];
+        let names = self.gain.iter().map(|&g| study.gains[g as usize].name.as_str());
+        let gains = StringChunked::from_iter_values("gain_set".into(), names);
+        drop(self.gain);
+        let mut cols: Vec<Column> =
+            vec![Column::new("run".into(), self.run), Column::new("seed".into(), self.seed), gains.into_column()];
         let n_cols = self.values.len();
         for ((name, dtype), v) in runs_schema(study).into_iter().skip(3).take(n_cols).zip(self.values) {
             if dtype == DataType::UInt32 {
@@ -183,18 +191,33 @@ impl<'a> RunsBuilder<'a> {
             }
         }
         let mut metrics = self.metrics.into_iter();
-        let mut losses = self.losses;
+        let mut losses = Some(self.losses);
         for m in METRIC_NAMES {
             if m == "contact_losses" {
-                cols.push(Column::new(m.into(), std::mem::take(&mut losses)));
+                let (v, set) = losses.take().expect("one contact_losses");
+                cols.push(nullable::<UInt32Type>(m, v, set));
             } else {
-                cols.push(Column::new(m.into(), metrics.next().expect("one per metric")));
+                let (v, set) = metrics.next().expect("one per metric");
+                cols.push(nullable::<Float64Type>(m, v, set));
             }
         }
         cols.push(Column::new("diverged".into(), self.diverged));
         cols.push(Column::new("pass".into(), self.pass));
         DataFrame::new(n, cols)
     }
+}
+
+/// A column of `values` that is null where `set` is false, taking over the
+/// buffer of `values` (the flags become a bitmap, 1 bit a value).
+fn nullable<T: PolarsNumericType>(name: &str, values: Vec<T::Native>, set: Vec<bool>) -> Column {
+    let valid = if set.iter().all(|s| *s) {
+        None
+    } else {
+        let mask = BooleanChunked::from_slice("".into(), &set);
+        drop(set);
+        mask.downcast_iter().next().map(|a| a.values().clone())
+    };
+    ChunkedArray::<T>::from_vec_validity(name.into(), values, valid).into_column()
 }
 
 /// The Arrow schema stored in the file's metadata, at the oldest Arrow
@@ -265,114 +288,279 @@ pub fn read_columns(path: &Path, names: &[&str]) -> PolarsResult<DataFrame> {
         .map_err(|e| at_path(path, e))
 }
 
-/// Aggregates `lf` (a scan of the runs table at `runs_path`) per `keys`:
-/// runs, diverged, passed and the quantiles of every metric, in the order of
-/// `keys`.
-///
-/// Exact quantiles need every value of a group at once, so the metrics are
-/// aggregated one at a time, and the keys are grouped only once: the first
-/// pass (keys, `diverged`, `pass`) also gives the rows of every group, as a
-/// group number per row (4 bytes a run). Each metric is then read alone from
-/// the file and grouped by that number, so a pass holds one metric column
-/// and the group numbers (about 13 bytes a run, 26 MB at 2·10⁶ runs) and
-/// never the key columns (strings) or the rest of the table. The groups hold
-/// the same rows in the same (ascending) order as a group by on the keys,
-/// so every aggregate is the same bit for bit.
-fn aggregate(lf: LazyFrame, runs_path: &Path, keys: &[&str]) -> PolarsResult<DataFrame> {
-    let order: Vec<PlSmallStr> = keys.iter().map(|k| (*k).into()).collect();
-    let by = || keys.iter().map(|k| col(*k)).collect::<Vec<_>>();
-    let mut df = lf
-        .with_row_index("__row", None)
-        .group_by(by())
-        .agg([
-            len().cast(DataType::UInt64).alias("runs"),
-            col("diverged").cast(DataType::UInt64).sum().alias("diverged"),
-            col("pass").cast(DataType::UInt64).sum().alias("passed"),
-            col("__row"),
-        ])
-        .sort(order, SortMultipleOptions::default().with_maintain_order(true))
-        .collect()?;
-    let rows: u64 = df.column("runs")?.u64()?.into_no_null_iter().sum();
-    let mut group = vec![0u32; rows as usize];
-    let lists = df.column("__row")?.list()?;
-    for g in 0..lists.len() {
-        let members = lists.get_as_series(g).expect("every group has rows");
-        for r in members.idx()?.into_no_null_iter() {
-            group[r as usize] = g as u32;
+/// The values of column `name` of the Parquet table at `path` as `f64`
+/// (booleans as 0/1), handed to `f` in row order with the row index: only
+/// that column is read, and it is dropped before returning.
+pub(crate) fn for_each_value(path: &Path, name: &str, mut f: impl FnMut(usize, Option<f64>)) -> PolarsResult<usize> {
+    let df = read_columns(path, &[name])?;
+    let s = df.columns()[0].as_materialized_series();
+    if let Ok(b) = s.bool() {
+        for (r, v) in b.iter().enumerate() {
+            f(r, v.map(f64::from));
         }
+        return Ok(b.len());
     }
-    df = df.drop("__row")?;
-    let group = Column::new("__group".into(), group);
-    for m in METRIC_NAMES {
-        let values = read_columns(runs_path, &[m])?;
-        let part = DataFrame::new(group.len(), vec![group.clone(), values.columns()[0].clone()])?;
-        drop(values);
-        let c = || col(m).cast(DataType::Float64);
-        let mut aggs = vec![c().mean().alias(format!("{m}_mean").as_str())];
-        for (q, tag) in [(0.05, "p5"), (0.5, "p50"), (0.95, "p95")] {
-            aggs.push(c().quantile(lit(q), QuantileMethod::Linear).alias(format!("{m}_{tag}").as_str()));
-        }
-        aggs.push(c().max().alias(format!("{m}_max").as_str()));
-        let part = part
-            .lazy()
-            .group_by([col("__group")])
-            .agg(aggs)
-            .sort(["__group"], SortMultipleOptions::default())
-            .collect()?;
-        let cols: Vec<Column> = part.columns()[1..].to_vec();
-        df.hstack_mut(&cols)?;
-        release_free_memory();
+    let s = s.cast(&DataType::Float64)?;
+    drop(df);
+    let ca = s.f64()?;
+    for (r, v) in ca.iter().enumerate() {
+        f(r, v);
     }
-    Ok(df)
+    Ok(ca.len())
 }
 
-/// The summary of the runs table at `runs_path`: one row per gain set, then
-/// (if the study names `group_by`) one row per gain set and group cell, each
-/// with runs, diverged, passed, the pass rate with its Wilson interval, and
-/// mean, p5, p50, p95 and max of every metric. Group columns are null on
-/// the per-gain-set rows; continuous parameters are grouped in
-/// `group_bins` equal bins (`<param>_bin_lo`, `<param>_bin_hi`).
-pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame> {
-    let path = runs_path.to_string_lossy().into_owned();
-    let scan = LazyFrame::scan_parquet(PlRefPath::new(path.as_str()), ScanArgsParquet::default())?;
-    // Gain sets in study order, not alphabetical.
-    let mut index = lit(0u32);
-    for (i, g) in study.gains.iter().enumerate().rev() {
-        index = when(col("gain_set").eq(lit(g.name.as_str()))).then(lit(i as u32)).otherwise(index);
+/// How the rows of the runs table fall into the summary's rows: the group
+/// of every row (4 bytes a run), and per group its gain set and its cell of
+/// each `group_by` key.
+struct Grouping {
+    of_row: Vec<u32>,
+    /// Per group: gain set index and, per key, the key's category.
+    groups: Vec<(usize, Vec<u32>)>,
+}
+
+/// A `group_by` key of the summary: a `values` parameter is grouped by its
+/// value, a continuous one in equal bins.
+enum Key {
+    /// The distinct values of the column (as in the table), ascending.
+    Values { name: String, dtype: DataType, values: Vec<f64> },
+    /// The bin edges (`group_bins + 1`).
+    Bins { name: String, edges: Vec<f64> },
+}
+
+/// polars' grouping of float keys: `-0.0` is `0.0`, every NaN one NaN.
+fn canonical(v: f64) -> u64 {
+    if v.is_nan() { f64::NAN.to_bits() } else { (v + 0.0).to_bits() }
+}
+
+/// The bin of `v`: the first `b` with `v < edges[b + 1]`, else the last
+/// (the rule of the summary's bins; see [`crate::analysis::bins`]).
+fn summary_bin(edges: &[f64], v: f64) -> u32 {
+    let bins = edges.len() - 1;
+    (0..bins - 1).find(|&b| v < edges[b + 1]).unwrap_or(bins - 1) as u32
+}
+
+impl Grouping {
+    /// One group per gain set: run `r` (row `r`) belongs to gain set
+    /// `r % gains`.
+    fn by_gain_set(rows: usize, gains: usize) -> Self {
+        let of_row = (0..rows).map(|r| (r % gains) as u32).collect();
+        let present = gains.min(rows);
+        Grouping { of_row, groups: (0..present).map(|g| (g, Vec::new())).collect() }
     }
-    let mut lf = scan.with_column(index.alias("gain_index"));
-    let mut keys = Vec::new();
+
+    /// One group per gain set and cell of `keys` that holds runs, in the
+    /// order of (gain set, key categories): each key column is read alone.
+    fn by_keys(path: &Path, rows: usize, gains: usize, keys: &mut [Key]) -> PolarsResult<Self> {
+        // A mixed-radix code per row: gain set, then each key's category.
+        let mut code: Vec<u64> = (0..rows).map(|r| (r % gains) as u64).collect();
+        let mut radix = Vec::with_capacity(keys.len());
+        for key in keys.iter_mut() {
+            match key {
+                Key::Values { name, values, .. } => {
+                    let mut seen: Vec<(u64, f64)> = Vec::new();
+                    let mut cat = Vec::with_capacity(rows);
+                    let n = for_each_value(path, name, |_, v| {
+                        let v = v.unwrap_or(f64::NAN);
+                        let c = canonical(v);
+                        let i = seen.iter().position(|(k, _)| *k == c).unwrap_or_else(|| {
+                            seen.push((c, v));
+                            seen.len() - 1
+                        });
+                        cat.push(i as u32);
+                    })?;
+                    check_rows(path, n, rows)?;
+                    // Categories in ascending order of value.
+                    let mut order: Vec<usize> = (0..seen.len()).collect();
+                    order.sort_by(|&a, &b| crate::analysis::summary::total_order(&seen[a].1, &seen[b].1));
+                    let mut rank = vec![0u64; seen.len()];
+                    for (r, &i) in order.iter().enumerate() {
+                        rank[i] = r as u64;
+                    }
+                    *values = order.iter().map(|&i| seen[i].1).collect();
+                    for (c, k) in code.iter_mut().zip(&cat) {
+                        *c = *c * seen.len() as u64 + rank[*k as usize];
+                    }
+                    radix.push(seen.len() as u64);
+                }
+                Key::Bins { name, edges } => {
+                    let bins = (edges.len() - 1) as u64;
+                    let n = for_each_value(path, name, |r, v| {
+                        code[r] = code[r] * bins + summary_bin(edges, v.unwrap_or(f64::NAN)) as u64;
+                    })?;
+                    check_rows(path, n, rows)?;
+                    radix.push(bins);
+                }
+            }
+        }
+        let mut present: Vec<u64> = {
+            let mut seen = std::collections::HashSet::new();
+            code.iter().copied().filter(|c| seen.insert(*c)).collect()
+        };
+        present.sort_unstable();
+        let number: std::collections::HashMap<u64, u32> =
+            present.iter().enumerate().map(|(i, c)| (*c, i as u32)).collect();
+        let of_row = code.iter().map(|c| number[c]).collect();
+        drop(code);
+        let groups = present
+            .iter()
+            .map(|&c| {
+                let mut rest = c;
+                let mut cats = vec![0u32; radix.len()];
+                for (slot, r) in cats.iter_mut().zip(&radix).rev() {
+                    *slot = (rest % r) as u32;
+                    rest /= r;
+                }
+                (rest as usize, cats)
+            })
+            .collect();
+        Ok(Grouping { of_row, groups })
+    }
+
+    /// Rows in each group.
+    fn sizes(&self) -> Vec<usize> {
+        let mut n = vec![0usize; self.groups.len()];
+        for &g in &self.of_row {
+            n[g as usize] += 1;
+        }
+        n
+    }
+}
+
+fn check_rows(path: &Path, n: usize, rows: usize) -> PolarsResult<()> {
+    if n == rows {
+        return Ok(());
+    }
+    Err(PolarsError::ComputeError(
+        format!("{}: columns of different lengths ({n} and {rows} rows)", path.display()).into(),
+    ))
+}
+
+/// The aggregates of the runs table at `path` per group of `grouping`: runs,
+/// diverged, passed and the mean, quantiles and max of every metric, as
+/// columns in that order.
+///
+/// Exact quantiles need every value of a group at once, so the metrics are
+/// aggregated one at a time: a pass reads one metric column alone, hands
+/// each group its non-null values and drops the column before the
+/// aggregates are computed, so it holds one column (8 bytes a run), the
+/// groups' values (at most 8 bytes a run) and the group numbers (4 bytes a
+/// run): 40 MB at 2·10⁶ runs, and never the table's other columns.
+fn aggregate(path: &Path, grouping: &Grouping) -> PolarsResult<Vec<Column>> {
+    use crate::analysis::summary::{QUANTILES, metric_stats};
+    use rayon::prelude::*;
+    let rows = grouping.of_row.len();
+    let sizes = grouping.sizes();
+    let mut cols = vec![Column::new("runs".into(), sizes.iter().map(|&s| s as u64).collect::<Vec<u64>>())];
+    for (name, out) in [("diverged", "diverged"), ("pass", "passed")] {
+        let mut count = vec![0u64; sizes.len()];
+        let n = for_each_value(path, name, |r, v| {
+            count[grouping.of_row[r] as usize] += u64::from(v == Some(1.0));
+        })?;
+        check_rows(path, n, rows)?;
+        cols.push(Column::new(out.into(), count));
+    }
+    for m in METRIC_NAMES {
+        let mut values: Vec<Vec<f64>> = sizes.iter().map(|&s| Vec::with_capacity(s)).collect();
+        let n = for_each_value(path, m, |r, v| {
+            if let Some(v) = v {
+                values[grouping.of_row[r] as usize].push(v);
+            }
+        })?;
+        check_rows(path, n, rows)?;
+        let stats: Vec<_> = values.par_iter_mut().zip(&sizes).map(|(v, &len)| metric_stats(v, len)).collect();
+        drop(values);
+        cols.push(Column::new(format!("{m}_mean").as_str().into(), stats.iter().map(|s| s.mean).collect::<Vec<_>>()));
+        for (i, (_, tag)) in QUANTILES.iter().enumerate() {
+            let v: Vec<Option<f64>> = stats.iter().map(|s| s.quantiles[i]).collect();
+            cols.push(Column::new(format!("{m}_{tag}").as_str().into(), v));
+        }
+        cols.push(Column::new(format!("{m}_max").as_str().into(), stats.iter().map(|s| s.max).collect::<Vec<_>>()));
+        release_free_memory();
+    }
+    Ok(cols)
+}
+
+/// The key columns of the summary rows of `grouping` (`None`: the
+/// per-gain-set rows, where every key is null).
+fn key_columns(keys: &[Key], grouping: &Grouping, per_gain_set: bool) -> PolarsResult<Vec<Column>> {
+    let h = grouping.groups.len();
+    let mut cols = Vec::new();
+    for (i, key) in keys.iter().enumerate() {
+        match key {
+            Key::Values { name, dtype, values } => {
+                let c = if per_gain_set {
+                    Column::full_null(name.as_str().into(), h, dtype)
+                } else {
+                    let v: Vec<f64> = grouping.groups.iter().map(|(_, cats)| values[cats[i] as usize]).collect();
+                    Column::new(name.as_str().into(), v).cast(dtype)?
+                };
+                cols.push(c);
+            }
+            Key::Bins { name, edges } => {
+                for (side, at) in [("lo", 0usize), ("hi", 1)] {
+                    let col_name = format!("{name}_bin_{side}");
+                    cols.push(if per_gain_set {
+                        Column::full_null(col_name.as_str().into(), h, &DataType::Float64)
+                    } else {
+                        let v: Vec<f64> =
+                            grouping.groups.iter().map(|(_, cats)| edges[cats[i] as usize + at]).collect();
+                        Column::new(col_name.as_str().into(), v)
+                    });
+                }
+            }
+        }
+    }
+    Ok(cols)
+}
+
+/// The summary of the runs table at `runs_path` (the whole study's runs in
+/// run order): one row per gain set, then (if the study names `group_by`)
+/// one row per gain set and group cell, each with runs, diverged, passed,
+/// the pass rate with its Wilson interval, and mean, p5, p50, p95 and max of
+/// every metric. Group columns are null on the per-gain-set rows;
+/// continuous parameters are grouped in `group_bins` equal bins
+/// (`<param>_bin_lo`, `<param>_bin_hi`).
+///
+/// Run `r` is row `r`, so its gain set is `r % gains` and no string column
+/// is read; the tables are the same bit for bit as polars' group-by on the
+/// gain set and keys gave (see [`crate::analysis::summary`]).
+pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame> {
+    let rows = for_each_value(runs_path, "pass", |_, _| {})?;
+    if rows as u64 != study.total_runs() {
+        return Err(PolarsError::ComputeError(
+            format!("{}: holds {rows} rows, not the study's {} runs", runs_path.display(), study.total_runs()).into(),
+        ));
+    }
+    let gains = study.gains.len();
+    let schema: std::collections::HashMap<String, DataType> = runs_schema(study).into_iter().collect();
+    let mut keys: Vec<Key> = Vec::new();
     for name in &study.group_by {
         let (_, d) = study.vary.iter().find(|(n, _)| n == name).expect("validated group_by");
-        if matches!(d, Dist::Values(_)) {
-            keys.push(name.clone());
-            continue;
-        }
-        let edges = crate::analysis::bins::dist_edges(d, study.group_bins).expect("values are grouped by value");
-        let bins = edges.len() - 1;
-        let (mut lo, mut hi) = (lit(edges[bins - 1]), lit(edges[bins]));
-        for b in (0..bins - 1).rev() {
-            let cond = col(name.as_str()).lt(lit(edges[b + 1]));
-            lo = when(cond.clone()).then(lit(edges[b])).otherwise(lo);
-            hi = when(cond).then(lit(edges[b + 1])).otherwise(hi);
-        }
-        let (lo_name, hi_name) = (format!("{name}_bin_lo"), format!("{name}_bin_hi"));
-        lf = lf.with_columns([lo.alias(lo_name.as_str()), hi.alias(hi_name.as_str())]);
-        keys.push(lo_name);
-        keys.push(hi_name);
+        keys.push(match crate::analysis::bins::dist_edges(d, study.group_bins) {
+            None => Key::Values {
+                name: name.clone(),
+                dtype: schema.get(name).cloned().unwrap_or(DataType::Float64),
+                values: Vec::new(),
+            },
+            Some(edges) => Key::Bins { name: name.clone(), edges },
+        });
     }
-    let mut df = aggregate(lf.clone(), runs_path, &["gain_index", "gain_set"])?;
+    let frame = |grouping: &Grouping, keys: &[Key], per_gain_set: bool| -> PolarsResult<DataFrame> {
+        let names: Vec<&str> = grouping.groups.iter().map(|(g, _)| study.gains[*g].name.as_str()).collect();
+        let mut cols = vec![Column::new("gain_set".into(), names)];
+        cols.extend(key_columns(keys, grouping, per_gain_set)?);
+        cols.extend(aggregate(runs_path, grouping)?);
+        DataFrame::new(grouping.groups.len(), cols)
+    };
+    let mut df = frame(&Grouping::by_gain_set(rows, gains), &keys, true)?;
+    release_free_memory();
     if !keys.is_empty() {
-        let all: Vec<&str> = ["gain_index", "gain_set"].into_iter().chain(keys.iter().map(String::as_str)).collect();
-        let grouped = aggregate(lf.clone(), runs_path, &all)?;
-        let schema = lf.collect_schema()?;
-        for (i, k) in keys.iter().enumerate() {
-            let dtype = schema.get(k.as_str()).cloned().unwrap_or(DataType::Float64);
-            df.insert_column(2 + i, Column::full_null(k.as_str().into(), df.height(), &dtype))?;
-        }
+        let grouping = Grouping::by_keys(runs_path, rows, gains, &mut keys)?;
+        let grouped = frame(&grouping, &keys, false)?;
+        drop(grouping);
         df.vstack_mut(&grouped)?;
+        release_free_memory();
     }
-    let mut df = df.drop("gain_index")?;
     let runs = df.column("runs")?.u64()?.clone();
     let passed = df.column("passed")?.u64()?.clone();
     let (mut rate, mut lo, mut hi) = (Vec::new(), Vec::new(), Vec::new());
@@ -417,9 +605,10 @@ pub fn write_trace(rows: &[TraceRow], path: &Path) -> PolarsResult<()> {
 mod tests {
     use super::*;
 
-    /// The aggregation as one pass over all columns (what `summary.parquet`
-    /// was computed with before the metrics were aggregated one by one).
-    fn aggregate_at_once(lf: LazyFrame, keys: &[&str]) -> PolarsResult<DataFrame> {
+    /// The aggregation as polars' one pass over all columns (what
+    /// `summary.parquet` was computed with before the summary was
+    /// aggregated in Rust).
+    fn aggregate_by_polars(lf: LazyFrame, keys: &[&str]) -> PolarsResult<DataFrame> {
         let mut aggs = vec![
             len().cast(DataType::UInt64).alias("runs"),
             col("diverged").cast(DataType::UInt64).sum().alias("diverged"),
@@ -440,8 +629,13 @@ mod tests {
             .collect()
     }
 
+    fn bits(c: &Column) -> Vec<Option<u64>> {
+        let c = c.cast(&DataType::Float64).unwrap();
+        c.f64().unwrap().iter().map(|v| v.map(f64::to_bits)).collect()
+    }
+
     #[test]
-    fn metrics_aggregated_one_by_one_equal_one_pass_bit_for_bit() {
+    fn summary_aggregates_equal_polars_group_by_bit_for_bit() {
         let n = 5000usize;
         let mut x = 0x9e37_79b9_7f4a_7c15u64;
         let mut next = || {
@@ -450,20 +644,32 @@ mod tests {
             x ^= x << 17;
             x
         };
+        let gains = 3usize;
+        let edges = vec![0.0, 2.5, 5.0, 7.5, 10.0];
         let mut cols = vec![
-            Column::new("g".into(), (0..n).map(|i| ["b", "a", "c"][i % 3]).collect::<Vec<_>>()),
-            Column::new("k".into(), (0..n).map(|_| (next() % 4) as u32).collect::<Vec<u32>>()),
+            Column::new("g".into(), (0..n).map(|i| (i % gains) as u32).collect::<Vec<u32>>()),
+            Column::new("k".into(), (0..n).map(|_| [3u32, 0, 7, 1][(next() % 4) as usize]).collect::<Vec<u32>>()),
+            Column::new("x".into(), (0..n).map(|_| (next() % 1200) as f64 / 100.0 - 1.0).collect::<Vec<f64>>()),
             Column::new("diverged".into(), (0..n).map(|_| next() % 7 == 0).collect::<Vec<bool>>()),
             Column::new("pass".into(), (0..n).map(|_| next() % 2 == 0).collect::<Vec<bool>>()),
         ];
-        for m in METRIC_NAMES {
+        for (mi, m) in METRIC_NAMES.iter().enumerate() {
             let v: Vec<Option<f64>> = (0..n)
-                .map(|_| {
+                .map(|i| {
                     let r = next();
-                    (r % 11 != 0).then(|| (r >> 11) as f64 / (1u64 << 53) as f64 * 1e3 - 17.0)
+                    // One metric without nulls, one null in one cell, ties, repeats.
+                    let null = mi != 0 && (r % 11 == 0 || (mi == 1 && i % gains == 2));
+                    (!null).then(|| {
+                        if mi == 2 { (r % 5) as f64 } else { (r >> 11) as f64 / (1u64 << 53) as f64 * 1e3 - 17.0 }
+                    })
                 })
                 .collect();
-            cols.push(Column::new(m.into(), v));
+            if *m == "contact_losses" {
+                let v: Vec<Option<u32>> = v.iter().map(|v| v.map(|f| f.abs() as u32)).collect();
+                cols.push(Column::new((*m).into(), v));
+            } else {
+                cols.push(Column::new((*m).into(), v));
+            }
         }
         let mut df = DataFrame::new(n, cols).unwrap();
         // Through a Parquet file of several row groups, as summaries are read.
@@ -472,17 +678,36 @@ mod tests {
         ParquetWriter::new(File::create(&path).unwrap()).with_row_group_size(Some(777)).finish(&mut df).unwrap();
         let p = path.to_string_lossy().into_owned();
         let lf = LazyFrame::scan_parquet(PlRefPath::new(p.as_str()), ScanArgsParquet::default()).unwrap();
-        for keys in [&["g"][..], &["g", "k"][..]] {
-            let a = aggregate(lf.clone(), &path, keys).unwrap();
-            let b = aggregate_at_once(lf.clone(), keys).unwrap();
-            assert_eq!(a.get_column_names(), b.get_column_names());
-            assert!(a.equals_missing(&b), "{keys:?}");
-            for (x, y) in a.columns().iter().zip(b.columns()) {
-                if let (Ok(x), Ok(y)) = (x.f64(), y.f64()) {
-                    let bits = |c: &Float64Chunked| c.iter().map(|v| v.map(f64::to_bits)).collect::<Vec<_>>();
-                    assert_eq!(bits(x), bits(y), "{}", x.name());
-                }
-            }
+        // The summary's bin rule, as the polars expression it replaces.
+        let (mut lo, mut hi) = (lit(edges[3]), lit(edges[4]));
+        for b in (0..3).rev() {
+            let cond = col("x").lt(lit(edges[b + 1]));
+            lo = when(cond.clone()).then(lit(edges[b])).otherwise(lo);
+            hi = when(cond).then(lit(edges[b + 1])).otherwise(hi);
         }
+        let lf = lf.with_columns([lo.alias("x_bin_lo"), hi.alias("x_bin_hi")]);
+
+        let check = |grouping: &Grouping, keys: &[Key], by: &[&str]| {
+            let want = aggregate_by_polars(lf.clone(), by).unwrap();
+            let mut got = key_columns(keys, grouping, false).unwrap();
+            got.extend(aggregate(&path, grouping).unwrap());
+            assert_eq!(grouping.groups.iter().map(|(g, _)| *g as u32).collect::<Vec<_>>(), {
+                let g = want.column("g").unwrap().u32().unwrap();
+                g.into_no_null_iter().collect::<Vec<_>>()
+            });
+            assert_eq!(got.len(), want.width() - 1, "{by:?}");
+            for (a, b) in got.iter().zip(&want.columns()[1..]) {
+                assert_eq!(a.name(), b.name());
+                assert_eq!(a.dtype(), b.dtype(), "{}", a.name());
+                assert_eq!(bits(a), bits(b), "{by:?}: {}", a.name());
+            }
+        };
+        check(&Grouping::by_gain_set(n, gains), &[], &["g"]);
+        let mut keys = vec![
+            Key::Values { name: "k".into(), dtype: DataType::UInt32, values: Vec::new() },
+            Key::Bins { name: "x".into(), edges: edges.clone() },
+        ];
+        let grouping = Grouping::by_keys(&path, n, gains, &mut keys).unwrap();
+        check(&grouping, &keys, &["g", "k", "x_bin_lo", "x_bin_hi"]);
     }
 }
