@@ -74,12 +74,18 @@ impl FailureBox {
 
 type Bounds = Vec<(Option<f64>, Option<f64>)>;
 
-fn inside(x: &[Vec<f64>], bounds: &Bounds, r: usize) -> bool {
+/// A run's index among the inputs (4 bytes, so the row lists of a search
+/// over millions of runs stay small).
+type Row = u32;
+
+fn inside(x: &[Vec<f64>], bounds: &Bounds, r: Row) -> bool {
+    let r = r as usize;
     bounds.iter().zip(x).all(|((lo, hi), col)| lo.is_none_or(|l| col[r] >= l) && hi.is_none_or(|h| col[r] <= h))
 }
 
 /// Inside on every parameter but `skip`.
-fn inside_but(x: &[Vec<f64>], bounds: &Bounds, r: usize, skip: usize) -> bool {
+fn inside_but(x: &[Vec<f64>], bounds: &Bounds, r: Row, skip: usize) -> bool {
+    let r = r as usize;
     bounds
         .iter()
         .zip(x)
@@ -87,8 +93,8 @@ fn inside_but(x: &[Vec<f64>], bounds: &Bounds, r: usize, skip: usize) -> bool {
         .all(|(j, ((lo, hi), col))| j == skip || (lo.is_none_or(|l| col[r] >= l) && hi.is_none_or(|h| col[r] <= h)))
 }
 
-fn count(rows: &[usize], fail: &[bool]) -> (usize, usize) {
-    (rows.len(), rows.iter().filter(|&&r| fail[r]).count())
+fn count(rows: &[Row], fail: &[bool]) -> (usize, usize) {
+    (rows.len(), rows.iter().filter(|&&r| fail[r as usize]).count())
 }
 
 /// One candidate cut: the new bound on one side of one parameter, and what
@@ -102,17 +108,10 @@ struct Cut {
 }
 
 /// The cuts of `alpha` of `rows` from both ends of parameter `dim`.
-fn cuts(
-    col: &[f64],
-    rows: &[usize],
-    fail: &[bool],
-    dim: usize,
-    alpha: f64,
-    scratch: &mut Vec<f64>,
-) -> [Option<Cut>; 2] {
+fn cuts(col: &[f64], rows: &[Row], fail: &[bool], dim: usize, alpha: f64, scratch: &mut Vec<f64>) -> [Option<Cut>; 2] {
     let n = rows.len();
     scratch.clear();
-    scratch.extend(rows.iter().map(|&r| col[r]));
+    scratch.extend(rows.iter().map(|&r| col[r as usize]));
     let m = ((alpha * n as f64).ceil() as usize).clamp(1, n.saturating_sub(1).max(1));
     let (min, max) = scratch.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
     if n < 2 || min == max {
@@ -132,9 +131,9 @@ fn cuts(
         let gone = |x: f64| if upper { x > v } else { x < v };
         let (mut removed, mut removed_fail) = (0, 0);
         for &r in rows {
-            if gone(col[r]) {
+            if gone(col[r as usize]) {
                 removed += 1;
-                removed_fail += usize::from(fail[r]);
+                removed_fail += usize::from(fail[r as usize]);
             }
         }
         (removed > 0).then_some(Cut { dim, upper, bound: v, removed, removed_fail })
@@ -159,7 +158,7 @@ fn f1(fails: usize, n: usize, total_fail: usize) -> f64 {
 }
 
 /// The box of `active` runs found by peeling, choosing and pasting.
-fn find_box(x: &[Vec<f64>], fail: &[bool], active: &[usize], min_n: usize, alpha: f64) -> Bounds {
+fn find_box(x: &[Vec<f64>], fail: &[bool], active: &[Row], min_n: usize, alpha: f64) -> Bounds {
     let k = x.len();
     let total_fail = count(active, fail).1;
     let mut bounds: Bounds = vec![(None, None); k];
@@ -191,20 +190,21 @@ fn find_box(x: &[Vec<f64>], fail: &[bool], active: &[usize], min_n: usize, alpha
         let Some((_, c)) = pick else { break };
         apply(&mut bounds, &c);
         let col = &x[c.dim];
-        rows.retain(|&r| if c.upper { col[r] <= c.bound } else { col[r] >= c.bound });
+        rows.retain(|&r| if c.upper { col[r as usize] <= c.bound } else { col[r as usize] >= c.bound });
         let (n, nf) = count(&rows, fail);
         let score = f1(nf, n, total_fail);
         if score > best.0 {
             best = (score, bounds.clone());
         }
     }
+    drop((rows, scratch));
     paste(x, fail, active, best.1, alpha)
 }
 
 /// Widens `bounds` while that does not lower the density of the box among `active`.
-fn paste(x: &[Vec<f64>], fail: &[bool], active: &[usize], mut bounds: Bounds, alpha: f64) -> Bounds {
+fn paste(x: &[Vec<f64>], fail: &[bool], active: &[Row], mut bounds: Bounds, alpha: f64) -> Bounds {
     loop {
-        let rows: Vec<usize> = active.iter().copied().filter(|&r| inside(x, &bounds, r)).collect();
+        let rows: Vec<Row> = active.iter().copied().filter(|&r| inside(x, &bounds, r)).collect();
         let (n, nf) = count(&rows, fail);
         let density = nf as f64 / n as f64;
         let step = ((alpha * n as f64).ceil() as usize).max(1);
@@ -214,21 +214,27 @@ fn paste(x: &[Vec<f64>], fail: &[bool], active: &[usize], mut bounds: Bounds, al
                 let bound = if upper { bounds[dim].1 } else { bounds[dim].0 };
                 let Some(b) = bound else { continue };
                 // Runs just beyond this side, nearest first.
-                let mut beyond: Vec<usize> = active
+                let mut beyond: Vec<Row> = active
                     .iter()
                     .copied()
-                    .filter(|&r| inside_but(x, &bounds, r, dim) && if upper { col[r] > b } else { col[r] < b })
+                    .filter(|&r| {
+                        let v = col[r as usize];
+                        inside_but(x, &bounds, r, dim) && if upper { v > b } else { v < b }
+                    })
                     .collect();
                 if beyond.is_empty() {
                     continue;
                 }
                 beyond.sort_by(|&p, &q| {
-                    let o = col[p].total_cmp(&col[q]);
+                    let o = col[p as usize].total_cmp(&col[q as usize]);
                     if upper { o } else { o.reverse() }
                 });
-                let edge = col[beyond[step.min(beyond.len()) - 1]];
-                let added: Vec<usize> =
-                    beyond.iter().copied().filter(|&r| if upper { col[r] <= edge } else { col[r] >= edge }).collect();
+                let edge = col[beyond[step.min(beyond.len()) - 1] as usize];
+                let added: Vec<Row> = beyond
+                    .iter()
+                    .copied()
+                    .filter(|&r| if upper { col[r as usize] <= edge } else { col[r as usize] >= edge })
+                    .collect();
                 let (an, af) = count(&added, fail);
                 let d = (nf + af) as f64 / (n + an) as f64;
                 let new = if added.len() == beyond.len() { None } else { Some(edge) };
@@ -258,7 +264,8 @@ pub fn prim(x: &[Vec<f64>], fail: &[bool], opts: PrimOptions) -> Vec<FailureBox>
         return Vec::new();
     }
     let min_n = ((opts.min_support * n_all as f64).ceil() as usize).max(1);
-    let mut active: Vec<usize> = (0..n_all).collect();
+    let n_rows = Row::try_from(n_all).expect("at most 2³² runs per search");
+    let mut active: Vec<Row> = (0..n_rows).collect();
     let mut boxes = Vec::new();
     while boxes.len() < opts.max_boxes {
         let (n, nf) = count(&active, fail);
@@ -266,12 +273,13 @@ pub fn prim(x: &[Vec<f64>], fail: &[bool], opts: PrimOptions) -> Vec<FailureBox>
             break;
         }
         let mut bounds = find_box(x, fail, &active, min_n, opts.alpha);
-        let (inside_rows, rest): (Vec<usize>, Vec<usize>) =
-            active.iter().copied().partition(|&r| inside(x, &bounds, r));
+        let (inside_rows, rest): (Vec<Row>, Vec<Row>) = active.iter().copied().partition(|&r| inside(x, &bounds, r));
         // A side that excludes none of the searched runs is no restriction.
         for (j, (lo, hi)) in bounds.iter_mut().enumerate() {
-            let (min, max) =
-                active.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &r| (a.min(x[j][r]), b.max(x[j][r])));
+            let (min, max) = active
+                .iter()
+                .map(|&r| x[j][r as usize])
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
             if lo.is_some_and(|l| l <= min) {
                 *lo = None;
             }
@@ -340,7 +348,7 @@ mod tests {
         assert!((hi0 - 0.48).abs() <= 0.02 + 1e-9 && (lo1 - 0.5).abs() <= 0.02 + 1e-9, "{b:?}");
         // The scattered flipped labels make no further box.
         assert_eq!(boxes.len(), 1, "{boxes:?}");
-        assert_eq!(b.failures, (0..fail.len()).filter(|&r| fail[r] && inside(&x, &b.bounds, r)).count());
+        assert_eq!(b.failures, (0..fail.len()).filter(|&r| fail[r] && inside(&x, &b.bounds, r as Row)).count());
     }
 
     #[test]

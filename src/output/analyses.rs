@@ -92,9 +92,12 @@ pub fn sensitivity_frame(df: &DataFrame, study: &Study) -> PolarsResult<Option<D
 /// without a tolerance or without varied parameters.
 ///
 /// PRIM needs every run of a gain set at once, so the table is read one gain
-/// set at a time, and only its varied parameters (as plain `f64`) and
-/// `pass`: 8 bytes a run per varied parameter and one for `pass`, of one gain
-/// set. The rows are those of the whole table in the same order, so the
+/// set and one column at a time: run `r` is row `r` and belongs to gain set
+/// `r % gains`, so a gain set's rows are taken from each varied parameter's
+/// column (as plain `f64`) and `pass` by their index, without reading the
+/// gain-set names. A pass holds one column of the table (8 bytes a run)
+/// and the gain set's values (8 bytes a run per varied parameter, one for
+/// `pass`). The rows are those of the whole table in the same order, so the
 /// boxes are the same as from the whole table read at once.
 pub fn regions_frame(runs_path: &Path, study: &Study) -> PolarsResult<Option<DataFrame>> {
     if study.tolerance.bounds.is_empty() || study.vary.is_empty() {
@@ -106,21 +109,19 @@ pub fn regions_frame(runs_path: &Path, study: &Study) -> PolarsResult<Option<Dat
         .iter()
         .map(|(p, _)| (p.clone(), if p == "joint_damping" { "joint_damping_1".to_string() } else { p.clone() }))
         .collect();
-    let p = runs_path.to_string_lossy().into_owned();
+    let g = study.gains.len();
     let mut o = Rows::default();
-    for gs in &study.gains {
-        let mut select: Vec<Expr> = names.iter().map(|(_, c)| col(c.as_str()).cast(DataType::Float64)).collect();
-        select.push(col("pass"));
-        let df = LazyFrame::scan_parquet(PlRefPath::new(p.as_str()), ScanArgsParquet::default())?
-            .filter(col("gain_set").eq(lit(gs.name.as_str())))
-            .select(select)
-            .collect()?;
+    for (gi, gs) in study.gains.iter().enumerate() {
         let x: Vec<Vec<f64>> = names
             .iter()
-            .map(|(_, c)| Ok(df.column(c)?.f64()?.iter().map(|v| v.unwrap_or(f64::NAN)).collect()))
+            .map(|(_, c)| rows_of(runs_path, c, g, gi, |v| v.unwrap_or(f64::NAN)))
             .collect::<PolarsResult<_>>()?;
-        let fail: Vec<bool> = df.column("pass")?.bool()?.iter().map(|p| !p.unwrap_or(false)).collect();
-        drop(df);
+        let fail: Vec<bool> = rows_of(runs_path, "pass", g, gi, |p| p != Some(1.0))?;
+        if x.iter().any(|c| c.len() != fail.len()) {
+            return Err(PolarsError::ComputeError(
+                format!("{}: columns of different lengths", runs_path.display()).into(),
+            ));
+        }
         for (b, bx) in prim(&x, &fail, PrimOptions::default()).iter().enumerate() {
             let restricted: Vec<(usize, Bound)> =
                 bx.bounds.iter().copied().enumerate().filter(|(_, (lo, hi))| lo.is_some() || hi.is_some()).collect();
@@ -159,6 +160,18 @@ pub fn regions_frame(runs_path: &Path, study: &Study) -> PolarsResult<Option<Dat
         ],
     )
     .map(Some)
+}
+
+/// The values of column `name` in the rows `r` with `r % every == at`,
+/// mapped by `f`.
+fn rows_of<T>(path: &Path, name: &str, every: usize, at: usize, f: impl Fn(Option<f64>) -> T) -> PolarsResult<Vec<T>> {
+    let mut v = Vec::new();
+    super::for_each_value(path, name, |r, x| {
+        if r % every == at {
+            v.push(f(x));
+        }
+    })?;
+    Ok(v)
 }
 
 /// Inclusive bounds of one parameter of a box, `None` where open.
