@@ -8,6 +8,7 @@ use anyhow::Result;
 use super::compare::{Baseline, baseline_check};
 use super::{RunOptions, input_err, load_study, open_results, read_rows, refusal, run, write_text};
 use crate::analysis::wilson;
+use crate::output::junit::{JunitCase, junit_xml};
 use crate::output::results;
 use crate::study::{Plan, RunRow, Violation};
 
@@ -72,22 +73,6 @@ pub struct CheckOptions {
     pub quiet: bool,
     /// Gate on a comparison with these results instead of "every run passes".
     pub baseline: Option<Baseline>,
-}
-
-/// Escapes text for an XML attribute or element. Control characters that
-/// XML 1.0 cannot hold at all (even as references) become U+FFFD.
-pub(super) fn xml_escape(s: &str) -> String {
-    s.chars()
-        .map(|c| match c {
-            '&' => "&amp;".to_string(),
-            '<' => "&lt;".to_string(),
-            '>' => "&gt;".to_string(),
-            '"' => "&quot;".to_string(),
-            '\t' | '\n' | '\r' => format!("&#{};", c as u32),
-            c if c.is_control() => "\u{FFFD}".to_string(),
-            c => c.to_string(),
-        })
-        .collect()
 }
 
 /// `forcesweep check`: exit 0 only when every run passes (or, with
@@ -233,50 +218,27 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
     }
     if let Some(path) = &opts.junit {
         let by_run: std::collections::HashMap<u64, &Failure> = failures.iter().map(|f| (f.run, f)).collect();
-        let mut x = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
-        let _ = writeln!(x, "<testsuites name=\"forcesweep\" tests=\"{n}\" failures=\"{}\">", failures.len());
-        let _ = writeln!(
-            x,
-            "  <testsuite name=\"{}\" tests=\"{n}\" failures=\"{}\">",
-            xml_escape(&study.name),
-            failures.len()
-        );
-        for r in &rows {
-            let name = format!("run {} (seed {})", r.run, r.seed);
-            let class = format!("{}.{}", study.name, study.gains[r.gain].name);
-            match by_run.get(&r.run) {
-                None => {
-                    let _ = writeln!(
-                        x,
-                        "    <testcase classname=\"{}\" name=\"{}\"/>",
-                        xml_escape(&class),
-                        xml_escape(&name)
-                    );
-                }
-                Some(f) => {
+        let cases: Vec<JunitCase> = rows
+            .iter()
+            .map(|r| JunitCase {
+                class: format!("{}.{}", study.name, study.gains[r.gain].name),
+                name: format!("run {} (seed {})", r.run, r.seed),
+                failure: by_run.get(&r.run).map(|f| {
                     let msg = f.message();
-                    let _ = writeln!(
-                        x,
-                        "    <testcase classname=\"{}\" name=\"{}\">",
-                        xml_escape(&class),
-                        xml_escape(&name)
-                    );
-                    let _ = writeln!(
-                        x,
-                        "      <failure message=\"{}\">{}\nreproduce: forcesweep rerun {} --run {}</failure>",
-                        xml_escape(&msg),
-                        xml_escape(&msg),
-                        xml_escape(&dir_s),
-                        f.run
-                    );
-                    x.push_str("    </testcase>\n");
-                }
-            }
-        }
-        x.push_str("  </testsuite>\n</testsuites>\n");
-        write_text(path, &x)?;
+                    let body = format!("{msg}\nreproduce: forcesweep rerun {dir_s} --run {}", f.run);
+                    (msg, body)
+                }),
+            })
+            .collect();
+        write_junit(path, &study.name, &cases)?;
     }
     Ok(CheckReport { text, ok })
+}
+
+/// Writes the JUnit report of `cases` (one suite, `suite`) to `path`.
+pub(super) fn write_junit(path: &Path, suite: &str, cases: &[JunitCase]) -> Result<()> {
+    let xml = junit_xml(suite, cases).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    write_text(path, &xml)
 }
 
 /// The rows of the complete results folder `dir`, judged against `study`'s

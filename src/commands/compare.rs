@@ -9,10 +9,11 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 use serde::Serialize;
 
-use super::check::{CheckReport, Failure, xml_escape};
-use super::{input_err, load_study, open_results, read_rows, write_text};
+use super::check::{CheckReport, Failure, write_junit};
+use super::{input_err, load_study, open_results, read_rows};
 use crate::analysis::compare::{self as cmp, Arm, CompareSettings, Comparison, sig3, sig3_opt};
 use crate::metrics::METRIC_NAMES;
+use crate::output::junit::JunitCase;
 use crate::sim::RunOutcome;
 use crate::study::{Plan, RunRow, Study, Tolerance};
 
@@ -396,26 +397,9 @@ pub fn baseline_check(
     let mut ok = true;
     // JUnit: one test case per gain set (its gate, the failure holding its
     // lines of the report) and one for `min_pass_rate`.
-    let mut cases = String::new();
-    let mut n_cases = 0usize;
-    let mut n_failed = 0usize;
+    let mut cases: Vec<JunitCase> = Vec::new();
     let mut case = |class: &str, name: &str, failure: Option<(String, String)>| {
-        n_cases += 1;
-        let (class, name) = (xml_escape(class), xml_escape(name));
-        match failure {
-            None => {
-                let _ = writeln!(cases, "    <testcase classname=\"{class}\" name=\"{name}\"/>");
-            }
-            Some((msg, body)) => {
-                n_failed += 1;
-                let _ = writeln!(
-                    cases,
-                    "    <testcase classname=\"{class}\" name=\"{name}\">\n      <failure message=\"{}\">{}</failure>\n    </testcase>",
-                    xml_escape(&msg),
-                    xml_escape(&body)
-                );
-            }
-        }
+        cases.push(JunitCase { class: class.to_string(), name: name.to_string(), failure });
     };
     let _ = writeln!(text, "{}: {} against baseline {}", study.name, dir.display(), bdir.display());
     for (gi, gains) in study.gains.iter().enumerate() {
@@ -547,17 +531,7 @@ pub fn baseline_check(
     }
     let _ = writeln!(text, "gate: no regression against the baseline → {}", if ok { "PASS" } else { "FAIL" });
     if let Some(path) = junit {
-        let mut x = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
-        let _ = writeln!(x, "<testsuites name=\"forcesweep\" tests=\"{n_cases}\" failures=\"{n_failed}\">");
-        let _ = writeln!(
-            x,
-            "  <testsuite name=\"{} against {}\" tests=\"{n_cases}\" failures=\"{n_failed}\">",
-            xml_escape(&study.name),
-            xml_escape(&bdir.display().to_string())
-        );
-        x.push_str(&cases);
-        x.push_str("  </testsuite>\n</testsuites>\n");
-        write_text(path, &x)?;
+        write_junit(path, &format!("{} against {}", study.name, bdir.display()), &cases)?;
     }
     Ok(CheckReport { text, ok })
 }

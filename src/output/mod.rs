@@ -8,6 +8,7 @@
 
 pub mod analyses;
 pub mod chunks;
+pub mod junit;
 pub mod manifest;
 pub mod results;
 pub mod search;

@@ -235,7 +235,9 @@ fn the_baseline_gate_fails_a_regression_and_names_the_new_failures() {
         .collect();
     assert!(!sev.is_empty() && sev.windows(2).all(|w| w[0] >= w[1]), "{sev:?}\n{t}");
     let junit = std::fs::read_to_string(dir.path().join("j.xml")).unwrap();
-    assert!(junit.contains("tests=\"1\" failures=\"1\"") && junit.contains("NEW FAIL run "), "{junit}");
+    let report = quick_junit::Report::deserialize_from_str(&junit).unwrap();
+    assert_eq!((report.tests, report.failures), (1, 1), "{junit}");
+    assert!(junit.contains("NEW FAIL run "), "{junit}");
     let first = t.lines().find_map(|l| l.trim().strip_prefix("reproduce: forcesweep ")).unwrap();
     let args: Vec<&str> = first.split_whitespace().collect();
     let re = run_in(dir.path(), &args);

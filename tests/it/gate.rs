@@ -41,7 +41,10 @@ ss_error_max_abs = 0.5
     let re = run_in(dir.path(), &args);
     assert!(re.status.success() && text(&re).contains("identical, bit for bit"), "{}", text(&re));
     let junit = std::fs::read_to_string(dir.path().join("junit.xml")).unwrap();
-    assert!(junit.contains("tests=\"6\" failures=\"6\"") && junit.matches("<failure ").count() == 6, "{junit}");
+    let report = quick_junit::Report::deserialize_from_str(&junit).unwrap();
+    assert_eq!((report.tests, report.failures), (6, 6), "{junit}");
+    assert_eq!(junit.matches("<failure ").count(), 6, "{junit}");
+    assert!(junit.contains("reproduce: forcesweep rerun results/soft --run "), "{junit}");
     // The same results judged through --results.
     let again = run_in(dir.path(), &["check", "--results", "results/soft"]);
     assert_eq!(again.status.code(), Some(1));
