@@ -118,6 +118,7 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
     let runs_path = dir.join("runs.parquet");
     let runs_tmp = results::temp_path(&runs_path);
     let plan = crate::study::Plan::new(&study);
+    crate::output::map_large_allocations();
     assemble_runs(&sources, &runs_tmp, || runs_frame(&study, &plan, &[]))?;
     let mut summary = summary_frame(&runs_tmp, &study)?;
     let summary_tmp = results::temp_path(&dir.join("summary.parquet"));

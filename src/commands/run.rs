@@ -195,6 +195,7 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
         std::fs::write(&tmp, study.resolved_toml()).with_context(|| format!("writing {}", tmp.display()))?;
         files.push((results::STUDY_FILE, tmp));
     }
+    crate::output::map_large_allocations();
     let runs_path = rd.file(&table);
     let runs_tmp = rd.temp(&table);
     let sources: Vec<(u64, u64, PathBuf)> =

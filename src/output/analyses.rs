@@ -109,14 +109,14 @@ pub fn regions_frame(runs_path: &Path, study: &Study) -> PolarsResult<Option<Dat
         .iter()
         .map(|(p, _)| (p.clone(), if p == "joint_damping" { "joint_damping_1".to_string() } else { p.clone() }))
         .collect();
-    let g = study.gains.len();
+    let (n, g) = (study.total_runs() as usize, study.gains.len());
     let mut o = Rows::default();
     for (gi, gs) in study.gains.iter().enumerate() {
         let x: Vec<Vec<f64>> = names
             .iter()
-            .map(|(_, c)| rows_of(runs_path, c, g, gi, |v| v.unwrap_or(f64::NAN)))
+            .map(|(_, c)| rows_of(runs_path, c, (n, g, gi), |v| v.unwrap_or(f64::NAN)))
             .collect::<PolarsResult<_>>()?;
-        let fail: Vec<bool> = rows_of(runs_path, "pass", g, gi, |p| p != Some(1.0))?;
+        let fail: Vec<bool> = rows_of(runs_path, "pass", (n, g, gi), |p| p != Some(1.0))?;
         if x.iter().any(|c| c.len() != fail.len()) {
             return Err(PolarsError::ComputeError(
                 format!("{}: columns of different lengths", runs_path.display()).into(),
@@ -162,10 +162,16 @@ pub fn regions_frame(runs_path: &Path, study: &Study) -> PolarsResult<Option<Dat
     .map(Some)
 }
 
-/// The values of column `name` in the rows `r` with `r % every == at`,
-/// mapped by `f`.
-fn rows_of<T>(path: &Path, name: &str, every: usize, at: usize, f: impl Fn(Option<f64>) -> T) -> PolarsResult<Vec<T>> {
-    let mut v = Vec::new();
+/// The values of column `name` in the rows `r` with `r % every == at` (of
+/// `rows` in all), mapped by `f`.
+fn rows_of<T>(
+    path: &Path,
+    name: &str,
+    (rows, every, at): (usize, usize, usize),
+    f: impl Fn(Option<f64>) -> T,
+) -> PolarsResult<Vec<T>> {
+    // Room for exactly those rows: growing would briefly hold twice as much.
+    let mut v = Vec::with_capacity(rows / every + 1);
     super::for_each_value(path, name, |r, x| {
         if r % every == at {
             v.push(f(x));

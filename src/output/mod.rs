@@ -37,6 +37,21 @@ pub fn release_free_memory() {
     }
 }
 
+/// Has every allocation of 1 MiB or more mapped on its own, so that freeing
+/// it hands it straight back to the system. glibc otherwise raises that
+/// threshold each time such a block is freed (up to 32 MiB), after which the
+/// columns of a phase come from the shared heap and what one phase frees
+/// there stays resident, fragmented, into the next. Call it before the
+/// phases after the simulation (assembling, summarising, regions).
+pub fn map_large_allocations() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes the allocator's thresholds; it is safe to
+    // call at any time.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 20);
+    }
+}
+
 /// Column names and types of `runs.parquet` for `study` (a stable interface).
 pub fn runs_schema(study: &Study) -> Vec<(String, DataType)> {
     let mut cols = vec![
@@ -358,16 +373,18 @@ impl Grouping {
         for key in keys.iter_mut() {
             match key {
                 Key::Values { name, values, .. } => {
+                    // Each distinct value (the first row's, as polars keeps) and its category.
                     let mut seen: Vec<(u64, f64)> = Vec::new();
+                    let mut index: std::collections::HashMap<u64, u32> = std::collections::HashMap::new();
                     let mut cat = Vec::with_capacity(rows);
                     let n = for_each_value(path, name, |_, v| {
                         let v = v.unwrap_or(f64::NAN);
                         let c = canonical(v);
-                        let i = seen.iter().position(|(k, _)| *k == c).unwrap_or_else(|| {
+                        let i = *index.entry(c).or_insert_with(|| {
                             seen.push((c, v));
-                            seen.len() - 1
+                            (seen.len() - 1) as u32
                         });
-                        cat.push(i as u32);
+                        cat.push(i);
                     })?;
                     check_rows(path, n, rows)?;
                     // Categories in ascending order of value.
