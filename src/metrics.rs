@@ -8,7 +8,7 @@
 
 use serde::Serialize;
 
-use crate::model::real::Real;
+use crate::model::real::{Real, lanes};
 
 /// Joint-3 band for `joint3_settle_time` (MODEL.md: 0.1°), in radians.
 pub const JOINT3_SETTLE_TOL: f64 = 0.1 * std::f64::consts::PI / 180.0;
@@ -235,15 +235,6 @@ fn max<T: Real>(a: T, b: T) -> T {
     T::select(a.gt(b), a, b)
 }
 
-/// Builds a lane value from one `f64` per lane.
-fn lanes_of<T: Real>(v: impl Iterator<Item = f64>) -> T {
-    let mut out = [0.0; 8];
-    for (slot, x) in out.iter_mut().zip(v) {
-        *slot = x;
-    }
-    T::from_lanes(&out[..T::LANES])
-}
-
 impl<T: Real> Tracker<T> {
     /// A tracker before the first grid point, for runs with settings `cfg`
     /// (one per lane, all with the same `step`) on walls of `stiffness`.
@@ -255,10 +246,10 @@ impl<T: Real> Tracker<T> {
             cfg: cfg.to_vec(),
             step: cfg[0].step,
             stiffness,
-            desired_force: lanes_of(cfg.iter().map(|c| c.desired_force)),
-            band: lanes_of(cfg.iter().map(|c| c.band)),
-            ss_start: lanes_of(cfg.iter().map(|c| c.ss_start as f64)),
-            joint_start: lanes_of(cfg.iter().map(|c| c.joint_start as f64)),
+            desired_force: lanes(cfg.iter().map(|c| c.desired_force)),
+            band: lanes(cfg.iter().map(|c| c.band)),
+            ss_start: lanes(cfg.iter().map(|c| c.ss_start as f64)),
+            joint_start: lanes(cfg.iter().map(|c| c.joint_start as f64)),
             prev: None,
             peak: z,
             ss: (z, z, z, z),
@@ -342,11 +333,11 @@ impl<T: Real> Tracker<T> {
         let flag = |b: bool| if b { 1.0 } else { 0.0 };
         let ev = &self.events;
         self.state = [
-            lanes_of(ev.iter().map(|e| flag(e.in_contact))),
-            lanes_of(ev.iter().map(|e| flag(e.contact_time.is_some()))),
-            lanes_of(ev.iter().map(|e| flag(e.contact_time.is_some() && e.rise_at.is_none()))),
-            lanes_of(ev.iter().map(|e| flag(e.in_band))),
-            lanes_of(ev.iter().map(|e| flag(e.j3_in))),
+            lanes(ev.iter().map(|e| flag(e.in_contact))),
+            lanes(ev.iter().map(|e| flag(e.contact_time.is_some()))),
+            lanes(ev.iter().map(|e| flag(e.contact_time.is_some() && e.rise_at.is_none()))),
+            lanes(ev.iter().map(|e| flag(e.in_band))),
+            lanes(ev.iter().map(|e| flag(e.j3_in))),
         ];
     }
 
@@ -541,17 +532,17 @@ mod lane_tests {
     /// Every lane of a `T` tracker against the plain computation of its run,
     /// bit for bit, with a lane that stops early (its bit leaves `live`).
     pub(crate) fn lanes_match_the_scalar_tracker<T: Real>() {
-        let lanes = T::LANES;
+        let n_lanes = T::LANES;
         let k = |run: usize| 600.0 + 150.0 * run as f64;
-        let cfg: Vec<TrackerSettings> = (0..lanes).map(settings).collect();
-        let mut batch = Tracker::<T>::new(&cfg, lanes_of((0..lanes).map(k)));
-        let mut single: Vec<Oracle> = (0..lanes).map(|r| Oracle::new(settings(r), k(r))).collect();
+        let cfg: Vec<TrackerSettings> = (0..n_lanes).map(settings).collect();
+        let mut batch = Tracker::<T>::new(&cfg, lanes((0..n_lanes).map(k)));
+        let mut single: Vec<Oracle> = (0..n_lanes).map(|r| Oracle::new(settings(r), k(r))).collect();
         let stop = |run: usize| if run == 1 { 600 } else { usize::MAX };
         for n in 0..1500 {
-            let sig: Vec<(f64, [f64; 3])> = (0..lanes).map(|r| signal(r, n)).collect();
-            let live = (0..lanes).filter(|&r| n < stop(r)).fold(0, |b, r| b | 1 << r);
-            let e: [T; 3] = std::array::from_fn(|i| lanes_of(sig.iter().map(|s| s.1[i])));
-            batch.observe(n, live, lanes_of(sig.iter().map(|s| s.0)), e);
+            let sig: Vec<(f64, [f64; 3])> = (0..n_lanes).map(|r| signal(r, n)).collect();
+            let live = (0..n_lanes).filter(|&r| n < stop(r)).fold(0, |b, r| b | 1 << r);
+            let e: [T; 3] = std::array::from_fn(|i| lanes(sig.iter().map(|s| s.1[i])));
+            batch.observe(n, live, lanes(sig.iter().map(|s| s.0)), e);
             if n == 200 {
                 batch.engaged(0, 0.4);
                 single[0].ev.engage_time = Some(0.4);
@@ -565,7 +556,7 @@ mod lane_tests {
         for (r, tr) in single.iter().enumerate() {
             let (one, many) = (tr.finish(), batch.finish(r));
             if r != 1 {
-                assert_eq!(bits(&one), bits(&many), "lane {r} of {lanes}: {one:?} vs {many:?}");
+                assert_eq!(bits(&one), bits(&many), "lane {r} of {n_lanes}: {one:?} vs {many:?}");
             }
         }
         // The signals do exercise every event.

@@ -12,7 +12,7 @@ use super::signal::{DelayLine, LowPass};
 use super::{Gains, JointRef, LawGains, ModelTerms, force_command, position_torque};
 use crate::model::dynamics::{Body, dot};
 use crate::model::kinematics::Pose;
-use crate::model::real::{Real, array};
+use crate::model::real::{Real, array, lanes};
 use crate::model::{Scenario, Vec3};
 
 /// The plant's terms at the current state, which the controller may use in
@@ -53,11 +53,7 @@ pub struct Controller<T: Real> {
 }
 
 fn gather<T: Real>(runs: &[(&Scenario, &Gains)], f: impl Fn(&Scenario, &Gains) -> f64) -> T {
-    let mut v = [0.0; 8];
-    for (slot, (s, g)) in v.iter_mut().zip(runs) {
-        *slot = f(s, g);
-    }
-    T::from_lanes(&v[..T::LANES])
+    lanes(runs.iter().map(|(s, g)| f(s, g)))
 }
 
 impl<T: Real> Controller<T> {

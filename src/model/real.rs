@@ -263,6 +263,17 @@ impl<const N: usize> Real for Lanes<N> {
     }
 }
 
+/// A lane value from one `f64` per lane (at most 8, the widest lanes; lanes
+/// past the end of `values` are 0).
+#[inline]
+pub fn lanes<T: Real>(values: impl IntoIterator<Item = f64>) -> T {
+    let mut v = [0.0; 8];
+    for (slot, x) in v.iter_mut().zip(values) {
+        *slot = x;
+    }
+    T::from_lanes(&v[..T::LANES])
+}
+
 /// `[f(0), f(1), …, f(N − 1)]`.
 ///
 /// The batch kernels use this instead of `std::array::from_fn` and

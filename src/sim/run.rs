@@ -34,7 +34,7 @@ use crate::control::{Controller, Gains, ModelTerms, PlantAt};
 use crate::metrics::{Metrics, Tracker, TrackerSettings};
 use crate::model::dynamics::{Body, solve_symmetric};
 use crate::model::kinematics::Pose;
-use crate::model::real::{F64x4, Real, abs, array};
+use crate::model::real::{F64x4, Real, abs, array, lanes};
 use crate::model::wall::{Contact, Sensor, Wall};
 use crate::model::{Scenario, Vec3};
 
@@ -97,11 +97,7 @@ pub struct TraceRow {
 /// Builds a lane value from a per-run quantity.
 #[inline]
 fn gather<T: Real>(inputs: &[RunInput], f: impl Fn(&RunInput) -> f64) -> T {
-    let mut v = [0.0; 8];
-    for (slot, inp) in v.iter_mut().zip(inputs) {
-        *slot = f(inp);
-    }
-    T::from_lanes(&v[..T::LANES])
+    lanes(inputs.iter().map(f))
 }
 
 /// The plant's state derivative with the model terms, Jacobian rows and
