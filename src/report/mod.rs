@@ -200,6 +200,20 @@ fn html_escape(s: &str) -> String {
 /// A new, empty report folder beside `out` under a unique temporary name,
 /// carrying the report marker; [`results::replace_report_dir`] later swaps
 /// it into place.
+/// Ends both pages with the study's resolved parameters (`study.toml` of
+/// `results_dir`) and writes them into the report folder `tmp`.
+fn finish_pages(results_dir: &Path, tmp: &Path, mut html: String, mut md: String) -> Result<()> {
+    let study_path = results_dir.join(results::STUDY_FILE);
+    let resolved = std::fs::read_to_string(&study_path).map_err(io_at(&study_path))?;
+    let _ = writeln!(html, "<h2>Study parameters</h2>\n<pre>{}</pre>\n</body></html>", html_escape(&resolved));
+    let _ = writeln!(md, "## Study parameters\n\n```toml\n{resolved}```");
+    for (file, text) in [("index.html", html), ("report.md", md)] {
+        let path = tmp.join(file);
+        std::fs::write(&path, text).map_err(io_at(&path))?;
+    }
+    Ok(())
+}
+
 fn new_report_dir(out: &Path) -> Result<PathBuf> {
     let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent).map_err(io_at(parent))?;
@@ -447,14 +461,7 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
 
     analyses::section(results_dir, &study, &tmp, &mut html, &mut md)?;
 
-    let study_path = results_dir.join("study.toml");
-    let resolved = std::fs::read_to_string(&study_path).map_err(io_at(&study_path))?;
-    let _ = writeln!(html, "<h2>Study parameters</h2>\n<pre>{}</pre>\n</body></html>", html_escape(&resolved));
-    let _ = writeln!(md, "## Study parameters\n\n```toml\n{resolved}```");
-    for (file, text) in [("index.html", html), ("report.md", md)] {
-        let path = tmp.join(file);
-        std::fs::write(&path, text).map_err(io_at(&path))?;
-    }
+    finish_pages(results_dir, &tmp, html, md)?;
     if let Err(e) = results::replace_report_dir(&tmp, out) {
         let _ = std::fs::remove_dir_all(&tmp);
         return Err(e.into());

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
-use super::{ReportError, Result, Shown, figures, fmt_opt, html_escape, io_at, register_font, slug};
+use super::{ReportError, Result, Shown, figures, finish_pages, fmt_opt, html_escape, register_font, slug};
 use crate::metrics::METRIC_NAMES;
 use crate::output::results;
 use crate::output::search::{SEARCH_MANIFEST, SEARCH_TABLE, SearchRecord, read_search};
@@ -46,14 +46,7 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} code{{word-break:brea
         );
         let _ = writeln!(md, "# Worst case of study `{}`\n\n{}\n", study.name, study.description);
         section(&study, &sbox, &records, &tmp, &mut html, &mut md)?;
-        let study_path = dir.join(results::STUDY_FILE);
-        let resolved = std::fs::read_to_string(&study_path).map_err(io_at(&study_path))?;
-        let _ = writeln!(html, "<h2>Study parameters</h2>\n<pre>{}</pre>\n</body></html>", html_escape(&resolved));
-        let _ = writeln!(md, "## Study parameters\n\n```toml\n{resolved}```");
-        for (file, text) in [("index.html", html), ("report.md", md)] {
-            let path = tmp.join(file);
-            std::fs::write(&path, text).map_err(io_at(&path))?;
-        }
+        finish_pages(dir, &tmp, html, md)?;
         results::replace_report_dir(&tmp, out).map_err(ReportError::from)
     })();
     if let Err(e) = built {
