@@ -1,7 +1,7 @@
 //! Runs per second at the default scenario (10 s, T_c = 1 ms, substeps = 2,
-//! stiffness noise on): one scalar run, a batch of eight runs on each SIMD
-//! path the CPU has (`batch_of_eight(avx512|avx2|portable)`: one eight-lane
-//! kernel call on AVX-512, two four-lane ones otherwise; runs/s on one core),
+//! stiffness noise on): one scalar run, a batch of sixteen runs on each SIMD
+//! path the CPU has (`batch(avx512|avx2|portable)`: one sixteen-lane kernel
+//! call on AVX-512, four four-lane ones otherwise; runs/s on one core),
 //! and a study on 1 and 2 threads on the path chosen at start-up; and one
 //! scalar run and one batch per path with every kind of controller
 //! uncertainty on (`*_mismatch`: the controller computes its own model terms,
@@ -63,7 +63,7 @@ fn paths() -> Vec<&'static str> {
 }
 
 /// [`BATCH`] runs on `path`'s lanes: the four wall stiffnesses of the former
-/// four-lane benchmark, twice.
+/// four-lane benchmark, four times.
 fn bench_batch(b: Bencher, path: &str, scenario: fn() -> Scenario) {
     let path = SimdPath::parse(path).expect("a path name");
     let scen: Vec<Scenario> =
@@ -80,15 +80,15 @@ fn bench_batch(b: Bencher, path: &str, scenario: fn() -> Scenario) {
     });
 }
 
-/// Eight mismatched runs on SIMD lanes, per path.
+/// [`BATCH`] mismatched runs on SIMD lanes, per path.
 #[divan::bench(args = paths(), sample_count = 20)]
-fn batch_of_eight_mismatch(b: Bencher, path: &str) {
+fn batch_mismatch(b: Bencher, path: &str) {
     bench_batch(b, path, mismatched);
 }
 
-/// Eight runs in lock-step on SIMD lanes, per path.
+/// [`BATCH`] runs in lock-step on SIMD lanes, per path.
 #[divan::bench(args = paths(), sample_count = 20)]
-fn batch_of_eight(b: Bencher, path: &str) {
+fn batch(b: Bencher, path: &str) {
     bench_batch(b, path, noisy);
 }
 

@@ -8,7 +8,7 @@
 
 use serde::Serialize;
 
-use crate::model::real::{Real, lanes};
+use crate::model::real::{MAX_LANES, Real, lanes, max};
 
 /// Joint-3 band for `joint3_settle_time` (MODEL.md: 0.1°), in radians.
 pub const JOINT3_SETTLE_TOL: f64 = 0.1 * std::f64::consts::PI / 180.0;
@@ -218,21 +218,15 @@ pub struct Tracker<T: Real> {
     ss: (T, T, T, T), // sum, sum of squares, max |e|, count
     joint_max: [T; 3],
     events: Vec<Events>,
-    /// Lane masks of the events' state, as 1.0 / 0.0 per lane: in contact,
-    /// touched, rise pending, in the band, joint 3 in its band.
-    state: [T; 5],
+    /// Lane masks of the events' state: in contact, touched, rise pending,
+    /// in the band, joint 3 in its band.
+    state: [T::Mask; 5],
 }
 
 /// Time where a linear segment from `(t0, v0)` to `(t1, v1)` reaches `level`.
 #[inline]
 fn cross(t0: f64, v0: f64, t1: f64, v1: f64, level: f64) -> f64 {
     if v1 == v0 { t1 } else { (t0 + (t1 - t0) * (level - v0) / (v1 - v0)).clamp(t0, t1) }
-}
-
-/// The larger of `a` and `b` (`b` when they are equal).
-#[inline(always)]
-fn max<T: Real>(a: T, b: T) -> T {
-    T::select(a.gt(b), a, b)
 }
 
 impl<T: Real> Tracker<T> {
@@ -255,7 +249,7 @@ impl<T: Real> Tracker<T> {
             ss: (z, z, z, z),
             joint_max: [z; 3],
             events: vec![Events::new(); T::LANES],
-            state: [z; 5],
+            state: [z.gt(z); 5],
         };
         t.sync_state();
         t
@@ -279,9 +273,14 @@ impl<T: Real> Tracker<T> {
         let e3 = crate::model::real::abs(joint_err[2]);
 
         // The events, as lane masks (exactly the scalar tests, NaN included).
-        let on = |i: usize| self.state[i].gt(s(0.5));
-        let (in_contact, touched, rise_pending, in_band, j3_in) = (on(0), on(1), on(2), on(3), on(4));
-        let differ = |a: T::Mask, b: T::Mask| (a & !b) | (!a & b);
+        let [in_contact, touched, rise_pending, in_band, j3_in] = self.state;
+        #[inline(always)]
+        fn differ<M: Copy + std::ops::BitAnd<Output = M> + std::ops::BitOr<Output = M> + std::ops::Not<Output = M>>(
+            a: M,
+            b: M,
+        ) -> M {
+            (a & !b) | (!a & b)
+        }
         let touching = penetration.gt(s(0.0));
         let inside = crate::model::real::abs(f - self.desired_force).le(self.band);
         let j3_inside = e3.le(s(JOINT3_SETTLE_TOL));
@@ -294,7 +293,7 @@ impl<T: Real> Tracker<T> {
         }
         if todo != 0 {
             let (t0, d0, f0, e30) = self.prev.unwrap_or((t, penetration, f, e3));
-            let mut v = [[0.0; 8]; 6];
+            let mut v = [[0.0; MAX_LANES]; 6];
             for (col, x) in v.iter_mut().zip([d0, f0, e30, penetration, f, e3]) {
                 x.write_lanes(col);
             }
@@ -320,7 +319,7 @@ impl<T: Real> Tracker<T> {
     /// `δ, f_n, |e3|` at the previous point, then at this one.
     #[cold]
     #[inline(never)]
-    fn lane_events(&mut self, n: usize, todo: u32, t0: f64, t: f64, v: &[[f64; 8]; 6]) {
+    fn lane_events(&mut self, n: usize, todo: u32, t0: f64, t: f64, v: &[[f64; MAX_LANES]; 6]) {
         for (l, (ev, cfg)) in self.events.iter_mut().zip(&self.cfg).enumerate() {
             if (todo >> l) & 1 != 0 {
                 ev.observe(cfg, n, (t0, v[0][l], v[1][l], v[2][l]), (t, v[3][l], v[4][l], v[5][l]));
@@ -330,14 +329,14 @@ impl<T: Real> Tracker<T> {
 
     /// Rebuilds the lane masks of the events' state from the lanes.
     fn sync_state(&mut self) {
-        let flag = |b: bool| if b { 1.0 } else { 0.0 };
         let ev = &self.events;
+        let mask = |f: fn(&Events) -> bool| lanes::<T>(ev.iter().map(|e| f64::from(u8::from(f(e))))).gt(T::splat(0.5));
         self.state = [
-            lanes(ev.iter().map(|e| flag(e.in_contact))),
-            lanes(ev.iter().map(|e| flag(e.contact_time.is_some()))),
-            lanes(ev.iter().map(|e| flag(e.contact_time.is_some() && e.rise_at.is_none()))),
-            lanes(ev.iter().map(|e| flag(e.in_band))),
-            lanes(ev.iter().map(|e| flag(e.j3_in))),
+            mask(|e| e.in_contact),
+            mask(|e| e.contact_time.is_some()),
+            mask(|e| e.contact_time.is_some() && e.rise_at.is_none()),
+            mask(|e| e.in_band),
+            mask(|e| e.j3_in),
         ];
     }
 

@@ -4,15 +4,16 @@
 //! the controller does not know").
 //!
 //! Like the plant, it runs on [`Real`] lanes: a batch of runs shares one
-//! controller value whose lanes never interact. Per-lane bookkeeping that is
-//! not arithmetic (the latch, the delay line, the filter) is kept per lane in
-//! `f64`, so each lane computes the bits the scalar path computes.
+//! controller value whose lanes never interact: the latch, the delay line and
+//! the filter are lane values too, each lane with its own threshold, delay
+//! and time constant, and each lane computes the bits the scalar path
+//! computes.
 
 use super::signal::{DelayLine, LowPass};
 use super::{Gains, JointRef, LawGains, ModelTerms, force_command, position_torque};
 use crate::model::dynamics::{Body, dot};
 use crate::model::kinematics::Pose;
-use crate::model::real::{Real, array, lanes};
+use crate::model::real::{Real, abs, array, lanes};
 use crate::model::{Scenario, Vec3};
 
 /// The plant's terms at the current state, which the controller may use in
@@ -28,17 +29,6 @@ pub struct PlantAt<'a, T> {
     pub jy: &'a Vec3<T>,
 }
 
-/// One lane's scalar state: engagement latch, delay line and filter.
-#[derive(Clone, Debug)]
-struct Lane {
-    threshold: f64,
-    engage_samples: u32,
-    above: u32,
-    engaged: bool,
-    delay: DelayLine,
-    filter: LowPass,
-}
-
 /// The digital hybrid force controller of `T::LANES` runs.
 #[derive(Clone, Debug)]
 pub struct Controller<T: Real> {
@@ -49,7 +39,14 @@ pub struct Controller<T: Real> {
     period: f64,
     limit: Option<Vec3<T>>,
     integral: T,
-    lanes: Vec<Lane>,
+    /// Engagement: `|f̂_x|` must exceed `threshold` for `engage_samples`
+    /// samples in a row (`above` counts them, in `f64`, exact to 2^53).
+    threshold: T,
+    engage_samples: T,
+    above: T,
+    engaged: T::Mask,
+    delay: DelayLine<T>,
+    filter: LowPass<T>,
 }
 
 fn gather<T: Real>(runs: &[(&Scenario, &Gains)], f: impl Fn(&Scenario, &Gains) -> f64) -> T {
@@ -59,6 +56,7 @@ fn gather<T: Real>(runs: &[(&Scenario, &Gains)], f: impl Fn(&Scenario, &Gains) -
 impl<T: Real> Controller<T> {
     /// The controller of each run `(scenario, gains)`, one per lane
     /// (`runs.len() == T::LANES`; the runs share one `control_period`).
+    #[inline(always)]
     pub fn new(runs: &[(&Scenario, &Gains)]) -> Self {
         assert_eq!(runs.len(), T::LANES, "one run per lane");
         let period = runs[0].0.control_period;
@@ -85,17 +83,12 @@ impl<T: Real> Controller<T> {
             period,
             limit: limited.then(|| array(|i| gather(runs, |s, _| s.torque_limit[i]))),
             integral: T::splat(0.0),
-            lanes: runs
-                .iter()
-                .map(|(s, _)| Lane {
-                    threshold: s.contact_threshold,
-                    engage_samples: s.engage_samples,
-                    above: 0,
-                    engaged: false,
-                    delay: DelayLine::new(s.sensor_delay as usize),
-                    filter: LowPass::new(s.force_filter_time_constant, period),
-                })
-                .collect(),
+            threshold: gather(runs, |s, _| s.contact_threshold),
+            engage_samples: gather(runs, |s, _| f64::from(s.engage_samples)),
+            above: T::splat(0.0),
+            engaged: T::splat(0.0).gt(T::splat(0.0)),
+            delay: DelayLine::new(&runs.iter().map(|(s, _)| s.sensor_delay as usize).collect::<Vec<_>>()),
+            filter: LowPass::new(&runs.iter().map(|(s, _)| s.force_filter_time_constant).collect::<Vec<_>>(), period),
         }
     }
 
@@ -107,15 +100,21 @@ impl<T: Real> Controller<T> {
 
     /// Whether lane `l`'s force loop has latched.
     pub fn engaged(&self, l: usize) -> bool {
-        self.lanes[l].engaged
+        T::mask_lane(self.engaged, l)
+    }
+
+    /// The lanes whose force loop has latched, bit `l` for lane `l`.
+    #[inline(always)]
+    pub fn engaged_bits(&self) -> u32 {
+        T::mask_bits(self.engaged)
     }
 
     /// The torque `U` to hold over the next control period, from the state
-    /// `q`, `q̇` (at `pose`), the joint reference `r` and each lane's raw
-    /// sensor reading `raw[l] = (f̂_x, f̂_y)` taken at this sample.
+    /// `q`, `q̇` (at `pose`), the joint reference `r` and the raw sensor
+    /// reading `raw = (f̂_x, f̂_y)` taken at this sample.
     ///
-    /// Per lane the reading is delayed, then filtered; the engagement test
-    /// and the force law use the result. The force integral is updated
+    /// The reading is delayed, then filtered; the engagement test and the
+    /// force law use the result. Once latched, a lane stays engaged. The force integral is updated
     /// before `F_u` is formed; the torques are clamped to the limits last.
     #[inline(always)]
     pub fn update(
@@ -124,26 +123,16 @@ impl<T: Real> Controller<T> {
         q: &Vec3<T>,
         qd: &Vec3<T>,
         r: &JointRef,
-        raw: &[[f64; 2]],
+        raw: [T; 2],
         plant: &PlantAt<'_, T>,
     ) -> Vec3<T> {
-        let mut fx = [0.0; 8];
-        let mut fy = [0.0; 8];
-        let mut on = [0.0; 8];
-        for (l, lane) in self.lanes.iter_mut().enumerate() {
-            let [x, y] = lane.filter.push(lane.delay.push(raw[l]));
-            if !lane.engaged {
-                lane.above = if x.abs() > lane.threshold { lane.above + 1 } else { 0 };
-                lane.engaged = lane.above >= lane.engage_samples;
-            }
-            fx[l] = x;
-            fy[l] = y;
-            on[l] = if lane.engaged { 1.0 } else { 0.0 };
-        }
-        let n = T::LANES;
-        let (fhat_x, fhat_y) = (T::from_lanes(&fx[..n]), T::from_lanes(&fy[..n]));
-        let on = T::from_lanes(&on[..n]).gt(T::splat(0.5));
+        let [fhat_x, fhat_y] = self.filter.push(self.delay.push(raw));
         let zero = T::splat(0.0);
+        let waiting = !self.engaged;
+        let above = T::select(abs(fhat_x).gt(self.threshold), self.above + T::splat(1.0), zero);
+        self.above = T::select(waiting, above, self.above);
+        self.engaged = self.engaged | (waiting & self.above.ge(self.engage_samples));
+        let on = self.engaged;
         let e_f = self.desired_force + fhat_x;
         self.integral = T::select(on, self.integral + e_f * T::splat(self.period), self.integral);
 
@@ -198,7 +187,7 @@ mod tests {
         let mut c = Controller::<f64>::new(&[(s, &g)]);
         let (pose, terms, jx, jy) = at(&Q, &QD, s);
         let plant = PlantAt { terms: &terms, jx: &jx, jy: &jy };
-        readings.iter().map(|raw| c.update(&pose, &Q, &QD, &reference(), &[*raw], &plant)).collect()
+        readings.iter().map(|raw| c.update(&pose, &Q, &QD, &reference(), *raw, &plant)).collect()
     }
 
     #[test]
@@ -243,7 +232,7 @@ mod tests {
         let (pose, terms, jx, jy) = at(&Q, &QD, &s);
         let plant = PlantAt { terms: &terms, jx: &jx, jy: &jy };
         let mut step = |f: f64| {
-            c.update(&pose, &Q, &QD, &reference(), &[[f, 0.0]], &plant);
+            c.update(&pose, &Q, &QD, &reference(), [f, 0.0], &plant);
             c.engaged(0)
         };
         assert_eq!([step(-1.0), step(0.0), step(-1.0), step(-1.0), step(0.0)], [false, false, false, true, true]);
@@ -301,7 +290,7 @@ mod tests {
         let readings: Vec<[f64; 2]> = (0..30).map(|n| [-1.5 * n as f64, 0.02 * n as f64]).collect();
         let mut out4 = Vec::new();
         for r in &readings {
-            out4.push(batch.update(&pose4, &q4, &qd4, &reference(), &[*r; 4], &plant4));
+            out4.push(batch.update(&pose4, &q4, &qd4, &reference(), r.map(F64x4::splat), &plant4));
         }
         for (l, sc) in scen.iter().enumerate() {
             for (n, u) in torques(sc, &readings).iter().enumerate() {

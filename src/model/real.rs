@@ -13,6 +13,9 @@
 
 use std::ops::{Add, AddAssign, BitAnd, BitOr, Div, Mul, MulAssign, Neg, Not, Sub, SubAssign};
 
+/// Most lanes a [`Real`] has (scratch arrays of per-lane values are this long).
+pub const MAX_LANES: usize = 16;
+
 /// A floating-point scalar or a bundle of SIMD lanes of `f64`.
 pub trait Real:
     Copy
@@ -26,7 +29,11 @@ pub trait Real:
     + MulAssign
 {
     /// Per-lane truth values (`bool` for `f64`, an all-bits lane mask for SIMD).
-    type Mask: Copy + BitAnd<Output = Self::Mask> + BitOr<Output = Self::Mask> + Not<Output = Self::Mask>;
+    type Mask: Copy
+        + std::fmt::Debug
+        + BitAnd<Output = Self::Mask>
+        + BitOr<Output = Self::Mask>
+        + Not<Output = Self::Mask>;
     /// Number of lanes.
     const LANES: usize;
     /// The same value in every lane.
@@ -49,6 +56,16 @@ pub trait Real:
     fn select(m: Self::Mask, a: Self, b: Self) -> Self;
     /// Correctly rounded square root.
     fn sqrt(self) -> Self;
+    /// `if self > o { self } else { o }`, per lane: `o` where the two are
+    /// equal (`±0` included) or either is NaN, which is what x86's
+    /// `MAXPD self, o` computes, in one instruction.
+    fn larger(self, o: Self) -> Self;
+    /// `|self|` with the sign bit cleared, per lane (`|−0| = +0`; a NaN
+    /// stays a NaN).
+    fn magnitude(self) -> Self;
+    /// Whether bit `bit` (0: the lowest of the mantissa) of each lane's
+    /// IEEE-754 representation is set.
+    fn bit_set(self, bit: u32) -> Self::Mask;
     /// Whether lane `i` of a mask is set.
     fn mask_lane(m: Self::Mask, i: usize) -> bool;
     /// The mask as bits: bit `i` for lane `i`.
@@ -99,12 +116,165 @@ impl Real for f64 {
         f64::sqrt(self)
     }
     #[inline(always)]
+    fn larger(self, o: Self) -> Self {
+        if self > o { self } else { o }
+    }
+    #[inline(always)]
+    fn magnitude(self) -> Self {
+        f64::abs(self)
+    }
+    #[inline(always)]
+    fn bit_set(self, bit: u32) -> bool {
+        (self.to_bits() >> bit) & 1 != 0
+    }
+    #[inline(always)]
     fn mask_lane(m: bool, _i: usize) -> bool {
         m
     }
     #[inline(always)]
     fn mask_bits(m: bool) -> u32 {
         u32::from(m)
+    }
+}
+
+/// Two values of `T` side by side: `2 · T::LANES` lanes, lanes
+/// `0..T::LANES` in the first half. Every operation is done on each half
+/// with `T`'s operation, so a lane computes exactly what it would in `T`;
+/// the two halves are independent chains of the same work, which the CPU
+/// overlaps where one chain alone would wait on latencies.
+#[derive(Clone, Copy, Debug)]
+pub struct Twice<T>(pub T, pub T);
+
+macro_rules! twice_op {
+    ($tr:ident, $f:ident, $atr:ident, $af:ident) => {
+        impl<T: Real> std::ops::$tr for Twice<T> {
+            type Output = Self;
+            #[inline(always)]
+            fn $f(self, o: Self) -> Self {
+                Twice(self.0.$f(o.0), self.1.$f(o.1))
+            }
+        }
+        impl<T: Real> std::ops::$atr for Twice<T> {
+            #[inline(always)]
+            fn $af(&mut self, o: Self) {
+                self.0.$af(o.0);
+                self.1.$af(o.1);
+            }
+        }
+    };
+}
+twice_op!(Add, add, AddAssign, add_assign);
+twice_op!(Sub, sub, SubAssign, sub_assign);
+twice_op!(Mul, mul, MulAssign, mul_assign);
+
+impl<T: Real> Div for Twice<T> {
+    type Output = Self;
+    #[inline(always)]
+    fn div(self, o: Self) -> Self {
+        Twice(self.0 / o.0, self.1 / o.1)
+    }
+}
+
+impl<T: Real> Neg for Twice<T> {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        Twice(-self.0, -self.1)
+    }
+}
+
+/// The masks of a [`Twice`], one per half.
+#[derive(Clone, Copy, Debug)]
+pub struct TwiceMask<M>(pub M, pub M);
+
+impl<M: BitAnd<Output = M>> BitAnd for TwiceMask<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn bitand(self, o: Self) -> Self {
+        TwiceMask(self.0 & o.0, self.1 & o.1)
+    }
+}
+
+impl<M: BitOr<Output = M>> BitOr for TwiceMask<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn bitor(self, o: Self) -> Self {
+        TwiceMask(self.0 | o.0, self.1 | o.1)
+    }
+}
+
+impl<M: Not<Output = M>> Not for TwiceMask<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn not(self) -> Self {
+        TwiceMask(!self.0, !self.1)
+    }
+}
+
+impl<T: Real> Real for Twice<T> {
+    type Mask = TwiceMask<T::Mask>;
+    const LANES: usize = 2 * T::LANES;
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        Twice(T::splat(v), T::splat(v))
+    }
+    #[inline(always)]
+    fn lane(self, i: usize) -> f64 {
+        if i < T::LANES { self.0.lane(i) } else { self.1.lane(i - T::LANES) }
+    }
+    #[inline(always)]
+    fn from_lanes(v: &[f64]) -> Self {
+        Twice(T::from_lanes(&v[..T::LANES]), T::from_lanes(&v[T::LANES..2 * T::LANES]))
+    }
+    #[inline(always)]
+    fn write_lanes(self, out: &mut [f64]) {
+        let (a, b) = out[..2 * T::LANES].split_at_mut(T::LANES);
+        self.0.write_lanes(a);
+        self.1.write_lanes(b);
+    }
+    #[inline(always)]
+    fn gt(self, o: Self) -> Self::Mask {
+        TwiceMask(self.0.gt(o.0), self.1.gt(o.1))
+    }
+    #[inline(always)]
+    fn lt(self, o: Self) -> Self::Mask {
+        TwiceMask(self.0.lt(o.0), self.1.lt(o.1))
+    }
+    #[inline(always)]
+    fn ge(self, o: Self) -> Self::Mask {
+        TwiceMask(self.0.ge(o.0), self.1.ge(o.1))
+    }
+    #[inline(always)]
+    fn le(self, o: Self) -> Self::Mask {
+        TwiceMask(self.0.le(o.0), self.1.le(o.1))
+    }
+    #[inline(always)]
+    fn select(m: Self::Mask, a: Self, b: Self) -> Self {
+        Twice(T::select(m.0, a.0, b.0), T::select(m.1, a.1, b.1))
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        Twice(self.0.sqrt(), self.1.sqrt())
+    }
+    #[inline(always)]
+    fn larger(self, o: Self) -> Self {
+        Twice(self.0.larger(o.0), self.1.larger(o.1))
+    }
+    #[inline(always)]
+    fn magnitude(self) -> Self {
+        Twice(self.0.magnitude(), self.1.magnitude())
+    }
+    #[inline(always)]
+    fn bit_set(self, bit: u32) -> Self::Mask {
+        TwiceMask(self.0.bit_set(bit), self.1.bit_set(bit))
+    }
+    #[inline(always)]
+    fn mask_lane(m: Self::Mask, i: usize) -> bool {
+        if i < T::LANES { T::mask_lane(m.0, i) } else { T::mask_lane(m.1, i - T::LANES) }
+    }
+    #[inline(always)]
+    fn mask_bits(m: Self::Mask) -> u32 {
+        T::mask_bits(m.0) | (T::mask_bits(m.1) << T::LANES)
     }
 }
 
@@ -248,6 +418,18 @@ impl<const N: usize> Real for Lanes<N> {
         Lanes(r)
     }
     #[inline(always)]
+    fn larger(self, o: Self) -> Self {
+        Lanes(std::array::from_fn(|i| if self.0[i] > o.0[i] { self.0[i] } else { o.0[i] }))
+    }
+    #[inline(always)]
+    fn magnitude(self) -> Self {
+        Lanes(self.0.map(f64::abs))
+    }
+    #[inline(always)]
+    fn bit_set(self, bit: u32) -> LaneMask<N> {
+        LaneMask(std::array::from_fn(|i| if (self.0[i].to_bits() >> bit) & 1 != 0 { u64::MAX } else { 0 }))
+    }
+    #[inline(always)]
     fn mask_lane(m: LaneMask<N>, i: usize) -> bool {
         m.0[i] != 0
     }
@@ -267,7 +449,7 @@ impl<const N: usize> Real for Lanes<N> {
 /// past the end of `values` are 0).
 #[inline]
 pub fn lanes<T: Real>(values: impl IntoIterator<Item = f64>) -> T {
-    let mut v = [0.0; 8];
+    let mut v = [0.0; MAX_LANES];
     for (slot, x) in v.iter_mut().zip(values) {
         *slot = x;
     }
@@ -291,24 +473,23 @@ pub fn array<T: Real, const N: usize>(mut f: impl FnMut(usize) -> T) -> [T; N] {
     out
 }
 
-/// `max(x, 0)` per lane (`+0.0` where `x ≤ 0`).
+/// `max(x, 0)` per lane (`+0.0` where `x ≤ 0` or `x` is NaN).
 #[inline(always)]
 pub fn pos<T: Real>(x: T) -> T {
-    T::select(x.gt(T::splat(0.0)), x, T::splat(0.0))
+    x.larger(T::splat(0.0))
 }
 
-/// `|x|` per lane.
+/// `|x|` per lane (the sign bit cleared: `|−0| = +0`).
 #[inline(always)]
 pub fn abs<T: Real>(x: T) -> T {
-    T::select(x.lt(T::splat(0.0)), -x, x)
+    x.magnitude()
 }
 
-/// Rounds to the nearest integer, ties to even, for `|x| < 2^51`, with two
-/// additions (the same bits on every lane width).
+/// The larger of `a` and `b` per lane (`b` when they are equal or either is
+/// NaN).
 #[inline(always)]
-fn round_ne<T: Real>(x: T) -> T {
-    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 · 2^52
-    (x + T::splat(MAGIC)) - T::splat(MAGIC)
+pub fn max<T: Real>(a: T, b: T) -> T {
+    a.larger(b)
 }
 
 /// Sine and cosine of `x` (radians), accurate to about one ulp for
@@ -339,7 +520,11 @@ pub fn sin_cos<T: Real>(x: T) -> (T, T) {
     const C6: f64 = -1.135_964_755_778_819_482_65e-11;
     let s = T::splat;
 
-    let j = round_ne(x * s(TWO_OVER_PI));
+    // j = round(x · 2/π), ties to even, with two additions: `shifted` holds
+    // 2^51 + j in its mantissa, so its two lowest bits are j mod 4.
+    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 · 2^52
+    let shifted = x * s(TWO_OVER_PI) + s(MAGIC);
+    let j = shifted - s(MAGIC);
     let r = ((x - j * s(PIO2_1)) - j * s(PIO2_2)) - j * s(PIO2_3);
     let z = r * r;
     let sin_r = r + r * z * (s(S1) + z * (s(S2) + z * (s(S3) + z * (s(S4) + z * (s(S5) + z * s(S6))))));
@@ -349,12 +534,12 @@ pub fn sin_cos<T: Real>(x: T) -> (T, T) {
     // fdlibm's compensated form of 1 − z/2 + z²·P(z).
     let cos_r = w + (((s(1.0) - w) - hz) + poly);
 
-    // Quadrant q = j mod 4 in {−2, −1, 0, 1, 2} (±2 are the same quadrant).
-    let q = j - s(4.0) * round_ne(j * s(0.25));
-    let odd = abs(q).gt(s(0.5)) & abs(q).lt(s(1.5));
-    let (sb, cb) = (T::select(odd, cos_r, sin_r), T::select(odd, sin_r, cos_r));
-    let sin_neg = q.gt(s(1.5)) | q.lt(s(-0.5));
-    let cos_neg = q.gt(s(0.5)) | q.lt(s(-1.5));
+    // Quadrant j mod 4 = 2·b1 + b0: odd quadrants swap sine and cosine, the
+    // sine is negative in quadrants 2 and 3, the cosine in 1 and 2.
+    let (b0, b1) = (shifted.bit_set(0), shifted.bit_set(1));
+    let (sb, cb) = (T::select(b0, cos_r, sin_r), T::select(b0, sin_r, cos_r));
+    let sin_neg = b1;
+    let cos_neg = (b0 & !b1) | (!b0 & b1);
     (T::select(sin_neg, -sb, sb), T::select(cos_neg, -cb, cb))
 }
 

@@ -52,18 +52,18 @@ impl<T: Real> Wall<T> {
     }
 }
 
-/// The force sensor's parameters, for one run.
+/// The force sensor's parameters, for one run or one run per lane.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Sensor {
+pub struct Sensor<T = f64> {
     /// Stiffness noise σ_k (N/m) per sample.
-    pub sigma_k: f64,
+    pub sigma_k: T,
     /// Additive force noise σ_f (N) per sample.
-    pub sigma_f: f64,
+    pub sigma_f: T,
     /// Bias `b_f` (N), read in and out of contact (an untared sensor).
-    pub bias: f64,
+    pub bias: T,
 }
 
-impl Sensor {
+impl<T: Real> Sensor<T> {
     /// One raw reading of the normal force (MODEL.md, "What the controller
     /// does not know", step 1):
     /// `f̂_x = −(k + σ_k z_k) δ [δ > 0] + σ_f z_f + b_f`.
@@ -71,8 +71,9 @@ impl Sensor {
     /// `z_k`, `z_f` are the two standard normals drawn for this control
     /// sample. With `b_f = 0` the reading is bit for bit the unbiased one.
     #[inline(always)]
-    pub fn normal_force(&self, stiffness: f64, penetration: f64, z_k: f64, z_f: f64) -> f64 {
-        let spring = if penetration > 0.0 { -((stiffness + self.sigma_k * z_k) * penetration) } else { 0.0 };
+    pub fn normal_force(&self, stiffness: T, penetration: T, z_k: T, z_f: T) -> T {
+        let zero = T::splat(0.0);
+        let spring = T::select(penetration.gt(zero), -((stiffness + self.sigma_k * z_k) * penetration), zero);
         spring + self.sigma_f * z_f + self.bias
     }
 }

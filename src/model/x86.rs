@@ -243,6 +243,25 @@ impl Real for Avx2x4 {
         Avx2x4(unsafe { _mm256_sqrt_pd(self.0) })
     }
     #[inline(always)]
+    fn larger(self, o: Self) -> Self {
+        // SAFETY: see the module docs. MAXPD returns its second operand
+        // unless the first is greater.
+        Avx2x4(unsafe { _mm256_max_pd(self.0, o.0) })
+    }
+    #[inline(always)]
+    fn magnitude(self) -> Self {
+        // SAFETY: see the module docs.
+        Avx2x4(unsafe { _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0) })
+    }
+    #[inline(always)]
+    fn bit_set(self, bit: u32) -> Avx2Mask {
+        // SAFETY: see the module docs.
+        Avx2Mask(unsafe {
+            let m = _mm256_set1_epi64x(1 << bit);
+            _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(_mm256_castpd_si256(self.0), m), m))
+        })
+    }
+    #[inline(always)]
     fn mask_lane(m: Avx2Mask, i: usize) -> bool {
         (Self::mask_bits(m) >> i) & 1 != 0
     }
@@ -311,6 +330,22 @@ impl Real for Avx512x8 {
         Avx512x8(unsafe { _mm512_sqrt_pd(self.0) })
     }
     #[inline(always)]
+    fn larger(self, o: Self) -> Self {
+        // SAFETY: see the module docs. MAXPD returns its second operand
+        // unless the first is greater.
+        Avx512x8(unsafe { _mm512_max_pd(self.0, o.0) })
+    }
+    #[inline(always)]
+    fn magnitude(self) -> Self {
+        // SAFETY: see the module docs.
+        Avx512x8(unsafe { _mm512_abs_pd(self.0) })
+    }
+    #[inline(always)]
+    fn bit_set(self, bit: u32) -> Avx512Mask {
+        // SAFETY: see the module docs.
+        Avx512Mask(unsafe { _mm512_test_epi64_mask(_mm512_castpd_si512(self.0), _mm512_set1_epi64(1 << bit)) })
+    }
+    #[inline(always)]
     fn mask_lane(m: Avx512Mask, i: usize) -> bool {
         (m.0 >> i) & 1 != 0
     }
@@ -323,7 +358,7 @@ impl Real for Avx512x8 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::real::{abs, pos, sin_cos};
+    use crate::model::real::{abs, max, pos, sin_cos};
 
     /// Values that exercise signs, zeros, NaN, infinities and subnormals.
     const XS: [f64; 8] = [-3.7, 0.2, 1.9e3, -0.0, f64::NAN, f64::INFINITY, 1e-310, -2.0e4];
@@ -355,10 +390,19 @@ mod tests {
         same("neg", -a, &|x, _| -x);
         same("sqrt", a.sqrt(), &|x, _| x.sqrt());
         same("pos", pos(a), &|x, _| if x > 0.0 { x } else { 0.0 });
-        same("abs", abs(a), &|x, _| if x < 0.0 { -x } else { x });
+        same("abs", abs(a), &|x, _| f64::from_bits(x.to_bits() & !(1 << 63)));
+        same("max", max(a, b), &|x, y| if x > y { x } else { y });
+        same("max ±0", max(T::splat(-0.0), T::splat(0.0)), &|_, _| 0.0);
+        same("max ∓0", max(T::splat(0.0), T::splat(-0.0)), &|_, _| -0.0);
         same("sin", sin_cos(a).0, &|x, _| sin_cos(x).0);
         same("cos", sin_cos(a).1, &|x, _| sin_cos(x).1);
         let (gt, lt, ge, le) = (a.gt(b), a.lt(b), a.ge(b), a.le(b));
+        for bit in [0, 1, 2, 51, 62, 63] {
+            for (i, x) in XS.iter().enumerate().take(n) {
+                let want = (x.to_bits() >> bit) & 1 == 1;
+                assert_eq!(T::mask_lane(a.bit_set(bit), i), want, "{name} bit_set({bit}) lane {i}");
+            }
+        }
         for i in 0..n {
             let (g, l) = (XS[i] > ys[i], XS[i] < ys[i]);
             assert_eq!(T::mask_lane(gt, i), g, "{name} gt lane {i}");

@@ -1,6 +1,7 @@
 //! Driving one run: the reference, the RK4 integrator, the digital control
 //! loop and the on-the-fly metrics (MODEL.md, "Integration").
 
+pub mod normal;
 pub mod reference;
 pub mod rk4;
 pub mod run;

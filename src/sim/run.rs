@@ -3,7 +3,7 @@
 //! The control loop is digital: at each sample `t_k = k T_c` the sensor is
 //! read (two standard normals `z_k`, `z_f` drawn from the run's RNG, in or out
 //! of contact, and after a lane has diverged too, so a run's noise sequence
-//! never depends on its trajectory), the [`Controller`] turns the reading into
+//! never depends on its trajectory; see [`super::normal`]), the [`Controller`] turns the reading into
 //! the torque `U`, which is held while `substeps` RK4 steps integrate the
 //! plant. Metrics are observed at every grid point `n h`.
 //!
@@ -18,15 +18,14 @@
 //! its metrics are null.
 //!
 //! The kernel is generic over [`Real`]: [`simulate`] runs it on `f64`,
-//! [`simulate_batch`] on eight lanes at once (AVX-512F) or four (AVX2 and the
-//! portable path; see [`super::simd`]). Lanes never interact and use the
+//! [`simulate_batch`] on sixteen lanes at once (AVX-512F) or four (AVX2 and
+//! the portable path; see [`super::simd`]). Lanes never interact and use the
 //! same operations, so a run's result does not depend on which lane, batch,
 //! thread or SIMD path it ran in.
 
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 
+use super::normal::standard_normal;
 use super::reference::{D2_MAX, D2_MIN, Reference};
 use super::rk4;
 use super::simd::SimdPath;
@@ -34,14 +33,14 @@ use crate::control::{Controller, Gains, ModelTerms, PlantAt};
 use crate::metrics::{Metrics, Tracker, TrackerSettings};
 use crate::model::dynamics::{Body, solve_symmetric};
 use crate::model::kinematics::Pose;
-use crate::model::real::{F64x4, Real, abs, array, lanes};
+use crate::model::real::{F64x4, MAX_LANES, Real, Twice, abs, array, lanes};
 use crate::model::wall::{Contact, Sensor, Wall};
 use crate::model::{Scenario, Vec3};
 
 /// Most runs per [`simulate_batch`] call: the widest path's lane count. The
-/// runner groups runs by this on every path, so the grouping (and with it
-/// every table) does not depend on the path.
-pub const BATCH: usize = 8;
+/// runner groups runs by this on every path, so the grouping does not depend
+/// on the path (and no table depends on the grouping).
+pub const BATCH: usize = 16;
 /// Largest joint rate before a run counts as diverged (rad/s or m/s).
 pub const RATE_LIMIT: f64 = 1e3;
 /// Largest penetration before a run counts as diverged (m).
@@ -113,7 +112,15 @@ fn accel<T: Real>(
     u: &Vec3<T>,
 ) -> [T; 6] {
     let b = body.damping(qd);
-    let rhs: Vec3<T> = array(|i| u[i] + b[i] + jx[i] * c.fx + jy[i] * c.fy - m.c[i] - m.g[i]);
+    #[inline(always)]
+    fn row<T: Real>(u: T, b: T, jx: T, jy: T, c: &Contact<T>, mc: T, mg: T) -> T {
+        u + b + jx * c.fx + jy * c.fy - mc - mg
+    }
+    let rhs: Vec3<T> = [
+        row(u[0], b[0], jx[0], jy[0], c, m.c[0], m.g[0]),
+        row(u[1], b[1], jx[1], jy[1], c, m.c[1], m.g[1]),
+        row(u[2], b[2], jx[2], jy[2], c, m.c[2], m.g[2]),
+    ];
     let qdd = solve_symmetric(&m.d, &rhs);
     [qd[0], qd[1], qd[2], qdd[0], qdd[1], qdd[2]]
 }
@@ -148,37 +155,23 @@ impl<T: Real> rk4::System<T, 6> for &Plant<'_, T> {
 
 /// Lanes whose state has diverged: a non-finite value, `d2` outside
 /// [0.05, 5] m, a joint rate above 1e3 or a penetration above 5 cm.
-/// (Comparisons with NaN are false, so `!(|x| < limit)` also flags NaN.)
+/// (Each test is an ordered comparison, false on NaN, so a NaN anywhere
+/// flags the lane; `d2` and the rates are finite when within their bounds.)
 #[inline(always)]
 fn diverged<T: Real>(q: &Vec3<T>, qd: &Vec3<T>, pen: T) -> T::Mask {
     let s = T::splat;
-    let within = |x: T, limit: f64| abs(x).lt(s(limit));
-    let finite = within(q[0], f64::INFINITY) & within(q[2], f64::INFINITY);
-    let d2_ok = !q[1].lt(s(D2_MIN)) & !q[1].gt(s(D2_MAX)) & within(q[1], f64::INFINITY);
-    let rates_ok = !abs(qd[0]).gt(s(RATE_LIMIT)) & !abs(qd[1]).gt(s(RATE_LIMIT)) & !abs(qd[2]).gt(s(RATE_LIMIT));
-    let rates_finite = within(qd[0], f64::INFINITY) & within(qd[1], f64::INFINITY) & within(qd[2], f64::INFINITY);
-    let pen_ok = !pen.gt(s(PENETRATION_LIMIT)) & within(pen, f64::INFINITY);
-    !(finite & d2_ok & rates_ok & rates_finite & pen_ok)
-}
-
-/// Per-lane bookkeeping that is not SIMD: the sensor's noise, engagement,
-/// whether the run stopped.
-struct LaneState {
-    stiffness: f64,
-    sensor: Sensor,
-    engaged: bool,
-    diverged: bool,
-}
-
-impl LaneState {
-    fn new(s: &Scenario) -> Self {
-        LaneState {
-            stiffness: s.wall_stiffness,
-            sensor: Sensor { sigma_k: s.stiffness_noise_std, sigma_f: s.force_noise_std, bias: s.force_bias },
-            engaged: false,
-            diverged: false,
-        }
-    }
+    let finite = |x: T| abs(x).lt(s(f64::INFINITY));
+    let rate_ok = |x: T| abs(x).le(s(RATE_LIMIT));
+    let ok = finite(q[0])
+        & finite(q[2])
+        & q[1].ge(s(D2_MIN))
+        & q[1].le(s(D2_MAX))
+        & rate_ok(qd[0])
+        & rate_ok(qd[1])
+        & rate_ok(qd[2])
+        & pen.le(s(PENETRATION_LIMIT))
+        & finite(pen);
+    !ok
 }
 
 /// The metric settings of run `s` on the grid of `reference`.
@@ -195,7 +188,8 @@ fn tracker_settings(s: &Scenario, reference: &Reference) -> TrackerSettings {
     }
 }
 
-/// The lanes still running (bit `l` for lane `l`) and their metrics.
+/// The lanes still running (bit `l` for lane `l`; a lane stops only when it
+/// diverges) and their metrics.
 struct Observer<T: Real> {
     live: u32,
     tracker: Tracker<T>,
@@ -205,34 +199,18 @@ impl<T: Real> Observer<T> {
     /// Records grid point `n` of every running lane, stopping the lanes that
     /// diverged; whether all have stopped.
     #[inline(always)]
-    fn observe(
-        &mut self,
-        lanes: &mut [LaneState],
-        reference: &Reference,
-        n: usize,
-        q: &Vec3<T>,
-        qd: &Vec3<T>,
-        pen: T,
-    ) -> bool {
-        let bad = T::mask_bits(diverged(q, qd, pen)) & self.live;
-        if bad != 0 {
-            for (l, lane) in lanes.iter_mut().enumerate() {
-                lane.diverged |= (bad >> l) & 1 != 0;
-            }
-            self.live &= !bad;
-        }
+    fn observe(&mut self, reference: &Reference, n: usize, q: &Vec3<T>, qd: &Vec3<T>, pen: T) -> bool {
+        self.live &= !T::mask_bits(diverged(q, qd, pen));
         let q_ref = &reference.grid[n];
         let err = array(|i| q[i] - T::splat(q_ref[i]));
         self.tracker.observe(n, self.live, pen, err);
         self.live == 0
     }
 
-    fn outcomes(&self, lanes: &[LaneState]) -> Vec<RunOutcome> {
-        lanes
-            .iter()
-            .enumerate()
-            .map(|(l, lane)| {
-                if lane.diverged {
+    fn outcomes(&self) -> Vec<RunOutcome> {
+        (0..T::LANES)
+            .map(|l| {
+                if (self.live >> l) & 1 == 0 {
                     RunOutcome::divergent()
                 } else {
                     RunOutcome { metrics: self.tracker.finish(l), diverged: false }
@@ -271,34 +249,52 @@ fn run_lanes<T: Real>(
     let tc = s0.control_period;
     let substeps = reference.substeps;
     let h = T::splat(reference.step);
-    let mut lanes: Vec<LaneState> = inputs.iter().map(|r| LaneState::new(r.scenario)).collect();
+    let sensor = Sensor {
+        sigma_k: gather(inputs, |r| r.scenario.stiffness_noise_std),
+        sigma_f: gather(inputs, |r| r.scenario.force_noise_std),
+        bias: gather(inputs, |r| r.scenario.force_bias),
+    };
+    // The lanes whose force loop has latched, as the tracker knows them.
+    let mut engaged = 0u32;
     let settings: Vec<TrackerSettings> = inputs.iter().map(|r| tracker_settings(r.scenario, reference)).collect();
     let mut obs = Observer { live: (1u32 << T::LANES) - 1, tracker: Tracker::new(&settings, wall.stiffness) };
 
     let r0 = &reference.control[0];
     let mut q: Vec3<T> = array(|i| T::splat(r0.q[i]));
     let mut qd: Vec3<T> = array(|i| T::splat(r0.qd[i]));
-    let mut raw = [[0.0; 2]; 8];
+    // Each sample's two normals per lane are drawn one sample ahead, so the
+    // scalar draws overlap the previous sample's vector work and the lane
+    // values are long stored when they are loaded as vectors.
+    let (mut draws_k, mut draws_f) = ([0.0; MAX_LANES], [0.0; MAX_LANES]);
+    #[inline(always)]
+    fn draw(inputs: &mut [RunInput], zk: &mut [f64; MAX_LANES], zf: &mut [f64; MAX_LANES]) {
+        for (l, inp) in inputs.iter_mut().enumerate() {
+            zk[l] = standard_normal(&mut inp.rng);
+            zf[l] = standard_normal(&mut inp.rng);
+        }
+    }
+    let samples = reference.control.len();
+    draw(inputs, &mut draws_k, &mut draws_f);
 
     'run: for (k, r) in reference.control.iter().enumerate() {
         let t = k as f64 * tc;
+        let (z_k, z_f) = (T::from_lanes(&draws_k[..T::LANES]), T::from_lanes(&draws_f[..T::LANES]));
+        if k + 1 < samples {
+            draw(inputs, &mut draws_k, &mut draws_f);
+        }
         let pose = Pose::new(&q);
         let jx = pose.jacobian_x(body.a3);
         let jy = pose.jacobian_y(body.a3);
         let contact = wall.contact(&pose, body.a3, &jy, &qd);
 
-        for (l, (lane, inp)) in lanes.iter_mut().zip(inputs.iter_mut()).enumerate() {
-            let z_k: f64 = inp.rng.sample(StandardNormal);
-            let z_f: f64 = inp.rng.sample(StandardNormal);
-            raw[l] =
-                [lane.sensor.normal_force(lane.stiffness, contact.penetration.lane(l), z_k, z_f), contact.fy.lane(l)];
-        }
+        let fhat_x = sensor.normal_force(wall.stiffness, contact.penetration, z_k, z_f);
         let terms = ModelTerms::new(&body, &pose, &qd);
         let plant = PlantAt { terms: &terms, jx: &jx, jy: &jy };
-        let u = controller.update(&pose, &q, &qd, r, &raw[..T::LANES], &plant);
-        for (l, lane) in lanes.iter_mut().enumerate() {
-            if !lane.engaged && controller.engaged(l) {
-                lane.engaged = true;
+        let u = controller.update(&pose, &q, &qd, r, [fhat_x, contact.fy], &plant);
+        let latched = controller.engaged_bits() & !engaged;
+        if latched != 0 {
+            engaged |= latched;
+            for l in (0..T::LANES).filter(|l| (latched >> l) & 1 != 0) {
                 obs.tracker.engaged(l, t);
             }
         }
@@ -309,9 +305,9 @@ fn run_lanes<T: Real>(
                 q: q.map(|v| v.lane(0)),
                 qd: qd.map(|v| v.lane(0)),
                 q_ref: r.q,
-                f_n: (lanes[0].stiffness * contact.penetration.lane(0)).max(0.0),
-                fhat_x: raw[0][0],
-                engaged: lanes[0].engaged,
+                f_n: (wall.stiffness.lane(0) * contact.penetration.lane(0)).max(0.0),
+                fhat_x: fhat_x.lane(0),
+                engaged: engaged & 1 != 0,
             });
         }
 
@@ -323,7 +319,7 @@ fn run_lanes<T: Real>(
                 Some(s) => s,
                 None => deriv(&body, &wall, &u, &x),
             };
-            if obs.observe(&mut lanes, reference, k * substeps + j, &q, &qd, stage1.1) {
+            if obs.observe(reference, k * substeps + j, &q, &qd, stage1.1) {
                 break 'run;
             }
             let (xn, _) = rk4::step(&x, h, stage1, &plant);
@@ -334,9 +330,9 @@ fn run_lanes<T: Real>(
     let n_last = reference.control.len() * substeps;
     if obs.live != 0 {
         let pen = Pose::new(&q).x(body.a3) - wall.position;
-        obs.observe(&mut lanes, reference, n_last, &q, &qd, pen);
+        obs.observe(reference, n_last, &q, &qd, pen);
     }
-    obs.outcomes(&lanes)
+    obs.outcomes()
 }
 
 /// Simulates one run on `reference` (which must be `Reference::new` of the
@@ -353,14 +349,27 @@ pub fn simulate(
     run_lanes::<f64>(&mut inputs, reference, trace).pop().expect("one lane")
 }
 
-/// Eight lanes, compiled for AVX-512F.
+/// Eight lanes, compiled for AVX-512F (a partial batch of five to eight runs).
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn kernel_avx512_8(inputs: &mut [RunInput], reference: &Reference) -> Vec<RunOutcome> {
+    run_lanes::<crate::model::x86::Avx512x8>(inputs, reference, None)
+}
+
+/// Sixteen lanes, compiled for AVX-512F: two registers per value, whose two
+/// independent chains of the same work the CPU overlaps (one eight-lane chain
+/// leaves it waiting on latencies; this is 7 % faster per run, where the same
+/// doubling on AVX2, already limited by its issue ports, gains nothing).
 ///
 /// # Safety
 /// The CPU must have AVX-512F.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn kernel_avx512(inputs: &mut [RunInput], reference: &Reference) -> Vec<RunOutcome> {
-    run_lanes::<crate::model::x86::Avx512x8>(inputs, reference, None)
+    run_lanes::<Twice<crate::model::x86::Avx512x8>>(inputs, reference, None)
 }
 
 /// Four lanes, compiled for AVX2.
@@ -409,10 +418,13 @@ pub fn simulate_batch_on(path: SimdPath, inputs: &[RunInput], reference: &Refere
     assert!(path.available(), "this CPU cannot run the {path} path");
     match path {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: `path.available()` checked that the CPU has AVX-512F. Four
-        // runs or fewer go on four AVX2 lanes (AVX-512F implies AVX2) rather
-        // than eight half-empty ones: the same bits, half the work.
-        SimdPath::Avx512 if inputs.len() > 4 => padded(inputs, 8, |l| unsafe { kernel_avx512(l, reference) }),
+        // SAFETY: `path.available()` checked that the CPU has AVX-512F.
+        SimdPath::Avx512 if inputs.len() > 8 => padded(inputs, 16, |l| unsafe { kernel_avx512(l, reference) }),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above. Fewer runs go on fewer lanes rather than on
+        // sixteen half-empty ones: the same bits, less work. Four or fewer
+        // go on four AVX2 lanes (AVX-512F implies AVX2).
+        SimdPath::Avx512 if inputs.len() > 4 => padded(inputs, 8, |l| unsafe { kernel_avx512_8(l, reference) }),
         #[cfg(target_arch = "x86_64")]
         // SAFETY: AVX2 was checked (directly, or implied by AVX-512F).
         SimdPath::Avx512 | SimdPath::Avx2 => {
@@ -433,5 +445,72 @@ pub fn simulate_scenario(
     match Reference::new(scenario) {
         Ok(reference) => simulate(scenario, gains, &reference, rng, trace),
         Err(_) => RunOutcome::divergent(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::real::F64x8;
+
+    /// The divergence rule as MODEL.md states it, on one run.
+    fn rule(q: &Vec3<f64>, qd: &Vec3<f64>, pen: f64) -> bool {
+        let finite = q.iter().chain(qd).all(|x| x.is_finite()) && pen.is_finite();
+        !(finite
+            && (D2_MIN..=D2_MAX).contains(&q[1])
+            && qd.iter().all(|r| r.abs() <= RATE_LIMIT)
+            && pen <= PENETRATION_LIMIT)
+    }
+
+    /// Every combination of ordinary and hostile values in each slot, on one
+    /// lane and on eight and sixteen lanes, against the plain statement.
+    #[test]
+    fn divergence_is_the_rule_in_every_lane() {
+        let hostile = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -0.0];
+        let slots: [Vec<f64>; 7] = [
+            [0.3, 1e300].iter().chain(&hostile).copied().collect(),
+            [D2_MIN, D2_MAX, 0.049, 5.01, 1.0].iter().chain(&hostile).copied().collect(),
+            [-2.0].iter().chain(&hostile).copied().collect(),
+            [RATE_LIMIT, -RATE_LIMIT, 1000.5, 0.0].iter().chain(&hostile).copied().collect(),
+            [-RATE_LIMIT - 1.0, 3.0, f64::NAN].to_vec(),
+            [2.0, f64::INFINITY].to_vec(),
+            [PENETRATION_LIMIT, 0.0501, -1e9, 0.01].iter().chain(&hostile).copied().collect(),
+        ];
+        let mut cases = vec![[0.0; 7]];
+        for (i, slot) in slots.iter().enumerate() {
+            cases = cases
+                .iter()
+                .flat_map(|c| {
+                    slot.iter().map(move |&v| {
+                        let mut c = *c;
+                        c[i] = v;
+                        c
+                    })
+                })
+                .collect();
+        }
+        let (mut flagged, mut total) = (0, 0);
+        for chunk in cases.chunks(16) {
+            let want: Vec<bool> = chunk.iter().map(|c| rule(&[c[0], c[1], c[2]], &[c[3], c[4], c[5]], c[6])).collect();
+            let col = |i: usize| -> Vec<f64> { (0..16).map(|l| chunk[l.min(chunk.len() - 1)][i]).collect() };
+            let cols: Vec<Vec<f64>> = (0..7).map(col).collect();
+            for (l, c) in chunk.iter().enumerate() {
+                let one = diverged::<f64>(&[c[0], c[1], c[2]], &[c[3], c[4], c[5]], c[6]);
+                assert_eq!(one, want[l], "{c:?}");
+            }
+            let eight = |h: usize| -> u32 {
+                let v = |i: usize| F64x8::from_lanes(&cols[i][8 * h..8 * h + 8]);
+                F64x8::mask_bits(diverged(&[v(0), v(1), v(2)], &[v(3), v(4), v(5)], v(6)))
+            };
+            let v = |i: usize| Twice::<F64x8>::from_lanes(&cols[i]);
+            let wide = Twice::<F64x8>::mask_bits(diverged(&[v(0), v(1), v(2)], &[v(3), v(4), v(5)], v(6)));
+            assert_eq!(wide, eight(0) | (eight(1) << 8), "sixteen lanes are two of eight");
+            for (l, &w) in want.iter().enumerate() {
+                assert_eq!((wide >> l) & 1 == 1, w, "lane {l}: {:?}", chunk[l]);
+                flagged += usize::from(w);
+                total += 1;
+            }
+        }
+        assert!(flagged > 0 && flagged < total, "{flagged} of {total} flagged");
     }
 }

@@ -4,9 +4,11 @@
 //! batch kernel ([`super::run`]'s `run_lanes`, generic over
 //! [`Real`](crate::model::real::Real)) is instantiated three times:
 //!
-//! - [`SimdPath::Avx512`]: eight lanes, one `zmm` register per value
-//!   (`model::x86::Avx512x8`, AVX-512F intrinsics, `k`-register masks), inside
-//!   a function compiled with `#[target_feature(enable = "avx512f")]`;
+//! - [`SimdPath::Avx512`]: sixteen lanes, two `zmm` registers per value
+//!   ([`Twice`](crate::model::real::Twice) of `model::x86::Avx512x8`, AVX-512F
+//!   intrinsics, `k`-register masks), inside a function compiled with
+//!   `#[target_feature(enable = "avx512f")]` (and an eight-lane one for
+//!   partial batches of five to eight runs);
 //! - [`SimdPath::Avx2`]: four lanes, one `ymm` register per value
 //!   (`model::x86::Avx2x4`), inside an `avx2` function;
 //! - [`SimdPath::Portable`]: four lanes as a plain array
@@ -42,7 +44,7 @@ pub const SIMD_ENV: &str = "FORCESWEEP_SIMD";
 /// One instantiation of the batch kernel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum SimdPath {
-    /// Eight `f64` lanes on AVX-512F (x86-64-v4).
+    /// Sixteen `f64` lanes on AVX-512F (x86-64-v4).
     Avx512,
     /// Four `f64` lanes on AVX2 (x86-64-v3).
     Avx2,
@@ -71,7 +73,7 @@ impl SimdPath {
     /// Runs advanced in lock-step by one kernel call.
     pub fn lanes(self) -> usize {
         match self {
-            SimdPath::Avx512 => 8,
+            SimdPath::Avx512 => 16,
             SimdPath::Avx2 | SimdPath::Portable => 4,
         }
     }

@@ -230,16 +230,16 @@ fn a_batch_computes_each_lane_bit_for_bit_like_a_single_run() {
 }
 
 #[test]
-fn batches_of_up_to_eight_equal_single_runs_on_every_path_the_cpu_has() {
+fn batches_of_up_to_sixteen_equal_single_runs_on_every_path_the_cpu_has() {
     let gains = [
         Gains::default(),
         Gains { force_ki: 5.0, name: "fast".into(), ..Gains::default() },
         Gains { force_kp: 5000.0, force_kd: 0.0, name: "wild".into(), ..Gains::default() },
     ];
-    let scen: Vec<Scenario> = (0..8)
+    let scen: Vec<Scenario> = (0..16)
         .map(|i| Scenario {
             duration: 1.5,
-            wall_stiffness: 6000.0 + 7_000.0 * i as f64,
+            wall_stiffness: 6000.0 + 3_500.0 * i as f64,
             stiffness_noise_std: 150.0 * i as f64,
             force_noise_std: 0.02 * i as f64,
             m3: 1.0 + 0.05 * i as f64,
@@ -250,16 +250,20 @@ fn batches_of_up_to_eight_equal_single_runs_on_every_path_the_cpu_has() {
     let inputs: Vec<RunInput> = scen
         .iter()
         .enumerate()
-        // Lane 7's force loop is violently unstable: it stops alone as
-        // diverged, its neighbours unaffected.
-        .map(|(i, s)| RunInput { scenario: s, gains: &gains[if i == 7 { 2 } else { i % 2 }], rng: rng(100 + i as u64) })
+        // The force loops of runs 7 and 12 are violently unstable: they stop
+        // alone as diverged, their neighbours unaffected.
+        .map(|(i, s)| RunInput {
+            scenario: s,
+            gains: &gains[if i == 7 || i == 12 { 2 } else { i % 2 }],
+            rng: rng(100 + i as u64),
+        })
         .collect();
     let singles: Vec<_> = inputs
         .iter()
         .enumerate()
         .map(|(i, inp)| simulate(inp.scenario, inp.gains, &reference, rng(100 + i as u64), None))
         .collect();
-    assert!(singles[7].diverged && !singles[6].diverged, "{:?}", singles[7]);
+    assert!(singles[7].diverged && !singles[6].diverged && singles[12].diverged, "{:?}", singles[7]);
     let mut ran = Vec::new();
     for path in SimdPath::ALL {
         if !path.available() {
@@ -267,7 +271,10 @@ fn batches_of_up_to_eight_equal_single_runs_on_every_path_the_cpu_has() {
             continue;
         }
         ran.push(path);
-        for (a, b) in [(0, 8), (0, 7), (1, 6), (2, 5), (4, 8), (3, 4), (7, 8)] {
+        // Full and partial batches of each kernel width (16, 8, 4), at any
+        // offset.
+        for (a, b) in [(0, 16), (0, 13), (3, 12), (7, 16), (0, 8), (8, 16), (1, 6), (2, 5), (11, 15), (3, 4), (15, 16)]
+        {
             let got = simulate_batch_on(path, &inputs[a..b], &reference);
             assert_eq!(got, singles[a..b].to_vec(), "{path}: runs {a}..{b}");
         }

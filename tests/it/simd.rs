@@ -24,18 +24,25 @@ fn tables_on(path: SimdPath, study: &Path, dir: &Path, out: &str) -> (Vec<u8>, V
     (std::fs::read(d.join("runs.parquet")).unwrap(), std::fs::read(d.join("summary.parquet")).unwrap())
 }
 
-/// The studies compared: the CI gate (32 runs: four full batches of eight),
-/// and a 13-point study with two gain sets (26 runs: three batches of eight
-/// and a partial last batch) with payload, link length, sensor delay, filter
-/// and bias varied per run.
+/// The studies compared: the CI gate (32 runs: two full batches of
+/// sixteen), and studies of 13, 11 and 9 points with two gain sets (26, 22
+/// and 18 runs: a batch of sixteen, then a partial last batch of 10, 6 and 2
+/// runs, which go on sixteen, eight and four lanes) with payload, link
+/// length, sensor delay, filter and bias varied per run.
 fn studies(dir: &Path) -> Vec<std::path::PathBuf> {
-    let uncertain = small_study("simd", 13, "random").replace(
-        "[tolerance]",
-        "[vary.m3]\nuniform = [0.8, 1.6]\n[vary.a3]\nuniform = [0.996, 1.004]\n\
-         [vary.sensor_delay]\nvalues = [0, 1, 2, 3]\n[vary.force_bias]\nuniform = [-0.3, 0.3]\n\
-         [vary.force_filter_time_constant]\nuniform = [0.0, 0.01]\n\n[tolerance]",
-    );
-    vec![root().join("studies/ci.toml"), study_file(dir, "u.toml", &uncertain)]
+    let uncertain = |points: u32| {
+        small_study("simd", points, "random").replace(
+            "[tolerance]",
+            "[vary.m3]\nuniform = [0.8, 1.6]\n[vary.a3]\nuniform = [0.996, 1.004]\n\
+             [vary.sensor_delay]\nvalues = [0, 1, 2, 3]\n[vary.force_bias]\nuniform = [-0.3, 0.3]\n\
+             [vary.force_filter_time_constant]\nuniform = [0.0, 0.01]\n\n[tolerance]",
+        )
+    };
+    let mut all = vec![root().join("studies/ci.toml")];
+    for points in [13, 11, 9] {
+        all.push(study_file(dir, &format!("u{points}.toml"), &uncertain(points)));
+    }
+    all
 }
 
 /// Compares the tables of `path` with the portable path's on every study.

@@ -295,16 +295,17 @@ fn mismatch_on_the_simd_lanes_equals_the_scalar_path_lane_by_lane() {
     }
     // Lanes alone (a partial batch, other neighbours) give the same bits.
     assert_eq!(simulate_batch(&inputs[2..], &reference), batch[2..].to_vec());
-    // Eight lanes (the AVX-512 width) on every path the CPU has: the same
+    // Sixteen lanes (the AVX-512 batch) on every path the CPU has: the same
     // bits in every lane, whatever its neighbours and the batch's length.
-    let eight: Vec<RunInput> =
-        (0..8).map(|i| RunInput { scenario: &scen[i % 4], gains: &gains[i / 4], rng: rng(60 + i as u64) }).collect();
+    let sixteen: Vec<RunInput> = (0..16)
+        .map(|i| RunInput { scenario: &scen[i % 4], gains: &gains[(i / 4) % 2], rng: rng(60 + i as u64) })
+        .collect();
     let singles: Vec<RunOutcome> =
-        (0..8).map(|i| simulate(&scen[i % 4], &gains[i / 4], &reference, rng(60 + i as u64), None)).collect();
+        (0..16).map(|i| simulate(&scen[i % 4], &gains[(i / 4) % 2], &reference, rng(60 + i as u64), None)).collect();
     for path in SimdPath::ALL.into_iter().filter(|p| p.available()) {
-        for r in [0..8, 0..5, 3..8, 6..8] {
+        for r in [0..16, 2..13, 0..8, 3..8, 6..8, 14..16] {
             assert_eq!(
-                simulate_batch_on(path, &eight[r.clone()], &reference),
+                simulate_batch_on(path, &sixteen[r.clone()], &reference),
                 singles[r.clone()],
                 "{path}, runs {r:?}"
             );
