@@ -360,9 +360,10 @@ unsafe fn kernel_avx512_8(inputs: &mut [RunInput], reference: &Reference) -> Vec
 }
 
 /// Sixteen lanes, compiled for AVX-512F: two registers per value, whose two
-/// independent chains of the same work the CPU overlaps (one eight-lane chain
-/// leaves it waiting on latencies; this is 7 % faster per run, where the same
-/// doubling on AVX2, already limited by its issue ports, gains nothing).
+/// independent chains of the same work the CPU overlaps (one eight-lane
+/// chain leaves it waiting on latencies; this is about 8 % faster per run,
+/// where the same doubling on AVX2, already limited by its issue ports,
+/// gains nothing).
 ///
 /// # Safety
 /// The CPU must have AVX-512F.
