@@ -114,8 +114,9 @@ impl<T: Real> Controller<T> {
     /// reading `raw = (f̂_x, f̂_y)` taken at this sample.
     ///
     /// The reading is delayed, then filtered; the engagement test and the
-    /// force law use the result. Once latched, a lane stays engaged. The force integral is updated
-    /// before `F_u` is formed; the torques are clamped to the limits last.
+    /// force law use the result. Once latched, a lane stays engaged. The
+    /// force integral is updated before `F_u` is formed; the torques are
+    /// clamped to the limits last.
     #[inline(always)]
     pub fn update(
         &mut self,

@@ -2,9 +2,9 @@
 //!
 //! Every formula of the model is written once, generic over [`Real`], and
 //! instantiated for plain `f64` (one run) and for SIMD lanes (four or eight
-//! runs advanced in lock-step, one per lane): [`Lanes`] arrays on any CPU, and
-//! AVX2 and AVX-512F registers (`model::x86`), chosen at run time by
-//! `sim::SimdPath`. Only IEEE-754 basic operations
+//! runs advanced in lock-step, one per lane): [`Lanes`] arrays on any CPU,
+//! AVX2 and AVX-512F registers (`model::x86`), and [`Twice`] any of these
+//! (two registers per value), chosen at run time by `sim::SimdPath`. Only IEEE-754 basic operations
 //! (`+ − × ÷`, comparisons, selection) are used, including inside
 //! [`sin_cos`], so each lane of a batch computes exactly the bits the scalar
 //! path computes for the same run: the batch path is bit-identical by

@@ -1,11 +1,12 @@
 //! One run, or a batch of runs advanced in lock-step as SIMD lanes.
 //!
 //! The control loop is digital: at each sample `t_k = k T_c` the sensor is
-//! read (two standard normals `z_k`, `z_f` drawn from the run's RNG, in or out
-//! of contact, and after a lane has diverged too, so a run's noise sequence
-//! never depends on its trajectory; see [`super::normal`]), the [`Controller`] turns the reading into
-//! the torque `U`, which is held while `substeps` RK4 steps integrate the
-//! plant. Metrics are observed at every grid point `n h`.
+//! read (two standard normals `z_k`, `z_f` drawn from the run's RNG, in or
+//! out of contact, and after a lane has diverged too, so a run's noise
+//! sequence never depends on its trajectory; see [`super::normal`]), the
+//! [`Controller`] turns the reading into the torque `U`, which is held while
+//! `substeps` RK4 steps integrate the plant. Metrics are observed at every
+//! grid point `n h`.
 //!
 //! The loop keeps no controller state: the plant here always uses the true
 //! `m2`, `m3`, `a3`; the controller holds its own model, latch, integral,
