@@ -4,9 +4,9 @@
 //! for value and word for word of the run's stream.
 //!
 //! `StandardNormal::sample` is a call the compiler keeps out of line, and
-//! with sixteen normals per control sample in a batch its call, loop and
-//! spills cost as much as the generator. Here the accepted first try (about
-//! 98.8 % of draws: one 64-bit word, a table look-up, a multiply and a
+//! at two normals per lane and control sample its call, loop and spills
+//! cost more than the generator itself. Here the accepted first try (about
+//! 98.5 % of draws: one 64-bit word, a table look-up, a multiply and a
 //! compare) is inlined into the kernel; the rest of the algorithm, word for
 //! word the same, is a cold call. A test draws millions of normals both ways
 //! from several streams, through the tail and the wedges, and compares the
@@ -237,7 +237,12 @@ mod tests {
             }
             assert_eq!(ours.get_word_pos(), theirs.get_word_pos(), "seed {seed}: the streams moved apart");
         }
-        // 10⁷ draws: about 1.2 % leave the rectangles, 1 in 256 of those from layer 0.
-        assert!(tails > 100 && wedges > 10_000, "{tails} tails, {wedges} wedges");
+        // 10⁷ draws: about 1.5 % leave their rectangle (these streams: 146,959
+        // in layers 1–255, tested in the wedge), about 0.026 % do so in layer
+        // 0 and go to the tail (2,619).
+        assert!(
+            (2000..3300).contains(&tails) && (130_000..165_000).contains(&wedges),
+            "{tails} tails, {wedges} wedges"
+        );
     }
 }
