@@ -330,7 +330,7 @@ impl<T: Real> Tracker<T> {
     /// Rebuilds the lane masks of the events' state from the lanes.
     fn sync_state(&mut self) {
         let ev = &self.events;
-        let mask = |f: fn(&Events) -> bool| lanes::<T>(ev.iter().map(|e| f64::from(u8::from(f(e))))).gt(T::splat(0.5));
+        let mask = |f: fn(&Events) -> bool| crate::model::real::mask::<T>(ev.iter().map(f));
         self.state = [
             mask(|e| e.in_contact),
             mask(|e| e.contact_time.is_some()),

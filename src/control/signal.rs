@@ -6,13 +6,7 @@
 //! and time constant, and compute in each lane the bits of a one-lane (`f64`)
 //! signal chain.
 
-use crate::model::real::{Real, lanes};
-
-/// The mask of the lanes where `f` holds.
-#[inline(always)]
-fn lane_mask<T: Real>(f: impl Fn(usize) -> bool) -> T::Mask {
-    lanes::<T>((0..T::LANES).map(|l| if f(l) { 1.0 } else { 0.0 })).gt(T::splat(0.5))
-}
+use crate::model::real::{Real, lanes, mask};
 
 /// A delay of `n_d` control samples on a two-component reading
 /// `(f̂_x, f̂_y)`, per lane (the lanes of a batch may have different delays).
@@ -43,7 +37,7 @@ impl<T: Real> DelayLine<T> {
             if samples.iter().all(|&x| x == d) {
                 taps.push((d, None));
             } else if samples.contains(&d) {
-                taps.push((d, Some(lane_mask::<T>(|l| samples[l] == d))));
+                taps.push((d, Some(mask::<T>(samples.iter().map(|&x| x == d)))));
             }
         }
         DelayLine { ring: vec![[T::splat(0.0); 2]; longest], head: 0, taps }
@@ -98,7 +92,7 @@ impl<T: Real> LowPass<T> {
         let filtered = if taus.iter().all(|&tau| tau > 0.0) {
             Some(None)
         } else if taus.iter().any(|&tau| tau > 0.0) {
-            Some(Some(lane_mask::<T>(|l| taus[l] > 0.0)))
+            Some(Some(mask::<T>(taus.iter().map(|&tau| tau > 0.0))))
         } else {
             None
         };

@@ -456,6 +456,12 @@ pub fn lanes<T: Real>(values: impl IntoIterator<Item = f64>) -> T {
     T::from_lanes(&v[..T::LANES])
 }
 
+/// The mask whose lane `l` is the `l`-th of `values` (missing ones false).
+#[inline(always)]
+pub fn mask<T: Real>(values: impl IntoIterator<Item = bool>) -> T::Mask {
+    lanes::<T>(values.into_iter().map(|b| if b { 1.0 } else { 0.0 })).gt(T::splat(0.5))
+}
+
 /// `[f(0), f(1), …, f(N − 1)]`.
 ///
 /// The batch kernels use this instead of `std::array::from_fn` and
