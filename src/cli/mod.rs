@@ -12,7 +12,7 @@ use std::process::ExitCode;
 use clap::{Arg, ArgMatches, Args, FromArgMatches, Parser, Subcommand, value_parser};
 
 use crate::commands::{self, Baseline, CheckOptions, CompareOptions, InputError, Pairing, RunOptions, Shard};
-use crate::control::{GAIN_KEYS, Gains};
+use crate::control::{Design, GAIN_FIELDS, Gains};
 use crate::model::{PARAMS, ParamKind, Scenario};
 
 /// Monte Carlo robustness studies of an RPR arm under hybrid force control.
@@ -262,15 +262,22 @@ impl Args for SimulateArgs {
                     .help(format!("{} ({}) [default: {default}]", p.doc, p.unit)),
             );
         }
-        let g = Gains::default();
-        let gd = [g.position_omega_n, g.position_zeta, g.force_kp, g.force_ki, g.force_kd];
-        for (k, d) in GAIN_KEYS.iter().zip(gd) {
+        let designs: Vec<&str> = Design::ALL.iter().map(|d| d.name()).collect();
+        cmd = cmd.arg(
+            Arg::new("design")
+                .long("design")
+                .value_name("DESIGN")
+                .help(format!("Controller design: {} [default: hybrid]", designs.join(", "))),
+        );
+        for f in GAIN_FIELDS {
+            let of: Vec<&str> = Design::ALL.iter().filter(|d| d.fields().contains(&f.name)).map(|d| d.name()).collect();
+            let which = if f.optional { "any design".to_string() } else { of.join(", ") };
             cmd = cmd.arg(
-                Arg::new(*k)
-                    .long(flag(k))
+                Arg::new(f.name)
+                    .long(flag(f.name))
                     .allow_negative_numbers(true)
                     .value_parser(value_parser!(f64))
-                    .help(format!("Gain {k} [default: {d}]")),
+                    .help(format!("{} ({}; {which}) [default: {}]", f.doc, f.unit, f.default)),
             );
         }
         cmd
@@ -311,16 +318,24 @@ impl FromArgMatches for SimulateArgs {
                 }
             };
         }
-        let mut gains = Gains { name: "cli".into(), ..Gains::default() };
-        for k in GAIN_KEYS {
-            if let Some(v) = m.get_one::<f64>(k) {
-                match k {
-                    "position_omega_n" => gains.position_omega_n = *v,
-                    "position_zeta" => gains.position_zeta = *v,
-                    "force_kp" => gains.force_kp = *v,
-                    "force_ki" => gains.force_ki = *v,
-                    _ => gains.force_kd = *v,
-                }
+        let design = match m.get_one::<String>("design") {
+            None => Design::Hybrid,
+            Some(d) => Design::parse(d).ok_or_else(|| {
+                let all: Vec<&str> = Design::ALL.iter().map(|d| d.name()).collect();
+                bad("design", d, &format!("not a design; one of {}", all.join(", ")))
+            })?,
+        };
+        let mut gains = Gains::of(design, "cli");
+        for f in GAIN_FIELDS {
+            if let Some(v) = m.get_one::<f64>(f.name)
+                && !gains.set(f.name, *v)
+            {
+                let why = format!(
+                    "not a gain of the {} design (its gains: {}); choose the design with --design",
+                    design.name(),
+                    design.fields().iter().map(|k| format!("--{}", flag(k))).collect::<Vec<_>>().join(", ")
+                );
+                return Err(bad(f.name, &v.to_string(), &why));
             }
         }
         Ok(SimulateArgs {

@@ -15,7 +15,9 @@ use crate::study::sampling::{NOISE_STREAM, stream};
 /// optionally writes its trace.
 pub fn simulate(scenario: &Scenario, gains: &Gains, seed: u64, trace: Option<&Path>) -> Result<String> {
     scenario.validate().map_err(|e| input_err(format!("--{}: {}", e.key.replace('_', "-"), e.reason)))?;
-    gains.validate().map_err(|(k, r)| input_err(format!("--{}: {r}", k.replace('_', "-"))))?;
+    gains
+        .validate(Some(scenario.duration))
+        .map_err(|e| input_err(format!("--{}: {}", e.key.replace('_', "-"), e.reason)))?;
     crate::sim::Reference::new(scenario).map_err(input_err)?;
     let mut rows = Vec::new();
     let out = simulate_scenario(scenario, gains, stream(seed, NOISE_STREAM), trace.is_some().then_some(&mut rows));

@@ -1,19 +1,22 @@
-//! The controller as a stateful object: its own model of the arm, its gains,
-//! and its state (engagement latch, force integral, sensor delay line and
-//! filter), updated once per control sample (MODEL.md, "Controller" and "What
-//! the controller does not know").
+//! The controller as one stateful object per batch: its own model of the
+//! arm, the gains of its design, the shared signal chain (delay, filter,
+//! latch, clamp), the guarded approach, and the design's state, updated once
+//! per control sample (MODEL.md, "Controller", "What the controller does not
+//! know", "Controller designs" and "A reference that looks for the wall").
 //!
-//! Like the plant, it runs on [`Real`] lanes: a batch of runs shares one
-//! controller value whose lanes never interact: the latch, the delay line and
-//! the filter are lane values too, each lane with its own threshold, delay
-//! and time constant, and each lane computes the bits the scalar path
-//! computes.
+//! Like the plant, it runs on [`Real`] lanes: a batch of runs of one design
+//! shares one controller value whose lanes never interact, and each lane
+//! computes the bits the scalar path computes.
 
-use super::signal::{DelayLine, LowPass};
-use super::{Gains, JointRef, LawGains, ModelTerms, force_command, position_torque};
+use super::admittance::Admittance;
+use super::approach::{Approach, Offset, ik_near, joint_rates, task_reference};
+use super::hybrid::Hybrid;
+use super::impedance::{Impedance, TaskLanes};
+use super::signal::{DelayLine, Latch, LowPass, clamp};
+use super::{Design, Gains, JointRef, LaneRef, ModelTerms, PositionGains, position_torque};
 use crate::model::dynamics::{Body, dot};
 use crate::model::kinematics::Pose;
-use crate::model::real::{Real, abs, array, lanes};
+use crate::model::real::{Real, array, lanes};
 use crate::model::{Scenario, Vec3};
 
 /// The plant's terms at the current state, which the controller may use in
@@ -29,24 +32,41 @@ pub struct PlantAt<'a, T> {
     pub jy: &'a Vec3<T>,
 }
 
-/// The digital hybrid force controller of `T::LANES` runs.
+/// Control sample `k` of the reference table: its index and the table's
+/// joint reference there.
+#[derive(Clone, Copy, Debug)]
+pub struct Sample<'a> {
+    /// Sample index (`t = k T_c`).
+    pub k: usize,
+    /// The table's joint reference at `t`.
+    pub r: &'a JointRef,
+}
+
+/// The state of one design, per lane.
+#[derive(Clone, Debug)]
+enum Law<T> {
+    Hybrid(Hybrid<T>),
+    Admittance(Admittance<T>),
+    Impedance(Impedance<T>),
+}
+
+/// The digital controller of `T::LANES` runs of one design.
 #[derive(Clone, Debug)]
 pub struct Controller<T: Real> {
     model: Body<T>,
     model_is_plant: bool,
-    law: LawGains<T>,
+    position: PositionGains<T>,
+    law: Law<T>,
     desired_force: T,
     period: f64,
+    substeps: usize,
     limit: Option<Vec3<T>>,
-    integral: T,
-    /// Engagement: `|f̂_x|` must exceed `threshold` for `engage_samples`
-    /// samples in a row (`above` counts them, in `f64`, exact to 2^53).
-    threshold: T,
-    engage_samples: T,
-    above: T,
-    engaged: T::Mask,
+    latch: Latch<T>,
     delay: DelayLine<T>,
     filter: LowPass<T>,
+    approach: Option<Approach<T>>,
+    /// The batch's reference parameters (every lane has the same).
+    scenario: Scenario,
 }
 
 fn gather<T: Real>(runs: &[(&Scenario, &Gains)], f: impl Fn(&Scenario, &Gains) -> f64) -> T {
@@ -55,13 +75,19 @@ fn gather<T: Real>(runs: &[(&Scenario, &Gains)], f: impl Fn(&Scenario, &Gains) -
 
 impl<T: Real> Controller<T> {
     /// The controller of each run `(scenario, gains)`, one per lane
-    /// (`runs.len() == T::LANES`; the runs share one `control_period`).
+    /// (`runs.len() == T::LANES`; the runs share one design and one
+    /// reference, so one `control_period` and `substeps`).
     #[inline(always)]
     pub fn new(runs: &[(&Scenario, &Gains)]) -> Self {
         assert_eq!(runs.len(), T::LANES, "one run per lane");
-        let period = runs[0].0.control_period;
-        let law_of = |g: &Gains| LawGains::from_gains(g);
+        let design = runs[0].1.design();
+        assert!(runs.iter().all(|(_, g)| g.design() == design), "the lanes of a batch share one design");
+        let s0 = runs[0].0;
+        let period = s0.control_period;
+        let substeps = s0.substeps as usize;
+        let gains: Vec<&Gains> = runs.iter().map(|(_, g)| *g).collect();
         let limited = runs.iter().any(|(s, _)| s.torque_limited());
+        let seek: Vec<(&Scenario, f64, f64)> = runs.iter().map(|(s, g)| (*s, g.seek_speed, g.seek_start)).collect();
         Controller {
             model: Body {
                 a3: gather(runs, |s, _| s.model_a3),
@@ -72,23 +98,21 @@ impl<T: Real> Controller<T> {
                 b: [T::splat(0.0); 3],
             },
             model_is_plant: runs.iter().all(|(s, _)| s.model_is_plant()),
-            law: LawGains {
-                kp: gather(runs, |_, g| law_of(g).kp),
-                kd: gather(runs, |_, g| law_of(g).kd),
-                fkp: gather(runs, |_, g| law_of(g).fkp),
-                fki: gather(runs, |_, g| law_of(g).fki),
-                fkd: gather(runs, |_, g| law_of(g).fkd),
+            position: PositionGains::lanes(&gains),
+            law: match design {
+                Design::Hybrid => Law::Hybrid(Hybrid::new(&gains)),
+                Design::Admittance => Law::Admittance(Admittance::new(&gains)),
+                Design::Impedance => Law::Impedance(Impedance::new(&gains)),
             },
             desired_force: gather(runs, |s, _| s.desired_force),
             period,
+            substeps,
             limit: limited.then(|| array(|i| gather(runs, |s, _| s.torque_limit[i]))),
-            integral: T::splat(0.0),
-            threshold: gather(runs, |s, _| s.contact_threshold),
-            engage_samples: gather(runs, |s, _| f64::from(s.engage_samples)),
-            above: T::splat(0.0),
-            engaged: T::splat(0.0).gt(T::splat(0.0)),
+            latch: Latch::new(&runs.iter().map(|(s, _)| (s.contact_threshold, s.engage_samples)).collect::<Vec<_>>()),
             delay: DelayLine::new(&runs.iter().map(|(s, _)| s.sensor_delay as usize).collect::<Vec<_>>()),
             filter: LowPass::new(&runs.iter().map(|(s, _)| s.force_filter_time_constant).collect::<Vec<_>>(), period),
+            approach: Approach::new(&seek, s0.samples() * substeps, s0.step()),
+            scenario: s0.clone(),
         }
     }
 
@@ -100,42 +124,84 @@ impl<T: Real> Controller<T> {
 
     /// Whether lane `l`'s force loop has latched.
     pub fn engaged(&self, l: usize) -> bool {
-        T::mask_lane(self.engaged, l)
+        T::mask_lane(self.latch.engaged(), l)
     }
 
     /// The lanes whose force loop has latched, bit `l` for lane `l`.
     #[inline(always)]
     pub fn engaged_bits(&self) -> u32 {
-        T::mask_bits(self.engaged)
+        T::mask_bits(self.latch.engaged())
+    }
+
+    /// The lanes whose commanded reference is their own (a seeking
+    /// approach that moved, or an engaged admittance) and its x offset from
+    /// the table's task reference, with rate and acceleration, at time `t`
+    /// (grid index `n`), by the latch as it is now.
+    #[inline(always)]
+    fn own_reference(&self, t: f64, n: usize) -> Offset<T> {
+        let mut o = match &self.approach {
+            Some(a) => a.offset(t, n, self.latch.engaged()),
+            None => Offset::none(),
+        };
+        if let Law::Admittance(a) = &self.law {
+            let on = self.latch.engaged();
+            if T::mask_bits(on) != 0 {
+                o = Offset { moved: o.moved | on, any: true, dx: o.dx + a.dx, dv: o.dv + a.dv, da: o.da + a.da };
+            }
+        }
+        o
+    }
+
+    /// The joint reference the joint-error metrics are measured against at
+    /// grid point `n` (MODEL.md: `IK(p_r; model_a3)`, with an admittance's
+    /// compliant motion), by the latch as of the last sample; `None` when
+    /// every lane's is the table's `grid_q`.
+    #[inline(always)]
+    pub fn joint_target(&self, n: usize, grid_q: &Vec3<f64>) -> Option<Vec3<T>> {
+        if self.approach.is_none() && !matches!(self.law, Law::Admittance(_)) {
+            return None;
+        }
+        let t = n as f64 * self.scenario.step();
+        let o = self.own_reference(t, n);
+        if !o.any {
+            return None;
+        }
+        let s = T::splat;
+        let [p, _, _] = task_reference(&self.scenario, t);
+        let q = ik_near(s(p[0]) + o.dx, s(p[1]), self.model.a3, s(p[0]), s(grid_q[0]));
+        Some(array(|i| T::select(o.moved, q[i], s(grid_q[i]))))
     }
 
     /// The torque `U` to hold over the next control period, from the state
-    /// `q`, `q̇` (at `pose`), the joint reference `r` and the raw sensor
-    /// reading `raw = (f̂_x, f̂_y)` taken at this sample.
+    /// `q`, `q̇` (at `pose`), the table's reference at sample `at` and the
+    /// raw sensor reading `raw = (f̂_x, f̂_y)` taken at this sample.
     ///
-    /// The reading is delayed, then filtered; the engagement test and the
-    /// force law use the result. Once latched, a lane stays engaged. The
-    /// force integral is updated before `F_u` is formed; the torques are
+    /// The reading is delayed, then filtered; the latch is updated on the
+    /// result (once latched, a lane stays engaged), then the reference of
+    /// this sample is evaluated, then the design's law; the torques are
     /// clamped to the limits last.
     #[inline(always)]
     pub fn update(
         &mut self,
+        at: &Sample,
         pose: &Pose<T>,
         q: &Vec3<T>,
         qd: &Vec3<T>,
-        r: &JointRef,
         raw: [T; 2],
         plant: &PlantAt<'_, T>,
     ) -> Vec3<T> {
-        let [fhat_x, fhat_y] = self.filter.push(self.delay.push(raw));
-        let zero = T::splat(0.0);
-        let waiting = !self.engaged;
-        let above = T::select(abs(fhat_x).gt(self.threshold), self.above + T::splat(1.0), zero);
-        self.above = T::select(waiting, above, self.above);
-        self.engaged = self.engaged | (waiting & self.above.ge(self.engage_samples));
-        let on = self.engaged;
-        let e_f = self.desired_force + fhat_x;
-        self.integral = T::select(on, self.integral + e_f * T::splat(self.period), self.integral);
+        let fbar = self.filter.push(self.delay.push(raw));
+        let latched = self.latch.update(fbar[0]);
+        let t = at.k as f64 * self.period;
+        let n = at.k * self.substeps;
+        if latched != 0
+            && let Some(a) = &mut self.approach
+        {
+            a.engaged(latched, t, n);
+        }
+        let on = self.latch.engaged();
+        let e_f = self.desired_force + fbar[0];
+        let period = T::splat(self.period);
 
         let own;
         let (terms, jx, jy) = if self.model_is_plant {
@@ -148,23 +214,60 @@ impl<T: Real> Controller<T> {
             );
             (&own.0, &own.1, &own.2)
         };
-        let vx = dot(jx, qd);
-        let (fux, fuy) = force_command(fhat_x, fhat_y, e_f, self.integral, vx, &self.law);
-        let (fux, fuy) = (T::select(on, fux, zero), T::select(on, fuy, zero));
-        let u_pos = position_torque(terms, q, qd, r, &self.law);
-        let u: Vec3<T> = array(|i| u_pos[i] + jx[i] * fux + jy[i] * fuy);
+        if let Law::Admittance(a) = &mut self.law {
+            a.step(on, e_f, period);
+        }
+        let o = self.own_reference(t, n);
+        let u: Vec3<T> = match &mut self.law {
+            Law::Hybrid(h) => {
+                let vx = dot(jx, qd);
+                let (fux, fuy) = h.command(on, e_f, fbar, vx, period);
+                let r = Self::joint_reference_of(&self.scenario, self.model.a3, at, t, &o);
+                let u_pos = position_torque(terms, q, qd, &r, &self.position);
+                array(|i| u_pos[i] + jx[i] * fux + jy[i] * fuy)
+            }
+            Law::Admittance(_) => {
+                let r = Self::joint_reference_of(&self.scenario, self.model.a3, at, t, &o);
+                position_torque(terms, q, qd, &r, &self.position)
+            }
+            Law::Impedance(imp) => {
+                let s = T::splat;
+                let [p, v, a] = task_reference(&self.scenario, t);
+                let r = TaskLanes {
+                    p: [s(p[0]) + o.dx, s(p[1]), s(p[2])],
+                    v: [s(v[0]) + o.dv, s(v[1]), s(v[2])],
+                    a: [s(a[0]) + o.da, s(a[1]), s(a[2])],
+                };
+                let push = T::select(on, self.desired_force, s(0.0));
+                imp.torque(terms, pose, self.model.a3, (jx, jy), q, qd, &r, fbar, push, &self.position)
+            }
+        };
         match &self.limit {
             None => u,
-            Some(max) => array(|i| {
-                let (hi, lo) = (max[i], -max[i]);
-                T::select(u[i].gt(hi), hi, T::select(u[i].lt(lo), lo, u[i]))
-            }),
+            Some(max) => clamp(u, max),
         }
+    }
+
+    /// The joint reference of every lane at sample `at`: the table's, or
+    /// where a lane's reference is its own (`o.moved`), the joints of its task
+    /// reference by the controller's model (`a3`).
+    #[inline(always)]
+    fn joint_reference_of(scenario: &Scenario, a3: T, at: &Sample, t: f64, o: &Offset<T>) -> LaneRef<T> {
+        let table = LaneRef::splat(at.r);
+        if !o.any {
+            return table;
+        }
+        let s = T::splat;
+        let [p, v, a] = task_reference(scenario, t);
+        let q = ik_near(s(p[0]) + o.dx, s(p[1]), a3, s(p[0]), s(at.r.q[0]));
+        let own = joint_rates(q, &[s(v[0]) + o.dv, s(v[1]), s(v[2])], &[s(a[0]) + o.da, s(a[1]), s(a[2])], a3);
+        LaneRef::select(o.moved, &own, &table)
     }
 }
 
 #[cfg(test)]
 mod tests {
+    use super::super::PositionGains;
     use super::*;
     use crate::model::real::F64x4;
 
@@ -188,7 +291,12 @@ mod tests {
         let mut c = Controller::<f64>::new(&[(s, &g)]);
         let (pose, terms, jx, jy) = at(&Q, &QD, s);
         let plant = PlantAt { terms: &terms, jx: &jx, jy: &jy };
-        readings.iter().map(|raw| c.update(&pose, &Q, &QD, &reference(), *raw, &plant)).collect()
+        let r = reference();
+        readings
+            .iter()
+            .enumerate()
+            .map(|(k, raw)| c.update(&Sample { k, r: &r }, &pose, &Q, &QD, *raw, &plant))
+            .collect()
     }
 
     #[test]
@@ -213,8 +321,8 @@ mod tests {
         let s = Scenario::default();
         let u = torques(&s, &[[-10.0, 0.25]])[0];
         let (pose, terms, jx, jy) = at(&Q, &QD, &s);
-        let law = LawGains::from_gains(&Gains::default());
-        let u_pos = position_torque(&terms, &Q, &QD, &reference(), &law);
+        let law = PositionGains::from_gains(&Gains::default());
+        let u_pos = position_torque(&terms, &Q, &QD, &LaneRef::splat(&reference()), &law);
         let vx = dot(&jx, &QD);
         let e = 30.0;
         let fux = 10.0 + 0.5 * e + 0.5 * e * 0.001 - 50.0 * vx;
@@ -232,8 +340,11 @@ mod tests {
         let mut c = Controller::<f64>::new(&[(&s, &g)]);
         let (pose, terms, jx, jy) = at(&Q, &QD, &s);
         let plant = PlantAt { terms: &terms, jx: &jx, jy: &jy };
+        let r = reference();
+        let mut k = 0;
         let mut step = |f: f64| {
-            c.update(&pose, &Q, &QD, &reference(), [f, 0.0], &plant);
+            c.update(&Sample { k, r: &r }, &pose, &Q, &QD, [f, 0.0], &plant);
+            k += 1;
             c.engaged(0)
         };
         assert_eq!([step(-1.0), step(0.0), step(-1.0), step(-1.0), step(0.0)], [false, false, false, true, true]);
@@ -264,7 +375,13 @@ mod tests {
         let u = torques(&s, &[[0.0, 0.0]])[0];
         let model = Scenario { m3: 1.5, ..Scenario::default() };
         let (_, terms, _, _) = at(&Q, &QD, &model);
-        let want = position_torque(&terms, &Q, &QD, &reference(), &LawGains::from_gains(&Gains::default()));
+        let want = position_torque(
+            &terms,
+            &Q,
+            &QD,
+            &LaneRef::splat(&reference()),
+            &PositionGains::from_gains(&Gains::default()),
+        );
         assert_eq!(u, want);
         let plant = torques(&Scenario::default(), &[[0.0, 0.0]])[0];
         assert_ne!(u, plant);
@@ -290,8 +407,9 @@ mod tests {
         let plant4 = PlantAt { terms: &terms4, jx: &jx4, jy: &jy4 };
         let readings: Vec<[f64; 2]> = (0..30).map(|n| [-1.5 * n as f64, 0.02 * n as f64]).collect();
         let mut out4 = Vec::new();
-        for r in &readings {
-            out4.push(batch.update(&pose4, &q4, &qd4, &reference(), r.map(F64x4::splat), &plant4));
+        let r = reference();
+        for (k, raw) in readings.iter().enumerate() {
+            out4.push(batch.update(&Sample { k, r: &r }, &pose4, &q4, &qd4, raw.map(F64x4::splat), &plant4));
         }
         for (l, sc) in scen.iter().enumerate() {
             for (n, u) in torques(sc, &readings).iter().enumerate() {

@@ -1,6 +1,7 @@
-//! What happens to a force reading between the sensor and the control law
-//! (MODEL.md, "What the controller does not know", steps 2 and 3): a delay of
-//! whole control samples, then a first-order low-pass.
+//! The signal chain every design shares (MODEL.md, "What the controller
+//! does not know", steps 2 to 4): a delay of whole control samples, a
+//! first-order low-pass, the engagement latch on the result, and the torque
+//! clamp after the law.
 //!
 //! Both run on [`Real`] lanes, one run per lane, each lane with its own delay
 //! and time constant, and compute in each lane the bits of a one-lane (`f64`)
@@ -120,6 +121,62 @@ impl<T: Real> LowPass<T> {
         }
         self.state
     }
+}
+
+/// The engagement latch (MODEL.md, "Controller"): `|f̄_x|` above the
+/// contact threshold on `n_engage` consecutive samples engages the force
+/// loop, which then stays engaged. Per lane, each with its own threshold and
+/// count.
+#[derive(Clone, Copy, Debug)]
+pub struct Latch<T: Real> {
+    threshold: T,
+    samples: T,
+    /// Consecutive samples above the threshold (in `f64`, exact to 2^53).
+    above: T,
+    engaged: T::Mask,
+}
+
+impl<T: Real> Latch<T> {
+    /// A latch of `(threshold, n_engage)` per lane, not engaged.
+    #[inline(always)]
+    pub fn new(lanes_of: &[(f64, u32)]) -> Self {
+        let z = T::splat(0.0);
+        Latch {
+            threshold: lanes(lanes_of.iter().map(|l| l.0)),
+            samples: lanes(lanes_of.iter().map(|l| f64::from(l.1))),
+            above: z,
+            engaged: z.gt(z),
+        }
+    }
+
+    /// Takes this sample's `f̄_x`; returns the lanes that engaged at it
+    /// (bit `l` for lane `l`).
+    #[inline(always)]
+    pub fn update(&mut self, fbar_x: T) -> u32 {
+        let zero = T::splat(0.0);
+        let waiting = !self.engaged;
+        let above = T::select(crate::model::real::abs(fbar_x).gt(self.threshold), self.above + T::splat(1.0), zero);
+        self.above = T::select(waiting, above, self.above);
+        let before = T::mask_bits(self.engaged);
+        self.engaged = self.engaged | (waiting & self.above.ge(self.samples));
+        T::mask_bits(self.engaged) & !before
+    }
+
+    /// The engaged lanes.
+    #[inline(always)]
+    pub fn engaged(&self) -> T::Mask {
+        self.engaged
+    }
+}
+
+/// `u` clamped to `±max` per joint and lane (after the full law, MODEL.md
+/// step 4).
+#[inline(always)]
+pub fn clamp<T: Real>(u: [T; 3], max: &[T; 3]) -> [T; 3] {
+    crate::model::real::array(|i| {
+        let (hi, lo) = (max[i], -max[i]);
+        T::select(u[i].gt(hi), hi, T::select(u[i].lt(lo), lo, u[i]))
+    })
 }
 
 #[cfg(test)]

@@ -549,6 +549,55 @@ pub fn sin_cos<T: Real>(x: T) -> (T, T) {
     (T::select(sin_neg, -sb, sb), T::select(cos_neg, -cb, cb))
 }
 
+/// `atan2(y, x)` (radians, in `[−π, π]`), accurate to one or two ulp, built
+/// from basic operations only, so every lane computes the bits of the
+/// scalar path.
+///
+/// The ratio `t = min(|x|, |y|) / max(|x|, |y|) ∈ [0, 1]` goes through
+/// fdlibm's `atan` (its reduction at 7/16 and 11/16 and its minimax
+/// polynomial, digit for digit), then the octant and quadrant are restored.
+/// `atan2(0, 0) = 0`.
+#[inline(always)]
+#[allow(clippy::excessive_precision)] // fdlibm's constants, digit for digit as published
+pub fn atan2<T: Real>(y: T, x: T) -> T {
+    const ATANHI: [f64; 2] = [4.636_476_090_008_060_935_15e-01, 7.853_981_633_974_482_789_99e-01];
+    const ATANLO: [f64; 2] = [2.269_877_745_296_168_709_24e-17, 3.061_616_997_868_383_017_93e-17];
+    const AT: [f64; 11] = [
+        3.333_333_333_333_293_180_27e-01,
+        -1.999_999_999_987_648_324_76e-01,
+        1.428_571_427_250_346_637_11e-01,
+        -1.111_111_040_546_235_578_80e-01,
+        9.090_887_133_436_506_561_96e-02,
+        -7.691_876_205_044_829_994_95e-02,
+        6.661_073_137_387_531_206_69e-02,
+        -5.833_570_133_790_573_486_45e-02,
+        4.976_877_994_615_932_360_17e-02,
+        -3.653_157_274_421_691_552_70e-02,
+        1.628_582_011_536_578_236_23e-02,
+    ];
+    let s = T::splat;
+    let (ax, ay) = (abs(x), abs(y));
+    let steep = ay.gt(ax);
+    let (small, big) = (T::select(steep, ax, ay), T::select(steep, ay, ax));
+    let t = T::select(big.gt(s(0.0)), small / big, s(0.0));
+    // fdlibm's atan on t ∈ [0, 1]: t itself below 7/16, (2t − 1)/(2 + t)
+    // (about atan(1/2)) below 11/16, (t − 1)/(t + 1) (about π/4) above.
+    let (m0, m1) = (t.ge(s(0.4375)), t.ge(s(0.6875)));
+    let num = T::select(m1, t - s(1.0), T::select(m0, s(2.0) * t - s(1.0), t));
+    let den = T::select(m1, t + s(1.0), T::select(m0, s(2.0) + t, s(1.0)));
+    let hi = T::select(m1, s(ATANHI[1]), T::select(m0, s(ATANHI[0]), s(0.0)));
+    let lo = T::select(m1, s(ATANLO[1]), T::select(m0, s(ATANLO[0]), s(0.0)));
+    let r = num / den;
+    let z = r * r;
+    let w = z * z;
+    let s1 = z * (s(AT[0]) + w * (s(AT[2]) + w * (s(AT[4]) + w * (s(AT[6]) + w * (s(AT[8]) + w * s(AT[10]))))));
+    let s2 = w * (s(AT[1]) + w * (s(AT[3]) + w * (s(AT[5]) + w * (s(AT[7]) + w * s(AT[9])))));
+    let a = hi - ((r * (s1 + s2) - lo) - r);
+    let a = T::select(steep, s(std::f64::consts::FRAC_PI_2) - a, a);
+    let a = T::select(x.lt(s(0.0)), s(std::f64::consts::PI) - a, a);
+    T::select(y.lt(s(0.0)), -a, a)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -565,6 +614,28 @@ mod tests {
         assert!(worst < 4.5e-16, "worst abs error {worst:e}");
         // Exact at the quadrant points that matter for the identities.
         assert_eq!(sin_cos(0.0f64), (0.0, 1.0));
+    }
+
+    #[test]
+    fn atan2_matches_libm_to_an_ulp_or_two_in_every_quadrant() {
+        let mut worst: f64 = 0.0;
+        let n = 400;
+        for i in 0..=n {
+            for j in 0..=n {
+                let (y, x) = (-3.0 + 6.0 * i as f64 / n as f64, -2.5 + 5.0 * j as f64 / n as f64);
+                let (got, want) = (atan2(y, x), y.atan2(x));
+                worst = worst.max((got - want).abs() / want.abs().max(1e-300));
+            }
+        }
+        assert!(worst < 5e-16, "worst relative error {worst:e}");
+        assert_eq!(atan2(0.0, 0.0), 0.0);
+        assert_eq!(atan2(0.0, -1.0), std::f64::consts::PI);
+        assert_eq!(atan2(1e-30, 1.0), 1e-30);
+        let (ys, xs) = ([0.3, -0.7, 1e-9, -2.0], [-1.1, 0.2, -3.0, -0.5]);
+        let got = atan2(F64x4::from_lanes(&ys), F64x4::from_lanes(&xs));
+        for l in 0..4 {
+            assert_eq!(got.lane(l).to_bits(), atan2(ys[l], xs[l]).to_bits(), "lane {l}");
+        }
     }
 
     #[test]

@@ -389,12 +389,8 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
         }
         let s = slug(&g.name);
         let _ = writeln!(html, "<h2>Gain set <code>{}</code></h2>", html_escape(&g.name));
-        let _ = writeln!(
-            html,
-            "<p>ω<sub>n</sub> = {} rad/s, ζ = {}, K<sub>fp</sub> = {}, K<sub>fi</sub> = {}, K<sub>fd</sub> = {}</p>",
-            g.position_omega_n, g.position_zeta, g.force_kp, g.force_ki, g.force_kd
-        );
-        let _ = writeln!(md, "## Gain set `{}`\n", g.name);
+        let _ = writeln!(html, "<p>Design {}</p>", html_escape(&g.describe()));
+        let _ = writeln!(md, "## Gain set `{}`\n\nDesign {}\n", g.name, g.describe());
         let mut figs = Vec::new();
         figs.push((
             "Distributions",

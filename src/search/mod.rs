@@ -366,24 +366,27 @@ pub fn simulate_args(s: &Scenario, gains: &Gains, seed: u64) -> Vec<String> {
     for p in PARAMS {
         let flag = format!("--{}", p.name.replace('_', "-"));
         if p.kind == ParamKind::PerJoint {
-            if s.joint_damping != default.joint_damping {
+            let (v, d) = (s.joints(p.name).expect("per joint"), default.joints(p.name).expect("per joint"));
+            if v.map(f64::to_bits) != d.map(f64::to_bits) {
                 args.push(flag);
-                args.push(s.joint_damping.map(|b| format!("{b}")).join(","));
+                args.push(v.map(|b| format!("{b}")).join(","));
             }
-        } else if s.get(p.name) != default.get(p.name) {
+        } else if s.get(p.name).map(f64::to_bits) != default.get(p.name).map(f64::to_bits) {
             args.push(flag);
             args.push(format!("{}", s.get(p.name).expect("a scenario parameter")));
         }
     }
-    let g = [
-        ("position-omega-n", gains.position_omega_n),
-        ("position-zeta", gains.position_zeta),
-        ("force-kp", gains.force_kp),
-        ("force-ki", gains.force_ki),
-        ("force-kd", gains.force_kd),
-    ];
-    for (k, v) in g {
-        args.push(format!("--{k}"));
+    if gains.design() != crate::control::Design::Hybrid {
+        args.push("--design".into());
+        args.push(gains.design().name().into());
+    }
+    for f in gains.fields() {
+        let v = gains.get(f).expect("own field");
+        let default = crate::control::gain_field(f).map(|g| g.default);
+        if f.starts_with("seek_") && default.map(f64::to_bits) == Some(v.to_bits()) {
+            continue;
+        }
+        args.push(format!("--{}", f.replace('_', "-")));
         args.push(format!("{v}"));
     }
     args.push("--seed".into());

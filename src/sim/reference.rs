@@ -6,23 +6,10 @@
 //! trajectory and shares it between runs.
 
 use crate::control::JointRef;
+pub use crate::control::approach::task_reference;
 use crate::model::dynamics::mat_vec;
 use crate::model::kinematics::{Pose, ik};
 use crate::model::{Scenario, Vec3};
-
-/// Task-space reference `(p, v, a)` at time `t`:
-/// `x = x0 + (L + δ_ref)(1 − e^(−λt))`, `y = y0 + A sin ωt`, `φ = 0`.
-pub fn task_reference(s: &Scenario, t: f64) -> [Vec3<f64>; 3] {
-    let reach = s.approach_distance + s.desired_force / s.model_stiffness;
-    let e = (-s.approach_rate * t).exp();
-    let (sn, cs) = (s.y_frequency * t).sin_cos();
-    let (a, w) = (s.y_amplitude, s.y_frequency);
-    [
-        [s.x_start + reach * (1.0 - e), s.y_center + a * sn, 0.0],
-        [reach * s.approach_rate * e, a * w * cs, 0.0],
-        [-reach * s.approach_rate * s.approach_rate * e, -a * w * w * sn, 0.0],
-    ]
-}
 
 /// The controller's joint reference at time `t`, computed with its model of
 /// the arm (`Ĵ = J(q; model_a3)`, MODEL.md "What the controller does not

@@ -30,7 +30,7 @@ use super::normal::standard_normal;
 use super::reference::{D2_MAX, D2_MIN, Reference};
 use super::rk4;
 use super::simd::SimdPath;
-use crate::control::{Controller, Gains, ModelTerms, PlantAt};
+use crate::control::{Controller, Gains, ModelTerms, PlantAt, Sample};
 use crate::metrics::{Metrics, Tracker, TrackerSettings};
 use crate::model::dynamics::{Body, solve_symmetric};
 use crate::model::kinematics::Pose;
@@ -198,12 +198,24 @@ struct Observer<T: Real> {
 
 impl<T: Real> Observer<T> {
     /// Records grid point `n` of every running lane, stopping the lanes that
-    /// diverged; whether all have stopped.
+    /// diverged; whether all have stopped. The joint errors are measured
+    /// against `target` (each lane's own reference) or, when `None`, the
+    /// table's `grid_q`.
     #[inline(always)]
-    fn observe(&mut self, reference: &Reference, n: usize, q: &Vec3<T>, qd: &Vec3<T>, pen: T) -> bool {
+    fn observe(
+        &mut self,
+        target: Option<Vec3<T>>,
+        grid_q: &Vec3<f64>,
+        n: usize,
+        q: &Vec3<T>,
+        qd: &Vec3<T>,
+        pen: T,
+    ) -> bool {
         self.live &= !T::mask_bits(diverged(q, qd, pen));
-        let q_ref = &reference.grid[n];
-        let err = array(|i| q[i] - T::splat(q_ref[i]));
+        let err = match target {
+            Some(q_ref) => array(|i| q[i] - q_ref[i]),
+            None => array(|i| q[i] - T::splat(grid_q[i])),
+        };
         self.tracker.observe(n, self.live, pen, err);
         self.live == 0
     }
@@ -291,7 +303,7 @@ fn run_lanes<T: Real>(
         let fhat_x = sensor.normal_force(wall.stiffness, contact.penetration, z_k, z_f);
         let terms = ModelTerms::new(&body, &pose, &qd);
         let plant = PlantAt { terms: &terms, jx: &jx, jy: &jy };
-        let u = controller.update(&pose, &q, &qd, r, [fhat_x, contact.fy], &plant);
+        let u = controller.update(&Sample { k, r }, &pose, &q, &qd, [fhat_x, contact.fy], &plant);
         let latched = controller.engaged_bits() & !engaged;
         if latched != 0 {
             engaged |= latched;
@@ -301,11 +313,13 @@ fn run_lanes<T: Real>(
         }
 
         if let Some(rows) = trace.as_deref_mut() {
+            let n = k * substeps;
+            let q_ref = controller.joint_target(n, &reference.grid[n]).map_or(r.q, |t| t.map(|v| v.lane(0)));
             rows.push(TraceRow {
                 t,
                 q: q.map(|v| v.lane(0)),
                 qd: qd.map(|v| v.lane(0)),
-                q_ref: r.q,
+                q_ref,
                 f_n: (wall.stiffness.lane(0) * contact.penetration.lane(0)).max(0.0),
                 fhat_x: fhat_x.lane(0),
                 engaged: engaged & 1 != 0,
@@ -320,7 +334,8 @@ fn run_lanes<T: Real>(
                 Some(s) => s,
                 None => deriv(&body, &wall, &u, &x),
             };
-            if obs.observe(reference, k * substeps + j, &q, &qd, stage1.1) {
+            let n = k * substeps + j;
+            if obs.observe(controller.joint_target(n, &reference.grid[n]), &reference.grid[n], n, &q, &qd, stage1.1) {
                 break 'run;
             }
             let (xn, _) = rk4::step(&x, h, stage1, &plant);
@@ -331,7 +346,14 @@ fn run_lanes<T: Real>(
     let n_last = reference.control.len() * substeps;
     if obs.live != 0 {
         let pen = Pose::new(&q).x(body.a3) - wall.position;
-        obs.observe(reference, n_last, &q, &qd, pen);
+        obs.observe(
+            controller.joint_target(n_last, &reference.grid[n_last]),
+            &reference.grid[n_last],
+            n_last,
+            &q,
+            &qd,
+            pen,
+        );
     }
     obs.outcomes()
 }

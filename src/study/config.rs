@@ -8,7 +8,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 use toml::{Table, Value};
 
-use crate::control::{GAIN_KEYS, Gains};
+use crate::control::{Design, GAIN_FIELDS, Gains, gain_field};
 use crate::metrics::METRIC_NAMES;
 use crate::model::{PARAMS, ParamKind, Scenario};
 use crate::sim::Reference;
@@ -543,12 +543,16 @@ impl Study {
                 if sets.is_empty() {
                     return cx.err("gains", "needs at least one [[gains]] set");
                 }
+                // seek_start must be below the shortest duration of the box.
+                let shortest =
+                    vary.iter().find(|(n, _)| n == "duration").map_or(scenario.duration, |(_, d)| d.support().0);
                 for (i, g) in sets.iter().enumerate() {
                     let path = format!("gains[{i}]");
                     let t = cx.table(&path, g)?;
+                    let known = || GAIN_FIELDS.iter().map(|f| f.name).chain(["name", "design"]);
                     for key in t.keys() {
-                        if key != "name" && !GAIN_KEYS.contains(&key.as_str()) {
-                            return cx.unknown(&path, key, GAIN_KEYS.iter().copied().chain(["name"]), "gain");
+                        if !known().any(|k| k == key) {
+                            return cx.unknown(&path, key, known(), "gain");
                         }
                     }
                     let name = match t.get("name") {
@@ -557,25 +561,58 @@ impl Study {
                             return cx.err(join(&path, "name"), "missing: every gain set needs a name");
                         }
                     };
-                    let mut vals = [0.0; 5];
-                    for (slot, key) in vals.iter_mut().zip(GAIN_KEYS) {
-                        *slot = match t.get(key) {
-                            Some(v) => cx.number(&join(&path, key), v)?,
-                            None => {
-                                return cx.err(join(&path, key), format!("missing in gain set `{name}`"));
+                    let design = match t.get("design") {
+                        None => Design::Hybrid,
+                        Some(v) => {
+                            let d = cx.string(&join(&path, "design"), v)?;
+                            let all: Vec<&str> = Design::ALL.iter().map(|d| d.name()).collect();
+                            match Design::parse(d) {
+                                Some(d) => d,
+                                None => {
+                                    return cx.err(
+                                        join(&path, "design"),
+                                        format!(
+                                            "`{d}` is not a design (gain set `{name}`); one of {}{}",
+                                            all.join(", "),
+                                            did_you_mean(d, all.iter().copied())
+                                        ),
+                                    );
+                                }
                             }
-                        };
-                    }
-                    let set = Gains {
-                        name,
-                        position_omega_n: vals[0],
-                        position_zeta: vals[1],
-                        force_kp: vals[2],
-                        force_ki: vals[3],
-                        force_kd: vals[4],
+                        }
                     };
-                    if let Err((key, reason)) = set.validate() {
-                        return cx.err(join(&path, key), reason);
+                    let mut set = Gains::of(design, &name);
+                    for (key, v) in t {
+                        let Some(f) = gain_field(key) else { continue };
+                        if !f.optional && !design.fields().contains(&f.name) {
+                            let owner: Vec<&str> =
+                                Design::ALL.iter().filter(|d| d.fields().contains(&f.name)).map(|d| d.name()).collect();
+                            return cx.err(
+                                join(&path, key),
+                                format!(
+                                    "is a gain of the {} design, not of `{}` (gain set `{name}`, whose gains are {})",
+                                    owner.join("/"),
+                                    design.name(),
+                                    design.fields().join(", ")
+                                ),
+                            );
+                        }
+                        set.set(key, cx.number(&join(&path, key), v)?);
+                    }
+                    for key in design.fields() {
+                        if !t.contains_key(*key) {
+                            return cx.err(
+                                join(&path, key),
+                                format!(
+                                    "missing in gain set `{name}` (the {} design needs {})",
+                                    design.name(),
+                                    design.fields().join(", ")
+                                ),
+                            );
+                        }
+                    }
+                    if let Err(e) = set.validate(Some(shortest)) {
+                        return cx.err(join(&path, &e.key), format!("{} (gain set `{name}`)", e.reason));
                     }
                     if gains.iter().any(|g: &Gains| g.name == set.name) {
                         return cx.err(join(&path, "name"), format!("`{}` names two gain sets", set.name));

@@ -1,8 +1,8 @@
 //! Runs a range of a study's runs in parallel, deterministically.
 //!
-//! The range is cut into chunks of [`BATCH`] consecutive runs; each chunk is
-//! simulated as SIMD lanes (runs whose reference trajectories differ go in
-//! separate batches). Chunks are distributed by rayon and collected in run
+//! The range is cut into windows (chunks); the runs of a window are grouped
+//! by design and reference trajectory into batches of at most [`BATCH`] runs,
+//! each simulated as SIMD lanes, and the rows are put back in run order. Chunks are distributed by rayon and collected in run
 //! order, and every run is a pure function of (study, run index), so the rows
 //! are the same for any thread count and any split into shards.
 
@@ -145,59 +145,77 @@ struct Shared<'a> {
 }
 
 impl Shared<'_> {
-    fn inputs(&self, runs: Range<u64>) -> Vec<(u64, u64, usize, Scenario)> {
+    /// The runs of `window` cut into batches of at most [`BATCH`] runs that
+    /// share a design and a reference trajectory, each in run order. Runs
+    /// are numbered point × gain set, so designs alternate run by run; a
+    /// batch takes the runs of one design (and reference) from the whole
+    /// window, so the lanes stay full. No row depends on this grouping.
+    fn batches(&self, window: Range<u64>) -> Vec<Vec<u64>> {
         let g = self.study.gains.len() as u64;
-        let mut out: Vec<(u64, u64, usize, Scenario)> = Vec::with_capacity(BATCH);
-        for run in runs {
+        let design = |run: u64| self.study.gains[(run % g) as usize].design();
+        let mut groups: Vec<Vec<u64>> = Vec::new();
+        let mut index: std::collections::HashMap<(crate::control::Design, [u64; 12]), usize> =
+            std::collections::HashMap::new();
+        let mut last_point: Option<(u64, [u64; 12])> = None;
+        for run in window {
             let point = run / g;
-            let scenario = match out.last() {
+            let reference = match (&self.reference, last_point) {
+                (Some(_), _) => [0; 12],
+                (None, Some((p, k))) if p == point => k,
+                (None, _) => {
+                    let k = Reference::key(&self.plan.scenario(point));
+                    last_point = Some((point, k));
+                    k
+                }
+            };
+            let at = *index.entry((design(run), reference)).or_insert_with(|| {
+                groups.push(Vec::new());
+                groups.len() - 1
+            });
+            groups[at].push(run);
+        }
+        groups.into_iter().flat_map(|runs| runs.chunks(BATCH).map(<[u64]>::to_vec).collect::<Vec<_>>()).collect()
+    }
+
+    /// Simulates one batch of [`Shared::batches`] (runs of one design and
+    /// one reference) and returns its rows in the batch's order.
+    fn batch(&self, runs: &[u64]) -> Vec<RunRow> {
+        let g = self.study.gains.len() as u64;
+        let mut inputs: Vec<(u64, u64, usize, Scenario)> = Vec::with_capacity(runs.len());
+        for &run in runs {
+            let point = run / g;
+            let scenario = match inputs.last() {
                 Some((r, _, _, s)) if r / g == point => s.clone(),
                 _ => self.plan.scenario(point),
             };
-            out.push((run, self.plan.seed(point), (run % g) as usize, scenario));
+            inputs.push((run, self.plan.seed(point), (run % g) as usize, scenario));
         }
-        out
-    }
-
-    fn chunk(&self, runs: Range<u64>) -> Vec<RunRow> {
-        let inputs = self.inputs(runs);
-        let mut rows = Vec::with_capacity(inputs.len());
-        let mut start = 0;
-        while start < inputs.len() {
-            // A batch is a maximal run of consecutive runs sharing a reference.
-            let end = match self.reference {
-                Some(_) => inputs.len(),
-                None => {
-                    let key = Reference::key(&inputs[start].3);
-                    start + inputs[start..].iter().take_while(|i| Reference::key(&i.3) == key).count()
-                }
-            };
-            let part = &inputs[start..end];
-            let reference = match &self.reference {
-                Some(r) => Ok(r.clone()),
-                None => Reference::new(&part[0].3).map(Arc::new),
-            };
-            let outcomes = match reference {
-                Ok(reference) => {
-                    let lanes: Vec<RunInput> = part
-                        .iter()
-                        .map(|(_, seed, g, s)| RunInput {
-                            scenario: s,
-                            gains: &self.study.gains[*g],
-                            rng: stream(*seed, NOISE_STREAM),
-                        })
-                        .collect();
-                    simulate_batch(&lanes, &reference)
-                }
-                Err(_) => vec![RunOutcome::divergent(); part.len()],
-            };
-            for ((run, seed, gain, _), outcome) in part.iter().zip(outcomes) {
-                let pass = self.study.tolerance.passes(&outcome);
-                rows.push(RunRow { run: *run, seed: *seed, gain: *gain, outcome, pass });
+        let reference = match &self.reference {
+            Some(r) => Ok(r.clone()),
+            None => Reference::new(&inputs[0].3).map(Arc::new),
+        };
+        let outcomes = match reference {
+            Ok(reference) => {
+                let lanes: Vec<RunInput> = inputs
+                    .iter()
+                    .map(|(_, seed, g, s)| RunInput {
+                        scenario: s,
+                        gains: &self.study.gains[*g],
+                        rng: stream(*seed, NOISE_STREAM),
+                    })
+                    .collect();
+                simulate_batch(&lanes, &reference)
             }
-            start = end;
-        }
-        rows
+            Err(_) => vec![RunOutcome::divergent(); inputs.len()],
+        };
+        inputs
+            .iter()
+            .zip(outcomes)
+            .map(|((run, seed, gain, _), outcome)| {
+                let pass = self.study.tolerance.passes(&outcome);
+                RunRow { run: *run, seed: *seed, gain: *gain, outcome, pass }
+            })
+            .collect()
     }
 }
 
@@ -253,20 +271,25 @@ pub fn run_into(
             Ok(())
         });
         for w in windows {
-            let batches: Vec<Range<u64>> =
-                (w.start..w.end).step_by(BATCH).map(|s| s..(s + BATCH as u64).min(w.end)).collect();
-            let rows: Vec<Vec<RunRow>> = pool.install(|| {
+            let batches = sh.batches(w.clone());
+            let done: Vec<Vec<RunRow>> = pool.install(|| {
                 batches
                     .into_par_iter()
-                    .map(|c| {
-                        let n = c.end - c.start;
-                        let r = sh.chunk(c);
-                        progress.advance(n);
+                    .map(|runs| {
+                        let r = sh.batch(&runs);
+                        progress.advance(runs.len() as u64);
                         r
                     })
                     .collect()
             });
-            if tx.send(rows.into_iter().flatten().collect()).is_err() {
+            // Back into run order.
+            let mut rows: Vec<Option<RunRow>> = (w.start..w.end).map(|_| None).collect();
+            for row in done.into_iter().flatten() {
+                let at = (row.run - w.start) as usize;
+                rows[at] = Some(row);
+            }
+            let rows: Vec<RunRow> = rows.into_iter().map(|r| r.expect("every run of the window ran once")).collect();
+            if tx.send(rows).is_err() {
                 break; // the sink failed: its error is returned below
             }
         }
@@ -313,9 +336,12 @@ pub fn simulate_jobs(jobs: &[Job], threads: usize) -> Result<Vec<RunOutcome>, St
     let mut batches: Vec<Range<usize>> = Vec::new();
     let mut start = 0;
     while start < jobs.len() {
-        let key = Reference::key(&jobs[start].scenario);
+        let key = (Reference::key(&jobs[start].scenario), jobs[start].gains.design());
         let mut end = start + 1;
-        while end < jobs.len() && end - start < BATCH && Reference::key(&jobs[end].scenario) == key {
+        while end < jobs.len()
+            && end - start < BATCH
+            && (Reference::key(&jobs[end].scenario), jobs[end].gains.design()) == key
+        {
             end += 1;
         }
         batches.push(start..end);

@@ -186,7 +186,7 @@ fn a_diverged_run_is_flagged_with_null_metrics() {
         Scenario { control_period: 0.05, wall_stiffness: 60_000.0, ..Scenario::default() },
         Scenario { wall_stiffness: 60_000.0, ..Scenario::default() },
     ];
-    let absurd = Gains { force_kp: 1e4, force_kd: 0.0, ..Gains::default() };
+    let absurd = Gains::default().with("force_kp", 1e4).with("force_kd", 0.0);
     for (s, g) in [(&cases[0], Gains::default()), (&cases[1], absurd)] {
         let out = simulate_scenario(s, &g, rng(3), None);
         assert!(out.diverged, "{s:?}");
@@ -198,7 +198,7 @@ fn a_diverged_run_is_flagged_with_null_metrics() {
 
 #[test]
 fn a_batch_computes_each_lane_bit_for_bit_like_a_single_run() {
-    let gains = [Gains::default(), Gains { force_ki: 5.0, name: "fast".into(), ..Gains::default() }];
+    let gains = [Gains::default(), Gains { name: "fast".into(), ..Gains::default().with("force_ki", 5.0) }];
     let scen: Vec<Scenario> = (0..4)
         .map(|i| Scenario {
             duration: 2.0,
@@ -233,8 +233,8 @@ fn a_batch_computes_each_lane_bit_for_bit_like_a_single_run() {
 fn batches_of_up_to_sixteen_equal_single_runs_on_every_path_the_cpu_has() {
     let gains = [
         Gains::default(),
-        Gains { force_ki: 5.0, name: "fast".into(), ..Gains::default() },
-        Gains { force_kp: 5000.0, force_kd: 0.0, name: "wild".into(), ..Gains::default() },
+        Gains { name: "fast".into(), ..Gains::default().with("force_ki", 5.0) },
+        Gains { name: "wild".into(), ..Gains::default().with("force_kp", 5000.0).with("force_kd", 0.0) },
     ];
     let scen: Vec<Scenario> = (0..16)
         .map(|i| Scenario {

@@ -263,10 +263,7 @@ fn a_model_equal_to_the_plant_reproduces_the_previous_behaviour() {
 
 #[test]
 fn mismatch_on_the_simd_lanes_equals_the_scalar_path_lane_by_lane() {
-    let gains = [
-        Gains::default(),
-        Gains { force_ki: 5.0, force_kp: 1.0, force_kd: 200.0, name: "u".into(), ..Gains::default() },
-    ];
+    let gains = [Gains::default(), Gains::hybrid("u", [50.0, 1.0, 1.0, 5.0, 200.0])];
     // One batch shares one reference, so one model_a3; everything else differs per lane.
     let base = Scenario { duration: 2.0, ss_window: 0.5, model_a3: 1.002, ..Scenario::default() };
     let scen = [
