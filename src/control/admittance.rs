@@ -32,6 +32,7 @@ pub struct Admittance<T> {
 
 impl<T: Real> Admittance<T> {
     /// The mass–dampers of `runs` (all `admittance`), at rest.
+    #[inline(always)]
     pub fn new(runs: &[&Gains]) -> Self {
         let g = |k: &str| lanes::<T>(runs.iter().map(|g| g.get(k).expect("an admittance gain set")));
         let z = T::splat(0.0);

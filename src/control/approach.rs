@@ -111,6 +111,7 @@ impl<T: Real> Approach<T> {
     /// The approach of lanes `(scenario, seek_speed, seek_start)`, or `None`
     /// when no lane seeks. `grid` is the number of grid points and `step`
     /// the integrator step `h` (s).
+    #[inline(always)]
     pub fn new(runs: &[(&Scenario, f64, f64)], grid: usize, step: f64) -> Option<Self> {
         if runs.iter().all(|(_, v, _)| *v <= 0.0) {
             return None;

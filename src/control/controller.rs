@@ -69,6 +69,7 @@ pub struct Controller<T: Real> {
     scenario: Scenario,
 }
 
+#[inline(always)]
 fn gather<T: Real>(runs: &[(&Scenario, &Gains)], f: impl Fn(&Scenario, &Gains) -> f64) -> T {
     lanes(runs.iter().map(|(s, g)| f(s, g)))
 }

@@ -347,6 +347,7 @@ impl Gains {
             }
         }
         if let Some(t) = duration
+            && self.seeks()
             && self.seek_start >= t
         {
             return err(
@@ -456,6 +457,8 @@ mod tests {
         let bad = Gains::default().with("seek_speed", -0.001);
         assert_eq!(bad.validate(None).unwrap_err().key, "seek_speed");
         let late = Gains::default().with("seek_start", 10.0);
+        assert!(late.validate(Some(10.0)).is_ok(), "not seeking: seek_start says nothing");
+        let late = late.with("seek_speed", 0.01);
         assert!(late.validate(None).is_ok());
         assert_eq!(late.validate(Some(10.0)).unwrap_err().key, "seek_start");
     }

@@ -26,6 +26,7 @@ pub struct Hybrid<T> {
 
 impl<T: Real> Hybrid<T> {
     /// The force loops of `runs` (all `hybrid`), one per lane.
+    #[inline(always)]
     pub fn new(runs: &[&Gains]) -> Self {
         let g = |k: &str| lanes::<T>(runs.iter().map(|g| g.get(k).expect("a hybrid gain set")));
         Hybrid { fkp: g("force_kp"), fki: g("force_ki"), fkd: g("force_kd"), integral: T::splat(0.0) }

@@ -44,6 +44,7 @@ pub struct TaskLanes<T> {
 
 impl<T: Real> Impedance<T> {
     /// The target impedances of `runs` (all `impedance`).
+    #[inline(always)]
     pub fn new(runs: &[&Gains]) -> Self {
         let g = |k: &str| lanes::<T>(runs.iter().map(|g| g.get(k).expect("an impedance gain set")));
         Impedance { mass: g("impedance_mass"), stiffness: g("impedance_stiffness"), damping: g("impedance_damping") }

@@ -48,6 +48,7 @@ impl PositionGains<f64> {
 
 impl<T: Real> PositionGains<T> {
     /// The position gains of each run, one per lane.
+    #[inline(always)]
     pub fn lanes(runs: &[&Gains]) -> Self {
         let g: Vec<PositionGains<f64>> = runs.iter().map(|g| PositionGains::from_gains(g)).collect();
         PositionGains {
@@ -128,7 +129,13 @@ pub fn position_torque<T: Real>(
     r: &LaneRef<T>,
     g: &PositionGains<T>,
 ) -> Vec3<T> {
-    let v: Vec3<T> = array(|i| r.qdd[i] + g.kd * (r.qd[i] - qd[i]) + g.kp * (r.q[i] - q[i]));
+    // Written out, not through `array`: a closure the compiler leaves out of
+    // line would be compiled without the kernel's instruction set.
+    let v: Vec3<T> = [
+        r.qdd[0] + g.kd * (r.qd[0] - qd[0]) + g.kp * (r.q[0] - q[0]),
+        r.qdd[1] + g.kd * (r.qd[1] - qd[1]) + g.kp * (r.q[1] - q[1]),
+        r.qdd[2] + g.kd * (r.qd[2] - qd[2]) + g.kp * (r.q[2] - q[2]),
+    ];
     let dv = mat_vec(&m.d, &v);
     [dv[0] + m.c[0] + m.g[0], dv[1] + m.c[1] + m.g[1], dv[2] + m.c[2] + m.g[2]]
 }

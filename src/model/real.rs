@@ -447,7 +447,7 @@ impl<const N: usize> Real for Lanes<N> {
 
 /// A lane value from one `f64` per lane (at most 8, the widest lanes; lanes
 /// past the end of `values` are 0).
-#[inline]
+#[inline(always)]
 pub fn lanes<T: Real>(values: impl IntoIterator<Item = f64>) -> T {
     let mut v = [0.0; MAX_LANES];
     for (slot, x) in v.iter_mut().zip(values) {

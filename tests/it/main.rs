@@ -4,6 +4,7 @@
 mod analysis;
 mod common;
 mod compare;
+mod designs;
 mod folders;
 mod gate;
 mod hostile;
