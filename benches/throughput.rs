@@ -7,11 +7,16 @@
 //! uncertainty on (`*_mismatch`: the controller computes its own model terms,
 //! delays, filters and limits).
 //!
+//! `design(...)`: a batch of sixteen runs per controller design on the
+//! fastest path (the design's own gains of studies/designs.toml; `*-seek`
+//! with a link 2 mm short, so the reference creeps to the wall and every
+//! sample after 1 s needs the inverse kinematics of a moved reference).
+//!
 //! `cargo bench --bench throughput`
 
 use divan::counter::ItemsCount;
 use divan::{Bencher, black_box};
-use forcesweep::control::Gains;
+use forcesweep::control::{Design, Gains};
 use forcesweep::model::Scenario;
 use forcesweep::sim::{BATCH, Reference, RunInput, SimdPath, simulate, simulate_batch_on};
 use forcesweep::study::sampling::{NOISE_STREAM, stream};
@@ -90,6 +95,41 @@ fn batch_mismatch(b: Bencher, path: &str) {
 #[divan::bench(args = paths(), sample_count = 20)]
 fn batch(b: Bencher, path: &str) {
     bench_batch(b, path, noisy);
+}
+
+/// The gain set of a design benchmark.
+fn design_gains(name: &str) -> Gains {
+    let seek = name.ends_with("-seek");
+    let g = match name.trim_end_matches("-seek") {
+        "hybrid" => Gains::hybrid("unit-kp", [50.0, 1.0, 1.0, 5.0, 200.0]),
+        "admittance" => {
+            Gains::of(Design::Admittance, "a").with("admittance_mass", 20.0).with("admittance_damping", 1000.0)
+        }
+        _ => Gains::of(Design::Impedance, "i")
+            .with("impedance_mass", 2.0)
+            .with("impedance_stiffness", 20.0)
+            .with("impedance_damping", 700.0),
+    };
+    if seek { g.with("seek_speed", 0.005) } else { g }
+}
+
+/// [`BATCH`] runs of one design on the fastest SIMD path.
+#[divan::bench(args = ["hybrid", "admittance", "impedance", "hybrid-seek", "admittance-seek", "impedance-seek"], sample_count = 20)]
+fn design(b: Bencher, name: &str) {
+    let path = SimdPath::detect();
+    let a3 = if name.ends_with("-seek") { 0.998 } else { 1.0 };
+    let scen: Vec<Scenario> =
+        (0..BATCH).map(|i| Scenario { wall_stiffness: 6000.0 + 15000.0 * (i % 4) as f64, a3, ..noisy() }).collect();
+    let g = design_gains(name);
+    let r = Reference::new(&scen[0]).unwrap();
+    b.counter(ItemsCount::new(BATCH)).bench(|| {
+        let lanes: Vec<RunInput> = scen
+            .iter()
+            .enumerate()
+            .map(|(i, s)| RunInput { scenario: s, gains: &g, rng: stream(i as u64, NOISE_STREAM) })
+            .collect();
+        simulate_batch_on(path, black_box(&lanes), &r)
+    });
 }
 
 const STUDY: &str = r#"

@@ -42,23 +42,30 @@ pub fn task_reference(s: &Scenario, t: f64) -> [Vec3<f64>; 3] {
 /// The joints of task point `(x, y, φ = 0)` by the controller's model
 /// (`a3`), on the branch of `near`: the joints of `(x_ref, y, 0)` (the
 /// table's, already unwrapped). `θ1` is `near`'s plus the angle between the
-/// two wrist points, so it is continuous wherever the table is.
+/// two wrist points, so it is continuous wherever the table is. Also the
+/// pose at those joints, from the wrist point itself (`sin θ1 = w_x / d2`,
+/// `cos θ1 = −w_y / d2`, `θ3 = −θ1`), without a sine or cosine.
 #[inline(always)]
-pub fn ik_near<T: Real>(x: T, y: T, a3: T, x_ref: T, near_theta1: T) -> Vec3<T> {
+pub fn ik_near<T: Real>(x: T, y: T, a3: T, x_ref: T, near_theta1: T) -> (Vec3<T>, Pose<T>) {
     // θ1 = atan2(w_x, −w_y) is the angle of u = (−w_y, w_x); the wrist point
     // is w = (x − a3, y) at φ = 0.
     let (wx, wrx) = (x - a3, x_ref - a3);
     let (ux, uy, rx, ry) = (-y, wx, -y, wrx);
     let turn = atan2(rx * uy - ry * ux, rx * ux + ry * uy);
     let th1 = near_theta1 + turn;
-    [th1, (wx * wx + y * y).sqrt(), -th1]
+    let d2 = (wx * wx + y * y).sqrt();
+    let inv = T::splat(1.0) / d2;
+    let (s1, c1) = (wx * inv, -y * inv);
+    let (s3, c3) = (-s1, c1);
+    let pose = Pose { d2, s1, c1, s3, c3, s13: s1 * c3 + c1 * s3, c13: c1 * c3 - s1 * s3 };
+    ([th1, d2, -th1], pose)
 }
 
 /// The joint reference `(q, q̇, q̈)` of task reference `(p, v, a)` by the
-/// model `a3`, given its joints `q`: `q̇ = Ĵ⁻¹ v`, `q̈ = Ĵ⁻¹ (a − Ĵ̇ q̇)`.
+/// model `a3`, given its joints `q` and the pose there: `q̇ = Ĵ⁻¹ v`,
+/// `q̈ = Ĵ⁻¹ (a − Ĵ̇ q̇)`.
 #[inline(always)]
-pub fn joint_rates<T: Real>(q: Vec3<T>, v: &Vec3<T>, a: &Vec3<T>, a3: T) -> LaneRef<T> {
-    let pose = Pose::new(&q);
+pub fn joint_rates<T: Real>(q: Vec3<T>, pose: &Pose<T>, v: &Vec3<T>, a: &Vec3<T>, a3: T) -> LaneRef<T> {
     let qd = pose.jacobian_solve(a3, v);
     let jdq = mat_vec(&pose.jacobian_dot(a3, &qd), &qd);
     let rhs: Vec3<T> = array(|r| a[r] - jdq[r]);
@@ -182,14 +189,18 @@ mod tests {
         for (x, y, d) in [(0.6, 0.6, 0.002), (0.55, 0.25, -0.03), (0.62, 0.99, 0.0), (0.2, 0.4, 0.1)] {
             let r = ik(&[x, y, 0.0], a3);
             let near = r[0] + std::f64::consts::TAU; // another branch, kept
-            let q = ik_near(x + d, y, a3, x, near);
+            let (q, pose) = ik_near(x + d, y, a3, x, near);
+            let exact = Pose::new(&q);
+            for (a, b) in [(pose.s1, exact.s1), (pose.c1, exact.c1), (pose.s13, exact.s13), (pose.c13, exact.c13)] {
+                assert!((a - b).abs() < 1e-15, "{a} vs {b}");
+            }
             let want = ik(&[x + d, y, 0.0], a3);
             assert!((q[0] - std::f64::consts::TAU - want[0]).abs() < 1e-14, "{q:?} {want:?}");
             assert!((q[1] - want[1]).abs() < 1e-14 && (q[2] + q[0]).abs() == 0.0);
             if d == 0.0 {
                 assert_eq!(q[0], near);
             }
-            let l =
+            let (l, _) =
                 ik_near(F64x4::splat(x + d), F64x4::splat(y), F64x4::splat(a3), F64x4::splat(x), F64x4::splat(near));
             for i in 0..3 {
                 assert_eq!(l[i].lane(2).to_bits(), q[i].to_bits());

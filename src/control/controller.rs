@@ -9,7 +9,7 @@
 //! computes the bits the scalar path computes.
 
 use super::admittance::Admittance;
-use super::approach::{Approach, Offset, ik_near, joint_rates, task_reference};
+use super::approach::{Approach, Offset, ik_near, joint_rates};
 use super::hybrid::Hybrid;
 use super::impedance::{Impedance, TaskLanes};
 use super::signal::{DelayLine, Latch, LowPass, clamp};
@@ -33,13 +33,15 @@ pub struct PlantAt<'a, T> {
 }
 
 /// Control sample `k` of the reference table: its index and the table's
-/// joint reference there.
+/// joint and task references there.
 #[derive(Clone, Copy, Debug)]
 pub struct Sample<'a> {
     /// Sample index (`t = k T_c`).
     pub k: usize,
     /// The table's joint reference at `t`.
     pub r: &'a JointRef,
+    /// The task reference `(p, v, a)` at `t`.
+    pub task: &'a [Vec3<f64>; 3],
 }
 
 /// The state of one design, per lane.
@@ -65,8 +67,11 @@ pub struct Controller<T: Real> {
     delay: DelayLine<T>,
     filter: LowPass<T>,
     approach: Option<Approach<T>>,
-    /// The batch's reference parameters (every lane has the same).
-    scenario: Scenario,
+    /// Integrator step `h` (s): grid point `n` is at `n h`.
+    step: f64,
+    /// The joint reference of the last sample's grid point, when some lane's
+    /// is its own (the joint-error metrics measure against it there).
+    last: Option<(usize, Vec3<T>)>,
 }
 
 #[inline(always)]
@@ -113,7 +118,8 @@ impl<T: Real> Controller<T> {
             delay: DelayLine::new(&runs.iter().map(|(s, _)| s.sensor_delay as usize).collect::<Vec<_>>()),
             filter: LowPass::new(&runs.iter().map(|(s, _)| s.force_filter_time_constant).collect::<Vec<_>>(), period),
             approach: Approach::new(&seek, s0.samples() * substeps, s0.step()),
-            scenario: s0.clone(),
+            step: s0.step(),
+            last: None,
         }
     }
 
@@ -158,18 +164,21 @@ impl<T: Real> Controller<T> {
     /// compliant motion), by the latch as of the last sample; `None` when
     /// every lane's is the table's `grid_q`.
     #[inline(always)]
-    pub fn joint_target(&self, n: usize, grid_q: &Vec3<f64>) -> Option<Vec3<T>> {
+    pub fn joint_target(&self, n: usize, grid_q: &Vec3<f64>, grid_xy: [f64; 2]) -> Option<Vec3<T>> {
         if self.approach.is_none() && !matches!(self.law, Law::Admittance(_)) {
             return None;
         }
-        let t = n as f64 * self.scenario.step();
-        let o = self.own_reference(t, n);
+        if let Some((at, q)) = self.last
+            && at == n
+        {
+            return Some(q);
+        }
+        let o = self.own_reference(n as f64 * self.step, n);
         if !o.any {
             return None;
         }
         let s = T::splat;
-        let [p, _, _] = task_reference(&self.scenario, t);
-        let q = ik_near(s(p[0]) + o.dx, s(p[1]), self.model.a3, s(p[0]), s(grid_q[0]));
+        let (q, _) = ik_near(s(grid_xy[0]) + o.dx, s(grid_xy[1]), self.model.a3, s(grid_xy[0]), s(grid_q[0]));
         Some(array(|i| T::select(o.moved, q[i], s(grid_q[i]))))
     }
 
@@ -193,8 +202,9 @@ impl<T: Real> Controller<T> {
     ) -> Vec3<T> {
         let fbar = self.filter.push(self.delay.push(raw));
         let latched = self.latch.update(fbar[0]);
-        let t = at.k as f64 * self.period;
+        // The reference's own time of this sample: grid point n at n h.
         let n = at.k * self.substeps;
+        let t = n as f64 * self.step;
         if latched != 0
             && let Some(a) = &mut self.approach
         {
@@ -223,17 +233,19 @@ impl<T: Real> Controller<T> {
             Law::Hybrid(h) => {
                 let vx = dot(jx, qd);
                 let (fux, fuy) = h.command(on, e_f, fbar, vx, period);
-                let r = Self::joint_reference_of(&self.scenario, self.model.a3, at, t, &o);
+                let r = Self::joint_reference_of(self.model.a3, at, &o);
+                self.last = o.any.then_some((n, r.q));
                 let u_pos = position_torque(terms, q, qd, &r, &self.position);
                 array(|i| u_pos[i] + jx[i] * fux + jy[i] * fuy)
             }
             Law::Admittance(_) => {
-                let r = Self::joint_reference_of(&self.scenario, self.model.a3, at, t, &o);
+                let r = Self::joint_reference_of(self.model.a3, at, &o);
+                self.last = o.any.then_some((n, r.q));
                 position_torque(terms, q, qd, &r, &self.position)
             }
             Law::Impedance(imp) => {
                 let s = T::splat;
-                let [p, v, a] = task_reference(&self.scenario, t);
+                let [p, v, a] = at.task;
                 let r = TaskLanes {
                     p: [s(p[0]) + o.dx, s(p[1]), s(p[2])],
                     v: [s(v[0]) + o.dv, s(v[1]), s(v[2])],
@@ -253,15 +265,15 @@ impl<T: Real> Controller<T> {
     /// where a lane's reference is its own (`o.moved`), the joints of its task
     /// reference by the controller's model (`a3`).
     #[inline(always)]
-    fn joint_reference_of(scenario: &Scenario, a3: T, at: &Sample, t: f64, o: &Offset<T>) -> LaneRef<T> {
+    fn joint_reference_of(a3: T, at: &Sample, o: &Offset<T>) -> LaneRef<T> {
         let table = LaneRef::splat(at.r);
         if !o.any {
             return table;
         }
         let s = T::splat;
-        let [p, v, a] = task_reference(scenario, t);
-        let q = ik_near(s(p[0]) + o.dx, s(p[1]), a3, s(p[0]), s(at.r.q[0]));
-        let own = joint_rates(q, &[s(v[0]) + o.dv, s(v[1]), s(v[2])], &[s(a[0]) + o.da, s(a[1]), s(a[2])], a3);
+        let [p, v, a] = at.task;
+        let (q, pose) = ik_near(s(p[0]) + o.dx, s(p[1]), a3, s(p[0]), s(at.r.q[0]));
+        let own = joint_rates(q, &pose, &[s(v[0]) + o.dv, s(v[1]), s(v[2])], &[s(a[0]) + o.da, s(a[1]), s(a[2])], a3);
         LaneRef::select(o.moved, &own, &table)
     }
 }
@@ -281,6 +293,7 @@ mod tests {
 
     const Q: Vec3<f64> = [1.2, 0.55, -1.1];
     const QD: Vec3<f64> = [0.1, -0.05, 0.2];
+    const TASK: [Vec3<f64>; 3] = [[0.6, 0.6, 0.0], [0.0; 3], [0.0; 3]];
 
     fn reference() -> JointRef {
         JointRef { q: [1.21, 0.549, -1.11], qd: [0.09, -0.04, 0.21], qdd: [0.5, -0.2, 0.1] }
@@ -296,7 +309,7 @@ mod tests {
         readings
             .iter()
             .enumerate()
-            .map(|(k, raw)| c.update(&Sample { k, r: &r }, &pose, &Q, &QD, *raw, &plant))
+            .map(|(k, raw)| c.update(&Sample { k, r: &r, task: &TASK }, &pose, &Q, &QD, *raw, &plant))
             .collect()
     }
 
@@ -344,7 +357,7 @@ mod tests {
         let r = reference();
         let mut k = 0;
         let mut step = |f: f64| {
-            c.update(&Sample { k, r: &r }, &pose, &Q, &QD, [f, 0.0], &plant);
+            c.update(&Sample { k, r: &r, task: &TASK }, &pose, &Q, &QD, [f, 0.0], &plant);
             k += 1;
             c.engaged(0)
         };
@@ -410,7 +423,14 @@ mod tests {
         let mut out4 = Vec::new();
         let r = reference();
         for (k, raw) in readings.iter().enumerate() {
-            out4.push(batch.update(&Sample { k, r: &r }, &pose4, &q4, &qd4, raw.map(F64x4::splat), &plant4));
+            out4.push(batch.update(
+                &Sample { k, r: &r, task: &TASK },
+                &pose4,
+                &q4,
+                &qd4,
+                raw.map(F64x4::splat),
+                &plant4,
+            ));
         }
         for (l, sc) in scen.iter().enumerate() {
             for (n, u) in torques(sc, &readings).iter().enumerate() {

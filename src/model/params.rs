@@ -147,7 +147,7 @@ pub struct ScenarioError {
 }
 
 /// Largest number of integrator steps a run may take. The reference
-/// trajectory is kept for every step (about 100 bytes a step), so this keeps
+/// trajectory is kept for every step (about 150 bytes a step), so this keeps
 /// a typo such as `duration = 400000` or `control_period = 1e-9` from asking
 /// for gigabytes or running for days: 2e7 steps is 10,000 s at the default
 /// timing.
@@ -259,7 +259,7 @@ impl Scenario {
         if steps > MAX_STEPS {
             let reason = format!(
                 "{} s at control_period {} s and {} substeps is {steps:.3e} integrator steps, more than {MAX_STEPS:.0e} \
-                 (about 100 bytes of reference trajectory each)",
+                 (about 150 bytes of reference trajectory each)",
                 self.duration, self.control_period, self.substeps
             );
             return Err(ScenarioError { key: "duration", reason });

@@ -16,7 +16,12 @@ use crate::model::{Scenario, Vec3};
 /// know"): `q = IK_model(p)` (θ1, θ3 unwrapped to stay within π of `near`),
 /// `q̇ = Ĵ⁻¹ v`, `q̈ = Ĵ⁻¹ (a − Ĵ̇ q̇)`.
 pub fn joint_reference(s: &Scenario, t: f64, near: Option<&Vec3<f64>>) -> JointRef {
-    let [p, v, a] = task_reference(s, t);
+    joint_reference_of(s, &task_reference(s, t), near)
+}
+
+/// [`joint_reference`] of the task reference `(p, v, a)` already computed.
+fn joint_reference_of(s: &Scenario, task: &[Vec3<f64>; 3], near: Option<&Vec3<f64>>) -> JointRef {
+    let [p, v, a] = *task;
     let a3 = s.model_a3;
     let mut q = ik(&p, a3);
     if let Some(prev) = near {
@@ -37,8 +42,12 @@ pub fn joint_reference(s: &Scenario, t: f64, near: Option<&Vec3<f64>>) -> JointR
 pub struct Reference {
     /// Joint reference at each control sample `k T_c`, `k = 0..samples`.
     pub control: Vec<JointRef>,
+    /// The task reference `(p, v, a)` at each control sample.
+    pub task: Vec<[Vec3<f64>; 3]>,
     /// `q_ref` at each grid point `n h`, `n = 0..=samples·substeps`.
     pub grid: Vec<Vec3<f64>>,
+    /// The task reference's `(x, y)` at each grid point.
+    pub grid_xy: Vec<[f64; 2]>,
     /// Integrator steps per control period.
     pub substeps: usize,
     /// Integrator step `h` (s).
@@ -60,11 +69,14 @@ impl Reference {
         let h = s.step();
         let n_grid = samples * substeps + 1;
         let mut grid = Vec::with_capacity(n_grid);
+        let mut grid_xy = Vec::with_capacity(n_grid);
         let mut control = Vec::with_capacity(samples);
+        let mut task = Vec::with_capacity(samples);
         let mut prev: Option<Vec3<f64>> = None;
         for n in 0..n_grid {
             let t = n as f64 * h;
-            let r = joint_reference(s, t, prev.as_ref());
+            let pva = task_reference(s, t);
+            let r = joint_reference_of(s, &pva, prev.as_ref());
             if !(D2_MIN..=D2_MAX).contains(&r.q[1]) || !r.qdd.iter().all(|v| v.is_finite()) {
                 return Err(format!(
                     "the reference trajectory leaves the workspace at t = {t} s (d2 = {} m, allowed {D2_MIN}–{D2_MAX} m)",
@@ -73,11 +85,13 @@ impl Reference {
             }
             if n % substeps == 0 && control.len() < samples {
                 control.push(r);
+                task.push(pva);
             }
             grid.push(r.q);
+            grid_xy.push([pva[0][0], pva[0][1]]);
             prev = Some(r.q);
         }
-        Ok(Reference { control, grid, substeps, step: h })
+        Ok(Reference { control, task, grid, grid_xy, substeps, step: h })
     }
 
     /// The parameters a reference depends on, as bits (runs whose keys are

@@ -303,7 +303,8 @@ fn run_lanes<T: Real>(
         let fhat_x = sensor.normal_force(wall.stiffness, contact.penetration, z_k, z_f);
         let terms = ModelTerms::new(&body, &pose, &qd);
         let plant = PlantAt { terms: &terms, jx: &jx, jy: &jy };
-        let u = controller.update(&Sample { k, r }, &pose, &q, &qd, [fhat_x, contact.fy], &plant);
+        let u =
+            controller.update(&Sample { k, r, task: &reference.task[k] }, &pose, &q, &qd, [fhat_x, contact.fy], &plant);
         let latched = controller.engaged_bits() & !engaged;
         if latched != 0 {
             engaged |= latched;
@@ -314,7 +315,9 @@ fn run_lanes<T: Real>(
 
         if let Some(rows) = trace.as_deref_mut() {
             let n = k * substeps;
-            let q_ref = controller.joint_target(n, &reference.grid[n]).map_or(r.q, |t| t.map(|v| v.lane(0)));
+            let q_ref = controller
+                .joint_target(n, &reference.grid[n], reference.grid_xy[n])
+                .map_or(r.q, |t| t.map(|v| v.lane(0)));
             rows.push(TraceRow {
                 t,
                 q: q.map(|v| v.lane(0)),
@@ -335,7 +338,14 @@ fn run_lanes<T: Real>(
                 None => deriv(&body, &wall, &u, &x),
             };
             let n = k * substeps + j;
-            if obs.observe(controller.joint_target(n, &reference.grid[n]), &reference.grid[n], n, &q, &qd, stage1.1) {
+            if obs.observe(
+                controller.joint_target(n, &reference.grid[n], reference.grid_xy[n]),
+                &reference.grid[n],
+                n,
+                &q,
+                &qd,
+                stage1.1,
+            ) {
                 break 'run;
             }
             let (xn, _) = rk4::step(&x, h, stage1, &plant);
@@ -347,7 +357,7 @@ fn run_lanes<T: Real>(
     if obs.live != 0 {
         let pen = Pose::new(&q).x(body.a3) - wall.position;
         obs.observe(
-            controller.joint_target(n_last, &reference.grid[n_last]),
+            controller.joint_target(n_last, &reference.grid[n_last], reference.grid_xy[n_last]),
             &reference.grid[n_last],
             n_last,
             &q,
