@@ -376,3 +376,16 @@ proptest! {
         prop_assert_eq!(a.seed, 7);
     }
 }
+
+#[test]
+fn every_gain_field_is_documented_in_the_readme_and_the_help() {
+    let readme = std::fs::read_to_string(crate::common::root().join("README.md")).unwrap();
+    let help = text(&run_in(&crate::common::root(), &["simulate", "--help"]));
+    for f in GAIN_FIELDS {
+        let row = format!("| `{}` | {} |", f.name, f.unit);
+        assert!(readme.contains(&row), "README's gain table lacks `{row}`");
+        let flag = format!("--{}", f.name.replace('_', "-"));
+        assert!(help.contains(&flag), "simulate --help lacks {flag}");
+    }
+    assert!(help.contains("--design"));
+}
