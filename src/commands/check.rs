@@ -179,7 +179,6 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
         passed as f64 / n.max(1) as f64,
         conf * 100.0
     );
-    let dir_s = dir.display().to_string();
     for f in failures.iter().take(opts.max_lines) {
         let params: Vec<String> = f.params.iter().map(|(k, v)| format!("{k}={v}")).collect();
         let _ = writeln!(
@@ -192,7 +191,7 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
             params.join(", "),
             f.message()
         );
-        let _ = writeln!(text, "     reproduce: forcesweep rerun {dir_s} --run {}", f.run);
+        let _ = writeln!(text, "     reproduce: {}", super::rerun_line(&dir, f.run));
     }
     if failures.len() > opts.max_lines {
         let _ = writeln!(
@@ -225,7 +224,7 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
                 name: format!("run {} (seed {})", r.run, r.seed),
                 failure: by_run.get(&r.run).map(|f| {
                     let msg = f.message();
-                    let body = format!("{msg}\nreproduce: forcesweep rerun {dir_s} --run {}", f.run);
+                    let body = format!("{msg}\nreproduce: {}", super::rerun_line(&dir, f.run));
                     (msg, body)
                 }),
             })

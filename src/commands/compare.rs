@@ -213,8 +213,9 @@ fn signed(x: f64) -> String {
     if x > 0.0 { format!("+{}", sig3(x)) } else { sig3(x) }
 }
 
+/// `p = 0.0123`, or `p < 1e-300` where the exact p-value underflows.
 fn p_text(p: f64) -> String {
-    if p == 0.0 { "< 1e-300".into() } else { sig3(p) }
+    if p == 0.0 { "p < 1e-300".into() } else { format!("p = {}", sig3(p)) }
 }
 
 /// The text form of a comparison.
@@ -249,7 +250,7 @@ fn render(base: &Side, cand: &Side, c: &Comparison) -> String {
         );
         let _ = writeln!(
             t,
-            "exact McNemar test: p = {} (two-sided), {} (one-sided, candidate worse)",
+            "exact McNemar test: {} (two-sided), {} (one-sided, candidate worse)",
             p_text(c.p_value),
             p_text(c.p_value_worse)
         );
@@ -264,7 +265,7 @@ fn render(base: &Side, cand: &Side, c: &Comparison) -> String {
             writeln!(t, "unpaired: the two come from different sample plans, so runs cannot be matched point by point");
         let _ = writeln!(
             t,
-            "Fisher's exact test: p = {} (two-sided), {} (one-sided, candidate worse)",
+            "Fisher's exact test: {} (two-sided), {} (one-sided, candidate worse)",
             p_text(c.p_value),
             p_text(c.p_value_worse)
         );
@@ -321,7 +322,7 @@ fn render(base: &Side, cand: &Side, c: &Comparison) -> String {
     }
     let _ = writeln!(
         t,
-        "\nverdict: {} ({}, p = {} {} α = {})",
+        "\nverdict: {} ({}, {} {} α = {})",
         match c.verdict {
             cmp::Verdict::Better => "candidate is better",
             cmp::Verdict::Worse => "candidate is worse",
@@ -395,6 +396,7 @@ pub fn baseline_check(
     let plan = Plan::new(study);
     let mut text = String::new();
     let mut ok = true;
+    let mut failed: Vec<String> = Vec::new();
     // JUnit: one test case per gain set (its gate, the failure holding its
     // lines of the report) and one for `min_pass_rate`.
     let mut cases: Vec<JunitCase> = Vec::new();
@@ -423,6 +425,24 @@ pub fn baseline_check(
         let c = compare_sides(&base, &cand, &study.tolerance, Pairing::Auto, baseline.alpha)?;
         let gate = c.gate(baseline.max_drop);
         ok &= gate.ok();
+        if gate.significantly_worse {
+            failed.push(format!(
+                "{} is significantly worse than baseline {} (one-sided {} < α = {})",
+                cand.gain_set,
+                base.gain_set,
+                p_text(c.p_value_worse),
+                c.alpha
+            ));
+        }
+        if gate.dropped_too_far {
+            failed.push(format!(
+                "{}'s pass rate drops by {} against baseline {} (more than max-drop {})",
+                cand.gain_set,
+                sig3(c.base_pass_rate - c.candidate_pass_rate),
+                base.gain_set,
+                baseline.max_drop
+            ));
+        }
         let _ = writeln!(
             text,
             "gain set {} against baseline {}: {}",
@@ -447,13 +467,13 @@ pub fn baseline_check(
         if c.paired {
             let _ = writeln!(
                 text,
-                "  newly failing points {}, newly passing {}; one-sided exact McNemar p = {}",
+                "  newly failing points {}, newly passing {}; one-sided exact McNemar {}",
                 c.base_only_pass.unwrap_or(0),
                 c.candidate_only_pass.unwrap_or(0),
                 p_text(c.p_value_worse)
             );
         } else {
-            let _ = writeln!(text, "  one-sided Fisher's exact p = {}", p_text(c.p_value_worse));
+            let _ = writeln!(text, "  one-sided Fisher's exact {}", p_text(c.p_value_worse));
         }
         // The points the candidate newly fails, worst first.
         let by_point: std::collections::HashMap<u64, &SideRun> = cand.runs.iter().map(|r| (r.point, r)).collect();
@@ -487,14 +507,14 @@ pub fn baseline_check(
                 params.join(", "),
                 f.message()
             );
-            let _ = writeln!(text, "       reproduce: forcesweep rerun {} --run {}", dir.display(), f.run);
+            let _ = writeln!(text, "       reproduce: {}", super::rerun_line(dir, f.run));
         }
         if newly.len() > max_lines {
             let _ = writeln!(text, "  ... and {} more newly failing points", newly.len() - max_lines);
         }
         let _ = writeln!(
             text,
-            "  gate: {} (one-sided p {} {} α = {}); pass-rate drop {} {} max-drop {} → {}",
+            "  gate: {} (one-sided {} {} α = {}); pass-rate drop {} {} max-drop {} → {}",
             if gate.significantly_worse { "significantly worse" } else { "not significantly worse" },
             p_text(c.p_value_worse),
             if gate.significantly_worse { "<" } else { "≥" },
@@ -517,6 +537,13 @@ pub fn baseline_check(
         let passed = rows.iter().filter(|r| r.pass).count() as u64;
         let (lo, _) = crate::analysis::wilson(passed, n, study.tolerance.confidence);
         ok &= lo > min;
+        if lo <= min {
+            failed.push(format!(
+                "the lower {:.0} % Wilson bound of the pass rate, {}, is not above min_pass_rate {min}",
+                study.tolerance.confidence * 100.0,
+                sig3(lo)
+            ));
+        }
         let start = text.len();
         let _ = writeln!(
             text,
@@ -529,7 +556,11 @@ pub fn baseline_check(
         let line = text[start..].trim().to_string();
         case(&study.name, "min_pass_rate", (lo <= min).then(|| (line.clone(), line)));
     }
-    let _ = writeln!(text, "gate: no regression against the baseline → {}", if ok { "PASS" } else { "FAIL" });
+    if ok {
+        let _ = writeln!(text, "gate: no regression against the baseline → PASS");
+    } else {
+        let _ = writeln!(text, "gate: FAIL: {}", failed.join("; "));
+    }
     if let Some(path) = junit {
         write_junit(path, &format!("{} against {}", study.name, bdir.display()), &cases)?;
     }

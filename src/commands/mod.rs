@@ -77,6 +77,12 @@ pub(crate) fn refusal(e: ResultsError) -> anyhow::Error {
     }
 }
 
+/// `forcesweep rerun DIR --run N`, quoted for a shell.
+pub fn rerun_line(dir: &Path, run: u64) -> String {
+    let d = dir.display().to_string();
+    crate::output::shell_line(&["forcesweep", "rerun", d.as_str(), "--run", &run.to_string()])
+}
+
 /// Formats a metric for printing: shortest round-trip form, `null` if absent.
 pub fn fmt_value(v: Option<f64>) -> String {
     v.map_or_else(|| "null".to_string(), |x| format!("{x}"))

@@ -18,7 +18,7 @@ pub fn simulate(scenario: &Scenario, gains: &Gains, seed: u64, trace: Option<&Pa
     gains
         .validate(Some(scenario.duration))
         .map_err(|e| input_err(format!("--{}: {}", e.key.replace('_', "-"), e.reason)))?;
-    crate::sim::Reference::new(scenario).map_err(input_err)?;
+    crate::sim::Reference::new(scenario).map_err(|e| input_err(e.to_string()))?;
     let mut rows = Vec::new();
     let out = simulate_scenario(scenario, gains, stream(seed, NOISE_STREAM), trace.is_some().then_some(&mut rows));
     if let Some(path) = trace {

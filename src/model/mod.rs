@@ -10,7 +10,7 @@ pub mod wall;
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod x86;
 
-pub use params::{PARAMS, ParamKind, ParamSpec, Scenario, ScenarioError};
+pub use params::{PARAMS, ParamKind, ParamSpec, Scenario, ScenarioError, value_column};
 
 /// A 3-vector (joint or task space).
 pub type Vec3<T> = [T; 3];

@@ -136,6 +136,16 @@ scenario! {
     joint_error_skip: f64 = 0.5, Real, "s", "Initial time excluded from the joint-error maxima";
 }
 
+/// The table column that holds parameter `name`'s value: the name itself,
+/// or for a per-joint parameter (varied as one value on all three joints)
+/// its first joint's column, `<name>_1`.
+pub fn value_column(name: &str) -> String {
+    match PARAMS.iter().find(|p| p.name == name) {
+        Some(p) if p.kind == ParamKind::PerJoint => format!("{name}_1"),
+        _ => name.to_string(),
+    }
+}
+
 /// A scenario that is not physically meaningful.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{key}: {reason}")]

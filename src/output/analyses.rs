@@ -103,12 +103,9 @@ pub fn regions_frame(runs_path: &Path, study: &Study) -> PolarsResult<Option<Dat
     if study.tolerance.bounds.is_empty() || study.vary.is_empty() {
         return Ok(None);
     }
-    // joint_damping, varied, is one value on all three joints: its first column stands for it.
-    let names: Vec<(String, String)> = study
-        .vary
-        .iter()
-        .map(|(p, _)| (p.clone(), if p == "joint_damping" { "joint_damping_1".to_string() } else { p.clone() }))
-        .collect();
+    // A per-joint parameter, varied, is one value on all three joints: its first column stands for it.
+    let names: Vec<(String, String)> =
+        study.vary.iter().map(|(p, _)| (p.clone(), crate::model::value_column(p))).collect();
     let (n, g) = (study.total_runs() as usize, study.gains.len());
     let mut o = Rows::default();
     for (gi, gs) in study.gains.iter().enumerate() {

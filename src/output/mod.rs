@@ -25,6 +25,19 @@ use crate::sim::TraceRow;
 use crate::study::{Plan, RunRow, Study};
 pub use results::temp_path;
 
+/// `word` as a POSIX shell needs it to arrive as one argument: as it is when
+/// it holds only characters no shell treats specially, else in single
+/// quotes (a `'` inside becomes `'\''`; a space or newline stays literal).
+pub fn shell_quote(word: &str) -> String {
+    let plain = !word.is_empty() && word.chars().all(|c| c.is_ascii_alphanumeric() || "_@%+=:,./-".contains(c));
+    if plain { word.to_string() } else { format!("'{}'", word.replace('\'', "'\\''")) }
+}
+
+/// A command line of `words`, each quoted for a POSIX shell.
+pub fn shell_line<S: AsRef<str>>(words: &[S]) -> String {
+    words.iter().map(|w| shell_quote(w.as_ref())).collect::<Vec<_>>().join(" ")
+}
+
 /// Hands memory freed by a finished phase back to the system (glibc keeps
 /// freed memory of its arenas cached, so the resident size of a long study
 /// would otherwise be the sum of its phases' peaks, not the largest).
@@ -622,6 +635,17 @@ pub fn write_trace(rows: &[TraceRow], path: &Path) -> PolarsResult<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn shell_quoting_keeps_each_word_one_argument() {
+        assert_eq!(shell_quote("results/ci-gate_1.x"), "results/ci-gate_1.x");
+        assert_eq!(shell_quote("my results"), "'my results'");
+        assert_eq!(shell_quote("a\nb"), "'a\nb'");
+        assert_eq!(shell_quote("it's"), "'it'\\''s'");
+        assert_eq!(shell_quote(""), "''");
+        assert_eq!(shell_quote("$HOME;rm -rf *"), "'$HOME;rm -rf *'");
+        assert_eq!(shell_line(&["forcesweep", "rerun", "my dir", "--run", "25"]), "forcesweep rerun 'my dir' --run 25");
+    }
 
     /// The aggregation as polars' one pass over all columns (what
     /// `summary.parquet` was computed with before the summary was

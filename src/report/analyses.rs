@@ -194,11 +194,7 @@ struct VariedRuns {
 impl VariedRuns {
     fn load(results: &Path, study: &Study) -> Result<VariedRuns> {
         let path = results.join("runs.parquet");
-        let cols: Vec<String> = study
-            .vary
-            .iter()
-            .map(|(p, _)| if p == "joint_damping" { "joint_damping_1".to_string() } else { p.clone() })
-            .collect();
+        let cols: Vec<String> = study.vary.iter().map(|(p, _)| crate::model::value_column(p)).collect();
         let mut names: Vec<&str> = vec!["gain_set", "pass"];
         names.extend(cols.iter().map(String::as_str));
         let df = read_columns(&path, &names).map_err(|source| ReportError::Table { path: path.clone(), source })?;

@@ -169,14 +169,14 @@ pub(crate) fn line_text(l: &Line, best: &str, is_only: bool, conf: f64) -> (Stri
         None if l.name == best => "the best".to_string(),
         None => "not compared".to_string(),
         Some(c) => {
-            let p = if c.p_value == 0.0 { "< 1e-300".to_string() } else { sig3(c.p_value) };
+            let p = if c.p_value == 0.0 { "p < 1e-300".to_string() } else { format!("p = {}", sig3(c.p_value)) };
             let how = match c.verdict {
                 Verdict::Worse => "significantly worse",
                 Verdict::Better => "significantly better",
                 Verdict::NoSignificantDifference => "no significant difference",
             };
             format!(
-                "{how} than {best}: {} [{}, {}] in pass rate; {best} passes {} points this one fails and fails {} it passes (exact McNemar p = {p})",
+                "{how} than {best}: {} [{}, {}] in pass rate; {best} passes {} points this one fails and fails {} it passes (exact McNemar {p})",
                 sig3(c.difference),
                 sig3(c.difference_interval[0]),
                 sig3(c.difference_interval[1]),

@@ -7,9 +7,10 @@
 //! `values` list is a discrete choice (the sorted values, each an equal
 //! share of `[0, 1]`).
 //!
-//! **Objective** ([`margin`]): for each bound of the study's `[tolerance]`,
-//! `(|metric| − bound) / bound`, or the metric itself for a zero bound; the
-//! largest of them. Positive means the run fails; negative values inside the
+//! **Objective** ([`margin`], in `study::tolerance`): for each bound of the
+//! study's `[tolerance]`, `(|metric| − bound) / bound`; a zero bound says −1
+//! while it holds (so the other bounds decide) and its value when broken;
+//! the largest of them. Positive means the run fails; negative values inside the
 //! tolerance still tell the optimizer which way is worse. A diverged run or
 //! a missing metric counts as [`MISSING_MARGIN`]. Each candidate is
 //! simulated on the same [`noise_seeds`] (derived from the study seed) and
@@ -33,12 +34,10 @@ pub use cmaes::Evaluated;
 use crate::control::Gains;
 use crate::model::{PARAMS, ParamKind, Scenario};
 use crate::output::search::SearchRecord;
-use crate::sim::RunOutcome;
 use crate::study::sampling::{point_seed, splitmix64, stream};
-use crate::study::{Dist, Job, Study, StudyError, Tolerance, simulate_jobs};
+pub use crate::study::tolerance::{MISSING_MARGIN, margin, margins, violated};
+use crate::study::{Dist, Job, Study, StudyError, simulate_jobs};
 
-/// The margin of a diverged run or of a run missing a bounded metric.
-pub const MISSING_MARGIN: f64 = 1e3;
 /// Points per batch of the random baseline.
 pub const RANDOM_BATCH: usize = 64;
 /// The least budget per dimension.
@@ -205,6 +204,14 @@ impl SearchBox {
 /// dimension. `key` names where it came from (`--budget` or `search.budget`).
 pub fn check_budget(study: &Study, sbox: &SearchBox, budget: u64, key: &str) -> Result<(), StudyError> {
     let least = MIN_BUDGET_PER_DIM * sbox.len() as u64;
+    let most = crate::study::config::MAX_SEARCH_BUDGET;
+    if budget > most {
+        return Err(StudyError {
+            file: study.source.clone(),
+            key: key.into(),
+            reason: format!("{budget} evaluations is more than {most} per method and gain set"),
+        });
+    }
     if budget < least {
         return Err(StudyError {
             file: study.source.clone(),
@@ -216,34 +223,6 @@ pub fn check_budget(study: &Study, sbox: &SearchBox, budget: u64, key: &str) -> 
         });
     }
     Ok(())
-}
-
-/// The violation margin of each bound of `tol` for `outcome`:
-/// `(|metric| − bound) / bound`, the metric itself for a zero bound, and
-/// [`MISSING_MARGIN`] for a missing metric or a diverged run.
-pub fn margins(tol: &Tolerance, outcome: &RunOutcome) -> Vec<(String, f64)> {
-    tol.bounds
-        .iter()
-        .map(|(name, &bound)| {
-            let m = match outcome.metrics.get(name) {
-                _ if outcome.diverged => MISSING_MARGIN,
-                None => MISSING_MARGIN,
-                Some(v) if bound > 0.0 => (v.abs() - bound) / bound,
-                Some(v) => v.abs(),
-            };
-            (name.clone(), m)
-        })
-        .collect()
-}
-
-/// The objective: the largest of [`margins`] (positive: the run fails).
-pub fn margin(tol: &Tolerance, outcome: &RunOutcome) -> f64 {
-    margins(tol, outcome).into_iter().map(|(_, m)| m).fold(f64::NEG_INFINITY, f64::max)
-}
-
-/// The bounds `outcome` breaks (margin > 0), by metric name.
-pub fn violated(tol: &Tolerance, outcome: &RunOutcome) -> Vec<String> {
-    margins(tol, outcome).into_iter().filter(|(_, m)| *m > 0.0).map(|(n, _)| n).collect()
 }
 
 /// The noise seeds every candidate of `study`'s search is simulated on.
@@ -355,7 +334,7 @@ pub fn simulate_command(study: &Study, sbox: &SearchBox, gains: &Gains, record: 
     for (d, v) in sbox.dims.iter().zip(&record.params) {
         s.set(&d.name, *v);
     }
-    simulate_args(&s, gains, record.seed).join(" ")
+    crate::output::shell_line(&simulate_args(&s, gains, record.seed))
 }
 
 /// The arguments (after the program name) of `forcesweep simulate` for
@@ -397,30 +376,6 @@ pub fn simulate_args(s: &Scenario, gains: &Gains, seed: u64) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::Metrics;
-
-    fn tol(bounds: &[(&str, f64)]) -> Tolerance {
-        Tolerance { bounds: bounds.iter().map(|(n, b)| (n.to_string(), *b)).collect(), ..Tolerance::default() }
-    }
-
-    #[test]
-    fn margins_are_relative_absolute_for_zero_bounds_and_fixed_when_missing() {
-        let t = tol(&[("ss_error_max_abs", 0.5), ("contact_losses", 0.0)]);
-        let mut o = RunOutcome {
-            metrics: Metrics { ss_error_max_abs: Some(-0.75), contact_losses: Some(2), ..Metrics::default() },
-            diverged: false,
-        };
-        assert_eq!(margins(&t, &o), vec![("contact_losses".into(), 2.0), ("ss_error_max_abs".into(), 0.5)]);
-        assert_eq!(margin(&t, &o), 2.0);
-        o.metrics.contact_losses = Some(0);
-        o.metrics.ss_error_max_abs = Some(0.25);
-        assert_eq!(margin(&t, &o), 0.0);
-        assert!(violated(&t, &o).is_empty());
-        o.metrics.ss_error_max_abs = None;
-        assert_eq!(margin(&t, &o), MISSING_MARGIN);
-        assert_eq!(violated(&t, &o), vec!["ss_error_max_abs".to_string()]);
-        assert_eq!(margin(&t, &RunOutcome::divergent()), MISSING_MARGIN);
-    }
 
     use rand::SeedableRng;
 

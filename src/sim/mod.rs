@@ -7,6 +7,6 @@ pub mod rk4;
 pub mod run;
 pub mod simd;
 
-pub use reference::Reference;
+pub use reference::{Reference, ReferenceError};
 pub use run::{BATCH, RunInput, RunOutcome, TraceRow, simulate, simulate_batch, simulate_batch_on, simulate_scenario};
 pub use simd::{SIMD_ENV, SimdPath};

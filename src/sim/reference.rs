@@ -54,6 +54,33 @@ pub struct Reference {
     pub step: f64,
 }
 
+/// Why a scenario has no reference trajectory the arm can follow.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ReferenceError {
+    /// The prismatic joint would have to leave `[D2_MIN, D2_MAX]`.
+    #[error("the reference trajectory leaves the workspace at t = {t} s (d2 = {d2} m, allowed {D2_MIN}–{D2_MAX} m)")]
+    LeavesWorkspace {
+        /// Time (s).
+        t: f64,
+        /// The extension asked for (m).
+        d2: f64,
+    },
+    /// The reference is not a finite number (e.g. `δ_ref = F_d / k_model`
+    /// overflows for a model stiffness near zero).
+    #[error(
+        "the reference trajectory is not finite at t = {t} s: it aims x_start + L + F_d / k_model = {reach} m \
+         (δ_ref = F_d / k_model = {delta} m)"
+    )]
+    NotFinite {
+        /// Time (s).
+        t: f64,
+        /// Where the approach ends (m).
+        reach: String,
+        /// `F_d / k_model` (m).
+        delta: String,
+    },
+}
+
 /// Shortest prismatic extension the reference may ask for (m); MODEL.md's
 /// divergence bound on `d2`.
 pub const D2_MIN: f64 = 0.05;
@@ -63,7 +90,7 @@ pub const D2_MAX: f64 = 5.0;
 impl Reference {
     /// Tabulates the reference of scenario `s`. Fails, naming the time, when
     /// the trajectory leaves the arm's workspace (`d2` outside [0.05, 5] m).
-    pub fn new(s: &Scenario) -> Result<Self, String> {
+    pub fn new(s: &Scenario) -> Result<Self, ReferenceError> {
         let samples = s.samples();
         let substeps = s.substeps as usize;
         let h = s.step();
@@ -77,11 +104,20 @@ impl Reference {
             let t = n as f64 * h;
             let pva = task_reference(s, t);
             let r = joint_reference_of(s, &pva, prev.as_ref());
-            if !(D2_MIN..=D2_MAX).contains(&r.q[1]) || !r.qdd.iter().all(|v| v.is_finite()) {
-                return Err(format!(
-                    "the reference trajectory leaves the workspace at t = {t} s (d2 = {} m, allowed {D2_MIN}–{D2_MAX} m)",
-                    r.q[1]
-                ));
+            let finite = r.q.iter().chain(&r.qd).chain(&r.qdd).all(|v| v.is_finite());
+            if !finite {
+                let delta = s.desired_force / s.model_stiffness;
+                let short = |v: f64| {
+                    if v.abs() >= 1e9 || (v != 0.0 && v.abs() < 1e-6) { format!("{v:e}") } else { format!("{v}") }
+                };
+                return Err(ReferenceError::NotFinite {
+                    t,
+                    reach: short(s.x_start + s.approach_distance + delta),
+                    delta: short(delta),
+                });
+            }
+            if !(D2_MIN..=D2_MAX).contains(&r.q[1]) {
+                return Err(ReferenceError::LeavesWorkspace { t, d2: r.q[1] });
             }
             if n % substeps == 0 && control.len() < samples {
                 control.push(r);

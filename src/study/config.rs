@@ -8,6 +8,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 use toml::{Table, Value};
 
+pub use super::tolerance::Tolerance;
 use crate::control::{Design, GAIN_FIELDS, Gains, gain_field};
 use crate::metrics::METRIC_NAMES;
 use crate::model::{PARAMS, ParamKind, Scenario};
@@ -70,27 +71,20 @@ pub enum Dist {
 }
 
 impl Dist {
-    /// Smallest and largest value the distribution can produce.
+    /// Smallest and largest value the distribution can produce (an
+    /// unbounded normal: [`NORMAL_REACH`] std either side of its mean).
     pub fn support(&self) -> (f64, f64) {
         match self {
             Dist::Uniform([a, b]) | Dist::LogUniform([a, b]) => (*a, *b),
-            Dist::Normal { min, max, .. } => (min.unwrap_or(f64::NEG_INFINITY), max.unwrap_or(f64::INFINITY)),
+            // The sampler reaches at most ±NORMAL_REACH std past the mean.
+            Dist::Normal { mean, std, min, max } => {
+                (min.unwrap_or(mean - NORMAL_REACH * std), max.unwrap_or(mean + NORMAL_REACH * std))
+            }
             Dist::Values(v) => {
                 v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| (lo.min(*x), hi.max(*x)))
             }
         }
     }
-}
-
-/// Upper bounds on metrics, and the statistical gate.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Tolerance {
-    /// Metric name → bound on its absolute value.
-    pub bounds: BTreeMap<String, f64>,
-    /// The lower Wilson bound of the pass rate must exceed this.
-    pub min_pass_rate: Option<f64>,
-    /// Confidence level of the Wilson interval (default 0.95).
-    pub confidence: f64,
 }
 
 /// A validated study.
@@ -174,6 +168,29 @@ pub const MAX_NOISE_SEEDS: u64 = 64;
 /// Most base points of a saltelli study, and points of a sobol study (the
 /// length of `sobol_burley`'s sequence).
 pub const MAX_SOBOL_POINTS: u64 = 1 << 16;
+/// Fewest base points of a saltelli study: below this the variance ratios
+/// and their bootstrap say nothing (one base point gave indices of 4133 %).
+pub const MIN_SALTELLI_BASE: u64 = 16;
+/// Most bootstrap resamples of the sensitivity intervals (each holds the
+/// study's base points; 10⁵ is far past where the interval stops moving).
+pub const MAX_BOOTSTRAP: u64 = 100_000;
+/// Most evaluations of a search per method and gain set (each is
+/// `noise_seeds` runs; 10⁶ is days of computing).
+pub const MAX_SEARCH_BUDGET: u64 = 1_000_000;
+/// How far an unbounded normal reaches, in standard deviations: the sampler
+/// draws from quantiles in `[2.2e-308, 1 − 1e-16]`, within ±38.5 std.
+pub const NORMAL_REACH: f64 = 38.5;
+/// Largest truncated normal `std` relative to its `[min, max]` width: wider
+/// than this the distribution is uniform on `[min, max]` to 1e-12, so the
+/// study says so with `uniform`.
+pub const MAX_NORMAL_STD_RATIO: f64 = 1e6;
+
+/// `v` for a message: shortest round-trip form, in exponent form when very
+/// large or small (1e308, not 309 digits).
+pub fn short(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && (v.abs() >= 1e9 || v.abs() < 1e-6) { format!("{v:e}") } else { format!("{v}") }
+}
+
 /// Most Sobol' dimensions (`sobol_burley`'s).
 pub const MAX_SOBOL_DIMS: usize = 256;
 
@@ -411,10 +428,6 @@ impl Study {
                 fixed.push(key.clone());
             }
         }
-        if let Err(e) = scenario.validate() {
-            return cx.err(join("scenario", e.key), e.reason);
-        }
-
         // [vary.<param>]
         let mut vary = Vec::new();
         if let Some(v) = doc.get("vary") {
@@ -434,26 +447,63 @@ impl Study {
                 };
                 let path = join("vary", spec.name);
                 let dist = parse_dist(&cx, &path, cx.table(&path, dv)?, spec.kind)?;
-                // Every value the distribution can produce must make a valid scenario.
-                let (lo, hi) = dist.support();
-                for end in [lo, hi] {
-                    let mut s = scenario.clone();
-                    s.set(spec.name, end);
-                    if let Err(e) = s.validate() {
-                        let what = if end.is_infinite() {
-                            "an unbounded normal".to_string()
-                        } else {
-                            format!("the value {end}")
-                        };
-                        let fix = if matches!(dist, Dist::Normal { .. }) { "; bound it with `min`/`max`" } else { "" };
-                        return cx.err(&path, format!("{what} would make {} invalid: {}{fix}", e.key, e.reason));
-                    }
-                }
                 vary.push((spec.name.to_string(), dist));
             }
         }
+        // The scenario is checked with each varied parameter at its lowest
+        // value, not at its default (which no run uses): a varied ss_window
+        // below its default 2 s is valid with duration = 1.5.
+        let mut probe = scenario.clone();
+        for (name, d) in &vary {
+            probe.set(name, d.support().0);
+        }
+        let probed = probe.validate();
+        if let Err(e) = &probed
+            && !vary.iter().any(|(n, _)| n == e.key)
+        {
+            // A fixed value at fault, or one a varied range puts at fault
+            // (a varied duration below a fixed ss_window): name the range.
+            let culprit = vary.iter().find_map(|(name, d)| {
+                let mut s = scenario.clone();
+                s.set(name, d.support().0);
+                s.validate().err().filter(|_| scenario.validate().is_ok()).map(|e| (name, d.support().0, e))
+            });
+            return match culprit {
+                Some((name, v, e)) => cx.err(
+                    join("vary", name),
+                    format!("the value {} would make {} invalid: {}", short(v), e.key, e.reason),
+                ),
+                None => cx.err(join("scenario", e.key), e.reason.clone()),
+            };
+        }
+        // Every value each distribution can produce must make a valid scenario.
+        for (name, dist) in &vary {
+            let path = join("vary", name);
+            let (lo, hi) = dist.support();
+            for end in [lo, hi] {
+                let mut s = probe.clone();
+                s.set(name, end);
+                let mut alone = scenario.clone();
+                alone.set(name, end);
+                // A value valid on its own but not with another varied
+                // range's is a coupling: the box check below names both.
+                if let (Err(e), Err(_)) = (s.validate(), alone.validate()) {
+                    let what = match dist {
+                        Dist::Normal { min: None, .. } | Dist::Normal { max: None, .. } => {
+                            format!("an unbounded normal reaches {} (mean ± {NORMAL_REACH} std)", short(end))
+                        }
+                        _ => format!("the value {}", short(end)),
+                    };
+                    let fix = if matches!(dist, Dist::Normal { .. }) { "; bound it with `min`/`max`" } else { "" };
+                    return cx.err(&path, format!("{what} would make {} invalid: {}{fix}", e.key, e.reason));
+                }
+            }
+        }
 
-        check_box(&cx, &scenario, &vary)?;
+        check_box(&cx, &probe, &vary)?;
+        if let Err(e) = probed {
+            return cx.err(join("vary", e.key), e.reason);
+        }
 
         // Sample-point count.
         let points = match sampler {
@@ -505,6 +555,15 @@ impl Study {
                     return cx.err(
                         "study.runs",
                         format!("{n} base points is more than saltelli allows ({MAX_SOBOL_POINTS})"),
+                    );
+                }
+                if n < MIN_SALTELLI_BASE {
+                    return cx.err(
+                        "study.runs",
+                        format!(
+                            "{n} base points cannot estimate Sobol' indices (each index is a ratio of variances over \
+                             the base points, and its interval a bootstrap of them): give at least {MIN_SALTELLI_BASE}"
+                        ),
                     );
                 }
                 n * (vary.len() as u64 + 3)
@@ -738,7 +797,7 @@ impl Study {
         if !study.trajectory_varies()
             && let Err(e) = Reference::new(&study.scenario)
         {
-            return cx.err("scenario", e);
+            return cx.err("scenario", e.to_string());
         }
         Ok(study)
     }
@@ -905,7 +964,10 @@ fn parse_dist(cx: &Ctx, path: &str, t: &Table, kind: ParamKind) -> Result<Dist, 
             return cx.err(&kpath, "expected [low, high]");
         };
         if a >= b {
-            return cx.err(&kpath, format!("empty or inverted range [{a}, {b}]: low must be < high"));
+            return cx.err(&kpath, format!("empty or inverted range [{}, {}]: low must be < high", short(a), short(b)));
+        }
+        if !(b - a).is_finite() {
+            return cx.err(&kpath, format!("the range [{}, {}] is wider than a number can hold", short(a), short(b)));
         }
         Ok([a, b])
     };
@@ -947,10 +1009,36 @@ fn parse_dist(cx: &Ctx, path: &str, t: &Table, kind: ParamKind) -> Result<Dist, 
                 return cx.err(join(&kpath, "std"), "must be > 0");
             }
             let (min, max) = (get("min")?, get("max")?);
-            if let (Some(a), Some(b)) = (min, max)
-                && a >= b
-            {
-                return cx.err(&kpath, format!("empty or inverted truncation [{a}, {b}]"));
+            if let (Some(a), Some(b)) = (min, max) {
+                if a >= b {
+                    return cx.err(&kpath, format!("empty or inverted truncation [{}, {}]", short(a), short(b)));
+                }
+                if !(b - a).is_finite() {
+                    return cx.err(
+                        &kpath,
+                        format!("the truncation [{}, {}] is wider than a number can hold", short(a), short(b)),
+                    );
+                }
+                if std > MAX_NORMAL_STD_RATIO * (b - a) {
+                    return cx.err(
+                        join(&kpath, "std"),
+                        format!(
+                            "{} is more than {} × the width of [min, max]: the distribution is uniform there; \
+                             write uniform = [{}, {}]",
+                            short(std),
+                            short(MAX_NORMAL_STD_RATIO),
+                            short(a),
+                            short(b)
+                        ),
+                    );
+                }
+            }
+            let reach = NORMAL_REACH * std;
+            if !(mean - reach).is_finite() || !(mean + reach).is_finite() {
+                return cx.err(
+                    join(&kpath, "std"),
+                    format!("mean ± {NORMAL_REACH} std overflows (std = {}); give a smaller std", short(std)),
+                );
             }
             Dist::Normal { mean, std, min, max }
         }
@@ -973,7 +1061,7 @@ fn check_box(cx: &Ctx, scenario: &Scenario, vary: &[(String, Dist)]) -> Result<(
         })
         .collect();
     let describe =
-        |set: &[(&str, f64)]| set.iter().map(|(n, v)| format!("{n} = {v}")).collect::<Vec<_>>().join(" and ");
+        |set: &[(&str, f64)]| set.iter().map(|(n, v)| format!("{n} = {}", short(*v))).collect::<Vec<_>>().join(" and ");
     // Every subset of at most three parameters, every corner of it.
     let mut subsets: Vec<Vec<usize>> = Vec::new();
     let d = ends.len();
@@ -1092,7 +1180,12 @@ fn parse_sensitivity(
                 }
                 out.metrics = names;
             }
-            "bootstrap" => out.bootstrap = cx.integer(&path, val, 1)? as u64,
+            "bootstrap" => {
+                out.bootstrap = cx.integer(&path, val, 1)? as u64;
+                if out.bootstrap > MAX_BOOTSTRAP {
+                    return cx.err(path, format!("{} resamples is more than {MAX_BOOTSTRAP}", out.bootstrap));
+                }
+            }
             "confidence" => {
                 let c = cx.number(&path, val)?;
                 if !(c > 0.0 && c < 1.0) {
@@ -1121,7 +1214,15 @@ fn parse_search(cx: &Ctx, v: Option<&Value>) -> Result<SearchSettings, StudyErro
                     return cx.err(path, format!("at most {MAX_NOISE_SEEDS} noise streams per candidate"));
                 }
             }
-            "budget" => out.budget = cx.integer(&path, val, 1)? as u64,
+            "budget" => {
+                out.budget = cx.integer(&path, val, 1)? as u64;
+                if out.budget > MAX_SEARCH_BUDGET {
+                    return cx.err(
+                        path,
+                        format!("{} evaluations is more than {MAX_SEARCH_BUDGET} per method and gain set", out.budget),
+                    );
+                }
+            }
             other => return cx.unknown("search", other, known, "key"),
         }
     }

@@ -5,6 +5,7 @@ pub mod config;
 pub mod runner;
 pub mod sampling;
 pub mod shard;
+pub mod tolerance;
 
 pub use config::{Dist, Sampler, SearchSettings, SensitivitySettings, Study, StudyError, Tolerance};
 pub use runner::{

@@ -11,9 +11,9 @@ use std::sync::Arc;
 
 use rayon::prelude::*;
 
-use super::config::{Study, Tolerance};
+use super::config::Study;
 use super::sampling::{NOISE_STREAM, Plan, stream};
-use crate::metrics::Metrics;
+pub use super::tolerance::Violation;
 use crate::model::Scenario;
 use crate::sim::{BATCH, Reference, RunInput, RunOutcome, TraceRow, simulate, simulate_batch};
 
@@ -83,57 +83,6 @@ pub fn chunk_ranges(runs: Range<u64>, chunk: u64) -> Vec<Range<u64>> {
         at = end;
     }
     out
-}
-
-/// A bound a run does not meet.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Violation {
-    /// The metric (or `diverged`).
-    pub metric: String,
-    /// Its value (`None`: the metric does not exist for the run).
-    pub value: Option<f64>,
-    /// The bound on its absolute value.
-    pub bound: f64,
-}
-
-impl Violation {
-    /// How far out of tolerance: `|value| / bound` (infinite for a missing
-    /// value, a divergence or a zero bound).
-    pub fn severity(&self) -> f64 {
-        match self.value {
-            Some(v) if self.bound > 0.0 => v.abs() / self.bound,
-            _ => f64::INFINITY,
-        }
-    }
-}
-
-impl Tolerance {
-    /// The bounds `outcome` breaks (a diverged run breaks `diverged`).
-    pub fn violations(&self, outcome: &RunOutcome) -> Vec<Violation> {
-        if outcome.diverged {
-            return vec![Violation { metric: "diverged".into(), value: None, bound: 0.0 }];
-        }
-        self.violations_of(&outcome.metrics)
-    }
-
-    /// The bounds `m` breaks; a missing metric breaks its bound.
-    pub fn violations_of(&self, m: &Metrics) -> Vec<Violation> {
-        self.bounds
-            .iter()
-            .filter_map(|(name, &bound)| {
-                let value = m.get(name);
-                match value {
-                    Some(v) if v.abs() <= bound => None,
-                    _ => Some(Violation { metric: name.clone(), value, bound }),
-                }
-            })
-            .collect()
-    }
-
-    /// Whether `outcome` passes: not diverged and every bound holds.
-    pub fn passes(&self, outcome: &RunOutcome) -> bool {
-        self.violations(outcome).is_empty()
-    }
 }
 
 /// What [`run_range`] needs besides the study: the plan and, when the

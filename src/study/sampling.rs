@@ -135,6 +135,21 @@ pub fn normal_quantile(p: f64) -> f64 {
 /// about 1e-300. Beyond that (`a` above about 37) the tail is exponential to
 /// within 1/a²: `a + Exp(a)`, truncated at `b`.
 fn truncated_standard_normal_quantile(a: f64, b: f64, u: f64) -> f64 {
+    // An interval narrower than 0.01 std: Φ's error (1.2e-7) would swamp
+    // Φ(b) − Φ(a), so the density is taken as exponential across it (the
+    // slope of ln φ at the midpoint; relative error below e^(w²/8) − 1 =
+    // 1.3e-5), which is exact in its own terms for any std.
+    let w = b - a;
+    if w < 0.01 {
+        let c = 0.5 * (a + b);
+        let t = if (c * w).abs() < 1e-12 {
+            u * w
+        } else {
+            let k = -(-c * w).exp_m1(); // 1 − e^(−c w)
+            -(-u * k).ln_1p() / c
+        };
+        return (a + t).clamp(a, b);
+    }
     if a > 0.0 {
         return -truncated_standard_normal_quantile(-b, -a, 1.0 - u);
     }
@@ -369,6 +384,26 @@ mod tests {
     }
 
     #[test]
+    fn a_huge_std_samples_the_truncation_evenly() {
+        // std = 1e10 and 1e15 on [6000, 60000]: uniform there, not piled on a bound.
+        for std in [1e10, 1e15, 3e5] {
+            let d = Dist::Normal { mean: 30000.0, std, min: Some(6000.0), max: Some(60000.0) };
+            let n = 10_000;
+            let xs: Vec<f64> = (0..n).map(|i| d.quantile((i as f64 + 0.5) / n as f64)).collect();
+            assert!(xs.iter().all(|x| (6000.0..=60000.0).contains(x)));
+            let mean = xs.iter().sum::<f64>() / n as f64;
+            let below = xs.iter().filter(|x| **x < 33000.0).count() as f64 / n as f64;
+            assert!((mean - 33000.0).abs() < 60.0, "std {std}: mean {mean}");
+            assert!((below - 0.5).abs() < 0.01, "std {std}: {below} below the middle");
+        }
+        // Narrow intervals far in a tail keep their exponential shape.
+        let tail = Dist::Normal { mean: 0.0, std: 1.0, min: Some(10.0), max: Some(10.005) };
+        let median = tail.quantile(0.5);
+        let exact = 10.0 - (0.5f64 * (1.0 + (-10.0025f64 * 0.005).exp())).ln() / 10.0025;
+        assert!((median - exact).abs() < 1e-6, "{median} vs {exact}");
+    }
+
+    #[test]
     fn quantiles_stay_in_support() {
         let d = Dist::Normal { mean: 1.0, std: 2.0, min: Some(0.5), max: Some(1.5) };
         for i in 1..100 {
@@ -404,11 +439,11 @@ log_uniform = [0.01, 1.0]
 
     #[test]
     fn saltelli_rows_swap_one_column_and_share_the_noise_of_a() {
-        let study = saltelli(8);
-        assert_eq!(study.points, 8 * 6);
-        assert_eq!(study.base_points(), Some(8));
+        let study = saltelli(16);
+        assert_eq!(study.points, 16 * 6);
+        assert_eq!(study.base_points(), Some(16));
         let plan = Plan::new(&study);
-        for j in 0..8u64 {
+        for j in 0..16u64 {
             let p = |r: u64| j * 6 + r;
             let (a, b) = (plan.values(p(0)), plan.values(p(1)));
             for i in 0..3 {

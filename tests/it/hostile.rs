@@ -261,3 +261,129 @@ proptest! {
         }
     }
 }
+
+/// A small study varying `param` over `dist` (TOML), with a tolerance.
+fn varying(param: &str, dist: &str) -> String {
+    let mut scenario = String::new();
+    if param != "duration" {
+        scenario.push_str("duration = 2.0\n");
+    }
+    if param != "ss_window" {
+        scenario.push_str("ss_window = 0.5\n");
+    }
+    format!(
+        "[study]\nname = \"v\"\nseed = 3\nruns = 4\n\n[scenario]\n{scenario}\n[vary.{param}]\n{dist}\n\n[tolerance]\nss_error_max_abs = 0.5\ncontact_losses = 0\n"
+    )
+}
+
+#[test]
+fn every_parameter_can_be_varied_under_a_tolerance_and_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    for p in forcesweep::model::PARAMS {
+        let d = forcesweep::model::Scenario::default();
+        let dist = match p.kind {
+            forcesweep::model::ParamKind::Count => {
+                let v = d.get(p.name).unwrap();
+                format!("values = [{v}, {}]", v + 1.0)
+            }
+            _ => match (p.name, d.get(p.name).unwrap()) {
+                ("torque_limit", _) => "uniform = [30.0, 60.0]".to_string(),
+                ("duration", _) => "uniform = [1.9, 2.1]".to_string(),
+                ("ss_window", _) => "uniform = [0.4, 0.6]".to_string(),
+                ("stiffness_noise_std", _) => "uniform = [0.0, 100.0]".to_string(),
+                ("force_noise_std", _) => "uniform = [0.0, 0.01]".to_string(),
+                ("force_bias", _) => "uniform = [-0.1, 0.1]".to_string(),
+                ("force_filter_time_constant", _) => "uniform = [0.0, 0.005]".to_string(),
+                (_, v) => format!("uniform = [{}, {}]", 0.95 * v, 1.05 * v),
+            },
+        };
+        study_file(dir.path(), "s.toml", &varying(p.name, &dist));
+        let o = run_in(dir.path(), &["run", "s.toml", "--out", "o", "--report-dir", "rep", "--force", "--quiet"]);
+        assert!(o.status.success(), "{} ({dist}): {}", p.name, text(&o));
+        let o = run_in(dir.path(), &["analyze", "o", "--report-dir", "rep"]);
+        assert!(o.status.success(), "analyze with {} varied: {}", p.name, text(&o));
+    }
+}
+
+#[test]
+fn the_second_hostile_tests_bad_numbers_are_refused_with_the_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let salt = |runs: u32| {
+        format!(
+            "[study]\nname = \"s\"\nruns = {runs}\nsampler = \"saltelli\"\n[scenario]\nduration = 2.0\nss_window = 0.5\n\
+             [vary.wall_stiffness]\nuniform = [6000.0, 60000.0]\n[vary.stiffness_noise_std]\nuniform = [0.0, 1000.0]\n\
+             [tolerance]\nss_error_max_abs = 0.5\n"
+        )
+    };
+    let cases: Vec<(String, &str, &str)> = vec![
+        (salt(1), "study.runs", "at least 16"),
+        (salt(2), "study.runs", "at least 16"),
+        (salt(16) + "[sensitivity]\nbootstrap = 1000000000\n", "sensitivity.bootstrap", "more than 100000"),
+        (varying("wall_stiffness", "uniform = [-1e308, 1e308]"), "vary.wall_stiffness.uniform", "wider than a number"),
+        (varying("force_bias", "uniform = [-1e308, 1e308]"), "vary.force_bias.uniform", "wider than a number"),
+        (
+            varying("wall_stiffness", "normal = { mean = 30000.0, std = 1e15, min = 6000.0, max = 60000.0 }"),
+            "vary.wall_stiffness.normal.std",
+            "uniform = [6000, 60000]",
+        ),
+        (varying("force_bias", "normal = { mean = 0.0, std = 1e307 }"), "vary.force_bias.normal.std", "overflows"),
+        (
+            varying("wall_stiffness", "uniform = [6000.0, 60000.0]") + "[search]\nbudget = 9223372036854775807\n",
+            "search.budget",
+            "more than 1000000",
+        ),
+        (varying("model_stiffness", "values = [1e-300, 60000.0]"), "vary.model_stiffness", "not finite"),
+    ];
+    for (i, (body, key, reason)) in cases.into_iter().enumerate() {
+        study_file(dir.path(), "bad.toml", &body);
+        let o = run_in(dir.path(), &["run", "bad.toml", "--out", "out"]);
+        let msg = text(&o);
+        assert_eq!(o.status.code(), Some(2), "case {i}: {msg}");
+        assert!(
+            msg.contains("bad.toml") && msg.contains(key) && msg.contains(reason),
+            "case {i}: `{key}`/`{reason}` in {msg}"
+        );
+        assert!(!msg.contains("00000000000000000000"), "case {i}: a number in long form: {msg}");
+        assert!(!dir.path().join("out").exists());
+    }
+    study_file(dir.path(), "w.toml", &varying("wall_stiffness", "uniform = [6000.0, 60000.0]"));
+    let o = run_in(dir.path(), &["search", "w.toml", "--budget", "1000000000000", "--out", "out"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("--budget") && text(&o).contains("more than 1000000"), "{}", text(&o));
+    let o = run_in(dir.path(), &["simulate", "--model-stiffness", "1e-300"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o).contains("not finite") && !text(&o).contains("d2 = 0.72"), "{}", text(&o));
+}
+
+#[test]
+fn valid_studies_the_first_tool_refused_are_accepted() {
+    let dir = tempfile::tempdir().unwrap();
+    let ok = [
+        // An unbounded normal on a parameter that takes any finite value.
+        varying("force_bias", "normal = { mean = 0.0, std = 0.1 }"),
+        // Varied below their defaults, under a duration shorter than the defaults.
+        varying("ss_window", "uniform = [0.2, 0.6]").replace("duration = 2.0", "duration = 1.5"),
+        varying("joint_error_skip", "uniform = [0.1, 0.3]")
+            .replace("duration = 2.0", "duration = 1.5")
+            .replace("ss_window = 0.5", "ss_window = 0.5\n"),
+    ];
+    for (i, body) in ok.iter().enumerate() {
+        study_file(dir.path(), "ok.toml", body);
+        let o = run_in(dir.path(), &["run", "ok.toml", "--out", "o", "--no-report", "--force", "--quiet"]);
+        assert!(o.status.success(), "case {i}: {}", text(&o));
+    }
+    // A truncated normal with a huge but accepted std samples its range evenly.
+    study_file(
+        dir.path(),
+        "n.toml",
+        &varying("wall_stiffness", "normal = { mean = 30000.0, std = 1e9, min = 6000.0, max = 60000.0 }")
+            .replace("runs = 4", "runs = 400"),
+    );
+    let study = Study::load(&dir.path().join("n.toml")).unwrap();
+    let plan = forcesweep::study::Plan::new(&study);
+    let ks: Vec<f64> = (0..400).map(|p| plan.scenario(p).wall_stiffness).collect();
+    let upper = ks.iter().filter(|k| **k > 59_000.0).count();
+    assert!(upper < 20, "{upper} of 400 on the upper bound");
+    let mean = ks.iter().sum::<f64>() / 400.0;
+    assert!((mean - 33000.0).abs() < 2500.0, "mean {mean}");
+}

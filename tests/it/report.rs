@@ -120,7 +120,7 @@ fn the_report_opens_with_the_gain_sets_compared_at_three_significant_figures() {
     assert!(open < summary, "the answer comes first");
     let opening = &html[open..summary];
     assert_eq!(opening.matches("<li>").count(), 2, "{opening}");
-    assert!(opening.contains("the best") && opening.contains("exact McNemar p = "), "{opening}");
+    assert!(opening.contains("the best") && opening.contains("exact McNemar p "), "{opening}");
     assert!(opening.find("comparison.png").is_some(), "{opening}");
     assert_eq!(png_size(&rdir.join("comparison.png")), (1800, 620));
     assert!(std::fs::read_to_string(rdir.join("comparison.svg")).unwrap().contains("<svg"));

@@ -126,7 +126,10 @@ fn a_search_is_the_same_for_any_thread_count_and_every_point_repeats() {
     for rec in one.records.iter().step_by(17) {
         let g = study.gains.iter().find(|g| g.name == rec.gain_set).unwrap();
         let cmd = simulate_command(&study, &sbox, g, rec);
-        assert!(cmd.contains("--duration 2 ") && cmd.contains("--stiffness-noise-std "), "{cmd}");
+        let noise = sbox.names().iter().position(|n| n == "stiffness_noise_std").unwrap();
+        // A value at the default (the box's edge, σ_k = 0) needs no flag.
+        let noise_flag = rec.params[noise] != 0.0;
+        assert!(cmd.contains("--duration 2 ") && cmd.contains("--stiffness-noise-std ") == noise_flag, "{cmd}");
         assert_eq!(cmd.contains("--substeps 3 "), rec.params[sub] == 3.0, "{cmd}");
         assert_eq!(simulate_line(&cmd), metrics_table(&rec.outcome), "{cmd}");
     }
@@ -183,4 +186,44 @@ fn a_search_writes_only_into_a_folder_of_its_own() {
     }
     let html = std::fs::read_to_string(d.path().join("report/wall-search/index.html")).unwrap();
     assert!(html.contains("Worst case") && html.contains("forcesweep simulate"));
+}
+
+#[test]
+fn the_reproduce_line_sets_every_scenario_parameter_to_its_own_value() {
+    use forcesweep::control::Gains;
+    use forcesweep::model::{PARAMS, ParamKind, Scenario};
+    // Each parameter away from its default (per-joint ones with three
+    // different values), one at a time and all at once: the printed line
+    // parses back to exactly that scenario.
+    let value = |i: usize, d: f64| if d == 0.0 { 0.25 + i as f64 } else { d * 1.037 + 0.001 * i as f64 };
+    let mut all = Scenario::default();
+    for (i, p) in PARAMS.iter().enumerate() {
+        let mut s = Scenario::default();
+        match p.kind {
+            ParamKind::PerJoint => {
+                let v = [11.0 + i as f64, 12.5, 13.25];
+                s.set_joints(p.name, v);
+                all.set_joints(p.name, v);
+            }
+            ParamKind::Count => {
+                let v = s.get(p.name).unwrap() + 1.0;
+                s.set(p.name, v);
+                all.set(p.name, v);
+            }
+            ParamKind::Real => {
+                let v = value(i, s.get(p.name).unwrap());
+                s.set(p.name, v);
+                all.set(p.name, v);
+            }
+        }
+        for sc in [&s] {
+            let args = forcesweep::search::simulate_args(sc, &Gains::default(), 3);
+            let cli = Cli::try_parse_from(&args).unwrap_or_else(|e| panic!("{}: {e}", p.name));
+            let Command::Simulate(a) = cli.command else { panic!() };
+            assert_eq!(&a.scenario, sc, "{}: {}", p.name, args.join(" "));
+        }
+    }
+    let args = forcesweep::search::simulate_args(&all, &Gains::default(), 3);
+    let Command::Simulate(a) = Cli::try_parse_from(&args).unwrap().command else { panic!() };
+    assert_eq!(a.scenario, all, "{}", args.join(" "));
 }

@@ -1,0 +1,145 @@
+//! The study's tolerance: the bounds on metrics, whether a run passes, the
+//! bounds it breaks, and the violation margin that `search` maximizes.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::metrics::Metrics;
+use crate::sim::RunOutcome;
+
+/// Upper bounds on metrics, and the statistical gate.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Tolerance {
+    /// Metric name → bound on its absolute value.
+    pub bounds: BTreeMap<String, f64>,
+    /// The lower Wilson bound of the pass rate must exceed this.
+    pub min_pass_rate: Option<f64>,
+    /// Confidence level of the Wilson interval (default 0.95).
+    pub confidence: f64,
+}
+
+/// A bound a run does not meet.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Violation {
+    /// The metric (or `diverged`).
+    pub metric: String,
+    /// Its value (`None`: the metric does not exist for the run).
+    pub value: Option<f64>,
+    /// The bound on its absolute value.
+    pub bound: f64,
+}
+
+impl Violation {
+    /// How far out of tolerance: `|value| / bound` (infinite for a missing
+    /// value, a divergence or a zero bound).
+    pub fn severity(&self) -> f64 {
+        match self.value {
+            Some(v) if self.bound > 0.0 => v.abs() / self.bound,
+            _ => f64::INFINITY,
+        }
+    }
+}
+
+impl Tolerance {
+    /// The bounds `outcome` breaks (a diverged run breaks `diverged`).
+    pub fn violations(&self, outcome: &RunOutcome) -> Vec<Violation> {
+        if outcome.diverged {
+            return vec![Violation { metric: "diverged".into(), value: None, bound: 0.0 }];
+        }
+        self.violations_of(&outcome.metrics)
+    }
+
+    /// The bounds `m` breaks; a missing metric breaks its bound.
+    pub fn violations_of(&self, m: &Metrics) -> Vec<Violation> {
+        self.bounds
+            .iter()
+            .filter_map(|(name, &bound)| {
+                let value = m.get(name);
+                match value {
+                    Some(v) if v.abs() <= bound => None,
+                    _ => Some(Violation { metric: name.clone(), value, bound }),
+                }
+            })
+            .collect()
+    }
+
+    /// Whether `outcome` passes: not diverged and every bound holds.
+    pub fn passes(&self, outcome: &RunOutcome) -> bool {
+        self.violations(outcome).is_empty()
+    }
+}
+
+/// The margin of a diverged run or of a run missing a bounded metric.
+pub const MISSING_MARGIN: f64 = 1e3;
+
+/// The violation margin of each bound of `tol` for `outcome`:
+/// `(|metric| − bound) / bound` for a bound above zero (negative inside the
+/// tolerance, down to −1), and for a zero bound (`contact_losses = 0`) −1
+/// while it holds and `|metric|` when broken, so a held zero bound never
+/// masks the continuous margins of the others; [`MISSING_MARGIN`] for a
+/// missing metric or a diverged run.
+pub fn margins(tol: &Tolerance, outcome: &RunOutcome) -> Vec<(String, f64)> {
+    tol.bounds
+        .iter()
+        .map(|(name, &bound)| {
+            let m = match outcome.metrics.get(name) {
+                _ if outcome.diverged => MISSING_MARGIN,
+                None => MISSING_MARGIN,
+                Some(v) if bound > 0.0 => (v.abs() - bound) / bound,
+                Some(v) if v == 0.0 => -1.0,
+                Some(v) => v.abs(),
+            };
+            (name.clone(), m)
+        })
+        .collect()
+}
+
+/// The objective: the largest of [`margins`] (positive: the run fails).
+pub fn margin(tol: &Tolerance, outcome: &RunOutcome) -> f64 {
+    margins(tol, outcome).into_iter().map(|(_, m)| m).fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// The bounds `outcome` breaks (margin > 0), by metric name.
+pub fn violated(tol: &Tolerance, outcome: &RunOutcome) -> Vec<String> {
+    margins(tol, outcome).into_iter().filter(|(_, m)| *m > 0.0).map(|(n, _)| n).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tol(bounds: &[(&str, f64)]) -> Tolerance {
+        Tolerance { bounds: bounds.iter().map(|(n, b)| (n.to_string(), *b)).collect(), ..Tolerance::default() }
+    }
+
+    #[test]
+    fn margins_are_relative_a_held_zero_bound_says_nothing_and_missing_is_fixed() {
+        let t = tol(&[("ss_error_max_abs", 0.5), ("contact_losses", 0.0)]);
+        let mut o = RunOutcome {
+            metrics: Metrics { ss_error_max_abs: Some(-0.75), contact_losses: Some(2), ..Metrics::default() },
+            diverged: false,
+        };
+        assert_eq!(margins(&t, &o), vec![("contact_losses".into(), 2.0), ("ss_error_max_abs".into(), 0.5)]);
+        assert_eq!(margin(&t, &o), 2.0);
+        // Inside the tolerance the continuous margin decides, not the held count.
+        o.metrics.contact_losses = Some(0);
+        o.metrics.ss_error_max_abs = Some(0.25);
+        assert_eq!(margin(&t, &o), -0.5);
+        o.metrics.ss_error_max_abs = Some(0.4);
+        assert!((margin(&t, &o) + 0.2).abs() < 1e-15, "a worse run has a larger margin");
+        assert!(violated(&t, &o).is_empty() && t.passes(&o));
+        o.metrics.ss_error_max_abs = Some(0.0);
+        assert_eq!(margin(&t, &o), -1.0);
+        o.metrics.ss_error_max_abs = None;
+        assert_eq!(margin(&t, &o), MISSING_MARGIN);
+        assert_eq!(violated(&t, &o), vec!["ss_error_max_abs".to_string()]);
+        assert_eq!(margin(&t, &RunOutcome::divergent()), MISSING_MARGIN);
+        // Pass and margin agree: a run passes exactly when its margin is <= 0.
+        for (ss, losses) in [(0.5, 0), (0.5000001, 0), (0.1, 1), (0.0, 0)] {
+            o.metrics.ss_error_max_abs = Some(ss);
+            o.metrics.contact_losses = Some(losses);
+            assert_eq!(t.passes(&o), margin(&t, &o) <= 0.0, "{ss} {losses}");
+        }
+    }
+}
