@@ -57,6 +57,9 @@ pub enum Command {
         /// Also write the run's time series to this Parquet file.
         #[arg(long)]
         trace: Option<PathBuf>,
+        /// Replace an existing --trace file that is not a trace of this tool's.
+        #[arg(long)]
+        force: bool,
     },
     /// Recompute the sensitivity indices and failure regions of a result
     /// folder from its tables (no simulation) and redraw its report.
@@ -142,6 +145,9 @@ pub struct SearchArgs {
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+    /// Replace a finished search in the output folder.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// Arguments of `check`.
@@ -178,6 +184,9 @@ pub struct CheckArgs {
     /// Largest allowed drop in pass rate, as a fraction (with --baseline).
     #[arg(long, default_value_t = 0.0, requires = "baseline")]
     pub max_drop: f64,
+    /// Replace an existing --junit file that is not a JUnit report of this tool's.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// Arguments of `compare`.
@@ -217,6 +226,8 @@ pub struct SimulateArgs {
     pub seed: u64,
     /// Trace output.
     pub trace: Option<PathBuf>,
+    /// Replace an existing trace file that is not a trace of this tool's.
+    pub force: bool,
 }
 
 fn flag(name: &str) -> String {
@@ -239,6 +250,12 @@ impl Args for SimulateArgs {
                     .long("trace")
                     .value_parser(value_parser!(PathBuf))
                     .help("Write the time series to this Parquet file"),
+            )
+            .arg(
+                Arg::new("force")
+                    .long("force")
+                    .action(clap::ArgAction::SetTrue)
+                    .help("Replace an existing --trace file that is not a trace of this tool's"),
             );
         for p in PARAMS {
             let default = if let Some(per_joint) = defaults.joints(p.name) {
@@ -343,6 +360,7 @@ impl FromArgMatches for SimulateArgs {
             gains,
             seed: *m.get_one::<u64>("seed").expect("has a default"),
             trace: m.get_one::<PathBuf>("trace").cloned(),
+            force: m.get_flag("force"),
         })
     }
     fn update_from_arg_matches(&mut self, m: &ArgMatches) -> Result<(), clap::Error> {
@@ -390,7 +408,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Simulate(a) => {
-            emit(&commands::simulate(&a.scenario, &a.gains, a.seed, a.trace.as_deref())?);
+            emit(&commands::simulate(&a.scenario, &a.gains, a.seed, a.trace.as_deref(), a.force)?);
             Ok(ExitCode::SUCCESS)
         }
         Command::Report { results, out } => {
@@ -411,6 +429,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 out: a.out,
                 quiet: a.quiet,
                 baseline: a.baseline.map(|spec| Baseline { spec, alpha: a.alpha, max_drop: a.max_drop }),
+                force: a.force,
             };
             let r = commands::check(a.study.as_deref(), &opts)?;
             emit(&r.text);
@@ -436,8 +455,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Rerun { results, run, trace } => {
-            let (text, same) = commands::rerun(&results, run, trace.as_deref())?;
+        Command::Rerun { results, run, trace, force } => {
+            let (text, same) = commands::rerun(&results, run, trace.as_deref(), force)?;
             emit(&text);
             Ok(if same { ExitCode::SUCCESS } else { ExitCode::from(1) })
         }
@@ -457,6 +476,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 no_report: a.no_report,
                 report_dir: a.report_dir,
                 quiet: a.quiet,
+                force: a.force,
             };
             let r = commands::search(&a.study, &opts)?;
             if a.json {
@@ -489,11 +509,43 @@ pub fn main_with(args: Vec<OsString>) -> ExitCode {
         eprintln!("error: {e}");
         return ExitCode::from(2);
     }
-    match dispatch(cli) {
-        Ok(code) => code,
-        Err(e) => {
+    // A panic in a dependency (polars cannot open a file under a low
+    // `ulimit -n`, say) is a failure with its cause, exit 3, not a crash with
+    // a backtrace.
+    static PANIC: std::sync::Mutex<Option<String>> = std::sync::Mutex::new(None);
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let msg = info
+            .payload()
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| info.payload().downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown cause".into());
+        let at = info.location().map(|l| format!(" (at {}:{})", l.file(), l.line())).unwrap_or_default();
+        if let Ok(mut p) = PANIC.lock()
+            && p.is_none()
+        {
+            *p = Some(format!("{msg}{at}"));
+        }
+        if std::env::var_os("RUST_BACKTRACE").is_some() {
+            default_hook(info);
+        }
+    }));
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| dispatch(cli))) {
+        Ok(Ok(code)) => code,
+        Ok(Err(e)) => {
             eprintln!("error: {e:#}");
             ExitCode::from(if e.downcast_ref::<InputError>().is_some() { 2 } else { 3 })
+        }
+        Err(_) => {
+            let msg = PANIC.lock().ok().and_then(|p| p.clone()).unwrap_or_else(|| "unknown cause".into());
+            let hint = if msg.contains("Too many open files") || msg.contains("os error 24") {
+                "; raise the limit of open files (`ulimit -n 4096`) and run the same command again"
+            } else {
+                ""
+            };
+            eprintln!("error: forcesweep stopped: {msg}{hint}");
+            ExitCode::from(3)
         }
     }
 }

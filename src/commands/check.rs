@@ -73,6 +73,8 @@ pub struct CheckOptions {
     pub quiet: bool,
     /// Gate on a comparison with these results instead of "every run passes".
     pub baseline: Option<Baseline>,
+    /// Replace an existing `--junit` file that is not a JUnit report of this tool's.
+    pub force: bool,
 }
 
 /// `forcesweep check`: exit 0 only when every run passes (or, with
@@ -81,7 +83,8 @@ pub struct CheckOptions {
 /// baseline's results (no significant or too-large drop in pass rate).
 pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckReport> {
     if let Some(path) = &opts.junit {
-        results::refuse_inside_results(path, "--junit").map_err(refusal)?;
+        results::check_output_file(path, "--junit", results::OutputKind::Junit, opts.force, study_path)
+            .map_err(refusal)?;
     }
     let (study, dir, rows) = match &opts.results {
         Some(dir) => {

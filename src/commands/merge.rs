@@ -20,8 +20,12 @@ use crate::study::Shard;
 /// `summary.parquet` and the manifest (last), and (unless `no_report`) draws
 /// the report. On any error it writes nothing.
 pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<PathBuf> {
-    if !results::is_results_folder(dir) {
-        return Err(input_err(format!("{}: not a results folder written by forcesweep", dir.display())));
+    if !dir.join(results::RESULTS_MARKER).is_file() {
+        return Err(input_err(format!(
+            "{}: not a results folder written by forcesweep (no {}); merge writes only into the folder its shards made",
+            dir.display(),
+            results::RESULTS_MARKER
+        )));
     }
     let _lock = results::lock_folder(dir, LockMode::Exclusive, "merge").map_err(refusal)?;
     let study = load_results_study(dir)?;
@@ -120,6 +124,7 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
     let plan = crate::study::Plan::new(&study);
     crate::output::map_large_allocations();
     assemble_runs(&sources, &runs_tmp, || runs_frame(&study, &plan, &[]))?;
+    let (passed, diverged) = crate::output::table_counts(&runs_tmp)?;
     let mut summary = summary_frame(&runs_tmp, &study)?;
     let summary_tmp = results::temp_path(&dir.join("summary.parquet"));
     write_parquet_file(&mut summary, &summary_tmp)?;
@@ -141,8 +146,8 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
         threads: shards.iter().map(|(_, m)| m.threads).sum(),
         runs_per_s: total as f64 / elapsed.max(1e-9),
         simd: merged_simd(&shards),
-        diverged: shards.iter().map(|(_, m)| m.diverged).sum(),
-        passed: shards.iter().map(|(_, m)| m.passed).sum(),
+        diverged,
+        passed,
         host: String::new(),
         pid: 0,
         tables: Default::default(),

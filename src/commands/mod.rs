@@ -181,14 +181,15 @@ pub fn read_rows(dir: &Path, study: &Study) -> Result<Vec<TableRow>> {
 /// (read alone, not the whole table) against `range` of `study`, as
 /// [`check_rows`] does.
 pub(crate) fn check_run_column(table: &Path, study: &Study, range: Range<u64>) -> Result<()> {
-    let df = crate::output::read_columns(table, &["run", "gain_set"])?;
-    let (runs, names) = (df.column("run")?.u64()?, df.column("gain_set")?.str()?);
+    let df = crate::output::read_columns(table, &["run", "seed", "gain_set"])?;
+    let (runs, seeds, names) = (df.column("run")?.u64()?, df.column("seed")?.u64()?, df.column("gain_set")?.str()?);
     let rows: Vec<TableRow> = runs
         .iter()
+        .zip(seeds.iter())
         .zip(names.iter())
-        .map(|(r, g)| TableRow {
+        .map(|((r, seed), g)| TableRow {
             run: r.unwrap_or(u64::MAX),
-            seed: 0,
+            seed: seed.unwrap_or(0),
             gain_set: g.unwrap_or("").to_string(),
             outcome: RunOutcome::divergent(),
             pass: false,
@@ -209,12 +210,21 @@ pub(crate) fn check_rows(table: &Path, rows: &[TableRow], study: &Study, range: 
         )));
     }
     let g = study.gains.len() as u64;
+    let seed_of = |point: u64| crate::study::sampling::seed_of(study, point);
     for (r, want) in rows.iter().zip(range) {
         if r.run != want {
             return Err(input_err(format!(
                 "{}: run {want} expected, found run {} (rows missing, duplicated or out of order)",
                 table.display(),
                 r.run
+            )));
+        }
+        if r.seed != seed_of(want / g) {
+            return Err(input_err(format!(
+                "{}: run {want} has seed {}, the study's seed rule gives {}: these rows are not this study's",
+                table.display(),
+                r.seed,
+                seed_of(want / g)
             )));
         }
         let gain = &study.gains[(want % g) as usize].name;

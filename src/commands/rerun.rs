@@ -12,13 +12,13 @@ use crate::study::{Plan, run_one};
 
 /// `forcesweep rerun`: re-simulates run `run` from the resolved study alone,
 /// prints its metrics and compares them with its row.
-pub fn rerun(dir: &Path, run: u64, trace: Option<&Path>) -> Result<(String, bool)> {
+pub fn rerun(dir: &Path, run: u64, trace: Option<&Path>, force: bool) -> Result<(String, bool)> {
     let (study, _) = open_results(dir)?;
     if run >= study.total_runs() {
         return Err(input_err(format!("--run {run}: the study has runs 0..{}", study.total_runs() - 1)));
     }
     if let Some(path) = trace {
-        results::refuse_inside_results(path, "--trace").map_err(refusal)?;
+        results::check_output_file(path, "--trace", results::OutputKind::Trace, force, None).map_err(refusal)?;
     }
     let stored = read_rows(dir, &study)?.swap_remove(run as usize);
     let plan = Plan::new(&study);

@@ -89,6 +89,44 @@ pub(crate) fn thousands(n: u64) -> String {
     out
 }
 
+/// One line per gain set from the per-gain-set rows of the summary at
+/// `summary`: runs, passes with the pass rate and its Wilson interval,
+/// divergences (empty if the summary cannot be read).
+pub(crate) fn gain_set_lines(summary: &Path, study: &Study) -> String {
+    use std::fmt::Write as _;
+    let cols = ["gain_set", "runs", "passed", "diverged", "pass_rate", "pass_rate_lo", "pass_rate_hi"];
+    let Ok(df) = crate::output::read_columns(summary, &cols) else { return String::new() };
+    let get = |c: &str| df.column(c).ok().and_then(|c| c.cast(&polars::prelude::DataType::Float64).ok());
+    let (Ok(names), Some(runs), Some(passed), Some(div), Some(rate), Some(lo), Some(hi)) = (
+        df.column("gain_set").and_then(|c| Ok(c.str()?.clone())),
+        get("runs"),
+        get("passed"),
+        get("diverged"),
+        get("pass_rate"),
+        get("pass_rate_lo"),
+        get("pass_rate_hi"),
+    ) else {
+        return String::new();
+    };
+    let f = |c: &polars::prelude::Column, i: usize| c.f64().ok().and_then(|v| v.get(i)).unwrap_or(f64::NAN);
+    let width = study.gains.iter().map(|g| g.name.len()).max().unwrap_or(0);
+    let mut out = String::new();
+    for i in 0..study.gains.len().min(df.height()) {
+        let name = names.get(i).unwrap_or("");
+        let _ = writeln!(
+            out,
+            "  {name:<width$}  {} of {} pass ({:.1} % [{:.1}, {:.1}], 95 % Wilson), {} diverged",
+            thousands(f(&passed, i) as u64),
+            thousands(f(&runs, i) as u64),
+            100.0 * f(&rate, i),
+            100.0 * f(&lo, i),
+            100.0 * f(&hi, i),
+            thousands(f(&div, i) as u64),
+        );
+    }
+    out
+}
+
 /// The report folder of a study: `--report-dir`, or `report/<name>`.
 pub(crate) fn report_dir_of(given: Option<&Path>, study: &Study) -> PathBuf {
     given.map(Path::to_path_buf).unwrap_or_else(|| Path::new("report").join(&study.name))
@@ -112,6 +150,12 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
         results::check_report_target(r).map_err(refusal)?;
     }
     rd.prepare().map_err(refusal)?;
+    if rd.file(crate::output::search::SEARCH_MANIFEST).exists() {
+        return Err(input_err(format!(
+            "{}: is a search folder (`forcesweep search`); results of a run need a folder of their own",
+            dir.display()
+        )));
+    }
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;
     }
@@ -165,6 +209,9 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
             ("runs.parquet".to_string(), results::MANIFEST.to_string(), vec![folder])
         }
     };
+    // Every temporary file this process stages is removed again if anything
+    // fails before the commit (an error or a panic), so no `.tmp` is left.
+    let _temps = (results::OwnTemps(dir.clone()), results::OwnTemps(rd.chunks()));
     let plan = Plan::new(&study);
 
     let chunks = rd.completed_chunks(range.clone(), &hash);
@@ -190,32 +237,46 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     drop(writer);
 
     let mut files: Vec<(&str, PathBuf)> = Vec::new();
-    if opts.shard.is_none() {
-        let tmp = rd.temp(results::STUDY_FILE);
-        std::fs::write(&tmp, study.resolved_toml()).with_context(|| format!("writing {}", tmp.display()))?;
-        files.push((results::STUDY_FILE, tmp));
-    }
-    crate::output::map_large_allocations();
     let runs_path = rd.file(&table);
     let runs_tmp = rd.temp(&table);
-    let sources: Vec<(u64, u64, PathBuf)> =
-        records.iter().map(|r| (r.first_run, r.runs, rd.chunk_path(&(r.first_run..r.first_run + r.runs)))).collect();
-    assemble_chunks(&sources, &runs_tmp, &study, &plan).with_context(|| {
-        format!(
-            "{}: assembling {table} from its chunks (they are kept: run the same command again to resume)",
-            dir.display()
-        )
-    })?;
-    if opts.shard.is_none() {
-        let mut summary = summary_frame(&runs_tmp, &study)?;
-        let tmp = rd.temp("summary.parquet");
-        write_parquet_file(&mut summary, &tmp)?;
-        files.insert(0, ("summary.parquet", tmp));
-    }
     let mut obsolete = Vec::new();
-    if opts.shard.is_none() {
-        super::analyze::stage_analyses(&dir, &runs_tmp, &study, &mut files, &mut obsolete)?;
-    }
+    let staged = (|| -> Result<(u64, u64)> {
+        if opts.shard.is_none() {
+            let tmp = rd.temp(results::STUDY_FILE);
+            std::fs::write(&tmp, study.resolved_toml()).with_context(|| format!("writing {}", tmp.display()))?;
+            files.push((results::STUDY_FILE, tmp));
+        }
+        crate::output::map_large_allocations();
+        let sources: Vec<(u64, u64, PathBuf)> = records
+            .iter()
+            .map(|r| (r.first_run, r.runs, rd.chunk_path(&(r.first_run..r.first_run + r.runs))))
+            .collect();
+        assemble_chunks(&sources, &runs_tmp, &study, &plan).with_context(|| {
+            format!(
+                "{}: assembling {table} from its chunks (they are kept: run the same command again to resume)",
+                dir.display()
+            )
+        })?;
+        let counts = crate::output::table_counts(&runs_tmp)?;
+        if opts.shard.is_none() {
+            let mut summary = summary_frame(&runs_tmp, &study)?;
+            let tmp = rd.temp("summary.parquet");
+            files.push(("summary.parquet", tmp.clone()));
+            write_parquet_file(&mut summary, &tmp)?;
+            super::analyze::stage_analyses(&dir, &runs_tmp, &study, &mut files, &mut obsolete)?;
+        }
+        Ok(counts)
+    })();
+    let (passed, diverged) = match staged {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = std::fs::remove_file(&runs_tmp);
+            for (_, tmp) in &files {
+                let _ = std::fs::remove_file(tmp);
+            }
+            return Err(e);
+        }
+    };
     files.insert(0, (table.as_str(), runs_tmp));
     let manifest = Manifest {
         tool: "forcesweep".into(),
@@ -232,8 +293,8 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
         threads,
         runs_per_s: (runs_n - done) as f64 / elapsed.max(1e-9),
         simd: crate::sim::SimdPath::active().name().into(),
-        diverged: records.iter().map(|r| r.diverged).sum(),
-        passed: records.iter().map(|r| r.passed).sum(),
+        diverged,
+        passed,
         host: String::new(),
         pid: 0,
         tables: Default::default(),
@@ -243,14 +304,28 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     rd.remove_chunks(opts.shard.map(|_| range.clone()));
     drop(_locks);
     if !opts.quiet {
+        if opts.shard.is_none() {
+            eprint!("{}", gain_set_lines(&rd.file("summary.parquet"), &study));
+        }
+        let ran = runs_n - done;
+        let speed = if ran == 0 {
+            format!("all {} resumed from chunks, none run again", thousands(done))
+        } else if done > 0 {
+            format!(
+                "{} run in {elapsed:.1} s, {:.0} runs/s on {threads} threads; {} resumed from chunks",
+                thousands(ran),
+                manifest.runs_per_s,
+                thousands(done)
+            )
+        } else {
+            format!("{elapsed:.1} s, {:.0} runs/s on {threads} threads", manifest.runs_per_s)
+        };
         eprintln!(
-            "{}: {} runs in {:.1} s ({:.0} runs/s on {threads} threads), {} passed, {} diverged → {}",
+            "{}: {} runs ({speed}), {} passed, {} diverged → {}",
             study.name,
-            manifest.runs,
-            elapsed,
-            manifest.runs_per_s,
-            manifest.passed,
-            manifest.diverged,
+            thousands(manifest.runs),
+            thousands(manifest.passed),
+            thousands(manifest.diverged),
             runs_path.display()
         );
     }

@@ -32,6 +32,8 @@ pub struct SearchOptions {
     pub report_dir: Option<PathBuf>,
     /// No progress output.
     pub quiet: bool,
+    /// Replace a finished search in the folder (this study's or another's).
+    pub force: bool,
 }
 
 /// What `search` found.
@@ -103,6 +105,11 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
              (the default is results/<name>-search)",
             dir.display()
         )));
+    }
+    if dir.join(SEARCH_MANIFEST).exists() && !opts.force {
+        let same = results::read_manifest(&dir.join(SEARCH_MANIFEST)).is_ok_and(|m| m.study_hash == study.hash());
+        let what = if same { "the finished search of this study" } else { "the search of another study" };
+        return Err(input_err(format!("{}: holds {what}; pass --force to replace it", dir.display())));
     }
     results::remove_stale_temps(&dir, None);
 

@@ -13,7 +13,17 @@ use crate::study::sampling::{NOISE_STREAM, stream};
 
 /// `forcesweep simulate`: one run of a scenario; prints its metrics and
 /// optionally writes its trace.
-pub fn simulate(scenario: &Scenario, gains: &Gains, seed: u64, trace: Option<&Path>) -> Result<String> {
+pub fn simulate(scenario: &Scenario, gains: &Gains, seed: u64, trace: Option<&Path>, force: bool) -> Result<String> {
+    if let Some(path) = trace {
+        crate::output::results::check_output_file(
+            path,
+            "--trace",
+            crate::output::results::OutputKind::Trace,
+            force,
+            None,
+        )
+        .map_err(super::refusal)?;
+    }
     scenario.validate().map_err(|e| input_err(format!("--{}: {}", e.key.replace('_', "-"), e.reason)))?;
     gains
         .validate(Some(scenario.duration))

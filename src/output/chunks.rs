@@ -169,13 +169,36 @@ fn record_name(runs: &Range<u64>) -> String {
     format!("runs-{:012}-{:012}.json", runs.start, runs.end)
 }
 
+/// Whether `name` is one this tool gives a chunk file, a chunk record or a
+/// temporary copy of either (`runs-000000000000-000000016384.rows`, `.json`):
+/// the only names a chunks folder is ever cleaned of.
+pub fn is_chunk_name(name: &str) -> bool {
+    let own = |n: &str| {
+        let Some(rest) = n.strip_prefix("runs-") else { return false };
+        let Some(stem) = rest.strip_suffix(".rows").or_else(|| rest.strip_suffix(".json")) else { return false };
+        let parts: Vec<&str> = stem.split('-').collect();
+        parts.len() == 2 && parts.iter().all(|p| p.len() == 12 && p.bytes().all(|b| b.is_ascii_digit()))
+    };
+    own(name) || results::temp_target(name).is_some_and(own)
+}
+
+/// Whether `path` is a regular file (not a link, a FIFO or a folder): the
+/// only kind of file a resume reads or removes.
+fn regular(path: &Path) -> bool {
+    std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_file())
+}
+
 /// Reads the record of the chunk `runs` in `chunks` and checks it: the
 /// record parses, names this range and `study_hash`, and the chunk file has
 /// the recorded length and content hash. `None` when any of it fails.
 pub fn trusted_chunk(chunks: &Path, runs: &Range<u64>, study_hash: &str) -> Option<ChunkRecord> {
-    let text = std::fs::read_to_string(chunks.join(record_name(runs))).ok()?;
-    let rec: ChunkRecord = serde_json::from_str(&text).ok()?;
+    let record = chunks.join(record_name(runs));
     let file = chunks.join(chunk_name(runs));
+    if !regular(&record) || !regular(&file) {
+        return None;
+    }
+    let text = std::fs::read_to_string(record).ok()?;
+    let rec: ChunkRecord = serde_json::from_str(&text).ok()?;
     let ok = rec.study_hash == study_hash
         && rec.first_run == runs.start
         && rec.runs == runs.end - runs.start
@@ -187,18 +210,44 @@ pub fn trusted_chunk(chunks: &Path, runs: &Range<u64>, study_hash: &str) -> Opti
 /// Removes the chunk `runs` (its file and record) from `chunks`; call it only
 /// under the lock that owns those runs.
 pub fn remove_chunk(chunks: &Path, runs: &Range<u64>) {
-    let _ = std::fs::remove_file(chunks.join(record_name(runs)));
-    let _ = std::fs::remove_file(chunks.join(chunk_name(runs)));
+    if !own_folder(chunks) {
+        return;
+    }
+    for name in [record_name(runs), chunk_name(runs)] {
+        let p = chunks.join(name);
+        if std::fs::symlink_metadata(&p).is_ok_and(|m| !m.is_dir()) {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
+/// Whether `chunks` is a real folder (not a link to one elsewhere).
+fn own_folder(chunks: &Path) -> bool {
+    std::fs::symlink_metadata(chunks).is_ok_and(|m| m.file_type().is_dir())
+}
+
+/// Removes the chunks folder: every file in it with one of the tool's chunk
+/// names, then the folder if nothing else is left (anything else someone
+/// put there stays, and so does the folder). Call it only under the
+/// folder's exclusive lock.
+pub fn remove_chunks_dir(chunks: &Path) {
+    remove_chunks_except(chunks, &[]);
+    let _ = std::fs::remove_dir(chunks);
 }
 
 /// Removes every file in `chunks` that is not the file or record of one of
 /// `keep` (chunks of another chunk size, split or study, and temporaries);
 /// call it only under the folder's exclusive lock.
 pub fn remove_chunks_except(chunks: &Path, keep: &[Range<u64>]) {
+    if !own_folder(chunks) {
+        return;
+    }
     let Ok(entries) = std::fs::read_dir(chunks) else { return };
     let names: std::collections::HashSet<String> = keep.iter().flat_map(|r| [chunk_name(r), record_name(r)]).collect();
     for e in entries.flatten() {
-        if !names.contains(&*e.file_name().to_string_lossy()) {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let is_file = e.file_type().is_ok_and(|t| !t.is_dir());
+        if is_file && is_chunk_name(&name) && !names.contains(&name) {
             let _ = std::fs::remove_file(e.path());
         }
     }

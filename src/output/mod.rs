@@ -338,6 +338,16 @@ pub(crate) fn for_each_value(path: &Path, name: &str, mut f: impl FnMut(usize, O
     Ok(ca.len())
 }
 
+/// The runs of the table at `path` that passed and that diverged, counted
+/// from its rows (never taken from a record that only claims them).
+pub fn table_counts(path: &Path) -> PolarsResult<(u64, u64)> {
+    let mut counts = [0u64; 2];
+    for (i, name) in ["pass", "diverged"].into_iter().enumerate() {
+        for_each_value(path, name, |_, v| counts[i] += u64::from(v == Some(1.0)))?;
+    }
+    Ok((counts[0], counts[1]))
+}
+
 /// How the rows of the runs table fall into the summary's rows: the group
 /// of every row (4 bytes a run), and per group its gain set and its cell of
 /// each `group_by` key.

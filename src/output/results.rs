@@ -104,7 +104,7 @@ pub fn temp_path(path: &Path) -> PathBuf {
 
 /// The file a temporary name stands for (`.runs.parquet.h.1.ab.tmp` →
 /// `runs.parquet`), if `name` is one of ours.
-fn temp_target(name: &str) -> Option<&str> {
+pub(crate) fn temp_target(name: &str) -> Option<&str> {
     let inner = name.strip_prefix('.')?.strip_suffix(".tmp")?;
     // inner = NAME.host.pid.random: drop the last three dot-separated parts.
     let mut cut = inner.len();
@@ -125,7 +125,29 @@ pub fn remove_stale_temps(dir: &Path, targets: Option<&[&str]>) {
         let Some(target) = temp_target(&name) else { continue };
         if targets.is_none_or(|t| t.contains(&target)) {
             let p = e.path();
-            let _ = if p.is_dir() { std::fs::remove_dir_all(&p) } else { std::fs::remove_file(&p) };
+            // A link is removed itself, never followed.
+            let dir = e.file_type().is_ok_and(|t| t.is_dir());
+            let _ = if dir { std::fs::remove_dir_all(&p) } else { std::fs::remove_file(&p) };
+        }
+    }
+}
+
+/// Removes, when dropped (also while unwinding from a panic), the temporary
+/// files this process left in a folder: those whose name carries this
+/// host's name and this process's id. Committed files were renamed away from
+/// those names, so after a commit it removes nothing; after a failure it
+/// leaves no `.tmp` table behind.
+pub struct OwnTemps(pub PathBuf);
+
+impl Drop for OwnTemps {
+    fn drop(&mut self) {
+        let tag = format!(".{}.{}.", host_name(), std::process::id());
+        let Ok(entries) = std::fs::read_dir(&self.0) else { return };
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if temp_target(&name).is_some() && name.contains(&tag) && e.file_type().is_ok_and(|t| t.is_file()) {
+                let _ = std::fs::remove_file(e.path());
+            }
         }
     }
 }
@@ -178,6 +200,28 @@ fn is_empty_dir(dir: &Path) -> bool {
 /// Refuses a file, and a non-empty folder the tool did not make (such as
 /// `.` or a folder of documents), before anything is written into it.
 pub fn prepare_results_dir(dir: &Path) -> Result<()> {
+    if std::fs::symlink_metadata(dir).is_ok_and(|m| m.file_type().is_symlink()) && !dir.exists() {
+        return Err(refused(format!(
+            "--out {}: is a symbolic link to nothing; remove it or choose another folder",
+            dir.display()
+        )));
+    }
+    refuse_links_in(dir)?;
+    if let Some(r) = enclosing(dir, REPORT_MARKER) {
+        return Err(refused(format!(
+            "--out {}: is inside the report folder {}, which the next report there would replace; \
+             results need a folder of their own",
+            dir.display(),
+            r.display()
+        )));
+    }
+    if let Some(r) = enclosing(dir, RESULTS_MARKER).filter(|r| std::fs::canonicalize(dir).ok().as_ref() != Some(r)) {
+        return Err(refused(format!(
+            "--out {}: is inside the results folder {}; results need a folder of their own",
+            dir.display(),
+            r.display()
+        )));
+    }
     if dir.exists() && !dir.is_dir() {
         return Err(refused(format!("--out {}: is a file, not a folder", dir.display())));
     }
@@ -197,7 +241,8 @@ pub fn prepare_results_dir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(io_at(dir))?;
     let marker = dir.join(RESULTS_MARKER);
     if !marker.is_file() {
-        std::fs::write(&marker, "This folder holds forcesweep results.\n").map_err(io_at(&marker))?;
+        use std::io::Write as _;
+        open_own(&marker)?.write_all(b"This folder holds forcesweep results.\n").map_err(io_at(&marker))?;
     }
     Ok(())
 }
@@ -228,13 +273,80 @@ impl Drop for FolderLock {
     }
 }
 
+/// Opens (creating it if missing) one of the tool's own files in a folder
+/// for reading and writing, never through a symbolic link: a lock, marker or
+/// record that is a link is refused, not followed and truncated.
+pub fn open_own(path: &Path) -> Result<File> {
+    refuse_link(path)?;
+    let mut o = OpenOptions::new();
+    o.read(true).write(true).create(true).truncate(false);
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        o.custom_flags(libc::O_NOFOLLOW);
+    }
+    o.open(path).map_err(io_at(path))
+}
+
 fn open_lock(path: &Path) -> Result<File> {
-    OpenOptions::new().read(true).write(true).create(true).truncate(false).open(path).map_err(io_at(path))
+    open_own(path)
+}
+
+/// Refuses `path` when it is a symbolic link (the tool's own files are
+/// never links; following one could write or delete outside the folder).
+pub fn refuse_link(path: &Path) -> Result<()> {
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if m.file_type().is_symlink() => Err(refused(format!(
+            "{}: is a symbolic link where forcesweep keeps its own file; refusing to follow it \
+             (remove the link, or choose another folder)",
+            path.display()
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// Whether `name` is one of the files or folders the tool keeps in a results,
+/// search or tune folder.
+fn is_own_name(name: &str) -> bool {
+    const OWN: [&str; 13] = [
+        LOCK_FILE,
+        CLAIM_LOCK_FILE,
+        RESULTS_MARKER,
+        REPORT_MARKER,
+        MANIFEST,
+        STUDY_FILE,
+        super::chunks::CHUNKS_DIR,
+        "runs.parquet",
+        "summary.parquet",
+        "sensitivity.parquet",
+        "regions.parquet",
+        "search.parquet",
+        "search.json",
+    ];
+    OWN.contains(&name)
+        || name == "search-manifest.json"
+        || (name.starts_with("manifest-") && name.ends_with(".json"))
+        || (name.starts_with("runs-") && name.ends_with(".parquet"))
+        || (name.starts_with(".forcesweep-") && name.ends_with(".lock"))
+}
+
+/// Refuses a folder in which any of the tool's own files or folders (lock,
+/// marker, manifest, study file, tables, `chunks/`) is a symbolic link.
+pub fn refuse_links_in(dir: &Path) -> Result<()> {
+    let Ok(entries) = std::fs::read_dir(dir) else { return Ok(()) };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if is_own_name(&name) && e.file_type().is_ok_and(|t| t.is_symlink()) {
+            return refuse_link(&e.path());
+        }
+    }
+    Ok(())
 }
 
 /// Takes the folder's lock in `mode` for `doing` (e.g. "run of study s"),
 /// or refuses at once, naming the folder and the process that holds it.
 pub fn lock_folder(dir: &Path, mode: LockMode, doing: &str) -> Result<FolderLock> {
+    refuse_links_in(dir)?;
     let path = dir.join(LOCK_FILE);
     let mut file = open_lock(&path)?;
     let got = match mode {
@@ -434,6 +546,13 @@ pub fn verify_complete_except(dir: &Path, derived: &[&str]) -> Result<Manifest> 
     if !path.is_file() {
         let shards = std::fs::read_dir(dir)
             .is_ok_and(|es| es.flatten().any(|e| e.file_name().to_string_lossy().starts_with("manifest-")));
+        if dir.join(super::search::SEARCH_MANIFEST).is_file() {
+            return Err(refused(format!(
+                "{}: is a search folder (`forcesweep search`), not the results of a run: read its search.parquet \
+                 and search.json, or open its report",
+                dir.display()
+            )));
+        }
         let why = if shards {
             "it holds shards: run `forcesweep merge` on it first"
         } else if dir.join(STUDY_FILE).is_file() {
@@ -452,6 +571,69 @@ pub fn verify_complete_except(dir: &Path, derived: &[&str]) -> Result<Manifest> 
         return Err(refused(format!("{}: its study hash does not match {STUDY_FILE}", path.display())));
     }
     Ok(manifest)
+}
+
+/// What kind of file an output flag writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OutputKind {
+    /// A JUnit XML report (`check --junit`).
+    Junit,
+    /// A time-series Parquet file (`--trace`).
+    Trace,
+}
+
+/// Checks that `path` may be written by `flag`: not a folder, not inside a
+/// results folder, never the study file `study` itself, and when it exists,
+/// plainly a file of `kind` this tool wrote (a JUnit report of forcesweep's,
+/// a trace Parquet file); anything else that exists (a TOML file, a
+/// document) only with `force`.
+pub fn check_output_file(path: &Path, flag: &str, kind: OutputKind, force: bool, study: Option<&Path>) -> Result<()> {
+    refuse_inside_results(path, flag)?;
+    let meta = std::fs::symlink_metadata(path);
+    if let Some(s) = study
+        && path.exists()
+        && std::fs::canonicalize(path).ok() == std::fs::canonicalize(s).ok()
+    {
+        return Err(refused(format!("{flag} {}: is the study file being read; write it elsewhere", path.display())));
+    }
+    let Ok(meta) = meta else {
+        let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        if !parent.is_dir() {
+            return Err(refused(format!("{flag} {}: its folder {} does not exist", path.display(), parent.display())));
+        }
+        return Ok(());
+    };
+    if meta.is_dir() {
+        return Err(refused(format!("{flag} {}: is a folder; give a file name", path.display())));
+    }
+    if meta.file_type().is_symlink() {
+        return Err(refused(format!("{flag} {}: is a symbolic link; refusing to write through it", path.display())));
+    }
+    let ours = {
+        let head = std::fs::read(path).unwrap_or_default();
+        match kind {
+            OutputKind::Junit => {
+                let text = String::from_utf8_lossy(&head[..head.len().min(4096)]).into_owned();
+                text.trim_start().starts_with("<?xml") && text.contains("<testsuites name=\"forcesweep\"")
+            }
+            OutputKind::Trace => {
+                head.starts_with(b"PAR1") && head.windows(6).any(|w| w == b"fhat_x") && head.ends_with(b"PAR1")
+            }
+        }
+    };
+    let toml = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("toml"));
+    if ours && !toml {
+        return Ok(());
+    }
+    if force && !toml {
+        return Ok(());
+    }
+    let what = match kind {
+        OutputKind::Junit => "a JUnit report written by forcesweep",
+        OutputKind::Trace => "a trace written by forcesweep",
+    };
+    let fix = if toml { "write it elsewhere" } else { "pass --force to replace it, or write it elsewhere" };
+    Err(refused(format!("{flag} {}: exists and is not {what}; refusing to overwrite it: {fix}", path.display())))
 }
 
 /// Refuses `path` as an output file for a trace or JUnit report when it
@@ -474,6 +656,26 @@ pub fn refuse_inside_results(path: &Path, flag: &str) -> Result<()> {
 /// else's files is refused, so a report never replaces what the tool did not
 /// make.
 pub fn check_report_target(out: &Path) -> Result<()> {
+    if std::fs::symlink_metadata(out).is_ok_and(|m| m.file_type().is_symlink()) {
+        return Err(refused(format!(
+            "report folder {}: is a symbolic link; refusing to replace it with a folder: give the real path",
+            out.display()
+        )));
+    }
+    if let Some(r) = enclosing(out, RESULTS_MARKER) {
+        return Err(refused(format!(
+            "report folder {}: is inside the results folder {}; a report needs a folder of its own",
+            out.display(),
+            r.display()
+        )));
+    }
+    if let Some(r) = enclosing(out, REPORT_MARKER).filter(|r| r.as_path() != out) {
+        return Err(refused(format!(
+            "report folder {}: is inside the report folder {}, which the next report there would replace",
+            out.display(),
+            r.display()
+        )));
+    }
     if !out.exists() {
         return Ok(());
     }
@@ -481,6 +683,25 @@ pub fn check_report_target(out: &Path) -> Result<()> {
         return Err(refused(format!("report folder {}: is a file", out.display())));
     }
     if out.join(REPORT_MARKER).is_file() {
+        let foreign: Vec<String> = std::fs::read_dir(out)
+            .map(|es| {
+                es.flatten()
+                    .filter(|e| {
+                        !is_report_file(&e.file_name().to_string_lossy(), e.file_type().is_ok_and(|t| t.is_file()))
+                    })
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .collect()
+            })
+            .unwrap_or_default();
+        if !foreign.is_empty() {
+            return Err(refused(format!(
+                "report folder {}: holds {} that forcesweep did not write ({}); a new report replaces the folder \
+                 whole, so move them out first, or choose another --out / --report-dir",
+                out.display(),
+                if foreign.len() == 1 { "an entry" } else { "entries" },
+                foreign.join(", ")
+            )));
+        }
         return Ok(());
     }
     let what = if is_results_folder(out) {
@@ -492,6 +713,59 @@ pub fn check_report_target(out: &Path) -> Result<()> {
         "report folder {}: {what}; refusing to replace it: choose another --out / --report-dir",
         out.display()
     )))
+}
+
+/// Whether `name` (a regular file when `file`) is one a report writes.
+fn is_report_file(name: &str, file: bool) -> bool {
+    file && (name == REPORT_MARKER
+        || name == "index.html"
+        || name == "report.md"
+        || name.ends_with(".png")
+        || name.ends_with(".svg"))
+}
+
+/// The nearest folder at or above `path` (as the path is written, then its
+/// real ancestors) that carries `marker`.
+pub fn enclosing(path: &Path, marker: &str) -> Option<PathBuf> {
+    let start = match std::fs::canonicalize(path) {
+        Ok(p) => p,
+        Err(_) => {
+            // Not there yet: look from its nearest existing ancestor.
+            let mut p = path.parent()?.to_path_buf();
+            if p.as_os_str().is_empty() {
+                p = PathBuf::from(".");
+            }
+            while !p.exists() {
+                p = p.parent()?.to_path_buf();
+            }
+            std::fs::canonicalize(&p).ok()?
+        }
+    };
+    start.ancestors().find(|a| a.join(marker).is_file()).map(Path::to_path_buf)
+}
+
+/// Removes the temporary report folders a killed report left beside `out`:
+/// those named for `out`, carrying the report marker, and made on this host
+/// by a process that no longer runs.
+pub fn remove_stale_report_temps(out: &Path) {
+    let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let Some(name) = out.file_name().map(|n| n.to_string_lossy().into_owned()) else { return };
+    let Ok(entries) = std::fs::read_dir(parent) else { return };
+    let host = host_name();
+    for e in entries.flatten() {
+        let file = e.file_name().to_string_lossy().into_owned();
+        if temp_target(&file) != Some(name.as_str()) || !e.file_type().is_ok_and(|t| t.is_dir()) {
+            continue;
+        }
+        // `.NAME.host.pid.random.tmp`
+        let inner = &file[1..file.len() - 4];
+        let parts: Vec<&str> = inner.rsplitn(4, '.').collect();
+        let (Some(pid), Some(h)) = (parts.get(1), parts.get(2)) else { continue };
+        let alive = pid.parse::<u32>().is_ok_and(|p| Path::new(&format!("/proc/{p}")).exists());
+        if *h == host && !alive && e.path().join(REPORT_MARKER).is_file() {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
 }
 
 /// Replaces the report folder `out` with the finished folder `built` (which
@@ -598,9 +872,7 @@ impl ResultsDir {
     pub fn remove_chunks(&self, runs: Option<std::ops::Range<u64>>) {
         let chunks = self.chunks();
         match runs {
-            None => {
-                let _ = std::fs::remove_dir_all(&chunks);
-            }
+            None => super::chunks::remove_chunks_dir(&chunks),
             Some(r) => {
                 for c in crate::study::chunk_ranges(r, super::chunks::CHUNK_RUNS) {
                     super::chunks::remove_chunk(&chunks, &c);

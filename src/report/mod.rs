@@ -230,6 +230,7 @@ fn new_report_dir(out: &Path) -> Result<PathBuf> {
 /// it whole: the new report is built beside it and renamed into place).
 pub fn write_report(results_dir: &Path, out: &Path) -> Result<PathBuf> {
     results::check_report_target(out)?;
+    results::remove_stale_report_temps(out);
     results::verify_complete(results_dir)?;
     register_font();
     let study = Study::load(&results_dir.join("study.toml"))?;

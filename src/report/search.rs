@@ -21,6 +21,7 @@ use crate::study::sampling::{NOISE_STREAM, stream};
 /// whole, as the study report does); returns its `index.html`.
 pub fn write_search_report(dir: &Path, out: &Path) -> Result<PathBuf> {
     results::check_report_target(out)?;
+    results::remove_stale_report_temps(out);
     let manifest = results::read_manifest(&dir.join(SEARCH_MANIFEST))?;
     results::verify_tables(dir, SEARCH_MANIFEST, &manifest, &[results::STUDY_FILE, SEARCH_TABLE])?;
     register_font();

@@ -182,6 +182,19 @@ impl Dist {
     }
 }
 
+/// The seed of sample point `point` of `study`: what [`Plan::seed`] gives,
+/// without preparing the plan (a reader checks every row against it).
+pub fn seed_of(study: &Study, point: u64) -> u64 {
+    match study.sampler {
+        Sampler::Saltelli => {
+            let stride = study.saltelli_stride();
+            let (j, role) = (point / stride, SaltelliRole::of(point % stride, study.vary.len()));
+            point_seed(study.seed, j * stride + u64::from(role.noise_of_b()))
+        }
+        _ => point_seed(study.seed, point),
+    }
+}
+
 /// Everything needed to produce any point's parameters, prepared once.
 #[derive(Clone, Debug)]
 pub struct Plan {
@@ -440,6 +453,8 @@ log_uniform = [0.01, 1.0]
     #[test]
     fn saltelli_rows_swap_one_column_and_share_the_noise_of_a() {
         let study = saltelli(16);
+        let plan = Plan::new(&study);
+        assert!((0..study.points).all(|p| seed_of(&study, p) == plan.seed(p)));
         assert_eq!(study.points, 16 * 6);
         assert_eq!(study.base_points(), Some(16));
         let plan = Plan::new(&study);

@@ -88,7 +88,7 @@ fn rerun_reproduces_rows_bit_for_bit() {
     let out = dir.path().join("re");
     run(&study, &RunOptions { out: Some(out.clone()), no_report: true, quiet: true, ..RunOptions::default() }).unwrap();
     for n in [0, 3, 8, 13, 17] {
-        let (t, same) = rerun(&out, n, None).unwrap();
+        let (t, same) = rerun(&out, n, None, false).unwrap();
         assert!(same, "run {n}:\n{t}");
         assert!(t.contains("identical, bit for bit"), "{t}");
         assert!(t.contains("peak_force") && t.contains("stiffness_noise_std"), "{t}");
@@ -96,12 +96,12 @@ fn rerun_reproduces_rows_bit_for_bit() {
     // The printed values are the row's, in shortest round-trip form.
     let df = forcesweep::output::read_parquet(&out.join("runs.parquet")).unwrap();
     let peak = df.column("peak_force").unwrap().f64().unwrap().get(13).unwrap();
-    let (t, _) = rerun(&out, 13, Some(&dir.path().join("trace.parquet"))).unwrap();
+    let (t, _) = rerun(&out, 13, Some(&dir.path().join("trace.parquet")), false).unwrap();
     let line = t.lines().find(|l| l.starts_with("peak_force")).unwrap();
     assert_eq!(line.split_whitespace().nth(1).unwrap().parse::<f64>().unwrap().to_bits(), peak.to_bits());
     let trace = forcesweep::output::read_parquet(&dir.path().join("trace.parquet")).unwrap();
     assert_eq!(trace.height(), 2000);
-    assert!(rerun(&out, 99, None).is_err());
+    assert!(rerun(&out, 99, None, false).is_err());
 }
 
 #[test]
