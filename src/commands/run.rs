@@ -176,9 +176,9 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
                 )));
             }
             results::remove_stale_temps(&dir, Some(&[table.as_str(), manifest.as_str()]));
-            if opts.force {
-                rd.remove_chunks(Some(range.clone()));
-            }
+            // With --force the chunks of this study already on disk are still
+            // this study's runs (each is checked against its record and the
+            // study hash), so a killed `--force` run resumes from them.
             (table, manifest, vec![folder, own])
         }
         None => {
@@ -186,18 +186,22 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
             let complete = rd.is_complete();
             let other = rd.study_hash().map_err(refusal)?.filter(|h| *h != hash);
             if !opts.force && (complete || other.is_some()) {
+                let interrupted = complete && rd.has_chunks();
                 let what = match (complete, other.is_some()) {
-                    (true, false) => "holds the finished results of this study",
-                    (true, true) => "holds the finished results of another study",
-                    _ => "holds the unfinished results of another study",
+                    _ if interrupted => {
+                        "holds finished results and the chunks of an interrupted `run --force`; run the same \
+                         command with --force again to resume it (its chunks are kept), or"
+                    }
+                    (true, false) => "holds the finished results of this study;",
+                    (true, true) => "holds the finished results of another study;",
+                    _ => "holds the unfinished results of another study;",
                 };
-                return Err(input_err(format!("{}: {what}; pass --force to replace them", dir.display())));
+                return Err(input_err(format!("{}: {what} pass --force to replace them", dir.display())));
             }
             results::remove_stale_temps(&dir, None);
-            if opts.force {
-                // Starting over; finished tables stay until the new ones commit.
-                rd.remove_chunks(None);
-            }
+            // With --force the finished tables stay until the new ones commit,
+            // and chunks of this study already on disk are resumed (a chunk of
+            // another study fails its record's study hash and is run again).
             // An unfinished folder names its study from the start, so an
             // interrupted run is resumed only by the same study.
             if !complete && rd.study_hash().map_err(refusal)?.as_deref() != Some(hash.as_str()) {

@@ -347,6 +347,13 @@ pub fn refuse_links_in(dir: &Path) -> Result<()> {
 /// or refuses at once, naming the folder and the process that holds it.
 pub fn lock_folder(dir: &Path, mode: LockMode, doing: &str) -> Result<FolderLock> {
     refuse_links_in(dir)?;
+    let chunks = dir.join(super::chunks::CHUNKS_DIR);
+    if std::fs::symlink_metadata(&chunks).is_ok_and(|m| !m.is_dir()) {
+        return Err(refused(format!(
+            "{}: is not a folder (forcesweep keeps the chunks of unfinished runs there); move it away",
+            chunks.display()
+        )));
+    }
     let path = dir.join(LOCK_FILE);
     let mut file = open_lock(&path)?;
     let got = match mode {
@@ -669,7 +676,7 @@ pub fn check_report_target(out: &Path) -> Result<()> {
             r.display()
         )));
     }
-    if let Some(r) = enclosing(out, REPORT_MARKER).filter(|r| r.as_path() != out) {
+    if let Some(r) = enclosing(out, REPORT_MARKER).filter(|r| std::fs::canonicalize(out).ok().as_ref() != Some(r)) {
         return Err(refused(format!(
             "report folder {}: is inside the report folder {}, which the next report there would replace",
             out.display(),
@@ -843,6 +850,16 @@ impl ResultsDir {
     /// See [`claim_study`].
     pub fn claim_study(&self, resolved: &str, hash: &str) -> Result<()> {
         claim_study(&self.dir, resolved, hash)
+    }
+
+    /// Whether the folder holds chunk records of an unfinished run.
+    pub fn has_chunks(&self) -> bool {
+        std::fs::read_dir(self.chunks()).is_ok_and(|es| {
+            es.flatten().any(|e| {
+                let n = e.file_name().to_string_lossy().into_owned();
+                n.ends_with(".json") && super::chunks::is_chunk_name(&n)
+            })
+        })
     }
 
     /// Whether the folder holds the whole study's manifest.

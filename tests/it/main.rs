@@ -8,6 +8,7 @@ mod designs;
 mod folders;
 mod gate;
 mod hostile;
+mod hostile2;
 mod physics;
 mod report;
 mod resume;

@@ -173,9 +173,12 @@ fn a_search_writes_only_into_a_folder_of_its_own() {
     let o = run_in(d.path(), &["search", "wall.toml", "--budget", "10", "--out", "results/wall"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(!d.path().join("results/wall/search.parquet").exists());
-    // The default folder and report; a second search replaces the first.
-    for _ in 0..2 {
-        let o = run_in(d.path(), &["search", "wall.toml", "--budget", "10", "--quiet"]);
+    // The default folder and report; a second search replaces the first
+    // with --force (without, it is refused: see tests/it/hostile2.rs).
+    for force in [None, Some("--force")] {
+        let mut args = vec!["search", "wall.toml", "--budget", "10", "--quiet"];
+        args.extend(force);
+        let o = run_in(d.path(), &args);
         assert_eq!(o.status.code(), Some(0), "{}", text(&o));
         assert!(text(&o).contains("forcesweep simulate --wall-stiffness"), "{}", text(&o));
     }

@@ -1,0 +1,248 @@
+//! The second hostile test: links where the tool expects its own files,
+//! outputs over files it did not write, nested folders, search folders,
+//! FIFOs, a killed `run --force`, a file-descriptor limit. Each case that is
+//! a refusal exits 2 naming the path and the reason, and nothing outside the
+//! tool's own files changes.
+
+use std::os::unix::fs::symlink;
+use std::path::Path;
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use crate::common::{bin, run_in, small_study, study_file, text};
+
+/// A finished results folder `out` of a small study `s.toml` in `dir`.
+fn finished(dir: &Path, out: &str) {
+    study_file(dir, "s.toml", &small_study("h2", 8, "random"));
+    let o = run_in(dir, &["run", "s.toml", "--out", out, "--no-report", "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+}
+
+fn refused(o: &std::process::Output, want: &[&str]) {
+    let t = text(o);
+    assert_eq!(o.status.code(), Some(2), "{t}");
+    for w in want {
+        assert!(t.contains(w), "`{w}` in: {t}");
+    }
+    assert!(!t.contains("panicked"), "{t}");
+}
+
+#[test]
+fn a_linked_lock_marker_or_chunks_folder_is_refused_and_its_target_untouched() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    finished(d, "r");
+    std::fs::write(d.join("victim.txt"), "precious").unwrap();
+    std::fs::remove_file(d.join("r/.forcesweep.lock")).unwrap();
+    symlink(d.join("victim.txt"), d.join("r/.forcesweep.lock")).unwrap();
+    for args in [
+        vec!["analyze", "r", "--no-report"],
+        vec!["run", "s.toml", "--out", "r", "--force", "--no-report"],
+        vec!["check", "s.toml", "--out", "r"],
+        vec!["merge", "r", "--no-report"],
+        vec!["search", "s.toml", "--out", "r", "--budget", "20"],
+    ] {
+        refused(&run_in(d, &args), &["symbolic link", ".forcesweep.lock"]);
+        assert_eq!(std::fs::read_to_string(d.join("victim.txt")).unwrap(), "precious", "{args:?}");
+    }
+    // A chunks folder that is a link to someone's folder: nothing in it is deleted.
+    let theirs = d.join("theirs");
+    std::fs::create_dir(&theirs).unwrap();
+    std::fs::write(theirs.join("runs-000000000000-000000016384.rows"), "mine").unwrap();
+    std::fs::write(theirs.join("notes.txt"), "mine").unwrap();
+    finished(d, "r2");
+    symlink(&theirs, d.join("r2/chunks")).unwrap();
+    refused(&run_in(d, &["run", "s.toml", "--out", "r2", "--force", "--no-report"]), &["symbolic link", "chunks"]);
+    assert_eq!(std::fs::read_dir(&theirs).unwrap().count(), 2);
+    // A chunks "folder" that is a file, and a dangling --out link.
+    finished(d, "r3");
+    std::fs::write(d.join("r3/chunks"), "x").unwrap();
+    refused(&run_in(d, &["run", "s.toml", "--out", "r3", "--force", "--no-report"]), &["chunks", "not a folder"]);
+    symlink(d.join("nowhere"), d.join("dangling")).unwrap();
+    refused(&run_in(d, &["run", "s.toml", "--out", "dangling", "--no-report"]), &["dangling", "link to nothing"]);
+}
+
+#[test]
+fn outputs_never_replace_a_file_the_tool_did_not_write() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    finished(d, "r");
+    let study = std::fs::read_to_string(d.join("s.toml")).unwrap();
+    // The study file itself, any TOML, a folder, someone's document.
+    refused(&run_in(d, &["check", "s.toml", "--results", "r", "--junit", "s.toml"]), &["--junit", "study file"]);
+    std::fs::write(d.join("other.toml"), "[x]").unwrap();
+    refused(&run_in(d, &["check", "--results", "r", "--junit", "other.toml", "--force"]), &["--junit", "other.toml"]);
+    refused(&run_in(d, &["check", "--results", "r", "--junit", "/"]), &["--junit /", "is a folder"]);
+    std::fs::write(d.join("notes.xml"), "my notes").unwrap();
+    refused(&run_in(d, &["check", "--results", "r", "--junit", "notes.xml"]), &["--junit", "--force"]);
+    assert_eq!(std::fs::read_to_string(d.join("s.toml")).unwrap(), study);
+    assert_eq!(std::fs::read_to_string(d.join("notes.xml")).unwrap(), "my notes");
+    // Its own JUnit report is replaced; --force replaces a foreign non-TOML file.
+    assert!(run_in(d, &["check", "--results", "r", "--junit", "j.xml"]).status.code().is_some_and(|c| c <= 1));
+    assert!(run_in(d, &["check", "--results", "r", "--junit", "j.xml"]).status.code().is_some_and(|c| c <= 1));
+    assert!(
+        run_in(d, &["check", "--results", "r", "--junit", "notes.xml", "--force"])
+            .status
+            .code()
+            .is_some_and(|c| c <= 1)
+    );
+    // Traces: never over a TOML or a document; over its own trace, yes.
+    refused(&run_in(d, &["rerun", "r", "--run", "1", "--trace", "s.toml"]), &["--trace", "s.toml"]);
+    refused(&run_in(d, &["simulate", "--duration", "3", "--trace", "notes.xml"]), &["--trace", "--force"]);
+    assert!(run_in(d, &["simulate", "--duration", "3", "--trace", "t.parquet"]).status.success());
+    assert!(run_in(d, &["simulate", "--duration", "3", "--trace", "t.parquet"]).status.success());
+    assert!(run_in(d, &["rerun", "r", "--run", "1", "--trace", "t.parquet"]).status.success());
+}
+
+#[test]
+fn results_and_report_folders_never_nest_and_a_report_keeps_foreign_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    finished(d, "r");
+    assert!(run_in(d, &["report", "r", "--out", "rep"]).status.success());
+    refused(&run_in(d, &["run", "s.toml", "--out", "rep/results", "--no-report"]), &["inside the report folder"]);
+    refused(&run_in(d, &["report", "r", "--out", "r/rep"]), &["inside the results folder"]);
+    // A file someone put into a report folder stays, and the report says why it refuses.
+    std::fs::write(d.join("rep/my-notes.txt"), "keep").unwrap();
+    refused(&run_in(d, &["report", "r", "--out", "rep"]), &["my-notes.txt", "did not write"]);
+    assert_eq!(std::fs::read_to_string(d.join("rep/my-notes.txt")).unwrap(), "keep");
+    // A report path that is a link stays a link.
+    std::fs::create_dir(d.join("real")).unwrap();
+    symlink(d.join("real"), d.join("linked")).unwrap();
+    refused(&run_in(d, &["report", "r", "--out", "linked"]), &["symbolic link"]);
+    assert!(std::fs::symlink_metadata(d.join("linked")).unwrap().file_type().is_symlink());
+    // merge writes only into a folder the tool made.
+    let plain = d.join("plain");
+    std::fs::create_dir(&plain).unwrap();
+    std::fs::write(plain.join("summary.parquet"), "mine").unwrap();
+    std::fs::copy(d.join("r/study.toml"), plain.join("study.toml")).unwrap();
+    std::fs::write(plain.join("manifest-0-of-1.json"), "{}").unwrap();
+    refused(&run_in(d, &["merge", "plain"]), &["not a results folder"]);
+    assert_eq!(std::fs::read_to_string(plain.join("summary.parquet")).unwrap(), "mine");
+}
+
+#[test]
+fn search_folders_follow_the_folder_rules() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    study_file(d, "a.toml", &small_study("a", 4, "random"));
+    study_file(d, "b.toml", &small_study("b", 4, "random").replace("seed = 11", "seed = 12"));
+    let o = run_in(d, &["search", "a.toml", "--out", "sr", "--budget", "20", "--no-report", "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    refused(
+        &run_in(d, &["search", "b.toml", "--out", "sr", "--budget", "20", "--no-report", "--quiet"]),
+        &["search of another study", "--force"],
+    );
+    refused(&run_in(d, &["search", "a.toml", "--out", "sr", "--budget", "20", "--no-report"]), &["--force"]);
+    let o = run_in(d, &["search", "b.toml", "--out", "sr", "--budget", "20", "--no-report", "--quiet", "--force"]);
+    assert!(o.status.success(), "{}", text(&o));
+    refused(&run_in(d, &["report", "sr", "--out", "rp"]), &["is a search folder"]);
+    refused(&run_in(d, &["run", "b.toml", "--out", "sr", "--no-report"]), &["is a search folder"]);
+}
+
+#[test]
+fn a_fifo_named_like_a_chunk_record_never_blocks_a_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    finished(d, "r");
+    std::fs::remove_file(d.join("r/manifest.json")).unwrap();
+    std::fs::create_dir_all(d.join("r/chunks")).unwrap();
+    let fifo = d.join("r/chunks/runs-000000000000-000000000016.json");
+    let made = std::process::Command::new("mkfifo").arg(&fifo).status().unwrap();
+    assert!(made.success());
+    let mut child = bin()
+        .current_dir(d)
+        .args(["run", "s.toml", "--out", "r", "--no-report", "--quiet"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > Duration::from_secs(60) {
+            let _ = child.kill();
+            panic!("the resume hung on a FIFO");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(child.wait().unwrap().success());
+    assert!(d.join("r/manifest.json").is_file());
+}
+
+#[test]
+fn a_killed_run_force_is_resumed_by_the_same_command() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // Enough runs for more than one chunk, short enough to be quick.
+    let body = small_study("k", 9000, "random")
+        .replace("duration = 2.0", "duration = 0.3")
+        .replace("ss_window = 0.5", "ss_window = 0.1");
+    let body = body.replace("[scenario]", "[scenario]\njoint_error_skip = 0.1");
+    study_file(d, "s.toml", &body);
+    assert!(run_in(d, &["run", "s.toml", "--out", "r", "--no-report", "--quiet"]).status.success());
+    let mut landed = false;
+    for _ in 0..5 {
+        let mut child = bin()
+            .current_dir(d)
+            .args(["run", "s.toml", "--out", "r", "--no-report", "--quiet", "--force", "--threads", "1"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let start = Instant::now();
+        loop {
+            let record = std::fs::read_dir(d.join("r/chunks"))
+                .is_ok_and(|es| es.flatten().any(|e| e.file_name().to_string_lossy().ends_with(".json")));
+            if record || child.try_wait().unwrap().is_some() || start.elapsed() > Duration::from_secs(60) {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+        if std::fs::read_dir(d.join("r/chunks")).is_ok_and(|es| es.count() > 0) {
+            landed = true;
+            break;
+        }
+    }
+    if !landed {
+        eprintln!("SKIPPED: the kill never landed between a chunk and the commit on this machine");
+        return;
+    }
+    refused(
+        &run_in(d, &["run", "s.toml", "--out", "r", "--no-report"]),
+        &["interrupted `run --force`", "--force again"],
+    );
+    let o = run_in(d, &["run", "s.toml", "--out", "r", "--no-report", "--force"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("resum"), "it resumed its own chunks: {}", text(&o));
+}
+
+#[test]
+fn a_file_descriptor_limit_is_an_error_with_its_cause_and_leaves_no_temporary_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    study_file(d, "s.toml", &small_study("fd", 8, "random"));
+    let exe = env!("CARGO_BIN_EXE_forcesweep");
+    let o = std::process::Command::new("sh")
+        .current_dir(d)
+        .arg("-c")
+        .arg(format!("ulimit -n 6 && exec '{exe}' run s.toml --out r --no-report --quiet"))
+        .env_remove("RUST_BACKTRACE")
+        .output()
+        .unwrap();
+    let t = text(&o);
+    if o.status.success() {
+        eprintln!("SKIPPED: this machine ran with 6 file descriptors");
+        return;
+    }
+    assert_eq!(o.status.code(), Some(3), "{t}");
+    assert!(t.contains("Too many open files") && t.contains("ulimit"), "{t}");
+    assert!(!t.contains("panicked") && !t.contains("stack backtrace"), "{t}");
+    let leftovers: Vec<String> = std::fs::read_dir(d.join("r"))
+        .map(|es| {
+            es.flatten().map(|e| e.file_name().to_string_lossy().into_owned()).filter(|n| n.ends_with(".tmp")).collect()
+        })
+        .unwrap_or_default();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}
