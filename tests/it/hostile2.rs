@@ -246,3 +246,62 @@ fn a_file_descriptor_limit_is_an_error_with_its_cause_and_leaves_no_temporary_fi
         .unwrap_or_default();
     assert!(leftovers.is_empty(), "{leftovers:?}");
 }
+
+#[test]
+fn merged_counts_come_from_the_rows_and_rows_of_another_study_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    study_file(d, "a.toml", &small_study("a", 12, "random"));
+    for s in ["0/2", "1/2"] {
+        let o = run_in(d, &["run", "a.toml", "--out", "sh", "--shard", s, "--quiet"]);
+        assert!(o.status.success(), "{}", text(&o));
+    }
+    // A shard manifest that claims counts its table does not hold.
+    let m = d.join("sh/manifest-0-of-2.json");
+    let forged = std::fs::read_to_string(&m).unwrap().replace("\"passed\": ", "\"passed\": 122000");
+    std::fs::write(&m, forged).unwrap();
+    let o = run_in(d, &["merge", "sh", "--no-report"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("sh/manifest.json")).unwrap()).unwrap();
+    let check = text(&run_in(d, &["check", "--results", "sh"]));
+    let passed = manifest["passed"].as_u64().unwrap();
+    assert!(passed <= 24 && check.contains(&format!("{passed} of 24 runs pass")), "{passed}: {check}");
+    // A shard of another study (another seed) under this study's hash.
+    study_file(d, "b.toml", &small_study("a", 12, "random").replace("seed = 11", "seed = 99"));
+    for s in ["0/1"] {
+        assert!(run_in(d, &["run", "b.toml", "--out", "other", "--shard", s, "--quiet"]).status.success());
+    }
+    let a_hash = forcesweep::study::Study::load(&d.join("a.toml")).unwrap().hash();
+    let b = d.join("other/manifest-0-of-1.json");
+    let b_hash = forcesweep::study::Study::load(&d.join("b.toml")).unwrap().hash();
+    let text_b = std::fs::read_to_string(&b).unwrap().replace(&b_hash, &a_hash);
+    std::fs::write(&b, text_b).unwrap();
+    std::fs::copy(d.join("sh/study.toml"), d.join("other/study.toml")).unwrap();
+    refused(&run_in(d, &["merge", "other", "--no-report"]), &["seed rule", "not this study's"]);
+}
+
+#[test]
+fn the_baseline_gate_says_what_failed_and_a_killed_report_leaves_no_temporary_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // unit-kp against the seed gains: a significant regression.
+    let body = small_study("g", 40, "random");
+    study_file(d, "s.toml", &body);
+    assert!(run_in(d, &["run", "s.toml", "--out", "r", "--no-report", "--quiet"]).status.success());
+    let o = run_in(d, &["check", "--results", "r", "--baseline", "r:unit-kp"]);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    let last = t.lines().last().unwrap();
+    assert!(
+        last.starts_with("gate: FAIL: ") && last.contains("seed is significantly worse than baseline unit-kp"),
+        "{last}"
+    );
+    // A report folder left by a killed report (this host, a process that is gone) is removed.
+    let stale = d.join(format!(".rep.{}.999999999.abcdefabcdef.tmp", forcesweep::output::results::host_name()));
+    std::fs::create_dir(&stale).unwrap();
+    std::fs::write(stale.join(forcesweep::output::results::REPORT_MARKER), "x").unwrap();
+    std::fs::write(stale.join("big.png"), vec![0u8; 1 << 20]).unwrap();
+    assert!(run_in(d, &["report", "r", "--out", "rep"]).status.success());
+    assert!(!stale.exists(), "the stale temporary report folder is gone");
+}
