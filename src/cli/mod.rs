@@ -76,6 +76,10 @@ pub enum Command {
     /// Search each gain set's box of varied parameters for the point that
     /// breaks the tolerance most (CMA-ES and random sampling, same budget).
     Search(SearchArgs),
+    /// Tune the gains of a study's [tune] table until they pass everywhere on
+    /// its training points, then certify them on fresh points and search for
+    /// their worst point.
+    Tune(TuneArgs),
     /// Merge the shards of a study in DIR into runs.parquet and summary.parquet.
     Merge {
         /// Folder the shards wrote into.
@@ -146,6 +150,40 @@ pub struct SearchArgs {
     #[arg(long)]
     pub quiet: bool,
     /// Replace a finished search in the output folder.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Arguments of `tune`.
+#[derive(Args, Debug)]
+pub struct TuneArgs {
+    /// Study file (TOML) with a [tune] table and [tolerance] bounds.
+    pub study: PathBuf,
+    /// Candidate gain sets [default: the study's `[tune] budget`, else 400].
+    #[arg(long)]
+    pub budget: Option<u64>,
+    /// Evaluations of the search on the tuned gains, per method [default: 400].
+    #[arg(long)]
+    pub search_budget: Option<u64>,
+    /// Output folder [default: results/<study name>-tune].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print the certificate as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Worker threads [default: all cores].
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Skip the report.
+    #[arg(long)]
+    pub no_report: bool,
+    /// Report folder [default: report/<study name>-tune].
+    #[arg(long)]
+    pub report_dir: Option<PathBuf>,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Replace a finished tune in the output folder.
     #[arg(long)]
     pub force: bool,
 }
@@ -483,6 +521,25 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 println!("{}", serde_json::to_string_pretty(&r.json).map_err(anyhow::Error::from)?);
             } else {
                 print!("{}", r.text);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Tune(a) => {
+            let opts = commands::TuneOptions {
+                budget: a.budget,
+                search_budget: a.search_budget,
+                out: a.out,
+                threads: a.threads.unwrap_or(0),
+                no_report: a.no_report,
+                report_dir: a.report_dir,
+                quiet: a.quiet,
+                force: a.force,
+            };
+            let r = commands::tune_study(&a.study, &opts)?;
+            if a.json {
+                emit(&(serde_json::to_string_pretty(&r.json).map_err(anyhow::Error::from)? + "\n"));
+            } else {
+                emit(&r.text);
             }
             Ok(ExitCode::SUCCESS)
         }

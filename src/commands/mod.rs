@@ -16,6 +16,7 @@ mod rerun;
 mod run;
 mod search;
 mod simulate;
+mod tune;
 
 use std::fmt::Write as _;
 use std::ops::Range;
@@ -33,6 +34,7 @@ pub use rerun::rerun;
 pub use run::{ProgressHandle, RunOptions, RunSummary, run};
 pub use search::{SearchOptions, SearchSummary, search, search_plan};
 pub use simulate::simulate;
+pub use tune::{TUNE_SUMMARY, TUNE_TABLE, TUNED_STUDY, TuneOptions, TuneSummary, tune_plan, tune_study};
 
 pub use crate::output::manifest::{Manifest, utc_iso};
 use crate::output::read_parquet;

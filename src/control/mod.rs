@@ -21,7 +21,7 @@ pub mod impedance;
 pub mod signal;
 
 pub use controller::{Controller, PlantAt, Sample};
-pub use gains::{Design, GAIN_FIELDS, GainError, GainField, Gains, Law, gain_field};
+pub use gains::{Design, GAIN_FIELDS, GainError, GainField, GainRule, Gains, Law, gain_field};
 
 use crate::model::dynamics::{Body, mat_vec};
 use crate::model::kinematics::Pose;

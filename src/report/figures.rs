@@ -534,6 +534,79 @@ pub fn sobol_bars<DB: DrawingBackend>(
     Ok(())
 }
 
+/// The tuner's objective (lower is better) against evaluations, with its
+/// running best, then each tuned gain's value against evaluations (the best
+/// so far's marked), one panel each.
+pub fn tune_progress<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    objective: &[f64],
+    gains: &[(String, Vec<f64>)],
+) -> Drawn {
+    root.fill(&WHITE).map_err(e)?;
+    let area = root.titled("tuning: the objective and each tuned gain against evaluations", (FONT, 24)).map_err(e)?;
+    let n = 1 + gains.len();
+    let areas = area.split_evenly((n.div_ceil(2), 2.min(n)));
+    // The running best's index at each evaluation.
+    let mut best_at = Vec::with_capacity(objective.len());
+    let mut b = 0usize;
+    for (i, v) in objective.iter().enumerate() {
+        if *v < objective[b] || objective[b].is_nan() {
+            b = i;
+        }
+        best_at.push(b);
+    }
+    let x_max = objective.len().max(2) as f64;
+    let panels: Vec<(&str, &[f64])> = std::iter::once(("objective (lower is better)", objective))
+        .chain(gains.iter().map(|(n, v)| (n.as_str(), v.as_slice())))
+        .collect();
+    for (a, (name, v)) in areas.iter().zip(panels) {
+        let finite: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+        let (lo, hi) = finite.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| (l.min(*x), h.max(*x)));
+        let (lo, hi) = if lo.is_finite() { (lo, if hi > lo { hi } else { lo + 1.0 }) } else { (0.0, 1.0) };
+        let pad = 0.05 * (hi - lo);
+        let mut chart = ChartBuilder::on(a)
+            .caption(name, (FONT, 20))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(1.0..x_max, (lo - pad)..(hi + pad))
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc("evaluation")
+            .label_style((FONT, 15))
+            .y_label_formatter(&ticker(lo, hi))
+            .draw()
+            .map_err(e)?;
+        chart
+            .draw_series(
+                v.iter()
+                    .enumerate()
+                    .filter(|(_, x)| x.is_finite())
+                    .map(|(i, x)| Circle::new(((i + 1) as f64, *x), 2, RGBColor(120, 120, 120).filled())),
+            )
+            .map_err(e)?
+            .label("candidates")
+            .legend(|(x, y)| Circle::new((x + 10, y), 3, RGBColor(120, 120, 120).filled()));
+        chart
+            .draw_series(LineSeries::new(
+                best_at.iter().enumerate().map(|(i, &k)| ((i + 1) as f64, v[k])),
+                RGBColor(200, 60, 30).stroke_width(2),
+            ))
+            .map_err(e)?
+            .label("best so far")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(200, 60, 30).stroke_width(2)));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font((FONT, 15))
+            .draw()
+            .map_err(e)?;
+    }
+    Ok(())
+}
+
 /// One line of [`search_progress`]: a method's name and the objective of each
 /// of its evaluations, in order.
 pub type Progress = (&'static str, Vec<f64>);

@@ -178,8 +178,10 @@ macro_rules! both {
 
 mod analyses;
 mod search;
+mod tune;
 
 pub use search::write_search_report;
+pub use tune::write_tune_report;
 
 use crate::study::config::file_stem as slug;
 

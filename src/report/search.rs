@@ -77,8 +77,8 @@ pub(super) fn section(
     let tol: Vec<String> = study.tolerance.bounds.iter().map(|(m, b)| format!("|{m}| ≤ {b}")).collect();
     let intro = format!(
         "Each gain set's box of {} varied parameters ({}) was searched for the point that maximizes the violation \
-         margin of the tolerance ({}): per bound (|metric| − bound) / bound (the metric itself for a zero bound), \
-         the largest of them; positive fails. Every candidate ran on {} noise streams and the worst counts. \
+         margin of the tolerance ({}): per bound (|metric| − bound) / bound (a zero bound −1 while it holds, \
+         its value when broken), the largest of them; positive fails. Every candidate ran on {} noise streams and the worst counts. \
          CMA-ES (IPOP restarts) and uniform random sampling had the same budget.",
         sbox.len(),
         sbox.names().join(", "),

@@ -47,13 +47,26 @@ pub fn maximize(
     rng: &mut ChaCha8Rng,
     f: &mut dyn FnMut(&[Vec<f64>]) -> Vec<f64>,
 ) -> Vec<Evaluated> {
+    maximize_from(d, budget, None, rng, f)
+}
+
+/// [`maximize`] with the first run's mean at `start` (clamped onto the box)
+/// instead of the box's centre; restarts start at random points as before.
+pub fn maximize_from(
+    d: usize,
+    budget: usize,
+    start: Option<&[f64]>,
+    rng: &mut ChaCha8Rng,
+    f: &mut dyn FnMut(&[Vec<f64>]) -> Vec<f64>,
+) -> Vec<Evaluated> {
     assert!(d >= 1, "at least one dimension");
+    let first: Vec<f64> = start.map_or_else(|| vec![0.5; d], |s| s.iter().map(|x| x.clamp(0.0, 1.0)).collect());
     let mut out: Vec<Evaluated> = Vec::with_capacity(budget);
     let base_lambda = 4 + (3.0 * (d as f64).ln()).floor() as usize;
     let mut restart = 0u32;
     while out.len() < budget {
         let lambda = base_lambda << restart.min(20);
-        let start: Vec<f64> = if restart == 0 { vec![0.5; d] } else { (0..d).map(|_| rng.random::<f64>()).collect() };
+        let start: Vec<f64> = if restart == 0 { first.clone() } else { (0..d).map(|_| rng.random::<f64>()).collect() };
         let mut run = Run::new(d, lambda, start);
         loop {
             let left = budget - out.len();
@@ -222,6 +235,24 @@ mod tests {
 
     fn best(evals: &[Evaluated]) -> &Evaluated {
         evals.iter().fold(&evals[0], |b, e| if e.value > b.value { e } else { b })
+    }
+
+    #[test]
+    fn from_a_start_point_it_finds_an_interior_and_a_corner_minimum() {
+        use rand::SeedableRng;
+        // Tuning minimizes: maximize the negated objective, from the start gains' point.
+        for (opt, start) in [([0.62, 0.31, 0.77], [0.1, 0.9, 0.2]), ([1.0, 0.0, 1.0], [0.5, 0.5, 0.5])] {
+            let mut f = |xs: &[Vec<f64>]| -> Vec<f64> {
+                xs.iter()
+                    .map(|x| -x.iter().zip(opt).map(|(v, o)| (v - o) * (v - o) + 0.1 * (v - o).abs()).sum::<f64>())
+                    .collect()
+            };
+            let evals = maximize_from(3, 300, Some(&start), &mut ChaCha8Rng::seed_from_u64(4), &mut f);
+            assert_eq!(evals.len(), 300);
+            assert_eq!(evals[0].u.len(), 3);
+            let b = best(&evals);
+            assert!(b.u.iter().zip(opt).all(|(v, o)| (v - o).abs() < 0.01), "{:?} vs {opt:?}", b.u);
+        }
     }
 
     #[test]

@@ -25,6 +25,7 @@
 //! same for any thread count.
 
 pub mod cmaes;
+pub mod tune;
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -40,8 +41,7 @@ use crate::study::{Dist, Job, Study, StudyError, simulate_jobs};
 
 /// Points per batch of the random baseline.
 pub const RANDOM_BATCH: usize = 64;
-/// The least budget per dimension.
-pub const MIN_BUDGET_PER_DIM: u64 = 10;
+pub use crate::study::config::MIN_BUDGET_PER_DIM;
 /// Mixed into the study seed for the search's own seeds, so they are
 /// distinct from the study's sample-point seeds.
 const SEARCH_TAG: u64 = 0x5EA2_C4ED_0000_0001;

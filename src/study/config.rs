@@ -116,6 +116,8 @@ pub struct Study {
     pub sensitivity: SensitivitySettings,
     /// Settings of the worst-case search (`[search]`).
     pub search: SearchSettings,
+    /// Settings of `forcesweep tune` (`[tune]`), if the study has them.
+    pub tune: Option<super::tune::TuneSettings>,
     /// Path the study was read from (not part of its identity).
     pub source: String,
 }
@@ -191,6 +193,9 @@ pub fn short(v: f64) -> String {
     if v != 0.0 && v.is_finite() && (v.abs() >= 1e9 || v.abs() < 1e-6) { format!("{v:e}") } else { format!("{v}") }
 }
 
+/// The least search or tuning budget per searched dimension.
+pub const MIN_BUDGET_PER_DIM: u64 = 10;
+
 /// Most Sobol' dimensions (`sobol_burley`'s).
 pub const MAX_SOBOL_DIMS: usize = 256;
 
@@ -201,7 +206,7 @@ fn nearest_powers(n: u64) -> String {
 }
 
 /// Top-level tables of a study file.
-const TOP_KEYS: [&str; 7] = ["study", "scenario", "vary", "gains", "tolerance", "sensitivity", "search"];
+const TOP_KEYS: [&str; 8] = ["study", "scenario", "vary", "gains", "tolerance", "sensitivity", "search", "tune"];
 /// Keys of `[study]`.
 const STUDY_KEYS: [&str; 7] = ["name", "description", "seed", "runs", "sampler", "group_by", "group_bins"];
 /// Distribution keys of `[vary.<param>]`.
@@ -792,8 +797,17 @@ impl Study {
             group_bins,
             sensitivity,
             search,
+            tune: None,
             source: file.to_string(),
         };
+        let mut study = study;
+        if let Some(v) = doc.get("tune") {
+            study.tune = Some(super::tune::parse_tune(v, &study).map_err(|(key, reason)| StudyError {
+                file: file.to_string(),
+                key,
+                reason,
+            })?);
+        }
         if !study.trajectory_varies()
             && let Err(e) = Reference::new(&study.scenario)
         {
@@ -867,6 +881,8 @@ impl Study {
             sensitivity: Option<&'a SensitivitySettings>,
             #[serde(skip_serializing_if = "Option::is_none")]
             search: Option<&'a SearchSettings>,
+            #[serde(skip_serializing_if = "Option::is_none")]
+            tune: Option<Table>,
         }
         let mut tol = self.tolerance.bounds.clone();
         if let Some(r) = self.tolerance.min_pass_rate {
@@ -901,6 +917,7 @@ impl Study {
             sensitivity: (self.sensitivity != SensitivitySettings::default_for(&self.tolerance))
                 .then_some(&self.sensitivity),
             search: (self.search != SearchSettings::default()).then_some(&self.search),
+            tune: self.tune.as_ref().map(|t| t.to_table(&self.gains)),
         };
         toml::to_string(&out).expect("a study always serializes")
     }

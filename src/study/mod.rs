@@ -6,6 +6,7 @@ pub mod runner;
 pub mod sampling;
 pub mod shard;
 pub mod tolerance;
+pub mod tune;
 
 pub use config::{Dist, Sampler, SearchSettings, SensitivitySettings, Study, StudyError, Tolerance};
 pub use runner::{

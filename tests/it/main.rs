@@ -16,4 +16,5 @@ mod search;
 mod shards;
 mod simd;
 mod study;
+mod tune;
 mod uncertainty;

@@ -1,0 +1,111 @@
+//! The report of a tune folder: the certificate in words first, then the
+//! objective and each tuned gain against evaluations, the worst point of the
+//! tuned gains re-simulated, and below them the validation study's own
+//! report (the comparison of tuned against the start on fresh points).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use plotters::prelude::*;
+
+use super::{ReportError, Result, Shown, figures, html_escape, io_at, register_font};
+use crate::output::read_parquet;
+use crate::output::results;
+use crate::sim::simulate_scenario;
+use crate::study::Study;
+use crate::study::sampling::{NOISE_STREAM, stream};
+
+/// Writes the report of the finished tune folder `dir` into `out`.
+pub fn write_tune_report(dir: &Path, out: &Path) -> Result<PathBuf> {
+    let index = super::write_report(dir, out)?;
+    register_font();
+    let study = Study::load(&dir.join(results::STUDY_FILE))?;
+    let json_path = dir.join("tune.json");
+    let text = std::fs::read_to_string(&json_path).map_err(io_at(&json_path))?;
+    let j: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| ReportError::Draw(format!("{}: {e}", json_path.display())))?;
+    let table = dir.join("tune.parquet");
+    let df = read_parquet(&table).map_err(|source| ReportError::Table { path: table.clone(), source })?;
+    let col = |n: &str| -> Vec<f64> {
+        df.column(n)
+            .ok()
+            .and_then(|c| c.cast(&polars::prelude::DataType::Float64).ok())
+            .map(|c| c.f64().map(|v| v.iter().map(|x| x.unwrap_or(f64::NAN)).collect()).unwrap_or_default())
+            .unwrap_or_default()
+    };
+    let skip = ["evaluation", "generation", "objective", "train_passes", "train_points"];
+    let gains: Vec<(String, Vec<f64>)> = df
+        .get_column_names()
+        .iter()
+        .map(|n| n.to_string())
+        .filter(|n| !skip.contains(&n.as_str()))
+        .map(|n| {
+            let v = col(&n);
+            (n, v)
+        })
+        .collect();
+    let objective = col("objective");
+
+    // The worst point the search found for the tuned gains, re-simulated.
+    let tuned_name = j["tuned"]["name"].as_str().unwrap_or("tuned").to_string();
+    let tuned = study.gains.iter().find(|g| g.name == tuned_name).cloned().ok_or_else(|| {
+        ReportError::Draw(format!("{}: no gain set `{tuned_name}`", dir.join(results::STUDY_FILE).display()))
+    })?;
+    let mut sc = study.scenario.clone();
+    if let Some(params) = j["worst"]["parameters"].as_object() {
+        for (k, v) in params {
+            if let Some(x) = v.as_f64() {
+                sc.set(k, x);
+            }
+        }
+    }
+    let seed = j["worst"]["seed"].as_u64().unwrap_or(0);
+    let mut trace = Vec::new();
+    let o = simulate_scenario(&sc, &tuned, stream(seed, NOISE_STREAM), Some(&mut trace));
+    let shown = vec![Shown {
+        label: "worst point",
+        tag: format!("margin {}", crate::analysis::sig3(j["worst"]["margin"].as_f64().unwrap_or(f64::NAN))),
+        run: 0,
+        value: o.metrics.ss_error_max_abs.unwrap_or(f64::NAN),
+        trace,
+    }];
+    let title = format!("tuned gains ({}): the worst point of the study's box, re-simulated", tuned.describe());
+    let progress = both!(
+        out,
+        "tune-progress",
+        (1500, 360 * (1 + gains.len()).div_ceil(2) as u32 + 60),
+        figures::tune_progress,
+        &objective,
+        &gains
+    );
+    let worst = both!(out, "tune-worst-trace", (1500, 460), figures::traces, &shown, std::slice::from_ref(&sc), &title);
+
+    let cert = j["certificate"].as_str().unwrap_or_default().to_string();
+    let start = j["start"]["name"].as_str().unwrap_or("start");
+    let lead = format!(
+        "The tuner started from `{start}` and searched {} candidates on the study's own training points; the best, `{tuned_name}`, \
+         was then run with every gain set on fresh points nobody tuned on, and searched for its worst point. {cert}",
+        objective.len()
+    );
+    let mut section_html = String::new();
+    let _ = writeln!(section_html, "<h2>Tuned gains: the certificate</h2>\n<p><b>{}</b></p>", html_escape(&lead));
+    let _ = writeln!(
+        section_html,
+        "<p>Tuned: {}</p>\n<h3>Objective and each tuned gain against evaluations</h3>\n<a href=\"{}\"><img src=\"{progress}\" alt=\"tuning progress\"></a>\n<h3>The worst point of the tuned gains</h3>\n<a href=\"{}\"><img src=\"{worst}\" alt=\"worst point\"></a>\n<p>Below: the validation study (fresh points), with `{tuned_name}` against every gain set of the study.</p>",
+        html_escape(&tuned.describe()),
+        progress.replace(".png", ".svg"),
+        worst.replace(".png", ".svg")
+    );
+    let section_md = format!(
+        "## Tuned gains: the certificate\n\n**{lead}**\n\nTuned: {}\n\n### Objective and each tuned gain against evaluations\n\n![tuning progress]({progress})\n\n### The worst point of the tuned gains\n\n![worst point]({worst})\n\nBelow: the validation study (fresh points).\n\n",
+        tuned.describe()
+    );
+    for (file, section, anchor) in [("index.html", section_html, "<h2>"), ("report.md", section_md, "\n## ")] {
+        let path = out.join(file);
+        let page = std::fs::read_to_string(&path).map_err(io_at(&path))?;
+        let at = page.find(anchor).map_or(page.len(), |i| if anchor.starts_with('\n') { i + 1 } else { i });
+        let page = format!("{}{section}{}", &page[..at], &page[at..]);
+        results::write_atomic(&path, page.as_bytes())?;
+    }
+    Ok(index)
+}

@@ -1,0 +1,379 @@
+//! Robust tuning: the gain set that passes everywhere, over the gain fields
+//! of a study's `[tune]` table.
+//!
+//! **Space.** Each tuned field is one dimension of `[0, 1]^d` (a linear
+//! range maps linearly, a log-uniform one logarithmically); the other fields
+//! keep the start gain set's values.
+//!
+//! **Training sample (common random numbers).** Every candidate runs on the
+//! same points: the study's own first `train` sample points, each with its
+//! own noise seed, so two candidates differ only by their gains and the
+//! optimizer compares like with like. A candidate's objective is computed
+//! from its runs as they come back, and only the objective is kept.
+//!
+//! **Objective** (lower is better): `cvar`, the mean of the worst
+//! `cvar_level` fraction of the training points' violation margins
+//! ([`crate::study::tolerance::margin`], in which a held zero bound says
+//! nothing), or `worst`, the largest margin.
+//!
+//! **Method.** CMA-ES ([`super::cmaes`]) from the start gains, each
+//! generation one batch of candidates × training points on the SIMD lanes;
+//! the same for any thread count.
+//!
+//! **Validation.** [`validation_study`] is the study with the tuned gain set
+//! appended and a fresh sample: its seed is derived from the study seed, so
+//! its points (and noise streams) are not the training ones, and it is
+//! reproducible.
+
+use rand_chacha::ChaCha8Rng;
+
+use super::{DimMap, Dimension};
+use crate::control::Gains;
+use crate::model::Scenario;
+use crate::sim::RunOutcome;
+use crate::study::config::{Sampler, SensitivitySettings};
+use crate::study::sampling::{Plan, splitmix64, stream};
+use crate::study::tolerance::margin;
+use crate::study::tune::{GainRange, TuneObjective, TuneSettings};
+use crate::study::{Job, Study, simulate_jobs};
+
+/// Mixed into the study seed for the tuner's own seeds.
+const TUNE_TAG: u64 = 0x7E4E_5EED_0000_0002;
+
+/// One evaluated candidate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Candidate {
+    /// Index of the evaluation (from 0).
+    pub evaluation: u64,
+    /// CMA-ES generation it belongs to (from 0).
+    pub generation: u64,
+    /// Its point in `[0, 1]^d`.
+    pub u: Vec<f64>,
+    /// The tuned fields' values, in the space's order.
+    pub values: Vec<f64>,
+    /// Its objective on the training sample (lower is better).
+    pub objective: f64,
+    /// Training points it passes.
+    pub passes: u64,
+}
+
+/// The tuned fields of a study's `[tune]` table around its start gain set.
+#[derive(Clone, Debug)]
+pub struct TuneSpace {
+    /// One dimension per tuned field.
+    pub dims: Vec<Dimension>,
+    /// The gain set tuning starts from.
+    pub start: Gains,
+    /// The settings.
+    pub settings: TuneSettings,
+}
+
+impl TuneSpace {
+    /// The space of `study`'s `[tune]` table (`None` without one).
+    pub fn of(study: &Study) -> Option<TuneSpace> {
+        let t = study.tune.clone()?;
+        let dims = t
+            .gains
+            .iter()
+            .map(|(name, r)| Dimension {
+                name: name.clone(),
+                map: match r {
+                    GainRange::Linear([a, b]) => DimMap::Linear(*a, *b),
+                    GainRange::LogUniform([a, b]) => DimMap::Log(*a, *b),
+                },
+            })
+            .collect();
+        Some(TuneSpace { dims, start: study.gains[t.start].clone(), settings: t })
+    }
+
+    /// The gain set at unit point `u`, named `name`.
+    pub fn gains(&self, u: &[f64], name: &str) -> Gains {
+        let mut g = self.start.clone();
+        g.name = name.to_string();
+        for (d, x) in self.dims.iter().zip(u) {
+            g.set(&d.name, d.value(*x));
+        }
+        g
+    }
+
+    /// The start gain set's point in `[0, 1]^d` (clamped onto the box).
+    pub fn start_point(&self) -> Vec<f64> {
+        self.dims
+            .iter()
+            .map(|d| {
+                let v = self.start.get(&d.name).expect("a field of the start's design");
+                let u = match d.map {
+                    DimMap::Linear(a, b) => (v - a) / (b - a),
+                    DimMap::Log(a, b) => (v.max(f64::MIN_POSITIVE).ln() - a.ln()) / (b.ln() - a.ln()),
+                    DimMap::Choice(_) => 0.5,
+                };
+                u.clamp(0.0, 1.0)
+            })
+            .collect()
+    }
+}
+
+/// The training sample: the study's first `train` points, each with its
+/// scenario and noise seed.
+pub fn training_sample(study: &Study, train: u64) -> Vec<(Scenario, u64)> {
+    let plan = Plan::new(study);
+    (0..train.min(study.points)).map(|p| (plan.scenario(p), plan.seed(p))).collect()
+}
+
+/// The objective (lower is better) and the passes of one candidate's
+/// training runs.
+pub fn score(study: &Study, objective: TuneObjective, level: f64, outcomes: &[RunOutcome]) -> (f64, u64) {
+    let passes = outcomes.iter().filter(|o| study.tolerance.passes(o)).count() as u64;
+    let mut m: Vec<f64> = outcomes.iter().map(|o| margin(&study.tolerance, o)).collect();
+    let value = match objective {
+        TuneObjective::Worst => m.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        TuneObjective::Cvar => {
+            m.sort_by(|a, b| b.total_cmp(a));
+            let k = ((level * m.len() as f64).ceil() as usize).clamp(1, m.len().max(1));
+            m[..k.min(m.len())].iter().sum::<f64>() / k as f64
+        }
+    };
+    (value, passes)
+}
+
+/// Scores each gain set of `candidates` on `sample` on `threads` threads:
+/// one batch of candidates × points; every candidate meets the same points
+/// and noise streams.
+pub fn evaluate(
+    study: &Study,
+    sample: &[(Scenario, u64)],
+    candidates: &[Gains],
+    threads: usize,
+) -> Result<Vec<(f64, u64)>, String> {
+    let t = study.tune.as_ref().expect("a study with [tune]");
+    let jobs: Vec<Job> = candidates
+        .iter()
+        .flat_map(|g| sample.iter().map(move |(s, seed)| Job { scenario: s.clone(), gains: g, seed: *seed }))
+        .collect();
+    let outcomes = simulate_jobs(&jobs, threads)?;
+    Ok(outcomes.chunks(sample.len().max(1)).map(|o| score(study, t.objective, t.cvar_level, o)).collect())
+}
+
+/// The RNG of the tuner's CMA-ES.
+pub fn tune_rng(study: &Study) -> ChaCha8Rng {
+    stream(splitmix64(study.seed ^ TUNE_TAG), 32)
+}
+
+/// Tunes `space` on `sample` with `budget` candidates. `known` gives the
+/// score of a candidate already evaluated (a resumed tune: keyed by the bits
+/// of its unit point), and `on_generation` receives each generation's
+/// candidates once scored (to record them). Returns every candidate in order.
+pub fn tune(
+    study: &Study,
+    space: &TuneSpace,
+    sample: &[(Scenario, u64)],
+    budget: usize,
+    threads: usize,
+    known: &dyn Fn(&[f64]) -> Option<(f64, u64)>,
+    on_generation: &mut dyn FnMut(&[Candidate]) -> Result<(), String>,
+) -> Result<Vec<Candidate>, String> {
+    let mut out: Vec<Candidate> = Vec::with_capacity(budget);
+    let mut failure: Option<String> = None;
+    let mut generation = 0u64;
+    let mut f = |us: &[Vec<f64>]| -> Vec<f64> {
+        if failure.is_some() {
+            return vec![f64::NAN; us.len()];
+        }
+        let mut scores: Vec<Option<(f64, u64)>> = us.iter().map(|u| known(u)).collect();
+        let todo: Vec<usize> = (0..us.len()).filter(|&i| scores[i].is_none()).collect();
+        if !todo.is_empty() {
+            let gains: Vec<Gains> = todo.iter().map(|&i| space.gains(&us[i], "candidate")).collect();
+            match evaluate(study, sample, &gains, threads) {
+                Ok(s) => {
+                    for (&i, v) in todo.iter().zip(s) {
+                        scores[i] = Some(v);
+                    }
+                }
+                Err(e) => {
+                    failure = Some(e);
+                    return vec![f64::NAN; us.len()];
+                }
+            }
+        }
+        let first = out.len() as u64;
+        let cands: Vec<Candidate> = us
+            .iter()
+            .zip(&scores)
+            .enumerate()
+            .map(|(i, (u, s))| {
+                let (objective, passes) = s.expect("scored above");
+                Candidate {
+                    evaluation: first + i as u64,
+                    generation,
+                    u: u.clone(),
+                    values: space.dims.iter().zip(u).map(|(d, x)| d.value(*x)).collect(),
+                    objective,
+                    passes,
+                }
+            })
+            .collect();
+        if let Err(e) = on_generation(&cands) {
+            failure = Some(e);
+        }
+        generation += 1;
+        let values = cands.iter().map(|c| -c.objective).collect();
+        out.extend(cands);
+        values
+    };
+    let mut rng = tune_rng(study);
+    super::cmaes::maximize_from(space.dims.len(), budget, Some(&space.start_point()), &mut rng, &mut f);
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(out),
+    }
+}
+
+/// The best candidate: the lowest objective, more training passes on a tie,
+/// the earliest on a tie of both.
+pub fn best(candidates: &[Candidate]) -> Option<&Candidate> {
+    candidates.iter().fold(None, |b: Option<&Candidate>, c| match b {
+        Some(b) if (b.objective, std::cmp::Reverse(b.passes)) <= (c.objective, std::cmp::Reverse(c.passes)) => Some(b),
+        _ => Some(c),
+    })
+}
+
+/// The name of the tuned gain set: `tuned`, or `tuned-2`, … when the study
+/// already has one of that name.
+pub fn tuned_name(study: &Study) -> String {
+    (1..)
+        .map(|i| if i == 1 { "tuned".to_string() } else { format!("tuned-{i}") })
+        .find(|n| study.gains.iter().all(|g| g.name != *n))
+        .expect("some name is free")
+}
+
+/// The validation study: `study` with `tuned` appended as a gain set, no
+/// `[tune]`, named `<name>-tune`, on a fresh sample of `validate` points
+/// from the same `[vary]` with a seed derived from the study seed (a grid or
+/// saltelli plan becomes random points). Its rows of the start gain set and
+/// of `tuned` are paired point by point.
+pub fn validation_study(study: &Study, tuned: &Gains) -> Study {
+    let t = study.tune.as_ref().expect("a study with [tune]");
+    let mut v = study.clone();
+    v.name = format!("{}-tune", study.name);
+    if v.name.len() > crate::study::config::MAX_NAME_LEN {
+        v.name = format!("{}-tune", &study.name[..crate::study::config::MAX_NAME_LEN - 5]);
+    }
+    v.description = format!("validation of the gains tuned by `forcesweep tune {}`: fresh points", study.source);
+    v.seed = splitmix64(study.seed ^ TUNE_TAG ^ 0x0000_0000_7A11_DA7E) >> 1;
+    v.points = t.validate;
+    if matches!(v.sampler, Sampler::Grid | Sampler::Saltelli) {
+        v.sampler = Sampler::Random;
+    }
+    v.gains.push(tuned.clone());
+    v.tune = None;
+    v.sensitivity = SensitivitySettings::default_for(&v.tolerance);
+    v.group_by.clear();
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn study(tune: &str) -> Study {
+        Study::parse(
+            &format!(
+                r#"
+[study]
+name = "t"
+seed = 9
+runs = 64
+[scenario]
+duration = 1.5
+ss_window = 0.5
+[vary.wall_stiffness]
+uniform = [6000.0, 60000.0]
+[vary.stiffness_noise_std]
+uniform = [0.0, 1000.0]
+[[gains]]
+name = "seed"
+position_omega_n = 50.0
+position_zeta = 1.0
+force_kp = 0.5
+force_ki = 0.5
+force_kd = 50.0
+[tolerance]
+ss_error_max_abs = 0.5
+contact_losses = 0
+{tune}
+"#
+            ),
+            "t.toml",
+        )
+        .unwrap()
+    }
+
+    const TUNE: &str = "[tune]\nstart = \"seed\"\ntrain = 16\nvalidate = 32\nbudget = 30\n[tune.gains]\nforce_ki = { log_uniform = [0.1, 20.0] }\nforce_kp = [0.0, 3.0]\n";
+
+    #[test]
+    fn the_space_maps_the_start_and_orders_fields_as_the_design_does() {
+        let s = study(TUNE);
+        let sp = TuneSpace::of(&s).unwrap();
+        let names: Vec<&str> = sp.dims.iter().map(|d| d.name.as_str()).collect();
+        assert_eq!(names, ["force_kp", "force_ki"]);
+        let u = sp.start_point();
+        let g = sp.gains(&u, "x");
+        assert!((g.get("force_kp").unwrap() - 0.5).abs() < 1e-12 && (g.get("force_ki").unwrap() - 0.5).abs() < 1e-12);
+        assert_eq!(g.get("force_kd"), Some(50.0), "untuned fields keep the start's values");
+        let again = Study::parse(&s.resolved_toml(), "r.toml").unwrap();
+        assert_eq!(again.tune, s.tune);
+        assert_eq!(again.hash(), s.hash());
+    }
+
+    #[test]
+    fn a_candidate_scores_the_same_alone_in_a_batch_and_on_any_thread_count() {
+        let s = study(TUNE);
+        let sp = TuneSpace::of(&s).unwrap();
+        let sample = training_sample(&s, 16);
+        let a = sp.gains(&[0.3, 0.8], "a");
+        let b = sp.gains(&[0.9, 0.1], "b");
+        let alone = evaluate(&s, &sample, std::slice::from_ref(&a), 1).unwrap()[0];
+        let batch = evaluate(&s, &sample, &[b.clone(), a.clone(), b], 2).unwrap();
+        assert_eq!(alone.0.to_bits(), batch[1].0.to_bits());
+        assert_eq!(alone.1, batch[1].1);
+    }
+
+    #[test]
+    fn cvar_is_the_mean_of_the_worst_fraction_and_worst_the_largest() {
+        let s = study(TUNE);
+        let mk = |e: f64| RunOutcome {
+            metrics: crate::metrics::Metrics {
+                ss_error_max_abs: Some(e),
+                contact_losses: Some(0),
+                ..Default::default()
+            },
+            diverged: false,
+        };
+        let o: Vec<RunOutcome> = (0..20).map(|i| mk(0.05 * i as f64)).collect();
+        // margins (e − 0.5)/0.5 = 0.1 i − 1; the worst 10 % are i = 19, 18.
+        let (c, passes) = score(&s, TuneObjective::Cvar, 0.1, &o);
+        assert!((c - (0.9 + 0.8) / 2.0).abs() < 1e-12, "{c}");
+        assert_eq!(passes, 11);
+        let (w, _) = score(&s, TuneObjective::Worst, 0.1, &o);
+        assert!((w - 0.9).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_validation_sample_is_fresh_and_reproducible() {
+        let s = study(TUNE);
+        let sp = TuneSpace::of(&s).unwrap();
+        let tuned = sp.gains(&[0.5, 0.5], "tuned");
+        let v = validation_study(&s, &tuned);
+        assert_eq!(v, validation_study(&s, &tuned));
+        let (train, fresh) = (training_sample(&s, 16), training_sample(&v, 32));
+        for (ts, tseed) in &train {
+            for (vs, vseed) in &fresh {
+                assert_ne!(tseed, vseed, "a noise stream shared");
+                assert!(ts.wall_stiffness != vs.wall_stiffness, "a training point reused");
+            }
+        }
+        let again = Study::parse(&v.resolved_toml(), "tuned.toml").unwrap();
+        assert_eq!(again.hash(), v.hash());
+        assert_eq!(again.gains.last().unwrap(), &tuned);
+    }
+}

@@ -1,0 +1,184 @@
+//! `forcesweep tune`: refusals before any work, the tuned study reproducing
+//! the validation rows, and a killed tune resuming to the same result.
+
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use crate::common::{bin, run_in, study_file, text};
+
+/// A small tuning study (64 points, 16 training, 48 fresh, 30 candidates).
+fn tune_study(name: &str, tune_extra: &str) -> String {
+    format!(
+        r#"
+[study]
+name = "{name}"
+seed = 7
+runs = 64
+sampler = "lhs"
+
+[scenario]
+duration = 1.5
+ss_window = 0.5
+
+[vary.wall_stiffness]
+uniform = [6000.0, 60000.0]
+[vary.stiffness_noise_std]
+uniform = [0.0, 1000.0]
+
+[[gains]]
+name = "seed"
+position_omega_n = 50.0
+position_zeta = 1.0
+force_kp = 0.5
+force_ki = 0.5
+force_kd = 50.0
+
+[[gains]]
+name = "adm"
+design = "admittance"
+position_omega_n = 50.0
+position_zeta = 1.0
+admittance_mass = 20.0
+admittance_damping = 1000.0
+
+[tolerance]
+ss_error_max_abs = 0.5
+contact_losses = 0
+
+[tune]
+start = "seed"
+budget = 30
+train = 16
+validate = 48
+{tune_extra}
+[tune.gains]
+force_kp = [0.0, 3.0]
+force_ki = {{ log_uniform = [0.1, 20.0] }}
+"#
+    )
+}
+
+#[test]
+fn bad_tune_tables_are_refused_before_anything_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = tune_study("t", "");
+    let cases: Vec<(String, &str, &str)> = vec![
+        (good.replace("force_kp = [0.0, 3.0]", "force_kq = [0.0, 3.0]"), "tune.gains.force_kq", "not a tunable gain"),
+        (good.replace("force_kp = [0.0, 3.0]", "name = [0.0, 3.0]"), "tune.gains.name", "not a tunable gain"),
+        (
+            good.replace("force_kp = [0.0, 3.0]", "admittance_mass = [1.0, 3.0]"),
+            "tune.gains.admittance_mass",
+            "not a gain of the hybrid design",
+        ),
+        (good.replace("force_kp = [0.0, 3.0]", "force_kp = [3.0, 3.0]"), "tune.gains.force_kp", "empty or inverted"),
+        (good.replace("force_kp = [0.0, 3.0]", "force_kp = [3.0, 1.0]"), "tune.gains.force_kp", "empty or inverted"),
+        (good.replace("[0.1, 20.0]", "[0.0, 20.0]"), "tune.gains.force_ki.log_uniform", "0 < low"),
+        (good.replace("[0.1, 20.0]", "[-1.0, 20.0]"), "tune.gains.force_ki.log_uniform", "0 < low"),
+        (good.replace("train = 16", "train = 0"), "tune.train", "must be >= 1"),
+        (good.replace("validate = 48", "validate = 0"), "tune.validate", "must be >= 1"),
+        (good.replace("start = \"seed\"", "start = \"nope\""), "tune.start", "not a gain set"),
+        (good.replace("[tolerance]\nss_error_max_abs = 0.5\ncontact_losses = 0", ""), "tune", "nothing to tune for"),
+        (good.replace("budget = 30", "budget = 19"), "tune.budget", "at least 20"),
+        (good.replace("budget = 30", "budget = 30\nbudgett = 3"), "tune.budgett", "did you mean `budget`"),
+        (good.replace("force_kp = [0.0, 3.0]", "position_zeta = [-1.0, 3.0]"), "tune.gains.position_zeta", ">= 0"),
+    ];
+    for (i, (body, key, reason)) in cases.into_iter().enumerate() {
+        study_file(dir.path(), "bad.toml", &body);
+        let o = run_in(dir.path(), &["tune", "bad.toml", "--out", "out", "--no-report"]);
+        let msg = text(&o);
+        assert_eq!(o.status.code(), Some(2), "case {i}: {msg}");
+        assert!(
+            msg.contains("bad.toml") && msg.contains(key) && msg.contains(reason),
+            "case {i}: `{key}`/`{reason}` in {msg}"
+        );
+        assert!(!dir.path().join("out").exists(), "case {i} wrote before refusing");
+    }
+    study_file(dir.path(), "ok.toml", &good);
+    let o = run_in(dir.path(), &["tune", "ok.toml", "--budget", "5", "--out", "out"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("--budget 5"), "{}", text(&o));
+}
+
+#[test]
+fn the_tuned_study_reproduces_the_validation_rows_and_a_killed_tune_resumes_to_the_same_result() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    study_file(d, "t.toml", &tune_study("t", ""));
+    let o = run_in(d, &["tune", "t.toml", "--out", "whole", "--no-report", "--search-budget", "20", "--json"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for k in [
+        "start",
+        "tuned",
+        "objective",
+        "train_pass_rate",
+        "validate_pass_rate",
+        "validate_interval",
+        "start_validate_pass_rate",
+        "p_value",
+        "worst",
+    ] {
+        assert!(j.get(k).is_some(), "--json lacks `{k}`: {j}");
+    }
+    // tuned.toml runs, and its rows are the validation rows, byte for byte.
+    let o = run_in(d, &["run", "whole/tuned.toml", "--out", "again", "--no-report", "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    crate::common::same_tables(&d.join("whole"), &d.join("again"));
+    // The folder is a results folder: compare, rerun and check work on it.
+    let o = run_in(d, &["compare", "whole:seed", "whole:tuned"]);
+    assert!(o.status.success() && text(&o).contains("paired by sample point"), "{}", text(&o));
+    assert!(run_in(d, &["rerun", "whole", "--run", "2"]).status.success());
+    // A second tune into the same folder needs --force.
+    let o = run_in(d, &["tune", "t.toml", "--out", "whole", "--no-report", "--search-budget", "20"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    // Killed after some generations, the same command resumes to the same bytes.
+    let mut resumed = false;
+    for _ in 0..3 {
+        let _ = std::fs::remove_dir_all(d.join("part"));
+        let mut child = bin()
+            .current_dir(d)
+            .args(["tune", "t.toml", "--out", "part", "--no-report", "--search-budget", "20", "--threads", "1"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let start = Instant::now();
+        loop {
+            let gens = std::fs::read_dir(d.join("part/tune-cache")).map(|es| es.count()).unwrap_or(0);
+            if gens >= 2 || child.try_wait().unwrap().is_some() || start.elapsed() > Duration::from_secs(120) {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+        if !d.join("part/manifest.json").exists() {
+            let o = run_in(d, &["tune", "t.toml", "--out", "part", "--no-report", "--search-budget", "20"]);
+            assert!(o.status.success(), "{}", text(&o));
+            assert!(text(&o).contains("resuming:"), "{}", text(&o));
+            resumed = true;
+            break;
+        }
+    }
+    assert!(resumed, "no kill landed before the tune finished");
+    for f in ["tune.parquet", "tune.json", "runs.parquet", "summary.parquet", "tuned.toml"] {
+        let (a, b) = (std::fs::read(d.join("whole").join(f)).unwrap(), std::fs::read(d.join("part").join(f)).unwrap());
+        assert!(a == b, "{f} differs after a resume");
+    }
+    assert!(!d.join("part/tune-cache").exists(), "the cache is removed after the commit");
+}
+
+#[test]
+fn the_tune_is_the_same_on_any_thread_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    study_file(d, "t.toml", &tune_study("t", "objective = \"worst\"\n"));
+    for (out, threads) in [("one", "1"), ("two", "2")] {
+        let o =
+            run_in(d, &["tune", "t.toml", "--out", out, "--no-report", "--search-budget", "20", "--threads", threads]);
+        assert!(o.status.success(), "{}", text(&o));
+    }
+    for f in ["tune.parquet", "tune.json", "runs.parquet"] {
+        assert!(std::fs::read(d.join("one").join(f)).unwrap() == std::fs::read(d.join("two").join(f)).unwrap(), "{f}");
+    }
+}
