@@ -575,6 +575,7 @@ pub fn tune_progress<DB: DrawingBackend>(
             .configure_mesh()
             .x_desc("evaluation")
             .label_style((FONT, 15))
+            .x_label_formatter(&|x| format!("{x:.0}"))
             .y_label_formatter(&ticker(lo, hi))
             .draw()
             .map_err(e)?;

@@ -69,7 +69,7 @@ pub fn write_tune_report(dir: &Path, out: &Path) -> Result<PathBuf> {
         value: o.metrics.ss_error_max_abs.unwrap_or(f64::NAN),
         trace,
     }];
-    let title = format!("tuned gains ({}): the worst point of the study's box, re-simulated", tuned.describe());
+    let title = format!("`{tuned_name}`: the worst point the search found in the study's box, re-simulated");
     let progress = both!(
         out,
         "tune-progress",

@@ -379,11 +379,13 @@ proptest! {
 
 #[test]
 fn every_gain_field_is_documented_in_the_readme_and_the_help() {
-    let readme = std::fs::read_to_string(crate::common::root().join("README.md")).unwrap();
+    // The gain table lives on docs/designs.md, linked from the README.
+    let readme = std::fs::read_to_string(crate::common::root().join("docs/designs.md")).unwrap();
+    assert!(std::fs::read_to_string(crate::common::root().join("README.md")).unwrap().contains("docs/designs.md"));
     let help = text(&run_in(&crate::common::root(), &["simulate", "--help"]));
     for f in GAIN_FIELDS {
         let row = format!("| `{}` | {} |", f.name, f.unit);
-        assert!(readme.contains(&row), "README's gain table lacks `{row}`");
+        assert!(readme.contains(&row), "docs/designs.md's gain table lacks `{row}`");
         let flag = format!("--{}", f.name.replace('_', "-"));
         assert!(help.contains(&flag), "simulate --help lacks {flag}");
     }

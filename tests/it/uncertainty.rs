@@ -431,11 +431,13 @@ fn the_uncertainty_study_is_valid_and_large_enough() {
 
 #[test]
 fn every_scenario_parameter_is_documented_in_the_readme_and_the_help() {
-    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    // The parameter table lives on docs/parameters.md, linked from the README.
+    let readme = std::fs::read_to_string(root().join("docs/parameters.md")).unwrap();
+    assert!(std::fs::read_to_string(root().join("README.md")).unwrap().contains("docs/parameters.md"));
     let help = text(&run_in(&root(), &["simulate", "--help"]));
     for p in forcesweep::model::PARAMS {
         let row = format!("| `{}` | {} |", p.name, p.unit);
-        assert!(readme.contains(&row), "README's parameter table lacks `{row}`");
+        assert!(readme.contains(&row), "docs/parameters.md's table lacks `{row}`");
         let flag = format!("--{}", p.name.replace('_', "-"));
         assert!(help.contains(&flag), "simulate --help lacks {flag}");
     }
