@@ -96,7 +96,7 @@ fn load_cache(dir: &Path, hash: &str) -> HashMap<Vec<u64>, (f64, u64)> {
     let Ok(entries) = std::fs::read_dir(dir) else { return out };
     for e in entries.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
-        if !(name.starts_with("generation-") && name.ends_with(".json")) || !e.file_type().is_ok_and(|t| t.is_file()) {
+        if !(name.starts_with("generation-") && name.ends_with(".json") && e.file_type().is_ok_and(|t| t.is_file())) {
             continue;
         }
         let Ok(text) = std::fs::read_to_string(e.path()) else { continue };
@@ -128,7 +128,7 @@ fn candidates_frame(space: &TuneSpace, train: u64, c: &[Candidate]) -> polars::p
 /// A parameter value for a sentence: enough digits to tell it from its
 /// neighbours, no more.
 fn num(v: f64) -> String {
-    if v != 0.0 && (v.abs() >= 1e5 || v.abs() < 1e-3) { format!("{v:.4e}") } else { format!("{}", sig3(v)) }
+    if v != 0.0 && (v.abs() >= 1e5 || v.abs() < 1e-3) { format!("{v:.4e}") } else { sig3(v) }
 }
 
 /// Checks the study and budgets for a tune, before anything runs.

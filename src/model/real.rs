@@ -560,7 +560,8 @@ pub fn sin_cos<T: Real>(x: T) -> (T, T) {
 #[inline(always)]
 #[allow(clippy::excessive_precision)] // fdlibm's constants, digit for digit as published
 pub fn atan2<T: Real>(y: T, x: T) -> T {
-    const ATANHI: [f64; 2] = [4.636_476_090_008_060_935_15e-01, 7.853_981_633_974_482_789_99e-01];
+    // fdlibm's atanhi[1], 7.85398163397448278999e-01, is π/4 to the last bit.
+    const ATANHI: [f64; 2] = [4.636_476_090_008_060_935_15e-01, std::f64::consts::FRAC_PI_4];
     const ATANLO: [f64; 2] = [2.269_877_745_296_168_709_24e-17, 3.061_616_997_868_383_017_93e-17];
     const AT: [f64; 11] = [
         3.333_333_333_333_293_180_27e-01,

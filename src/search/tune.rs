@@ -159,6 +159,10 @@ pub fn tune_rng(study: &Study) -> ChaCha8Rng {
     stream(splitmix64(study.seed ^ TUNE_TAG), 32)
 }
 
+/// The score `(objective, passes)` of a candidate already evaluated, if any,
+/// by its unit point.
+pub type KnownScore<'a> = dyn Fn(&[f64]) -> Option<(f64, u64)> + 'a;
+
 /// Tunes `space` on `sample` with `budget` candidates. `known` gives the
 /// score of a candidate already evaluated (a resumed tune: keyed by the bits
 /// of its unit point), and `on_generation` receives each generation's
@@ -169,7 +173,7 @@ pub fn tune(
     sample: &[(Scenario, u64)],
     budget: usize,
     threads: usize,
-    known: &dyn Fn(&[f64]) -> Option<(f64, u64)>,
+    known: &KnownScore,
     on_generation: &mut dyn FnMut(&[Candidate]) -> Result<(), String>,
 ) -> Result<Vec<Candidate>, String> {
     let mut out: Vec<Candidate> = Vec::with_capacity(budget);

@@ -87,7 +87,7 @@ pub fn margins(tol: &Tolerance, outcome: &RunOutcome) -> Vec<(String, f64)> {
                 _ if outcome.diverged => MISSING_MARGIN,
                 None => MISSING_MARGIN,
                 Some(v) if bound > 0.0 => (v.abs() - bound) / bound,
-                Some(v) if v == 0.0 => -1.0,
+                Some(0.0) => -1.0,
                 Some(v) => v.abs(),
             };
             (name.clone(), m)

@@ -269,9 +269,7 @@ fn merged_counts_come_from_the_rows_and_rows_of_another_study_are_refused() {
     assert!(passed <= 24 && check.contains(&format!("{passed} of 24 runs pass")), "{passed}: {check}");
     // A shard of another study (another seed) under this study's hash.
     study_file(d, "b.toml", &small_study("a", 12, "random").replace("seed = 11", "seed = 99"));
-    for s in ["0/1"] {
-        assert!(run_in(d, &["run", "b.toml", "--out", "other", "--shard", s, "--quiet"]).status.success());
-    }
+    assert!(run_in(d, &["run", "b.toml", "--out", "other", "--shard", "0/1", "--quiet"]).status.success());
     let a_hash = forcesweep::study::Study::load(&d.join("a.toml")).unwrap().hash();
     let b = d.join("other/manifest-0-of-1.json");
     let b_hash = forcesweep::study::Study::load(&d.join("b.toml")).unwrap().hash();

@@ -220,12 +220,10 @@ fn the_reproduce_line_sets_every_scenario_parameter_to_its_own_value() {
                 all.set(p.name, v);
             }
         }
-        for sc in [&s] {
-            let args = forcesweep::search::simulate_args(sc, &Gains::default(), 3);
-            let cli = Cli::try_parse_from(&args).unwrap_or_else(|e| panic!("{}: {e}", p.name));
-            let Command::Simulate(a) = cli.command else { panic!() };
-            assert_eq!(&a.scenario, sc, "{}: {}", p.name, args.join(" "));
-        }
+        let args = forcesweep::search::simulate_args(&s, &Gains::default(), 3);
+        let cli = Cli::try_parse_from(&args).unwrap_or_else(|e| panic!("{}: {e}", p.name));
+        let Command::Simulate(a) = cli.command else { panic!() };
+        assert_eq!(a.scenario, s, "{}: {}", p.name, args.join(" "));
     }
     let args = forcesweep::search::simulate_args(&all, &Gains::default(), 3);
     let Command::Simulate(a) = Cli::try_parse_from(&args).unwrap().command else { panic!() };
