@@ -1,22 +1,27 @@
 //! # forcesweep
 //!
 //! Monte Carlo robustness studies of an RPR manipulator pushing on a spring
-//! wall under hybrid force control. The physics is specified in MODEL.md and
-//! implemented here as:
+//! wall under force control (hybrid, admittance and impedance designs). The
+//! physics is specified in MODEL.md and implemented here as:
 //!
-//! - [`model`]: parameters, kinematics, dynamics, wall and sensor;
-//! - [`control`]: the position loop and the latched force PID;
-//! - [`sim`]: the reference, RK4, the digital control loop, one run;
+//! - [`model`]: parameters, the lane type, kinematics, dynamics, wall and sensor;
+//! - [`control`]: one controller interface over the designs, the shared
+//!   signal chain, the guarded approach, the gain fields declared once;
 //! - [`metrics`]: a run's metrics, accumulated on the fly;
-//! - [`study`]: study files, sampling, seeds and the parallel runner;
-//! - [`analysis`]: statistics that read finished tables (Wilson, bootstrap);
-//! - [`output`]: the Parquet tables; [`search`]: the worst case of a study's
-//!   box (CMA-ES and a random baseline); [`report`]: the figures and page;
+//! - [`sim`]: the reference table, RK4, the digital control loop, one run and
+//!   its SIMD batch;
+//! - [`study`]: study files, tolerance, sampling, seeds and the parallel runner;
+//! - [`analysis`]: statistics that read finished tables (Wilson, McNemar,
+//!   bootstrap, Sobol', PRIM, comparison);
+//! - [`output`]: the Parquet tables and the results folder;
+//! - [`search`]: the worst case of a study's box and robust tuning of its gains;
+//! - [`report`]: the figures and pages;
 //! - [`commands`]: one file per subcommand; [`cli`]: the command line.
 //!
-//! Dependencies point one way: `model → control → sim → metrics → study →
-//! analysis → output → report → commands → cli`. The simulation layers do no I/O and never create
-//! an RNG: a run's RNG is handed in.
+//! The dependency rule (a module may use only those to its left): `model →
+//! control → metrics → sim → study → analysis → output → search → report →
+//! commands → cli`. `model`, `control`, `sim` and `metrics` do no I/O and never
+//! create an RNG: a run's RNG is handed in.
 
 #![warn(missing_docs)]
 

@@ -123,18 +123,13 @@ pub struct RunArgs {
     pub report_dir: Option<PathBuf>,
 }
 
-/// Arguments of `search`.
+/// The folder flags `search` and `tune` share.
 #[derive(Args, Debug)]
-pub struct SearchArgs {
-    /// Study file (TOML) with [tolerance] bounds and at least one [vary.<param>].
-    pub study: PathBuf,
-    /// Evaluations per method and gain set [default: the study's `[search] budget`, else 400].
-    #[arg(long)]
-    pub budget: Option<u64>,
-    /// Output folder [default: results/<study name>-search].
+pub struct FolderArgs {
+    /// Output folder [default: results/<study name>-search, or -tune].
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Print the worst points as JSON.
+    /// Print the result (worst points, or the certificate) as JSON.
     #[arg(long)]
     pub json: bool,
     /// Worker threads [default: all cores].
@@ -143,15 +138,28 @@ pub struct SearchArgs {
     /// Skip the report.
     #[arg(long)]
     pub no_report: bool,
-    /// Report folder [default: report/<study name>-search].
+    /// Report folder [default: report/<study name>-search, or -tune].
     #[arg(long)]
     pub report_dir: Option<PathBuf>,
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
-    /// Replace a finished search in the output folder.
+    /// Replace a finished search or tune in the output folder.
     #[arg(long)]
     pub force: bool,
+}
+
+/// Arguments of `search`.
+#[derive(Args, Debug)]
+pub struct SearchArgs {
+    /// Study file (TOML) with [tolerance] bounds and at least one [vary.<param>].
+    pub study: PathBuf,
+    /// Evaluations per method and gain set [default: the study's `[search] budget`, else 400].
+    #[arg(long)]
+    pub budget: Option<u64>,
+    /// Output, threads, report.
+    #[command(flatten)]
+    pub folder: FolderArgs,
 }
 
 /// Arguments of `tune`.
@@ -165,27 +173,9 @@ pub struct TuneArgs {
     /// Evaluations of the search on the tuned gains, per method [default: 400].
     #[arg(long)]
     pub search_budget: Option<u64>,
-    /// Output folder [default: results/<study name>-tune].
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Print the certificate as JSON.
-    #[arg(long)]
-    pub json: bool,
-    /// Worker threads [default: all cores].
-    #[arg(long)]
-    pub threads: Option<usize>,
-    /// Skip the report.
-    #[arg(long)]
-    pub no_report: bool,
-    /// Report folder [default: report/<study name>-tune].
-    #[arg(long)]
-    pub report_dir: Option<PathBuf>,
-    /// No progress output.
-    #[arg(long)]
-    pub quiet: bool,
-    /// Replace a finished tune in the output folder.
-    #[arg(long)]
-    pub force: bool,
+    /// Output, threads, report.
+    #[command(flatten)]
+    pub folder: FolderArgs,
 }
 
 /// Arguments of `check`.
@@ -487,9 +477,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             };
             let r = commands::compare(&a.base, &a.candidate, &opts)?;
             if a.json {
-                println!("{}", r.json);
+                emit(&format!("{}\n", r.json));
             } else {
-                print!("{}", r.text);
+                emit(&r.text);
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -507,36 +497,38 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Search(a) => {
+            let f = a.folder;
             let opts = commands::SearchOptions {
                 budget: a.budget,
-                out: a.out,
-                threads: a.threads.unwrap_or(0),
-                no_report: a.no_report,
-                report_dir: a.report_dir,
-                quiet: a.quiet,
-                force: a.force,
+                out: f.out,
+                threads: f.threads.unwrap_or(0),
+                no_report: f.no_report,
+                report_dir: f.report_dir,
+                quiet: f.quiet,
+                force: f.force,
             };
             let r = commands::search(&a.study, &opts)?;
-            if a.json {
-                println!("{}", serde_json::to_string_pretty(&r.json).map_err(anyhow::Error::from)?);
+            if f.json {
+                emit(&(serde_json::to_string_pretty(&r.json).map_err(anyhow::Error::from)? + "\n"));
             } else {
-                print!("{}", r.text);
+                emit(&r.text);
             }
             Ok(ExitCode::SUCCESS)
         }
         Command::Tune(a) => {
+            let f = a.folder;
             let opts = commands::TuneOptions {
                 budget: a.budget,
                 search_budget: a.search_budget,
-                out: a.out,
-                threads: a.threads.unwrap_or(0),
-                no_report: a.no_report,
-                report_dir: a.report_dir,
-                quiet: a.quiet,
-                force: a.force,
+                out: f.out,
+                threads: f.threads.unwrap_or(0),
+                no_report: f.no_report,
+                report_dir: f.report_dir,
+                quiet: f.quiet,
+                force: f.force,
             };
             let r = commands::tune_study(&a.study, &opts)?;
-            if a.json {
+            if f.json {
                 emit(&(serde_json::to_string_pretty(&r.json).map_err(anyhow::Error::from)? + "\n"));
             } else {
                 emit(&r.text);

@@ -55,9 +55,13 @@ impl Progress for Reporter {
             let pb = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
             pb.set_style(
                 ProgressStyle::with_template(
-                    "{prefix} [{elapsed_precise}] {wide_bar} {human_pos}/{human_len} runs ({per_sec}, eta {eta})",
+                    "{prefix} [{elapsed_precise}] {wide_bar} {human_pos}/{human_len} runs ({rate}, eta {eta})",
                 )
-                .expect("valid template"),
+                .expect("valid template")
+                // `231/s`, not indicatif's `230.7268/s`.
+                .with_key("rate", |s: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
+                    let _ = write!(w, "{:.0}/s", s.per_sec());
+                }),
             );
             pb.set_prefix(label.to_string());
             pb.set_position(done);
@@ -106,7 +110,8 @@ impl Progress for Reporter {
 
     fn finish(&self) {
         if let Some(b) = self.state.get().and_then(|s| s.bar.as_ref()) {
-            b.finish();
+            // The bar goes; the summary that follows starts on its own line.
+            b.finish_and_clear();
         }
     }
 }

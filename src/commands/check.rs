@@ -173,6 +173,30 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
         None => failures.is_empty(),
     };
     let mut text = String::new();
+    // One line per gain set, then the pooled line.
+    if study.gains.len() > 1 {
+        let width = study.gains.iter().map(|g| g.name.len()).max().unwrap_or(0);
+        for (gi, g) in study.gains.iter().enumerate() {
+            let mine: Vec<&RunRow> = rows.iter().filter(|r| r.gain == gi).collect();
+            let (k, m) = (mine.iter().filter(|r| r.pass).count() as u64, mine.len() as u64);
+            let (lo, hi) = wilson(k, m, study.tolerance.confidence);
+            let mut why = crate::study::tolerance::FailureCounts::default();
+            for r in &mine {
+                why.add(&study.tolerance, &r.outcome);
+            }
+            let fails = why.describe();
+            let _ = writeln!(
+                text,
+                "  {:<width$}  {k} of {m} pass, pass rate {:.4} [{lo:.4}, {hi:.4}]{}",
+                g.name,
+                k as f64 / m.max(1) as f64,
+                if fails.is_empty() { String::new() } else { format!("; fails: {fails}") }
+            );
+            if let Some(w) = why.warning() {
+                let _ = writeln!(text, "  {:<width$}  warning: {w}", "");
+            }
+        }
+    }
     let bounds: Vec<String> = study.tolerance.bounds.iter().map(|(m, b)| format!("|{m}| <= {b}")).collect();
     let _ = writeln!(
         text,

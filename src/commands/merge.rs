@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use super::run::report_dir_of;
 use super::{check_run_column, input_err, load_results_study, refusal};
 use crate::output::chunks::assemble_runs;
-use crate::output::manifest::{Manifest, utc_iso};
+use crate::output::manifest::Manifest;
 use crate::output::results::{self, LockMode};
 use crate::output::{runs_frame, summary_frame, write_parquet_file};
 use crate::study::Shard;
@@ -131,27 +131,13 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
     let study_tmp = results::temp_path(&dir.join(results::STUDY_FILE));
     std::fs::write(&study_tmp, study.resolved_toml()).with_context(|| format!("writing {}", study_tmp.display()))?;
     let elapsed: f64 = shards.iter().map(|(_, m)| m.elapsed_s).sum();
-    let manifest = Manifest {
-        tool: "forcesweep".into(),
-        version: env!("CARGO_PKG_VERSION").into(),
-        study: study.name.clone(),
-        study_hash: hash,
-        runs: total,
-        first_run: 0,
-        total_runs: total,
-        shard: None,
-        started: shards.iter().map(|(_, m)| m.started.clone()).min().unwrap_or_default(),
-        finished: utc_iso(SystemTime::now()),
-        elapsed_s: elapsed,
-        threads: shards.iter().map(|(_, m)| m.threads).sum(),
-        runs_per_s: total as f64 / elapsed.max(1e-9),
-        simd: merged_simd(&shards),
-        diverged,
-        passed,
-        host: String::new(),
-        pid: 0,
-        tables: Default::default(),
-    };
+    let mut manifest = Manifest::new(&study.name, &hash, total)
+        .timed(SystemTime::now(), elapsed, total)
+        .threads(shards.iter().map(|(_, m)| m.threads).sum())
+        .counts(passed, diverged);
+    // The merged table started with its first shard, on its shards' paths.
+    manifest.started = shards.iter().map(|(_, m)| m.started.clone()).min().unwrap_or_default();
+    manifest.simd = merged_simd(&shards);
     let mut files =
         vec![("runs.parquet", runs_tmp.clone()), ("summary.parquet", summary_tmp), (results::STUDY_FILE, study_tmp)];
     let mut obsolete = Vec::new();

@@ -9,7 +9,7 @@ use anyhow::{Context, Result};
 
 use super::{input_err, load_study, refusal};
 use crate::output::chunks::{CHUNK_RUNS, ChunkRecord, ChunkWriter, assemble_chunks};
-use crate::output::manifest::{Manifest, utc_iso};
+use crate::output::manifest::Manifest;
 use crate::output::results::{self, LockMode, ResultsDir};
 use crate::output::{summary_frame, write_parquet_file};
 use crate::study::{NoProgress, Plan, Progress, Shard, Study, run_into};
@@ -282,27 +282,11 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
         }
     };
     files.insert(0, (table.as_str(), runs_tmp));
-    let manifest = Manifest {
-        tool: "forcesweep".into(),
-        version: env!("CARGO_PKG_VERSION").into(),
-        study: study.name.clone(),
-        study_hash: hash,
-        runs: runs_n,
-        first_run: range.start,
-        total_runs: total,
-        shard: opts.shard,
-        started: utc_iso(started),
-        finished: utc_iso(SystemTime::now()),
-        elapsed_s: elapsed,
-        threads,
-        runs_per_s: (runs_n - done) as f64 / elapsed.max(1e-9),
-        simd: crate::sim::SimdPath::active().name().into(),
-        diverged,
-        passed,
-        host: String::new(),
-        pid: 0,
-        tables: Default::default(),
-    };
+    let manifest = Manifest::new(&study.name, &hash, runs_n)
+        .part(opts.shard, range.start, total)
+        .timed(started, elapsed, runs_n - done)
+        .threads(threads)
+        .counts(passed, diverged);
     let manifest = rd.commit(&files, &obsolete, &manifest_name, manifest).map_err(refusal)?;
     // The committed table holds the rows now; the chunks are spent.
     rd.remove_chunks(opts.shard.map(|_| range.clone()));

@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use serde_json::{Value, json};
 
 use super::{input_err, load_study, refusal, run::report_dir_of};
-use crate::output::manifest::{Manifest, utc_iso};
+use crate::output::manifest::Manifest;
 use crate::output::results::{self, LockMode};
 use crate::output::search::{SEARCH_MANIFEST, SEARCH_SUMMARY, SEARCH_TABLE, SearchRecord, search_frame};
 use crate::output::write_parquet_file;
@@ -195,31 +195,13 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
         .with_context(|| format!("writing {}", json_tmp.display()))?;
     files.push((SEARCH_SUMMARY, json_tmp));
     let runs = records.len() as u64 * seeds.len() as u64;
-    let manifest = Manifest {
-        tool: "forcesweep".into(),
-        version: env!("CARGO_PKG_VERSION").into(),
-        study: study.name.clone(),
-        study_hash: study.hash(),
-        runs,
-        first_run: 0,
-        total_runs: runs,
-        shard: None,
-        started: utc_iso(started),
-        finished: utc_iso(SystemTime::now()),
-        elapsed_s: elapsed,
-        threads: if opts.threads == 0 {
-            std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
-        } else {
-            opts.threads
-        },
-        runs_per_s: runs as f64 / elapsed.max(1e-9),
-        simd: crate::sim::SimdPath::active().name().into(),
-        diverged: records.iter().filter(|r| r.outcome.diverged).count() as u64,
-        passed: records.iter().filter(|r| r.objective <= 0.0).count() as u64,
-        host: String::new(),
-        pid: 0,
-        tables: Default::default(),
-    };
+    let manifest = Manifest::new(&study.name, &study.hash(), runs)
+        .timed(started, elapsed, runs)
+        .threads(super::run::threads_used(opts.threads)?)
+        .counts(
+            records.iter().filter(|r| r.objective <= 0.0).count() as u64,
+            records.iter().filter(|r| r.outcome.diverged).count() as u64,
+        );
     results::commit(&dir, &files, &[], SEARCH_MANIFEST, manifest).map_err(refusal)?;
     drop(_lock);
     if !opts.quiet {

@@ -30,7 +30,7 @@ use serde_json::{Value, json};
 
 use super::{input_err, load_study, refusal};
 use crate::analysis::{mcnemar_exact, sig3, wilson};
-use crate::output::manifest::{Manifest, utc_iso};
+use crate::output::manifest::Manifest;
 use crate::output::results::{self, LockMode, OwnTemps, ResultsDir};
 use crate::output::{runs_frame, summary_frame, table_counts, write_parquet_file};
 use crate::search::tune::{Candidate, TuneSpace, best, training_sample, tune, tuned_name, validation_study};
@@ -379,27 +379,12 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     files.push((TUNE_SUMMARY, json_tmp));
     let total = v.total_runs();
     let elapsed = clock.elapsed().as_secs_f64();
-    let manifest = Manifest {
-        tool: "forcesweep".into(),
-        version: env!("CARGO_PKG_VERSION").into(),
-        study: v.name.clone(),
-        study_hash: v.hash(),
-        runs: total,
-        first_run: 0,
-        total_runs: total,
-        shard: None,
-        started: utc_iso(started),
-        finished: utc_iso(SystemTime::now()),
-        elapsed_s: elapsed,
-        threads,
-        runs_per_s: total as f64 / validate_secs.max(1e-9),
-        simd: crate::sim::SimdPath::active().name().into(),
-        diverged,
-        passed,
-        host: String::new(),
-        pid: 0,
-        tables: Default::default(),
-    };
+    let mut manifest = Manifest::new(&v.name, &v.hash(), total)
+        .timed(started, elapsed, total)
+        .threads(threads)
+        .counts(passed, diverged);
+    // The validation's own rate (the training and the search ran other runs).
+    manifest.runs_per_s = total as f64 / validate_secs.max(1e-9);
     rd.commit(&files, &obsolete, results::MANIFEST, manifest).map_err(refusal)?;
     // The cache is spent: remove the tool's own generation files, then the folder if empty.
     if let Ok(es) = std::fs::read_dir(&cache_dir) {

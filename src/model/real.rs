@@ -1,7 +1,7 @@
 //! The scalar type the physics is written in.
 //!
 //! Every formula of the model is written once, generic over [`Real`], and
-//! instantiated for plain `f64` (one run) and for SIMD lanes (four or eight
+//! instantiated for plain `f64` (one run) and for SIMD lanes (four, eight or sixteen
 //! runs advanced in lock-step, one per lane): [`Lanes`] arrays on any CPU,
 //! AVX2 and AVX-512F registers (`model::x86`), and [`Twice`] any of these
 //! (two registers per value), chosen at run time by `sim::SimdPath`. Only IEEE-754 basic operations

@@ -7,7 +7,7 @@
 //! correctly rounded per lane, so a lane computes the bits of the scalar
 //! `f64` path. No multiply is ever fused with an add: the kernel is written
 //! with separate `mul` and `add` intrinsics, which LLVM does not contract
-//! (Rust never grants it that freedom), and the `no_fma_in_the_kernels` test
+//! (Rust never grants it that freedom), and the `no_fma_in_the_kernel_and_each_path_uses_its_registers` test (`tests/it/simd.rs`)
 //! disassembles the binary to check.
 //!
 //! # Safety

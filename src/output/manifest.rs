@@ -67,6 +67,66 @@ pub struct Manifest {
 }
 
 impl Manifest {
+    /// The manifest of a table of `runs` runs of the study `study` (hash
+    /// `study_hash`) written by this process, now, on the active SIMD path:
+    /// a whole study of one thread and no timing until the builders below
+    /// say otherwise. `commit` fills in the host, the pid and the hashes.
+    pub fn new(study: &str, study_hash: &str, runs: u64) -> Manifest {
+        let now = utc_iso(SystemTime::now());
+        Manifest {
+            tool: "forcesweep".into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            study: study.to_string(),
+            study_hash: study_hash.to_string(),
+            runs,
+            first_run: 0,
+            total_runs: runs,
+            shard: None,
+            started: now.clone(),
+            finished: now,
+            elapsed_s: 0.0,
+            threads: 1,
+            runs_per_s: 0.0,
+            simd: crate::sim::SimdPath::active().name().into(),
+            diverged: 0,
+            passed: 0,
+            host: String::new(),
+            pid: 0,
+            tables: BTreeMap::new(),
+        }
+    }
+
+    /// Started at `started` (UTC), `elapsed` seconds of wall time, in which
+    /// `ran` runs were simulated (the rate is over those), finished now.
+    pub fn timed(mut self, started: SystemTime, elapsed: f64, ran: u64) -> Manifest {
+        self.started = utc_iso(started);
+        self.finished = utc_iso(SystemTime::now());
+        self.elapsed_s = elapsed;
+        self.runs_per_s = ran as f64 / elapsed.max(1e-9);
+        self
+    }
+
+    /// On `threads` worker threads.
+    pub fn threads(mut self, threads: usize) -> Manifest {
+        self.threads = threads;
+        self
+    }
+
+    /// `passed` and `diverged` runs, counted from the table's rows.
+    pub fn counts(mut self, passed: u64, diverged: u64) -> Manifest {
+        self.passed = passed;
+        self.diverged = diverged;
+        self
+    }
+
+    /// One part of a study of `total_runs` runs: `shard`, from run `first_run`.
+    pub fn part(mut self, shard: Option<Shard>, first_run: u64, total_runs: u64) -> Manifest {
+        self.shard = shard;
+        self.first_run = first_run;
+        self.total_runs = total_runs;
+        self
+    }
+
     /// The run indices this table holds.
     pub fn run_range(&self) -> std::ops::Range<u64> {
         self.first_run..self.first_run + self.runs

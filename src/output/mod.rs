@@ -1,5 +1,6 @@
 //! The Parquet tables: building, writing (atomically) and reading them
-//! (the only module besides `report` that touches polars).
+//! (polars is used here, in `analysis` and in `report`; `commands` reads a
+//! few columns back for its summaries).
 //!
 //! `runs.parquet` has one row per run, ordered by `run`; its columns are
 //! `run`, `seed`, `gain_set`, the study's scenario columns, the metrics,

@@ -105,6 +105,20 @@ pub(crate) struct Runs {
 }
 
 impl Runs {
+    /// Why the runs of gain set `name` fail (see
+    /// [`crate::study::tolerance::FailureCounts`]).
+    fn failures(&self, study: &Study, name: &str) -> crate::study::tolerance::FailureCounts {
+        let mut c = crate::study::tolerance::FailureCounts::default();
+        for i in (0..self.run.len()).filter(|&i| self.gain_set[i] == name) {
+            let outcome = crate::sim::RunOutcome {
+                metrics: crate::metrics::Metrics::from_values(|m| self.metrics.get(m).and_then(|v| v[i])),
+                diverged: self.diverged[i],
+            };
+            c.add(&study.tolerance, &outcome);
+        }
+        c
+    }
+
     fn load(path: &Path) -> Result<Runs> {
         let table = |source| ReportError::Table { path: path.to_path_buf(), source };
         // read_parquet's errors name the file already.
@@ -271,6 +285,9 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
         let _ = writeln!(md, "## Gain sets\n");
         for l in &o.lines {
             let (head, tail) = comparison::line_text(l, &best, o.lines.len() == 1, o.confidence);
+            let why = runs.failures(&study, &l.name);
+            let fails = why.describe();
+            let tail = if fails.is_empty() { tail } else { format!("{tail}; fails: {fails}") };
             let _ = writeln!(
                 html,
                 "<li><b>{}</b>: {}; {}</li>",
@@ -279,6 +296,10 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
                 html_escape(&tail)
             );
             let _ = writeln!(md, "- **{}**: {head}; {tail}", l.name);
+            if let Some(w) = why.warning() {
+                let _ = writeln!(html, "<li>⚠ <code>{}</code>: {}</li>", html_escape(&l.name), html_escape(&w));
+                let _ = writeln!(md, "- ⚠ `{}`: {w}", l.name);
+            }
         }
         html.push_str("</ul>\n");
         md.push('\n');
@@ -289,6 +310,9 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
             let _ = writeln!(md, "![gain sets compared]({file})\n");
         }
     }
+
+    // Where it breaks and why, right after the verdicts.
+    analyses::section(results_dir, &study, &tmp, &mut html, &mut md)?;
 
     // Summary table.
     let sum_cols = |name: &str| -> Result<Vec<Option<f64>>> { Ok(floats(&summary, name)?) };
@@ -457,8 +481,6 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
             let _ = writeln!(md, "### {title}\n\n![{title}]({file})\n");
         }
     }
-
-    analyses::section(results_dir, &study, &tmp, &mut html, &mut md)?;
 
     finish_pages(results_dir, &tmp, html, md)?;
     if let Err(e) = results::replace_report_dir(&tmp, out) {

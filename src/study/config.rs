@@ -265,7 +265,17 @@ impl Ctx<'_> {
         known: impl IntoIterator<Item = &'k str>,
         what: &str,
     ) -> Result<T, StudyError> {
-        self.err(join(path, key), format!("unknown {what}{}", did_you_mean(key, known)))
+        // The list as well as a guess: a near name may be another metric
+        // (`ss_error_max` is close to `ss_error_mean` and to `ss_error_max_abs`).
+        let known: Vec<&str> = known.into_iter().collect();
+        self.err(
+            join(path, key),
+            format!(
+                "unknown {what}{}; the known ones are {}",
+                did_you_mean(key, known.iter().copied()),
+                known.join(", ")
+            ),
+        )
     }
 
     fn table<'v>(&self, key: &str, v: &'v Value) -> Result<&'v Table, StudyError> {

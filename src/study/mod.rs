@@ -1,5 +1,7 @@
-//! Studies: a study file validated into a [`Study`], its sampling plan, per-run
-//! seeds, and the parallel runner (the only module that uses rayon).
+//! Studies: a study file validated into a [`Study`] (its `[tolerance]` in
+//! [`tolerance`], its `[tune]` table in [`tune`]), its sampling plan, per-run
+//! seeds, and the parallel runner (rayon lives here, and in `analysis` where
+//! a bootstrap needs it).
 
 pub mod config;
 pub mod runner;

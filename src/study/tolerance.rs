@@ -70,6 +70,90 @@ impl Tolerance {
     }
 }
 
+/// Why the failing runs of a gain set fail, each failing run counted once in
+/// the first category that applies: diverged, never touched the wall, lost
+/// contact, else the bound it breaks worst. Also how many runs (passing or
+/// not) engaged the force loop before touching the wall.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FailureCounts {
+    /// Runs counted.
+    pub runs: u64,
+    /// Runs that fail.
+    pub failing: u64,
+    /// Failing runs that diverged.
+    pub diverged: u64,
+    /// Failing runs that never touched the wall.
+    pub never_touched: u64,
+    /// Failing runs that lost contact after touching.
+    pub lost_contact: u64,
+    /// The other failing runs, by the bound each breaks worst.
+    pub broke: BTreeMap<String, u64>,
+    /// Runs whose force loop engaged before they touched the wall (a bias or
+    /// noise above the contact threshold).
+    pub engaged_before_contact: u64,
+}
+
+impl FailureCounts {
+    /// Counts one run.
+    pub fn add(&mut self, tol: &Tolerance, outcome: &RunOutcome) {
+        self.runs += 1;
+        let m = &outcome.metrics;
+        if !outcome.diverged && m.engage_time.is_some_and(|e| m.contact_time.is_none_or(|c| e < c)) {
+            self.engaged_before_contact += 1;
+        }
+        if tol.passes(outcome) {
+            return;
+        }
+        self.failing += 1;
+        if outcome.diverged {
+            self.diverged += 1;
+        } else if m.contact_time.is_none() {
+            self.never_touched += 1;
+        } else if m.contact_losses.is_some_and(|n| n > 0) && tol.bounds.contains_key("contact_losses") {
+            self.lost_contact += 1;
+        } else {
+            let worst = tol
+                .violations_of(m)
+                .into_iter()
+                .max_by(|a, b| a.severity().total_cmp(&b.severity()))
+                .map_or_else(|| "a bound".to_string(), |v| v.metric);
+            *self.broke.entry(worst).or_insert(0) += 1;
+        }
+    }
+
+    /// `4436 never touched the wall, 36 lost contact, 42 broke ss_error_max_abs`
+    /// (empty when nothing fails).
+    pub fn describe(&self) -> String {
+        let mut parts = Vec::new();
+        if self.diverged > 0 {
+            parts.push(format!("{} diverged", self.diverged));
+        }
+        if self.never_touched > 0 {
+            parts.push(format!("{} never touched the wall", self.never_touched));
+        }
+        if self.lost_contact > 0 {
+            parts.push(format!("{} lost contact", self.lost_contact));
+        }
+        let mut broke: Vec<(&String, &u64)> = self.broke.iter().collect();
+        broke.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
+        for (metric, n) in broke {
+            parts.push(format!("{n} broke {metric}"));
+        }
+        parts.join(", ")
+    }
+
+    /// A warning when more than 5 % of the runs engaged before contact.
+    pub fn warning(&self) -> Option<String> {
+        (self.engaged_before_contact * 20 > self.runs).then(|| {
+            format!(
+                "{} of {} runs engaged the force loop before touching the wall: the sensor's noise or bias is above \
+                 the contact threshold (raise contact_threshold or engage_samples)",
+                self.engaged_before_contact, self.runs
+            )
+        })
+    }
+}
+
 /// The margin of a diverged run or of a run missing a bounded metric.
 pub const MISSING_MARGIN: f64 = 1e3;
 

@@ -102,3 +102,15 @@ pub fn same_tables(a: &Path, b: &Path) {
         assert!(x == y, "{t} of {} and {} differ", a.display(), b.display());
     }
 }
+
+/// Reports a check this machine cannot run: on stderr, and as a line of
+/// `skipped.txt` in cargo's test scratch folder, which `.ci/run` prints after
+/// the tests so a skip is never only in captured output.
+pub fn skipped(what: &str) {
+    use std::io::Write as _;
+    eprintln!("SKIPPED: {what}");
+    let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("skipped.txt");
+    if let Ok(mut f) = std::fs::OpenOptions::new().create(true).append(true).open(path) {
+        let _ = writeln!(f, "SKIPPED: {what}");
+    }
+}

@@ -206,7 +206,7 @@ fn a_killed_run_force_is_resumed_by_the_same_command() {
         }
     }
     if !landed {
-        eprintln!("SKIPPED: the kill never landed between a chunk and the commit on this machine");
+        skipped!("the kill never landed between a chunk and the commit on this machine");
         return;
     }
     refused(
@@ -233,7 +233,7 @@ fn a_file_descriptor_limit_is_an_error_with_its_cause_and_leaves_no_temporary_fi
         .unwrap();
     let t = text(&o);
     if o.status.success() {
-        eprintln!("SKIPPED: this machine ran with 6 file descriptors");
+        skipped!("this machine ran with 6 file descriptors");
         return;
     }
     assert_eq!(o.status.code(), Some(3), "{t}");

@@ -1,6 +1,13 @@
 //! Integration tests (one binary): physics against independent answers,
 //! studies, tables, the command line.
 
+/// `skipped!("…", args)`: see [`common::skipped`].
+macro_rules! skipped {
+    ($($arg:tt)*) => {
+        crate::common::skipped(&format!($($arg)*))
+    };
+}
+
 mod analysis;
 mod common;
 mod compare;

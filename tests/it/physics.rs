@@ -267,7 +267,7 @@ fn batches_of_up_to_sixteen_equal_single_runs_on_every_path_the_cpu_has() {
     let mut ran = Vec::new();
     for path in SimdPath::ALL {
         if !path.available() {
-            eprintln!("SKIPPED: the {path} path (this CPU lacks it); lanes checked on the others only");
+            skipped!("the {path} path (this CPU lacks it); lanes checked on the others only");
             continue;
         }
         ran.push(path);

@@ -59,9 +59,7 @@ fn same_tables_as_portable(path: SimdPath) {
 #[test]
 fn avx512_tables_are_byte_identical_to_the_portable_path() {
     if !SimdPath::Avx512.available() {
-        eprintln!(
-            "SKIPPED: avx512 byte-identity: this CPU has no AVX-512F (is_x86_feature_detected!(\"avx512f\") is false)"
-        );
+        skipped!("avx512 byte-identity: this CPU has no AVX-512F (is_x86_feature_detected!(\"avx512f\") is false)");
         return;
     }
     same_tables_as_portable(SimdPath::Avx512);
@@ -70,7 +68,7 @@ fn avx512_tables_are_byte_identical_to_the_portable_path() {
 #[test]
 fn avx2_tables_are_byte_identical_to_the_portable_path() {
     if !SimdPath::Avx2.available() {
-        eprintln!("SKIPPED: avx2 byte-identity: this CPU has no AVX2 (is_x86_feature_detected!(\"avx2\") is false)");
+        skipped!("avx2 byte-identity: this CPU has no AVX2 (is_x86_feature_detected!(\"avx2\") is false)");
         return;
     }
     same_tables_as_portable(SimdPath::Avx2);
@@ -116,7 +114,9 @@ fn no_fma_in_the_kernel_and_each_path_uses_its_registers() {
     let dump = match std::process::Command::new("objdump").args(["-d", "-C", "--no-show-raw-insn", exe]).output() {
         Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout).into_owned(),
         other => {
-            eprintln!("SKIPPED: no-FMA check: objdump (binutils) could not disassemble the binary: {other:?}");
+            // CI installs binutils (.ci/run): there a missing objdump is a failure, not a skip.
+            assert!(std::env::var_os("CI").is_none(), "objdump (binutils) could not disassemble the binary: {other:?}");
+            skipped!("no-FMA check: objdump (binutils) could not disassemble the binary: {other:?}");
             return;
         }
     };
@@ -176,7 +176,7 @@ fn on_a_cpu_without_avx2_the_binary_runs_the_portable_path_with_the_same_bits() 
     let study = study_file(dir.path(), "s.toml", &small_study("qemu", 6, "random"));
     let native = tables_on(SimdPath::Portable, &study, dir.path(), "native").0;
     let Some((path, runs)) = under_qemu("qemu64", &study, dir.path(), "qemu64") else {
-        eprintln!("SKIPPED: the pre-AVX2 CPU check: qemu-x86_64 (Debian's qemu-user) is not installed");
+        skipped!("the pre-AVX2 CPU check: qemu-x86_64 (Debian's qemu-user) is not installed");
         return;
     };
     assert_eq!(path, "portable", "a CPU without AVX2 runs the portable path");
@@ -197,7 +197,7 @@ fn no_binary_takes_its_elementary_functions_from_the_c_library() {
         let o = match std::process::Command::new("nm").args(["-D", "--undefined-only"]).arg(&exe).output() {
             Ok(o) if o.status.success() => o,
             other => {
-                eprintln!("SKIPPED: libm binding check: nm (binutils) could not read {}: {other:?}", exe.display());
+                skipped!("libm binding check: nm (binutils) could not read {}: {other:?}", exe.display());
                 return;
             }
         };
