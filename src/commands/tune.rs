@@ -192,6 +192,8 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     let cache_dir = rd.file(CACHE_DIR);
     results::refuse_link(&cache_dir).map_err(refusal)?;
     std::fs::create_dir_all(&cache_dir).with_context(|| format!("creating {}", cache_dir.display()))?;
+    // Under the exclusive lock a temporary file there is a killed tune's.
+    results::remove_stale_temps(&cache_dir, None);
     // The tune's identity: the study and the budget (a resume must ask for the same).
     // Scores are keyed by the study and each candidate's exact point, so any
     // budget reuses them (CMA-ES asks the same points in the same order).

@@ -118,7 +118,9 @@ fn the_report_opens_with_the_gain_sets_compared_at_three_significant_figures() {
     let html = std::fs::read_to_string(rdir.join("index.html")).unwrap();
     let (open, summary) = (html.find("<h2>Gain sets</h2>").unwrap(), html.find("<h2>Summary</h2>").unwrap());
     assert!(open < summary, "the answer comes first");
-    let opening = &html[open..summary];
+    // The verdicts, up to the next section (where it breaks and why).
+    let next = html[open + 1..].find("<h2>").map_or(summary, |i| open + 1 + i);
+    let opening = &html[open..next];
     assert_eq!(opening.matches("<li>").count(), 2, "{opening}");
     assert!(opening.contains("the best") && opening.contains("exact McNemar p "), "{opening}");
     assert!(opening.find("comparison.png").is_some(), "{opening}");
