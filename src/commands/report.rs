@@ -11,7 +11,13 @@ use crate::report::{self, ReportError};
 /// `results` into `out`, refusing (exit 2) an incomplete or changed folder
 /// and an `out` that is not a report folder of this tool's.
 pub fn report(results: &Path, out: &Path) -> Result<PathBuf> {
-    report::write_report(results, out).map_err(|e| match e {
+    // A tune folder's report opens with its certificate.
+    let drawn = if results.join(super::TUNE_SUMMARY).is_file() {
+        report::write_tune_report(results, out)
+    } else {
+        report::write_report(results, out)
+    };
+    drawn.map_err(|e| match e {
         ReportError::Results(r) => refusal(r),
         other => other.into(),
     })

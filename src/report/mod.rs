@@ -330,7 +330,16 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
                     _ => "all".into(),
                 })
                 .collect(),
-            _ => sum_cols(name)?.iter().map(|v| v.map_or_else(|| "all".to_string(), |x| fmt_opt(Some(x)))).collect(),
+            // A whole number (a delay in samples, a count) prints as one.
+            _ => sum_cols(name)?
+                .iter()
+                .map(|v| {
+                    v.map_or_else(
+                        || "all".to_string(),
+                        |x| if x.fract() == 0.0 && x.abs() < 1e15 { format!("{}", x as i64) } else { fmt_opt(Some(x)) },
+                    )
+                })
+                .collect(),
         };
         groups.push((name.clone(), cells));
     }
@@ -408,6 +417,7 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
     }
 
     // Figures per gain set.
+    let k_varies = runs.stiffness.iter().any(|k| k.to_bits() != runs.stiffness[0].to_bits());
     let bounds = &study.tolerance.bounds;
     for g in &study.gains {
         let idx = runs.of(&g.name);
@@ -423,23 +433,26 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
             "Distributions",
             both!(tmp, format!("{s}-histograms"), (1500, 900), figures::histograms, &runs, &idx, bounds, &g.name),
         ));
-        figs.push((
-            "Against wall stiffness",
-            both!(tmp, format!("{s}-scatter"), (1500, 900), figures::scatter, &runs, &idx, bounds, &g.name),
-        ));
-        figs.push((
-            "Over stiffness × noise",
-            both!(
-                tmp,
-                format!("{s}-heatmap"),
-                (1500, 650),
-                figures::heatmap,
-                &runs,
-                &idx,
-                bounds.get("ss_error_max_abs").copied(),
-                &g.name
-            ),
-        ));
+        // A study that fixes the wall has no stiffness axis to plot against.
+        if k_varies {
+            figs.push((
+                "Against wall stiffness",
+                both!(tmp, format!("{s}-scatter"), (1500, 900), figures::scatter, &runs, &idx, bounds, &g.name),
+            ));
+            figs.push((
+                "Over stiffness × noise",
+                both!(
+                    tmp,
+                    format!("{s}-heatmap"),
+                    (1500, 650),
+                    figures::heatmap,
+                    &runs,
+                    &idx,
+                    bounds.get("ss_error_max_abs").copied(),
+                    &g.name
+                ),
+            ));
+        }
 
         // Best, median and worst run by steady-state error, re-simulated.
         let mut ranked: Vec<(f64, usize)> =

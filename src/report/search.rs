@@ -147,7 +147,7 @@ pub(super) fn section(
             };
             shown.push(Shown {
                 label,
-                tag: format!("eval. {}", r.evaluation),
+                tag: format!("eval. {}", r.evaluation + 1),
                 run: r.evaluation,
                 value: r.outcome.metrics.ss_error_max_abs.unwrap_or(f64::NAN),
                 trace,
