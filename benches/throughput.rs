@@ -71,15 +71,20 @@ fn paths() -> Vec<&'static str> {
 /// four-lane benchmark, four times.
 fn bench_batch(b: Bencher, path: &str, scenario: fn() -> Scenario) {
     let path = SimdPath::parse(path).expect("a path name");
+    bench_lanes(b, path, scenario(), &Gains::default());
+}
+
+/// [`BATCH`] runs of `base` on four wall stiffnesses, four times, with
+/// gains `g`, in one call on `path`'s lanes.
+fn bench_lanes(b: Bencher, path: SimdPath, base: Scenario, g: &Gains) {
     let scen: Vec<Scenario> =
-        (0..BATCH).map(|i| Scenario { wall_stiffness: 6000.0 + 15000.0 * (i % 4) as f64, ..scenario() }).collect();
-    let g = Gains::default();
+        (0..BATCH).map(|i| Scenario { wall_stiffness: 6000.0 + 15000.0 * (i % 4) as f64, ..base.clone() }).collect();
     let r = Reference::new(&scen[0]).unwrap();
     b.counter(ItemsCount::new(BATCH)).bench(|| {
         let lanes: Vec<RunInput> = scen
             .iter()
             .enumerate()
-            .map(|(i, s)| RunInput { scenario: s, gains: &g, rng: stream(i as u64, NOISE_STREAM) })
+            .map(|(i, s)| RunInput { scenario: s, gains: g, rng: stream(i as u64, NOISE_STREAM) })
             .collect();
         simulate_batch_on(path, black_box(&lanes), &r)
     });
@@ -116,20 +121,8 @@ fn design_gains(name: &str) -> Gains {
 /// [`BATCH`] runs of one design on the fastest SIMD path.
 #[divan::bench(args = ["hybrid", "admittance", "impedance", "hybrid-seek", "admittance-seek", "impedance-seek"], sample_count = 20)]
 fn design(b: Bencher, name: &str) {
-    let path = SimdPath::detect();
     let a3 = if name.ends_with("-seek") { 0.998 } else { 1.0 };
-    let scen: Vec<Scenario> =
-        (0..BATCH).map(|i| Scenario { wall_stiffness: 6000.0 + 15000.0 * (i % 4) as f64, a3, ..noisy() }).collect();
-    let g = design_gains(name);
-    let r = Reference::new(&scen[0]).unwrap();
-    b.counter(ItemsCount::new(BATCH)).bench(|| {
-        let lanes: Vec<RunInput> = scen
-            .iter()
-            .enumerate()
-            .map(|(i, s)| RunInput { scenario: s, gains: &g, rng: stream(i as u64, NOISE_STREAM) })
-            .collect();
-        simulate_batch_on(path, black_box(&lanes), &r)
-    });
+    bench_lanes(b, SimdPath::detect(), Scenario { a3, ..noisy() }, &design_gains(name));
 }
 
 const STUDY: &str = r#"
