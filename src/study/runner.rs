@@ -2,9 +2,9 @@
 //!
 //! The range is cut into windows (chunks); the runs of a window are grouped
 //! by design and reference trajectory into batches of at most [`BATCH`] runs,
-//! each simulated as SIMD lanes, and the rows are put back in run order. Chunks are distributed by rayon and collected in run
-//! order, and every run is a pure function of (study, run index), so the rows
-//! are the same for any thread count and any split into shards.
+//! each simulated as SIMD lanes on rayon's threads, and the rows are put back
+//! in run order. Every run is a pure function of (study, run index), so the
+//! rows are the same for any thread count, grouping and split into shards.
 
 use std::ops::Range;
 use std::sync::Arc;
