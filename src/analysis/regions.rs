@@ -198,7 +198,57 @@ fn find_box(x: &[Vec<f64>], fail: &[bool], active: &[Row], min_n: usize, alpha: 
         }
     }
     drop((rows, scratch));
+    // The greedy trajectory peels whichever side raises the density most,
+    // and with a high base failure rate it can wander off a pure region
+    // (every run with a short link fails) into a small corner whose F1 never
+    // beats the whole box. One-sided boxes of each parameter alone are on
+    // the table too, so such a region is never thrown away.
+    for (dim, col) in x.iter().enumerate() {
+        if let Some((score, b)) = best_one_sided(col, fail, active, min_n, total_fail)
+            && score > best.0
+        {
+            let mut bounds: Bounds = vec![(None, None); k];
+            bounds[dim] = b;
+            best = (score, bounds);
+        }
+    }
     paste(x, fail, active, best.1, alpha)
+}
+
+/// The best F1 of a box `col ≤ v` or `col ≥ v` over `active` holding at
+/// least `min_n` runs, and its bounds.
+fn best_one_sided(
+    col: &[f64],
+    fail: &[bool],
+    active: &[Row],
+    min_n: usize,
+    total_fail: usize,
+) -> Option<(f64, (Option<f64>, Option<f64>))> {
+    let mut order: Vec<Row> = active.to_vec();
+    order.sort_by(|&a, &b| col[a as usize].total_cmp(&col[b as usize]));
+    let n = order.len();
+    let mut prefix = Vec::with_capacity(n + 1);
+    prefix.push(0usize);
+    for &r in &order {
+        prefix.push(prefix.last().copied().unwrap_or(0) + usize::from(fail[r as usize]));
+    }
+    let mut best: Option<(f64, (Option<f64>, Option<f64>))> = None;
+    for m in min_n.max(1)..n {
+        // Cut only between distinct values, so a bound holds whole ties.
+        let (here, next) = (col[order[m - 1] as usize], col[order[m] as usize]);
+        if here == next {
+            continue;
+        }
+        let below = f1(prefix[m], m, total_fail);
+        let above = if n - m >= min_n { f1(prefix[n] - prefix[m], n - m, total_fail) } else { 0.0 };
+        if best.as_ref().is_none_or(|b| below > b.0) {
+            best = Some((below, (None, Some(here))));
+        }
+        if best.as_ref().is_none_or(|b| above > b.0) {
+            best = Some((above, (Some(next), None)));
+        }
+    }
+    best
 }
 
 /// Widens `bounds` while that does not lower the density of the box among `active`.
@@ -331,6 +381,24 @@ mod tests {
             })
             .collect();
         (x, fail)
+    }
+
+    #[test]
+    fn a_pure_region_survives_a_high_base_failure_rate() {
+        // As uncertainty.toml's seed gains: every run with x0 < 0.43 fails
+        // (a link too short to touch), and elsewhere 37 % fail, more with a
+        // high x1 and a high x2, so the greedy peel is drawn off x0.
+        let mut rng = stream(7, 1);
+        let n = 8000;
+        let x: Vec<Vec<f64>> = (0..4).map(|_| (0..n).map(|_| rng.random_range(0.0..1.0)).collect()).collect();
+        let fail: Vec<bool> = (0..n)
+            .map(|r| x[0][r] < 0.43 || rng.random_range(0.0..1.0) < 0.07 + 0.3 * x[1][r] + 0.3 * x[2][r])
+            .collect();
+        let boxes = prim(&x, &fail, PrimOptions::default());
+        let b = &boxes[0];
+        assert!(b.density >= 0.95, "density {}", b.density);
+        assert!(b.bounds[0].0.is_none() && b.bounds[0].1.is_some_and(|h| (h - 0.43).abs() < 0.03), "{:?}", b.bounds);
+        assert!(b.coverage > 0.5, "coverage {}", b.coverage);
     }
 
     #[test]

@@ -26,6 +26,24 @@ fn pct(v: Option<f64>) -> String {
     v.map_or_else(|| "–".into(), |x| format!("{:.0}", 100.0 * x))
 }
 
+/// A box bound of parameter `p` of `study`, with the digits that tell it from
+/// its neighbours: a thousandth of the parameter's varied range is visible
+/// (`a3 ≤ 0.99945 m` in a range of ±5 mm, not `1.000`), whole numbers stay
+/// whole and large ones get thousands separators.
+fn bound(study: &Study, p: &str, x: f64) -> String {
+    let width = study.vary.iter().find(|(n, _)| n == p).map(|(_, d)| {
+        let (lo, hi) = d.support();
+        hi - lo
+    });
+    match width {
+        Some(w) if w.is_finite() && w > 0.0 && x.fract() != 0.0 => {
+            let decimals = (-(w / 1000.0).log10() - 1e-9).ceil().clamp(0.0, 12.0) as usize;
+            if decimals == 0 { num(x) } else { format!("{x:.decimals$}") }
+        }
+        _ => num(x),
+    }
+}
+
 /// A bound for prose: 11,900 rather than 11900.123, 2 rather than 2.000.
 fn num(x: f64) -> String {
     let a = x.abs();
@@ -321,9 +339,9 @@ fn box_view(
             u => format!(" {u}"),
         };
         notes.push(match (l, h) {
-            (Some(l), Some(h)) => format!("  {} ≤ {p} ≤ {}{u}", num(l), num(h)),
-            (Some(l), None) => format!("  {p} ≥ {}{u}", num(l)),
-            (None, Some(h)) => format!("  {p} ≤ {}{u}", num(h)),
+            (Some(l), Some(h)) => format!("  {} ≤ {p} ≤ {}{u}", bound(study, p, l), bound(study, p, h)),
+            (Some(l), None) => format!("  {p} ≥ {}{u}", bound(study, p, l)),
+            (None, Some(h)) => format!("  {p} ≤ {}{u}", bound(study, p, h)),
             (None, None) => format!("  {p}"),
         });
     }
@@ -388,9 +406,9 @@ fn boxes(df: &DataFrame, study: &Study, results: &Path, tmp: &Path, html: &mut S
                     let u = unit(p);
                     let u = if u.is_empty() || u == "1" { String::new() } else { format!(" {u}") };
                     Some(match (lo[i], hi[i]) {
-                        (Some(l), Some(h)) => format!("{} ≤ {p} ≤ {}{u}", num(l), num(h)),
-                        (Some(l), None) => format!("{p} ≥ {}{u}", num(l)),
-                        (None, Some(h)) => format!("{p} ≤ {}{u}", num(h)),
+                        (Some(l), Some(h)) => format!("{} ≤ {p} ≤ {}{u}", bound(study, p, l), bound(study, p, h)),
+                        (Some(l), None) => format!("{p} ≥ {}{u}", bound(study, p, l)),
+                        (None, Some(h)) => format!("{p} ≤ {}{u}", bound(study, p, h)),
                         (None, None) => p.to_string(),
                     })
                 })
