@@ -72,7 +72,10 @@ impl FailureBox {
     }
 }
 
-type Bounds = Vec<(Option<f64>, Option<f64>)>;
+/// The inclusive bounds `(lo, hi)` of one parameter, `None` where open.
+type Side = (Option<f64>, Option<f64>);
+
+type Bounds = Vec<Side>;
 
 /// A run's index among the inputs (4 bytes, so the row lists of a search
 /// over millions of runs stay small).
@@ -217,13 +220,7 @@ fn find_box(x: &[Vec<f64>], fail: &[bool], active: &[Row], min_n: usize, alpha: 
 
 /// The best F1 of a box `col ≤ v` or `col ≥ v` over `active` holding at
 /// least `min_n` runs, and its bounds.
-fn best_one_sided(
-    col: &[f64],
-    fail: &[bool],
-    active: &[Row],
-    min_n: usize,
-    total_fail: usize,
-) -> Option<(f64, (Option<f64>, Option<f64>))> {
+fn best_one_sided(col: &[f64], fail: &[bool], active: &[Row], min_n: usize, total_fail: usize) -> Option<(f64, Side)> {
     let mut order: Vec<Row> = active.to_vec();
     order.sort_by(|&a, &b| col[a as usize].total_cmp(&col[b as usize]));
     let n = order.len();
@@ -232,7 +229,7 @@ fn best_one_sided(
     for &r in &order {
         prefix.push(prefix.last().copied().unwrap_or(0) + usize::from(fail[r as usize]));
     }
-    let mut best: Option<(f64, (Option<f64>, Option<f64>))> = None;
+    let mut best: Option<(f64, Side)> = None;
     for m in min_n.max(1)..n {
         // Cut only between distinct values, so a bound holds whole ties.
         let (here, next) = (col[order[m - 1] as usize], col[order[m] as usize]);
