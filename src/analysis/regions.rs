@@ -301,6 +301,10 @@ fn paste(x: &[Vec<f64>], fail: &[bool], active: &[Row], mut bounds: Bounds, alph
     }
 }
 
+/// Fewest failing runs a box must hold: a box of a handful of failures is a
+/// fragment of noise, not a region.
+pub const MIN_BOX_FAILURES: usize = 10;
+
 /// Up to `opts.max_boxes` boxes that hold most of the failing runs.
 /// `x[j][r]` is parameter `j` of run `r`; `fail[r]` whether run `r` failed.
 /// No failures: no boxes.
@@ -335,6 +339,19 @@ pub fn prim(x: &[Vec<f64>], fail: &[bool], opts: PrimOptions) -> Vec<FailureBox>
             }
         }
         let (bn, bf) = count(&inside_rows, fail);
+        if bf < MIN_BOX_FAILURES {
+            // Too few failures for a region: the first box is the whole range.
+            if boxes.is_empty() {
+                boxes.push(FailureBox {
+                    bounds: vec![(None, None); x.len()],
+                    coverage: nf as f64 / all_fail as f64,
+                    density: nf as f64 / n as f64,
+                    runs: n,
+                    failures: nf,
+                });
+            }
+            break;
+        }
         let b = FailureBox {
             bounds,
             coverage: bf as f64 / all_fail as f64,
@@ -378,6 +395,22 @@ mod tests {
             })
             .collect();
         (x, fail)
+    }
+
+    #[test]
+    fn a_handful_of_failures_is_no_region() {
+        // Eight failures, all in one corner: too few for a box of their own.
+        let mut rng = stream(3, 2);
+        let x: Vec<Vec<f64>> = (0..2).map(|_| (0..1000).map(|_| rng.random_range(0.0..1.0)).collect()).collect();
+        let mut fail = vec![false; 1000];
+        let mut corner: Vec<usize> = (0..1000).filter(|&r| x[0][r] > 0.9 && x[1][r] > 0.9).collect();
+        corner.truncate(8);
+        for r in &corner {
+            fail[*r] = true;
+        }
+        let boxes = prim(&x, &fail, PrimOptions::default());
+        assert_eq!(boxes.len(), 1);
+        assert!(!boxes[0].is_restricted() && boxes[0].failures == 8, "{:?}", boxes[0]);
     }
 
     #[test]

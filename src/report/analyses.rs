@@ -430,10 +430,22 @@ fn boxes(df: &DataFrame, study: &Study, results: &Path, tmp: &Path, html: &mut S
                 }
                 None => None,
             };
-            let text = if conds.is_empty() {
+            let text = if conds.is_empty() && fails_in[first] < crate::analysis::regions::MIN_BOX_FAILURES as u64 {
                 format!(
-                    "{}: failures are spread over the whole varied range ({} of {} runs fail, {d} %); no region isolates them.",
-                    g.name, fails_in[first], runs_in[first]
+                    "{}: only {} of {} runs fail, too few to isolate a region (a box needs {} failures).",
+                    g.name,
+                    fails_in[first],
+                    runs_in[first],
+                    crate::analysis::regions::MIN_BOX_FAILURES
+                )
+            } else if conds.is_empty() {
+                format!(
+                    "{}: failures are spread over the whole varied range ({} of {} runs fail, {d} %); no region of at least {} \
+                     failures isolates them.",
+                    g.name,
+                    fails_in[first],
+                    runs_in[first],
+                    crate::analysis::regions::MIN_BOX_FAILURES
                 )
             } else {
                 format!(
