@@ -126,9 +126,71 @@ fn noise_colour(f: f64) -> HSLColor {
 }
 
 /// Colour of a goodness `f ∈ [0, 1]`: red (0) to green (1).
-fn good_colour(f: f64) -> RGBColor {
-    let (r, g, b) = HSLColor(0.33 * f.clamp(0.0, 1.0), 0.7, 0.6).rgb();
-    RGBColor(r, g, b)
+/// Viridis (matplotlib's perceptually uniform map) at `f ∈ [0, 1]`, by
+/// linear interpolation between nine of its colours: dark violet at 0,
+/// yellow at 1, readable in grey and by colour-blind eyes.
+fn viridis(f: f64) -> RGBColor {
+    const STOPS: [(u8, u8, u8); 9] = [
+        (68, 1, 84),
+        (71, 45, 123),
+        (59, 82, 139),
+        (44, 114, 142),
+        (33, 145, 140),
+        (40, 174, 128),
+        (94, 201, 98),
+        (173, 220, 48),
+        (253, 231, 37),
+    ];
+    let x = if f.is_finite() { f.clamp(0.0, 1.0) } else { 0.0 } * 8.0;
+    let i = (x.floor() as usize).min(7);
+    let t = x - i as f64;
+    let mix = |a: u8, b: u8| (a as f64 + t * (b as f64 - a as f64)).round() as u8;
+    let (a, b) = (STOPS[i], STOPS[i + 1]);
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+/// Black or white, whichever reads on `c`.
+fn ink_on(c: RGBColor) -> RGBColor {
+    let lum = 0.299 * c.0 as f64 + 0.587 * c.1 as f64 + 0.114 * c.2 as f64;
+    if lum > 128.0 { BLACK } else { WHITE }
+}
+
+/// A vertical colour bar of [`viridis`] from `lo` (bottom) to `hi` (top);
+/// `reversed`, yellow at `lo` (as for an error, where small is good).
+fn colour_bar<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    lo: f64,
+    hi: f64,
+    label: &str,
+    reversed: bool,
+) -> Drawn {
+    let mut chart = ChartBuilder::on(area)
+        .margin_top(40)
+        .margin_bottom(60)
+        .margin_right(10)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..1.0, lo..hi)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .disable_y_mesh()
+        .disable_x_axis()
+        .y_desc(label)
+        .label_style((FONT, 13))
+        .y_label_formatter(&ticker(lo, hi))
+        .draw()
+        .map_err(e)?;
+    let steps = 64;
+    chart
+        .draw_series((0..steps).map(|s| {
+            let (a, b) = (s as f64 / steps as f64, (s + 1) as f64 / steps as f64);
+            let f = (a + b) / 2.0;
+            let colour = viridis(if reversed { 1.0 - f } else { f });
+            Rectangle::new([(0.0, lo + a * (hi - lo)), (1.0, lo + b * (hi - lo))], colour.filled())
+        }))
+        .map_err(e)?;
+    Ok(())
 }
 
 /// Lines of explanatory text in a panel.
@@ -341,15 +403,21 @@ pub fn heatmap<DB: DrawingBackend>(
         v.sort_by(f64::total_cmp);
         (!v.is_empty()).then(|| v[v.len() / 2])
     };
-    // Colour scale of the error: red at the tolerance (or at the worst cell without one).
+    // Colour scale of the error: darkest at the tolerance (or at the worst cell without one).
     let red_at = bound
         .filter(|b| *b > 0.0)
         .unwrap_or_else(|| cells.iter().filter_map(|c| median(c)).fold(0.0, f64::max))
         .max(1e-12);
-    for (panel, which) in panels.iter().zip([0, 1]) {
+    for (whole, which) in panels.iter().zip([0, 1]) {
+        let (panel, bar) = whole.split_horizontally(whole.dim_in_pixel().0 as i32 - 110);
+        match which {
+            0 => colour_bar(&bar, 0.0, 1.0, "pass rate", false)?,
+            _ => colour_bar(&bar, 0.0, red_at, "median |error| max (N)", true)?,
+        }
+        let panel = &panel;
         let caption = match (which, bound) {
             (0, _) => "pass rate (runs per cell in brackets)".to_string(),
-            (_, Some(b)) => format!("median steady-state |error| max (N), red at the tolerance {b}"),
+            (_, Some(b)) => format!("median steady-state |error| max (N), dark at the tolerance {b}"),
             _ => "median steady-state |error| max (N)".to_string(),
         };
         let x = axis(ke[0], ke[nk], "wall stiffness (N/m)");
@@ -357,14 +425,16 @@ pub fn heatmap<DB: DrawingBackend>(
         for a in 0..nk {
             for b in 0..nn {
                 let c = &cells[a * nn + b];
+                // Viridis: yellow where the controller does well (a high pass
+                // rate, a small error), dark violet at or past the tolerance.
                 let (fill, text) = if c.is_empty() {
                     (RGBColor(235, 235, 235), "–".to_string())
                 } else if which == 0 {
                     let rate = c.iter().filter(|&&i| runs.pass[i]).count() as f64 / c.len() as f64;
-                    (good_colour(rate), format!("{} ({})", crate::analysis::sig3(rate), c.len()))
+                    (viridis(rate), format!("{} ({})", crate::analysis::sig3(rate), c.len()))
                 } else {
                     match median(c) {
-                        Some(m) => (good_colour(1.0 - m / red_at), crate::analysis::sig3(m)),
+                        Some(m) => (viridis(1.0 - m / red_at), crate::analysis::sig3(m)),
                         None => (RGBColor(200, 200, 200), "none".to_string()),
                     }
                 };
@@ -375,10 +445,12 @@ pub fn heatmap<DB: DrawingBackend>(
                     .draw_series([Rectangle::new([(ke[a], ne[b]), (ke[a + 1], ne[b + 1])], WHITE.stroke_width(1))])
                     .map_err(e)?;
                 let centre = ((ke[a] + ke[a + 1]) / 2.0, (ne[b] + ne[b + 1]) / 2.0);
-                let style = TextStyle::from((FONT, 15).into_font()).pos(plotters::style::text_anchor::Pos::new(
-                    plotters::style::text_anchor::HPos::Center,
-                    plotters::style::text_anchor::VPos::Center,
-                ));
+                let ink = ink_on(fill);
+                let style =
+                    TextStyle::from((FONT, 15).into_font()).color(&ink).pos(plotters::style::text_anchor::Pos::new(
+                        plotters::style::text_anchor::HPos::Center,
+                        plotters::style::text_anchor::VPos::Center,
+                    ));
                 chart.draw_series([Text::new(text, centre, style)]).map_err(e)?;
             }
         }
