@@ -114,3 +114,25 @@ pub fn skipped(what: &str) {
         let _ = writeln!(f, "SKIPPED: {what}");
     }
 }
+
+/// Writes each case's study text to `bad.toml` in `dir` and runs every
+/// command of `commands` (which name `bad.toml` and `--out out`): each must
+/// exit 2 with one line naming the file, the case's key and reason, print no
+/// number in a long form, and write nothing.
+pub fn assert_refused(dir: &Path, cases: Vec<(String, &str, &str)>, commands: &[&[&str]]) {
+    for (i, (body, key, reason)) in cases.into_iter().enumerate() {
+        study_file(dir, "bad.toml", &body);
+        for cmd in commands {
+            let o = run_in(dir, cmd);
+            let msg = text(&o);
+            assert_eq!(o.status.code(), Some(2), "case {i} ({key}), {cmd:?}: {msg}");
+            assert!(
+                msg.contains("bad.toml") && msg.contains(key) && msg.contains(reason),
+                "case {i}: `{key}` / `{reason}` in: {msg}"
+            );
+            assert_eq!(msg.trim().lines().count(), 1, "case {i}: one line: {msg}");
+            assert!(!msg.contains("00000000000000000000"), "case {i}: a number in long form: {msg}");
+            assert!(!dir.join("out").exists(), "case {i}: something was written");
+        }
+    }
+}

@@ -302,17 +302,7 @@ fn bad_design_input_is_refused_naming_file_gain_set_key_and_reason() {
             "did you mean `admittance_mass`",
         ),
     ];
-    for (i, (body, key, reason)) in cases.into_iter().enumerate() {
-        study_file(dir.path(), "bad.toml", &body);
-        let o = run_in(dir.path(), &["run", "bad.toml", "--out", "out"]);
-        let msg = text(&o);
-        assert_eq!(o.status.code(), Some(2), "case {i}: {msg}");
-        assert!(
-            msg.contains("bad.toml") && msg.contains(key) && msg.contains(reason),
-            "case {i}: `{key}`/`{reason}` in {msg}"
-        );
-        assert!(!dir.path().join("out").exists());
-    }
+    crate::common::assert_refused(dir.path(), cases, &[&["run", "bad.toml", "--out", "out"]]);
     // Flags of another design are refused with the reason.
     for (args, want) in [
         (vec!["simulate", "--design", "admittance", "--force-ki", "2"], "--force-ki"),

@@ -75,20 +75,11 @@ fn bad_studies() -> Vec<(String, &'static str, &'static str)> {
 #[test]
 fn bad_study_files_are_refused_before_any_work() {
     let dir = tempfile::tempdir().unwrap();
-    for (i, (body, key, reason)) in bad_studies().into_iter().enumerate() {
-        study_file(dir.path(), "bad.toml", &body);
-        for cmd in [vec!["run", "bad.toml", "--out", "out"], vec!["check", "bad.toml", "--out", "out"]] {
-            let o = run_in(dir.path(), &cmd);
-            let msg = text(&o);
-            assert_eq!(o.status.code(), Some(2), "case {i} ({key}): {msg}");
-            assert!(
-                msg.contains("bad.toml") && msg.contains(key) && msg.contains(reason),
-                "case {i}: `{key}` / `{reason}` in: {msg}"
-            );
-            assert_eq!(msg.trim().lines().count(), 1, "case {i}: one line: {msg}");
-            assert!(!dir.path().join("out").exists(), "case {i}: something was written");
-        }
-    }
+    crate::common::assert_refused(
+        dir.path(),
+        bad_studies(),
+        &[&["run", "bad.toml", "--out", "out"], &["check", "bad.toml", "--out", "out"]],
+    );
 }
 
 #[test]
@@ -334,18 +325,7 @@ fn the_second_hostile_tests_bad_numbers_are_refused_with_the_limit() {
         ),
         (varying("model_stiffness", "values = [1e-300, 60000.0]"), "vary.model_stiffness", "not finite"),
     ];
-    for (i, (body, key, reason)) in cases.into_iter().enumerate() {
-        study_file(dir.path(), "bad.toml", &body);
-        let o = run_in(dir.path(), &["run", "bad.toml", "--out", "out"]);
-        let msg = text(&o);
-        assert_eq!(o.status.code(), Some(2), "case {i}: {msg}");
-        assert!(
-            msg.contains("bad.toml") && msg.contains(key) && msg.contains(reason),
-            "case {i}: `{key}`/`{reason}` in {msg}"
-        );
-        assert!(!msg.contains("00000000000000000000"), "case {i}: a number in long form: {msg}");
-        assert!(!dir.path().join("out").exists());
-    }
+    crate::common::assert_refused(dir.path(), cases, &[&["run", "bad.toml", "--out", "out"]]);
     study_file(dir.path(), "w.toml", &varying("wall_stiffness", "uniform = [6000.0, 60000.0]"));
     let o = run_in(dir.path(), &["search", "w.toml", "--budget", "1000000000000", "--out", "out"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));

@@ -82,17 +82,7 @@ fn bad_tune_tables_are_refused_before_anything_runs() {
         (good.replace("budget = 30", "budget = 30\nbudgett = 3"), "tune.budgett", "did you mean `budget`"),
         (good.replace("force_kp = [0.0, 3.0]", "position_zeta = [-1.0, 3.0]"), "tune.gains.position_zeta", ">= 0"),
     ];
-    for (i, (body, key, reason)) in cases.into_iter().enumerate() {
-        study_file(dir.path(), "bad.toml", &body);
-        let o = run_in(dir.path(), &["tune", "bad.toml", "--out", "out", "--no-report"]);
-        let msg = text(&o);
-        assert_eq!(o.status.code(), Some(2), "case {i}: {msg}");
-        assert!(
-            msg.contains("bad.toml") && msg.contains(key) && msg.contains(reason),
-            "case {i}: `{key}`/`{reason}` in {msg}"
-        );
-        assert!(!dir.path().join("out").exists(), "case {i} wrote before refusing");
-    }
+    crate::common::assert_refused(dir.path(), cases, &[&["tune", "bad.toml", "--out", "out", "--no-report"]]);
     study_file(dir.path(), "ok.toml", &good);
     let o = run_in(dir.path(), &["tune", "ok.toml", "--budget", "5", "--out", "out"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
