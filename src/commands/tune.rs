@@ -91,12 +91,18 @@ fn cache_name(generation: u64) -> String {
     format!("generation-{generation:06}.json")
 }
 
+/// Whether `e` is one of the cache's generation files (a regular file named
+/// as [`cache_name`] names them): the only files a tune reads or removes there.
+fn is_generation(e: &std::fs::DirEntry) -> bool {
+    let name = e.file_name().to_string_lossy().into_owned();
+    name.starts_with("generation-") && name.ends_with(".json") && e.file_type().is_ok_and(|t| t.is_file())
+}
+
 fn load_cache(dir: &Path, hash: &str) -> HashMap<Vec<u64>, (f64, u64)> {
     let mut out = HashMap::new();
     let Ok(entries) = std::fs::read_dir(dir) else { return out };
     for e in entries.flatten() {
-        let name = e.file_name().to_string_lossy().into_owned();
-        if !(name.starts_with("generation-") && name.ends_with(".json") && e.file_type().is_ok_and(|t| t.is_file())) {
+        if !is_generation(&e) {
             continue;
         }
         let Ok(text) = std::fs::read_to_string(e.path()) else { continue };
@@ -390,11 +396,8 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     rd.commit(&files, &obsolete, results::MANIFEST, manifest).map_err(refusal)?;
     // The cache is spent: remove the tool's own generation files, then the folder if empty.
     if let Ok(es) = std::fs::read_dir(&cache_dir) {
-        for e in es.flatten() {
-            let n = e.file_name().to_string_lossy().into_owned();
-            if n.starts_with("generation-") && n.ends_with(".json") && e.file_type().is_ok_and(|t| t.is_file()) {
-                let _ = std::fs::remove_file(e.path());
-            }
+        for e in es.flatten().filter(is_generation) {
+            let _ = std::fs::remove_file(e.path());
         }
     }
     let _ = std::fs::remove_dir(&cache_dir);

@@ -12,6 +12,12 @@ pub(crate) mod x86;
 
 pub use params::{PARAMS, ParamKind, ParamSpec, Scenario, ScenarioError, value_column};
 
+/// `v` for a message: shortest round-trip form, in exponent form when very
+/// large or small (1e308, not 309 digits).
+pub fn short(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && (v.abs() >= 1e9 || v.abs() < 1e-6) { format!("{v:e}") } else { format!("{v}") }
+}
+
 /// A 3-vector (joint or task space).
 pub type Vec3<T> = [T; 3];
 /// A row-major 3×3 matrix.

@@ -107,9 +107,7 @@ impl Reference {
             let finite = r.q.iter().chain(&r.qd).chain(&r.qdd).all(|v| v.is_finite());
             if !finite {
                 let delta = s.desired_force / s.model_stiffness;
-                let short = |v: f64| {
-                    if v.abs() >= 1e9 || (v != 0.0 && v.abs() < 1e-6) { format!("{v:e}") } else { format!("{v}") }
-                };
+                let short = crate::model::short;
                 return Err(ReferenceError::NotFinite {
                     t,
                     reach: short(s.x_start + s.approach_distance + delta),

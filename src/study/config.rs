@@ -187,11 +187,7 @@ pub const NORMAL_REACH: f64 = 38.5;
 /// study says so with `uniform`.
 pub const MAX_NORMAL_STD_RATIO: f64 = 1e6;
 
-/// `v` for a message: shortest round-trip form, in exponent form when very
-/// large or small (1e308, not 309 digits).
-pub fn short(v: f64) -> String {
-    if v != 0.0 && v.is_finite() && (v.abs() >= 1e9 || v.abs() < 1e-6) { format!("{v:e}") } else { format!("{v}") }
-}
+pub use crate::model::short;
 
 /// The least search or tuning budget per searched dimension.
 pub const MIN_BUDGET_PER_DIM: u64 = 10;
