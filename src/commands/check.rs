@@ -37,11 +37,15 @@ impl Failure {
     pub fn message(&self) -> String {
         self.violations
             .iter()
-            .map(|v| match (v.metric.as_str(), v.value) {
-                ("diverged", _) => "diverged".to_string(),
-                (m, None) => format!("{m} = null (never reached), bound {}", v.bound),
-                (m, Some(x)) if v.bound == 0.0 => format!("{m} = {x} exceeds 0"),
-                (m, Some(x)) => format!("{m} = {x} exceeds {} ({:.2}x)", v.bound, v.severity()),
+            .map(|v| match *v {
+                Violation::Diverged => "diverged".to_string(),
+                Violation::Bound { metric, value: None, bound } => {
+                    format!("{metric} = null (never reached), bound {bound}")
+                }
+                Violation::Bound { metric, value: Some(x), bound: 0.0 } => format!("{metric} = {x} exceeds 0"),
+                Violation::Bound { metric, value: Some(x), bound } => {
+                    format!("{metric} = {x} exceeds {bound} ({:.2}x)", v.severity())
+                }
             })
             .collect::<Vec<_>>()
             .join("; ")
@@ -168,10 +172,8 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
     let passed = n - failures.len() as u64;
     let conf = study.tolerance.confidence;
     let (lo, hi) = wilson(passed, n, conf);
-    let ok = match study.tolerance.min_pass_rate {
-        Some(min) => lo > min,
-        None => failures.is_empty(),
-    };
+    let verdict = study.tolerance.verdict(passed, n, (lo, hi));
+    let ok = verdict.holds;
     let mut text = String::new();
     // One line per gain set, then the pooled line.
     if study.gains.len() > 1 {
@@ -197,12 +199,12 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
             }
         }
     }
-    let bounds: Vec<String> = study.tolerance.bounds.iter().map(|(m, b)| format!("|{m}| <= {b}")).collect();
+    let bounds = study.tolerance.describe("<=", ", ");
     let _ = writeln!(
         text,
         "{}: {passed} of {n} runs pass ({}; not diverged); pass rate {:.4}, {:.0} % Wilson interval [{lo:.4}, {hi:.4}]",
         study.name,
-        if bounds.is_empty() { "no bounds".to_string() } else { bounds.join(", ") },
+        if bounds.is_empty() { "no bounds".to_string() } else { bounds },
         passed as f64 / n.max(1) as f64,
         conf * 100.0
     );
@@ -228,20 +230,7 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
             failures.len()
         );
     }
-    match study.tolerance.min_pass_rate {
-        Some(min) => {
-            let _ = writeln!(
-                text,
-                "gate: lower {:.0} % Wilson bound {lo:.4} {} min_pass_rate {min} → {}",
-                conf * 100.0,
-                if lo > min { ">" } else { "<=" },
-                if ok { "PASS" } else { "FAIL" }
-            );
-        }
-        None => {
-            let _ = writeln!(text, "gate: every run must pass → {}", if ok { "PASS" } else { "FAIL" });
-        }
-    }
+    let _ = writeln!(text, "gate: {}", verdict.line());
     if let Some(path) = &opts.junit {
         let by_run: std::collections::HashMap<u64, &Failure> = failures.iter().map(|f| (f.run, f)).collect();
         let cases: Vec<JunitCase> = rows

@@ -12,7 +12,7 @@ use serde::Serialize;
 use super::check::{CheckReport, Failure, write_junit};
 use super::{input_err, load_study, open_results, read_rows};
 use crate::analysis::compare::{self as cmp, Arm, CompareSettings, Comparison, sig3, sig3_opt};
-use crate::metrics::METRIC_NAMES;
+use crate::metrics::Metric;
 use crate::output::junit::JunitCase;
 use crate::sim::RunOutcome;
 use crate::study::{Plan, RunRow, Study, Tolerance};
@@ -93,9 +93,9 @@ impl Side {
         Arm {
             point: self.runs.iter().map(|r| r.point).collect(),
             pass: self.runs.iter().map(|r| tol.passes(&r.outcome)).collect(),
-            metrics: METRIC_NAMES
+            metrics: Metric::ALL
                 .iter()
-                .map(|m| (*m, self.runs.iter().map(|r| r.outcome.metrics.get(m)).collect()))
+                .map(|&m| (m.name(), self.runs.iter().map(|r| r.outcome.metrics.get(m)).collect()))
                 .collect(),
         }
     }
@@ -535,26 +535,19 @@ pub fn baseline_check(
     if let Some(min) = study.tolerance.min_pass_rate {
         let n = rows.len() as u64;
         let passed = rows.iter().filter(|r| r.pass).count() as u64;
-        let (lo, _) = crate::analysis::wilson(passed, n, study.tolerance.confidence);
-        ok &= lo > min;
-        if lo <= min {
+        let verdict =
+            study.tolerance.verdict(passed, n, crate::analysis::wilson(passed, n, study.tolerance.confidence));
+        ok &= verdict.holds;
+        if !verdict.holds {
             failed.push(format!(
                 "the lower {:.0} % Wilson bound of the pass rate, {}, is not above min_pass_rate {min}",
                 study.tolerance.confidence * 100.0,
-                sig3(lo)
+                sig3(verdict.interval.0)
             ));
         }
-        let start = text.len();
-        let _ = writeln!(
-            text,
-            "min_pass_rate: lower {:.0} % Wilson bound {} {} {min} → {}",
-            study.tolerance.confidence * 100.0,
-            sig3(lo),
-            if lo > min { ">" } else { "≤" },
-            if lo > min { "PASS" } else { "FAIL" }
-        );
-        let line = text[start..].trim().to_string();
-        case(&study.name, "min_pass_rate", (lo <= min).then(|| (line.clone(), line)));
+        let line = format!("min_pass_rate: {}", verdict.line());
+        let _ = writeln!(text, "{line}");
+        case(&study.name, "min_pass_rate", (!verdict.holds).then(|| (line.clone(), line)));
     }
     if ok {
         let _ = writeln!(text, "gate: no regression against the baseline → PASS");

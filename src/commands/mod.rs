@@ -40,7 +40,7 @@ pub use crate::output::manifest::{Manifest, utc_iso};
 use crate::output::read_parquet;
 pub use crate::study::shard::{SCHEDULER_VARS, Shard};
 
-use crate::metrics::{METRIC_NAMES, Metrics};
+use crate::metrics::{Metric, Metrics};
 use crate::output::results::{self, ResultsError};
 use crate::sim::RunOutcome;
 use crate::study::{Study, StudyError};
@@ -93,10 +93,13 @@ pub fn fmt_value(v: Option<f64>) -> String {
 /// The metrics of one outcome, one `name value` line each.
 pub fn metrics_table(o: &RunOutcome) -> String {
     let mut s = String::new();
-    for name in METRIC_NAMES {
-        let _ = writeln!(s, "{name:<22} {}", fmt_value(o.metrics.get(name)));
+    for &m in Metric::ALL {
+        let _ = writeln!(s, "{:<22} {}", m.name(), fmt_value(o.metrics.get(m)));
     }
-    let _ = writeln!(s, "{:<22} {}", "diverged", o.diverged);
+    let _ = writeln!(s, "{:<22} {}", "diverged", o.diverged());
+    if let Some(why) = o.failure() {
+        let _ = writeln!(s, "{:<22} {why}", "status");
+    }
     s
 }
 
@@ -116,9 +119,9 @@ pub struct TableRow {
 
 /// Every row of a runs table (each column read once).
 pub fn table_rows(df: &DataFrame) -> Result<Vec<TableRow>> {
-    let mut metric_cols = std::collections::HashMap::new();
-    for name in METRIC_NAMES {
-        metric_cols.insert(name, df.column(name)?.cast(&DataType::Float64)?.f64()?.clone());
+    let mut metric_cols = Vec::new();
+    for &m in Metric::ALL {
+        metric_cols.push(df.column(m.name())?.cast(&DataType::Float64)?.f64()?.clone());
     }
     let (runs, seeds) = (df.column("run")?.u64()?, df.column("seed")?.u64()?);
     let names = df.column("gain_set")?.str()?;
@@ -128,10 +131,10 @@ pub fn table_rows(df: &DataFrame) -> Result<Vec<TableRow>> {
             run: runs.get(i).unwrap_or(0),
             seed: seeds.get(i).unwrap_or(0),
             gain_set: names.get(i).unwrap_or("").to_string(),
-            outcome: RunOutcome {
-                metrics: Metrics::from_values(|name| metric_cols[name].get(i)),
-                diverged: diverged.get(i).unwrap_or(false),
-            },
+            outcome: RunOutcome::read_back(
+                Metrics::from_values(|m| metric_cols[m.index()].get(i)),
+                diverged.get(i).unwrap_or(false),
+            ),
             pass: pass.get(i).unwrap_or(false),
         })
         .collect())
@@ -243,7 +246,7 @@ pub(crate) fn check_rows(table: &Path, rows: &[TableRow], study: &Study, range: 
 
 /// A comparable bit pattern of an outcome.
 pub fn bits(o: &RunOutcome) -> Vec<Option<u64>> {
-    let mut v: Vec<Option<u64>> = METRIC_NAMES.iter().map(|m| o.metrics.get(m).map(f64::to_bits)).collect();
-    v.push(Some(u64::from(o.diverged)));
+    let mut v: Vec<Option<u64>> = Metric::ALL.iter().map(|&m| o.metrics.get(m).map(f64::to_bits)).collect();
+    v.push(Some(u64::from(o.diverged())));
     v
 }

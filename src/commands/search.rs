@@ -15,6 +15,7 @@ use crate::output::write_parquet_file;
 use crate::search::{
     Method, SearchBox, Worst, check_budget, noise_seeds, search_gain, simulate_command, violated, worst_of,
 };
+use crate::study::tolerance::names;
 use crate::study::{Study, StudyError};
 
 /// Options of `search`.
@@ -164,7 +165,7 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
                 "  {:<7} worst margin {:.4} ({}) after {} of {} evaluations{}\n          at {}\n          {}",
                 m.name(),
                 r.objective,
-                if v.is_empty() { "within tolerance".to_string() } else { format!("violates {}", v.join(", ")) },
+                if v.is_empty() { "within tolerance".to_string() } else { format!("violates {}", names(&v)) },
                 w.evaluations,
                 w.budget,
                 w.first_failure.map_or_else(String::new, |n| format!("; first failure after {n}")),
@@ -200,7 +201,7 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
         .threads(super::run::threads_used(opts.threads)?)
         .counts(
             records.iter().filter(|r| r.objective <= 0.0).count() as u64,
-            records.iter().filter(|r| r.outcome.diverged).count() as u64,
+            records.iter().filter(|r| r.outcome.diverged()).count() as u64,
         );
     results::commit(&dir, &files, &[], SEARCH_MANIFEST, manifest).map_err(refusal)?;
     drop(_lock);

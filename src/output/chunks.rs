@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use super::results::{self, ResultsError, file_hash, temp_path, write_atomic};
 use super::{RunsBuilder, parquet_writer, write_parquet_file};
-use crate::metrics::{METRIC_NAMES, Metrics};
+use crate::metrics::{Metric, Metrics};
 use crate::sim::RunOutcome;
 use crate::study::{Plan, RowSink, RunRow, SinkError, Study};
 
@@ -70,32 +70,30 @@ const CHUNK_ZSTD_LEVEL: i32 = 1;
 /// The bytes of `rows` in a chunk file: [`CHUNK_MAGIC`], then Zstd of each
 /// row in turn: run, seed (u64), gain set (u32), flags (u8: 1 diverged, 2
 /// pass), a u16 mask of the metrics present (bit `i` for
-/// `METRIC_NAMES[i]`), then each present metric (f64, `contact_losses`
-/// u32), all little-endian. Every value of a row is kept exactly (bit for
-/// bit), so the assembled table is the one the rows give.
+/// `Metric::ALL[i]`), then each present metric (f64, a count u32), all
+/// little-endian. Every value of a row is kept exactly (bit for bit), so the
+/// assembled table is the one the rows give.
 pub fn encode_rows(rows: &[RunRow]) -> std::io::Result<Vec<u8>> {
     let mut raw = Vec::with_capacity(rows.len() * 96);
     for r in rows {
         raw.extend_from_slice(&r.run.to_le_bytes());
         raw.extend_from_slice(&r.seed.to_le_bytes());
         raw.extend_from_slice(&(r.gain as u32).to_le_bytes());
-        raw.push(u8::from(r.outcome.diverged) | (u8::from(r.pass) << 1));
+        raw.push(u8::from(r.outcome.diverged()) | (u8::from(r.pass) << 1));
         let m = &r.outcome.metrics;
         let mut mask = 0u16;
-        for (i, name) in METRIC_NAMES.iter().enumerate() {
-            let present = if *name == "contact_losses" { m.contact_losses.is_some() } else { m.get(name).is_some() };
-            if present {
-                mask |= 1 << i;
+        for &metric in Metric::ALL {
+            if m.get(metric).is_some() {
+                mask |= 1 << metric.index();
             }
         }
         raw.extend_from_slice(&mask.to_le_bytes());
-        for name in METRIC_NAMES {
-            if name == "contact_losses" {
-                if let Some(v) = m.contact_losses {
-                    raw.extend_from_slice(&v.to_le_bytes());
-                }
-            } else if let Some(v) = m.get(name) {
-                raw.extend_from_slice(&v.to_le_bytes());
+        for &metric in Metric::ALL {
+            match m.get(metric) {
+                // A count is a `u32`, so the conversion back is exact.
+                Some(v) if metric.is_count() => raw.extend_from_slice(&(v as u32).to_le_bytes()),
+                Some(v) => raw.extend_from_slice(&v.to_le_bytes()),
+                None => {}
             }
         }
     }
@@ -104,31 +102,11 @@ pub fn encode_rows(rows: &[RunRow]) -> std::io::Result<Vec<u8>> {
     Ok(out)
 }
 
-fn set_metric(m: &mut Metrics, name: &str, v: f64) {
-    let slot = match name {
-        "contact_time" => &mut m.contact_time,
-        "engage_time" => &mut m.engage_time,
-        "rise_time" => &mut m.rise_time,
-        "peak_force" => &mut m.peak_force,
-        "overshoot_pct" => &mut m.overshoot_pct,
-        "settling_time" => &mut m.settling_time,
-        "ss_error_mean" => &mut m.ss_error_mean,
-        "ss_error_rms" => &mut m.ss_error_rms,
-        "ss_error_max_abs" => &mut m.ss_error_max_abs,
-        "joint1_error_max_deg" => &mut m.joint1_error_max_deg,
-        "joint2_error_max_mm" => &mut m.joint2_error_max_mm,
-        "joint3_error_max_deg" => &mut m.joint3_error_max_deg,
-        "joint3_settle_time" => &mut m.joint3_settle_time,
-        other => unreachable!("{other} is not an f64 metric"),
-    };
-    *slot = Some(v);
-}
-
 /// The rows of a chunk file's bytes (see [`encode_rows`]); `runs` rows are
 /// expected.
 pub fn decode_rows(bytes: &[u8], runs: usize) -> Result<Vec<RunRow>, String> {
     let body = bytes.strip_prefix(CHUNK_MAGIC.as_slice()).ok_or("not a forcesweep chunk file")?;
-    let raw = zstd::bulk::decompress(body, runs * (8 + 8 + 4 + 1 + 2 + 8 * METRIC_NAMES.len()))
+    let raw = zstd::bulk::decompress(body, runs * (8 + 8 + 4 + 1 + 2 + 8 * Metric::ALL.len()))
         .map_err(|e| format!("cannot decompress: {e}"))?;
     let mut at = 0usize;
     let mut take = |n: usize| -> Result<&[u8], String> {
@@ -145,18 +123,18 @@ pub fn decode_rows(bytes: &[u8], runs: usize) -> Result<Vec<RunRow>, String> {
         let flags = take(1)?[0];
         let mask = u16::from_le_bytes(take(2)?.try_into().expect("2 bytes"));
         let mut m = Metrics::default();
-        for (i, name) in METRIC_NAMES.iter().enumerate() {
-            if mask & (1 << i) == 0 {
+        for &metric in Metric::ALL {
+            if mask & (1 << metric.index()) == 0 {
                 continue;
             }
-            if *name == "contact_losses" {
-                m.contact_losses = Some(u32::from_le_bytes(take(4)?.try_into().expect("4 bytes")));
+            let v = if metric.is_count() {
+                f64::from(u32::from_le_bytes(take(4)?.try_into().expect("4 bytes")))
             } else {
-                let v = f64::from_bits(u64_of(take(8)?));
-                set_metric(&mut m, name, v);
-            }
+                f64::from_bits(u64_of(take(8)?))
+            };
+            m.set(metric, Some(v));
         }
-        let outcome = RunOutcome { metrics: m, diverged: flags & 1 != 0 };
+        let outcome = RunOutcome::read_back(m, flags & 1 != 0);
         rows.push(RunRow { run, seed, gain, outcome, pass: flags & 2 != 0 });
     }
     if at != raw.len() {
@@ -294,7 +272,7 @@ impl ChunkWriter {
             bytes: bytes.len() as u64,
             content_hash: blake3::hash(&bytes).to_hex().to_string(),
             passed: rows.iter().filter(|r| r.pass).count() as u64,
-            diverged: rows.iter().filter(|r| r.outcome.diverged).count() as u64,
+            diverged: rows.iter().filter(|r| r.outcome.diverged()).count() as u64,
         };
         if let Err(e) = std::fs::rename(&tmp, &path) {
             let _ = std::fs::remove_file(&tmp);

@@ -20,7 +20,7 @@ use std::path::Path;
 use polars::prelude::*;
 
 use crate::analysis::wilson;
-use crate::metrics::METRIC_NAMES;
+use crate::metrics::{METRIC_NAMES, Metric};
 use crate::model::{PARAMS, ParamKind, Scenario};
 use crate::sim::TraceRow;
 use crate::study::{Plan, RunRow, Study};
@@ -77,8 +77,8 @@ pub fn runs_schema(study: &Study) -> Vec<(String, DataType)> {
         let kind = PARAMS.iter().find(|p| name.starts_with(p.name)).map(|p| p.kind);
         cols.push((name, if kind == Some(ParamKind::Count) { DataType::UInt32 } else { DataType::Float64 }));
     }
-    for m in METRIC_NAMES {
-        cols.push((m.to_string(), if m == "contact_losses" { DataType::UInt32 } else { DataType::Float64 }));
+    for &m in Metric::ALL {
+        cols.push((m.name().to_string(), if m.is_count() { DataType::UInt32 } else { DataType::Float64 }));
     }
     cols.push(("diverged".into(), DataType::Boolean));
     cols.push(("pass".into(), DataType::Boolean));
@@ -118,9 +118,8 @@ pub struct RunsBuilder<'a> {
     seed: Vec<u64>,
     gain: Vec<u32>,
     values: Vec<Vec<f64>>,
-    /// Per `f64` metric its values (0 where null) and whether each is set.
+    /// Per metric its values (0 where null) and whether each is set.
     metrics: Vec<(Vec<f64>, Vec<bool>)>,
-    losses: (Vec<u32>, Vec<bool>),
     diverged: Vec<bool>,
     pass: Vec<bool>,
     last: Option<(u64, Scenario)>,
@@ -137,10 +136,7 @@ impl<'a> RunsBuilder<'a> {
             seed: Vec::with_capacity(capacity),
             gain: Vec::with_capacity(capacity),
             values: (0..n_cols).map(|_| Vec::with_capacity(capacity)).collect(),
-            metrics: (0..METRIC_NAMES.len() - 1)
-                .map(|_| (Vec::with_capacity(capacity), Vec::with_capacity(capacity)))
-                .collect(),
-            losses: (Vec::with_capacity(capacity), Vec::with_capacity(capacity)),
+            metrics: Metric::ALL.iter().map(|_| (Vec::with_capacity(capacity), Vec::with_capacity(capacity))).collect(),
             diverged: Vec::with_capacity(capacity),
             pass: Vec::with_capacity(capacity),
             last: None,
@@ -173,20 +169,12 @@ impl<'a> RunsBuilder<'a> {
                     i += 1;
                 }
             }
-            let mut i = 0;
-            for m in METRIC_NAMES {
-                if m == "contact_losses" {
-                    let v = r.outcome.metrics.contact_losses;
-                    self.losses.0.push(v.unwrap_or(0));
-                    self.losses.1.push(v.is_some());
-                } else {
-                    let v = r.outcome.metrics.get(m);
-                    self.metrics[i].0.push(v.unwrap_or(0.0));
-                    self.metrics[i].1.push(v.is_some());
-                    i += 1;
-                }
+            for (&m, (values, set)) in Metric::ALL.iter().zip(&mut self.metrics) {
+                let v = r.outcome.metrics.get(m);
+                values.push(v.unwrap_or(0.0));
+                set.push(v.is_some());
             }
-            self.diverged.push(r.outcome.diverged);
+            self.diverged.push(r.outcome.diverged());
             self.pass.push(r.pass);
         }
     }
@@ -220,20 +208,28 @@ impl<'a> RunsBuilder<'a> {
                 cols.push(Column::new(name.into(), v));
             }
         }
-        let mut metrics = self.metrics.into_iter();
-        let mut losses = Some(self.losses);
-        for m in METRIC_NAMES {
-            if m == "contact_losses" {
-                let (v, set) = losses.take().expect("one contact_losses");
-                cols.push(nullable::<UInt32Type>(m, v, set));
+        for (&m, (v, set)) in Metric::ALL.iter().zip(self.metrics) {
+            if m.is_count() {
+                // Counts are u32, so the conversion back is exact.
+                let v = v.into_iter().map(|x| x as u32).collect();
+                cols.push(nullable::<UInt32Type>(m.name(), v, set));
             } else {
-                let (v, set) = metrics.next().expect("one per metric");
-                cols.push(nullable::<Float64Type>(m, v, set));
+                cols.push(nullable::<Float64Type>(m.name(), v, set));
             }
         }
         cols.push(Column::new("diverged".into(), self.diverged));
         cols.push(Column::new("pass".into(), self.pass));
         DataFrame::new(n, cols)
+    }
+}
+
+/// The column of metric `m` holding `values` (a count as `u32`, converted
+/// exactly).
+pub(crate) fn metric_column(m: Metric, values: impl Iterator<Item = Option<f64>>) -> Column {
+    if m.is_count() {
+        Column::new(m.name().into(), values.map(|v| v.map(|x| x as u32)).collect::<Vec<Option<u32>>>())
+    } else {
+        Column::new(m.name().into(), values.collect::<Vec<Option<f64>>>())
     }
 }
 
@@ -717,7 +713,7 @@ mod tests {
                     })
                 })
                 .collect();
-            if *m == "contact_losses" {
+            if Metric::ALL[mi].is_count() {
                 let v: Vec<Option<u32>> = v.iter().map(|v| v.map(|f| f.abs() as u32)).collect();
                 cols.push(Column::new((*m).into(), v));
             } else {

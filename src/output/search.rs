@@ -12,7 +12,7 @@ use std::path::Path;
 
 use polars::prelude::*;
 
-use crate::metrics::METRIC_NAMES;
+use crate::metrics::Metric;
 use crate::sim::RunOutcome;
 
 /// The table of every evaluation.
@@ -54,17 +54,10 @@ pub fn search_frame(params: &[String], records: &[SearchRecord]) -> PolarsResult
     }
     cols.push(Column::new("objective".into(), records.iter().map(|r| r.objective).collect::<Vec<f64>>()));
     cols.push(Column::new("seed".into(), records.iter().map(|r| r.seed).collect::<Vec<u64>>()));
-    for m in METRIC_NAMES {
-        cols.push(if m == "contact_losses" {
-            Column::new(
-                m.into(),
-                records.iter().map(|r| r.outcome.metrics.contact_losses).collect::<Vec<Option<u32>>>(),
-            )
-        } else {
-            Column::new(m.into(), records.iter().map(|r| r.outcome.metrics.get(m)).collect::<Vec<Option<f64>>>())
-        });
+    for &m in Metric::ALL {
+        cols.push(super::metric_column(m, records.iter().map(|r| r.outcome.metrics.get(m))));
     }
-    cols.push(Column::new("diverged".into(), records.iter().map(|r| r.outcome.diverged).collect::<Vec<bool>>()));
+    cols.push(Column::new("diverged".into(), records.iter().map(|r| r.outcome.diverged()).collect::<Vec<bool>>()));
     DataFrame::new(records.len(), cols)
 }
 
@@ -83,10 +76,7 @@ pub fn read_search(path: &Path, params: &[String]) -> PolarsResult<Vec<SearchRec
     let seed: Vec<u64> = df.column("seed")?.u64()?.iter().map(|x| x.unwrap_or(0)).collect();
     let objective = f64s("objective")?;
     let pcols: Vec<Vec<Option<f64>>> = params.iter().map(|p| f64s(p)).collect::<PolarsResult<_>>()?;
-    let mut mcols = std::collections::HashMap::new();
-    for m in METRIC_NAMES {
-        mcols.insert(m, f64s(m)?);
-    }
+    let mcols: Vec<Vec<Option<f64>>> = Metric::ALL.iter().map(|m| f64s(m.name())).collect::<PolarsResult<_>>()?;
     let diverged: Vec<bool> = df.column("diverged")?.bool()?.iter().map(|x| x.unwrap_or(false)).collect();
     Ok((0..df.height())
         .map(|i| SearchRecord {
@@ -96,10 +86,7 @@ pub fn read_search(path: &Path, params: &[String]) -> PolarsResult<Vec<SearchRec
             params: pcols.iter().map(|c| c[i].unwrap_or(f64::NAN)).collect(),
             objective: objective[i].unwrap_or(f64::NAN),
             seed: seed[i],
-            outcome: RunOutcome {
-                metrics: crate::metrics::Metrics::from_values(|m| mcols[m][i]),
-                diverged: diverged[i],
-            },
+            outcome: RunOutcome::read_back(crate::metrics::Metrics::from_values(|m| mcols[m.index()][i]), diverged[i]),
         })
         .collect())
 }

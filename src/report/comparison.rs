@@ -13,6 +13,7 @@ use super::Runs;
 use super::figures::{FONT, axis, e, frame, legend, span};
 use crate::analysis::compare::{Arm, CompareSettings, Comparison, Verdict, compare};
 use crate::analysis::{sig3, wilson};
+use crate::metrics::Metric;
 use crate::study::Study;
 
 /// One gain set's line in the opening.
@@ -34,7 +35,7 @@ pub(crate) struct Overview {
     /// Lines in descending pass rate (the best first).
     pub lines: Vec<Line>,
     /// Metric of the paired scatter, its label and bound.
-    pub metric: (&'static str, &'static str, Option<f64>),
+    pub metric: (Metric, &'static str, Option<f64>),
     /// The scatter's base (the study's first gain set, or the runner-up when
     /// that is the best) and candidate (the best).
     pub pair: (String, String),
@@ -104,9 +105,9 @@ pub(crate) fn overview(study: &Study, runs: &Runs) -> Option<Overview> {
         .find_map(|k| super::PLOTTED.iter().find(|(m, _)| m == k))
         .copied()
         .unwrap_or(super::PLOTTED[3]);
-    let bound = study.tolerance.bounds.get(metric.0).copied();
+    let bound = study.tolerance.bounds.get(&metric.0).copied();
     let base = if best == 0 { arms.len().min(2) - 1 } else { 0 };
-    let col = &runs.metrics[metric.0];
+    let col = runs.metric(metric.0);
     let by_point: HashMap<u64, usize> = arms[best].1.iter().map(|&i| (runs.run[i] / g, i)).collect();
     let points: Vec<(f64, f64)> = arms[base]
         .1

@@ -8,6 +8,7 @@ use plotters::prelude::*;
 
 use super::{PLOTTED, Runs, Shown};
 use crate::analysis::bins::{bin_of, data_edges};
+use crate::metrics::Metric;
 use crate::model::Scenario;
 
 type Drawn = Result<(), String>;
@@ -244,8 +245,8 @@ fn hist_panel<DB: DrawingBackend>(
     Ok(())
 }
 
-fn values_of(runs: &Runs, idx: &[usize], metric: &str) -> (Vec<f64>, usize) {
-    let col = &runs.metrics[metric];
+fn values_of(runs: &Runs, idx: &[usize], metric: Metric) -> (Vec<f64>, usize) {
+    let col = runs.metric(metric);
     let v: Vec<f64> = idx.iter().filter_map(|&i| col[i]).collect();
     let missing = idx.len() - v.len();
     (v, missing)
@@ -256,7 +257,7 @@ pub fn histograms<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     runs: &Runs,
     idx: &[usize],
-    bounds: &BTreeMap<String, f64>,
+    bounds: &BTreeMap<Metric, f64>,
     gain: &str,
 ) -> Drawn {
     root.fill(&WHITE).map_err(e)?;
@@ -267,7 +268,7 @@ pub fn histograms<DB: DrawingBackend>(
     let panels = area.split_evenly((2, 3));
     for (p, (m, label)) in panels.iter().zip(PLOTTED) {
         let (v, missing) = values_of(runs, idx, m);
-        hist_panel(p, label, &v, missing, bounds.get(m).copied())?;
+        hist_panel(p, label, &v, missing, bounds.get(&m).copied())?;
     }
     text_block(
         &panels[5],
@@ -287,7 +288,7 @@ pub fn scatter<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     runs: &Runs,
     idx: &[usize],
-    bounds: &BTreeMap<String, f64>,
+    bounds: &BTreeMap<Metric, f64>,
     gain: &str,
 ) -> Drawn {
     root.fill(&WHITE).map_err(e)?;
@@ -312,13 +313,13 @@ pub fn scatter<DB: DrawingBackend>(
         if by_stiffness { noise_colour((runs.noise[i] - nlo) / (nhi - nlo)) } else { noise_colour(0.0) }
     };
     for (p, (m, label)) in panels.iter().zip(PLOTTED) {
-        let col = &runs.metrics[m];
+        let col = runs.metric(m);
         let pts: Vec<(usize, f64)> = idx.iter().filter_map(|&i| col[i].map(|v| (i, v))).collect();
         if pts.is_empty() {
             message(p, label, "no values")?;
             continue;
         }
-        let bound = bounds.get(m).copied();
+        let bound = bounds.get(&m).copied();
         let (ylo, yhi) = span(pts.iter().map(|x| x.1), bound);
         let mut chart = frame(p, label, false, true, axis(xlo, xhi, xlabel), axis(ylo, yhi, label))?;
         chart.draw_series(pts.iter().map(|&(i, v)| Circle::new((xs[i], v), 3, shade(i).filled()))).map_err(e)?;
@@ -397,7 +398,7 @@ pub fn heatmap<DB: DrawingBackend>(
     for &i in idx {
         cells[bin(&ke, runs.stiffness[i]) * nn + bin(&ne, runs.noise[i])].push(i);
     }
-    let ss = &runs.metrics["ss_error_max_abs"];
+    let ss = runs.metric(Metric::SsErrorMaxAbs);
     let median = |c: &[usize]| {
         let mut v: Vec<f64> = c.iter().filter_map(|&i| ss[i]).collect();
         v.sort_by(f64::total_cmp);

@@ -12,14 +12,13 @@
 mod comparison;
 mod figures;
 
-use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 use polars::prelude::{DataFrame, DataType, PolarsError};
 
-use crate::metrics::METRIC_NAMES;
+use crate::metrics::Metric;
 use crate::output::read_parquet;
 use crate::output::results::{self, ResultsError};
 use crate::sim::TraceRow;
@@ -84,12 +83,12 @@ fn io_at(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
 }
 
 /// Metrics drawn as histograms and scatter plots: (column, axis label).
-pub const PLOTTED: [(&str, &str); 5] = [
-    ("rise_time", "rise time (s)"),
-    ("overshoot_pct", "overshoot (%)"),
-    ("settling_time", "settling time (s)"),
-    ("ss_error_max_abs", "steady-state |error| max (N)"),
-    ("ss_error_rms", "steady-state error RMS (N)"),
+pub const PLOTTED: [(Metric, &str); 5] = [
+    (Metric::RiseTime, "rise time (s)"),
+    (Metric::OvershootPct, "overshoot (%)"),
+    (Metric::SettlingTime, "settling time (s)"),
+    (Metric::SsErrorMaxAbs, "steady-state |error| max (N)"),
+    (Metric::SsErrorRms, "steady-state error RMS (N)"),
 ];
 
 /// The runs table, as the report needs it.
@@ -99,21 +98,27 @@ pub(crate) struct Runs {
     pub stiffness: Vec<f64>,
     pub noise: Vec<f64>,
     pub noise_label: &'static str,
-    pub metrics: BTreeMap<&'static str, Vec<Option<f64>>>,
+    /// Each metric's column, in [`Metric::ALL`] order (see [`Runs::metric`]).
+    pub metrics: Vec<Vec<Option<f64>>>,
     pub pass: Vec<bool>,
     pub diverged: Vec<bool>,
 }
 
 impl Runs {
+    /// The column of metric `m`.
+    pub fn metric(&self, m: Metric) -> &[Option<f64>] {
+        &self.metrics[m.index()]
+    }
+
     /// Why the runs of gain set `name` fail (see
     /// [`crate::study::tolerance::FailureCounts`]).
     fn failures(&self, study: &Study, name: &str) -> crate::study::tolerance::FailureCounts {
         let mut c = crate::study::tolerance::FailureCounts::default();
         for i in (0..self.run.len()).filter(|&i| self.gain_set[i] == name) {
-            let outcome = crate::sim::RunOutcome {
-                metrics: crate::metrics::Metrics::from_values(|m| self.metrics.get(m).and_then(|v| v[i])),
-                diverged: self.diverged[i],
-            };
+            let outcome = crate::sim::RunOutcome::read_back(
+                crate::metrics::Metrics::from_values(|m| self.metric(m)[i]),
+                self.diverged[i],
+            );
             c.add(&study.tolerance, &outcome);
         }
         c
@@ -130,10 +135,7 @@ impl Runs {
         let varies = |v: &[f64]| v.iter().any(|x| *x != v[0]);
         let (noise, noise_label) =
             if !varies(&sk) && varies(&sf) { (sf, "force noise σ_f (N)") } else { (sk, "stiffness noise σ_k (N/m)") };
-        let mut metrics = BTreeMap::new();
-        for m in METRIC_NAMES {
-            metrics.insert(m, f64s(m)?);
-        }
+        let metrics = Metric::ALL.iter().map(|m| f64s(m.name())).collect::<Result<Vec<_>>>()?;
         Ok(Runs {
             run: df.column("run")?.u64()?.iter().map(|x| x.unwrap_or(0)).collect(),
             gain_set: df.column("gain_set")?.str()?.iter().map(|x| x.unwrap_or("").to_string()).collect(),
@@ -400,7 +402,7 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
             html_escape(&g.name)
         );
         let _ = writeln!(md, "### {}\n\n| metric | mean | p5 | p50 | p95 | max |\n|---|---|---|---|---|---|", g.name);
-        for m in METRIC_NAMES {
+        for m in Metric::ALL {
             let cells: Vec<String> = ["mean", "p5", "p50", "p95", "max"]
                 .iter()
                 .map(|q| sum_cols(&format!("{m}_{q}")).map(|v| fmt_opt(v[i])))
@@ -448,7 +450,7 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
                     figures::heatmap,
                     &runs,
                     &idx,
-                    bounds.get("ss_error_max_abs").copied(),
+                    bounds.get(&Metric::SsErrorMaxAbs).copied(),
                     &g.name
                 ),
             ));
@@ -456,7 +458,7 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
 
         // Best, median and worst run by steady-state error, re-simulated.
         let mut ranked: Vec<(f64, usize)> =
-            idx.iter().filter_map(|&i| runs.metrics["ss_error_max_abs"][i].map(|v| (v, i))).collect();
+            idx.iter().filter_map(|&i| runs.metric(Metric::SsErrorMaxAbs)[i].map(|v| (v, i))).collect();
         ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         if !ranked.is_empty() {
             let picks = [("best", 0), ("median", ranked.len() / 2), ("worst", ranked.len() - 1)];
@@ -466,10 +468,10 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
                 let run = runs.run[i];
                 let mut trace = Vec::new();
                 let row = run_one(&study, &plan, run, Some(&mut trace));
-                for m in METRIC_NAMES {
-                    let (a, b) = (row.outcome.metrics.get(m), runs.metrics[m][i]);
+                for &m in Metric::ALL {
+                    let (a, b) = (row.outcome.metrics.get(m), runs.metric(m)[i]);
                     if a.map(f64::to_bits) != b.map(f64::to_bits) {
-                        return Err(ReportError::Mismatch { run, metric: m, got: a, row: b });
+                        return Err(ReportError::Mismatch { run, metric: m.name(), got: a, row: b });
                     }
                 }
                 shown.push(Shown { label, tag: format!("run {run}"), run, value, trace });

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 
 use super::{ReportError, Result, Shown, figures, finish_pages, fmt_opt, html_escape, register_font, slug};
-use crate::metrics::METRIC_NAMES;
+use crate::metrics::Metric;
 use crate::output::results;
 use crate::output::search::{SEARCH_MANIFEST, SEARCH_TABLE, SearchRecord, read_search};
 use crate::search::{Method, SearchBox, simulate_command, violated, worst_of};
@@ -115,7 +115,7 @@ pub(super) fn section(
             let mut cells = vec![
                 m.name().to_string(),
                 fmt_opt(Some(r.objective)),
-                if v.is_empty() { "none".into() } else { v.join(", ") },
+                if v.is_empty() { "none".into() } else { crate::study::tolerance::names(&v) },
                 format!("{} of {}", w.evaluations, w.budget),
                 w.first_failure.map_or_else(|| "–".into(), |n| n.to_string()),
             ];
@@ -135,10 +135,10 @@ pub(super) fn section(
             }
             let mut trace = Vec::new();
             let again = simulate_scenario(&sc, g, stream(r.seed, NOISE_STREAM), Some(&mut trace));
-            for metric in METRIC_NAMES {
+            for &metric in Metric::ALL {
                 let (a, b) = (again.metrics.get(metric), r.outcome.metrics.get(metric));
                 if a.map(f64::to_bits) != b.map(f64::to_bits) {
-                    return Err(ReportError::Mismatch { run: r.evaluation, metric, got: a, row: b });
+                    return Err(ReportError::Mismatch { run: r.evaluation, metric: metric.name(), got: a, row: b });
                 }
             }
             let label = match m {

@@ -345,13 +345,12 @@ contact_losses = 0
     #[test]
     fn cvar_is_the_mean_of_the_worst_fraction_and_worst_the_largest() {
         let s = study(TUNE);
-        let mk = |e: f64| RunOutcome {
-            metrics: crate::metrics::Metrics {
+        let mk = |e: f64| {
+            RunOutcome::completed(crate::metrics::Metrics {
                 ss_error_max_abs: Some(e),
                 contact_losses: Some(0),
                 ..Default::default()
-            },
-            diverged: false,
+            })
         };
         let o: Vec<RunOutcome> = (0..20).map(|i| mk(0.05 * i as f64)).collect();
         // margins (e − 0.5)/0.5 = 0.1 i − 1; the worst 10 % are i = 19, 18.

@@ -8,5 +8,8 @@ pub mod run;
 pub mod simd;
 
 pub use reference::{Reference, ReferenceError};
-pub use run::{BATCH, RunInput, RunOutcome, TraceRow, simulate, simulate_batch, simulate_batch_on, simulate_scenario};
+pub use run::{
+    BATCH, Divergence, RunInput, RunOutcome, RunStatus, TraceRow, simulate, simulate_batch, simulate_batch_on,
+    simulate_scenario,
+};
 pub use simd::{SIMD_ENV, SimdPath};

@@ -27,7 +27,7 @@
 use rand_chacha::ChaCha8Rng;
 
 use super::normal::standard_normal;
-use super::reference::{D2_MAX, D2_MIN, Reference};
+use super::reference::{D2_MAX, D2_MIN, Reference, ReferenceError};
 use super::rk4;
 use super::simd::SimdPath;
 use crate::control::{Controller, Gains, ModelTerms, PlantAt, Sample};
@@ -58,19 +58,107 @@ pub struct RunInput<'a> {
     pub rng: ChaCha8Rng,
 }
 
+/// Why a run diverged (MODEL.md's divergence rule), the first test its state
+/// failed.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum Divergence {
+    /// A joint angle, rate or the penetration is not a finite number.
+    #[error("a state is not finite")]
+    NotFinite,
+    /// `d2` left `[D2_MIN, D2_MAX]`.
+    #[error("d2 = {0} m left [{D2_MIN}, {D2_MAX}] m")]
+    Extension(f64),
+    /// A joint rate exceeded [`RATE_LIMIT`].
+    #[error("joint {joint} rate {rate} exceeded {RATE_LIMIT}")]
+    Rate {
+        /// The joint (1, 2 or 3).
+        joint: usize,
+        /// Its rate (rad/s or m/s).
+        rate: f64,
+    },
+    /// The penetration exceeded [`PENETRATION_LIMIT`].
+    #[error("penetration {0} m exceeded {PENETRATION_LIMIT} m")]
+    Penetration(f64),
+}
+
+/// How a run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RunStatus {
+    /// It ran to the end; its metrics are measured.
+    Completed,
+    /// Its state diverged at time `t` (s), for `cause`. Both are `None` for a
+    /// run read back from a table, which keeps only that it diverged.
+    Diverged {
+        /// Time of the grid point where the state first failed the rule (s).
+        t: Option<f64>,
+        /// The test it failed.
+        cause: Option<Divergence>,
+    },
+    /// Its reference trajectory cannot be followed (it leaves the workspace
+    /// or is not finite), so it never ran. A table records it as diverged.
+    Infeasible(ReferenceError),
+}
+
 /// The result of one run.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RunOutcome {
-    /// Metrics (all `None` when diverged).
+    /// Metrics (all `None` unless the run completed).
     pub metrics: Metrics,
-    /// Whether the run diverged.
-    pub diverged: bool,
+    /// How it ended.
+    pub status: RunStatus,
 }
 
 impl RunOutcome {
-    /// A diverged run: every metric null.
+    /// A completed run with `metrics`.
+    pub fn completed(metrics: Metrics) -> Self {
+        RunOutcome { metrics, status: RunStatus::Completed }
+    }
+
+    /// A run that did not complete: every metric null.
+    pub fn failed(status: RunStatus) -> Self {
+        RunOutcome { metrics: Metrics::default(), status }
+    }
+
+    /// A run read back from a table: its metrics and `diverged` flag (the
+    /// table keeps no time or cause of a divergence).
+    pub fn read_back(metrics: Metrics, diverged: bool) -> Self {
+        if diverged { RunOutcome::divergent() } else { RunOutcome::completed(metrics) }
+    }
+
+    /// A diverged run read back from a table (no time or cause recorded).
     pub fn divergent() -> Self {
-        RunOutcome { metrics: Metrics::default(), diverged: true }
+        RunOutcome::failed(RunStatus::Diverged { t: None, cause: None })
+    }
+
+    /// Whether the run did not complete: diverged or infeasible (the table's
+    /// `diverged` column).
+    pub fn diverged(&self) -> bool {
+        self.status != RunStatus::Completed
+    }
+
+    /// `diverged at t = 0.532 s: d2 = 5.01 m left [0.05, 5] m`, or why the
+    /// reference is infeasible; `None` for a completed run.
+    pub fn failure(&self) -> Option<String> {
+        match &self.status {
+            RunStatus::Completed => None,
+            RunStatus::Diverged { t: Some(t), cause: Some(c) } => Some(format!("diverged at t = {t:.4} s: {c}")),
+            RunStatus::Diverged { .. } => Some("diverged".into()),
+            RunStatus::Infeasible(e) => Some(format!("infeasible: {e}")),
+        }
+    }
+}
+
+/// Why the state `(q, qd, pen)` of one lane fails the divergence rule.
+#[inline(always)]
+fn divergence(q: [f64; 3], qd: [f64; 3], pen: f64) -> Divergence {
+    if !(q.iter().chain(&qd).all(|x| x.is_finite()) && pen.is_finite()) {
+        Divergence::NotFinite
+    } else if !(D2_MIN..=D2_MAX).contains(&q[1]) {
+        Divergence::Extension(q[1])
+    } else if let Some(j) = (0..3).find(|&j| qd[j].abs() > RATE_LIMIT) {
+        Divergence::Rate { joint: j + 1, rate: qd[j] }
+    } else {
+        Divergence::Penetration(pen)
     }
 }
 
@@ -190,9 +278,11 @@ fn tracker_settings(s: &Scenario, reference: &Reference) -> TrackerSettings {
 }
 
 /// The lanes still running (bit `l` for lane `l`; a lane stops only when it
-/// diverges) and their metrics.
+/// diverges), when and why each stopped, and their metrics.
 struct Observer<T: Real> {
     live: u32,
+    step: f64,
+    stopped: [Option<(f64, Divergence)>; MAX_LANES],
     tracker: Tracker<T>,
 }
 
@@ -211,7 +301,18 @@ impl<T: Real> Observer<T> {
         qd: &Vec3<T>,
         pen: T,
     ) -> bool {
-        self.live &= !T::mask_bits(diverged(q, qd, pen));
+        let stop = self.live & T::mask_bits(diverged(q, qd, pen));
+        if stop != 0 {
+            // Rare: lane by lane, in scalar code inlined here (a generic
+            // function called out of line would lose the kernel's target).
+            for l in (0..T::LANES).filter(|l| (stop >> l) & 1 == 1) {
+                let (q, qd) =
+                    ([q[0].lane(l), q[1].lane(l), q[2].lane(l)], [qd[0].lane(l), qd[1].lane(l), qd[2].lane(l)]);
+                let cause = divergence(q, qd, pen.lane(l));
+                self.stopped[l] = Some((n as f64 * self.step, cause));
+            }
+            self.live &= !stop;
+        }
         let err = match target {
             Some(q_ref) => array(|i| q[i] - q_ref[i]),
             None => array(|i| q[i] - T::splat(grid_q[i])),
@@ -222,12 +323,9 @@ impl<T: Real> Observer<T> {
 
     fn outcomes(&self) -> Vec<RunOutcome> {
         (0..T::LANES)
-            .map(|l| {
-                if (self.live >> l) & 1 == 0 {
-                    RunOutcome::divergent()
-                } else {
-                    RunOutcome { metrics: self.tracker.finish(l), diverged: false }
-                }
+            .map(|l| match self.stopped[l] {
+                Some((t, cause)) => RunOutcome::failed(RunStatus::Diverged { t: Some(t), cause: Some(cause) }),
+                None => RunOutcome::completed(self.tracker.finish(l)),
             })
             .collect()
     }
@@ -270,7 +368,12 @@ fn run_lanes<T: Real>(
     // The lanes whose force loop has latched, as the tracker knows them.
     let mut engaged = 0u32;
     let settings: Vec<TrackerSettings> = inputs.iter().map(|r| tracker_settings(r.scenario, reference)).collect();
-    let mut obs = Observer { live: (1u32 << T::LANES) - 1, tracker: Tracker::new(&settings, wall.stiffness) };
+    let mut obs = Observer {
+        live: (1u32 << T::LANES) - 1,
+        step: reference.step,
+        stopped: [None; MAX_LANES],
+        tracker: Tracker::new(&settings, wall.stiffness),
+    };
 
     let r0 = &reference.control[0];
     let mut q: Vec3<T> = array(|i| T::splat(r0.q[i]));
@@ -469,7 +572,7 @@ pub fn simulate_batch_on(path: SimdPath, inputs: &[RunInput], reference: &Refere
 }
 
 /// Tabulates the reference and simulates one run. A trajectory that leaves
-/// the workspace gives a diverged run.
+/// the workspace gives an infeasible run.
 pub fn simulate_scenario(
     scenario: &Scenario,
     gains: &Gains,
@@ -478,7 +581,7 @@ pub fn simulate_scenario(
 ) -> RunOutcome {
     match Reference::new(scenario) {
         Ok(reference) => simulate(scenario, gains, &reference, rng, trace),
-        Err(_) => RunOutcome::divergent(),
+        Err(e) => RunOutcome::failed(RunStatus::Infeasible(e)),
     }
 }
 

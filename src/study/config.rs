@@ -10,7 +10,7 @@ use toml::{Table, Value};
 
 pub use super::tolerance::Tolerance;
 use crate::control::{Design, GAIN_FIELDS, Gains, gain_field};
-use crate::metrics::METRIC_NAMES;
+use crate::metrics::{METRIC_NAMES, Metric};
 use crate::model::{PARAMS, ParamKind, Scenario};
 use crate::sim::Reference;
 use crate::sim::reference::REFERENCE_PARAMS;
@@ -139,7 +139,7 @@ impl SensitivitySettings {
     /// The defaults for a study with `tolerance`.
     pub fn default_for(tolerance: &Tolerance) -> Self {
         SensitivitySettings {
-            metrics: tolerance.bounds.keys().cloned().chain(["pass".to_string()]).collect(),
+            metrics: tolerance.bounds.keys().map(|m| m.name().to_string()).chain(["pass".to_string()]).collect(),
             bootstrap: 500,
             confidence: 0.95,
         }
@@ -741,12 +741,12 @@ impl Study {
                         }
                         tolerance.confidence = c;
                     }
-                    m if METRIC_NAMES.contains(&m) => {
+                    m if Metric::from_name(m).is_some() => {
                         let b = cx.number(&path, val)?;
                         if b < 0.0 {
                             return cx.err(path, "a bound on an absolute value must be >= 0");
                         }
-                        tolerance.bounds.insert(m.to_string(), b);
+                        tolerance.bounds.insert(Metric::from_name(m).expect("matched"), b);
                     }
                     other => {
                         return cx.unknown(
@@ -882,7 +882,7 @@ impl Study {
             #[serde(skip_serializing_if = "BTreeMap::is_empty")]
             vary: BTreeMap<&'a str, &'a Dist>,
             gains: &'a [Gains],
-            tolerance: BTreeMap<String, f64>,
+            tolerance: BTreeMap<&'a str, f64>,
             #[serde(skip_serializing_if = "Option::is_none")]
             sensitivity: Option<&'a SensitivitySettings>,
             #[serde(skip_serializing_if = "Option::is_none")]
@@ -890,11 +890,11 @@ impl Study {
             #[serde(skip_serializing_if = "Option::is_none")]
             tune: Option<Table>,
         }
-        let mut tol = self.tolerance.bounds.clone();
+        let mut tol: BTreeMap<&str, f64> = self.tolerance.bounds.iter().map(|(m, b)| (m.name(), *b)).collect();
         if let Some(r) = self.tolerance.min_pass_rate {
-            tol.insert("min_pass_rate".into(), r);
+            tol.insert("min_pass_rate", r);
         }
-        tol.insert("confidence".into(), self.tolerance.confidence);
+        tol.insert("confidence", self.tolerance.confidence);
         let out = Out {
             study: Head {
                 name: &self.name,

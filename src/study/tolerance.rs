@@ -1,51 +1,79 @@
 //! The study's tolerance: the bounds on metrics, whether a run passes, the
-//! bounds it breaks, and the violation margin that `search` maximizes.
+//! bounds it breaks, why runs fail, the violation margin that `search` and
+//! `tune` optimise, and the gate verdict that `check`, the summary line and
+//! the report share.
 
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::Metrics;
+use crate::metrics::{Metric, Metrics};
 use crate::sim::RunOutcome;
 
 /// Upper bounds on metrics, and the statistical gate.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Tolerance {
-    /// Metric name → bound on its absolute value.
-    pub bounds: BTreeMap<String, f64>,
+    /// Metric → bound on its absolute value (in name order).
+    pub bounds: BTreeMap<Metric, f64>,
     /// The lower Wilson bound of the pass rate must exceed this.
     pub min_pass_rate: Option<f64>,
     /// Confidence level of the Wilson interval (default 0.95).
     pub confidence: f64,
 }
 
-/// A bound a run does not meet.
+/// A way a run fails the tolerance.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Violation {
-    /// The metric (or `diverged`).
-    pub metric: String,
-    /// Its value (`None`: the metric does not exist for the run).
-    pub value: Option<f64>,
-    /// The bound on its absolute value.
-    pub bound: f64,
+pub enum Violation {
+    /// The run did not complete (it diverged, or its reference is
+    /// infeasible), so no bound can be checked.
+    Diverged,
+    /// A bound the run's metric does not meet.
+    Bound {
+        /// The metric.
+        metric: Metric,
+        /// Its value (`None`: the metric does not exist for the run).
+        value: Option<f64>,
+        /// The bound on its absolute value.
+        bound: f64,
+    },
 }
 
 impl Violation {
     /// How far out of tolerance: `|value| / bound` (infinite for a missing
     /// value, a divergence or a zero bound).
     pub fn severity(&self) -> f64 {
-        match self.value {
-            Some(v) if self.bound > 0.0 => v.abs() / self.bound,
+        match self {
+            Violation::Bound { value: Some(v), bound, .. } if *bound > 0.0 => v.abs() / bound,
             _ => f64::INFINITY,
+        }
+    }
+
+    /// The broken bound's metric (`None` for a divergence).
+    pub fn metric(&self) -> Option<Metric> {
+        match self {
+            Violation::Diverged => None,
+            Violation::Bound { metric, .. } => Some(*metric),
+        }
+    }
+}
+
+/// `diverged`, `ss_error_max_abs = 0.71 > 0.5`, `rise_time missing`.
+impl std::fmt::Display for Violation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Violation::Diverged => f.write_str("diverged"),
+            Violation::Bound { metric, value: Some(v), bound } => write!(f, "{metric} = {v:.4} > {bound}"),
+            Violation::Bound { metric, value: None, .. } => write!(f, "{metric} missing"),
         }
     }
 }
 
 impl Tolerance {
-    /// The bounds `outcome` breaks (a diverged run breaks `diverged`).
+    /// The bounds `outcome` breaks (a run that did not complete breaks
+    /// [`Violation::Diverged`] alone).
     pub fn violations(&self, outcome: &RunOutcome) -> Vec<Violation> {
-        if outcome.diverged {
-            return vec![Violation { metric: "diverged".into(), value: None, bound: 0.0 }];
+        if outcome.diverged() {
+            return vec![Violation::Diverged];
         }
         self.violations_of(&outcome.metrics)
     }
@@ -54,19 +82,74 @@ impl Tolerance {
     pub fn violations_of(&self, m: &Metrics) -> Vec<Violation> {
         self.bounds
             .iter()
-            .filter_map(|(name, &bound)| {
-                let value = m.get(name);
+            .filter_map(|(&metric, &bound)| {
+                let value = m.get(metric);
                 match value {
                     Some(v) if v.abs() <= bound => None,
-                    _ => Some(Violation { metric: name.clone(), value, bound }),
+                    _ => Some(Violation::Bound { metric, value, bound }),
                 }
             })
             .collect()
     }
 
-    /// Whether `outcome` passes: not diverged and every bound holds.
+    /// Whether `outcome` passes: it completed and every bound holds.
     pub fn passes(&self, outcome: &RunOutcome) -> bool {
         self.violations(outcome).is_empty()
+    }
+
+    /// The bounds as `|ss_error_max_abs| ≤ 0.5` (`sep` between them).
+    pub fn describe(&self, le: &str, sep: &str) -> String {
+        let b: Vec<String> = self.bounds.iter().map(|(m, b)| format!("|{m}| {le} {b}")).collect();
+        b.join(sep)
+    }
+}
+
+/// The gate verdict on a gain set's runs: `passed` of `runs` pass, and the
+/// lower Wilson bound of the pass rate at the tolerance's confidence must
+/// exceed `min_pass_rate` (or, without one, every run must pass).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Verdict {
+    /// Runs counted.
+    pub runs: u64,
+    /// Runs that pass.
+    pub passed: u64,
+    /// The Wilson interval of the pass rate.
+    pub interval: (f64, f64),
+    /// Its confidence level.
+    pub confidence: f64,
+    /// The rule: the lower bound must exceed this (`None`: every run must pass).
+    pub min_pass_rate: Option<f64>,
+    /// Whether the gate holds.
+    pub holds: bool,
+}
+
+impl Tolerance {
+    /// The gate verdict on `passed` of `runs`, whose pass rate has the
+    /// Wilson `interval` at [`Tolerance::confidence`] (computed by the
+    /// caller: statistics live in `analysis`).
+    pub fn verdict(&self, passed: u64, runs: u64, interval: (f64, f64)) -> Verdict {
+        let holds = match self.min_pass_rate {
+            Some(p) => interval.0 > p,
+            None => passed == runs,
+        };
+        Verdict { runs, passed, interval, confidence: self.confidence, min_pass_rate: self.min_pass_rate, holds }
+    }
+}
+
+impl Verdict {
+    /// `lower 95 % Wilson bound 0.9921 > min_pass_rate 0.99 → PASS`, or
+    /// `every run must pass → FAIL`.
+    pub fn line(&self) -> String {
+        let word = if self.holds { "PASS" } else { "FAIL" };
+        match self.min_pass_rate {
+            Some(min) => format!(
+                "lower {:.0} % Wilson bound {:.4} {} min_pass_rate {min} → {word}",
+                self.confidence * 100.0,
+                self.interval.0,
+                if self.holds { ">" } else { "≤" },
+            ),
+            None => format!("every run must pass → {word}"),
+        }
     }
 }
 
@@ -87,7 +170,7 @@ pub struct FailureCounts {
     /// Failing runs that lost contact after touching.
     pub lost_contact: u64,
     /// The other failing runs, by the bound each breaks worst.
-    pub broke: BTreeMap<String, u64>,
+    pub broke: BTreeMap<Metric, u64>,
     /// Runs whose force loop engaged before they touched the wall (a bias or
     /// noise above the contact threshold).
     pub engaged_before_contact: u64,
@@ -98,25 +181,26 @@ impl FailureCounts {
     pub fn add(&mut self, tol: &Tolerance, outcome: &RunOutcome) {
         self.runs += 1;
         let m = &outcome.metrics;
-        if !outcome.diverged && m.engage_time.is_some_and(|e| m.contact_time.is_none_or(|c| e < c)) {
+        if !outcome.diverged() && m.engage_time.is_some_and(|e| m.contact_time.is_none_or(|c| e < c)) {
             self.engaged_before_contact += 1;
         }
         if tol.passes(outcome) {
             return;
         }
         self.failing += 1;
-        if outcome.diverged {
+        if outcome.diverged() {
             self.diverged += 1;
         } else if m.contact_time.is_none() {
             self.never_touched += 1;
-        } else if m.contact_losses.is_some_and(|n| n > 0) && tol.bounds.contains_key("contact_losses") {
+        } else if m.contact_losses.is_some_and(|n| n > 0) && tol.bounds.contains_key(&Metric::ContactLosses) {
             self.lost_contact += 1;
         } else {
             let worst = tol
                 .violations_of(m)
                 .into_iter()
                 .max_by(|a, b| a.severity().total_cmp(&b.severity()))
-                .map_or_else(|| "a bound".to_string(), |v| v.metric);
+                .and_then(|v| v.metric())
+                .expect("a completed, touching, failing run breaks a bound");
             *self.broke.entry(worst).or_insert(0) += 1;
         }
     }
@@ -134,7 +218,7 @@ impl FailureCounts {
         if self.lost_contact > 0 {
             parts.push(format!("{} lost contact", self.lost_contact));
         }
-        let mut broke: Vec<(&String, &u64)> = self.broke.iter().collect();
+        let mut broke: Vec<(&Metric, &u64)> = self.broke.iter().collect();
         broke.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
         for (metric, n) in broke {
             parts.push(format!("{n} broke {metric}"));
@@ -163,18 +247,18 @@ pub const MISSING_MARGIN: f64 = 1e3;
 /// while it holds and `|metric|` when broken, so a held zero bound never
 /// masks the continuous margins of the others; [`MISSING_MARGIN`] for a
 /// missing metric or a diverged run.
-pub fn margins(tol: &Tolerance, outcome: &RunOutcome) -> Vec<(String, f64)> {
+pub fn margins(tol: &Tolerance, outcome: &RunOutcome) -> Vec<(Metric, f64)> {
     tol.bounds
         .iter()
-        .map(|(name, &bound)| {
-            let m = match outcome.metrics.get(name) {
-                _ if outcome.diverged => MISSING_MARGIN,
+        .map(|(&metric, &bound)| {
+            let m = match outcome.metrics.get(metric) {
+                _ if outcome.diverged() => MISSING_MARGIN,
                 None => MISSING_MARGIN,
                 Some(v) if bound > 0.0 => (v.abs() - bound) / bound,
                 Some(0.0) => -1.0,
                 Some(v) => v.abs(),
             };
-            (name.clone(), m)
+            (metric, m)
         })
         .collect()
 }
@@ -184,27 +268,33 @@ pub fn margin(tol: &Tolerance, outcome: &RunOutcome) -> f64 {
     margins(tol, outcome).into_iter().map(|(_, m)| m).fold(f64::NEG_INFINITY, f64::max)
 }
 
-/// The bounds `outcome` breaks (margin > 0), by metric name.
-pub fn violated(tol: &Tolerance, outcome: &RunOutcome) -> Vec<String> {
+/// The bounds `outcome` breaks (margin > 0).
+pub fn violated(tol: &Tolerance, outcome: &RunOutcome) -> Vec<Metric> {
     margins(tol, outcome).into_iter().filter(|(_, m)| *m > 0.0).map(|(n, _)| n).collect()
+}
+
+/// `ss_error_max_abs, contact_losses`.
+pub fn names(metrics: &[Metric]) -> String {
+    metrics.iter().map(|m| m.name()).collect::<Vec<_>>().join(", ")
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn tol(bounds: &[(&str, f64)]) -> Tolerance {
-        Tolerance { bounds: bounds.iter().map(|(n, b)| (n.to_string(), *b)).collect(), ..Tolerance::default() }
+    fn tol(bounds: &[(Metric, f64)]) -> Tolerance {
+        Tolerance { bounds: bounds.iter().copied().collect(), ..Tolerance::default() }
     }
 
     #[test]
     fn margins_are_relative_a_held_zero_bound_says_nothing_and_missing_is_fixed() {
-        let t = tol(&[("ss_error_max_abs", 0.5), ("contact_losses", 0.0)]);
-        let mut o = RunOutcome {
-            metrics: Metrics { ss_error_max_abs: Some(-0.75), contact_losses: Some(2), ..Metrics::default() },
-            diverged: false,
-        };
-        assert_eq!(margins(&t, &o), vec![("contact_losses".into(), 2.0), ("ss_error_max_abs".into(), 0.5)]);
+        let t = tol(&[(Metric::SsErrorMaxAbs, 0.5), (Metric::ContactLosses, 0.0)]);
+        let mut o = RunOutcome::completed(Metrics {
+            ss_error_max_abs: Some(-0.75),
+            contact_losses: Some(2),
+            ..Metrics::default()
+        });
+        assert_eq!(margins(&t, &o), vec![(Metric::ContactLosses, 2.0), (Metric::SsErrorMaxAbs, 0.5)]);
         assert_eq!(margin(&t, &o), 2.0);
         // Inside the tolerance the continuous margin decides, not the held count.
         o.metrics.contact_losses = Some(0);
@@ -217,7 +307,7 @@ mod tests {
         assert_eq!(margin(&t, &o), -1.0);
         o.metrics.ss_error_max_abs = None;
         assert_eq!(margin(&t, &o), MISSING_MARGIN);
-        assert_eq!(violated(&t, &o), vec!["ss_error_max_abs".to_string()]);
+        assert_eq!(violated(&t, &o), vec![Metric::SsErrorMaxAbs]);
         assert_eq!(margin(&t, &RunOutcome::divergent()), MISSING_MARGIN);
         // Pass and margin agree: a run passes exactly when its margin is <= 0.
         for (ss, losses) in [(0.5, 0), (0.5000001, 0), (0.1, 1), (0.0, 0)] {

@@ -6,6 +6,7 @@
 use clap::Parser;
 use forcesweep::cli::{Cli, Command};
 use forcesweep::control::{Design, GAIN_FIELDS, Gains};
+use forcesweep::metrics::Metric;
 use forcesweep::model::Scenario;
 use forcesweep::search::simulate_args;
 use forcesweep::sim::{Reference, RunInput, SimdPath, TraceRow, simulate, simulate_batch_on, simulate_scenario};
@@ -17,8 +18,8 @@ use crate::common::{run_in, study_file, text};
 
 fn metric(s: &Scenario, g: &Gains, name: &str) -> f64 {
     let o = simulate_scenario(s, g, stream(1, NOISE_STREAM), None);
-    assert!(!o.diverged, "{name}: diverged");
-    o.metrics.get(name).unwrap_or(f64::NAN)
+    assert!(!o.diverged(), "{name}: diverged");
+    o.metrics.get(Metric::from_name(name).expect("a metric")).unwrap_or(f64::NAN)
 }
 
 fn seed_wall() -> Scenario {
@@ -82,9 +83,8 @@ fn model_md_known_answer_of_the_seeking_approach() {
 
 /// Every bit of an outcome and a trace.
 fn bits(o: &forcesweep::sim::RunOutcome) -> Vec<Option<u64>> {
-    let mut v: Vec<Option<u64>> =
-        forcesweep::metrics::METRIC_NAMES.iter().map(|m| o.metrics.get(m).map(f64::to_bits)).collect();
-    v.push(Some(u64::from(o.diverged)));
+    let mut v: Vec<Option<u64>> = Metric::ALL.iter().map(|&m| o.metrics.get(m).map(f64::to_bits)).collect();
+    v.push(Some(u64::from(o.diverged())));
     v
 }
 

@@ -3,7 +3,8 @@
 //! step-size convergence, divergence handling and lane identity.
 
 use forcesweep::control::Gains;
-use forcesweep::metrics::METRIC_NAMES;
+use forcesweep::metrics::Metric;
+use forcesweep::sim::RunStatus;
 use forcesweep::model::Scenario;
 use forcesweep::model::dynamics::{Body, solve_symmetric};
 use forcesweep::model::kinematics::{Pose, ik};
@@ -127,7 +128,7 @@ fn seed_scenario_lands_in_the_reported_bands() {
         let s = seed_scenario(tc);
         let out = simulate_scenario(&s, &Gains::default(), rng(1), None);
         let m = &out.metrics;
-        assert!(!out.diverged);
+        assert!(!out.diverged());
         let peak = m.peak_force.unwrap();
         assert!((39.5..=43.5).contains(&peak), "T_c {tc}: peak {peak}");
         for j in [m.joint1_error_max_deg, m.joint3_error_max_deg] {
@@ -165,11 +166,11 @@ fn halving_the_step_changes_no_metric_beyond_the_rule() {
         let fine = Scenario { substeps: base.substeps * 2, ..base.clone() };
         let a = simulate_scenario(&base, &Gains::default(), rng(i), None);
         let b = simulate_scenario(&fine, &Gains::default(), rng(i), None);
-        assert!(!a.diverged && !b.diverged);
-        for name in METRIC_NAMES {
+        assert!(!a.diverged() && !b.diverged());
+        for &name in Metric::ALL {
             match (a.metrics.get(name), b.metrics.get(name)) {
                 (Some(x), Some(y)) => {
-                    let tol = (0.01 * y.abs()).max(floor(name));
+                    let tol = (0.01 * y.abs()).max(floor(name.name()));
                     assert!((x - y).abs() <= tol, "k = {k:.0}: {name} {x} at h vs {y} at h/2");
                 }
                 (None, None) => {}
@@ -189,11 +190,23 @@ fn a_diverged_run_is_flagged_with_null_metrics() {
     let absurd = Gains::default().with("force_kp", 1e4).with("force_kd", 0.0);
     for (s, g) in [(&cases[0], Gains::default()), (&cases[1], absurd)] {
         let out = simulate_scenario(s, &g, rng(3), None);
-        assert!(out.diverged, "{s:?}");
-        for name in METRIC_NAMES {
+        assert!(out.diverged(), "{s:?}");
+        for &name in Metric::ALL {
             assert_eq!(out.metrics.get(name), None, "{name}");
         }
+        // When and why: a grid time inside the run, and the first test failed.
+        let RunStatus::Diverged { t: Some(t), cause: Some(cause) } = out.status else {
+            panic!("a simulated divergence records its time and cause: {:?}", out.status)
+        };
+        assert!(t > 0.0 && t < s.duration, "{t}");
+        assert!(out.failure().unwrap().starts_with("diverged at t = "), "{:?}", out.failure());
+        assert!(out.failure().unwrap().ends_with(&cause.to_string()));
     }
+    // A reference that leaves the workspace never runs: infeasible, not diverged.
+    let far = Scenario { x_start: 20.0, ..Scenario::default() };
+    let out = simulate_scenario(&far, &Gains::default(), rng(3), None);
+    assert!(matches!(out.status, RunStatus::Infeasible(_)), "{:?}", out.status);
+    assert!(out.diverged() && out.failure().unwrap().starts_with("infeasible: the reference"), "{:?}", out.failure());
 }
 
 #[test]
@@ -218,11 +231,11 @@ fn a_batch_computes_each_lane_bit_for_bit_like_a_single_run() {
     let batch = simulate_batch(&inputs, &reference);
     for (i, inp) in inputs.iter().enumerate() {
         let single = simulate(inp.scenario, inp.gains, &reference, rng(i as u64), None);
-        for name in METRIC_NAMES {
+        for &name in Metric::ALL {
             let (a, b) = (batch[i].metrics.get(name), single.metrics.get(name));
             assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits), "lane {i}: {name}");
         }
-        assert_eq!(batch[i].diverged, single.diverged);
+        assert_eq!(batch[i].diverged(), single.diverged());
     }
     // A partial batch gives the same lanes.
     let part = simulate_batch(&inputs[1..3], &reference);
@@ -263,7 +276,7 @@ fn batches_of_up_to_sixteen_equal_single_runs_on_every_path_the_cpu_has() {
         .enumerate()
         .map(|(i, inp)| simulate(inp.scenario, inp.gains, &reference, rng(100 + i as u64), None))
         .collect();
-    assert!(singles[7].diverged && !singles[6].diverged && singles[12].diverged, "{:?}", singles[7]);
+    assert!(singles[7].diverged() && !singles[6].diverged() && singles[12].diverged(), "{:?}", singles[7]);
     let mut ran = Vec::new();
     for path in SimdPath::ALL {
         if !path.available() {
@@ -325,7 +338,7 @@ fn control_period_is_physics_stability_limit_and_continuous_limit() {
     assert_eq!(stable.metrics.contact_losses, Some(0));
     assert!(stable.metrics.ss_error_max_abs.unwrap() < 0.5);
     let chatter = at(0.0115);
-    assert!(!chatter.diverged, "chatter is not divergence");
+    assert!(!chatter.diverged(), "chatter is not divergence");
     assert!(chatter.metrics.contact_losses.unwrap() > 100, "{:?}", chatter.metrics.contact_losses);
     let fast = Scenario { control_period: 1e-4, ..Scenario::default() };
     let peak = simulate_scenario(&fast, &Gains::default(), rng(1), None).metrics.peak_force.unwrap();

@@ -331,5 +331,5 @@ values = [30.0, 40.0]
         let one = forcesweep::study::run_one(&study, &plan, r.run, None);
         assert_eq!(&one, r, "run {}", r.run);
     }
-    assert!(rows.iter().all(|r| !r.outcome.diverged));
+    assert!(rows.iter().all(|r| !r.outcome.diverged()));
 }

@@ -4,7 +4,7 @@
 //! mismatch, and bad values are refused before anything runs.
 
 use forcesweep::control::Gains;
-use forcesweep::metrics::{METRIC_NAMES, Metrics};
+use forcesweep::metrics::{Metric, Metrics};
 use forcesweep::model::Scenario;
 use forcesweep::sim::{
     Reference, RunInput, RunOutcome, SimdPath, simulate, simulate_batch, simulate_batch_on, simulate_scenario,
@@ -141,7 +141,7 @@ const CI_PINS: [(u64, [f64; 14]); 3] = [
 ];
 
 fn assert_pinned(m: &Metrics, pin: &[f64; 14], what: &str) {
-    for (name, want) in METRIC_NAMES.iter().zip(pin) {
+    for (&name, want) in Metric::ALL.iter().zip(pin) {
         let got = m.get(name);
         if want.is_nan() {
             assert_eq!(got, None, "{what}: {name}");
@@ -175,7 +175,7 @@ fn run(s: &Scenario) -> RunOutcome {
 }
 
 fn metric(o: &RunOutcome, name: &str) -> f64 {
-    o.metrics.get(name).unwrap_or_else(|| panic!("{name} is null"))
+    o.metrics.get(Metric::from_name(name).expect("a metric")).unwrap_or_else(|| panic!("{name} is null"))
 }
 
 #[test]
@@ -288,7 +288,7 @@ fn mismatch_on_the_simd_lanes_equals_the_scalar_path_lane_by_lane() {
     for (i, inp) in inputs.iter().enumerate() {
         let single = simulate(inp.scenario, inp.gains, &reference, rng(40 + i as u64), None);
         assert_eq!(batch[i], single, "lane {i}");
-        assert!(!single.diverged, "lane {i} diverged");
+        assert!(!single.diverged(), "lane {i} diverged");
     }
     // Lanes alone (a partial batch, other neighbours) give the same bits.
     assert_eq!(simulate_batch(&inputs[2..], &reference), batch[2..].to_vec());
@@ -427,6 +427,19 @@ fn the_uncertainty_study_is_valid_and_large_enough() {
     assert!(!study.trajectory_varies(), "the nominal model keeps one shared reference");
     let again = Study::parse(&study.resolved_toml(), "resolved.toml").unwrap();
     assert_eq!(study.hash(), again.hash());
+}
+
+#[test]
+fn every_metric_is_documented_with_its_unit_in_column_order() {
+    let doc = std::fs::read_to_string(root().join("docs/outputs.md")).unwrap();
+    assert!(std::fs::read_to_string(root().join("README.md")).unwrap().contains("docs/outputs.md"));
+    let mut at = 0;
+    for m in forcesweep::metrics::Metric::ALL {
+        let row = format!("| `{}` | {} |", m.name(), m.unit());
+        let found =
+            doc[at..].find(&row).unwrap_or_else(|| panic!("docs/outputs.md lacks `{row}` (after the previous metric)"));
+        at += found + row.len();
+    }
 }
 
 #[test]

@@ -1,116 +1,16 @@
-//! One run's metrics (MODEL.md, "Metrics of one run"), accumulated on the fly
-//! on the integrator grid so no trace is needed.
+//! The on-the-fly tracker of a run's metrics (MODEL.md, "Metrics of one
+//! run"), accumulated on the integrator grid so no trace is needed.
 //!
 //! Forces are the true normal force `f_n = max(0, k δ)`, never the sensor's.
 //! Crossing times (first contact, 90 % of `F_d`, settling-band entry, joint-3
 //! band entry) are linearly interpolated between grid points. Errors are
 //! signed as `f_n − F_d` (positive: pushing too hard) and `q − q_ref`.
 
-use serde::Serialize;
-
+use super::Metrics;
 use crate::model::real::{MAX_LANES, Real, lanes, max};
 
 /// Joint-3 band for `joint3_settle_time` (MODEL.md: 0.1°), in radians.
 pub const JOINT3_SETTLE_TOL: f64 = 0.1 * std::f64::consts::PI / 180.0;
-
-/// The metrics of one run. `None` where a metric does not exist for the run
-/// (never touched, never settled, never engaged) and for every metric of a
-/// diverged run.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
-pub struct Metrics {
-    /// First time the true normal force is positive (s).
-    pub contact_time: Option<f64>,
-    /// Control sample at which the force loop latched (s).
-    pub engage_time: Option<f64>,
-    /// From first contact until `f_n` first reaches 90 % of `F_d` (s).
-    pub rise_time: Option<f64>,
-    /// Largest true normal force (N); 0 for a run that never touches the
-    /// wall (its overshoot is then −100 %).
-    pub peak_force: Option<f64>,
-    /// `(peak_force − F_d) / F_d` (%).
-    pub overshoot_pct: Option<f64>,
-    /// From first contact to the last entry into the settling band, if the
-    /// force stays in the band to the end (s).
-    pub settling_time: Option<f64>,
-    /// Mean of `f_n − F_d` over the final window (N).
-    pub ss_error_mean: Option<f64>,
-    /// RMS of `f_n − F_d` over the final window (N).
-    pub ss_error_rms: Option<f64>,
-    /// Largest `|f_n − F_d|` over the final window (N).
-    pub ss_error_max_abs: Option<f64>,
-    /// Largest `|θ1 − θ1_ref|` after `joint_error_skip` (°).
-    pub joint1_error_max_deg: Option<f64>,
-    /// Largest `|d2 − d2_ref|` after `joint_error_skip` (mm).
-    pub joint2_error_max_mm: Option<f64>,
-    /// Largest `|θ3 − θ3_ref|` after `joint_error_skip` (°).
-    pub joint3_error_max_deg: Option<f64>,
-    /// Time from which `|θ3 − θ3_ref|` stays within 0.1° to the end (s).
-    pub joint3_settle_time: Option<f64>,
-    /// Times contact was lost after first contact.
-    pub contact_losses: Option<u32>,
-}
-
-/// Names of the metrics, in table-column order.
-pub const METRIC_NAMES: [&str; 14] = [
-    "contact_time",
-    "engage_time",
-    "rise_time",
-    "peak_force",
-    "overshoot_pct",
-    "settling_time",
-    "ss_error_mean",
-    "ss_error_rms",
-    "ss_error_max_abs",
-    "joint1_error_max_deg",
-    "joint2_error_max_mm",
-    "joint3_error_max_deg",
-    "joint3_settle_time",
-    "contact_losses",
-];
-
-impl Metrics {
-    /// Metrics from their values by name (`contact_losses` rounded to a count),
-    /// e.g. read back from a table.
-    pub fn from_values(mut value: impl FnMut(&str) -> Option<f64>) -> Metrics {
-        Metrics {
-            contact_time: value("contact_time"),
-            engage_time: value("engage_time"),
-            rise_time: value("rise_time"),
-            peak_force: value("peak_force"),
-            overshoot_pct: value("overshoot_pct"),
-            settling_time: value("settling_time"),
-            ss_error_mean: value("ss_error_mean"),
-            ss_error_rms: value("ss_error_rms"),
-            ss_error_max_abs: value("ss_error_max_abs"),
-            joint1_error_max_deg: value("joint1_error_max_deg"),
-            joint2_error_max_mm: value("joint2_error_max_mm"),
-            joint3_error_max_deg: value("joint3_error_max_deg"),
-            joint3_settle_time: value("joint3_settle_time"),
-            contact_losses: value("contact_losses").map(|v| v.round() as u32),
-        }
-    }
-
-    /// The metric called `name` as `f64` (`contact_losses` converted).
-    pub fn get(&self, name: &str) -> Option<f64> {
-        match name {
-            "contact_time" => self.contact_time,
-            "engage_time" => self.engage_time,
-            "rise_time" => self.rise_time,
-            "peak_force" => self.peak_force,
-            "overshoot_pct" => self.overshoot_pct,
-            "settling_time" => self.settling_time,
-            "ss_error_mean" => self.ss_error_mean,
-            "ss_error_rms" => self.ss_error_rms,
-            "ss_error_max_abs" => self.ss_error_max_abs,
-            "joint1_error_max_deg" => self.joint1_error_max_deg,
-            "joint2_error_max_mm" => self.joint2_error_max_mm,
-            "joint3_error_max_deg" => self.joint3_error_max_deg,
-            "joint3_settle_time" => self.joint3_settle_time,
-            "contact_losses" => self.contact_losses.map(f64::from),
-            _ => None,
-        }
-    }
-}
 
 /// Fixed settings of the accumulation.
 #[derive(Clone, Copy, Debug)]
@@ -420,7 +320,7 @@ mod tests {
             tr.observe(n, 1, d, [0.01, 0.0, 0.02]);
         }
         let m = tr.finish(0);
-        assert_eq!(Metrics::from_values(|name| m.get(name)), m);
+        assert_eq!(Metrics::from_values(|metric| m.get(metric)), m);
     }
 
     #[test]
@@ -470,7 +370,7 @@ mod lane_tests {
     }
 
     fn bits(m: &Metrics) -> Vec<Option<u64>> {
-        crate::metrics::METRIC_NAMES.iter().map(|k| m.get(k).map(f64::to_bits)).collect()
+        crate::metrics::Metric::ALL.iter().map(|&k| m.get(k).map(f64::to_bits)).collect()
     }
 
     /// The metrics of one run computed the plain way: every event test at
