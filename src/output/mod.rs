@@ -23,6 +23,7 @@ use crate::analysis::wilson;
 use crate::metrics::{METRIC_NAMES, Metric};
 use crate::model::{PARAMS, ParamKind, Scenario};
 use crate::sim::TraceRow;
+use crate::study::tolerance::{FailureCounts, RunFacts, Tolerance};
 use crate::study::{Plan, RunRow, Study};
 pub use results::temp_path;
 
@@ -518,6 +519,45 @@ fn aggregate(path: &Path, grouping: &Grouping) -> PolarsResult<Vec<Column>> {
     Ok(cols)
 }
 
+/// Why the failing runs of each group of `grouping` fail, by the one rule of
+/// [`RunFacts::failure`]: `never_touched`, `lost_contact`, `broke_<metric>`
+/// per bound (each failing run counted once, in the first that applies, so
+/// with `diverged` they add up to the failing runs), then
+/// `engaged_before_contact` (runs, passing or not, whose force loop latched
+/// before they touched the wall). The facts are gathered one column at a
+/// time: 32 bytes a run while they are.
+fn failure_columns(path: &Path, grouping: &Grouping, tol: &Tolerance) -> PolarsResult<Vec<Column>> {
+    let rows = grouping.of_row.len();
+    let mut facts = vec![RunFacts::default(); rows];
+    let read = |name: &str, f: &mut dyn FnMut(usize, Option<f64>)| -> PolarsResult<()> {
+        let n = for_each_value(path, name, f)?;
+        check_rows(path, n, rows)
+    };
+    read("diverged", &mut |r, v| facts[r].completed = v != Some(1.0))?;
+    read(Metric::ContactLosses.name(), &mut |r, v| facts[r].lost_contact = v.is_some_and(|n| n > 0.0))?;
+    let mut engage = vec![None; rows];
+    read(Metric::EngageTime.name(), &mut |r, v| engage[r] = v)?;
+    read(Metric::ContactTime.name(), &mut |r, v| facts[r].times(engage[r], v))?;
+    drop(engage);
+    for (&m, &bound) in &tol.bounds {
+        read(m.name(), &mut |r, v| facts[r].bound(m, bound, v))?;
+    }
+    let mut counts = vec![FailureCounts::default(); grouping.groups.len()];
+    for (f, &g) in facts.iter().zip(&grouping.of_row) {
+        counts[g as usize].add_facts(tol, f);
+    }
+    drop(facts);
+    let column = |name: &str, of: &dyn Fn(&FailureCounts) -> u64| {
+        Column::new(name.into(), counts.iter().map(of).collect::<Vec<u64>>())
+    };
+    let mut cols = vec![column("never_touched", &|c| c.never_touched), column("lost_contact", &|c| c.lost_contact)];
+    for &m in tol.bounds.keys() {
+        cols.push(column(&format!("broke_{m}"), &|c| c.broke.get(&m).copied().unwrap_or(0)));
+    }
+    cols.push(column("engaged_before_contact", &|c| c.engaged_before_contact));
+    Ok(cols)
+}
+
 /// The key columns of the summary rows of `grouping` (`None`: the
 /// per-gain-set rows, where every key is null).
 fn key_columns(keys: &[Key], grouping: &Grouping, per_gain_set: bool) -> PolarsResult<Vec<Column>> {
@@ -554,8 +594,8 @@ fn key_columns(keys: &[Key], grouping: &Grouping, per_gain_set: bool) -> PolarsR
 /// The summary of the runs table at `runs_path` (the whole study's runs in
 /// run order): one row per gain set, then (if the study names `group_by`)
 /// one row per gain set and group cell, each with runs, diverged, passed,
-/// the pass rate with its Wilson interval, and mean, p5, p50, p95 and max of
-/// every metric. Group columns are null on the per-gain-set rows;
+/// the pass rate with its Wilson interval, why the failing runs fail (see
+/// [`failure_columns`]), and mean, p5, p50, p95 and max of every metric. Group columns are null on the per-gain-set rows;
 /// continuous parameters are grouped in `group_bins` equal bins
 /// (`<param>_bin_lo`, `<param>_bin_hi`).
 ///
@@ -587,7 +627,12 @@ pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame>
         let names: Vec<&str> = grouping.groups.iter().map(|(g, _)| study.gains[*g].name.as_str()).collect();
         let mut cols = vec![Column::new("gain_set".into(), names)];
         cols.extend(key_columns(keys, grouping, per_gain_set)?);
-        cols.extend(aggregate(runs_path, grouping)?);
+        let mut agg = aggregate(runs_path, grouping)?;
+        // After runs, diverged and passed (the pass rate goes between).
+        let metrics = agg.split_off(3);
+        cols.extend(agg);
+        cols.extend(failure_columns(runs_path, grouping, &study.tolerance)?);
+        cols.extend(metrics);
         DataFrame::new(grouping.groups.len(), cols)
     };
     let mut df = frame(&Grouping::by_gain_set(rows, gains), &keys, true)?;

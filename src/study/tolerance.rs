@@ -176,32 +176,106 @@ pub struct FailureCounts {
     pub engaged_before_contact: u64,
 }
 
+/// Why a run fails: the first of these that applies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Failure {
+    /// It did not complete (diverged, or its reference is infeasible).
+    Diverged,
+    /// It never touched the wall.
+    NeverTouched,
+    /// It lost contact after touching (under a `contact_losses` bound).
+    LostContact,
+    /// It broke this bound worst (largest [`Violation::severity`]).
+    Broke(Metric),
+}
+
+/// What a run's [`Failure`] depends on, gathered from its outcome
+/// ([`RunFacts::of`]) or a table's columns one at a time (the summary), so
+/// both classify a run by the one rule of [`RunFacts::failure`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RunFacts {
+    /// It completed.
+    pub completed: bool,
+    /// It touched the wall.
+    pub touched: bool,
+    /// It lost contact after touching.
+    pub lost_contact: bool,
+    /// Its force loop engaged before it touched the wall.
+    pub engaged_before_contact: bool,
+    /// The worst bound it breaks so far: severity and metric.
+    pub worst: Option<(f64, Metric)>,
+}
+
+impl RunFacts {
+    /// The facts of `outcome` under `tol`.
+    pub fn of(tol: &Tolerance, outcome: &RunOutcome) -> RunFacts {
+        let m = &outcome.metrics;
+        let mut f = RunFacts {
+            completed: !outcome.diverged(),
+            lost_contact: m.contact_losses.is_some_and(|n| n > 0),
+            ..RunFacts::default()
+        };
+        f.times(m.engage_time, m.contact_time);
+        for (&metric, &bound) in &tol.bounds {
+            f.bound(metric, bound, m.get(metric));
+        }
+        f
+    }
+
+    /// Notes the run's engage and first-contact times.
+    pub fn times(&mut self, engage: Option<f64>, contact: Option<f64>) {
+        self.touched = contact.is_some();
+        self.engaged_before_contact = engage.is_some_and(|e| contact.is_none_or(|c| e < c));
+    }
+
+    /// Notes the run's `value` of `metric` under `bound`; call in the
+    /// bounds' order (a tie goes to the later bound).
+    pub fn bound(&mut self, metric: Metric, bound: f64, value: Option<f64>) {
+        if value.is_some_and(|v| v.abs() <= bound) {
+            return;
+        }
+        let severity = Violation::Bound { metric, value, bound }.severity();
+        if self.worst.is_none_or(|(s, _)| severity >= s) {
+            self.worst = Some((severity, metric));
+        }
+    }
+
+    /// Why the run fails (`None`: it passes).
+    pub fn failure(&self, tol: &Tolerance) -> Option<Failure> {
+        if !self.completed {
+            Some(Failure::Diverged)
+        } else if self.worst.is_none() {
+            None
+        } else if !self.touched {
+            Some(Failure::NeverTouched)
+        } else if self.lost_contact && tol.bounds.contains_key(&Metric::ContactLosses) {
+            Some(Failure::LostContact)
+        } else {
+            self.worst.map(|(_, m)| Failure::Broke(m))
+        }
+    }
+}
+
 impl FailureCounts {
     /// Counts one run.
     pub fn add(&mut self, tol: &Tolerance, outcome: &RunOutcome) {
+        let facts = RunFacts::of(tol, outcome);
+        self.add_facts(tol, &facts);
+    }
+
+    /// Counts one run by its facts.
+    pub fn add_facts(&mut self, tol: &Tolerance, facts: &RunFacts) {
         self.runs += 1;
-        let m = &outcome.metrics;
-        if !outcome.diverged() && m.engage_time.is_some_and(|e| m.contact_time.is_none_or(|c| e < c)) {
+        if facts.completed && facts.engaged_before_contact {
             self.engaged_before_contact += 1;
         }
-        if tol.passes(outcome) {
-            return;
-        }
+        let Some(failure) = facts.failure(tol) else { return };
         self.failing += 1;
-        if outcome.diverged() {
-            self.diverged += 1;
-        } else if m.contact_time.is_none() {
-            self.never_touched += 1;
-        } else if m.contact_losses.is_some_and(|n| n > 0) && tol.bounds.contains_key(&Metric::ContactLosses) {
-            self.lost_contact += 1;
-        } else {
-            let worst = tol
-                .violations_of(m)
-                .into_iter()
-                .max_by(|a, b| a.severity().total_cmp(&b.severity()))
-                .and_then(|v| v.metric())
-                .expect("a completed, touching, failing run breaks a bound");
-            *self.broke.entry(worst).or_insert(0) += 1;
+        match failure {
+            Failure::Diverged => self.diverged += 1,
+            Failure::NeverTouched => self.never_touched += 1,
+            Failure::LostContact => self.lost_contact += 1,
+            Failure::Broke(m) => *self.broke.entry(m).or_insert(0) += 1,
         }
     }
 

@@ -4,10 +4,10 @@
 
 use forcesweep::control::Gains;
 use forcesweep::metrics::Metric;
-use forcesweep::sim::RunStatus;
 use forcesweep::model::Scenario;
 use forcesweep::model::dynamics::{Body, solve_symmetric};
 use forcesweep::model::kinematics::{Pose, ik};
+use forcesweep::sim::RunStatus;
 use forcesweep::sim::{
     Reference, RunInput, SimdPath, rk4, simulate, simulate_batch, simulate_batch_on, simulate_scenario,
 };

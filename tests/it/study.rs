@@ -3,6 +3,7 @@
 use std::path::Path;
 
 use forcesweep::commands::{RunOptions, run};
+use forcesweep::metrics::Metric;
 use forcesweep::output::read_parquet;
 use forcesweep::study::{Plan, Study};
 use polars::prelude::{CompatLevel, DataType, SchemaExt};
@@ -332,4 +333,52 @@ values = [30.0, 40.0]
         assert_eq!(&one, r, "run {}", r.run);
     }
     assert!(rows.iter().all(|r| !r.outcome.diverged()));
+}
+
+#[test]
+fn the_summary_counts_why_runs_fail_as_check_and_the_report_do() {
+    // A short link (a3 below the model's) never reaches the wall; noise and
+    // the seed gains break the force bound; a contact_losses bound too.
+    let dir = tempfile::tempdir().unwrap();
+    let study_text = small_study("why", 48, "lhs")
+        .replace("[vary.wall_stiffness]", "[vary.a3]\nuniform = [0.995, 1.0]\n[vary.wall_stiffness]")
+        .replace("[scenario]", "[scenario]\nmodel_a3 = 1.0")
+        .replace("ss_error_max_abs = 0.5", "ss_error_max_abs = 0.5\ncontact_losses = 0");
+    let file = study_file(dir.path(), "why.toml", &study_text);
+    let out = run_in(dir.path(), &["run", file.to_str().unwrap(), "--no-report", "--quiet"]);
+    assert!(out.status.success(), "{}", text(&out));
+    let study = forcesweep::study::Study::load(&file).unwrap();
+    let results = dir.path().join("results/why");
+    let summary = read_parquet(&results.join("summary.parquet")).unwrap();
+    let rows = forcesweep::commands::read_rows(&results, &study).unwrap();
+    let u64s =
+        |name: &str| -> Vec<u64> { summary.column(name).unwrap().u64().unwrap().iter().map(|x| x.unwrap()).collect() };
+    let (runs, passed, diverged) = (u64s("runs"), u64s("passed"), u64s("diverged"));
+    let (never, lost, broke) = (u64s("never_touched"), u64s("lost_contact"), u64s("broke_ss_error_max_abs"));
+    let (broke_losses, early) = (u64s("broke_contact_losses"), u64s("engaged_before_contact"));
+    for (g, gain) in study.gains.iter().enumerate() {
+        let mut want = forcesweep::study::tolerance::FailureCounts::default();
+        for r in rows.iter().filter(|r| r.gain_set == gain.name) {
+            want.add(&study.tolerance, &r.outcome);
+        }
+        let broke_of = |m| want.broke.get(&m).copied().unwrap_or(0);
+        assert_eq!(
+            (runs[g], passed[g], diverged[g], never[g], lost[g], early[g]),
+            (
+                want.runs,
+                want.runs - want.failing,
+                want.diverged,
+                want.never_touched,
+                want.lost_contact,
+                want.engaged_before_contact
+            ),
+            "{}",
+            gain.name
+        );
+        assert_eq!((broke[g], broke_losses[g]), (broke_of(Metric::SsErrorMaxAbs), broke_of(Metric::ContactLosses)));
+        // Each failing run is counted once.
+        assert_eq!(diverged[g] + never[g] + lost[g] + broke[g] + broke_losses[g], runs[g] - passed[g], "{}", gain.name);
+    }
+    assert!(never.iter().sum::<u64>() > 0, "a short link never touches: {never:?}");
+    assert!(broke.iter().sum::<u64>() > 0, "the seed gains break the force bound: {broke:?}");
 }
