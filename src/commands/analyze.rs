@@ -55,7 +55,7 @@ pub fn analyze(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result
     let (study, manifest) = open_results_except(dir, &derived)?;
     let t = Instant::now();
     let (mut files, mut obsolete) = (Vec::new(), Vec::new());
-    stage_analyses(dir, &dir.join("runs.parquet"), &study, &mut files, &mut obsolete)?;
+    stage_analyses(dir, &dir.join(results::RUNS_TABLE), &study, &mut files, &mut obsolete)?;
     let secs = t.elapsed().as_secs_f64();
     results::commit(dir, &files, &obsolete, results::MANIFEST, manifest).map_err(refusal)?;
     drop(lock);

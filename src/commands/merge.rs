@@ -119,14 +119,14 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
         return Err(input_err(format!("{}: the shards hold runs 0..{next} of {total}", dir.display())));
     }
     results::remove_stale_temps(dir, None);
-    let runs_path = dir.join("runs.parquet");
+    let runs_path = dir.join(results::RUNS_TABLE);
     let runs_tmp = results::temp_path(&runs_path);
     let plan = crate::study::Plan::new(&study);
     crate::output::map_large_allocations();
     assemble_runs(&sources, &runs_tmp, || runs_frame(&study, &plan, &[]))?;
     let (passed, diverged) = crate::output::table_counts(&runs_tmp)?;
     let mut summary = summary_frame(&runs_tmp, &study)?;
-    let summary_tmp = results::temp_path(&dir.join("summary.parquet"));
+    let summary_tmp = results::temp_path(&dir.join(results::SUMMARY_TABLE));
     write_parquet_file(&mut summary, &summary_tmp)?;
     let study_tmp = results::temp_path(&dir.join(results::STUDY_FILE));
     std::fs::write(&study_tmp, study.resolved_toml()).with_context(|| format!("writing {}", study_tmp.display()))?;
@@ -138,8 +138,11 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
     // The merged table started with its first shard, on its shards' paths.
     manifest.started = shards.iter().map(|(_, m)| m.started.clone()).min().unwrap_or_default();
     manifest.simd = merged_simd(&shards);
-    let mut files =
-        vec![("runs.parquet", runs_tmp.clone()), ("summary.parquet", summary_tmp), (results::STUDY_FILE, study_tmp)];
+    let mut files = vec![
+        (results::RUNS_TABLE, runs_tmp.clone()),
+        (results::SUMMARY_TABLE, summary_tmp),
+        (results::STUDY_FILE, study_tmp),
+    ];
     let mut obsolete = Vec::new();
     super::analyze::stage_analyses(dir, &runs_tmp, &study, &mut files, &mut obsolete)?;
     let rd = results::ResultsDir::new(dir);

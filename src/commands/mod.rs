@@ -174,7 +174,7 @@ pub(crate) fn open_results_except(dir: &Path, derived: &[&str]) -> Result<(Study
 /// The rows of the verified runs table of `dir`, checked to be exactly the
 /// study's runs `0..N`, once each, in order, each with its own gain set.
 pub fn read_rows(dir: &Path, study: &Study) -> Result<Vec<TableRow>> {
-    let table = dir.join("runs.parquet");
+    let table = dir.join(results::RUNS_TABLE);
     let rows = table_rows(&read_parquet(&table)?)?;
     check_rows(&table, &rows, study, 0..study.total_runs())?;
     Ok(rows)

@@ -35,7 +35,7 @@ pub fn rerun(dir: &Path, run: u64, trace: Option<&Path>, force: bool) -> Result<
     }
     text.push_str(&metrics_table(&row.outcome));
     let _ = writeln!(text, "{:<22} {}", "pass", row.pass);
-    let table = dir.join("runs.parquet");
+    let table = dir.join(results::RUNS_TABLE);
     let same = bits(&stored.outcome) == bits(&row.outcome) && stored.pass == row.pass;
     let verdict = if same { "identical, bit for bit, to its row in" } else { "DIFFERENT from its row in" };
     let _ = writeln!(text, "{verdict} {}", table.display());

@@ -210,7 +210,7 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
             }
             let keep: Vec<_> = crate::study::chunk_ranges(range.clone(), CHUNK_RUNS);
             crate::output::chunks::remove_chunks_except(&rd.chunks(), &keep);
-            ("runs.parquet".to_string(), results::MANIFEST.to_string(), vec![folder])
+            (results::RUNS_TABLE.to_string(), results::MANIFEST.to_string(), vec![folder])
         }
     };
     // Every temporary file this process stages is removed again if anything
@@ -264,8 +264,8 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
         let counts = crate::output::table_counts(&runs_tmp)?;
         if opts.shard.is_none() {
             let mut summary = summary_frame(&runs_tmp, &study)?;
-            let tmp = rd.temp("summary.parquet");
-            files.push(("summary.parquet", tmp.clone()));
+            let tmp = rd.temp(results::SUMMARY_TABLE);
+            files.push((results::SUMMARY_TABLE, tmp.clone()));
             write_parquet_file(&mut summary, &tmp)?;
             super::analyze::stage_analyses(&dir, &runs_tmp, &study, &mut files, &mut obsolete)?;
         }
@@ -293,7 +293,7 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     drop(_locks);
     if !opts.quiet {
         if opts.shard.is_none() {
-            eprint!("{}", gain_set_lines(&rd.file("summary.parquet"), &study));
+            eprint!("{}", gain_set_lines(&rd.file(results::SUMMARY_TABLE), &study));
         }
         let ran = runs_n - done;
         let speed = if ran == 0 {

@@ -369,13 +369,13 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     );
     std::fs::write(&tuned_tmp, head + &resolved).with_context(|| format!("writing {}", tuned_tmp.display()))?;
     files.push((TUNED_STUDY, tuned_tmp));
-    let runs_tmp = rd.temp("runs.parquet");
+    let runs_tmp = rd.temp(results::RUNS_TABLE);
     write_parquet_file(&mut runs_frame(&v, &vplan, &rows)?, &runs_tmp)?;
     let (passed, diverged) = table_counts(&runs_tmp)?;
-    let summary_tmp = rd.temp("summary.parquet");
+    let summary_tmp = rd.temp(results::SUMMARY_TABLE);
     write_parquet_file(&mut summary_frame(&runs_tmp, &v)?, &summary_tmp)?;
-    files.push(("runs.parquet", runs_tmp.clone()));
-    files.push(("summary.parquet", summary_tmp));
+    files.push((results::RUNS_TABLE, runs_tmp.clone()));
+    files.push((results::SUMMARY_TABLE, summary_tmp));
     let mut obsolete = Vec::new();
     super::analyze::stage_analyses(&dir, &runs_tmp, &v, &mut files, &mut obsolete)?;
     let table_tmp = rd.temp(TUNE_TABLE);

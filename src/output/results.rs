@@ -45,6 +45,10 @@ const CLAIM_LOCK_FILE: &str = ".forcesweep-claim.lock";
 pub const MANIFEST: &str = "manifest.json";
 /// The resolved study of a results folder.
 pub const STUDY_FILE: &str = "study.toml";
+/// The runs table: one row per run.
+pub const RUNS_TABLE: &str = "runs.parquet";
+/// The summary table: one row per gain set (and `group_by` cell).
+pub const SUMMARY_TABLE: &str = "summary.parquet";
 
 /// Why a results folder cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -316,8 +320,8 @@ fn is_own_name(name: &str) -> bool {
         MANIFEST,
         STUDY_FILE,
         super::chunks::CHUNKS_DIR,
-        "runs.parquet",
-        "summary.parquet",
+        RUNS_TABLE,
+        SUMMARY_TABLE,
         "sensitivity.parquet",
         "regions.parquet",
         "search.parquet",
@@ -573,7 +577,7 @@ pub fn verify_complete_except(dir: &Path, derived: &[&str]) -> Result<Manifest> 
     if manifest.shard.is_some() || manifest.first_run != 0 || manifest.runs != manifest.total_runs {
         return Err(refused(format!("{}: does not describe a whole study", path.display())));
     }
-    verify_tables_except(dir, MANIFEST, &manifest, &[STUDY_FILE, "runs.parquet", "summary.parquet"], derived)?;
+    verify_tables_except(dir, MANIFEST, &manifest, &[STUDY_FILE, RUNS_TABLE, SUMMARY_TABLE], derived)?;
     if manifest.tables[STUDY_FILE] != manifest.study_hash {
         return Err(refused(format!("{}: its study hash does not match {STUDY_FILE}", path.display())));
     }

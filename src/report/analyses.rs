@@ -3,13 +3,12 @@
 //! sentences for a design note, read from `sensitivity.parquet` and
 //! `regions.parquet`.
 
-use std::fmt::Write as _;
 use std::path::Path;
 
 use plotters::prelude::*;
 use polars::prelude::DataFrame;
 
-use super::{ReportError, Result, figures, floats, html_escape, slug};
+use super::{Doc, ReportError, Result, figures, floats, slug};
 use crate::output::analyses::{REGIONS_TABLE, SENSITIVITY_TABLE};
 use crate::output::{read_columns, read_parquet};
 use crate::study::Study;
@@ -67,27 +66,70 @@ fn num(x: f64) -> String {
     }
 }
 
-/// Writes the section into `html` and `md`, its figures into `tmp`.
-pub(super) fn section(results: &Path, study: &Study, tmp: &Path, html: &mut String, md: &mut String) -> Result<()> {
+/// Appends the section to `doc`, its figures drawn into `tmp`.
+pub(super) fn section(results: &Path, study: &Study, tmp: &Path, doc: &mut Doc) -> Result<()> {
     let sens = results.join(SENSITIVITY_TABLE);
     let regions = results.join(REGIONS_TABLE);
     if !sens.exists() && !regions.exists() {
         return Ok(());
     }
-    let _ = writeln!(html, "<h2>Where it breaks and why</h2>");
-    let _ = writeln!(md, "## Where it breaks and why\n");
+    doc.heading(2, "Where it breaks and why");
+    let mut indices = None;
     if sens.exists() {
         let df = read_parquet(&sens).map_err(|source| ReportError::Table { path: sens.clone(), source })?;
-        sensitivity(&df, study, tmp, html, md)?;
+        let failing = failing_runs(results, study)?;
+        sensitivity(&df, study, &failing, tmp, doc)?;
+        indices = Some(df);
     }
     if regions.exists() {
         let df = read_parquet(&regions).map_err(|source| ReportError::Table { path: regions.clone(), source })?;
-        boxes(&df, study, results, tmp, html, md)?;
+        boxes(&df, indices.as_ref(), study, results, tmp, doc)?;
     }
     Ok(())
 }
 
-fn sensitivity(df: &DataFrame, study: &Study, tmp: &Path, html: &mut String, md: &mut String) -> Result<()> {
+/// Failing runs per gain set, from the summary's per-gain-set rows.
+fn failing_runs(results: &Path, study: &Study) -> Result<Vec<(String, u64)>> {
+    let path = results.join(crate::output::results::SUMMARY_TABLE);
+    let df = read_columns(&path, &["gain_set", "runs", "passed"])
+        .map_err(|source| ReportError::Table { path: path.clone(), source })?;
+    let (gain, runs, passed) = (strings(&df, "gain_set")?, ints(&df, "runs")?, ints(&df, "passed")?);
+    Ok(study
+        .gains
+        .iter()
+        .filter_map(|g| gain.iter().position(|n| *n == g.name).map(|i| (g.name.clone(), runs[i] - passed[i])))
+        .collect())
+}
+
+/// Fewest failing runs for the Sobol' indices of the 0/1 `pass` output to
+/// rank factors: below it the variance is a handful of runs.
+const MIN_FAILURES_TO_RANK: u64 = 20;
+
+/// Why the top factor's indices cannot be trusted, if they cannot: an
+/// interval wider than its estimate, a negative S1 or an ST above 1.
+fn untrusted(s1: [Option<f64>; 3], st: [Option<f64>; 3]) -> Option<String> {
+    let width = |v: [Option<f64>; 3]| match v {
+        [Some(x), Some(lo), Some(hi)] => Some((x, hi - lo)),
+        _ => None,
+    };
+    let mut why = Vec::new();
+    if let Some((x, w)) = width(st).filter(|(x, w)| w > x) {
+        why.push(format!(
+            "its ST interval ({} points wide) is wider than its estimate ({} %)",
+            pct(Some(w)),
+            pct(Some(x))
+        ));
+    }
+    if s1[0].is_some_and(|x| x < -0.02) {
+        why.push(format!("its S1 is negative ({} %)", pct(s1[0])));
+    }
+    if st[0].is_some_and(|x| x > 1.02) {
+        why.push(format!("its ST is above 100 % ({} %)", pct(st[0])));
+    }
+    (!why.is_empty()).then(|| why.join(", "))
+}
+
+fn sensitivity(df: &DataFrame, study: &Study, failing: &[(String, u64)], tmp: &Path, doc: &mut Doc) -> Result<()> {
     let (gain, metric, param) = (strings(df, "gain_set")?, strings(df, "metric")?, strings(df, "parameter")?);
     let col = |n: &str| floats(df, n);
     let (s1, s1_lo, s1_hi, st, st_lo, st_hi) =
@@ -95,18 +137,13 @@ fn sensitivity(df: &DataFrame, study: &Study, tmp: &Path, html: &mut String, md:
     let used = ints(df, "base_points_used")?;
     let n = study.base_points().unwrap_or(0);
     let conf = 100.0 * study.sensitivity.confidence;
-    let _ = writeln!(
-        html,
-        "<h3>Sensitivity (Sobol' indices)</h3>\n<p>Share of each output's variance that a factor explains alone \
-         (S1) and with its interactions (ST), from {n} base points per gain set, {conf:.0} % bootstrap intervals in \
-         brackets. <code>noise</code> is the sensor-noise realization.</p>"
-    );
-    let _ = writeln!(
-        md,
-        "### Sensitivity (Sobol' indices)\n\nShare of each output's variance that a factor explains alone (S1) and \
-         with its interactions (ST), from {n} base points per gain set, {conf:.0} % bootstrap intervals in brackets. \
-         `noise` is the sensor-noise realization.\n"
-    );
+    doc.heading(3, "Sensitivity (Sobol' indices)");
+    doc.paragraph(format!(
+        "Share of each output's variance that a factor explains alone (S1) and with its interactions (ST), from {n} \
+         base points per gain set, {conf:.0} % bootstrap intervals in brackets. `noise` is the sensor-noise \
+         realization. An index whose interval is wider than itself, a negative S1 or an ST above 100 % is \
+         estimation noise, and the text says so instead of ranking."
+    ));
     for g in &study.gains {
         let mut panels = Vec::new();
         let mut lines = Vec::new();
@@ -129,8 +166,19 @@ fn sensitivity(df: &DataFrame, study: &Study, tmp: &Path, html: &mut String, md:
                 .copied()
                 .filter(|&i| st[i].is_some())
                 .max_by(|&a, &b| st[a].unwrap_or(0.0).total_cmp(&st[b].unwrap_or(0.0)));
+            let fails = failing.iter().find(|(name, _)| *name == g.name).map_or(0, |(_, f)| *f);
             lines.push(match best {
                 None => format!("{m}: does not vary for this gain set, so no factor explains anything{warn}."),
+                Some(_) if m == "pass" && fails < MIN_FAILURES_TO_RANK => format!(
+                    "pass: too few failures to rank ({fails} failing runs; the indices of a 0/1 output need at least \
+                     {MIN_FAILURES_TO_RANK}){warn}."
+                ),
+                Some(i) if untrusted([s1[i], s1_lo[i], s1_hi[i]], [st[i], st_lo[i], st_hi[i]]).is_some() => format!(
+                    "{m}: not ranked: the largest index, {}'s, cannot be trusted ({}){warn}; more base points would \
+                     narrow it.",
+                    param[i],
+                    untrusted([s1[i], s1_lo[i], s1_hi[i]], [st[i], st_lo[i], st_hi[i]]).unwrap_or_default()
+                ),
                 Some(i) => format!(
                     "{m}: {} explains {} % [{}, {}] of the variance alone, {} % [{}, {}] with interactions{warn}.",
                     param[i],
@@ -157,40 +205,18 @@ fn sensitivity(df: &DataFrame, study: &Study, tmp: &Path, html: &mut String, md:
                 .collect();
             panels.push((m.clone(), bars));
         }
-        let _ = writeln!(html, "<h4>Gain set <code>{}</code></h4>\n<ul>", html_escape(&g.name));
-        let _ = writeln!(md, "#### Gain set `{}`\n", g.name);
-        for l in &lines {
-            let _ = writeln!(html, "<li>{}</li>", html_escape(l));
-            let _ = writeln!(md, "- {l}");
-        }
-        html.push_str("</ul>\n");
-        md.push('\n');
+        doc.heading(4, format!("Gain set `{}`", g.name));
+        doc.list(lines, false);
         // Every factor's indices, for the numbers behind the sentences.
         if !tables.is_empty() {
-            let _ = writeln!(md, "| output | factor | S1 [interval] (%) | ST [interval] (%) |\n|---|---|---|---|");
-            let _ = writeln!(
-                html,
-                "<table><tr><th>output</th><th>factor</th><th>S1 [interval] (%)</th><th>ST [interval] (%)</th></tr>"
-            );
-            for (m, f, a, b) in &tables {
-                let _ = writeln!(md, "| {m} | {f} | {a} | {b} |");
-                let _ = writeln!(
-                    html,
-                    "<tr><td>{}</td><td>{}</td><td>{a}</td><td>{b}</td></tr>",
-                    html_escape(m),
-                    html_escape(f)
-                );
-            }
-            html.push_str("</table>\n");
-            md.push('\n');
+            let head = ["output", "factor", "S1 [interval] (%)", "ST [interval] (%)"].map(String::from).to_vec();
+            doc.table(head, tables.into_iter().map(|(m, f, a, b)| vec![m, f, a, b]).collect());
         }
         if !panels.is_empty() {
             let height = 60 + 280 * panels.len() as u32;
             let file =
                 both!(tmp, format!("{}-sobol", slug(&g.name)), (1200, height), figures::sobol_bars, &panels, &g.name);
-            let svg = file.replace(".png", ".svg");
-            let _ = writeln!(html, "<a href=\"{svg}\"><img src=\"{file}\" alt=\"Sobol' indices\"></a>");
-            let _ = writeln!(md, "![Sobol' indices]({file})\n");
+            doc.figure(file, "Sobol' indices");
         }
     }
     Ok(())
@@ -211,7 +237,7 @@ struct VariedRuns {
 
 impl VariedRuns {
     fn load(results: &Path, study: &Study) -> Result<VariedRuns> {
-        let path = results.join("runs.parquet");
+        let path = results.join(crate::output::results::RUNS_TABLE);
         let cols: Vec<String> = study.vary.iter().map(|(p, _)| crate::model::value_column(p)).collect();
         let mut names: Vec<&str> = vec!["gain_set", "pass"];
         names.extend(cols.iter().map(String::as_str));
@@ -365,7 +391,15 @@ fn box_view(
     })
 }
 
-fn boxes(df: &DataFrame, study: &Study, results: &Path, tmp: &Path, html: &mut String, md: &mut String) -> Result<()> {
+fn boxes(
+    df: &DataFrame,
+    indices: Option<&DataFrame>,
+    study: &Study,
+    results: &Path,
+    tmp: &Path,
+    doc: &mut Doc,
+) -> Result<()> {
+    let inert = inert_factors(indices)?;
     let runs = if study.vary.len() >= 2 && df.height() > 0 { Some(VariedRuns::load(results, study)?) } else { None };
     let (gain, param) = (
         strings(df, "gain_set")?,
@@ -375,18 +409,12 @@ fn boxes(df: &DataFrame, study: &Study, results: &Path, tmp: &Path, html: &mut S
     let (lo, hi, cov, dens) = (floats(df, "lo")?, floats(df, "hi")?, floats(df, "coverage")?, floats(df, "density")?);
     let (runs_in, fails_in) = (ints(df, "runs_in_box")?, ints(df, "failures_in_box")?);
     let unit = |p: &str| crate::model::PARAMS.iter().find(|s| s.name == p).map_or("", |s| s.unit);
-    let _ = writeln!(
-        html,
-        "<h3>Failure regions (PRIM)</h3>\n<p>Boxes in the varied parameters that hold most failing runs (patient rule \
-         induction: peeling 5 % at a time, the box with the best balance of coverage and density, pasting; up to \
-         three boxes, each among the runs outside the earlier ones). Coverage: share of all failures inside; density: \
-         share of the runs inside that fail.</p>\n<ul>"
-    );
-    let _ = writeln!(
-        md,
-        "### Failure regions (PRIM)\n\nBoxes in the varied parameters that hold most failing runs (peeling 5 % at a \
-         time, the box with the best balance of coverage and density, pasting; up to three boxes). Coverage: share \
-         of all failures inside; density: share of the runs inside that fail.\n"
+    doc.heading(3, "Failure regions (PRIM)");
+    doc.paragraph(
+        "Boxes in the varied parameters that hold most failing runs (patient rule induction: peeling 5 % at a time, \
+         the box with the best balance of coverage and density, pasting; up to three boxes, each among the runs \
+         outside the earlier ones). Coverage: share of all failures inside; density: share of the runs inside that \
+         fail.",
     );
     for g in &study.gains {
         let rows: Vec<usize> = (0..gain.len()).filter(|&i| gain[i] == g.name).collect();
@@ -448,8 +476,26 @@ fn boxes(df: &DataFrame, study: &Study, results: &Path, tmp: &Path, html: &mut S
                     crate::analysis::regions::MIN_BOX_FAILURES
                 )
             } else {
+                // A bound on a factor the indices call inert is likely incidental.
+                let idle: Vec<&str> = of
+                    .iter()
+                    .filter_map(|&i| param[i].as_deref())
+                    .filter(|p| inert.iter().any(|(gn, q, _)| *gn == g.name && q == p))
+                    .collect();
+                let caveat = if idle.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        " The Sobol' indices say {} barely matter{} for passing (ST of pass under {} %), so the box's \
+                         bound on {} is likely incidental, not a cause.",
+                        idle.join(" and "),
+                        if idle.len() == 1 { "s" } else { "" },
+                        pct(Some(INERT_ST)),
+                        if idle.len() == 1 { "it" } else { "them" }
+                    )
+                };
                 format!(
-                    "{}: {c} % of failures lie where {}; {d} % of runs there fail ({} of {}).",
+                    "**{}**: {c} % of failures lie where {}; {d} % of runs there fail ({} of {}).{caveat}",
                     g.name,
                     conds.join(" and "),
                     fails_in[first],
@@ -462,17 +508,26 @@ fn boxes(df: &DataFrame, study: &Study, results: &Path, tmp: &Path, html: &mut S
             }
         }
         for (s, figure) in said {
-            let _ = writeln!(html, "<li>{}", html_escape(&s));
-            let _ = writeln!(md, "- {s}");
+            doc.paragraph(s);
             if let Some((file, alt)) = figure {
-                let svg = file.replace(".png", ".svg");
-                let _ = writeln!(html, "<br><a href=\"{svg}\"><img src=\"{file}\" alt=\"{}\"></a>", html_escape(&alt));
-                let _ = writeln!(md, "\n  ![{alt}]({file})\n");
+                doc.figure(file, alt);
             }
-            html.push_str("</li>\n");
         }
     }
-    html.push_str("</ul>\n");
-    md.push('\n');
     Ok(())
+}
+
+/// A factor whose total index on `pass` has its interval's upper end below
+/// this explains almost none of the failures.
+const INERT_ST: f64 = 0.02;
+
+/// (gain set, factor, ST) of the factors the `pass` indices call inert.
+fn inert_factors(indices: Option<&DataFrame>) -> Result<Vec<(String, String, f64)>> {
+    let Some(df) = indices else { return Ok(Vec::new()) };
+    let (gain, metric, param) = (strings(df, "gain_set")?, strings(df, "metric")?, strings(df, "parameter")?);
+    let (st, st_hi) = (floats(df, "st")?, floats(df, "st_hi")?);
+    Ok((0..gain.len())
+        .filter(|&i| metric[i] == "pass" && st_hi[i].is_some_and(|h| h < INERT_ST))
+        .map(|i| (gain[i].clone(), param[i].clone(), st[i].unwrap_or(0.0)))
+        .collect())
 }

@@ -562,12 +562,17 @@ pub fn sobol_bars<DB: DrawingBackend>(
     let areas = area.split_evenly((panels.len().max(1), 1));
     for (a, (metric, bars)) in areas.iter().zip(panels) {
         let n = bars.len().max(1);
+        // Estimates and intervals as they are: a negative S1 or an ST above 1
+        // says the estimate is noise, so the axis shows it rather than clip.
+        let all = bars.iter().flat_map(|(_, s1, st)| s1.iter().chain(st).flatten().copied());
+        let (ymin, ymax) = all.fold((0.0f64, 1.05f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        let (ymin, ymax) = (ymin.max(-1.5), ymax.min(2.5));
         let mut c = ChartBuilder::on(a)
             .caption(metric, (FONT, 20))
             .margin(12)
             .x_label_area_size(30)
             .y_label_area_size(60)
-            .build_cartesian_2d(0f64..n as f64, 0f64..1.05)
+            .build_cartesian_2d(0f64..n as f64, ymin..ymax)
             .map_err(e)?;
         let names: Vec<String> = bars.iter().map(|b| b.0.clone()).collect();
         c.configure_mesh()
@@ -588,12 +593,12 @@ pub fn sobol_bars<DB: DrawingBackend>(
             for (k, (v, colour)) in [(s1, blue), (st, orange)].into_iter().enumerate() {
                 let x0 = i as f64 + 0.12 + 0.38 * k as f64;
                 let Some(y) = v[0] else { continue };
-                let y = y.clamp(0.0, 1.05);
+                let y = y.clamp(ymin, ymax);
                 c.draw_series(std::iter::once(Rectangle::new([(x0, 0.0), (x0 + 0.36, y)], colour.filled())))
                     .map_err(e)?;
                 if let (Some(lo), Some(hi)) = (v[1], v[2]) {
                     let xm = x0 + 0.18;
-                    let (lo, hi) = (lo.clamp(0.0, 1.05), hi.clamp(0.0, 1.05));
+                    let (lo, hi) = (lo.clamp(ymin, ymax), hi.clamp(ymin, ymax));
                     c.draw_series(std::iter::once(PathElement::new(vec![(xm, lo), (xm, hi)], BLACK.stroke_width(2))))
                         .map_err(e)?;
                     for yy in [lo, hi] {

@@ -12,7 +12,6 @@
 mod comparison;
 mod figures;
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
@@ -193,8 +192,11 @@ macro_rules! both {
 }
 
 mod analyses;
+mod doc;
 mod search;
 mod tune;
+
+pub use doc::{Block, Doc};
 
 pub use search::write_search_report;
 pub use tune::write_tune_report;
@@ -211,27 +213,24 @@ fn fmt_count(v: Option<f64>) -> String {
     v.map_or_else(|| "–".into(), |x| format!("{}", x as u64))
 }
 
-fn html_escape(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
-}
-
-/// A new, empty report folder beside `out` under a unique temporary name,
-/// carrying the report marker; [`results::replace_report_dir`] later swaps
-/// it into place.
-/// Ends both pages with the study's resolved parameters (`study.toml` of
-/// `results_dir`) and writes them into the report folder `tmp`.
-fn finish_pages(results_dir: &Path, tmp: &Path, mut html: String, mut md: String) -> Result<()> {
+/// Ends `doc` with the study's resolved parameters (`study.toml` of
+/// `results_dir`) and writes its HTML and Markdown into the report folder
+/// `tmp`.
+fn finish_pages(results_dir: &Path, tmp: &Path, mut doc: Doc) -> Result<()> {
     let study_path = results_dir.join(results::STUDY_FILE);
     let resolved = std::fs::read_to_string(&study_path).map_err(io_at(&study_path))?;
-    let _ = writeln!(html, "<h2>Study parameters</h2>\n<pre>{}</pre>\n</body></html>", html_escape(&resolved));
-    let _ = writeln!(md, "## Study parameters\n\n```toml\n{resolved}```");
-    for (file, text) in [("index.html", html), ("report.md", md)] {
+    doc.heading(2, "Study parameters");
+    doc.pre(resolved, "toml");
+    for (file, text) in [("index.html", doc.html()), ("report.md", doc.markdown())] {
         let path = tmp.join(file);
         std::fs::write(&path, text).map_err(io_at(&path))?;
     }
     Ok(())
 }
 
+/// A new, empty report folder beside `out` under a unique temporary name,
+/// carrying the report marker; [`results::replace_report_dir`] later swaps
+/// it into place.
 fn new_report_dir(out: &Path) -> Result<PathBuf> {
     let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent).map_err(io_at(parent))?;
@@ -247,74 +246,84 @@ fn new_report_dir(out: &Path) -> Result<PathBuf> {
 /// Writes the report of the complete result folder `results_dir` into `out` (replacing
 /// it whole: the new report is built beside it and renamed into place).
 pub fn write_report(results_dir: &Path, out: &Path) -> Result<PathBuf> {
+    write_report_with(results_dir, out, |_, _| Ok(()))
+}
+
+/// [`write_report`], with `front` adding its own section (and figures, in
+/// the report folder it is handed) before the first section of the page.
+pub(crate) fn write_report_with(
+    results_dir: &Path,
+    out: &Path,
+    front: impl FnOnce(&Path, &mut Doc) -> Result<()>,
+) -> Result<PathBuf> {
     results::check_report_target(out)?;
     results::remove_stale_report_temps(out);
     results::verify_complete(results_dir)?;
     register_font();
+    let tmp = new_report_dir(out)?;
+    let built = (|| {
+        let mut doc = study_page(results_dir, &tmp)?;
+        let mut lead = Doc::default();
+        front(&tmp, &mut lead)?;
+        doc.insert_front(lead);
+        finish_pages(results_dir, &tmp, doc)?;
+        results::replace_report_dir(&tmp, out).map_err(ReportError::from)
+    })();
+    if let Err(e) = built {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(e);
+    }
+    Ok(out.join("index.html"))
+}
+
+/// The page of the complete results folder `results_dir`, its figures drawn
+/// into `tmp`.
+fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
     let study = Study::load(&results_dir.join("study.toml"))?;
-    let runs = Runs::load(&results_dir.join("runs.parquet"))?;
-    let summary_path = results_dir.join("summary.parquet");
+    let runs = Runs::load(&results_dir.join(results::RUNS_TABLE))?;
+    let summary_path = results_dir.join(results::SUMMARY_TABLE);
     let summary = read_parquet(&summary_path)?;
     let plan = Plan::new(&study);
 
-    let tmp = new_report_dir(out)?;
-
-    let mut html = String::new();
-    let mut md = String::new();
-    let _ = writeln!(
-        html,
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>forcesweep: {0}</title>\n<style>\
-body{{font-family:sans-serif;margin:2em;max-width:1500px}} table{{border-collapse:collapse;margin:1em 0}} \
-td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}} td{{white-space:nowrap}} th{{background:#eee}} td:first-child{{text-align:left}} \
-img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:auto}} pre{{background:#f6f6f6;padding:1em;overflow:auto}} ul.answer{{font-size:1.1em;line-height:1.6}}</style></head><body>\n\
-<h1>Study <code>{0}</code></h1>\n<p>{1}</p>",
-        html_escape(&study.name),
-        html_escape(&study.description)
-    );
-    let _ = writeln!(md, "# Study `{}`\n\n{}\n", study.name, study.description);
+    let mut doc = Doc::new(format!("forcesweep: {}", study.name), format!("Study `{}`", study.name));
+    doc.paragraph(study.description.clone());
 
     // What passing means.
     let total = runs.run.len();
-    let tol: Vec<String> = study.tolerance.bounds.iter().map(|(m, b)| format!("|{m}| ≤ {b}")).collect();
-    let gate = if tol.is_empty() { "not diverged".to_string() } else { format!("not diverged, {}", tol.join(", ")) };
-    let _ = writeln!(html, "<p>{total} runs. A run passes when: {}.</p>", html_escape(&gate));
-    let _ = writeln!(md, "{total} runs. A run passes when: {gate}.\n");
+    let tol = study.tolerance.describe("≤", ", ");
+    let gate = if tol.is_empty() { "not diverged".to_string() } else { format!("not diverged, {tol}") };
+    doc.paragraph(format!("{total} runs. A run passes when: {gate}."));
 
     // The answer first: one line per gain set, best first, and the comparison figure.
+    let mut verdicts = None;
     if let Some(o) = comparison::overview(&study, &runs) {
         let best = o.lines[0].name.clone();
-        let _ = writeln!(html, "<h2>Gain sets</h2>\n<ul class=\"answer\">");
-        let _ = writeln!(md, "## Gain sets\n");
+        let mut items = Vec::new();
         for l in &o.lines {
             let (head, tail) = comparison::line_text(l, &best, o.lines.len() == 1, o.confidence);
             let why = runs.failures(&study, &l.name);
             let fails = why.describe();
             let tail = if fails.is_empty() { tail } else { format!("{tail}; fails: {fails}") };
-            let _ = writeln!(
-                html,
-                "<li><b>{}</b>: {}; {}</li>",
-                html_escape(&l.name),
-                html_escape(&head),
-                html_escape(&tail)
-            );
-            let _ = writeln!(md, "- **{}**: {head}; {tail}", l.name);
+            items.push(format!("**{}**: {head}; {tail}", l.name));
             if let Some(w) = why.warning() {
-                let _ = writeln!(html, "<li>⚠ <code>{}</code>: {}</li>", html_escape(&l.name), html_escape(&w));
-                let _ = writeln!(md, "- ⚠ `{}`: {w}", l.name);
+                items.push(format!("⚠ `{}`: {w}", l.name));
             }
         }
-        html.push_str("</ul>\n");
-        md.push('\n');
-        if o.lines.len() > 1 {
-            let file = both!(tmp, "comparison", (1800, 620), comparison::figure, &o);
-            let svg = file.replace(".png", ".svg");
-            let _ = writeln!(html, "<a href=\"{svg}\"><img src=\"{file}\" alt=\"gain sets compared\"></a>");
-            let _ = writeln!(md, "![gain sets compared]({file})\n");
-        }
+        let figure =
+            if o.lines.len() > 1 { Some(both!(tmp, "comparison", (1800, 620), comparison::figure, &o)) } else { None };
+        verdicts = Some((items, figure));
+    }
+    if let Some((items, _)) = &verdicts {
+        doc.heading(2, "Gain sets");
+        doc.list(items.clone(), true);
+    }
+    doc.contents();
+    if let Some((_, Some(file))) = verdicts {
+        doc.figure(file, "gain sets compared");
     }
 
     // Where it breaks and why, right after the verdicts.
-    analyses::section(results_dir, &study, &tmp, &mut html, &mut md)?;
+    analyses::section(results_dir, &study, tmp, &mut doc)?;
 
     // Summary table.
     let sum_cols = |name: &str| -> Result<Vec<Option<f64>>> { Ok(floats(&summary, name)?) };
@@ -359,16 +368,13 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
     for (m, _) in PLOTTED {
         head.push(format!("{m} p50 / p95"));
     }
-    let _ = writeln!(
-        html,
-        "<h2>Summary</h2>\n<div class=\"wide\"><table><tr>{}</tr>",
-        head.iter().map(|h| format!("<th>{}</th>", html_escape(h))).collect::<String>()
-    );
-    let _ = writeln!(md, "## Summary\n\n| {} |\n|{}", head.join(" | "), "---|".repeat(head.len()));
+    head.push("why failing runs fail".into());
     let p50: Vec<Vec<Option<f64>>> =
         PLOTTED.iter().map(|(m, _)| sum_cols(&format!("{m}_p50"))).collect::<Result<_>>()?;
     let p95: Vec<Vec<Option<f64>>> =
         PLOTTED.iter().map(|(m, _)| sum_cols(&format!("{m}_p95"))).collect::<Result<_>>()?;
+    let why = why_columns(&summary, &study)?;
+    let mut rows = Vec::new();
     for i in 0..summary.height() {
         let mut cells = vec![gain_names[i].clone()];
         cells.extend(groups.iter().map(|(_, c)| c[i].clone()));
@@ -378,44 +384,29 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
         for j in 0..PLOTTED.len() {
             cells.push(format!("{} / {}", fmt_opt(p50[j][i]), fmt_opt(p95[j][i])));
         }
-        let _ = writeln!(
-            html,
-            "<tr>{}</tr>",
-            cells.iter().map(|c| format!("<td>{}</td>", html_escape(c))).collect::<String>()
-        );
-        let _ = writeln!(md, "| {} |", cells.join(" | "));
+        cells.push(why[i].clone());
+        rows.push(cells);
     }
-    html.push_str("</table></div>\n");
-    md.push('\n');
+    doc.heading(2, "Summary");
+    doc.table(head, rows);
 
     // Full quantiles per gain set (first summary row of each gain set when grouped).
-    let _ = writeln!(html, "<h2>Metric quantiles</h2>");
-    let _ = writeln!(md, "## Metric quantiles\n");
+    doc.heading(2, "Metric quantiles");
     for g in &study.gains {
         // The first row of a gain set is its ungrouped one.
         let Some(i) = gain_names.iter().position(|n| *n == g.name) else {
             continue;
         };
-        let _ = writeln!(
-            html,
-            "<h3>{}</h3>\n<table><tr><th>metric</th><th>mean</th><th>p5</th><th>p50</th><th>p95</th><th>max</th></tr>",
-            html_escape(&g.name)
-        );
-        let _ = writeln!(md, "### {}\n\n| metric | mean | p5 | p50 | p95 | max |\n|---|---|---|---|---|---|", g.name);
+        doc.heading(3, format!("`{}`", g.name));
+        let mut rows = Vec::new();
         for m in Metric::ALL {
-            let cells: Vec<String> = ["mean", "p5", "p50", "p95", "max"]
-                .iter()
-                .map(|q| sum_cols(&format!("{m}_{q}")).map(|v| fmt_opt(v[i])))
-                .collect::<Result<_>>()?;
-            let _ = writeln!(
-                html,
-                "<tr><td>{m}</td>{}</tr>",
-                cells.iter().map(|c| format!("<td>{c}</td>")).collect::<String>()
-            );
-            let _ = writeln!(md, "| {m} | {} |", cells.join(" | "));
+            let mut cells = vec![format!("{m} ({})", m.unit())];
+            for q in ["mean", "p5", "p50", "p95", "max"] {
+                cells.push(fmt_opt(sum_cols(&format!("{m}_{q}"))?[i]));
+            }
+            rows.push(cells);
         }
-        html.push_str("</table>\n");
-        md.push('\n');
+        doc.table(["metric", "mean", "p5", "p50", "p95", "max"].map(String::from).to_vec(), rows);
     }
 
     // Figures per gain set.
@@ -427,9 +418,8 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
             continue;
         }
         let s = slug(&g.name);
-        let _ = writeln!(html, "<h2>Gain set <code>{}</code></h2>", html_escape(&g.name));
-        let _ = writeln!(html, "<p>Design {}</p>", html_escape(&g.describe()));
-        let _ = writeln!(md, "## Gain set `{}`\n\nDesign {}\n", g.name, g.describe());
+        doc.heading(2, format!("Gain set `{}`", g.name));
+        doc.paragraph(format!("Design {}", g.describe()));
         let mut figs = Vec::new();
         figs.push((
             "Distributions",
@@ -491,16 +481,32 @@ img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} .wide{{overflow-x:aut
             ));
         }
         for (title, file) in figs {
-            let svg = file.replace(".png", ".svg");
-            let _ = writeln!(html, "<h3>{title}</h3>\n<a href=\"{svg}\"><img src=\"{file}\" alt=\"{title}\"></a>");
-            let _ = writeln!(md, "### {title}\n\n![{title}]({file})\n");
+            doc.heading(3, title);
+            doc.figure(file, title);
         }
     }
+    Ok(doc)
+}
 
-    finish_pages(results_dir, &tmp, html, md)?;
-    if let Err(e) = results::replace_report_dir(&tmp, out) {
-        let _ = std::fs::remove_dir_all(&tmp);
-        return Err(e.into());
+/// Per summary row, why its failing runs fail (`12 never touched, 3 broke
+/// ss_error_max_abs`; `–` when none fail), from the summary's own counts.
+fn why_columns(summary: &DataFrame, study: &Study) -> Result<Vec<String>> {
+    let count = |name: &str| -> Result<Vec<u64>> {
+        Ok(floats(summary, name)?.into_iter().map(|v| v.unwrap_or(0.0) as u64).collect())
+    };
+    let mut parts: Vec<(String, Vec<u64>)> = vec![
+        ("diverged".into(), count("diverged")?),
+        ("never touched".into(), count("never_touched")?),
+        ("lost contact".into(), count("lost_contact")?),
+    ];
+    for m in study.tolerance.bounds.keys() {
+        parts.push((format!("broke {m}"), count(&format!("broke_{m}"))?));
     }
-    Ok(out.join("index.html"))
+    Ok((0..summary.height())
+        .map(|i| {
+            let s: Vec<String> =
+                parts.iter().filter(|(_, v)| v[i] > 0).map(|(what, v)| format!("{} {what}", v[i])).collect();
+            if s.is_empty() { "–".into() } else { s.join(", ") }
+        })
+        .collect())
 }

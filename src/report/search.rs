@@ -3,12 +3,11 @@
 //! repeats it, its re-simulated trace (checked bit for bit against the
 //! table), and the worst objective against evaluations for both methods.
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
-use super::{ReportError, Result, Shown, figures, finish_pages, fmt_opt, html_escape, register_font, slug};
+use super::{Doc, ReportError, Result, Shown, figures, finish_pages, fmt_opt, register_font, slug};
 use crate::metrics::Metric;
 use crate::output::results;
 use crate::output::search::{SEARCH_MANIFEST, SEARCH_TABLE, SearchRecord, read_search};
@@ -33,21 +32,13 @@ pub fn write_search_report(dir: &Path, out: &Path) -> Result<PathBuf> {
 
     let tmp = super::new_report_dir(out)?;
     let built = (|| {
-        let mut html = String::new();
-        let mut md = String::new();
-        let _ = writeln!(
-            html,
-            "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>forcesweep: worst case of {0}</title>\n<style>\
-body{{font-family:sans-serif;margin:2em;max-width:1500px}} table{{border-collapse:collapse;margin:1em 0}} \
-td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}} th{{background:#eee}} td:first-child{{text-align:left}} \
-img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}} code{{word-break:break-all}} pre{{background:#f6f6f6;padding:1em;overflow:auto}}</style></head><body>\n\
-<h1>Worst case of study <code>{0}</code></h1>\n<p>{1}</p>",
-            html_escape(&study.name),
-            html_escape(&study.description)
+        let mut doc = Doc::new(
+            format!("forcesweep: worst case of {}", study.name),
+            format!("Worst case of study `{}`", study.name),
         );
-        let _ = writeln!(md, "# Worst case of study `{}`\n\n{}\n", study.name, study.description);
-        section(&study, &sbox, &records, &tmp, &mut html, &mut md)?;
-        finish_pages(dir, &tmp, html, md)?;
+        doc.paragraph(study.description.clone());
+        section(&study, &sbox, &records, &tmp, &mut doc)?;
+        finish_pages(dir, &tmp, doc)?;
         results::replace_report_dir(&tmp, out).map_err(ReportError::from)
     })();
     if let Err(e) = built {
@@ -71,10 +62,9 @@ pub(super) fn section(
     sbox: &SearchBox,
     records: &[SearchRecord],
     tmp: &Path,
-    html: &mut String,
-    md: &mut String,
+    doc: &mut Doc,
 ) -> Result<()> {
-    let tol: Vec<String> = study.tolerance.bounds.iter().map(|(m, b)| format!("|{m}| ≤ {b}")).collect();
+    let tol = study.tolerance.describe("≤", ", ");
     let intro = format!(
         "Each gain set's box of {} varied parameters ({}) was searched for the point that maximizes the violation \
          margin of the tolerance ({}): per bound (|metric| − bound) / bound (a zero bound −1 while it holds, \
@@ -82,11 +72,11 @@ pub(super) fn section(
          CMA-ES (IPOP restarts) and uniform random sampling had the same budget.",
         sbox.len(),
         sbox.names().join(", "),
-        tol.join(", "),
+        tol,
         study.search.noise_seeds
     );
-    let _ = writeln!(html, "<h2>Worst case</h2>\n<p>{}</p>", html_escape(&intro));
-    let _ = writeln!(md, "## Worst case\n\n{intro}\n");
+    doc.heading(2, "Worst case");
+    doc.paragraph(intro);
     let mut panels = Vec::new();
     for g in &study.gains {
         let by: Vec<(Method, Vec<SearchRecord>)> = Method::ALL.iter().map(|m| (*m, of(records, &g.name, *m))).collect();
@@ -94,17 +84,11 @@ pub(super) fn section(
             continue;
         }
         let s = slug(&g.name);
-        let _ = writeln!(html, "<h3>Gain set <code>{}</code></h3>", html_escape(&g.name));
-        let _ = writeln!(md, "### Gain set `{}`\n", g.name);
-        let mut head = vec!["method", "worst margin", "violated", "evaluations to it", "first failure at"];
-        let names = sbox.names();
-        head.extend(names.iter().map(String::as_str));
-        let _ = writeln!(
-            html,
-            "<table><tr>{}</tr>",
-            head.iter().map(|h| format!("<th>{}</th>", html_escape(h))).collect::<String>()
-        );
-        let _ = writeln!(md, "| {} |\n|{}", head.join(" | "), "---|".repeat(head.len()));
+        doc.heading(3, format!("Gain set `{}`", g.name));
+        let mut head: Vec<String> =
+            ["method", "worst margin", "violated", "evaluations to it", "first failure at"].map(String::from).to_vec();
+        head.extend(sbox.names());
+        let mut rows = Vec::new();
         let mut shown = Vec::new();
         let mut scen = Vec::new();
         let mut commands = Vec::new();
@@ -120,12 +104,7 @@ pub(super) fn section(
                 w.first_failure.map_or_else(|| "–".into(), |n| n.to_string()),
             ];
             cells.extend(r.params.iter().map(|p| fmt_opt(Some(*p))));
-            let _ = writeln!(
-                html,
-                "<tr>{}</tr>",
-                cells.iter().map(|c| format!("<td>{}</td>", html_escape(c))).collect::<String>()
-            );
-            let _ = writeln!(md, "| {} |", cells.join(" | "));
+            rows.push(cells);
             commands.push((m.name(), simulate_command(study, sbox, g, r)));
 
             // Re-simulate the point on its worst noise stream and check it.
@@ -154,11 +133,10 @@ pub(super) fn section(
             });
             scen.push(sc);
         }
-        html.push_str("</table>\n");
-        md.push('\n');
-        for (m, c) in &commands {
-            let _ = writeln!(html, "<p>{m}: <code>{}</code></p>", html_escape(c));
-            let _ = writeln!(md, "{m}:\n\n```\n{c}\n```\n");
+        doc.table(head, rows);
+        for (m, c) in commands {
+            doc.paragraph(format!("{m}, to reproduce:"));
+            doc.pre(c, "sh");
         }
         if !shown.is_empty() {
             let title = format!("gain set {}: the worst point of each method, re-simulated", g.name);
@@ -171,9 +149,7 @@ pub(super) fn section(
                 &scen,
                 &title
             );
-            let svg = file.replace(".png", ".svg");
-            let _ = writeln!(html, "<a href=\"{svg}\"><img src=\"{file}\" alt=\"worst points\"></a>");
-            let _ = writeln!(md, "![worst points]({file})\n");
+            doc.figure(file, "worst points");
         }
         panels.push((
             g.name.clone(),
@@ -183,12 +159,8 @@ pub(super) fn section(
     if !panels.is_empty() {
         let rows = panels.len().div_ceil(2) as u32;
         let file = both!(tmp, "search-progress", (1500, 420 * rows + 60), figures::search_progress, &panels);
-        let svg = file.replace(".png", ".svg");
-        let _ = writeln!(
-            html,
-            "<h3>Worst margin against evaluations</h3>\n<a href=\"{svg}\"><img src=\"{file}\" alt=\"progress\"></a>"
-        );
-        let _ = writeln!(md, "### Worst margin against evaluations\n\n![progress]({file})\n");
+        doc.heading(3, "Worst margin against evaluations");
+        doc.figure(file, "progress");
     }
     Ok(())
 }

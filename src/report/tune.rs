@@ -3,21 +3,25 @@
 //! tuned gains re-simulated, and below them the validation study's own
 //! report (the comparison of tuned against the start on fresh points).
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
-use super::{ReportError, Result, Shown, figures, html_escape, io_at, register_font};
+use super::{Doc, ReportError, Result, Shown, figures, io_at, register_font};
 use crate::output::read_parquet;
 use crate::output::results;
 use crate::sim::simulate_scenario;
 use crate::study::Study;
 use crate::study::sampling::{NOISE_STREAM, stream};
 
-/// Writes the report of the finished tune folder `dir` into `out`.
+/// Writes the report of the finished tune folder `dir` into `out`: the
+/// validation study's report with the certificate in front.
 pub fn write_tune_report(dir: &Path, out: &Path) -> Result<PathBuf> {
-    let index = super::write_report(dir, out)?;
+    super::write_report_with(dir, out, |tmp, doc| certificate(dir, tmp, doc))
+}
+
+/// The certificate section of tune folder `dir`, its figures drawn in `out`.
+fn certificate(dir: &Path, out: &Path, doc: &mut Doc) -> Result<()> {
     register_font();
     let study = Study::load(&dir.join(results::STUDY_FILE))?;
     let json_path = dir.join("tune.json");
@@ -87,25 +91,15 @@ pub fn write_tune_report(dir: &Path, out: &Path) -> Result<PathBuf> {
          was then run with every gain set on fresh points nobody tuned on, and searched for its worst point. {cert}",
         objective.len()
     );
-    let mut section_html = String::new();
-    let _ = writeln!(section_html, "<h2>Tuned gains: the certificate</h2>\n<p><b>{}</b></p>", html_escape(&lead));
-    let _ = writeln!(
-        section_html,
-        "<p>Tuned: {}</p>\n<h3>Objective and each tuned gain against evaluations</h3>\n<a href=\"{}\"><img src=\"{progress}\" alt=\"tuning progress\"></a>\n<h3>The worst point of the tuned gains</h3>\n<a href=\"{}\"><img src=\"{worst}\" alt=\"worst point\"></a>\n<p>Below: the validation study (fresh points), with `{tuned_name}` against every gain set of the study.</p>",
-        html_escape(&tuned.describe()),
-        progress.replace(".png", ".svg"),
-        worst.replace(".png", ".svg")
-    );
-    let section_md = format!(
-        "## Tuned gains: the certificate\n\n**{lead}**\n\nTuned: {}\n\n### Objective and each tuned gain against evaluations\n\n![tuning progress]({progress})\n\n### The worst point of the tuned gains\n\n![worst point]({worst})\n\nBelow: the validation study (fresh points).\n\n",
-        tuned.describe()
-    );
-    for (file, section, anchor) in [("index.html", section_html, "<h2>"), ("report.md", section_md, "\n## ")] {
-        let path = out.join(file);
-        let page = std::fs::read_to_string(&path).map_err(io_at(&path))?;
-        let at = page.find(anchor).map_or(page.len(), |i| if anchor.starts_with('\n') { i + 1 } else { i });
-        let page = format!("{}{section}{}", &page[..at], &page[at..]);
-        results::write_atomic(&path, page.as_bytes())?;
-    }
-    Ok(index)
+    doc.heading(2, "Tuned gains: the certificate");
+    doc.paragraph(format!("**{lead}**"));
+    doc.paragraph(format!("Tuned: {}", tuned.describe()));
+    doc.heading(3, "Objective and each tuned gain against evaluations");
+    doc.figure(progress, "tuning progress");
+    doc.heading(3, "The worst point of the tuned gains");
+    doc.figure(worst, "worst point");
+    doc.paragraph(format!(
+        "Below: the validation study (fresh points), with `{tuned_name}` against every gain set of the study."
+    ));
+    Ok(())
 }

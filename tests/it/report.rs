@@ -32,6 +32,12 @@ fn the_report_holds_valid_figures_and_working_links() {
         }
     }
     assert!(refs.len() >= 16, "{refs:?}");
+    // The contents link each section on the page.
+    let (anchors, refs): (Vec<String>, Vec<String>) = refs.into_iter().partition(|r| r.starts_with('#'));
+    assert!(anchors.len() >= 4, "{anchors:?}");
+    for a in &anchors {
+        assert!(html.contains(&format!(" id=\"{}\"", &a[1..])), "{a} is linked but no heading has it");
+    }
     for r in &refs {
         assert!(!r.contains("://") && !r.starts_with('/'), "not relative: {r}");
         let p = rdir.join(r);
@@ -116,18 +122,21 @@ fn the_report_opens_with_the_gain_sets_compared_at_three_significant_figures() {
     )
     .unwrap();
     let html = std::fs::read_to_string(rdir.join("index.html")).unwrap();
-    let (open, summary) = (html.find("<h2>Gain sets</h2>").unwrap(), html.find("<h2>Summary</h2>").unwrap());
+    let (open, summary) = (html.find(">Gain sets</h2>").unwrap(), html.find(">Summary</h2>").unwrap());
     assert!(open < summary, "the answer comes first");
     // The verdicts, up to the next section (where it breaks and why).
-    let next = html[open + 1..].find("<h2>").map_or(summary, |i| open + 1 + i);
+    let next = html[open + 1..].find("<h2").map_or(summary, |i| open + 1 + i);
     let opening = &html[open..next];
-    assert_eq!(opening.matches("<li>").count(), 2, "{opening}");
+    let verdicts = &opening[opening.find("<ul class=\"answer\">").unwrap()..];
+    let verdicts = &verdicts[..verdicts.find("</ul>").unwrap()];
+    assert_eq!(verdicts.matches("<li>").count(), 2, "{opening}");
+    assert!(opening.contains("<nav><b>Contents</b>"), "the contents follow the verdicts: {opening}");
     assert!(opening.contains("the best") && opening.contains("exact McNemar p "), "{opening}");
     assert!(opening.find("comparison.png").is_some(), "{opening}");
     assert_eq!(png_size(&rdir.join("comparison.png")), (1800, 620));
     assert!(std::fs::read_to_string(rdir.join("comparison.svg")).unwrap().contains("<svg"));
     // Every number in the summary and quantile tables has at most three significant figures.
-    let tables = &html[summary..html.find("<h2>Gain set <code>").unwrap()];
+    let tables = &html[summary..summary + html[summary..].find(">Gain set <code>").unwrap()];
     let mut seen = 0;
     for cell in tables.split("<td>").skip(1) {
         let cell = cell.split("</td>").next().unwrap();

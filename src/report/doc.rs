@@ -1,0 +1,369 @@
+//! The report's document model: a page is a list of blocks (heading,
+//! paragraph, list, table, figure, preformatted text, table of contents),
+//! written once and rendered to both HTML (`index.html`) and Markdown
+//! (`report.md`).
+//!
+//! Text uses two inline marks, the Markdown ones: `` `code` `` and
+//! `**bold**`. Markdown gets the text as written; HTML gets it escaped, with
+//! the marks turned into `<code>` and `<b>`.
+
+use std::fmt::Write as _;
+
+/// One block of a page.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Block {
+    /// A heading of `level` 1–4; level-2 headings are listed in the contents.
+    Heading {
+        /// 1 (the title) to 4.
+        level: u8,
+        /// Its text (inline marks allowed).
+        text: String,
+    },
+    /// A paragraph.
+    Paragraph(String),
+    /// A bulleted list; `answer` sets it in the larger type of the verdicts.
+    List {
+        /// One entry per item.
+        items: Vec<String>,
+        /// Larger type (the first screen's verdicts).
+        answer: bool,
+    },
+    /// A table: a header row and body rows (cells with inline marks). Wide
+    /// tables scroll sideways instead of being clipped.
+    Table {
+        /// Column headers.
+        head: Vec<String>,
+        /// Body rows, each as long as `head`.
+        rows: Vec<Vec<String>>,
+    },
+    /// A figure: the PNG shown, linked to its SVG.
+    Figure {
+        /// PNG file name, relative to the page.
+        png: String,
+        /// What it shows.
+        alt: String,
+    },
+    /// Preformatted text (a command, a study file) in a `lang` code block.
+    Pre {
+        /// The text.
+        text: String,
+        /// The Markdown code-block language (`""`, `"toml"`, `"sh"`).
+        lang: &'static str,
+    },
+    /// The table of contents: every level-2 heading after it.
+    Contents,
+}
+
+/// A page under construction.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Doc {
+    /// The page's title (HTML `<title>`).
+    pub title: String,
+    /// Its blocks, in order.
+    pub blocks: Vec<Block>,
+}
+
+impl Doc {
+    /// A page titled `title`, opening with the level-1 `heading`.
+    pub fn new(title: impl Into<String>, heading: impl Into<String>) -> Doc {
+        Doc { title: title.into(), blocks: vec![Block::Heading { level: 1, text: heading.into() }] }
+    }
+
+    /// Appends a heading of `level`.
+    pub fn heading(&mut self, level: u8, text: impl Into<String>) {
+        self.blocks.push(Block::Heading { level, text: text.into() });
+    }
+
+    /// Appends a paragraph.
+    pub fn paragraph(&mut self, text: impl Into<String>) {
+        self.blocks.push(Block::Paragraph(text.into()));
+    }
+
+    /// Appends a list (`answer`: in the verdicts' larger type).
+    pub fn list(&mut self, items: Vec<String>, answer: bool) {
+        if !items.is_empty() {
+            self.blocks.push(Block::List { items, answer });
+        }
+    }
+
+    /// Appends a table.
+    pub fn table(&mut self, head: Vec<String>, rows: Vec<Vec<String>>) {
+        self.blocks.push(Block::Table { head, rows });
+    }
+
+    /// Appends a figure.
+    pub fn figure(&mut self, png: impl Into<String>, alt: impl Into<String>) {
+        self.blocks.push(Block::Figure { png: png.into(), alt: alt.into() });
+    }
+
+    /// Appends preformatted text.
+    pub fn pre(&mut self, text: impl Into<String>, lang: &'static str) {
+        self.blocks.push(Block::Pre { text: text.into(), lang });
+    }
+
+    /// Appends the table of contents (of the level-2 headings after it).
+    pub fn contents(&mut self) {
+        self.blocks.push(Block::Contents);
+    }
+
+    /// Inserts `other`'s blocks (without its title heading) before the first
+    /// level-2 heading, or at the end.
+    pub fn insert_front(&mut self, other: Doc) {
+        let at = self.blocks.iter().position(|b| matches!(b, Block::Heading { level: 2, .. }));
+        let at = at.unwrap_or(self.blocks.len());
+        let blocks = other.blocks.into_iter().filter(|b| !matches!(b, Block::Heading { level: 1, .. }));
+        self.blocks.splice(at..at, blocks);
+    }
+
+    /// The level-2 headings after the contents block, with their anchors.
+    fn sections(&self) -> Vec<(String, String)> {
+        let start = self.blocks.iter().position(|b| *b == Block::Contents).unwrap_or(0);
+        let mut seen = Vec::new();
+        self.blocks[start..]
+            .iter()
+            .filter_map(|b| match b {
+                Block::Heading { level: 2, text } => Some((text.clone(), anchor(text, &mut seen))),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// The page as HTML.
+    pub fn html(&self) -> String {
+        let mut out = String::new();
+        let _ = write!(
+            out,
+            "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{}</title>\n<style>{CSS}</style></head><body>\n",
+            escape(&self.title)
+        );
+        let sections = self.sections();
+        let mut seen = Vec::new();
+        for b in &self.blocks {
+            match b {
+                Block::Heading { level, text } => {
+                    let id = if *level == 2 { format!(" id=\"{}\"", anchor(text, &mut seen)) } else { String::new() };
+                    let _ = writeln!(out, "<h{level}{id}>{}</h{level}>", inline_html(text));
+                }
+                Block::Paragraph(t) => {
+                    let _ = writeln!(out, "<p>{}</p>", inline_html(t));
+                }
+                Block::List { items, answer } => {
+                    let class = if *answer { " class=\"answer\"" } else { "" };
+                    let _ = writeln!(out, "<ul{class}>");
+                    for i in items {
+                        let _ = writeln!(out, "<li>{}</li>", inline_html(i));
+                    }
+                    out.push_str("</ul>\n");
+                }
+                Block::Table { head, rows } => {
+                    out.push_str("<div class=\"wide\"><table>\n<tr>");
+                    for h in head {
+                        let _ = write!(out, "<th>{}</th>", inline_html(h));
+                    }
+                    out.push_str("</tr>\n");
+                    for r in rows {
+                        out.push_str("<tr>");
+                        for c in r {
+                            let _ = write!(out, "<td>{}</td>", inline_html(c));
+                        }
+                        out.push_str("</tr>\n");
+                    }
+                    out.push_str("</table></div>\n");
+                }
+                Block::Figure { png, alt } => {
+                    let svg = png.strip_suffix(".png").map_or_else(|| png.clone(), |s| format!("{s}.svg"));
+                    let _ = writeln!(
+                        out,
+                        "<figure><a href=\"{}\"><img src=\"{}\" alt=\"{}\"></a></figure>",
+                        escape(&svg),
+                        escape(png),
+                        escape(alt)
+                    );
+                }
+                Block::Pre { text, .. } => {
+                    let _ = writeln!(out, "<pre>{}</pre>", escape(text));
+                }
+                Block::Contents => {
+                    if sections.len() > 1 {
+                        out.push_str("<nav><b>Contents</b><ul>\n");
+                        for (text, id) in &sections {
+                            let _ = writeln!(out, "<li><a href=\"#{id}\">{}</a></li>", inline_html(text));
+                        }
+                        out.push_str("</ul></nav>\n");
+                    }
+                }
+            }
+        }
+        out.push_str("</body></html>\n");
+        out
+    }
+
+    /// The page as Markdown.
+    pub fn markdown(&self) -> String {
+        let mut out = String::new();
+        let sections = self.sections();
+        for b in &self.blocks {
+            match b {
+                Block::Heading { level, text } => {
+                    let _ = writeln!(out, "{} {text}\n", "#".repeat(usize::from(*level)));
+                }
+                Block::Paragraph(t) => {
+                    let _ = writeln!(out, "{t}\n");
+                }
+                Block::List { items, .. } => {
+                    for i in items {
+                        let _ = writeln!(out, "- {i}");
+                    }
+                    out.push('\n');
+                }
+                Block::Table { head, rows } => {
+                    let cells = |r: &[String]| r.iter().map(|c| c.replace('|', "\\|")).collect::<Vec<_>>().join(" | ");
+                    let _ = writeln!(out, "| {} |\n|{}", cells(head), "---|".repeat(head.len()));
+                    for r in rows {
+                        let _ = writeln!(out, "| {} |", cells(r));
+                    }
+                    out.push('\n');
+                }
+                Block::Figure { png, alt } => {
+                    let _ = writeln!(out, "![{alt}]({png})\n");
+                }
+                Block::Pre { text, lang } => {
+                    let nl = if text.ends_with('\n') { "" } else { "\n" };
+                    let _ = writeln!(out, "```{lang}\n{text}{nl}```\n");
+                }
+                Block::Contents => {
+                    if sections.len() > 1 {
+                        out.push_str("Contents:\n\n");
+                        for (text, id) in &sections {
+                            let _ = writeln!(out, "- [{}](#{id})", text.replace('`', ""));
+                        }
+                        out.push('\n');
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// The page style: readable at 1400 px, wide tables scroll, figures fit.
+const CSS: &str = "body{font-family:sans-serif;margin:2em;max-width:1500px} \
+table{border-collapse:collapse;margin:1em 0} td,th{border:1px solid #bbb;padding:3px 8px;text-align:right} \
+td{white-space:nowrap} th{background:#eee} td:first-child{text-align:left} \
+img{max-width:100%;border:1px solid #ddd;margin:0.5em 0} figure{margin:0} .wide{overflow-x:auto;max-width:100%} \
+pre{background:#f6f6f6;padding:1em;overflow:auto;white-space:pre-wrap} code{overflow-wrap:anywhere} \
+ul.answer{font-size:1.1em;line-height:1.6} nav{background:#f6f6f6;padding:0.5em 1em;display:inline-block} \
+nav ul{margin:0.3em 0;padding-left:1.2em}";
+
+/// `s` with `&`, `<`, `>` and `"` escaped.
+pub fn escape(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+}
+
+/// `t` as HTML: escaped, `` `code` `` and `**bold**` turned into tags (an
+/// unpaired mark stays as it is).
+fn inline_html(t: &str) -> String {
+    let mut out = String::new();
+    let mut rest = t;
+    while !rest.is_empty() {
+        let code = rest.find('`');
+        let bold = rest.find("**");
+        let (at, mark, tag) = match (code, bold) {
+            (Some(c), Some(b)) if b < c => (b, "**", "b"),
+            (Some(c), _) => (c, "`", "code"),
+            (None, Some(b)) => (b, "**", "b"),
+            (None, None) => break,
+        };
+        let after = &rest[at + mark.len()..];
+        let Some(end) = after.find(mark) else { break };
+        out.push_str(&escape(&rest[..at]));
+        // Bold may hold code; code holds text as is.
+        let inner = &after[..end];
+        let inner = if tag == "b" { inline_html(inner) } else { escape(inner) };
+        let _ = write!(out, "<{tag}>{inner}</{tag}>");
+        rest = &after[end + mark.len()..];
+    }
+    out.push_str(&escape(rest));
+    out
+}
+
+/// A unique anchor for heading `text`: lower-case letters and digits joined
+/// by `-` (`-2`, `-3` … for repeats).
+fn anchor(text: &str, seen: &mut Vec<String>) -> String {
+    let mut a = String::new();
+    for ch in text.chars() {
+        if ch.is_alphanumeric() {
+            a.extend(ch.to_lowercase());
+        } else if !a.ends_with('-') && !a.is_empty() {
+            a.push('-');
+        }
+    }
+    let base = a.trim_end_matches('-').to_string();
+    let mut id = if base.is_empty() { "section".to_string() } else { base.clone() };
+    let mut n = 1;
+    while seen.contains(&id) {
+        n += 1;
+        id = format!("{base}-{n}");
+    }
+    seen.push(id.clone());
+    id
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn marks_become_tags_and_everything_else_is_escaped() {
+        assert_eq!(inline_html("a `<b>` **x `y`** & z"), "a <code>&lt;b&gt;</code> <b>x <code>y</code></b> &amp; z");
+        assert_eq!(inline_html("|e| ≤ 0.5, unpaired ` mark"), "|e| ≤ 0.5, unpaired ` mark");
+    }
+
+    #[test]
+    fn both_renderings_hold_every_block_and_the_contents_link_each_section() {
+        let mut d = Doc::new("t", "Study `s`");
+        d.paragraph("1000 runs.");
+        d.contents();
+        d.heading(2, "Gain sets");
+        d.list(vec!["**a**: 0.9".into()], true);
+        d.heading(2, "Summary");
+        d.table(vec!["x".into(), "|e|".into()], vec![vec!["1".into(), "2".into()]]);
+        d.figure("f.png", "a figure");
+        d.heading(2, "Summary");
+        d.pre("a = 1", "toml");
+        let html = d.html();
+        for want in [
+            "<h1>Study <code>s</code></h1>",
+            "<a href=\"#gain-sets\">Gain sets</a>",
+            "<h2 id=\"summary-2\">Summary</h2>",
+            "<ul class=\"answer\">\n<li><b>a</b>: 0.9</li>",
+            "<div class=\"wide\"><table>",
+            "<a href=\"f.svg\"><img src=\"f.png\" alt=\"a figure\"></a>",
+            "<pre>a = 1</pre>",
+        ] {
+            assert!(html.contains(want), "{want} not in {html}");
+        }
+        let md = d.markdown();
+        for want in [
+            "# Study `s`\n",
+            "- [Gain sets](#gain-sets)",
+            "| x | \\|e\\| |",
+            "![a figure](f.png)",
+            "```toml\na = 1\n```",
+        ] {
+            assert!(md.contains(want), "{want} not in {md}");
+        }
+    }
+
+    #[test]
+    fn a_section_inserted_in_front_goes_before_the_first_section() {
+        let mut d = Doc::new("t", "T");
+        d.paragraph("intro");
+        d.heading(2, "Later");
+        let mut s = Doc::new("s", "S");
+        s.heading(2, "First");
+        d.insert_front(s);
+        let kinds: Vec<String> = d.blocks.iter().map(|b| format!("{b:?}")).collect();
+        assert!(kinds[2].contains("First") && kinds[3].contains("Later"), "{kinds:?}");
+    }
+}
