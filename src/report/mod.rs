@@ -368,12 +368,15 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
     for (m, _) in PLOTTED {
         head.push(format!("{m} p50 / p95"));
     }
-    head.push("why failing runs fail".into());
+    // A summary written before it counted why runs fail has no such column.
+    let why = why_columns(&summary, &study).ok();
+    if why.is_some() {
+        head.push("why failing runs fail".into());
+    }
     let p50: Vec<Vec<Option<f64>>> =
         PLOTTED.iter().map(|(m, _)| sum_cols(&format!("{m}_p50"))).collect::<Result<_>>()?;
     let p95: Vec<Vec<Option<f64>>> =
         PLOTTED.iter().map(|(m, _)| sum_cols(&format!("{m}_p95"))).collect::<Result<_>>()?;
-    let why = why_columns(&summary, &study)?;
     let mut rows = Vec::new();
     for i in 0..summary.height() {
         let mut cells = vec![gain_names[i].clone()];
@@ -384,7 +387,9 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
         for j in 0..PLOTTED.len() {
             cells.push(format!("{} / {}", fmt_opt(p50[j][i]), fmt_opt(p95[j][i])));
         }
-        cells.push(why[i].clone());
+        if let Some(why) = &why {
+            cells.push(why[i].clone());
+        }
         rows.push(cells);
     }
     doc.heading(2, "Summary");
