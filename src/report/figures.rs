@@ -465,31 +465,107 @@ fn thin<T: Copy>(v: &[T], n: usize) -> impl Iterator<Item = T> + '_ {
     v.iter().step_by(step).copied()
 }
 
+/// What a trace figure draws besides the runs: the tolerance on the
+/// steady-state error (`None`: the settling band) and the parameters the
+/// study varies, named in each run's heading.
+#[derive(Clone, Debug, Default)]
+pub struct TraceContext {
+    /// The bound on `ss_error_max_abs` (N), if the tolerance has one.
+    pub bound: Option<f64>,
+    /// The varied parameters.
+    pub varied: Vec<String>,
+}
+
+impl TraceContext {
+    /// The context of `study`'s runs.
+    pub fn of(study: &crate::study::Study) -> Self {
+        TraceContext {
+            bound: study.tolerance.bounds.get(&Metric::SsErrorMaxAbs).copied(),
+            varied: study.vary.iter().map(|(n, _)| n.clone()).collect(),
+        }
+    }
+}
+
+/// `x` with five significant digits, trailing zeros dropped (`0.99953`,
+/// `6000`, `1.2346e-7` stays readable as `0.00000012346`).
+fn sig5(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() {
+        return format!("{x}");
+    }
+    let decimals = (4 - x.abs().log10().floor() as i32).clamp(0, 15) as usize;
+    let s = format!("{x:.decimals$}");
+    if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s }
+}
+
 /// Force and joint-error traces of the best, median and worst runs.
 pub fn traces<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     shown: &[Shown],
     scen: &[Scenario],
     title: &str,
+    ctx: &TraceContext,
 ) -> Drawn {
     root.fill(&WHITE).map_err(e)?;
     let area = root.titled(title, (FONT, 26)).map_err(e)?;
     let rows = area.split_evenly((shown.len(), 1));
     for ((row, sh), s) in rows.iter().zip(shown).zip(scen) {
+        // The run, and every parameter its study varies, across the row.
+        let params: Vec<String> = ctx
+            .varied
+            .iter()
+            .filter_map(|p| {
+                let unit = crate::model::PARAMS.iter().find(|q| q.name == p).map_or("", |q| q.unit);
+                let unit = if unit.is_empty() || unit == "1" { String::new() } else { format!(" {unit}") };
+                s.get(p).map(|v| format!("{p} = {}{unit}", sig5(v)))
+            })
+            .collect();
+        let heading = format!(
+            "{}: {} (steady-state |error| max {:.3} N){}{}",
+            sh.label,
+            sh.tag,
+            sh.value,
+            if params.is_empty() { "" } else { "; " },
+            params.join(", ")
+        );
+        // Two lines at most, broken after a comma, left-aligned.
+        let (head, row) = row.split_vertically(46);
+        let mut lines = vec![String::new()];
+        for (i, part) in heading.split(", ").enumerate() {
+            let line = lines.last_mut().expect("one line");
+            let sep = if i == 0 { "" } else { ", " };
+            if line.len() + part.len() > 165 && !line.is_empty() {
+                line.push(',');
+                lines.push(part.to_string());
+            } else {
+                line.push_str(sep);
+                line.push_str(part);
+            }
+        }
+        for (k, line) in lines.iter().take(2).enumerate() {
+            head.draw_text(line, &(FONT, 16).into_font().color(&BLACK), (12, 4 + 20 * k as i32)).map_err(e)?;
+        }
         let (left, right) = row.split_horizontally(row.dim_in_pixel().0 as i32 / 2);
         let (mid, last) = right.split_horizontally(right.dim_in_pixel().0 as i32 / 2);
         let tr = &sh.trace;
         let t_end = tr.last().map_or(1.0, |r| r.t).max(1e-9);
         let fd = s.desired_force;
-        let band = s.settle_band_pct / 100.0 * fd;
+        // The tolerance on the steady-state error when the study bounds it,
+        // else the settling band.
+        let (band, band_label) = match ctx.bound {
+            Some(b) => (b, format!("tolerance ±{b} N")),
+            None => (s.settle_band_pct / 100.0 * fd, format!("settling band ±{} %", s.settle_band_pct)),
+        };
         let peak = tr.iter().map(|r| r.f_n).fold(0.0, f64::max);
         let ytop = (peak.max(fd + band) * 1.15).max(1.0);
-        let caption = format!(
-            "{}: {} (|e| max {:.3} N; k = {:.0} N/m, σ_k = {:.0} N/m)",
-            sh.label, sh.tag, sh.value, s.wall_stiffness, s.stiffness_noise_std
-        );
         let x = axis(0.0, t_end, "time (s)");
-        let mut chart = frame(&left, &caption, true, true, x, axis(0.0, ytop, "normal force (N)"))?;
+        let mut chart = frame(&left, "normal force", true, true, x, axis(0.0, ytop, "normal force (N)"))?;
+        // The steady-state window the errors are measured over, shaded.
+        let ss0 = (t_end - s.ss_window).max(0.0);
+        chart
+            .draw_series(std::iter::once(Rectangle::new([(ss0, 0.0), (t_end, ytop)], RGBColor(255, 245, 200).filled())))
+            .map_err(e)?
+            .label("steady-state window")
+            .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], RGBColor(255, 235, 160).filled()));
         let measured: Vec<(f64, f64)> = tr.iter().map(|r| (r.t, (-r.fhat_x).clamp(0.0, ytop))).collect();
         chart
             .draw_series(LineSeries::new(thin(&measured, 3000), RGBColor(160, 160, 160).stroke_width(1)))
@@ -507,15 +583,17 @@ pub fn traces<DB: DrawingBackend>(
             .map_err(e)?
             .label("desired F_d")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(1)));
+        let red = RGBColor(200, 30, 30);
         for b in [fd - band, fd + band] {
-            chart.draw_series(LineSeries::new([(0.0, b), (t_end, b)], GREEN.stroke_width(1))).map_err(e)?;
+            chart.draw_series(LineSeries::new([(0.0, b), (t_end, b)], red.stroke_width(1))).map_err(e)?;
         }
         chart
             .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
             .map_err(e)?
-            .label(format!("band ±{} %", s.settle_band_pct))
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], GREEN.stroke_width(1)));
-        legend(&mut chart, SeriesLabelPosition::LowerRight, 13)?;
+            .label(band_label)
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], red.stroke_width(1)));
+        // Below the force (which sits at F_d and above), where it covers no curve.
+        legend(&mut chart, SeriesLabelPosition::LowerMiddle, 13)?;
 
         // Joint errors: the two revolute joints in degrees, the prismatic in mm.
         let ang: Vec<[(f64, f64); 2]> = tr

@@ -452,8 +452,15 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
         }
 
         // Best, median and worst run by steady-state error, re-simulated.
-        let mut ranked: Vec<(f64, usize)> =
-            idx.iter().filter_map(|&i| runs.metric(Metric::SsErrorMaxAbs)[i].map(|v| (v, i))).collect();
+        // Among the runs that touched the wall: a run that never did is a
+        // flat 0 N line (the verdicts count those).
+        let touched = |i: usize| runs.metric(Metric::ContactTime)[i].is_some();
+        let mut ranked: Vec<(f64, usize)> = idx
+            .iter()
+            .filter(|&&i| touched(i))
+            .filter_map(|&i| runs.metric(Metric::SsErrorMaxAbs)[i].map(|v| (v, i)))
+            .collect();
+        let untouched = idx.iter().filter(|&&i| !touched(i)).count();
         ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         if !ranked.is_empty() {
             let picks = [("best", 0), ("median", ranked.len() / 2), ("worst", ranked.len() - 1)];
@@ -481,7 +488,16 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
                     figures::traces,
                     &shown,
                     &scen,
-                    &format!("gain set {}: best, median and worst run by steady-state |error| max", g.name)
+                    &format!(
+                        "gain set {}: best, median and worst run by steady-state |error| max{}",
+                        g.name,
+                        if untouched > 0 {
+                            format!(" (of the {} runs that touched the wall; {untouched} never did)", ranked.len())
+                        } else {
+                            String::new()
+                        }
+                    ),
+                    &figures::TraceContext::of(&study)
                 ),
             ));
         }

@@ -147,7 +147,8 @@ pub(super) fn section(
                 figures::traces,
                 &shown,
                 &scen,
-                &title
+                &title,
+                &figures::TraceContext::of(study)
             );
             doc.figure(file, "worst points");
         }

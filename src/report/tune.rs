@@ -82,7 +82,16 @@ fn certificate(dir: &Path, out: &Path, doc: &mut Doc) -> Result<()> {
         &objective,
         &gains
     );
-    let worst = both!(out, "tune-worst-trace", (1500, 460), figures::traces, &shown, std::slice::from_ref(&sc), &title);
+    let worst = both!(
+        out,
+        "tune-worst-trace",
+        (1500, 460),
+        figures::traces,
+        &shown,
+        std::slice::from_ref(&sc),
+        &title,
+        &figures::TraceContext::of(&study)
+    );
 
     let cert = j["certificate"].as_str().unwrap_or_default().to_string();
     let start = j["start"]["name"].as_str().unwrap_or("start");
