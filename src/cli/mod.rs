@@ -9,6 +9,8 @@ use std::ffi::OsString;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use crate::commands::ExitStatus;
+
 use clap::{Arg, ArgMatches, Args, FromArgMatches, Parser, Subcommand, value_parser};
 
 use crate::commands::{self, Baseline, CheckOptions, CompareOptions, InputError, Pairing, RunOptions, Shard};
@@ -413,7 +415,7 @@ pub fn normalize(mut args: Vec<OsString>) -> Vec<OsString> {
     args
 }
 
-fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
+fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
     match cli.command {
         Command::Run(a) => {
             let shard = a
@@ -433,11 +435,11 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 progress: commands::ProgressHandle(std::sync::Arc::new(Reporter::new(a.quiet))),
             };
             commands::run(&a.study, &opts)?;
-            Ok(ExitCode::SUCCESS)
+            Ok(ExitStatus::Success)
         }
         Command::Simulate(a) => {
             emit(&commands::simulate(&a.scenario, &a.gains, a.seed, a.trace.as_deref(), a.force)?);
-            Ok(ExitCode::SUCCESS)
+            Ok(ExitStatus::Success)
         }
         Command::Report { results, out } => {
             let out = match out {
@@ -446,7 +448,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             };
             let index = commands::report(&results, &out)?;
             emit(&format!("{}\n", index.display()));
-            Ok(ExitCode::SUCCESS)
+            Ok(ExitStatus::Success)
         }
         Command::Check(a) => {
             let opts = CheckOptions {
@@ -461,7 +463,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             };
             let r = commands::check(a.study.as_deref(), &opts)?;
             emit(&r.text);
-            Ok(if r.ok { ExitCode::SUCCESS } else { ExitCode::from(1) })
+            Ok(ExitStatus::holds(r.ok))
         }
         Command::Compare(a) => {
             let opts = CompareOptions {
@@ -481,12 +483,12 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             } else {
                 emit(&r.text);
             }
-            Ok(ExitCode::SUCCESS)
+            Ok(ExitStatus::Success)
         }
         Command::Rerun { results, run, trace, force } => {
             let (text, same) = commands::rerun(&results, run, trace.as_deref(), force)?;
             emit(&text);
-            Ok(if same { ExitCode::SUCCESS } else { ExitCode::from(1) })
+            Ok(ExitStatus::holds(same))
         }
         Command::Analyze { results, no_report, report_dir } => {
             let (rdir, secs) = commands::analyze(&results, no_report, report_dir.as_deref())?;
@@ -494,7 +496,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             if let Some(r) = rdir {
                 emit(&format!("{}\n", r.join("index.html").display()));
             }
-            Ok(ExitCode::SUCCESS)
+            Ok(ExitStatus::Success)
         }
         Command::Search(a) => {
             let f = a.folder;
@@ -513,7 +515,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             } else {
                 emit(&r.text);
             }
-            Ok(ExitCode::SUCCESS)
+            Ok(ExitStatus::Success)
         }
         Command::Tune(a) => {
             let f = a.folder;
@@ -533,12 +535,12 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             } else {
                 emit(&r.text);
             }
-            Ok(ExitCode::SUCCESS)
+            Ok(ExitStatus::Success)
         }
         Command::Merge { dir, no_report, report_dir } => {
             let path = commands::merge(&dir, no_report, report_dir.as_deref())?;
             emit(&format!("{}\n", path.display()));
-            Ok(ExitCode::SUCCESS)
+            Ok(ExitStatus::Success)
         }
     }
 }
@@ -550,13 +552,13 @@ pub fn main_with(args: Vec<OsString>) -> ExitCode {
         Ok(c) => c,
         Err(e) => {
             let _ = e.print();
-            return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
+            return (if e.use_stderr() { ExitStatus::BadInput } else { ExitStatus::Success }).into();
         }
     };
     // A forced SIMD path this CPU lacks is refused before any work starts.
     if let Err(e) = crate::sim::SimdPath::from_env() {
         eprintln!("error: {e}");
-        return ExitCode::from(2);
+        return ExitStatus::BadInput.into();
     }
     // A panic in a dependency (polars cannot open a file under a low
     // `ulimit -n`, say) is a failure with its cause, exit 3, not a crash with
@@ -581,10 +583,10 @@ pub fn main_with(args: Vec<OsString>) -> ExitCode {
         }
     }));
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| dispatch(cli))) {
-        Ok(Ok(code)) => code,
+        Ok(Ok(status)) => status.into(),
         Ok(Err(e)) => {
             eprintln!("error: {e:#}");
-            ExitCode::from(if e.downcast_ref::<InputError>().is_some() { 2 } else { 3 })
+            (if e.downcast_ref::<InputError>().is_some() { ExitStatus::BadInput } else { ExitStatus::Error }).into()
         }
         Err(_) => {
             let msg = PANIC.lock().ok().and_then(|p| p.clone()).unwrap_or_else(|| "unknown cause".into());
@@ -594,7 +596,7 @@ pub fn main_with(args: Vec<OsString>) -> ExitCode {
                 ""
             };
             eprintln!("error: forcesweep stopped: {msg}{hint}");
-            ExitCode::from(3)
+            ExitStatus::Error.into()
         }
     }
 }

@@ -10,6 +10,7 @@
 mod analyze;
 mod check;
 mod compare;
+mod exit;
 mod merge;
 mod report;
 mod rerun;
@@ -28,6 +29,7 @@ use polars::prelude::{DataFrame, DataType};
 pub use analyze::analyze;
 pub use check::{CheckOptions, CheckReport, Failure, check};
 pub use compare::{Baseline, CompareOptions, CompareReport, Pairing, compare};
+pub use exit::ExitStatus;
 pub use merge::merge;
 pub use report::report;
 pub use rerun::rerun;
