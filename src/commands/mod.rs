@@ -245,10 +245,3 @@ pub(crate) fn check_rows(table: &Path, rows: &[TableRow], study: &Study, range: 
     }
     Ok(())
 }
-
-/// A comparable bit pattern of an outcome.
-pub fn bits(o: &RunOutcome) -> Vec<Option<u64>> {
-    let mut v: Vec<Option<u64>> = Metric::ALL.iter().map(|&m| o.metrics.get(m).map(f64::to_bits)).collect();
-    v.push(Some(u64::from(o.diverged())));
-    v
-}

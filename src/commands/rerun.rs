@@ -5,7 +5,7 @@ use std::path::Path;
 
 use anyhow::Result;
 
-use super::{bits, input_err, metrics_table, open_results, read_rows, refusal};
+use super::{input_err, metrics_table, open_results, read_rows, refusal};
 use crate::output::results;
 use crate::output::write_trace;
 use crate::study::{Plan, run_one};
@@ -36,7 +36,7 @@ pub fn rerun(dir: &Path, run: u64, trace: Option<&Path>, force: bool) -> Result<
     text.push_str(&metrics_table(&row.outcome));
     let _ = writeln!(text, "{:<22} {}", "pass", row.pass);
     let table = dir.join(results::RUNS_TABLE);
-    let same = bits(&stored.outcome) == bits(&row.outcome) && stored.pass == row.pass;
+    let same = row.outcome.rerun_matches(&stored.outcome).is_ok() && stored.pass == row.pass;
     let verdict = if same { "identical, bit for bit, to its row in" } else { "DIFFERENT from its row in" };
     let _ = writeln!(text, "{verdict} {}", table.display());
     Ok((text, same))

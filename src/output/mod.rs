@@ -369,13 +369,6 @@ fn canonical(v: f64) -> u64 {
     if v.is_nan() { f64::NAN.to_bits() } else { (v + 0.0).to_bits() }
 }
 
-/// The bin of `v`: the first `b` with `v < edges[b + 1]`, else the last
-/// (the rule of the summary's bins; see [`crate::analysis::bins`]).
-fn summary_bin(edges: &[f64], v: f64) -> u32 {
-    let bins = edges.len() - 1;
-    (0..bins - 1).find(|&b| v < edges[b + 1]).unwrap_or(bins - 1) as u32
-}
-
 impl Grouping {
     /// One group per gain set: run `r` (row `r`) belongs to gain set
     /// `r % gains`.
@@ -424,7 +417,7 @@ impl Grouping {
                 Key::Bins { name, edges } => {
                     let bins = (edges.len() - 1) as u64;
                     let n = for_each_value(path, name, |r, v| {
-                        code[r] = code[r] * bins + summary_bin(edges, v.unwrap_or(f64::NAN)) as u64;
+                        code[r] = code[r] * bins + crate::analysis::bins::bin_of(edges, v.unwrap_or(f64::NAN)) as u64;
                     })?;
                     check_rows(path, n, rows)?;
                     radix.push(bins);

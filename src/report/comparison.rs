@@ -123,13 +123,8 @@ pub(crate) fn overview(study: &Study, runs: &Runs) -> Option<Overview> {
         .iter()
         .flat_map(|a| a.1.iter().map(|&i| runs.stiffness[i]))
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
-    let bins = if khi > klo { 6 } else { 1 };
-    let edges: Vec<f64> = if khi > klo {
-        (0..=bins).map(|b| klo + (khi - klo) * b as f64 / bins as f64).collect()
-    } else {
-        vec![klo - 0.5 * klo.abs().max(1.0), klo + 0.5 * klo.abs().max(1.0)]
-    };
-    let bin = |v: f64| (edges.partition_point(|x| *x <= v).saturating_sub(1)).min(edges.len() - 2);
+    let edges = crate::analysis::bins::data_edges([klo, khi], 6);
+    let bin = |v: f64| crate::analysis::bins::bin_of(&edges, v);
     let binned = arms
         .iter()
         .map(|(name, idx, _)| {

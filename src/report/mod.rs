@@ -72,6 +72,14 @@ pub enum ReportError {
 
 type Result<T> = std::result::Result<T, ReportError>;
 
+impl ReportError {
+    /// The mismatch of re-simulated run `run` (see
+    /// [`crate::sim::RunOutcome::rerun_matches`]).
+    fn mismatch(run: u64, d: crate::sim::Difference) -> ReportError {
+        ReportError::Mismatch { run, metric: d.metric.map_or("diverged", Metric::name), got: d.got, row: d.stored }
+    }
+}
+
 /// Column `name` of `df` as floats (nulls kept).
 fn floats(df: &DataFrame, name: &str) -> std::result::Result<Vec<Option<f64>>, PolarsError> {
     Ok(df.column(name)?.cast(&DataType::Float64)?.f64()?.iter().collect())
@@ -470,12 +478,11 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
                 let run = runs.run[i];
                 let mut trace = Vec::new();
                 let row = run_one(&study, &plan, run, Some(&mut trace));
-                for &m in Metric::ALL {
-                    let (a, b) = (row.outcome.metrics.get(m), runs.metric(m)[i]);
-                    if a.map(f64::to_bits) != b.map(f64::to_bits) {
-                        return Err(ReportError::Mismatch { run, metric: m.name(), got: a, row: b });
-                    }
-                }
+                let stored = crate::sim::RunOutcome::read_back(
+                    crate::metrics::Metrics::from_values(|m| runs.metric(m)[i]),
+                    runs.diverged[i],
+                );
+                row.outcome.rerun_matches(&stored).map_err(|d| ReportError::mismatch(run, d))?;
                 shown.push(Shown { label, tag: format!("run {run}"), run, value, trace });
             }
             let scen: Vec<_> = shown.iter().map(|sh| plan.scenario(sh.run / study.gains.len() as u64)).collect();

@@ -8,7 +8,6 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 
 use super::{Doc, ReportError, Result, Shown, figures, finish_pages, fmt_opt, register_font, slug};
-use crate::metrics::Metric;
 use crate::output::results;
 use crate::output::search::{SEARCH_MANIFEST, SEARCH_TABLE, SearchRecord, read_search};
 use crate::search::{Method, SearchBox, simulate_command, violated, worst_of};
@@ -114,12 +113,7 @@ pub(super) fn section(
             }
             let mut trace = Vec::new();
             let again = simulate_scenario(&sc, g, stream(r.seed, NOISE_STREAM), Some(&mut trace));
-            for &metric in Metric::ALL {
-                let (a, b) = (again.metrics.get(metric), r.outcome.metrics.get(metric));
-                if a.map(f64::to_bits) != b.map(f64::to_bits) {
-                    return Err(ReportError::Mismatch { run: r.evaluation, metric: metric.name(), got: a, row: b });
-                }
-            }
+            again.rerun_matches(&r.outcome).map_err(|d| ReportError::mismatch(r.evaluation, d))?;
             let label = match m {
                 Method::Cmaes => "CMA-ES worst",
                 Method::Random => "random worst",

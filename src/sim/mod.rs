@@ -9,7 +9,7 @@ pub mod simd;
 
 pub use reference::{Reference, ReferenceError};
 pub use run::{
-    BATCH, Divergence, RunInput, RunOutcome, RunStatus, TraceRow, simulate, simulate_batch, simulate_batch_on,
-    simulate_scenario,
+    BATCH, Difference, Divergence, RunInput, RunOutcome, RunStatus, TraceRow, simulate, simulate_batch,
+    simulate_batch_on, simulate_scenario,
 };
 pub use simd::{SIMD_ENV, SimdPath};

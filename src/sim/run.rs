@@ -31,7 +31,7 @@ use super::reference::{D2_MAX, D2_MIN, Reference, ReferenceError};
 use super::rk4;
 use super::simd::SimdPath;
 use crate::control::{Controller, Gains, ModelTerms, PlantAt, Sample};
-use crate::metrics::{Metrics, Tracker, TrackerSettings};
+use crate::metrics::{Metric, Metrics, Tracker, TrackerSettings};
 use crate::model::dynamics::{Body, solve_symmetric};
 use crate::model::kinematics::Pose;
 use crate::model::real::{F64x4, MAX_LANES, Real, Twice, abs, array, lanes};
@@ -136,6 +136,23 @@ impl RunOutcome {
         self.status != RunStatus::Completed
     }
 
+    /// Whether a re-simulation `self` reproduces `stored` (a table's row, a
+    /// search record): `Err` names the first metric whose bits differ (`None`
+    /// when only the divergence flag does), with both values. The one check
+    /// that `rerun`, the report and the search report make.
+    pub fn rerun_matches(&self, stored: &RunOutcome) -> Result<(), Difference> {
+        for &m in Metric::ALL {
+            let (a, b) = (self.metrics.get(m), stored.metrics.get(m));
+            if a.map(f64::to_bits) != b.map(f64::to_bits) {
+                return Err(Difference { metric: Some(m), got: a, stored: b });
+            }
+        }
+        if self.diverged() != stored.diverged() {
+            return Err(Difference { metric: None, got: None, stored: None });
+        }
+        Ok(())
+    }
+
     /// `diverged at t = 0.532 s: d2 = 5.01 m left [0.05, 5] m`, or why the
     /// reference is infeasible; `None` for a completed run.
     pub fn failure(&self) -> Option<String> {
@@ -160,6 +177,18 @@ fn divergence(q: [f64; 3], qd: [f64; 3], pen: f64) -> Divergence {
     } else {
         Divergence::Penetration(pen)
     }
+}
+
+/// Where a re-simulated run differs from its stored outcome (see
+/// [`RunOutcome::rerun_matches`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Difference {
+    /// The first metric whose bits differ (`None`: only the divergence flag).
+    pub metric: Option<Metric>,
+    /// Its re-simulated value.
+    pub got: Option<f64>,
+    /// Its stored value.
+    pub stored: Option<f64>,
 }
 
 /// One row of a recorded time series, at a control sample.
