@@ -531,3 +531,69 @@ fn inert_factors(indices: Option<&DataFrame>) -> Result<Vec<(String, String, f64
         .map(|i| (gain[i].clone(), param[i].clone(), st[i].unwrap_or(0.0)))
         .collect())
 }
+
+/// Per gain set, the varied parameters ranked by how much they decide
+/// passing: those bounding its PRIM boxes (box by box, in each box's order),
+/// then the rest by their total Sobol' index on `pass` (largest first), and
+/// a ranking of one factor gets the wall stiffness (if varied) as the
+/// second; a gain set with neither table has no ranking.
+pub(super) fn ranked_factors(results: &Path, study: &Study) -> Result<Vec<(String, Vec<String>)>> {
+    let sens = results.join(SENSITIVITY_TABLE);
+    let regions = results.join(REGIONS_TABLE);
+    let table = |path: &Path| -> Result<Option<DataFrame>> {
+        if !path.exists() {
+            return Ok(None);
+        }
+        read_parquet(path).map(Some).map_err(|source| ReportError::Table { path: path.to_path_buf(), source })
+    };
+    let (sens, regions) = (table(&sens)?, table(&regions)?);
+    let mut out = Vec::new();
+    for g in &study.gains {
+        let mut ranked: Vec<String> = Vec::new();
+        if let Some(df) = &regions {
+            let gain = strings(df, "gain_set")?;
+            let bx = ints(df, "box")?;
+            let param = df.column("parameter")?.str()?.iter().map(|s| s.map(str::to_string)).collect::<Vec<_>>();
+            let mut of: Vec<usize> = (0..gain.len()).filter(|&i| gain[i] == g.name).collect();
+            of.sort_by_key(|&i| bx[i]);
+            for i in of {
+                if let Some(p) = &param[i]
+                    && !ranked.contains(p)
+                {
+                    ranked.push(p.clone());
+                }
+            }
+        }
+        if let Some(df) = &sens {
+            let (gain, metric, param) = (strings(df, "gain_set")?, strings(df, "metric")?, strings(df, "parameter")?);
+            let st = floats(df, "st")?;
+            let mut by: Vec<(f64, String)> = (0..gain.len())
+                .filter(|&i| gain[i] == g.name && metric[i] == "pass")
+                .filter(|&i| study.vary.iter().any(|(p, _)| *p == param[i]))
+                .filter_map(|i| st[i].map(|s| (s, param[i].clone())))
+                .collect();
+            by.sort_by(|a, b| b.0.total_cmp(&a.0));
+            for (_, p) in by {
+                if !ranked.contains(&p) {
+                    ranked.push(p);
+                }
+            }
+        }
+        let k = "wall_stiffness".to_string();
+        if ranked.len() == 1 && ranked[0] != k && study.vary.iter().any(|(p, _)| *p == k) {
+            ranked.push(k);
+        }
+        out.push((g.name.clone(), ranked));
+    }
+    Ok(out)
+}
+
+/// Each run's value of parameter `p` (its first joint's, for a per-joint
+/// one), from the runs table at `results`.
+pub(super) fn parameter_values(results: &Path, p: &str) -> Result<Vec<f64>> {
+    let path = results.join(crate::output::results::RUNS_TABLE);
+    let col = crate::model::value_column(p);
+    let df =
+        read_columns(&path, &[col.as_str()]).map_err(|source| ReportError::Table { path: path.clone(), source })?;
+    Ok(floats(&df, &col)?.into_iter().map(|v| v.unwrap_or(f64::NAN)).collect())
+}

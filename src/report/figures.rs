@@ -379,24 +379,47 @@ pub fn scatter<DB: DrawingBackend>(
     Ok(())
 }
 
-/// Pass rate and median steady-state error over (stiffness × noise) bins.
+/// The two axes of a [`heatmap`]: each a label and every run's value.
+pub struct HeatAxes<'a> {
+    /// The horizontal axis: label, values by run row.
+    pub x: (String, &'a [f64]),
+    /// The vertical axis.
+    pub y: (String, &'a [f64]),
+    /// What the title says the axes are (`wall stiffness × noise`).
+    pub what: String,
+}
+
+impl<'a> HeatAxes<'a> {
+    /// Wall stiffness × the varied noise level.
+    pub fn stiffness_noise(runs: &'a Runs) -> Self {
+        HeatAxes {
+            x: ("wall stiffness (N/m)".into(), &runs.stiffness),
+            y: (runs.noise_label.into(), &runs.noise),
+            what: "wall stiffness × noise".into(),
+        }
+    }
+}
+
+/// Pass rate and median steady-state error over binned `axes`.
 pub fn heatmap<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     runs: &Runs,
     idx: &[usize],
     bound: Option<f64>,
     gain: &str,
+    axes: &HeatAxes,
 ) -> Drawn {
     root.fill(&WHITE).map_err(e)?;
-    let area = root.titled(&format!("gain set {gain}: over wall stiffness × noise"), (FONT, 26)).map_err(e)?;
+    let area = root.titled(&format!("gain set {gain}: over {}", axes.what), (FONT, 26)).map_err(e)?;
     let panels = area.split_evenly((1, 2));
-    let ke = data_edges(idx.iter().map(|&i| runs.stiffness[i]), 6);
-    let ne = data_edges(idx.iter().map(|&i| runs.noise[i]), 5);
+    let (xs, ys) = (axes.x.1, axes.y.1);
+    let ke = data_edges(idx.iter().map(|&i| xs[i]), 6);
+    let ne = data_edges(idx.iter().map(|&i| ys[i]), 5);
     let bin = bin_of;
     let (nk, nn) = (ke.len() - 1, ne.len() - 1);
     let mut cells: Vec<Vec<usize>> = vec![Vec::new(); nk * nn];
     for &i in idx {
-        cells[bin(&ke, runs.stiffness[i]) * nn + bin(&ne, runs.noise[i])].push(i);
+        cells[bin(&ke, xs[i]) * nn + bin(&ne, ys[i])].push(i);
     }
     let ss = runs.metric(Metric::SsErrorMaxAbs);
     let median = |c: &[usize]| {
@@ -421,8 +444,8 @@ pub fn heatmap<DB: DrawingBackend>(
             (_, Some(b)) => format!("median steady-state |error| max (N), dark at the tolerance {b}"),
             _ => "median steady-state |error| max (N)".to_string(),
         };
-        let x = axis(ke[0], ke[nk], "wall stiffness (N/m)");
-        let mut chart = frame(panel, &caption, false, false, x, axis(ne[0], ne[nn], runs.noise_label))?;
+        let x = axis(ke[0], ke[nk], &axes.x.0);
+        let mut chart = frame(panel, &caption, false, false, x, axis(ne[0], ne[nn], &axes.y.0))?;
         for a in 0..nk {
             for b in 0..nn {
                 let c = &cells[a * nn + b];

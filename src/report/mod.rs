@@ -424,6 +424,7 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
 
     // Figures per gain set.
     let k_varies = runs.stiffness.iter().any(|k| k.to_bits() != runs.stiffness[0].to_bits());
+    let ranked = analyses::ranked_factors(results_dir, &study)?;
     let bounds = &study.tolerance.bounds;
     for g in &study.gains {
         let idx = runs.of(&g.name);
@@ -435,17 +436,49 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
         doc.paragraph(format!("Design {}", g.describe()));
         let mut figs = Vec::new();
         figs.push((
-            "Distributions",
+            "Distributions".to_string(),
             both!(tmp, format!("{s}-histograms"), (1500, 900), figures::histograms, &runs, &idx, bounds, &g.name),
         ));
         // A study that fixes the wall has no stiffness axis to plot against.
         if k_varies {
             figs.push((
-                "Against wall stiffness",
+                "Against wall stiffness".into(),
                 both!(tmp, format!("{s}-scatter"), (1500, 900), figures::scatter, &runs, &idx, bounds, &g.name),
             ));
+        }
+        // The pass rate over the two factors the analyses rank highest for
+        // this gain set; without a ranking, over stiffness × noise.
+        let top = ranked.iter().find(|(n, _)| *n == g.name).map(|(_, r)| r.as_slice()).unwrap_or(&[]);
+        let heat = if top.len() >= 2 {
+            let unit = |p: &str| crate::model::PARAMS.iter().find(|q| q.name == p).map_or("", |q| q.unit);
+            let label = |p: &str| match unit(p) {
+                "" | "1" => p.to_string(),
+                u => format!("{p} ({u})"),
+            };
+            let (xv, yv) =
+                (analyses::parameter_values(results_dir, &top[0])?, analyses::parameter_values(results_dir, &top[1])?);
+            Some((
+                format!("Over {} × {}, ranked highest by the analyses", top[0], top[1]),
+                label(&top[0]),
+                label(&top[1]),
+                xv,
+                yv,
+            ))
+        } else {
+            None
+        };
+        let axes = match &heat {
+            Some((_, lx, ly, xv, yv)) => Some(figures::HeatAxes {
+                x: (lx.clone(), xv),
+                y: (ly.clone(), yv),
+                what: format!("{} × {} (ranked highest)", top[0], top[1]),
+            }),
+            None => k_varies.then(|| figures::HeatAxes::stiffness_noise(&runs)),
+        };
+        if let Some(axes) = axes {
+            let title = heat.as_ref().map_or_else(|| "Over stiffness × noise".to_string(), |h| h.0.clone());
             figs.push((
-                "Over stiffness × noise",
+                title,
                 both!(
                     tmp,
                     format!("{s}-heatmap"),
@@ -454,7 +487,8 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
                     &runs,
                     &idx,
                     bounds.get(&Metric::SsErrorMaxAbs).copied(),
-                    &g.name
+                    &g.name,
+                    &axes
                 ),
             ));
         }
@@ -487,7 +521,7 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
             }
             let scen: Vec<_> = shown.iter().map(|sh| plan.scenario(sh.run / study.gains.len() as u64)).collect();
             figs.push((
-                "Best, median and worst run",
+                "Best, median and worst run".to_string(),
                 both!(
                     tmp,
                     format!("{s}-traces"),
@@ -509,7 +543,7 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
             ));
         }
         for (title, file) in figs {
-            doc.heading(3, title);
+            doc.heading(3, title.clone());
             doc.figure(file, title);
         }
     }

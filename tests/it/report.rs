@@ -150,3 +150,34 @@ fn the_report_opens_with_the_gain_sets_compared_at_three_significant_figures() {
     }
     assert!(seen > 100, "{seen} numbers checked");
 }
+
+#[test]
+fn where_it_breaks_names_the_region_and_the_figures_follow_the_ranking() {
+    // A link shorter than the model's never reaches the wall: the failures
+    // lie where a3 is small, and the page must say so and plot over a3.
+    let dir = tempfile::tempdir().unwrap();
+    let text = small_study("brk", 400, "lhs")
+        .replace("[vary.wall_stiffness]", "[vary.a3]\nuniform = [0.995, 1.0]\n[vary.wall_stiffness]")
+        .replace("[scenario]", "[scenario]\nmodel_a3 = 1.0");
+    let study = study_file(dir.path(), "brk.toml", &text);
+    let rdir = dir.path().join("brk-report");
+    let opts = RunOptions {
+        out: Some(dir.path().join("res")),
+        report_dir: Some(rdir.clone()),
+        quiet: true,
+        ..RunOptions::default()
+    };
+    run(&study, &opts).unwrap();
+    let html = std::fs::read_to_string(rdir.join("index.html")).unwrap();
+    let md = std::fs::read_to_string(rdir.join("report.md")).unwrap();
+    let at = html.find(">Where it breaks and why</h2>").expect("the section");
+    assert!(at < html.find(">Summary</h2>").unwrap(), "where it breaks comes before the tables");
+    assert!(html.contains("<a href=\"#where-it-breaks-and-why\">"), "the contents link it");
+    let section = &html[at..html.find(">Summary</h2>").unwrap()];
+    assert!(section.contains("a3 ≤ 0.99"), "the box on a3 is named: {section}");
+    // The heat map is over the factors the analyses rank highest, a3 first.
+    assert!(html.contains("<h3>Over a3 × "), "no heat map over a3");
+    assert!(md.contains("## Where it breaks and why") && md.contains("### Over a3 × "));
+    // Why runs fail, in the summary table too.
+    assert!(html.contains("never touched"), "the summary says which runs never touched the wall");
+}
