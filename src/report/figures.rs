@@ -482,10 +482,28 @@ pub fn heatmap<DB: DrawingBackend>(
     Ok(())
 }
 
-/// Keeps at most about `n` evenly spaced points of a series.
-fn thin<T: Copy>(v: &[T], n: usize) -> impl Iterator<Item = T> + '_ {
-    let step = v.len().div_ceil(n).max(1);
-    v.iter().step_by(step).copied()
+/// At most about `n` points of a time series that keep its shape: per run
+/// of consecutive points, the first, the lowest, the highest and the last
+/// in time order, so a spike narrower than the stride is drawn whole and
+/// the line never breaks where it jumps.
+fn thin(v: &[(f64, f64)], n: usize) -> Vec<(f64, f64)> {
+    let step = (4 * v.len()).div_ceil(n.max(4)).max(1);
+    if step <= 4 {
+        return v.to_vec();
+    }
+    let mut out = Vec::with_capacity(4 * v.len() / step + 4);
+    for c in v.chunks(step) {
+        let lo = c.iter().copied().min_by(|a, b| a.1.total_cmp(&b.1)).expect("a chunk has points");
+        let hi = c.iter().copied().max_by(|a, b| a.1.total_cmp(&b.1)).expect("a chunk has points");
+        let (first, last) = (c[0], c[c.len() - 1]);
+        let (a, b) = if lo.0 <= hi.0 { (lo, hi) } else { (hi, lo) };
+        for p in [first, a, b, last] {
+            if out.last() != Some(&p) {
+                out.push(p);
+            }
+        }
+    }
+    out
 }
 
 /// What a trace figure draws besides the runs: the tolerance on the
@@ -567,7 +585,10 @@ pub fn traces<DB: DrawingBackend>(
         for (k, line) in lines.iter().take(2).enumerate() {
             head.draw_text(line, &(FONT, 16).into_font().color(&BLACK), (12, 4 + 20 * k as i32)).map_err(e)?;
         }
-        let (left, right) = row.split_horizontally(row.dim_in_pixel().0 as i32 / 2);
+        // Force over the run, force zoomed on contact, then the joint errors.
+        let w = row.dim_in_pixel().0 as i32;
+        let (left, right) = row.split_horizontally(w * 38 / 100);
+        let (zoom, right) = right.split_horizontally(w * 22 / 100);
         let (mid, last) = right.split_horizontally(right.dim_in_pixel().0 as i32 / 2);
         let tr = &sh.trace;
         let t_end = tr.last().map_or(1.0, |r| r.t).max(1e-9);
@@ -595,9 +616,12 @@ pub fn traces<DB: DrawingBackend>(
             .map_err(e)?
             .label("measured −f̂x")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RGBColor(160, 160, 160).stroke_width(2)));
-        let truth: Vec<(f64, f64)> = tr.iter().map(|r| (r.t, r.f_n)).collect();
+        let truth = thin(&tr.iter().map(|r| (r.t, r.f_n)).collect::<Vec<_>>(), 3000);
+        // A thick line's steep segments leave gaps in plotters: a one-pixel
+        // pass underneath fills them.
+        chart.draw_series(LineSeries::new(truth.iter().copied(), BLUE.stroke_width(1))).map_err(e)?;
         chart
-            .draw_series(LineSeries::new(thin(&truth, 3000), BLUE.stroke_width(2)))
+            .draw_series(LineSeries::new(truth, BLUE.stroke_width(2)))
             .map_err(e)?
             .label("true f_n")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
@@ -618,7 +642,34 @@ pub fn traces<DB: DrawingBackend>(
         // Below the force (which sits at F_d and above), where it covers no curve.
         legend(&mut chart, SeriesLabelPosition::LowerMiddle, 13)?;
 
-        // Joint errors: the two revolute joints in degrees, the prismatic in mm.
+        // The first contact, zoomed: from 50 ms before it to 0.45 s after.
+        match tr.iter().position(|r| r.f_n > 0.0) {
+            Some(c) => {
+                let tc = tr[c].t;
+                let (z0, z1) = ((tc - 0.05).max(0.0), (tc + 0.45).min(t_end));
+                let near: Vec<(f64, f64)> =
+                    tr.iter().filter(|r| r.t >= z0 && r.t <= z1).map(|r| (r.t, r.f_n)).collect();
+                let zpeak = near.iter().map(|p| p.1).fold(fd + band, f64::max);
+                let caption = format!("contact at t = {tc:.3} s");
+                let mut z = frame(
+                    &zoom,
+                    &caption,
+                    true,
+                    true,
+                    axis(z0, z1.max(z0 + 1e-3), "time (s)"),
+                    axis(0.0, zpeak * 1.1, "f_n (N)"),
+                )?;
+                for b in [fd - band, fd + band] {
+                    z.draw_series(LineSeries::new([(z0, b), (z1, b)], red.stroke_width(1))).map_err(e)?;
+                }
+                z.draw_series(LineSeries::new(near.iter().copied(), BLUE.stroke_width(1))).map_err(e)?;
+                z.draw_series(LineSeries::new(near, BLUE.stroke_width(2))).map_err(e)?;
+            }
+            None => message(&zoom, "contact", "never touched the wall")?,
+        }
+
+        // Joint errors: the two revolute joints in degrees, the prismatic in
+        // mm, one pixel wide (a thick line's steep segments leave gaps).
         let ang: Vec<[(f64, f64); 2]> = tr
             .iter()
             .map(|r| [(r.t, (r.q[0] - r.q_ref[0]).to_degrees()), (r.t, (r.q[2] - r.q_ref[2]).to_degrees())])
@@ -630,7 +681,7 @@ pub fn traces<DB: DrawingBackend>(
         {
             let pts: Vec<(f64, f64)> = ang.iter().map(|a| a[j]).collect();
             chart
-                .draw_series(LineSeries::new(thin(&pts, 3000), colour.stroke_width(2)))
+                .draw_series(LineSeries::new(thin(&pts, 3000), colour.stroke_width(1)))
                 .map_err(e)?
                 .label(name)
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(2)));
@@ -641,7 +692,8 @@ pub fn traces<DB: DrawingBackend>(
         let (dlo, dhi) = span(d2.iter().map(|p| p.1), Some(0.0));
         let x = axis(0.0, t_end, "time (s)");
         let mut chart = frame(&last, "prismatic joint error", true, true, x, axis(dlo, dhi, "d2 − d2_ref (mm)"))?;
-        chart.draw_series(LineSeries::new(thin(&d2, 3000), RGBColor(120, 60, 160).stroke_width(2))).map_err(e)?;
+        // One pixel wide: a thick line's steep segments leave gaps in plotters.
+        chart.draw_series(LineSeries::new(thin(&d2, 3000), RGBColor(120, 60, 160).stroke_width(1))).map_err(e)?;
     }
     Ok(())
 }
@@ -944,4 +996,21 @@ pub fn failure_box<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, v: &BoxVie
         y += 22;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thinning_keeps_a_one_sample_spike_and_both_ends() {
+        let mut v: Vec<(f64, f64)> = (0..10_000).map(|i| (i as f64, 0.0)).collect();
+        v[5003].1 = 7.0;
+        let t = thin(&v, 400);
+        assert!(t.len() <= 420, "{}", t.len());
+        assert!(t.contains(&(5003.0, 7.0)), "the spike is kept");
+        assert_eq!((t[0], *t.last().unwrap()), (v[0], v[9999]));
+        assert!(t.windows(2).all(|w| w[0].0 < w[1].0), "in time order");
+        assert_eq!(thin(&v[..100], 400), v[..100].to_vec());
+    }
 }
