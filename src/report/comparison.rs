@@ -39,8 +39,11 @@ pub(crate) struct Overview {
     /// The scatter's base (the study's first gain set, or the runner-up when
     /// that is the best) and candidate (the best).
     pub pair: (String, String),
-    /// Paired (base, candidate) values of the metric.
+    /// Paired (base, candidate) values of the metric, of the points where
+    /// both touched the wall.
     pub points: Vec<(f64, f64)>,
+    /// Paired points left out because one of the two never touched.
+    pub untouched: usize,
     /// Stiffness bin edges (N/m).
     pub edges: Vec<f64>,
     /// Per gain set in study order: pass rate per stiffness bin (none when empty).
@@ -109,11 +112,19 @@ pub(crate) fn overview(study: &Study, runs: &Runs) -> Option<Overview> {
     let base = if best == 0 { arms.len().min(2) - 1 } else { 0 };
     let col = runs.metric(metric.0);
     let by_point: HashMap<u64, usize> = arms[best].1.iter().map(|&i| (runs.run[i] / g, i)).collect();
+    // A run that never touched has the error F_d itself: such pairs would
+    // flood the scatter, so they are counted instead.
+    let contact = runs.metric(Metric::ContactTime);
+    let mut untouched = 0;
     let points: Vec<(f64, f64)> = arms[base]
         .1
         .iter()
         .filter_map(|&i| {
             let j = *by_point.get(&(runs.run[i] / g))?;
+            if contact[i].is_none() || contact[j].is_none() {
+                untouched += 1;
+                return None;
+            }
             Some((col[i]?, col[j]?))
         })
         .filter(|(a, b)| a.is_finite() && b.is_finite())
@@ -142,6 +153,7 @@ pub(crate) fn overview(study: &Study, runs: &Runs) -> Option<Overview> {
         metric: (metric.0, metric.1, bound),
         pair: (arms[base].0.clone(), arms[best].0.clone()),
         points,
+        untouched,
         edges,
         binned,
         confidence: conf,
@@ -265,7 +277,11 @@ pub(crate) fn figure<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, o: &Over
         let lo = lo.max(0.0);
         let mut c = frame(
             &panels[1],
-            &format!("{m}, paired by sample point"),
+            &if o.untouched > 0 {
+                format!("{m}, paired by sample point ({} where one never touched left out)", o.untouched)
+            } else {
+                format!("{m}, paired by sample point")
+            },
             false,
             true,
             axis(lo, hi, &format!("{base}: {mlabel}")),

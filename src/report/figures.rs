@@ -245,6 +245,24 @@ fn hist_panel<DB: DrawingBackend>(
     Ok(())
 }
 
+/// The runs of `idx` that touched the wall, and how many did not (their
+/// force errors are `F_d` itself and would flood the figures).
+fn touching(runs: &Runs, idx: &[usize]) -> (Vec<usize>, usize) {
+    let contact = runs.metric(Metric::ContactTime);
+    let shown: Vec<usize> = idx.iter().copied().filter(|&i| contact[i].is_some() || runs.diverged[i]).collect();
+    let untouched = idx.len() - shown.len();
+    (shown, untouched)
+}
+
+/// `; 4316 never touched the wall (not shown)`, or nothing.
+fn untouched_note(untouched: usize, shown: usize) -> String {
+    if untouched == 0 {
+        String::new()
+    } else {
+        format!("; {shown} that touched the wall shown, {untouched} that never did left out")
+    }
+}
+
 fn values_of(runs: &Runs, idx: &[usize], metric: Metric) -> (Vec<f64>, usize) {
     let col = runs.metric(metric);
     let v: Vec<f64> = idx.iter().filter_map(|&i| col[i]).collect();
@@ -263,17 +281,23 @@ pub fn histograms<DB: DrawingBackend>(
     root.fill(&WHITE).map_err(e)?;
     let diverged = idx.iter().filter(|&&i| runs.diverged[i]).count();
     let passed = idx.iter().filter(|&&i| runs.pass[i]).count();
-    let title = format!("gain set {gain}: {} runs, {passed} pass, {diverged} diverged", idx.len());
+    let (shown, untouched) = touching(runs, idx);
+    let title = format!(
+        "gain set {gain}: {} runs, {passed} pass, {diverged} diverged{}",
+        idx.len(),
+        untouched_note(untouched, shown.len())
+    );
     let area = root.titled(&title, (FONT, 26)).map_err(e)?;
     let panels = area.split_evenly((2, 3));
     for (p, (m, label)) in panels.iter().zip(PLOTTED) {
-        let (v, missing) = values_of(runs, idx, m);
+        let (v, missing) = values_of(runs, &shown, m);
         hist_panel(p, label, &v, missing, bounds.get(&m).copied())?;
     }
     text_block(
         &panels[5],
         &[
-            "Histograms over the runs of this gain set.",
+            "Histograms over the runs of this gain set",
+            "that touched the wall.",
             "Red line: the study's tolerance on the metric.",
             "Runs without a value: diverged, never reached",
             "90 % of F_d (rise) or never stayed in the band",
@@ -296,7 +320,13 @@ pub fn scatter<DB: DrawingBackend>(
     let by_stiffness = varies(&runs.stiffness) || !varies(&runs.noise);
     let (xs, xlabel): (&[f64], &str) =
         if by_stiffness { (&runs.stiffness, "wall stiffness (N/m)") } else { (&runs.noise, runs.noise_label) };
-    let title = format!("gain set {gain}: metrics against {}", xlabel.split(" (").next().unwrap_or(xlabel));
+    let (shown, untouched) = touching(runs, idx);
+    let idx = shown.as_slice();
+    let title = format!(
+        "gain set {gain}: metrics against {}{}",
+        xlabel.split(" (").next().unwrap_or(xlabel),
+        untouched_note(untouched, idx.len())
+    );
     let area = root.titled(&title, (FONT, 26)).map_err(e)?;
     let panels = area.split_evenly((2, 3));
     let (xlo, xhi) = span(idx.iter().map(|&i| xs[i]), None);
