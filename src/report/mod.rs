@@ -268,12 +268,23 @@ pub(crate) fn write_report_with(
     results::remove_stale_report_temps(out);
     results::verify_complete(results_dir)?;
     register_font();
+    build_pages(results_dir, out, |tmp| {
+        let mut doc = study_page(results_dir, tmp)?;
+        let mut lead = Doc::default();
+        front(tmp, &mut lead)?;
+        doc.insert_front(lead);
+        Ok(doc)
+    })
+}
+
+/// Builds a report into a new folder beside `out` (`page` draws its figures
+/// there and returns the page), ends the page with the study parameters of
+/// `results_dir`, and swaps the folder into place; on any error the new
+/// folder is removed and `out` is left as it was.
+fn build_pages(results_dir: &Path, out: &Path, page: impl FnOnce(&Path) -> Result<Doc>) -> Result<PathBuf> {
     let tmp = new_report_dir(out)?;
     let built = (|| {
-        let mut doc = study_page(results_dir, &tmp)?;
-        let mut lead = Doc::default();
-        front(&tmp, &mut lead)?;
-        doc.insert_front(lead);
+        let doc = page(&tmp)?;
         finish_pages(results_dir, &tmp, doc)?;
         results::replace_report_dir(&tmp, out).map_err(ReportError::from)
     })();

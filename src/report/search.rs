@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
-use super::{Doc, ReportError, Result, Shown, figures, finish_pages, fmt_opt, register_font, slug};
+use super::{Doc, ReportError, Result, Shown, figures, fmt_opt, register_font, slug};
 use crate::output::results;
 use crate::output::search::{SEARCH_MANIFEST, SEARCH_TABLE, SearchRecord, read_search};
 use crate::search::{Method, SearchBox, simulate_command, violated, worst_of};
@@ -29,22 +29,15 @@ pub fn write_search_report(dir: &Path, out: &Path) -> Result<PathBuf> {
     let records =
         read_search(&table, &sbox.names()).map_err(|source| ReportError::Table { path: table.clone(), source })?;
 
-    let tmp = super::new_report_dir(out)?;
-    let built = (|| {
+    super::build_pages(dir, out, |tmp| {
         let mut doc = Doc::new(
             format!("forcesweep: worst case of {}", study.name),
             format!("Worst case of study `{}`", study.name),
         );
         doc.paragraph(study.description.clone());
-        section(&study, &sbox, &records, &tmp, &mut doc)?;
-        finish_pages(dir, &tmp, doc)?;
-        results::replace_report_dir(&tmp, out).map_err(ReportError::from)
-    })();
-    if let Err(e) = built {
-        let _ = std::fs::remove_dir_all(&tmp);
-        return Err(e);
-    }
-    Ok(out.join("index.html"))
+        section(&study, &sbox, &records, tmp, &mut doc)?;
+        Ok(doc)
+    })
 }
 
 /// The records of one gain set and method, in evaluation order.
