@@ -1,5 +1,5 @@
-//! The study file: TOML parsed into raw tables, then validated into a
-//! [`Study`]. Every error names the file, the key and the reason, and is
+//! The study file: TOML read into raw tables (`raw`), then validated into
+//! a [`Study`]. Every error names the file, the key and the reason, and is
 //! raised before any simulation starts.
 
 use std::collections::BTreeMap;
@@ -8,6 +8,8 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 use toml::{Table, Value};
 
+pub use super::raw::suggest;
+use super::raw::{Ctx, RawGainSet, RawHeader, RawNormal, RawSearch, RawSensitivity, RawStudy, did_you_mean, join};
 pub use super::tolerance::Tolerance;
 use crate::control::{Design, GAIN_FIELDS, Gains, gain_field};
 use crate::metrics::METRIC_NAMES;
@@ -201,10 +203,6 @@ fn nearest_powers(n: u64) -> String {
     if up / 2 >= 1 && up / 2 != n { format!("{} or {up}", up / 2) } else { up.to_string() }
 }
 
-/// Top-level tables of a study file.
-const TOP_KEYS: [&str; 8] = ["study", "scenario", "vary", "gains", "tolerance", "sensitivity", "search", "tune"];
-/// Keys of `[study]`.
-const STUDY_KEYS: [&str; 7] = ["name", "description", "seed", "runs", "sampler", "group_by", "group_bins"];
 /// Distribution keys of `[vary.<param>]`.
 const DIST_KEYS: [&str; 4] = ["uniform", "log_uniform", "normal", "values"];
 /// Scenario parameters that are always written as columns (the ones a
@@ -230,100 +228,6 @@ pub const MAX_POINTS: u64 = 1_000_000_000;
 /// Most sample points of a Latin-hypercube study.
 pub const MAX_LHS_POINTS: u64 = 100_000_000;
 
-/// The closest known key, if it is close enough to be a typo.
-pub fn suggest<'a>(key: &str, known: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
-    known
-        .into_iter()
-        .map(|k| (strsim::levenshtein(key, k), k))
-        .filter(|(d, k)| *d <= 2.max(k.len() / 4))
-        .min()
-        .map(|(_, k)| k)
-}
-
-/// ` (did you mean `x`?)` when a known key is close to `key`, else empty.
-fn did_you_mean<'a>(key: &str, known: impl IntoIterator<Item = &'a str>) -> String {
-    suggest(key, known).map(|s| format!(" (did you mean `{s}`?)")).unwrap_or_default()
-}
-
-struct Ctx<'a> {
-    file: &'a str,
-}
-
-impl Ctx<'_> {
-    fn err<T>(&self, key: impl Into<String>, reason: impl Into<String>) -> Result<T, StudyError> {
-        Err(StudyError { file: self.file.to_string(), key: key.into(), reason: reason.into() })
-    }
-
-    fn unknown<'k, T>(
-        &self,
-        path: &str,
-        key: &str,
-        known: impl IntoIterator<Item = &'k str>,
-        what: &str,
-    ) -> Result<T, StudyError> {
-        // The list as well as a guess: a near name may be another metric
-        // (`ss_error_max` is close to `ss_error_mean` and to `ss_error_max_abs`).
-        let known: Vec<&str> = known.into_iter().collect();
-        self.err(
-            join(path, key),
-            format!(
-                "unknown {what}{}; the known ones are {}",
-                did_you_mean(key, known.iter().copied()),
-                known.join(", ")
-            ),
-        )
-    }
-
-    fn table<'v>(&self, key: &str, v: &'v Value) -> Result<&'v Table, StudyError> {
-        v.as_table().map_or_else(|| self.err(key, format!("expected a table, found {}", v.type_str())), Ok)
-    }
-
-    fn number(&self, key: &str, v: &Value) -> Result<f64, StudyError> {
-        let x = match v {
-            Value::Float(f) => *f,
-            Value::Integer(i) => *i as f64,
-            other => {
-                return self.err(key, format!("expected a number, found {}", other.type_str()));
-            }
-        };
-        if !x.is_finite() {
-            return self.err(key, "must be a finite number");
-        }
-        Ok(x)
-    }
-
-    fn integer(&self, key: &str, v: &Value, min: i64) -> Result<i64, StudyError> {
-        match v {
-            Value::Integer(i) if *i >= min => Ok(*i),
-            Value::Integer(_) => self.err(key, format!("must be >= {min}")),
-            other => self.err(key, format!("expected a whole number, found {}", other.type_str())),
-        }
-    }
-
-    fn string<'v>(&self, key: &str, v: &'v Value) -> Result<&'v str, StudyError> {
-        v.as_str().map_or_else(|| self.err(key, format!("expected a string, found {}", v.type_str())), Ok)
-    }
-
-    fn numbers(&self, key: &str, v: &Value) -> Result<Vec<f64>, StudyError> {
-        let arr = v
-            .as_array()
-            .map_or_else(|| self.err(key, format!("expected an array of numbers, found {}", v.type_str())), Ok)?;
-        arr.iter().enumerate().map(|(i, x)| self.number(&format!("{key}[{i}]"), x)).collect()
-    }
-}
-
-fn join(path: &str, key: &str) -> String {
-    if path.is_empty() { key.to_string() } else { format!("{path}.{key}") }
-}
-
-/// Line and column (1-based) of byte `offset` in `text`.
-fn line_col(text: &str, offset: usize) -> (usize, usize) {
-    let before = &text[..offset.min(text.len())];
-    let line = before.matches('\n').count() + 1;
-    let col = before.rfind('\n').map_or(before.len(), |p| before.len() - p - 1) + 1;
-    (line, col)
-}
-
 impl Study {
     /// Reads and validates a study file.
     pub fn load(path: &Path) -> Result<Study, StudyError> {
@@ -339,30 +243,14 @@ impl Study {
     /// Validates study text; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Study, StudyError> {
         let cx = Ctx { file };
-        let doc: Table = match text.parse::<Table>() {
-            Ok(t) => t,
-            Err(e) => {
-                let (line, col) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
-                return cx.err(format!("line {line} column {col}"), format!("invalid TOML: {}", e.message()));
-            }
-        };
-        for key in doc.keys() {
-            if !TOP_KEYS.contains(&key.as_str()) {
-                return cx.unknown("", key, TOP_KEYS, "table");
-            }
-        }
+        let raw = RawStudy::parse(&cx, text)?;
 
         // [study]
-        let Some(st) = doc.get("study") else {
+        let Some(st) = raw.study else {
             return cx.err("study", "missing table [study] (it needs at least `name`)");
         };
-        let st = cx.table("study", st)?;
-        for key in st.keys() {
-            if !STUDY_KEYS.contains(&key.as_str()) {
-                return cx.unknown("study", key, STUDY_KEYS, "key");
-            }
-        }
-        let name = match st.get("name") {
+        let st: RawHeader = cx.read("study", st, RawHeader::KEYS, "key")?;
+        let name = match &st.name {
             Some(v) => cx.string("study.name", v)?.to_string(),
             None => return cx.err("study.name", "missing (it names the output folder)"),
         };
@@ -377,9 +265,9 @@ impl Study {
             return cx.err("study.name", format!("is {} characters long; at most {MAX_NAME_LEN}", name.len()));
         }
         let description =
-            st.get("description").map(|v| cx.string("study.description", v)).transpose()?.unwrap_or("").to_string();
-        let seed = st.get("seed").map(|v| cx.integer("study.seed", v, 0)).transpose()?.unwrap_or(0) as u64;
-        let sampler = match st.get("sampler").map(|v| cx.string("study.sampler", v)).transpose()? {
+            st.description.as_ref().map(|v| cx.string("study.description", v)).transpose()?.unwrap_or("").to_string();
+        let seed = st.seed.as_ref().map(|v| cx.integer("study.seed", v, 0)).transpose()?.unwrap_or(0) as u64;
+        let sampler = match st.sampler.as_ref().map(|v| cx.string("study.sampler", v)).transpose()? {
             None | Some("random") => Sampler::Random,
             Some("lhs") => Sampler::Lhs,
             Some("grid") => Sampler::Grid,
@@ -391,8 +279,8 @@ impl Study {
                     .err("study.sampler", format!("`{other}` is not one of random, lhs, grid, sobol, saltelli{hint}"));
             }
         };
-        let runs = st.get("runs").map(|v| cx.integer("study.runs", v, 1)).transpose()?;
-        let group_bins = st.get("group_bins").map(|v| cx.integer("study.group_bins", v, 1)).transpose()?.unwrap_or(4);
+        let runs = st.runs.as_ref().map(|v| cx.integer("study.runs", v, 1)).transpose()?;
+        let group_bins = st.group_bins.as_ref().map(|v| cx.integer("study.group_bins", v, 1)).transpose()?.unwrap_or(4);
         if group_bins > MAX_GROUP_BINS {
             return cx.err(
                 "study.group_bins",
@@ -406,7 +294,7 @@ impl Study {
         // [scenario]
         let mut scenario = Scenario::default();
         let mut fixed = Vec::new();
-        if let Some(v) = doc.get("scenario") {
+        if let Some(v) = &raw.scenario {
             for (key, val) in cx.table("scenario", v)? {
                 let path = join("scenario", key);
                 let Some(spec) = PARAMS.iter().find(|p| p.name == key) else {
@@ -441,7 +329,7 @@ impl Study {
         }
         // [vary.<param>]
         let mut vary = Vec::new();
-        if let Some(v) = doc.get("vary") {
+        if let Some(v) = &raw.vary {
             let vt = cx.table("vary", v)?;
             for key in vt.keys() {
                 if !PARAMS.iter().any(|p| p.name == key) {
@@ -607,7 +495,7 @@ impl Study {
 
         // [[gains]]
         let mut gains = Vec::new();
-        match doc.get("gains") {
+        match raw.gains {
             None => gains.push(Gains::default()),
             Some(Value::Array(sets)) => {
                 if sets.is_empty() {
@@ -616,22 +504,17 @@ impl Study {
                 // seek_start must be below the shortest duration of the box.
                 let shortest =
                     vary.iter().find(|(n, _)| n == "duration").map_or(scenario.duration, |(_, d)| d.support().0);
-                for (i, g) in sets.iter().enumerate() {
+                let known: Vec<&str> = GAIN_FIELDS.iter().map(|f| f.name).chain(["name", "design"]).collect();
+                for (i, g) in sets.into_iter().enumerate() {
                     let path = format!("gains[{i}]");
-                    let t = cx.table(&path, g)?;
-                    let known = || GAIN_FIELDS.iter().map(|f| f.name).chain(["name", "design"]);
-                    for key in t.keys() {
-                        if !known().any(|k| k == key) {
-                            return cx.unknown(&path, key, known(), "gain");
-                        }
-                    }
-                    let name = match t.get("name") {
+                    let t: RawGainSet = cx.read(&path, g, &known, "gain")?;
+                    let name = match &t.name {
                         Some(v) => cx.string(&join(&path, "name"), v)?.to_string(),
                         None => {
                             return cx.err(join(&path, "name"), "missing: every gain set needs a name");
                         }
                     };
-                    let design = match t.get("design") {
+                    let design = match &t.design {
                         None => Design::Hybrid,
                         Some(v) => {
                             let d = cx.string(&join(&path, "design"), v)?;
@@ -652,8 +535,8 @@ impl Study {
                         }
                     };
                     let mut set = Gains::of(design, &name);
-                    for (key, v) in t {
-                        let Some(f) = gain_field(key) else { continue };
+                    for (key, v) in &t.fields {
+                        let f = gain_field(key).expect("the keys were checked against GAIN_FIELDS");
                         if !f.optional && !design.fields().contains(&f.name) {
                             let owner: Vec<&str> =
                                 Design::ALL.iter().filter(|d| d.fields().contains(&f.name)).map(|d| d.name()).collect();
@@ -670,7 +553,7 @@ impl Study {
                         set.set(key, cx.number(&join(&path, key), v)?);
                     }
                     for key in design.fields() {
-                        if !t.contains_key(*key) {
+                        if !t.fields.contains_key(*key) {
                             return cx.err(
                                 join(&path, key),
                                 format!(
@@ -714,7 +597,7 @@ impl Study {
 
         // [tolerance]
         let mut tolerance = Tolerance { confidence: 0.95, ..Tolerance::default() };
-        if let Some(v) = doc.get("tolerance") {
+        if let Some(v) = &raw.tolerance {
             for (key, val) in cx.table("tolerance", v)? {
                 let path = join("tolerance", key);
                 match key.as_str() {
@@ -760,7 +643,7 @@ impl Study {
             }
         }
 
-        let group_by = match st.get("group_by") {
+        let group_by = match &st.group_by {
             None => Vec::new(),
             Some(v) => {
                 let arr = v
@@ -786,8 +669,8 @@ impl Study {
             }
         };
 
-        let sensitivity = parse_sensitivity(&cx, doc.get("sensitivity"), &tolerance, sampler)?;
-        let search = parse_search(&cx, doc.get("search"))?;
+        let sensitivity = parse_sensitivity(&cx, raw.sensitivity, &tolerance, sampler)?;
+        let search = parse_search(&cx, raw.search)?;
 
         let study = Study {
             name,
@@ -807,7 +690,7 @@ impl Study {
             source: file.to_string(),
         };
         let mut study = study;
-        if let Some(v) = doc.get("tune") {
+        if let Some(v) = &raw.tune {
             study.tune = Some(super::tune::parse_tune(v, &study).map_err(|(key, reason)| StudyError {
                 file: file.to_string(),
                 key,
@@ -1017,21 +900,15 @@ fn parse_dist(cx: &Ctx, path: &str, t: &Table, kind: ParamKind) -> Result<Dist, 
             Dist::Values(vals)
         }
         _ => {
-            let nt = cx.table(&kpath, v)?;
-            let known = ["mean", "std", "min", "max"];
-            for k in nt.keys() {
-                if !known.contains(&k.as_str()) {
-                    return cx.unknown(&kpath, k, known, "key");
-                }
-            }
-            let get = |k: &str| nt.get(k).map(|x| cx.number(&join(&kpath, k), x)).transpose();
-            let (Some(mean), Some(std)) = (get("mean")?, get("std")?) else {
+            let n: RawNormal = cx.read(&kpath, v.clone(), RawNormal::KEYS, "key")?;
+            let get = |k: &str, x: &Option<Value>| x.as_ref().map(|x| cx.number(&join(&kpath, k), x)).transpose();
+            let (Some(mean), Some(std)) = (get("mean", &n.mean)?, get("std", &n.std)?) else {
                 return cx.err(&kpath, "needs both `mean` and `std`");
             };
             if std <= 0.0 {
                 return cx.err(join(&kpath, "std"), "must be > 0");
             }
-            let (min, max) = (get("min")?, get("max")?);
+            let (min, max) = (get("min", &n.min)?, get("max", &n.max)?);
             if let (Some(a), Some(b)) = (min, max) {
                 if a >= b {
                     return cx.err(&kpath, format!("empty or inverted truncation [{}, {}]", short(a), short(b)));
@@ -1166,87 +1043,79 @@ fn check_box(cx: &Ctx, scenario: &Scenario, vary: &[(String, Dist)]) -> Result<(
 /// resample, a confidence level in (0, 1)); only a saltelli study has one.
 fn parse_sensitivity(
     cx: &Ctx,
-    v: Option<&Value>,
+    v: Option<Value>,
     tolerance: &Tolerance,
     sampler: Sampler,
 ) -> Result<SensitivitySettings, StudyError> {
     let mut out = SensitivitySettings::default_for(tolerance);
     let Some(v) = v else { return Ok(out) };
-    let t = cx.table("sensitivity", v)?;
+    cx.table("sensitivity", &v)?;
     if sampler != Sampler::Saltelli {
         return cx.err(
             "sensitivity",
             "Sobol' indices need sampler = \"saltelli\"; remove [sensitivity] or change the sampler",
         );
     }
-    let known = ["metrics", "bootstrap", "confidence"];
-    for (key, val) in t {
-        let path = join("sensitivity", key);
-        match key.as_str() {
-            "metrics" => {
-                let arr = val.as_array().map_or_else(
-                    || cx.err(&path, format!("expected an array of metric names, found {}", val.type_str())),
-                    Ok,
-                )?;
-                if arr.is_empty() {
-                    return cx.err(&path, "needs at least one metric");
-                }
-                let mut names = Vec::new();
-                for (i, m) in arr.iter().enumerate() {
-                    let key = format!("{path}[{i}]");
-                    let m = cx.string(&key, m)?;
-                    if m != "pass" && !METRIC_NAMES.contains(&m) {
-                        let hint = did_you_mean(m, METRIC_NAMES.iter().copied().chain(["pass"]));
-                        return cx.err(key, format!("`{m}` is not a metric (nor `pass`){hint}"));
-                    }
-                    names.push(m.to_string());
-                }
-                out.metrics = names;
-            }
-            "bootstrap" => {
-                out.bootstrap = cx.integer(&path, val, 1)? as u64;
-                if out.bootstrap > MAX_BOOTSTRAP {
-                    return cx.err(path, format!("{} resamples is more than {MAX_BOOTSTRAP}", out.bootstrap));
-                }
-            }
-            "confidence" => {
-                let c = cx.number(&path, val)?;
-                if !(c > 0.0 && c < 1.0) {
-                    return cx.err(path, "must be strictly between 0 and 1");
-                }
-                out.confidence = c;
-            }
-            other => return cx.unknown("sensitivity", other, known, "key"),
+    let raw: RawSensitivity = cx.read("sensitivity", v, RawSensitivity::KEYS, "key")?;
+    // The keys in the file's (alphabetical) order, so that of two faults the
+    // first key's is named.
+    if let Some(val) = &raw.bootstrap {
+        out.bootstrap = cx.integer("sensitivity.bootstrap", val, 1)? as u64;
+        if out.bootstrap > MAX_BOOTSTRAP {
+            return cx
+                .err("sensitivity.bootstrap", format!("{} resamples is more than {MAX_BOOTSTRAP}", out.bootstrap));
         }
+    }
+    if let Some(val) = &raw.confidence {
+        let c = cx.number("sensitivity.confidence", val)?;
+        if !(c > 0.0 && c < 1.0) {
+            return cx.err("sensitivity.confidence", "must be strictly between 0 and 1");
+        }
+        out.confidence = c;
+    }
+    if let Some(val) = &raw.metrics {
+        let path = "sensitivity.metrics";
+        let arr = val
+            .as_array()
+            .map_or_else(|| cx.err(path, format!("expected an array of metric names, found {}", val.type_str())), Ok)?;
+        if arr.is_empty() {
+            return cx.err(path, "needs at least one metric");
+        }
+        let mut names = Vec::new();
+        for (i, m) in arr.iter().enumerate() {
+            let key = format!("{path}[{i}]");
+            let m = cx.string(&key, m)?;
+            if m != "pass" && !METRIC_NAMES.contains(&m) {
+                let hint = did_you_mean(m, METRIC_NAMES.iter().copied().chain(["pass"]));
+                return cx.err(key, format!("`{m}` is not a metric (nor `pass`){hint}"));
+            }
+            names.push(m.to_string());
+        }
+        out.metrics = names;
     }
     Ok(out)
 }
 
 /// The `[search]` table, validated (at least one noise stream, at most
 /// [`MAX_NOISE_SEEDS`]; a budget of at least one evaluation).
-fn parse_search(cx: &Ctx, v: Option<&Value>) -> Result<SearchSettings, StudyError> {
+fn parse_search(cx: &Ctx, v: Option<Value>) -> Result<SearchSettings, StudyError> {
     let mut out = SearchSettings::default();
     let Some(v) = v else { return Ok(out) };
-    let known = ["noise_seeds", "budget"];
-    for (key, val) in cx.table("search", v)? {
-        let path = join("search", key);
-        match key.as_str() {
-            "noise_seeds" => {
-                out.noise_seeds = cx.integer(&path, val, 1)? as u64;
-                if out.noise_seeds > MAX_NOISE_SEEDS {
-                    return cx.err(path, format!("at most {MAX_NOISE_SEEDS} noise streams per candidate"));
-                }
-            }
-            "budget" => {
-                out.budget = cx.integer(&path, val, 1)? as u64;
-                if out.budget > MAX_SEARCH_BUDGET {
-                    return cx.err(
-                        path,
-                        format!("{} evaluations is more than {MAX_SEARCH_BUDGET} per method and gain set", out.budget),
-                    );
-                }
-            }
-            other => return cx.unknown("search", other, known, "key"),
+    let raw: RawSearch = cx.read("search", v, RawSearch::KEYS, "key")?;
+    // In the file's (alphabetical) key order, as [sensitivity].
+    if let Some(val) = &raw.budget {
+        out.budget = cx.integer("search.budget", val, 1)? as u64;
+        if out.budget > MAX_SEARCH_BUDGET {
+            return cx.err(
+                "search.budget",
+                format!("{} evaluations is more than {MAX_SEARCH_BUDGET} per method and gain set", out.budget),
+            );
+        }
+    }
+    if let Some(val) = &raw.noise_seeds {
+        out.noise_seeds = cx.integer("search.noise_seeds", val, 1)? as u64;
+        if out.noise_seeds > MAX_NOISE_SEEDS {
+            return cx.err("search.noise_seeds", format!("at most {MAX_NOISE_SEEDS} noise streams per candidate"));
         }
     }
     Ok(out)

@@ -4,6 +4,7 @@
 //! a bootstrap needs it).
 
 pub mod config;
+mod raw;
 pub mod runner;
 pub mod sampling;
 pub mod shard;
