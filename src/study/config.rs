@@ -690,12 +690,8 @@ impl Study {
             source: file.to_string(),
         };
         let mut study = study;
-        if let Some(v) = &raw.tune {
-            study.tune = Some(super::tune::parse_tune(v, &study).map_err(|(key, reason)| StudyError {
-                file: file.to_string(),
-                key,
-                reason,
-            })?);
+        if let Some(v) = raw.tune {
+            study.tune = Some(super::tune::parse_tune(&cx, v, &study)?);
         }
         if !study.trajectory_varies()
             && let Err(e) = Reference::new(&study.scenario)

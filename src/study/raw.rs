@@ -62,6 +62,11 @@ raw_table! {
     RawSearch { noise_seeds, budget }
 }
 
+raw_table! {
+    /// `[tune]`.
+    RawTune { start, gains, budget, train, validate, objective, cvar_level }
+}
+
 /// One `[[gains]]` table: its name, its design and its gain fields (every
 /// other key, checked against the declared gain fields before it is read).
 #[derive(Debug, Deserialize)]
@@ -287,6 +292,8 @@ mod tests {
         let _: RawNormal = all(RawNormal::KEYS);
         let _: RawSensitivity = all(RawSensitivity::KEYS);
         let _: RawSearch = all(RawSearch::KEYS);
+        let t: RawTune = all(RawTune::KEYS);
+        assert_eq!(t.cvar_level, Some(Value::Integer(6)));
         // Dates and times stay what they are, at any depth.
         let text = "study = 1979-05-27T07:32:00Z\ntune = { start = 07:32:00, gains = [1, 1979-05-27] }\nsearch = 2.5\n";
         let s: RawStudy = Ctx { file: "f.toml" }.read("", table(text), RawStudy::KEYS, "table").unwrap();

@@ -6,9 +6,10 @@
 use serde::Serialize;
 use toml::{Table, Value};
 
-use super::config::MIN_BUDGET_PER_DIM;
-use super::config::{MAX_SEARCH_BUDGET, Study, short};
+use super::config::{MAX_SEARCH_BUDGET, MIN_BUDGET_PER_DIM, Study, StudyError};
+use super::raw::{Ctx, RawTune, did_you_mean};
 use crate::control::{GainRule, Gains, gain_field};
+use crate::model::short;
 
 /// The range a tuned gain field is searched over.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -84,87 +85,69 @@ impl TuneSettings {
     }
 }
 
-/// Why a `[tune]` table is refused: the key and the reason.
-pub type TuneError = (String, String);
-
-fn number(key: &str, v: &Value) -> Result<f64, TuneError> {
-    let x = match v {
-        Value::Float(f) => *f,
-        Value::Integer(i) => *i as f64,
-        other => return Err((key.into(), format!("expected a number, found {}", other.type_str()))),
-    };
-    if !x.is_finite() {
-        return Err((key.into(), "must be a finite number".into()));
-    }
-    Ok(x)
-}
-
-fn count(key: &str, v: &Value) -> Result<u64, TuneError> {
+/// `v` at `key` as a count (at least 1).
+fn count(cx: &Ctx, key: &str, v: &Value) -> Result<u64, StudyError> {
     match v {
         Value::Integer(i) if *i >= 1 => Ok(*i as u64),
-        Value::Integer(i) => Err((key.into(), format!("{i} is not a count: must be >= 1"))),
-        other => Err((key.into(), format!("expected a whole number, found {}", other.type_str()))),
+        Value::Integer(i) => cx.err(key, format!("{i} is not a count: must be >= 1")),
+        other => cx.err(key, format!("expected a whole number, found {}", other.type_str())),
     }
 }
 
-fn pair(key: &str, v: &Value) -> Result<[f64; 2], TuneError> {
+/// `v` at `key` as `[low, high]`: two numbers, low below high, their
+/// difference finite.
+fn pair(cx: &Ctx, key: &str, v: &Value) -> Result<[f64; 2], StudyError> {
     let Some(arr) = v.as_array() else {
-        return Err((key.into(), format!("expected [low, high], found {}", v.type_str())));
+        return cx.err(key, format!("expected [low, high], found {}", v.type_str()));
     };
     let vals: Vec<f64> =
-        arr.iter().enumerate().map(|(i, x)| number(&format!("{key}[{i}]"), x)).collect::<Result<_, _>>()?;
+        arr.iter().enumerate().map(|(i, x)| cx.number(&format!("{key}[{i}]"), x)).collect::<Result<_, _>>()?;
     let Ok([a, b]) = <[f64; 2]>::try_from(vals) else {
-        return Err((key.into(), "expected [low, high]".into()));
+        return cx.err(key, "expected [low, high]");
     };
     if a >= b {
-        return Err((key.into(), format!("empty or inverted range [{}, {}]: low must be < high", short(a), short(b))));
+        return cx.err(key, format!("empty or inverted range [{}, {}]: low must be < high", short(a), short(b)));
     }
     if !(b - a).is_finite() {
-        return Err((key.into(), format!("the range [{}, {}] is wider than a number can hold", short(a), short(b))));
+        return cx.err(key, format!("the range [{}, {}] is wider than a number can hold", short(a), short(b)));
     }
     Ok([a, b])
 }
 
 /// Validates the `[tune]` table `v` of `study` (already validated without
 /// it). Every refusal names the key (`tune.…`) and the reason.
-pub fn parse_tune(v: &Value, study: &Study) -> Result<TuneSettings, TuneError> {
-    let Some(t) = v.as_table() else {
-        return Err(("tune".into(), format!("expected a table, found {}", v.type_str())));
-    };
-    let known = ["start", "gains", "budget", "train", "validate", "objective", "cvar_level"];
-    for key in t.keys() {
-        if !known.contains(&key.as_str()) {
-            let hint =
-                super::config::suggest(key, known).map(|s| format!(" (did you mean `{s}`?)")).unwrap_or_default();
-            return Err((format!("tune.{key}"), format!("unknown key{hint}; the keys are {}", known.join(", "))));
-        }
+pub(super) fn parse_tune(cx: &Ctx, v: Value, study: &Study) -> Result<TuneSettings, StudyError> {
+    let known = RawTune::KEYS;
+    if let Some(key) = cx.table("tune", &v)?.keys().find(|k| !known.contains(&k.as_str())) {
+        return cx.err(
+            format!("tune.{key}"),
+            format!("unknown key{}; the keys are {}", did_you_mean(key, known.iter().copied()), known.join(", ")),
+        );
     }
+    let t: RawTune = cx.decode("tune", v)?;
     if study.tolerance.bounds.is_empty() {
-        return Err((
-            "tune".into(),
-            "tuning needs [tolerance] bounds to pass: the study has none (nothing to tune for)".into(),
-        ));
+        return cx.err("tune", "tuning needs [tolerance] bounds to pass: the study has none (nothing to tune for)");
     }
-    let start_name = match t.get("start") {
+    let start_name = match &t.start {
         Some(Value::String(s)) => s.clone(),
         Some(other) => {
-            return Err(("tune.start".into(), format!("expected a gain-set name, found {}", other.type_str())));
+            return cx.err("tune.start", format!("expected a gain-set name, found {}", other.type_str()));
         }
-        None => return Err(("tune.start".into(), "missing: the gain set to start from".into())),
+        None => return cx.err("tune.start", "missing: the gain set to start from"),
     };
     let names: Vec<&str> = study.gains.iter().map(|g| g.name.as_str()).collect();
     let Some(start) = study.gains.iter().position(|g| g.name == start_name) else {
-        return Err((
-            "tune.start".into(),
+        return cx.err(
+            "tune.start",
             format!("`{start_name}` is not a gain set of the study (they are {})", names.join(", ")),
-        ));
+        );
     };
     let g = &study.gains[start];
-    let Some(Value::Table(gt)) = t.get("gains") else {
-        return Err(("tune.gains".into(), "missing: a table of the fields to tune, each with its range".into()));
+    let Some(Value::Table(gt)) = &t.gains else {
+        return cx.err("tune.gains", "missing: a table of the fields to tune, each with its range");
     };
     if gt.is_empty() {
-        return Err(("tune.gains".into(), "names no field to tune".into()));
+        return cx.err("tune.gains", "names no field to tune");
     }
     let own: Vec<&str> = g.fields().collect();
     let mut gains = Vec::new();
@@ -179,25 +162,25 @@ pub fn parse_tune(v: &Value, study: &Study) -> Result<TuneSettings, TuneError> {
                 ),
                 None => format!("is not a tunable gain (the {} design's are {})", g.design().name(), own.join(", ")),
             };
-            return Err((key, reason));
+            return cx.err(key, reason);
         }
         let range = match rv {
-            Value::Array(_) => GainRange::Linear(pair(&key, rv)?),
+            Value::Array(_) => GainRange::Linear(pair(cx, &key, rv)?),
             Value::Table(lt) => {
                 if lt.len() != 1 || !lt.contains_key("log_uniform") {
-                    return Err((key, "expected [low, high] or { log_uniform = [low, high] }".into()));
+                    return cx.err(key, "expected [low, high] or { log_uniform = [low, high] }");
                 }
-                let [a, b] = pair(&format!("{key}.log_uniform"), &lt["log_uniform"])?;
+                let [a, b] = pair(cx, &format!("{key}.log_uniform"), &lt["log_uniform"])?;
                 if a <= 0.0 {
-                    return Err((format!("{key}.log_uniform"), "log_uniform needs 0 < low".into()));
+                    return cx.err(format!("{key}.log_uniform"), "log_uniform needs 0 < low");
                 }
                 GainRange::LogUniform([a, b])
             }
             other => {
-                return Err((
+                return cx.err(
                     key,
                     format!("expected [low, high] or {{ log_uniform = [low, high] }}, found {}", other.type_str()),
-                ));
+                );
             }
         };
         let [a, b] = match range {
@@ -206,58 +189,60 @@ pub fn parse_tune(v: &Value, study: &Study) -> Result<TuneSettings, TuneError> {
         let spec = gain_field(field).expect("own fields are declared");
         match spec.rule {
             GainRule::Positive if a <= 0.0 => {
-                return Err((key, format!("{field} must be > 0, so the range must start above 0")));
+                return cx.err(key, format!("{field} must be > 0, so the range must start above 0"));
             }
             GainRule::NonNegative if a < 0.0 => {
-                return Err((key, format!("{field} must be >= 0, so the range must start at 0 or above")));
+                return cx.err(key, format!("{field} must be >= 0, so the range must start at 0 or above"));
             }
             _ => {}
         }
         if field == "seek_start" && b >= study.scenario.duration {
-            return Err((key, format!("seek_start must be below the duration ({} s)", study.scenario.duration)));
+            return cx.err(key, format!("seek_start must be below the duration ({} s)", study.scenario.duration));
         }
         gains.push((field.clone(), range));
     }
     // In the start's field order, so the search space does not depend on how the file lists them.
     gains.sort_by_key(|(f, _)| own.iter().position(|o| o == f));
-    let get_count = |k: &str, default: u64| t.get(k).map_or(Ok(default), |v| count(&format!("tune.{k}"), v));
-    let budget = get_count("budget", 400)?;
-    let train = get_count("train", 256)?;
-    let validate = get_count("validate", 4096)?;
+    let get_count = |k: &str, v: &Option<Value>, default: u64| {
+        v.as_ref().map_or(Ok(default), |v| count(cx, &format!("tune.{k}"), v))
+    };
+    let budget = get_count("budget", &t.budget, 400)?;
+    let train = get_count("train", &t.train, 256)?;
+    let validate = get_count("validate", &t.validate, 4096)?;
     let least = MIN_BUDGET_PER_DIM * gains.len() as u64;
     if budget < least {
-        return Err((
-            "tune.budget".into(),
+        return cx.err(
+            "tune.budget",
             format!(
                 "{budget} candidates is under {MIN_BUDGET_PER_DIM} × the {} tuned fields; give at least {least}",
                 gains.len()
             ),
-        ));
+        );
     }
     if budget > MAX_SEARCH_BUDGET {
-        return Err(("tune.budget".into(), format!("{budget} candidates is more than {MAX_SEARCH_BUDGET}")));
+        return cx.err("tune.budget", format!("{budget} candidates is more than {MAX_SEARCH_BUDGET}"));
     }
     if train > study.points {
-        return Err((
-            "tune.train".into(),
+        return cx.err(
+            "tune.train",
             format!("{train} training points, but the study has {} (they are its first `train` points)", study.points),
-        ));
+        );
     }
     if validate > MAX_VALIDATE {
-        return Err(("tune.validate".into(), format!("{validate} points is more than {MAX_VALIDATE}")));
+        return cx.err("tune.validate", format!("{validate} points is more than {MAX_VALIDATE}"));
     }
-    let objective = match t.get("objective") {
+    let objective = match &t.objective {
         None => TuneObjective::Cvar,
         Some(Value::String(s)) if s == "cvar" => TuneObjective::Cvar,
         Some(Value::String(s)) if s == "worst" => TuneObjective::Worst,
-        Some(other) => return Err(("tune.objective".into(), format!("{other} is not one of cvar, worst"))),
+        Some(other) => return cx.err("tune.objective", format!("{other} is not one of cvar, worst")),
     };
-    let cvar_level = match t.get("cvar_level") {
+    let cvar_level = match &t.cvar_level {
         None => 0.1,
         Some(v) => {
-            let c = number("tune.cvar_level", v)?;
+            let c = cx.number("tune.cvar_level", v)?;
             if !(c > 0.0 && c <= 1.0) {
-                return Err(("tune.cvar_level".into(), "must be within (0, 1]".into()));
+                return cx.err("tune.cvar_level", "must be within (0, 1]");
             }
             c
         }
