@@ -9,8 +9,9 @@ use serde::{Deserialize, Serialize};
 use toml::{Table, Value};
 
 pub use super::raw::suggest;
-use super::raw::{Ctx, RawGainSet, RawHeader, RawNormal, RawSearch, RawSensitivity, RawStudy, did_you_mean, join};
+use super::raw::{Ctx, RawGainSet, RawNormal, RawSearch, RawSensitivity, RawStudy, did_you_mean, join};
 pub use super::tolerance::Tolerance;
+use super::{header, scenario};
 use crate::control::{Design, GAIN_FIELDS, Gains, gain_field};
 use crate::metrics::METRIC_NAMES;
 use crate::model::{PARAMS, ParamKind, Scenario};
@@ -197,12 +198,6 @@ pub const MIN_BUDGET_PER_DIM: u64 = 10;
 /// Most Sobol' dimensions (`sobol_burley`'s).
 pub const MAX_SOBOL_DIMS: usize = 256;
 
-/// The powers of two around `n`, for the message refusing it.
-fn nearest_powers(n: u64) -> String {
-    let up = n.next_power_of_two();
-    if up / 2 >= 1 && up / 2 != n { format!("{} or {up}", up / 2) } else { up.to_string() }
-}
-
 /// Distribution keys of `[vary.<param>]`.
 const DIST_KEYS: [&str; 4] = ["uniform", "log_uniform", "normal", "values"];
 /// Scenario parameters that are always written as columns (the ones a
@@ -245,88 +240,8 @@ impl Study {
         let cx = Ctx { file };
         let raw = RawStudy::parse(&cx, text)?;
 
-        // [study]
-        let Some(st) = raw.study else {
-            return cx.err("study", "missing table [study] (it needs at least `name`)");
-        };
-        let st: RawHeader = cx.read("study", st, RawHeader::KEYS, "key")?;
-        let name = match &st.name {
-            Some(v) => cx.string("study.name", v)?.to_string(),
-            None => return cx.err("study.name", "missing (it names the output folder)"),
-        };
-        if name.is_empty()
-            || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
-            || name.starts_with('.')
-        {
-            return cx
-                .err("study.name", "must be a folder name: letters, digits, '-', '_', '.', not starting with '.'");
-        }
-        if name.len() > MAX_NAME_LEN {
-            return cx.err("study.name", format!("is {} characters long; at most {MAX_NAME_LEN}", name.len()));
-        }
-        let description =
-            st.description.as_ref().map(|v| cx.string("study.description", v)).transpose()?.unwrap_or("").to_string();
-        let seed = st.seed.as_ref().map(|v| cx.integer("study.seed", v, 0)).transpose()?.unwrap_or(0) as u64;
-        let sampler = match st.sampler.as_ref().map(|v| cx.string("study.sampler", v)).transpose()? {
-            None | Some("random") => Sampler::Random,
-            Some("lhs") => Sampler::Lhs,
-            Some("grid") => Sampler::Grid,
-            Some("sobol") => Sampler::Sobol,
-            Some("saltelli") => Sampler::Saltelli,
-            Some(other) => {
-                let hint = did_you_mean(other, ["random", "lhs", "grid", "sobol", "saltelli"]);
-                return cx
-                    .err("study.sampler", format!("`{other}` is not one of random, lhs, grid, sobol, saltelli{hint}"));
-            }
-        };
-        let runs = st.runs.as_ref().map(|v| cx.integer("study.runs", v, 1)).transpose()?;
-        let group_bins = st.group_bins.as_ref().map(|v| cx.integer("study.group_bins", v, 1)).transpose()?.unwrap_or(4);
-        if group_bins > MAX_GROUP_BINS {
-            return cx.err(
-                "study.group_bins",
-                format!(
-                    "{group_bins} bins is more than {MAX_GROUP_BINS} (each bin is a summary row per gain set and cell)"
-                ),
-            );
-        }
-        let group_bins = group_bins as u32;
-
-        // [scenario]
-        let mut scenario = Scenario::default();
-        let mut fixed = Vec::new();
-        if let Some(v) = &raw.scenario {
-            for (key, val) in cx.table("scenario", v)? {
-                let path = join("scenario", key);
-                let Some(spec) = PARAMS.iter().find(|p| p.name == key) else {
-                    return cx.unknown("scenario", key, PARAMS.iter().map(|p| p.name), "scenario parameter");
-                };
-                match spec.kind {
-                    ParamKind::Real => {
-                        scenario.set(key, cx.number(&path, val)?);
-                    }
-                    ParamKind::Count => {
-                        let n = cx.integer(&path, val, 0)?;
-                        if n > i64::from(u32::MAX) {
-                            return cx.err(path, format!("{n} is more than {} (a 32-bit count)", u32::MAX));
-                        }
-                        scenario.set(key, n as f64);
-                    }
-                    ParamKind::PerJoint => match val {
-                        Value::Array(_) => {
-                            let v = cx.numbers(&path, val)?;
-                            let Ok(b) = <[f64; 3]>::try_from(v) else {
-                                return cx.err(path, "expected three values, one per joint");
-                            };
-                            scenario.set_joints(key, b);
-                        }
-                        other => {
-                            scenario.set(key, cx.number(&path, other)?);
-                        }
-                    },
-                }
-                fixed.push(key.clone());
-            }
-        }
+        let head = header::parse_header(&cx, raw.study)?;
+        let (scenario, fixed) = scenario::parse_scenario(&cx, raw.scenario.as_ref())?;
         // [vary.<param>]
         let mut vary = Vec::new();
         if let Some(v) = &raw.vary {
@@ -404,94 +319,7 @@ impl Study {
             return cx.err(join("vary", e.key), e.reason);
         }
 
-        // Sample-point count.
-        let points = match sampler {
-            Sampler::Grid => {
-                if vary.is_empty() {
-                    return cx.err("vary", "sampler = \"grid\" needs at least one [vary.<param>] with `values`");
-                }
-                let mut n: u64 = 1;
-                for (name, d) in &vary {
-                    match d {
-                        Dist::Values(v) => n = n.saturating_mul(v.len() as u64),
-                        _ => {
-                            return cx.err(join("vary", name), "sampler = \"grid\" takes only `values` lists");
-                        }
-                    }
-                }
-                if let Some(r) = runs.filter(|r| *r as u64 != n) {
-                    return cx.err(
-                        "study.runs",
-                        format!("is {r} but the grid has {n} points; remove `runs` or make it {n}"),
-                    );
-                }
-                n
-            }
-            Sampler::Saltelli => {
-                let Some(n) = runs.map(|r| r as u64) else {
-                    return cx.err("study.runs", "missing (how many base points N; the study runs N (d + 2) points)");
-                };
-                if vary.len() < 2 {
-                    return cx.err(
-                        "study.sampler",
-                        format!("sampler = \"saltelli\" needs at least 2 varied parameters, found {}", vary.len()),
-                    );
-                }
-                if 2 * vary.len() > MAX_SOBOL_DIMS {
-                    return cx.err("vary", format!("saltelli varies at most {} parameters", MAX_SOBOL_DIMS / 2));
-                }
-                if !n.is_power_of_two() {
-                    return cx.err(
-                        "study.runs",
-                        format!(
-                            "saltelli needs a power of two base points (the Sobol' sequence is balanced only then): \
-                             {n} is not; use {}",
-                            nearest_powers(n)
-                        ),
-                    );
-                }
-                if n > MAX_SOBOL_POINTS {
-                    return cx.err(
-                        "study.runs",
-                        format!("{n} base points is more than saltelli allows ({MAX_SOBOL_POINTS})"),
-                    );
-                }
-                if n < MIN_SALTELLI_BASE {
-                    return cx.err(
-                        "study.runs",
-                        format!(
-                            "{n} base points cannot estimate Sobol' indices (each index is a ratio of variances over \
-                             the base points, and its interval a bootstrap of them): give at least {MIN_SALTELLI_BASE}"
-                        ),
-                    );
-                }
-                n * (vary.len() as u64 + 3)
-            }
-            Sampler::Sobol => {
-                let Some(n) = runs.map(|r| r as u64) else {
-                    return cx.err("study.runs", "missing (how many sample points to draw)");
-                };
-                if n > MAX_SOBOL_POINTS {
-                    return cx.err("study.runs", format!("{n} points is more than sobol allows ({MAX_SOBOL_POINTS})"));
-                }
-                if vary.len() > MAX_SOBOL_DIMS {
-                    return cx.err("vary", format!("sobol varies at most {MAX_SOBOL_DIMS} parameters"));
-                }
-                n
-            }
-            _ => match runs {
-                Some(r) => r as u64,
-                None => return cx.err("study.runs", "missing (how many sample points to draw)"),
-            },
-        };
-        // LHS keeps one stratum index (u32) per point and parameter in memory.
-        let limit = if sampler == Sampler::Lhs { MAX_LHS_POINTS } else { MAX_POINTS };
-        if points > limit {
-            return cx.err(
-                "study.runs",
-                format!("{points} points is more than this sampler allows ({limit}); split the study"),
-            );
-        }
+        let points = header::points(&cx, &head, &vary)?;
 
         // [[gains]]
         let mut gains = Vec::new();
@@ -643,53 +471,28 @@ impl Study {
             }
         }
 
-        let group_by = match &st.group_by {
-            None => Vec::new(),
-            Some(v) => {
-                let arr = v
-                    .as_array()
-                    .map_or_else(|| cx.err("study.group_by", "expected an array of parameter names"), Ok)?;
-                let mut out = Vec::new();
-                for (i, g) in arr.iter().enumerate() {
-                    let key = format!("study.group_by[{i}]");
-                    let g = cx.string(&key, g)?;
-                    if !vary.iter().any(|(n, _)| n == g) {
-                        let hint = did_you_mean(g, vary.iter().map(|(n, _)| n.as_str()));
-                        return cx.err(key, format!("`{g}` is not a varied parameter{hint}"));
-                    }
-                    if PARAMS.iter().any(|p| p.name == g && p.kind == ParamKind::PerJoint) {
-                        return cx.err(key, format!("`{g}` has one column per joint; it cannot be grouped by"));
-                    }
-                    if out.iter().any(|o| o == g) {
-                        return cx.err(key, format!("`{g}` is named twice"));
-                    }
-                    out.push(g.to_string());
-                }
-                out
-            }
-        };
+        let group_by = header::parse_group_by(&cx, head.group_by.as_ref(), &vary)?;
 
-        let sensitivity = parse_sensitivity(&cx, raw.sensitivity, &tolerance, sampler)?;
+        let sensitivity = parse_sensitivity(&cx, raw.sensitivity, &tolerance, head.sampler)?;
         let search = parse_search(&cx, raw.search)?;
 
-        let study = Study {
-            name,
-            description,
-            seed,
+        let mut study = Study {
+            name: head.name,
+            description: head.description,
+            seed: head.seed,
             points,
-            sampler,
+            sampler: head.sampler,
             scenario,
             vary,
             gains,
             tolerance,
             group_by,
-            group_bins,
+            group_bins: head.group_bins,
             sensitivity,
             search,
             tune: None,
             source: file.to_string(),
         };
-        let mut study = study;
         if let Some(v) = raw.tune {
             study.tune = Some(super::tune::parse_tune(&cx, v, &study)?);
         }

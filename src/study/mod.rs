@@ -4,9 +4,11 @@
 //! a bootstrap needs it).
 
 pub mod config;
+mod header;
 mod raw;
 pub mod runner;
 pub mod sampling;
+mod scenario;
 pub mod shard;
 pub mod tolerance;
 pub mod tune;
