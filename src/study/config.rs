@@ -8,13 +8,14 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 use toml::{Table, Value};
 
+pub use super::dist::{Dist, MAX_NORMAL_STD_RATIO, NORMAL_REACH};
 pub use super::raw::suggest;
-use super::raw::{Ctx, RawGainSet, RawNormal, RawSearch, RawSensitivity, RawStudy, did_you_mean, join};
+use super::raw::{Ctx, RawGainSet, RawSearch, RawSensitivity, RawStudy, did_you_mean, join};
 pub use super::tolerance::Tolerance;
 use super::{header, scenario};
 use crate::control::{Design, GAIN_FIELDS, Gains, gain_field};
 use crate::metrics::METRIC_NAMES;
-use crate::model::{PARAMS, ParamKind, Scenario};
+use crate::model::{PARAMS, Scenario};
 use crate::sim::Reference;
 use crate::sim::reference::REFERENCE_PARAMS;
 
@@ -46,48 +47,6 @@ pub enum Sampler {
     /// of two), each giving the rows A, B and one AB_i per factor (the
     /// varied parameters and the sensor noise), `N (d + 2)` points in all.
     Saltelli,
-}
-
-/// The distribution of one varied parameter.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case", deny_unknown_fields)]
-pub enum Dist {
-    /// Uniform on `[a, b]`.
-    Uniform([f64; 2]),
-    /// Log-uniform on `[a, b]`, `0 < a < b`.
-    LogUniform([f64; 2]),
-    /// Normal, optionally truncated to `[min, max]`.
-    Normal {
-        /// Mean.
-        mean: f64,
-        /// Standard deviation.
-        std: f64,
-        /// Lower truncation.
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        min: Option<f64>,
-        /// Upper truncation.
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        max: Option<f64>,
-    },
-    /// One of these values, equally likely (grid: each in turn).
-    Values(Vec<f64>),
-}
-
-impl Dist {
-    /// Smallest and largest value the distribution can produce (an
-    /// unbounded normal: [`NORMAL_REACH`] std either side of its mean).
-    pub fn support(&self) -> (f64, f64) {
-        match self {
-            Dist::Uniform([a, b]) | Dist::LogUniform([a, b]) => (*a, *b),
-            // The sampler reaches at most ±NORMAL_REACH std past the mean.
-            Dist::Normal { mean, std, min, max } => {
-                (min.unwrap_or(mean - NORMAL_REACH * std), max.unwrap_or(mean + NORMAL_REACH * std))
-            }
-            Dist::Values(v) => {
-                v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| (lo.min(*x), hi.max(*x)))
-            }
-        }
-    }
 }
 
 /// A validated study.
@@ -182,14 +141,6 @@ pub const MAX_BOOTSTRAP: u64 = 100_000;
 /// Most evaluations of a search per method and gain set (each is
 /// `noise_seeds` runs; 10⁶ is days of computing).
 pub const MAX_SEARCH_BUDGET: u64 = 1_000_000;
-/// How far an unbounded normal reaches, in standard deviations: the sampler
-/// draws from quantiles in `[2.2e-308, 1 − 1e-16]`, within ±38.5 std.
-pub const NORMAL_REACH: f64 = 38.5;
-/// Largest truncated normal `std` relative to its `[min, max]` width: wider
-/// than this the distribution is uniform on `[min, max]` to 1e-12, so the
-/// study says so with `uniform`.
-pub const MAX_NORMAL_STD_RATIO: f64 = 1e6;
-
 pub use crate::model::short;
 
 /// The least search or tuning budget per searched dimension.
@@ -198,8 +149,6 @@ pub const MIN_BUDGET_PER_DIM: u64 = 10;
 /// Most Sobol' dimensions (`sobol_burley`'s).
 pub const MAX_SOBOL_DIMS: usize = 256;
 
-/// Distribution keys of `[vary.<param>]`.
-const DIST_KEYS: [&str; 4] = ["uniform", "log_uniform", "normal", "values"];
 /// Scenario parameters that are always written as columns (the ones a
 /// report plots against).
 pub const ALWAYS_COLUMNS: [&str; 5] =
@@ -242,28 +191,7 @@ impl Study {
 
         let head = header::parse_header(&cx, raw.study)?;
         let (scenario, fixed) = scenario::parse_scenario(&cx, raw.scenario.as_ref())?;
-        // [vary.<param>]
-        let mut vary = Vec::new();
-        if let Some(v) = &raw.vary {
-            let vt = cx.table("vary", v)?;
-            for key in vt.keys() {
-                if !PARAMS.iter().any(|p| p.name == key) {
-                    return cx.unknown("vary", key, PARAMS.iter().map(|p| p.name), "scenario parameter");
-                }
-                if fixed.contains(key) {
-                    return cx
-                        .err(join("vary", key), "is also set in [scenario]; a parameter is either fixed or varied");
-                }
-            }
-            for spec in PARAMS {
-                let Some(dv) = vt.get(spec.name) else {
-                    continue;
-                };
-                let path = join("vary", spec.name);
-                let dist = parse_dist(&cx, &path, cx.table(&path, dv)?, spec.kind)?;
-                vary.push((spec.name.to_string(), dist));
-            }
-        }
+        let vary = super::dist::parse_vary(&cx, raw.vary.as_ref(), &fixed)?;
         // The scenario is checked with each varied parameter at its lowest
         // value, not at its default (which no run uses): a varied ss_window
         // below its default 2 s is valid with duration = 1.5.
@@ -642,106 +570,6 @@ impl Study {
         };
         blake3::hash(toml::to_string(&key).expect("a plan serializes").as_bytes()).to_hex().to_string()
     }
-}
-
-fn parse_dist(cx: &Ctx, path: &str, t: &Table, kind: ParamKind) -> Result<Dist, StudyError> {
-    let mut found = None;
-    for (key, v) in t {
-        if !DIST_KEYS.contains(&key.as_str()) {
-            return cx.unknown(path, key, DIST_KEYS, "distribution");
-        }
-        if found.is_some() {
-            return cx.err(path, "give exactly one of uniform, log_uniform, normal, values");
-        }
-        found = Some((key.as_str(), v));
-    }
-    let Some((key, v)) = found else {
-        return cx
-            .err(path, "give one of uniform = [a, b], log_uniform = [a, b], normal = { mean, std }, values = [..]");
-    };
-    let kpath = join(path, key);
-    if kind == ParamKind::Count && key != "values" {
-        return cx.err(&kpath, "a whole-number parameter can only be varied over `values`");
-    }
-    let range = |cx: &Ctx| -> Result<[f64; 2], StudyError> {
-        let v = cx.numbers(&kpath, v)?;
-        let Ok([a, b]) = <[f64; 2]>::try_from(v) else {
-            return cx.err(&kpath, "expected [low, high]");
-        };
-        if a >= b {
-            return cx.err(&kpath, format!("empty or inverted range [{}, {}]: low must be < high", short(a), short(b)));
-        }
-        if !(b - a).is_finite() {
-            return cx.err(&kpath, format!("the range [{}, {}] is wider than a number can hold", short(a), short(b)));
-        }
-        Ok([a, b])
-    };
-    Ok(match key {
-        "uniform" => Dist::Uniform(range(cx)?),
-        "log_uniform" => {
-            let [a, b] = range(cx)?;
-            if a <= 0.0 {
-                return cx.err(&kpath, "log_uniform needs 0 < low");
-            }
-            Dist::LogUniform([a, b])
-        }
-        "values" => {
-            let vals = cx.numbers(&kpath, v)?;
-            if vals.is_empty() {
-                return cx.err(&kpath, "needs at least one value");
-            }
-            if kind == ParamKind::Count && vals.iter().any(|x| x.fract() != 0.0 || *x < 0.0) {
-                return cx.err(&kpath, "a whole-number parameter takes whole values >= 0");
-            }
-            if kind == ParamKind::Count && vals.iter().any(|x| *x > f64::from(u32::MAX)) {
-                return cx.err(&kpath, format!("a count must be at most {} (32 bits)", u32::MAX));
-            }
-            Dist::Values(vals)
-        }
-        _ => {
-            let n: RawNormal = cx.read(&kpath, v.clone(), RawNormal::KEYS, "key")?;
-            let get = |k: &str, x: &Option<Value>| x.as_ref().map(|x| cx.number(&join(&kpath, k), x)).transpose();
-            let (Some(mean), Some(std)) = (get("mean", &n.mean)?, get("std", &n.std)?) else {
-                return cx.err(&kpath, "needs both `mean` and `std`");
-            };
-            if std <= 0.0 {
-                return cx.err(join(&kpath, "std"), "must be > 0");
-            }
-            let (min, max) = (get("min", &n.min)?, get("max", &n.max)?);
-            if let (Some(a), Some(b)) = (min, max) {
-                if a >= b {
-                    return cx.err(&kpath, format!("empty or inverted truncation [{}, {}]", short(a), short(b)));
-                }
-                if !(b - a).is_finite() {
-                    return cx.err(
-                        &kpath,
-                        format!("the truncation [{}, {}] is wider than a number can hold", short(a), short(b)),
-                    );
-                }
-                if std > MAX_NORMAL_STD_RATIO * (b - a) {
-                    return cx.err(
-                        join(&kpath, "std"),
-                        format!(
-                            "{} is more than {} × the width of [min, max]: the distribution is uniform there; \
-                             write uniform = [{}, {}]",
-                            short(std),
-                            short(MAX_NORMAL_STD_RATIO),
-                            short(a),
-                            short(b)
-                        ),
-                    );
-                }
-            }
-            let reach = NORMAL_REACH * std;
-            if !(mean - reach).is_finite() || !(mean + reach).is_finite() {
-                return cx.err(
-                    join(&kpath, "std"),
-                    format!("mean ± {NORMAL_REACH} std overflows (std = {}); give a smaller std", short(std)),
-                );
-            }
-            Dist::Normal { mean, std, min, max }
-        }
-    })
 }
 
 /// Checks limits that couple parameters over the whole box of the varied

@@ -5,9 +5,10 @@
 use toml::Value;
 
 use super::config::{
-    Dist, MAX_GROUP_BINS, MAX_LHS_POINTS, MAX_NAME_LEN, MAX_POINTS, MAX_SOBOL_DIMS, MAX_SOBOL_POINTS,
-    MIN_SALTELLI_BASE, Sampler, StudyError,
+    MAX_GROUP_BINS, MAX_LHS_POINTS, MAX_NAME_LEN, MAX_POINTS, MAX_SOBOL_DIMS, MAX_SOBOL_POINTS, MIN_SALTELLI_BASE,
+    Sampler, StudyError,
 };
+use super::dist::Dist;
 use super::raw::{Ctx, RawHeader, did_you_mean, join};
 use crate::model::{PARAMS, ParamKind};
 

@@ -4,6 +4,7 @@
 //! a bootstrap needs it).
 
 pub mod config;
+pub mod dist;
 mod header;
 mod raw;
 pub mod runner;
