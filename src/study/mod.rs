@@ -7,6 +7,7 @@ pub mod config;
 pub mod dist;
 mod header;
 mod raw;
+mod reach;
 pub mod runner;
 pub mod sampling;
 mod scenario;
