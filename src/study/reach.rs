@@ -69,13 +69,46 @@ pub(super) fn check_reach(cx: &Ctx, scenario: &Scenario, vary: &[(String, Dist)]
     Ok(())
 }
 
+/// Each varied parameter with the ends of its range.
+type Ends<'a> = [(&'a str, [f64; 2])];
+
+/// The corner `bits` of the parameters `subset` (indices into `ends`):
+/// `base` with the `b`-th of them at its low end where bit `b` is 0, at its
+/// high end where it is 1; and the values set, in `subset` order, for the
+/// message.
+fn corner<'a>(base: &Scenario, ends: &Ends<'a>, subset: &[usize], bits: usize) -> (Scenario, Vec<(&'a str, f64)>) {
+    let mut s = base.clone();
+    let mut set = Vec::with_capacity(subset.len());
+    for (b, &i) in subset.iter().enumerate() {
+        let (name, range) = ends[i];
+        let v = range[(bits >> b) & 1];
+        s.set(name, v);
+        set.push((name, v));
+    }
+    (s, set)
+}
+
+/// Every corner of the parameters `subset` on `base`.
+fn corners<'a, 's>(
+    base: &'s Scenario,
+    ends: &'s Ends<'a>,
+    subset: &'s [usize],
+) -> impl Iterator<Item = (Scenario, Vec<(&'a str, f64)>)> + 's {
+    (0..1usize << subset.len()).map(move |bits| corner(base, ends, subset, bits))
+}
+
+/// `a = 1 and b = 2`, for the message naming a corner.
+fn describe(set: &[(&str, f64)]) -> String {
+    set.iter().map(|(n, v)| format!("{n} = {}", short(*v))).collect::<Vec<_>>().join(" and ")
+}
+
 /// Checks limits that couple parameters over the whole box of the varied
-/// ranges: the scenario must be valid at every corner of every set of up to
-/// three varied parameters (each at an end of its range, the rest as in
-/// `[scenario]`), so that for instance a varied `ss_window` never exceeds a
-/// varied `duration`; and the reference trajectory must stay in the
-/// workspace at every corner of the varied reference parameters (at the
-/// longest duration).
+/// ranges: the scenario must be valid at every corner of every set of two
+/// or three varied parameters (each at an end of its range, the rest as in
+/// `scenario`; a single parameter's ends are checked before), so that for
+/// instance a varied `ss_window` never exceeds a varied `duration`; and the
+/// reference trajectory must stay in the workspace at every corner of the
+/// varied reference parameters (at the longest duration).
 fn check_box(cx: &Ctx, scenario: &Scenario, vary: &[(String, Dist)]) -> Result<(), StudyError> {
     let ends: Vec<(&str, [f64; 2])> = vary
         .iter()
@@ -84,9 +117,7 @@ fn check_box(cx: &Ctx, scenario: &Scenario, vary: &[(String, Dist)]) -> Result<(
             (n.as_str(), [lo, hi])
         })
         .collect();
-    let describe =
-        |set: &[(&str, f64)]| set.iter().map(|(n, v)| format!("{n} = {}", short(*v))).collect::<Vec<_>>().join(" and ");
-    // Every subset of at most three parameters, every corner of it.
+    // Every subset of two or three parameters, every corner of it.
     let mut subsets: Vec<Vec<usize>> = Vec::new();
     let d = ends.len();
     for i in 0..d {
@@ -97,19 +128,8 @@ fn check_box(cx: &Ctx, scenario: &Scenario, vary: &[(String, Dist)]) -> Result<(
             }
         }
     }
-    let corner = |subset: &[usize], bits: usize| -> (Scenario, Vec<(&str, f64)>) {
-        let mut s = scenario.clone();
-        let mut set = Vec::new();
-        for (b, &i) in subset.iter().enumerate() {
-            let v = ends[i].1[(bits >> b) & 1];
-            s.set(ends[i].0, v);
-            set.push((ends[i].0, v));
-        }
-        (s, set)
-    };
     for subset in &subsets {
-        for bits in 0..1usize << subset.len() {
-            let (s, set) = corner(subset, bits);
+        for (s, set) in corners(scenario, &ends, subset) {
             if let Err(e) = s.validate() {
                 let key = set.iter().find(|(n, _)| *n == e.key).map_or(set[0].0, |(n, _)| *n);
                 return cx.err(
@@ -145,14 +165,7 @@ fn check_box(cx: &Ctx, scenario: &Scenario, vary: &[(String, Dist)]) -> Result<(
         sets = vec![refs.clone()];
     }
     for subset in &sets {
-        for bits in 0..1usize << subset.len() {
-            let mut s = base.clone();
-            let mut set = Vec::new();
-            for (b, &i) in subset.iter().enumerate() {
-                let v = ends[i].1[(bits >> b) & 1];
-                s.set(ends[i].0, v);
-                set.push((ends[i].0, v));
-            }
+        for (s, set) in corners(&base, &ends, subset) {
             if s.validate().is_ok()
                 && let Err(e) = Reference::new(&s)
             {
@@ -173,4 +186,29 @@ pub(super) fn check_reference(cx: &Ctx, study: &Study) -> Result<(), StudyError>
         return cx.err("scenario", e.to_string());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_corner_sets_each_parameter_of_its_subset_at_the_end_its_bit_picks() {
+        let base = Scenario::default();
+        let ends = [("duration", [1.0, 3.0]), ("ss_window", [0.2, 0.4]), ("m3", [0.5, 2.0])];
+        let (s, set) = corner(&base, &ends, &[0, 2], 0b10);
+        assert_eq!(set, vec![("duration", 1.0), ("m3", 2.0)]);
+        assert_eq!((s.duration, s.m3, s.ss_window), (1.0, 2.0, base.ss_window));
+        let all: Vec<Vec<(&str, f64)>> = corners(&base, &ends, &[1, 0]).map(|(_, set)| set).collect();
+        assert_eq!(
+            all,
+            vec![
+                vec![("ss_window", 0.2), ("duration", 1.0)],
+                vec![("ss_window", 0.4), ("duration", 1.0)],
+                vec![("ss_window", 0.2), ("duration", 3.0)],
+                vec![("ss_window", 0.4), ("duration", 3.0)],
+            ]
+        );
+        assert_eq!(describe(&all[3]), "ss_window = 0.4 and duration = 3");
+    }
 }
