@@ -10,10 +10,10 @@ use toml::{Table, Value};
 
 pub use super::dist::{Dist, MAX_NORMAL_STD_RATIO, NORMAL_REACH};
 pub use super::raw::suggest;
-use super::raw::{Ctx, RawGainSet, RawSearch, RawSensitivity, RawStudy, did_you_mean, join};
+use super::raw::{Ctx, RawSearch, RawSensitivity, RawStudy, did_you_mean, join};
 pub use super::tolerance::Tolerance;
-use super::{header, reach, scenario};
-use crate::control::{Design, GAIN_FIELDS, Gains, gain_field};
+use super::{gains, header, reach, scenario};
+use crate::control::Gains;
 use crate::metrics::METRIC_NAMES;
 use crate::model::{PARAMS, Scenario};
 use crate::sim::reference::REFERENCE_PARAMS;
@@ -194,107 +194,7 @@ impl Study {
         reach::check_reach(&cx, &scenario, &vary)?;
         let points = header::points(&cx, &head, &vary)?;
 
-        // [[gains]]
-        let mut gains = Vec::new();
-        match raw.gains {
-            None => gains.push(Gains::default()),
-            Some(Value::Array(sets)) => {
-                if sets.is_empty() {
-                    return cx.err("gains", "needs at least one [[gains]] set");
-                }
-                // seek_start must be below the shortest duration of the box.
-                let shortest =
-                    vary.iter().find(|(n, _)| n == "duration").map_or(scenario.duration, |(_, d)| d.support().0);
-                let known: Vec<&str> = GAIN_FIELDS.iter().map(|f| f.name).chain(["name", "design"]).collect();
-                for (i, g) in sets.into_iter().enumerate() {
-                    let path = format!("gains[{i}]");
-                    let t: RawGainSet = cx.read(&path, g, &known, "gain")?;
-                    let name = match &t.name {
-                        Some(v) => cx.string(&join(&path, "name"), v)?.to_string(),
-                        None => {
-                            return cx.err(join(&path, "name"), "missing: every gain set needs a name");
-                        }
-                    };
-                    let design = match &t.design {
-                        None => Design::Hybrid,
-                        Some(v) => {
-                            let d = cx.string(&join(&path, "design"), v)?;
-                            let all: Vec<&str> = Design::ALL.iter().map(|d| d.name()).collect();
-                            match Design::parse(d) {
-                                Some(d) => d,
-                                None => {
-                                    return cx.err(
-                                        join(&path, "design"),
-                                        format!(
-                                            "`{d}` is not a design (gain set `{name}`); one of {}{}",
-                                            all.join(", "),
-                                            did_you_mean(d, all.iter().copied())
-                                        ),
-                                    );
-                                }
-                            }
-                        }
-                    };
-                    let mut set = Gains::of(design, &name);
-                    for (key, v) in &t.fields {
-                        let f = gain_field(key).expect("the keys were checked against GAIN_FIELDS");
-                        if !f.optional && !design.fields().contains(&f.name) {
-                            let owner: Vec<&str> =
-                                Design::ALL.iter().filter(|d| d.fields().contains(&f.name)).map(|d| d.name()).collect();
-                            return cx.err(
-                                join(&path, key),
-                                format!(
-                                    "is a gain of the {} design, not of `{}` (gain set `{name}`, whose gains are {})",
-                                    owner.join("/"),
-                                    design.name(),
-                                    design.fields().join(", ")
-                                ),
-                            );
-                        }
-                        set.set(key, cx.number(&join(&path, key), v)?);
-                    }
-                    for key in design.fields() {
-                        if !t.fields.contains_key(*key) {
-                            return cx.err(
-                                join(&path, key),
-                                format!(
-                                    "missing in gain set `{name}` (the {} design needs {})",
-                                    design.name(),
-                                    design.fields().join(", ")
-                                ),
-                            );
-                        }
-                    }
-                    if let Err(e) = set.validate(Some(shortest)) {
-                        return cx.err(join(&path, &e.key), format!("{} (gain set `{name}`)", e.reason));
-                    }
-                    if gains.iter().any(|g: &Gains| g.name == set.name) {
-                        return cx.err(join(&path, "name"), format!("`{}` names two gain sets", set.name));
-                    }
-                    if set.name.len() > MAX_NAME_LEN
-                        || !set.name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.+ ".contains(c))
-                    {
-                        return cx.err(
-                            join(&path, "name"),
-                            format!(
-                                "must be at most {MAX_NAME_LEN} characters of letters, digits, ' ', '-', '_', '.', '+' \
-                                 (it names report files)"
-                            ),
-                        );
-                    }
-                    if let Some(g) = gains.iter().find(|g: &&Gains| file_stem(&g.name) == file_stem(&set.name)) {
-                        return cx.err(
-                            join(&path, "name"),
-                            format!("`{}` and `{}` would name the same report files; rename one", g.name, set.name),
-                        );
-                    }
-                    gains.push(set);
-                }
-            }
-            Some(other) => {
-                return cx.err("gains", format!("expected [[gains]] tables, found {}", other.type_str()));
-            }
-        }
+        let gains = gains::parse_gains(&cx, raw.gains, &scenario, &vary)?;
 
         // [tolerance]
         let mut tolerance = Tolerance { confidence: 0.95, ..Tolerance::default() };

@@ -5,6 +5,7 @@
 
 pub mod config;
 pub mod dist;
+mod gains;
 mod header;
 mod raw;
 mod reach;
