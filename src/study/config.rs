@@ -6,15 +6,15 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
-use toml::{Table, Value};
+use toml::Table;
 
 pub use super::dist::{Dist, MAX_NORMAL_STD_RATIO, NORMAL_REACH};
 pub use super::raw::suggest;
-use super::raw::{Ctx, RawSearch, RawSensitivity, RawStudy, did_you_mean, join};
+use super::raw::{Ctx, RawStudy};
+pub use super::settings::{MAX_BOOTSTRAP, MAX_NOISE_SEEDS, MAX_SEARCH_BUDGET, SearchSettings, SensitivitySettings};
 pub use super::tolerance::Tolerance;
-use super::{gains, header, reach, scenario};
+use super::{gains, header, reach, scenario, settings, tolerance, tune};
 use crate::control::Gains;
-use crate::metrics::METRIC_NAMES;
 use crate::model::{PARAMS, Scenario};
 use crate::sim::reference::REFERENCE_PARAMS;
 
@@ -83,63 +83,12 @@ pub struct Study {
     pub source: String,
 }
 
-/// The `[sensitivity]` table: which outputs get Sobol' indices, and their
-/// bootstrap.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct SensitivitySettings {
-    /// Metric names, or `pass` (as a 0/1 output). Default: the metrics under
-    /// `[tolerance]`, then `pass`.
-    pub metrics: Vec<String>,
-    /// Bootstrap resamples of the intervals (default 500).
-    pub bootstrap: u64,
-    /// Confidence level of the intervals (default 0.95).
-    pub confidence: f64,
-}
-
-impl SensitivitySettings {
-    /// The defaults for a study with `tolerance`.
-    pub fn default_for(tolerance: &Tolerance) -> Self {
-        SensitivitySettings {
-            metrics: tolerance.bounds.keys().cloned().chain(["pass".to_string()]).collect(),
-            bootstrap: 500,
-            confidence: 0.95,
-        }
-    }
-}
-
-/// The `[search]` table: how `forcesweep search` judges and budgets its
-/// candidates.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
-pub struct SearchSettings {
-    /// Noise streams every candidate is simulated on; the worst counts
-    /// (default 4).
-    pub noise_seeds: u64,
-    /// Evaluations per method and gain set (default 400; `--budget`
-    /// overrides it).
-    pub budget: u64,
-}
-
-impl Default for SearchSettings {
-    fn default() -> Self {
-        SearchSettings { noise_seeds: 4, budget: 400 }
-    }
-}
-
-/// Most noise streams per search candidate.
-pub const MAX_NOISE_SEEDS: u64 = 64;
-
 /// Most base points of a saltelli study, and points of a sobol study (the
 /// length of `sobol_burley`'s sequence).
 pub const MAX_SOBOL_POINTS: u64 = 1 << 16;
 /// Fewest base points of a saltelli study: below this the variance ratios
 /// and their bootstrap say nothing (one base point gave indices of 4133 %).
 pub const MIN_SALTELLI_BASE: u64 = 16;
-/// Most bootstrap resamples of the sensitivity intervals (each holds the
-/// study's base points; 10⁵ is far past where the interval stops moving).
-pub const MAX_BOOTSTRAP: u64 = 100_000;
-/// Most evaluations of a search per method and gain set (each is
-/// `noise_seeds` runs; 10⁶ is days of computing).
-pub const MAX_SEARCH_BUDGET: u64 = 1_000_000;
 pub use crate::model::short;
 
 /// The least search or tuning budget per searched dimension.
@@ -183,72 +132,21 @@ impl Study {
         Study::parse(&text, &file)
     }
 
-    /// Validates study text; `file` names it in errors.
+    /// Validates study text; `file` names it in errors. The steps run in
+    /// this order, and the first refusal is the one reported.
     pub fn parse(text: &str, file: &str) -> Result<Study, StudyError> {
         let cx = Ctx { file };
         let raw = RawStudy::parse(&cx, text)?;
-
         let head = header::parse_header(&cx, raw.study)?;
         let (scenario, fixed) = scenario::parse_scenario(&cx, raw.scenario.as_ref())?;
         let vary = super::dist::parse_vary(&cx, raw.vary.as_ref(), &fixed)?;
         reach::check_reach(&cx, &scenario, &vary)?;
         let points = header::points(&cx, &head, &vary)?;
-
         let gains = gains::parse_gains(&cx, raw.gains, &scenario, &vary)?;
-
-        // [tolerance]
-        let mut tolerance = Tolerance { confidence: 0.95, ..Tolerance::default() };
-        if let Some(v) = &raw.tolerance {
-            for (key, val) in cx.table("tolerance", v)? {
-                let path = join("tolerance", key);
-                match key.as_str() {
-                    "min_pass_rate" => {
-                        let r = cx.number(&path, val)?;
-                        if !(0.0..1.0).contains(&r) {
-                            return cx.err(
-                                path,
-                                if r == 1.0 {
-                                    "1 can never be passed: the gate needs the lower Wilson bound to exceed it, \
-                                     and that bound is below 1 for any finite number of runs; use a value below 1, \
-                                     or drop min_pass_rate to require every run to pass"
-                                } else {
-                                    "must be within 0–1 (below 1)"
-                                },
-                            );
-                        }
-                        tolerance.min_pass_rate = Some(r);
-                    }
-                    "confidence" => {
-                        let c = cx.number(&path, val)?;
-                        if !(c > 0.0 && c < 1.0) {
-                            return cx.err(path, "must be strictly between 0 and 1");
-                        }
-                        tolerance.confidence = c;
-                    }
-                    m if METRIC_NAMES.contains(&m) => {
-                        let b = cx.number(&path, val)?;
-                        if b < 0.0 {
-                            return cx.err(path, "a bound on an absolute value must be >= 0");
-                        }
-                        tolerance.bounds.insert(m.to_string(), b);
-                    }
-                    other => {
-                        return cx.unknown(
-                            "tolerance",
-                            other,
-                            METRIC_NAMES.iter().copied().chain(["min_pass_rate", "confidence"]),
-                            "metric",
-                        );
-                    }
-                }
-            }
-        }
-
+        let tolerance = tolerance::parse_tolerance(&cx, raw.tolerance.as_ref())?;
         let group_by = header::parse_group_by(&cx, head.group_by.as_ref(), &vary)?;
-
-        let sensitivity = parse_sensitivity(&cx, raw.sensitivity, &tolerance, head.sampler)?;
-        let search = parse_search(&cx, raw.search)?;
-
+        let sensitivity = settings::parse_sensitivity(&cx, raw.sensitivity, &tolerance, head.sampler)?;
+        let search = settings::parse_search(&cx, raw.search)?;
         let mut study = Study {
             name: head.name,
             description: head.description,
@@ -266,8 +164,9 @@ impl Study {
             tune: None,
             source: file.to_string(),
         };
+        // [tune] names gain sets and the point count of the study without it.
         if let Some(v) = raw.tune {
-            study.tune = Some(super::tune::parse_tune(&cx, v, &study)?);
+            study.tune = Some(tune::parse_tune(&cx, v, &study)?);
         }
         reach::check_reference(&cx, &study)?;
         Ok(study)
@@ -411,86 +310,4 @@ impl Study {
         };
         blake3::hash(toml::to_string(&key).expect("a plan serializes").as_bytes()).to_hex().to_string()
     }
-}
-
-/// The `[sensitivity]` table, validated (metrics that exist, at least one
-/// resample, a confidence level in (0, 1)); only a saltelli study has one.
-fn parse_sensitivity(
-    cx: &Ctx,
-    v: Option<Value>,
-    tolerance: &Tolerance,
-    sampler: Sampler,
-) -> Result<SensitivitySettings, StudyError> {
-    let mut out = SensitivitySettings::default_for(tolerance);
-    let Some(v) = v else { return Ok(out) };
-    cx.table("sensitivity", &v)?;
-    if sampler != Sampler::Saltelli {
-        return cx.err(
-            "sensitivity",
-            "Sobol' indices need sampler = \"saltelli\"; remove [sensitivity] or change the sampler",
-        );
-    }
-    let raw: RawSensitivity = cx.read("sensitivity", v, RawSensitivity::KEYS, "key")?;
-    // The keys in the file's (alphabetical) order, so that of two faults the
-    // first key's is named.
-    if let Some(val) = &raw.bootstrap {
-        out.bootstrap = cx.integer("sensitivity.bootstrap", val, 1)? as u64;
-        if out.bootstrap > MAX_BOOTSTRAP {
-            return cx
-                .err("sensitivity.bootstrap", format!("{} resamples is more than {MAX_BOOTSTRAP}", out.bootstrap));
-        }
-    }
-    if let Some(val) = &raw.confidence {
-        let c = cx.number("sensitivity.confidence", val)?;
-        if !(c > 0.0 && c < 1.0) {
-            return cx.err("sensitivity.confidence", "must be strictly between 0 and 1");
-        }
-        out.confidence = c;
-    }
-    if let Some(val) = &raw.metrics {
-        let path = "sensitivity.metrics";
-        let arr = val
-            .as_array()
-            .map_or_else(|| cx.err(path, format!("expected an array of metric names, found {}", val.type_str())), Ok)?;
-        if arr.is_empty() {
-            return cx.err(path, "needs at least one metric");
-        }
-        let mut names = Vec::new();
-        for (i, m) in arr.iter().enumerate() {
-            let key = format!("{path}[{i}]");
-            let m = cx.string(&key, m)?;
-            if m != "pass" && !METRIC_NAMES.contains(&m) {
-                let hint = did_you_mean(m, METRIC_NAMES.iter().copied().chain(["pass"]));
-                return cx.err(key, format!("`{m}` is not a metric (nor `pass`){hint}"));
-            }
-            names.push(m.to_string());
-        }
-        out.metrics = names;
-    }
-    Ok(out)
-}
-
-/// The `[search]` table, validated (at least one noise stream, at most
-/// [`MAX_NOISE_SEEDS`]; a budget of at least one evaluation).
-fn parse_search(cx: &Ctx, v: Option<Value>) -> Result<SearchSettings, StudyError> {
-    let mut out = SearchSettings::default();
-    let Some(v) = v else { return Ok(out) };
-    let raw: RawSearch = cx.read("search", v, RawSearch::KEYS, "key")?;
-    // In the file's (alphabetical) key order, as [sensitivity].
-    if let Some(val) = &raw.budget {
-        out.budget = cx.integer("search.budget", val, 1)? as u64;
-        if out.budget > MAX_SEARCH_BUDGET {
-            return cx.err(
-                "search.budget",
-                format!("{} evaluations is more than {MAX_SEARCH_BUDGET} per method and gain set", out.budget),
-            );
-        }
-    }
-    if let Some(val) = &raw.noise_seeds {
-        out.noise_seeds = cx.integer("search.noise_seeds", val, 1)? as u64;
-        if out.noise_seeds > MAX_NOISE_SEEDS {
-            return cx.err("search.noise_seeds", format!("at most {MAX_NOISE_SEEDS} noise streams per candidate"));
-        }
-    }
-    Ok(out)
 }

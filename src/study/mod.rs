@@ -12,6 +12,7 @@ mod reach;
 pub mod runner;
 pub mod sampling;
 mod scenario;
+pub mod settings;
 pub mod shard;
 pub mod tolerance;
 pub mod tune;

@@ -1,11 +1,15 @@
-//! The study's tolerance: the bounds on metrics, whether a run passes, the
-//! bounds it breaks, and the violation margin that `search` maximizes.
+//! The study's tolerance: its `[tolerance]` table, the bounds on metrics,
+//! whether a run passes, the bounds it breaks, and the violation margin that
+//! `search` maximizes.
 
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
+use toml::Value;
 
-use crate::metrics::Metrics;
+use super::config::StudyError;
+use super::raw::{Ctx, join};
+use crate::metrics::{METRIC_NAMES, Metrics};
 use crate::sim::RunOutcome;
 
 /// Upper bounds on metrics, and the statistical gate.
@@ -17,6 +21,58 @@ pub struct Tolerance {
     pub min_pass_rate: Option<f64>,
     /// Confidence level of the Wilson interval (default 0.95).
     pub confidence: f64,
+}
+
+/// Reads `[tolerance]`: a bound (>= 0) on the absolute value of each named
+/// metric, the `min_pass_rate` gate (below 1) and its `confidence` (default
+/// 0.95). Each key is checked in the table's order.
+pub(super) fn parse_tolerance(cx: &Ctx, v: Option<&Value>) -> Result<Tolerance, StudyError> {
+    let mut tolerance = Tolerance { confidence: 0.95, ..Tolerance::default() };
+    let Some(v) = v else { return Ok(tolerance) };
+    for (key, val) in cx.table("tolerance", v)? {
+        let path = join("tolerance", key);
+        match key.as_str() {
+            "min_pass_rate" => {
+                let r = cx.number(&path, val)?;
+                if !(0.0..1.0).contains(&r) {
+                    return cx.err(
+                        path,
+                        if r == 1.0 {
+                            "1 can never be passed: the gate needs the lower Wilson bound to exceed it, \
+                             and that bound is below 1 for any finite number of runs; use a value below 1, \
+                             or drop min_pass_rate to require every run to pass"
+                        } else {
+                            "must be within 0–1 (below 1)"
+                        },
+                    );
+                }
+                tolerance.min_pass_rate = Some(r);
+            }
+            "confidence" => {
+                let c = cx.number(&path, val)?;
+                if !(c > 0.0 && c < 1.0) {
+                    return cx.err(path, "must be strictly between 0 and 1");
+                }
+                tolerance.confidence = c;
+            }
+            m if METRIC_NAMES.contains(&m) => {
+                let b = cx.number(&path, val)?;
+                if b < 0.0 {
+                    return cx.err(path, "a bound on an absolute value must be >= 0");
+                }
+                tolerance.bounds.insert(m.to_string(), b);
+            }
+            other => {
+                return cx.unknown(
+                    "tolerance",
+                    other,
+                    METRIC_NAMES.iter().copied().chain(["min_pass_rate", "confidence"]),
+                    "metric",
+                );
+            }
+        }
+    }
+    Ok(tolerance)
 }
 
 /// A bound a run does not meet.

@@ -6,8 +6,9 @@
 use serde::Serialize;
 use toml::{Table, Value};
 
-use super::config::{MAX_SEARCH_BUDGET, MIN_BUDGET_PER_DIM, Study, StudyError};
+use super::config::{MIN_BUDGET_PER_DIM, Study, StudyError};
 use super::raw::{Ctx, RawTune, did_you_mean};
+use super::settings::MAX_SEARCH_BUDGET;
 use crate::control::{GainRule, Gains, gain_field};
 use crate::model::short;
 
