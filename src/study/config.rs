@@ -1,12 +1,17 @@
-//! The study file: TOML read into raw tables (`raw`), then validated into
-//! a [`Study`]. Every error names the file, the key and the reason, and is
-//! raised before any simulation starts.
+//! The study file, validated into a [`Study`] before any simulation
+//! starts. [`Study::parse`] reads the file into raw tables (`raw`), then
+//! validates it step by step, each step in its own module: the `[study]`
+//! header (`header`), the fixed `[scenario]` (`scenario`), the
+//! distributions of `[vary]` ([`dist`](super::dist)), what the varied
+//! ranges reach (`reach`), the `[[gains]]` sets (`gains`), `[tolerance]`
+//! ([`tolerance`](super::tolerance)), `[sensitivity]` and `[search]`
+//! ([`settings`](super::settings)) and `[tune]` ([`tune`](super::tune)).
+//! Every refusal names the file, the dotted key and the reason. The study's
+//! identity (its resolved form and hashes) is in `identity`.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
-use toml::Table;
 
 pub use super::dist::{Dist, MAX_NORMAL_STD_RATIO, NORMAL_REACH};
 pub use super::raw::suggest;
@@ -89,6 +94,7 @@ pub const MAX_SOBOL_POINTS: u64 = 1 << 16;
 /// Fewest base points of a saltelli study: below this the variance ratios
 /// and their bootstrap say nothing (one base point gave indices of 4133 %).
 pub const MIN_SALTELLI_BASE: u64 = 16;
+
 pub use crate::model::short;
 
 /// The least search or tuning budget per searched dimension.
@@ -209,105 +215,5 @@ impl Study {
             })
             .map(|p| p.name)
             .collect()
-    }
-
-    /// The study as resolved (every default filled in), as TOML; loading
-    /// this text gives the same study.
-    pub fn resolved_toml(&self) -> String {
-        #[derive(Serialize)]
-        struct Head<'a> {
-            name: &'a str,
-            description: &'a str,
-            seed: u64,
-            runs: u64,
-            sampler: Sampler,
-            #[serde(skip_serializing_if = "<[String]>::is_empty")]
-            group_by: &'a [String],
-            group_bins: u32,
-        }
-        #[derive(Serialize)]
-        struct Out<'a> {
-            study: Head<'a>,
-            scenario: Table,
-            #[serde(skip_serializing_if = "BTreeMap::is_empty")]
-            vary: BTreeMap<&'a str, &'a Dist>,
-            gains: &'a [Gains],
-            tolerance: BTreeMap<String, f64>,
-            #[serde(skip_serializing_if = "Option::is_none")]
-            sensitivity: Option<&'a SensitivitySettings>,
-            #[serde(skip_serializing_if = "Option::is_none")]
-            search: Option<&'a SearchSettings>,
-            #[serde(skip_serializing_if = "Option::is_none")]
-            tune: Option<Table>,
-        }
-        let mut tol = self.tolerance.bounds.clone();
-        if let Some(r) = self.tolerance.min_pass_rate {
-            tol.insert("min_pass_rate".into(), r);
-        }
-        tol.insert("confidence".into(), self.tolerance.confidence);
-        let out = Out {
-            study: Head {
-                name: &self.name,
-                description: &self.description,
-                seed: self.seed,
-                runs: self.base_points().unwrap_or(self.points),
-                sampler: self.sampler,
-                group_by: &self.group_by,
-                group_bins: self.group_bins,
-            },
-            scenario: {
-                // Varied parameters are listed under [vary] only.
-                let mut t = Table::try_from(&self.scenario).expect("a scenario serializes");
-                for (name, _) in &self.vary {
-                    t.remove(name);
-                }
-                // "No torque limit" is +inf, which a study file cannot state.
-                if !self.scenario.torque_limited() {
-                    t.remove("torque_limit");
-                }
-                t
-            },
-            vary: self.vary.iter().map(|(n, d)| (n.as_str(), d)).collect(),
-            gains: &self.gains,
-            tolerance: tol,
-            sensitivity: (self.sensitivity != SensitivitySettings::default_for(&self.tolerance))
-                .then_some(&self.sensitivity),
-            search: (self.search != SearchSettings::default()).then_some(&self.search),
-            tune: self.tune.as_ref().map(|t| t.to_table(&self.gains)),
-        };
-        toml::to_string(&out).expect("a study always serializes")
-    }
-
-    /// The study's identity: BLAKE3 of its resolved TOML, hex.
-    pub fn hash(&self) -> String {
-        blake3::hash(self.resolved_toml().as_bytes()).to_hex().to_string()
-    }
-
-    /// The identity of the study's sample plan: BLAKE3 (hex) of its sampler,
-    /// seed, point count, varied parameters and base scenario, and nothing
-    /// else (not its name, gains or tolerance). Two studies with the same plan
-    /// hash meet the same walls and noise sequences at every point, so their
-    /// runs can be paired point by point.
-    pub fn plan_hash(&self) -> String {
-        #[derive(Serialize)]
-        struct PlanKey<'a> {
-            sampler: Sampler,
-            seed: u64,
-            runs: u64,
-            scenario: Table,
-            vary: BTreeMap<&'a str, &'a Dist>,
-        }
-        let mut scenario = Table::try_from(&self.scenario).expect("a scenario serializes");
-        for (name, _) in &self.vary {
-            scenario.remove(name);
-        }
-        let key = PlanKey {
-            sampler: self.sampler,
-            seed: self.seed,
-            runs: self.points,
-            scenario,
-            vary: self.vary.iter().map(|(n, d)| (n.as_str(), d)).collect(),
-        };
-        blake3::hash(toml::to_string(&key).expect("a plan serializes").as_bytes()).to_hex().to_string()
     }
 }

@@ -1,12 +1,15 @@
-//! Studies: a study file validated into a [`Study`] (its `[tolerance]` in
-//! [`tolerance`], its `[tune]` table in [`tune`]), its sampling plan, per-run
-//! seeds, and the parallel runner (rayon lives here, and in `analysis` where
-//! a bootstrap needs it).
+//! Studies: a study file validated into a [`Study`] (read into raw tables,
+//! then checked step by step: see [`config`]; its `[vary]` distributions in
+//! [`dist`], its `[tolerance]` in [`tolerance`], its `[sensitivity]` and
+//! `[search]` in [`settings`], its `[tune]` table in [`tune`]), its sampling
+//! plan, per-run seeds, and the parallel runner (rayon lives here, and in
+//! `analysis` where a bootstrap needs it).
 
 pub mod config;
 pub mod dist;
 mod gains;
 mod header;
+mod identity;
 mod raw;
 mod reach;
 pub mod runner;
