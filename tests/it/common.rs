@@ -44,34 +44,165 @@ force_ki = 5.0
 force_kd = 200.0
 "#;
 
+/// A value as a study file writes it: floats with their decimal point
+/// (`2.0`, so a test may replace `duration = 2.0`), whole numbers without,
+/// strings quoted, arrays of them.
+pub trait Toml {
+    /// The TOML text of the value.
+    fn toml(&self) -> String;
+}
+
+impl Toml for f64 {
+    fn toml(&self) -> String {
+        format!("{self:?}")
+    }
+}
+
+macro_rules! whole_toml {
+    ($($t:ty),*) => {
+        $(impl Toml for $t {
+            fn toml(&self) -> String {
+                self.to_string()
+            }
+        })*
+    };
+}
+whole_toml!(i32, i64, u32, u64, usize);
+
+impl Toml for &str {
+    fn toml(&self) -> String {
+        format!("{self:?}")
+    }
+}
+
+impl<T: Toml, const N: usize> Toml for [T; N] {
+    fn toml(&self) -> String {
+        format!("[{}]", self.iter().map(Toml::toml).collect::<Vec<_>>().join(", "))
+    }
+}
+
+/// The text of a small study file, built key by key in the order the
+/// tests' files have always listed them: `[study]` (name, seed, runs,
+/// sampler, then any other key), `[scenario]`, one `[vary.<param>]` table per
+/// varied parameter, the `[[gains]]` tables as given, `[tolerance]`, then any
+/// further tables as given. Tests edit the text with `replace`, so each key
+/// is one line `key = value`.
+#[derive(Clone, Debug, Default)]
+pub struct StudyText {
+    study: Vec<String>,
+    scenario: Vec<String>,
+    vary: Vec<String>,
+    gains: Vec<String>,
+    tolerance: Vec<String>,
+    tables: Vec<String>,
+}
+
+impl StudyText {
+    /// A study named `name` (`[study] name`).
+    pub fn new(name: &str) -> StudyText {
+        StudyText::default().study("name", name)
+    }
+
+    /// `[study] seed`.
+    pub fn seed(self, seed: u64) -> StudyText {
+        self.study("seed", seed)
+    }
+
+    /// `[study] runs`.
+    pub fn runs(self, runs: impl Toml) -> StudyText {
+        self.study("runs", runs)
+    }
+
+    /// `[study] sampler`.
+    pub fn sampler(self, sampler: &str) -> StudyText {
+        self.study("sampler", sampler)
+    }
+
+    /// Any `[study]` key.
+    pub fn study(mut self, key: &str, value: impl Toml) -> StudyText {
+        self.study.push(format!("{key} = {}", value.toml()));
+        self
+    }
+
+    /// A fixed scenario value.
+    pub fn scenario(mut self, key: &str, value: impl Toml) -> StudyText {
+        self.scenario.push(format!("{key} = {}", value.toml()));
+        self
+    }
+
+    /// `param` varied over `dist`, one line of TOML (`values = [0, 2]`,
+    /// `normal = { mean = 1.0, std = 0.1 }`).
+    pub fn vary(mut self, param: &str, dist: &str) -> StudyText {
+        self.vary.push(format!("[vary.{param}]\n{dist}"));
+        self
+    }
+
+    /// `param` varied uniformly over `[a, b]`.
+    pub fn vary_uniform(self, param: &str, a: f64, b: f64) -> StudyText {
+        self.vary(param, &format!("uniform = {}", [a, b].toml()))
+    }
+
+    /// A `[[gains]]` table, as its TOML text (e.g. [`SEED_GAINS`]).
+    pub fn gains(mut self, table: &str) -> StudyText {
+        self.gains.push(table.to_string());
+        self
+    }
+
+    /// A `[tolerance]` bound or setting.
+    pub fn tolerance(mut self, key: &str, value: impl Toml) -> StudyText {
+        self.tolerance.push(format!("{key} = {}", value.toml()));
+        self
+    }
+
+    /// Any further table (`[tune]`, `[search]`, ...), as its TOML text.
+    pub fn table(mut self, text: &str) -> StudyText {
+        self.tables.push(text.to_string());
+        self
+    }
+
+    /// The study file's text.
+    pub fn build(&self) -> String {
+        let lines = |v: &[String]| v.iter().map(|l| format!("{l}\n")).collect::<String>();
+        let mut t = format!("\n[study]\n{}", lines(&self.study));
+        if !self.scenario.is_empty() {
+            t += &format!("\n[scenario]\n{}", lines(&self.scenario));
+        }
+        if !self.vary.is_empty() {
+            t += &format!("\n{}", lines(&self.vary));
+        }
+        if !self.gains.is_empty() {
+            t.push('\n');
+            for g in &self.gains {
+                t += &format!("{g}\n");
+            }
+        }
+        if !self.tolerance.is_empty() {
+            t += &format!("[tolerance]\n{}", lines(&self.tolerance));
+        }
+        for table in &self.tables {
+            t += &format!("\n{table}");
+        }
+        t
+    }
+}
+
 /// A small noisy study over both random parameters with two gain sets.
 pub fn small_study(name: &str, runs: u32, sampler: &str) -> String {
-    format!(
-        r#"
-[study]
-name = "{name}"
-seed = 11
-runs = {runs}
-sampler = "{sampler}"
-
-[scenario]
-duration = 2.0
-ss_window = 0.5
-force_noise_std = 0.05
-contact_threshold = 1.0
-engage_samples = 2
-
-[vary.wall_stiffness]
-uniform = [6000.0, 60000.0]
-[vary.stiffness_noise_std]
-uniform = [0.0, 1000.0]
-
-{SEED_GAINS}
-{UNIT_KP_GAINS}
-[tolerance]
-ss_error_max_abs = 0.5
-"#
-    )
+    StudyText::new(name)
+        .seed(11)
+        .runs(runs)
+        .sampler(sampler)
+        .scenario("duration", 2.0)
+        .scenario("ss_window", 0.5)
+        .scenario("force_noise_std", 0.05)
+        .scenario("contact_threshold", 1.0)
+        .scenario("engage_samples", 2)
+        .vary_uniform("wall_stiffness", 6000.0, 60000.0)
+        .vary_uniform("stiffness_noise_std", 0.0, 1000.0)
+        .gains(SEED_GAINS)
+        .gains(UNIT_KP_GAINS)
+        .tolerance("ss_error_max_abs", 0.5)
+        .build()
 }
 
 /// The binary.

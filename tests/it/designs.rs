@@ -13,7 +13,7 @@ use forcesweep::study::sampling::{NOISE_STREAM, stream};
 use forcesweep::study::{NoProgress, Plan, Study, run_one, run_range};
 use proptest::prelude::*;
 
-use crate::common::{run_in, study_file, text};
+use crate::common::{StudyText, UNIT_KP_GAINS, run_in, study_file, text};
 
 fn metric(s: &Scenario, g: &Gains, name: &str) -> f64 {
     let o = simulate_scenario(s, g, stream(1, NOISE_STREAM), None);
@@ -124,45 +124,8 @@ fn a_seeking_run_that_engages_before_seek_start_is_the_run_without_seeking() {
     }
 }
 
-/// A study whose runs alternate designs, with and without seeking, a link
-/// short enough that seeking matters, and every kind of uncertainty.
-fn mixed_study(points: u32) -> String {
-    format!(
-        r#"
-[study]
-name = "mixed"
-seed = 5
-runs = {points}
-
-[scenario]
-duration = 3.0
-ss_window = 0.5
-force_noise_std = 0.05
-contact_threshold = 1.0
-engage_samples = 2
-
-[vary.wall_stiffness]
-uniform = [6000.0, 60000.0]
-[vary.stiffness_noise_std]
-uniform = [0.0, 1000.0]
-[vary.a3]
-uniform = [0.997, 1.002]
-[vary.sensor_delay]
-values = [0, 2]
-[vary.force_filter_time_constant]
-uniform = [0.0, 0.01]
-[vary.m3]
-uniform = [0.8, 1.5]
-
-[[gains]]
-name = "unit-kp"
-position_omega_n = 50.0
-position_zeta = 1.0
-force_kp = 1.0
-force_ki = 5.0
-force_kd = 200.0
-
-[[gains]]
+/// An admittance gain set that seeks the wall from 0.8 s.
+const ADM_SEEK_GAINS: &str = r#"[[gains]]
 name = "adm"
 design = "admittance"
 position_omega_n = 50.0
@@ -171,8 +134,10 @@ admittance_mass = 20.0
 admittance_damping = 1000.0
 seek_speed = 0.01
 seek_start = 0.8
+"#;
 
-[[gains]]
+/// An impedance gain set that seeks the wall from 0.8 s.
+const IMP_SEEK_GAINS: &str = r#"[[gains]]
 name = "imp"
 design = "impedance"
 position_omega_n = 40.0
@@ -182,8 +147,10 @@ impedance_stiffness = 20.0
 impedance_damping = 700.0
 seek_speed = 0.01
 seek_start = 0.8
+"#;
 
-[[gains]]
+/// The unit-kp gains seeking the wall from 0.8 s.
+const UNIT_KP_SEEK_GAINS: &str = r#"[[gains]]
 name = "unit-kp-seek"
 position_omega_n = 50.0
 position_zeta = 1.0
@@ -192,11 +159,31 @@ force_ki = 5.0
 force_kd = 200.0
 seek_speed = 0.01
 seek_start = 0.8
+"#;
 
-[tolerance]
-ss_error_max_abs = 0.5
-"#
-    )
+/// A study whose runs alternate designs, with and without seeking, a link
+/// short enough that seeking matters, and every kind of uncertainty.
+fn mixed_study(points: u32) -> String {
+    StudyText::new("mixed")
+        .seed(5)
+        .runs(points)
+        .scenario("duration", 3.0)
+        .scenario("ss_window", 0.5)
+        .scenario("force_noise_std", 0.05)
+        .scenario("contact_threshold", 1.0)
+        .scenario("engage_samples", 2)
+        .vary_uniform("wall_stiffness", 6000.0, 60000.0)
+        .vary_uniform("stiffness_noise_std", 0.0, 1000.0)
+        .vary_uniform("a3", 0.997, 1.002)
+        .vary("sensor_delay", "values = [0, 2]")
+        .vary_uniform("force_filter_time_constant", 0.0, 0.01)
+        .vary_uniform("m3", 0.8, 1.5)
+        .gains(UNIT_KP_GAINS)
+        .gains(ADM_SEEK_GAINS)
+        .gains(IMP_SEEK_GAINS)
+        .gains(UNIT_KP_SEEK_GAINS)
+        .tolerance("ss_error_max_abs", 0.5)
+        .build()
 }
 
 #[test]
@@ -332,9 +319,12 @@ fn gains_from(d: Design, u: &[f64], seek: Option<(f64, f64)>) -> Gains {
 }
 
 fn study_with(g: &Gains) -> String {
-    let mut t = String::from("[study]\nname = \"p\"\nruns = 1\n\n[scenario]\nduration = 2.0\nss_window = 0.5\n\n");
-    t.push_str(&toml::to_string(&std::collections::BTreeMap::from([("gains", vec![g])])).unwrap());
-    t
+    StudyText::new("p")
+        .runs(1)
+        .scenario("duration", 2.0)
+        .scenario("ss_window", 0.5)
+        .gains(&toml::to_string(&std::collections::BTreeMap::from([("gains", vec![g])])).unwrap())
+        .build()
 }
 
 proptest! {

@@ -4,48 +4,34 @@
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use crate::common::{bin, run_in, study_file, text};
+use crate::common::{SEED_GAINS, StudyText, bin, run_in, study_file, text};
 
-/// A small tuning study (64 points, 16 training, 48 fresh, 30 candidates).
-fn tune_study(name: &str, tune_extra: &str) -> String {
-    format!(
-        r#"
-[study]
-name = "{name}"
-seed = 7
-runs = 64
-sampler = "lhs"
-
-[scenario]
-duration = 1.5
-ss_window = 0.5
-
-[vary.wall_stiffness]
-uniform = [6000.0, 60000.0]
-[vary.stiffness_noise_std]
-uniform = [0.0, 1000.0]
-
-[[gains]]
-name = "seed"
-position_omega_n = 50.0
-position_zeta = 1.0
-force_kp = 0.5
-force_ki = 0.5
-force_kd = 50.0
-
-[[gains]]
+/// An admittance gain set, a second design beside the seed gains.
+const ADM_GAINS: &str = r#"[[gains]]
 name = "adm"
 design = "admittance"
 position_omega_n = 50.0
 position_zeta = 1.0
 admittance_mass = 20.0
 admittance_damping = 1000.0
+"#;
 
-[tolerance]
-ss_error_max_abs = 0.5
-contact_losses = 0
-
-[tune]
+/// A small tuning study (64 points, 16 training, 48 fresh, 30 candidates).
+fn tune_study(name: &str, tune_extra: &str) -> String {
+    StudyText::new(name)
+        .seed(7)
+        .runs(64)
+        .sampler("lhs")
+        .scenario("duration", 1.5)
+        .scenario("ss_window", 0.5)
+        .vary_uniform("wall_stiffness", 6000.0, 60000.0)
+        .vary_uniform("stiffness_noise_std", 0.0, 1000.0)
+        .gains(SEED_GAINS)
+        .gains(ADM_GAINS)
+        .tolerance("ss_error_max_abs", 0.5)
+        .tolerance("contact_losses", 0)
+        .table(&format!(
+            r#"[tune]
 start = "seed"
 budget = 30
 train = 16
@@ -55,7 +41,8 @@ validate = 48
 force_kp = [0.0, 3.0]
 force_ki = {{ log_uniform = [0.1, 20.0] }}
 "#
-    )
+        ))
+        .build()
 }
 
 #[test]
