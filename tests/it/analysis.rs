@@ -5,36 +5,28 @@ use forcesweep::commands::{RunOptions, analyze, run};
 use forcesweep::output::read_parquet;
 use forcesweep::study::{NoProgress, Plan, Study, run_one, run_range};
 
-use crate::common::{SEED_GAINS, UNIT_KP_GAINS, run_in, study_file, text};
+use crate::common::{SEED_GAINS, StudyText, UNIT_KP_GAINS, run_in, study_file, text};
 
 /// A saltelli study of 16 base points over three parameters; one of them,
 /// `joint_error_skip`, moves only the joint-error metrics, so it cannot
 /// change `ss_error_max_abs`, `contact_losses` or `pass`.
 fn saltelli(extra: &str) -> String {
-    format!(
-        r#"
-[study]
-name = "salt"
-seed = 9
-runs = 16
-sampler = "saltelli"
-[scenario]
-duration = 2.0
-ss_window = 0.5
-force_noise_std = 0.05
-[vary.wall_stiffness]
-uniform = [6000.0, 60000.0]
-[vary.stiffness_noise_std]
-uniform = [0.0, 1000.0]
-[vary.joint_error_skip]
-uniform = [0.2, 0.6]
-{SEED_GAINS}
-{UNIT_KP_GAINS}
-[tolerance]
-ss_error_max_abs = 0.5
-contact_losses = 0
-{extra}"#
-    )
+    StudyText::new("salt")
+        .seed(9)
+        .runs(16)
+        .sampler("saltelli")
+        .scenario("duration", 2.0)
+        .scenario("ss_window", 0.5)
+        .scenario("force_noise_std", 0.05)
+        .vary_uniform("wall_stiffness", 6000.0, 60000.0)
+        .vary_uniform("stiffness_noise_std", 0.0, 1000.0)
+        .vary_uniform("joint_error_skip", 0.2, 0.6)
+        .gains(SEED_GAINS)
+        .gains(UNIT_KP_GAINS)
+        .tolerance("ss_error_max_abs", 0.5)
+        .tolerance("contact_losses", 0)
+        .table(extra)
+        .build()
 }
 
 #[test]

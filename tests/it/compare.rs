@@ -7,29 +7,21 @@ use forcesweep::output::read_parquet;
 use forcesweep::study::Study;
 use polars::prelude::DataType;
 
-use crate::common::{SEED_GAINS, UNIT_KP_GAINS, run_in, small_study, study_file, text};
+use crate::common::{SEED_GAINS, StudyText, UNIT_KP_GAINS, run_in, small_study, study_file, text};
 
 /// A study over soft-to-medium walls, where the seed gains often miss ±0.5 N.
 fn soft_study(name: &str, seed: u64, gains: &str) -> String {
-    format!(
-        r#"
-[study]
-name = "{name}"
-seed = {seed}
-runs = 16
-sampler = "lhs"
-[scenario]
-duration = 2.0
-ss_window = 0.5
-[vary.wall_stiffness]
-uniform = [6000.0, 20000.0]
-[vary.stiffness_noise_std]
-uniform = [0.0, 1000.0]
-{gains}
-[tolerance]
-ss_error_max_abs = 0.5
-"#
-    )
+    StudyText::new(name)
+        .seed(seed)
+        .runs(16)
+        .sampler("lhs")
+        .scenario("duration", 2.0)
+        .scenario("ss_window", 0.5)
+        .vary_uniform("wall_stiffness", 6000.0, 20000.0)
+        .vary_uniform("stiffness_noise_std", 0.0, 1000.0)
+        .gains(gains)
+        .tolerance("ss_error_max_abs", 0.5)
+        .build()
 }
 
 /// Exact two-sided binomial (p = 1/2) tail, in integers: 2 Σ_{k ≤ min} C(n, k) / 2^n.

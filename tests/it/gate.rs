@@ -2,27 +2,22 @@
 
 use forcesweep::commands::{CheckOptions, RunOptions, check, rerun, run};
 
-use crate::common::{root, run_in, small_study, study_file, text};
+use crate::common::{StudyText, root, run_in, small_study, study_file, text};
 
 /// The seed gains (the default gain set) on soft walls miss ±0.5 N
 /// (MODEL.md): `check` must fail and name the runs.
 #[test]
 fn a_study_known_to_fail_makes_check_exit_1_and_names_the_runs() {
     let dir = tempfile::tempdir().unwrap();
-    let soft = r#"
-[study]
-name = "soft"
-seed = 3
-runs = 6
-sampler = "lhs"
-[vary.wall_stiffness]
-uniform = [6000.0, 9000.0]
-[vary.stiffness_noise_std]
-uniform = [0.0, 1000.0]
-[tolerance]
-ss_error_max_abs = 0.5
-"#;
-    study_file(dir.path(), "soft.toml", soft);
+    let soft = StudyText::new("soft")
+        .seed(3)
+        .runs(6)
+        .sampler("lhs")
+        .vary_uniform("wall_stiffness", 6000.0, 9000.0)
+        .vary_uniform("stiffness_noise_std", 0.0, 1000.0)
+        .tolerance("ss_error_max_abs", 0.5)
+        .build();
+    study_file(dir.path(), "soft.toml", &soft);
     let out = run_in(dir.path(), &["check", "soft.toml", "--quiet", "--junit", "junit.xml", "--max-lines", "4"]);
     let t = text(&out);
     assert_eq!(out.status.code(), Some(1), "{t}");

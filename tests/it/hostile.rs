@@ -8,7 +8,7 @@ use std::process::Stdio;
 use forcesweep::study::Study;
 use proptest::prelude::*;
 
-use crate::common::{bin, run_in, small_study, study_file, text};
+use crate::common::{StudyText, bin, run_in, small_study, study_file, text};
 
 /// Each case: the study text, the key the message must name, and a part of
 /// the reason.
@@ -138,19 +138,15 @@ fn zero_bounds_read_plainly_in_failures() {
     let dir = tempfile::tempdir().unwrap();
     // Past its stability limit (T_c = 11.5 ms on the stiffest wall) the seed
     // gains chatter against the wall: contact is lost many times.
-    let body = r#"
-[study]
-name = "zero"
-runs = 2
-[scenario]
-duration = 3.0
-ss_window = 1.0
-control_period = 0.0115
-wall_stiffness = 60000.0
-[tolerance]
-contact_losses = 0
-"#;
-    study_file(dir.path(), "z.toml", body);
+    let body = StudyText::new("zero")
+        .runs(2)
+        .scenario("duration", 3.0)
+        .scenario("ss_window", 1.0)
+        .scenario("control_period", 0.0115)
+        .scenario("wall_stiffness", 60000.0)
+        .tolerance("contact_losses", 0)
+        .build();
+    study_file(dir.path(), "z.toml", &body);
     let o = run_in(dir.path(), &["check", "z.toml", "--out", "r", "--quiet"]);
     let t = text(&o);
     assert_eq!(o.status.code(), Some(1), "{t}");
@@ -255,16 +251,14 @@ proptest! {
 
 /// A small study varying `param` over `dist` (TOML), with a tolerance.
 fn varying(param: &str, dist: &str) -> String {
-    let mut scenario = String::new();
+    let mut s = StudyText::new("v").seed(3).runs(4);
     if param != "duration" {
-        scenario.push_str("duration = 2.0\n");
+        s = s.scenario("duration", 2.0);
     }
     if param != "ss_window" {
-        scenario.push_str("ss_window = 0.5\n");
+        s = s.scenario("ss_window", 0.5);
     }
-    format!(
-        "[study]\nname = \"v\"\nseed = 3\nruns = 4\n\n[scenario]\n{scenario}\n[vary.{param}]\n{dist}\n\n[tolerance]\nss_error_max_abs = 0.5\ncontact_losses = 0\n"
-    )
+    s.vary(param, dist).tolerance("ss_error_max_abs", 0.5).tolerance("contact_losses", 0).build()
 }
 
 #[test]
@@ -300,11 +294,15 @@ fn every_parameter_can_be_varied_under_a_tolerance_and_reported() {
 fn the_second_hostile_tests_bad_numbers_are_refused_with_the_limit() {
     let dir = tempfile::tempdir().unwrap();
     let salt = |runs: u32| {
-        format!(
-            "[study]\nname = \"s\"\nruns = {runs}\nsampler = \"saltelli\"\n[scenario]\nduration = 2.0\nss_window = 0.5\n\
-             [vary.wall_stiffness]\nuniform = [6000.0, 60000.0]\n[vary.stiffness_noise_std]\nuniform = [0.0, 1000.0]\n\
-             [tolerance]\nss_error_max_abs = 0.5\n"
-        )
+        StudyText::new("s")
+            .runs(runs)
+            .sampler("saltelli")
+            .scenario("duration", 2.0)
+            .scenario("ss_window", 0.5)
+            .vary_uniform("wall_stiffness", 6000.0, 60000.0)
+            .vary_uniform("stiffness_noise_std", 0.0, 1000.0)
+            .tolerance("ss_error_max_abs", 0.5)
+            .build()
     };
     let cases: Vec<(String, &str, &str)> = vec![
         (salt(1), "study.runs", "at least 16"),

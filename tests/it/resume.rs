@@ -9,37 +9,26 @@ use forcesweep::output::chunks::CHUNK_RUNS;
 use forcesweep::output::{runs_frame, write_parquet_file};
 use forcesweep::study::{NoProgress, Plan, Study, run_range};
 
-use crate::common::{SEED_GAINS, UNIT_KP_GAINS, bin, run_in, same_tables, study_file, text};
+use crate::common::{SEED_GAINS, StudyText, UNIT_KP_GAINS, bin, run_in, same_tables, study_file, text};
 
 /// A study of `points` × 2 gain sets short runs over two random parameters.
 fn short_study(name: &str, points: u64) -> String {
-    format!(
-        r#"
-[study]
-name = "{name}"
-seed = 5
-runs = {points}
-sampler = "lhs"
-
-[scenario]
-duration = 0.3
-joint_error_skip = 0.1
-ss_window = 0.1
-force_noise_std = 0.05
-contact_threshold = 1.0
-engage_samples = 2
-
-[vary.wall_stiffness]
-uniform = [6000.0, 60000.0]
-[vary.stiffness_noise_std]
-uniform = [0.0, 1000.0]
-
-{SEED_GAINS}
-{UNIT_KP_GAINS}
-[tolerance]
-ss_error_max_abs = 0.5
-"#
-    )
+    StudyText::new(name)
+        .seed(5)
+        .runs(points)
+        .sampler("lhs")
+        .scenario("duration", 0.3)
+        .scenario("joint_error_skip", 0.1)
+        .scenario("ss_window", 0.1)
+        .scenario("force_noise_std", 0.05)
+        .scenario("contact_threshold", 1.0)
+        .scenario("engage_samples", 2)
+        .vary_uniform("wall_stiffness", 6000.0, 60000.0)
+        .vary_uniform("stiffness_noise_std", 0.0, 1000.0)
+        .gains(SEED_GAINS)
+        .gains(UNIT_KP_GAINS)
+        .tolerance("ss_error_max_abs", 0.5)
+        .build()
 }
 
 fn spawn(dir: &Path, args: &[&str]) -> Child {

@@ -7,7 +7,7 @@ use forcesweep::output::read_parquet;
 use forcesweep::study::{Plan, Study};
 use polars::prelude::{CompatLevel, DataType, SchemaExt};
 
-use crate::common::{SEED_GAINS, UNIT_KP_GAINS, root, run_in, small_study, study_file, text};
+use crate::common::{SEED_GAINS, StudyText, UNIT_KP_GAINS, root, run_in, small_study, study_file, text};
 
 fn opts(out: &Path, threads: usize) -> RunOptions {
     RunOptions { out: Some(out.to_path_buf()), threads, no_report: true, quiet: true, ..RunOptions::default() }
@@ -70,16 +70,12 @@ fn lhs_puts_one_point_in_every_stratum() {
 
 #[test]
 fn grid_is_the_full_factorial() {
-    let text = r#"
-[study]
-name = "g"
-sampler = "grid"
-[vary.wall_stiffness]
-values = [6000.0, 30000.0, 60000.0]
-[vary.control_period]
-values = [0.001, 0.002]
-"#;
-    let study = Study::parse(text, "g.toml").unwrap();
+    let text = StudyText::new("g")
+        .sampler("grid")
+        .vary("wall_stiffness", "values = [6000.0, 30000.0, 60000.0]")
+        .vary("control_period", "values = [0.001, 0.002]")
+        .build();
+    let study = Study::parse(&text, "g.toml").unwrap();
     assert_eq!(study.points, 6);
     let plan = Plan::new(&study);
     let mut cells: Vec<(u64, u64)> = (0..6)
@@ -272,18 +268,14 @@ fn table_schemas_match_the_snapshot() {
 #[test]
 fn diverged_runs_are_rows_with_null_metrics() {
     let dir = tempfile::tempdir().unwrap();
-    let text = r#"
-[study]
-name = "div"
-sampler = "grid"
-[scenario]
-duration = 3.0
-ss_window = 1.0
-wall_stiffness = 60000.0
-[vary.control_period]
-values = [0.001, 0.05]
-"#;
-    let study = study_file(dir.path(), "d.toml", text);
+    let text = StudyText::new("div")
+        .sampler("grid")
+        .scenario("duration", 3.0)
+        .scenario("ss_window", 1.0)
+        .scenario("wall_stiffness", 60000.0)
+        .vary("control_period", "values = [0.001, 0.05]")
+        .build();
+    let study = study_file(dir.path(), "d.toml", &text);
     let out = dir.path().join("d");
     run(&study, &opts(&out, 2)).unwrap();
     let df = read_parquet(&out.join("runs.parquet")).unwrap();
@@ -307,22 +299,16 @@ values = [0.001, 0.05]
 /// batch path still equals the scalar path run by run.
 #[test]
 fn studies_that_vary_the_trajectory_reproduce_run_by_run() {
-    let text = format!(
-        r#"
-[study]
-name = "traj"
-seed = 5
-runs = 5
-[scenario]
-duration = 2.0
-ss_window = 0.5
-[vary.a3]
-normal = {{ mean = 1.0, std = 0.05, min = 0.9, max = 1.1 }}
-[vary.desired_force]
-values = [30.0, 40.0]
-{SEED_GAINS}
-{UNIT_KP_GAINS}"#
-    );
+    let text = StudyText::new("traj")
+        .seed(5)
+        .runs(5)
+        .scenario("duration", 2.0)
+        .scenario("ss_window", 0.5)
+        .vary("a3", "normal = { mean = 1.0, std = 0.05, min = 0.9, max = 1.1 }")
+        .vary("desired_force", "values = [30.0, 40.0]")
+        .gains(SEED_GAINS)
+        .gains(UNIT_KP_GAINS)
+        .build();
     let study = Study::parse(&text, "traj.toml").unwrap();
     assert!(study.trajectory_varies());
     let plan = Plan::new(&study);
