@@ -5,7 +5,7 @@
 //! what its key takes.
 //!
 //! A raw struct's keys are checked against the file's before it is
-//! deserialized, so an unknown key is refused with our own message (the
+//! deserialized, so an unknown key is refused with this module's message (the
 //! closest known key, and the list of them) rather than serde's; the
 //! struct's `deny_unknown_fields` only guards that the list and the fields
 //! agree. Values stay [`Value`]s because each key's refusal has its own
