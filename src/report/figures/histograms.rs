@@ -1,0 +1,83 @@
+//! Histograms of the response metrics of one gain set, the tolerance drawn in.
+
+use super::*;
+
+fn hist_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    label: &str,
+    values: &[f64],
+    missing: usize,
+    bound: Option<f64>,
+) -> Drawn {
+    if values.is_empty() {
+        return message(area, label, &format!("no values ({missing} runs without one)"));
+    }
+    let (lo, hi) = span(values.iter().copied(), bound);
+    let bins = ((values.len() as f64).sqrt() as usize).clamp(10, 40);
+    let w = (hi - lo) / bins as f64;
+    let mut counts = vec![0u32; bins];
+    for v in values {
+        counts[(((v - lo) / w) as usize).min(bins - 1)] += 1;
+    }
+    let top = *counts.iter().max().unwrap_or(&1) as f64 * 1.12;
+    let caption = if missing > 0 { format!("{label}  ({missing} runs without a value)") } else { label.to_string() };
+    let mut chart = frame(area, &caption, false, true, axis(lo, hi, label), axis(0.0, top, "runs"))?;
+    chart
+        .draw_series(counts.iter().enumerate().map(|(i, &c)| {
+            let x0 = lo + i as f64 * w;
+            Rectangle::new([(x0, 0.0), (x0 + w, c as f64)], RGBColor(70, 110, 180).mix(0.8).filled())
+        }))
+        .map_err(e)?;
+    if let Some(b) = bound {
+        chart
+            .draw_series(LineSeries::new([(b, 0.0), (b, top)], RED.stroke_width(3)))
+            .map_err(e)?
+            .label(format!("tolerance {b}"))
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(3)));
+        legend(&mut chart, SeriesLabelPosition::MiddleRight, 14)?;
+    }
+    Ok(())
+}
+
+fn values_of(runs: &Runs, idx: &[usize], metric: Metric) -> (Vec<f64>, usize) {
+    let col = runs.metric(metric);
+    let v: Vec<f64> = idx.iter().filter_map(|&i| col[i]).collect();
+    let missing = idx.len() - v.len();
+    (v, missing)
+}
+
+/// Histograms of the response metrics of gain set `gain`, tolerance drawn in.
+pub fn histograms<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    runs: &Runs,
+    idx: &[usize],
+    bounds: &BTreeMap<Metric, f64>,
+    gain: &str,
+) -> Drawn {
+    root.fill(&WHITE).map_err(e)?;
+    let diverged = idx.iter().filter(|&&i| runs.diverged[i]).count();
+    let passed = idx.iter().filter(|&&i| runs.pass[i]).count();
+    let (shown, untouched) = touching(runs, idx);
+    let title = format!(
+        "gain set {gain}: {} runs, {passed} pass, {diverged} diverged{}",
+        idx.len(),
+        untouched_note(untouched, shown.len())
+    );
+    let area = root.titled(&title, (FONT, 26)).map_err(e)?;
+    let panels = area.split_evenly((2, 3));
+    for (p, (m, label)) in panels.iter().zip(PLOTTED) {
+        let (v, missing) = values_of(runs, &shown, m);
+        hist_panel(p, label, &v, missing, bounds.get(&m).copied())?;
+    }
+    text_block(
+        &panels[5],
+        &[
+            "Histograms over the runs of this gain set",
+            "that touched the wall.",
+            "Red line: the study's tolerance on the metric.",
+            "Runs without a value: diverged, never reached",
+            "90 % of F_d (rise) or never stayed in the band",
+            "(settling).",
+        ],
+    )
+}

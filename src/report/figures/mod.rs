@@ -1,0 +1,244 @@
+//! The figures, each drawn on any plotters backend (PNG and SVG), one file
+//! per figure kind beside the shared frame, axes, colours and legends here.
+
+use std::collections::BTreeMap;
+
+use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
+use plotters::prelude::*;
+
+use super::{PLOTTED, Runs, Shown};
+use crate::analysis::bins::{bin_of, data_edges};
+use crate::metrics::Metric;
+use crate::model::Scenario;
+
+mod failure_box;
+mod heatmap;
+mod histograms;
+mod progress;
+mod scatter;
+mod sobol;
+mod traces;
+
+pub use failure_box::{BoxView, failure_box};
+pub use heatmap::{HeatAxes, heatmap};
+pub use histograms::histograms;
+pub use progress::{search_progress, tune_progress};
+pub use scatter::scatter;
+pub use sobol::sobol_bars;
+pub use traces::{TraceContext, traces};
+
+type Drawn = Result<(), String>;
+
+pub(super) fn e<E: std::fmt::Debug>(x: E) -> String {
+    format!("{x:?}")
+}
+
+pub(super) const FONT: &str = "sans-serif";
+
+/// Draws the series legend of `chart` at `pos` in the report's one style:
+/// `size`-point labels on a white, bordered box.
+pub(super) fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    pos: SeriesLabelPosition,
+    size: u32,
+) -> Drawn {
+    chart
+        .configure_series_labels()
+        .position(pos)
+        .label_font((FONT, size))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(e)
+}
+
+/// Tick labels for an axis spanning `[lo, hi]`: as many decimals as the tick
+/// spacing needs, thousands as `k`, and an exact `0`.
+fn ticker(lo: f64, hi: f64) -> impl Fn(&f64) -> String {
+    let step = ((hi - lo) / 6.0).abs().max(1e-300);
+    move |v: &f64| {
+        if v.abs() < step * 1e-6 {
+            return "0".into();
+        }
+        if v.abs() >= 1e4 && step >= 100.0 {
+            let dec = (-(step / 1e3).log10().floor()).max(0.0) as usize;
+            return format!("{:.dec$}k", v / 1e3);
+        }
+        if v.abs() < 1e-3 && step < 1e-4 {
+            return format!("{v:.1e}");
+        }
+        let dec = (-step.log10().floor()).clamp(0.0, 8.0) as usize;
+        format!("{v:.dec$}")
+    }
+}
+
+/// `[lo, hi]` of `values` (and `extra`), padded so it is never empty.
+pub(super) fn span(values: impl Iterator<Item = f64>, extra: Option<f64>) -> (f64, f64) {
+    let (mut lo, mut hi) =
+        values.chain(extra).fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    if hi - lo < 1e-12 * (1.0 + lo.abs()) {
+        let pad = 0.05 * lo.abs().max(1e-6);
+        lo -= pad;
+        hi += pad;
+    }
+    let pad = 0.03 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+/// One axis of a chart: its range and its label (with unit).
+pub(super) struct Axis<'a> {
+    lo: f64,
+    hi: f64,
+    desc: &'a str,
+}
+
+pub(super) fn axis(lo: f64, hi: f64, desc: &str) -> Axis<'_> {
+    Axis { lo, hi, desc }
+}
+
+pub(super) type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A captioned chart on `area` with labelled axes, tick labels fitted to the
+/// ranges, and a grid unless `grid` is false; `small` for the three-up panels.
+pub(super) fn frame<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    caption: &str,
+    small: bool,
+    grid: bool,
+    x: Axis,
+    y: Axis,
+) -> Result<Chart<'a, DB>, String> {
+    let (cap, label, desc, margin) = if small { (17, 13, 15, 10) } else { (19, 14, 16, 14) };
+    let mut c = ChartBuilder::on(area)
+        .margin(margin)
+        .caption(caption, (FONT, cap))
+        .x_label_area_size(48)
+        .y_label_area_size(if small { 62 } else { 78 })
+        .build_cartesian_2d(x.lo..x.hi, y.lo..y.hi)
+        .map_err(e)?;
+    let (fx, fy) = (ticker(x.lo, x.hi), ticker(y.lo, y.hi));
+    let mut mesh = c.configure_mesh();
+    if !grid {
+        mesh.disable_mesh();
+    }
+    mesh.x_desc(x.desc)
+        .y_desc(y.desc)
+        .x_labels(6)
+        .y_labels(6)
+        .x_label_formatter(&fx)
+        .y_label_formatter(&fy)
+        .label_style((FONT, label))
+        .axis_desc_style((FONT, desc))
+        .draw()
+        .map_err(e)?;
+    Ok(c)
+}
+
+/// Colour of a noise level `f ∈ [0, 1]`: blue (low) to red (high).
+fn noise_colour(f: f64) -> HSLColor {
+    HSLColor(0.66 * (1.0 - f.clamp(0.0, 1.0)), 0.85, 0.45)
+}
+
+/// Colour of a goodness `f ∈ [0, 1]`: red (0) to green (1).
+/// Viridis (matplotlib's perceptually uniform map) at `f ∈ [0, 1]`, by
+/// linear interpolation between nine of its colours: dark violet at 0,
+/// yellow at 1, readable in grey and by colour-blind eyes.
+fn viridis(f: f64) -> RGBColor {
+    const STOPS: [(u8, u8, u8); 9] = [
+        (68, 1, 84),
+        (71, 45, 123),
+        (59, 82, 139),
+        (44, 114, 142),
+        (33, 145, 140),
+        (40, 174, 128),
+        (94, 201, 98),
+        (173, 220, 48),
+        (253, 231, 37),
+    ];
+    let x = if f.is_finite() { f.clamp(0.0, 1.0) } else { 0.0 } * 8.0;
+    let i = (x.floor() as usize).min(7);
+    let t = x - i as f64;
+    let mix = |a: u8, b: u8| (a as f64 + t * (b as f64 - a as f64)).round() as u8;
+    let (a, b) = (STOPS[i], STOPS[i + 1]);
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+/// Black or white, whichever reads on `c`.
+fn ink_on(c: RGBColor) -> RGBColor {
+    let lum = 0.299 * c.0 as f64 + 0.587 * c.1 as f64 + 0.114 * c.2 as f64;
+    if lum > 128.0 { BLACK } else { WHITE }
+}
+
+/// A vertical colour bar of [`viridis`] from `lo` (bottom) to `hi` (top);
+/// `reversed`, yellow at `lo` (as for an error, where small is good).
+fn colour_bar<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    lo: f64,
+    hi: f64,
+    label: &str,
+    reversed: bool,
+) -> Drawn {
+    let mut chart = ChartBuilder::on(area)
+        .margin_top(40)
+        .margin_bottom(60)
+        .margin_right(10)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..1.0, lo..hi)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .disable_y_mesh()
+        .disable_x_axis()
+        .y_desc(label)
+        .label_style((FONT, 13))
+        .y_label_formatter(&ticker(lo, hi))
+        .draw()
+        .map_err(e)?;
+    let steps = 64;
+    chart
+        .draw_series((0..steps).map(|s| {
+            let (a, b) = (s as f64 / steps as f64, (s + 1) as f64 / steps as f64);
+            let f = (a + b) / 2.0;
+            let colour = viridis(if reversed { 1.0 - f } else { f });
+            Rectangle::new([(0.0, lo + a * (hi - lo)), (1.0, lo + b * (hi - lo))], colour.filled())
+        }))
+        .map_err(e)?;
+    Ok(())
+}
+
+/// Lines of explanatory text in a panel.
+fn text_block<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, lines: &[&str]) -> Drawn {
+    for (i, l) in lines.iter().enumerate() {
+        area.draw(&Text::new(*l, (30, 60 + 26 * i as i32), (FONT, 17).into_font())).map_err(e)?;
+    }
+    Ok(())
+}
+
+pub(super) fn message<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, text: &str) -> Drawn {
+    area.draw(&Text::new(title.to_string(), (20, 20), (FONT, 20).into_font())).map_err(e)?;
+    area.draw(&Text::new(text.to_string(), (20, 50), (FONT, 16).into_font())).map_err(e)?;
+    Ok(())
+}
+
+/// The runs of `idx` that touched the wall, and how many did not (their
+/// force errors are `F_d` itself and would flood the figures).
+fn touching(runs: &Runs, idx: &[usize]) -> (Vec<usize>, usize) {
+    let contact = runs.metric(Metric::ContactTime);
+    let shown: Vec<usize> = idx.iter().copied().filter(|&i| contact[i].is_some() || runs.diverged[i]).collect();
+    let untouched = idx.len() - shown.len();
+    (shown, untouched)
+}
+
+/// `; 4316 never touched the wall (not shown)`, or nothing.
+fn untouched_note(untouched: usize, shown: usize) -> String {
+    if untouched == 0 {
+        String::new()
+    } else {
+        format!("; {shown} that touched the wall shown, {untouched} that never did left out")
+    }
+}
