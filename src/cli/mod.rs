@@ -510,11 +510,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
                 force: f.force,
             };
             let r = commands::search(&a.study, &opts)?;
-            if f.json {
-                emit(&(serde_json::to_string_pretty(&r.json).map_err(anyhow::Error::from)? + "\n"));
-            } else {
-                emit(&r.text);
-            }
+            emit_summary(f.json, &r.json, &r.text)?;
             Ok(ExitStatus::Success)
         }
         Command::Tune(a) => {
@@ -530,11 +526,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
                 force: f.force,
             };
             let r = commands::tune_study(&a.study, &opts)?;
-            if f.json {
-                emit(&(serde_json::to_string_pretty(&r.json).map_err(anyhow::Error::from)? + "\n"));
-            } else {
-                emit(&r.text);
-            }
+            emit_summary(f.json, &r.json, &r.text)?;
             Ok(ExitStatus::Success)
         }
         Command::Merge { dir, no_report, report_dir } => {
@@ -543,6 +535,16 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
             Ok(ExitStatus::Success)
         }
     }
+}
+
+/// Prints a command's summary: its JSON with `--json`, else its text.
+fn emit_summary(json: bool, value: &serde_json::Value, text: &str) -> anyhow::Result<()> {
+    if json {
+        emit(&(serde_json::to_string_pretty(value)? + "\n"));
+    } else {
+        emit(text);
+    }
+    Ok(())
 }
 
 /// Parses the command line and runs it; maps errors to exit codes

@@ -135,7 +135,7 @@ fn parse_dist(cx: &Ctx, path: &str, t: &Table, kind: ParamKind) -> Result<Dist, 
 }
 
 /// `[low, high]` at `key`: two numbers, low below high, their difference finite.
-fn range(cx: &Ctx, key: &str, v: &Value) -> Result<[f64; 2], StudyError> {
+pub(super) fn range(cx: &Ctx, key: &str, v: &Value) -> Result<[f64; 2], StudyError> {
     let v = cx.numbers(key, v)?;
     let Ok([a, b]) = <[f64; 2]>::try_from(v) else {
         return cx.err(key, "expected [low, high]");

@@ -7,10 +7,10 @@ use serde::Serialize;
 use toml::{Table, Value};
 
 use super::config::{MIN_BUDGET_PER_DIM, Study, StudyError};
+use super::dist::range;
 use super::raw::{Ctx, RawTune, did_you_mean};
 use super::settings::MAX_SEARCH_BUDGET;
 use crate::control::{GainRule, Gains, gain_field};
-use crate::model::short;
 
 /// The range a tuned gain field is searched over.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -95,26 +95,6 @@ fn count(cx: &Ctx, key: &str, v: &Value) -> Result<u64, StudyError> {
     }
 }
 
-/// `v` at `key` as `[low, high]`: two numbers, low below high, their
-/// difference finite.
-fn pair(cx: &Ctx, key: &str, v: &Value) -> Result<[f64; 2], StudyError> {
-    let Some(arr) = v.as_array() else {
-        return cx.err(key, format!("expected [low, high], found {}", v.type_str()));
-    };
-    let vals: Vec<f64> =
-        arr.iter().enumerate().map(|(i, x)| cx.number(&format!("{key}[{i}]"), x)).collect::<Result<_, _>>()?;
-    let Ok([a, b]) = <[f64; 2]>::try_from(vals) else {
-        return cx.err(key, "expected [low, high]");
-    };
-    if a >= b {
-        return cx.err(key, format!("empty or inverted range [{}, {}]: low must be < high", short(a), short(b)));
-    }
-    if !(b - a).is_finite() {
-        return cx.err(key, format!("the range [{}, {}] is wider than a number can hold", short(a), short(b)));
-    }
-    Ok([a, b])
-}
-
 /// Validates the `[tune]` table `v` of `study` (already validated without
 /// it). Every refusal names the key (`tune.…`) and the reason.
 pub(super) fn parse_tune(cx: &Ctx, v: Value, study: &Study) -> Result<TuneSettings, StudyError> {
@@ -166,12 +146,12 @@ pub(super) fn parse_tune(cx: &Ctx, v: Value, study: &Study) -> Result<TuneSettin
             return cx.err(key, reason);
         }
         let range = match rv {
-            Value::Array(_) => GainRange::Linear(pair(cx, &key, rv)?),
+            Value::Array(_) => GainRange::Linear(range(cx, &key, rv)?),
             Value::Table(lt) => {
                 if lt.len() != 1 || !lt.contains_key("log_uniform") {
                     return cx.err(key, "expected [low, high] or { log_uniform = [low, high] }");
                 }
-                let [a, b] = pair(cx, &format!("{key}.log_uniform"), &lt["log_uniform"])?;
+                let [a, b] = range(cx, &format!("{key}.log_uniform"), &lt["log_uniform"])?;
                 if a <= 0.0 {
                     return cx.err(format!("{key}.log_uniform"), "log_uniform needs 0 < low");
                 }
