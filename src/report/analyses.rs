@@ -105,26 +105,26 @@ fn failing_runs(results: &Path, study: &Study) -> Result<Vec<(String, u64)>> {
 /// rank factors: below it the variance is a handful of runs.
 const MIN_FAILURES_TO_RANK: u64 = 20;
 
-/// Why the top factor's indices cannot be trusted, if they cannot: an
-/// interval wider than its estimate, a negative S1 or an ST above 1.
-fn untrusted(s1: [Option<f64>; 3], st: [Option<f64>; 3]) -> Option<String> {
-    let width = |v: [Option<f64>; 3]| match v {
-        [Some(x), Some(lo), Some(hi)] => Some((x, hi - lo)),
-        _ => None,
-    };
+/// Why an index `[estimate, lo, hi]` cannot be trusted, if it cannot: an
+/// interval wider than the estimate, a negative estimate, or one above 100 %.
+fn untrusted(name: &str, v: [Option<f64>; 3]) -> Option<String> {
+    let [Some(x), lo, hi] = v else { return None };
     let mut why = Vec::new();
-    if let Some((x, w)) = width(st).filter(|(x, w)| w > x) {
+    if let (Some(lo), Some(hi)) = (lo, hi)
+        && hi - lo > x.abs()
+    {
         why.push(format!(
-            "its ST interval ({} points wide) is wider than its estimate ({} %)",
-            pct(Some(w)),
+            "its {name} interval [{}, {}] is wider than the estimate {} %",
+            pct(Some(lo)),
+            pct(Some(hi)),
             pct(Some(x))
         ));
     }
-    if s1[0].is_some_and(|x| x < -0.02) {
-        why.push(format!("its S1 is negative ({} %)", pct(s1[0])));
+    if x < -0.02 {
+        why.push(format!("its {name} is negative ({} %)", pct(Some(x))));
     }
-    if st[0].is_some_and(|x| x > 1.02) {
-        why.push(format!("its ST is above 100 % ({} %)", pct(st[0])));
+    if x > 1.02 {
+        why.push(format!("its {name} is above 100 % ({} %)", pct(Some(x))));
     }
     (!why.is_empty()).then(|| why.join(", "))
 }
@@ -173,22 +173,35 @@ fn sensitivity(df: &DataFrame, study: &Study, failing: &[(String, u64)], tmp: &P
                     "pass: too few failures to rank ({fails} failing runs; the indices of a 0/1 output need at least \
                      {MIN_FAILURES_TO_RANK}){warn}."
                 ),
-                Some(i) if untrusted([s1[i], s1_lo[i], s1_hi[i]], [st[i], st_lo[i], st_hi[i]]).is_some() => format!(
-                    "{m}: not ranked: the largest index, {}'s, cannot be trusted ({}){warn}; more base points would \
-                     narrow it.",
-                    param[i],
-                    untrusted([s1[i], s1_lo[i], s1_hi[i]], [st[i], st_lo[i], st_hi[i]]).unwrap_or_default()
-                ),
-                Some(i) => format!(
-                    "{m}: {} explains {} % [{}, {}] of the variance alone, {} % [{}, {}] with interactions{warn}.",
-                    param[i],
-                    pct(s1[i]),
-                    pct(s1_lo[i]),
-                    pct(s1_hi[i]),
-                    pct(st[i]),
-                    pct(st_lo[i]),
-                    pct(st_hi[i])
-                ),
+                Some(i) => {
+                    let (s1v, stv) = ([s1[i], s1_lo[i], s1_hi[i]], [st[i], st_lo[i], st_hi[i]]);
+                    match (untrusted("ST", stv), untrusted("S1", s1v)) {
+                        (Some(why), _) => format!(
+                            "{m}: not ranked: the largest index, {}'s, cannot be trusted ({why}){warn}; more base \
+                             points would narrow it.",
+                            param[i]
+                        ),
+                        (None, Some(why)) => format!(
+                            "{m}: {} explains {} % [{}, {}] of the variance with its interactions; its share alone \
+                             cannot be told ({why}){warn}.",
+                            param[i],
+                            pct(st[i]),
+                            pct(st_lo[i]),
+                            pct(st_hi[i])
+                        ),
+                        (None, None) => format!(
+                            "{m}: {} explains {} % [{}, {}] of the variance alone, {} % [{}, {}] with \
+                             interactions{warn}.",
+                            param[i],
+                            pct(s1[i]),
+                            pct(s1_lo[i]),
+                            pct(s1_hi[i]),
+                            pct(st[i]),
+                            pct(st_lo[i]),
+                            pct(st_hi[i])
+                        ),
+                    }
+                }
             });
             let ci = |v: [Option<f64>; 3]| format!("{} [{}, {}]", pct(v[0]), pct(v[1]), pct(v[2]));
             for &i in &rows {
@@ -596,4 +609,19 @@ pub(super) fn parameter_values(results: &Path, p: &str) -> Result<Vec<f64>> {
     let df =
         read_columns(&path, &[col.as_str()]).map_err(|source| ReportError::Table { path: path.clone(), source })?;
     Ok(floats(&df, &col)?.into_iter().map(|v| v.unwrap_or(f64::NAN)).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_index_is_untrusted_when_its_interval_outgrows_it_or_it_leaves_zero_to_one() {
+        assert_eq!(untrusted("S1", [Some(0.38), Some(0.26), Some(0.51)]), None);
+        let wide = untrusted("S1", [Some(0.06), Some(-0.73), Some(0.67)]).unwrap();
+        assert!(wide.contains("S1 interval [-73, 67] is wider than the estimate 6 %"), "{wide}");
+        assert!(untrusted("S1", [Some(-0.1), Some(-0.12), Some(-0.08)]).unwrap().contains("negative"));
+        assert!(untrusted("ST", [Some(1.2), Some(1.1), Some(1.3)]).unwrap().contains("above 100 %"));
+        assert_eq!(untrusted("ST", [None, None, None]), None);
+    }
 }
