@@ -113,16 +113,8 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
                     given
                 }
             };
-            let g = study.gains.len() as u64;
-            let rows = read_rows(dir, &study)?
-                .into_iter()
-                .map(|t| {
-                    let gain = (t.run % g) as usize;
-                    // Judge against the study's tolerance, not the stored `pass`.
-                    let pass = study.tolerance.passes(&t.outcome);
-                    RunRow { run: t.run, seed: t.seed, gain, outcome: t.outcome, pass }
-                })
-                .collect();
+            // Judged against the study's tolerance, not the stored `pass`.
+            let rows = read_rows(dir, &study)?.into_iter().map(|t| t.judged(&study)).collect();
             (study, dir.clone(), rows)
         }
         None => {
@@ -259,12 +251,5 @@ pub(super) fn write_junit(path: &Path, suite: &str, cases: &[JunitCase]) -> Resu
 /// The rows of the complete results folder `dir`, judged against `study`'s
 /// tolerance.
 fn table_run_rows(dir: &Path, study: &crate::study::Study) -> Result<Vec<RunRow>> {
-    let g = study.gains.len() as u64;
-    Ok(read_rows(dir, study)?
-        .into_iter()
-        .map(|t| {
-            let pass = study.tolerance.passes(&t.outcome);
-            RunRow { run: t.run, seed: t.seed, gain: (t.run % g) as usize, outcome: t.outcome, pass }
-        })
-        .collect())
+    Ok(read_rows(dir, study)?.into_iter().map(|t| t.judged(study)).collect())
 }

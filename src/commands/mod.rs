@@ -24,7 +24,6 @@ use std::ops::Range;
 use std::path::Path;
 
 use anyhow::Result;
-use polars::prelude::{DataFrame, DataType};
 
 pub use analyze::analyze;
 pub use check::{CheckOptions, CheckReport, Failure, check};
@@ -40,9 +39,10 @@ pub use tune::{TUNE_SUMMARY, TUNE_TABLE, TUNED_STUDY, TuneOptions, TuneSummary, 
 
 pub use crate::output::manifest::{Manifest, utc_iso};
 use crate::output::read_parquet;
+pub use crate::output::rows::{TableRow, table_rows};
 pub use crate::study::shard::{SCHEDULER_VARS, Shard};
 
-use crate::metrics::{Metric, Metrics};
+use crate::metrics::Metric;
 use crate::output::results::{self, ResultsError};
 use crate::sim::RunOutcome;
 use crate::study::{Study, StudyError};
@@ -105,43 +105,6 @@ pub fn metrics_table(o: &RunOutcome) -> String {
     s
 }
 
-/// One row of a runs table, read back.
-pub struct TableRow {
-    /// Run index.
-    pub run: u64,
-    /// The run's seed.
-    pub seed: u64,
-    /// Gain-set name.
-    pub gain_set: String,
-    /// Metrics and divergence.
-    pub outcome: RunOutcome,
-    /// The stored `pass`.
-    pub pass: bool,
-}
-
-/// Every row of a runs table (each column read once).
-pub fn table_rows(df: &DataFrame) -> Result<Vec<TableRow>> {
-    let mut metric_cols = Vec::new();
-    for &m in Metric::ALL {
-        metric_cols.push(df.column(m.name())?.cast(&DataType::Float64)?.f64()?.clone());
-    }
-    let (runs, seeds) = (df.column("run")?.u64()?, df.column("seed")?.u64()?);
-    let names = df.column("gain_set")?.str()?;
-    let (diverged, pass) = (df.column("diverged")?.bool()?, df.column("pass")?.bool()?);
-    Ok((0..df.height())
-        .map(|i| TableRow {
-            run: runs.get(i).unwrap_or(0),
-            seed: seeds.get(i).unwrap_or(0),
-            gain_set: names.get(i).unwrap_or("").to_string(),
-            outcome: RunOutcome::read_back(
-                Metrics::from_values(|m| metric_cols[m.index()].get(i)),
-                diverged.get(i).unwrap_or(false),
-            ),
-            pass: pass.get(i).unwrap_or(false),
-        })
-        .collect())
-}
-
 /// Loads the resolved study of a result folder.
 pub fn load_results_study(dir: &Path) -> Result<Study> {
     let path = dir.join("study.toml");
@@ -177,7 +140,7 @@ pub(crate) fn open_results_except(dir: &Path, derived: &[&str]) -> Result<(Study
 /// study's runs `0..N`, once each, in order, each with its own gain set.
 pub fn read_rows(dir: &Path, study: &Study) -> Result<Vec<TableRow>> {
     let table = dir.join(results::RUNS_TABLE);
-    let rows = table_rows(&read_parquet(&table)?)?;
+    let rows = crate::output::rows::table_rows(&read_parquet(&table)?)?;
     check_rows(&table, &rows, study, 0..study.total_runs())?;
     Ok(rows)
 }

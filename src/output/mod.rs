@@ -12,6 +12,7 @@ pub mod chunks;
 pub mod junit;
 pub mod manifest;
 pub mod results;
+pub mod rows;
 pub mod search;
 
 use std::fs::File;
