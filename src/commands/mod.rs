@@ -125,15 +125,7 @@ pub fn open_results(dir: &Path) -> Result<(Study, Manifest)> {
 
 /// [`open_results`], allowing the `derived` tables to be missing or changed.
 pub(crate) fn open_results_except(dir: &Path, derived: &[&str]) -> Result<(Study, Manifest)> {
-    let manifest = results::verify_complete_except(dir, derived).map_err(refusal)?;
-    let study = load_results_study(dir)?;
-    if study.hash() != manifest.study_hash {
-        return Err(input_err(format!(
-            "{}: study.toml does not resolve to the study its manifest records; run the study again",
-            dir.display()
-        )));
-    }
-    Ok((study, manifest))
+    results::open_complete(dir, derived).map_err(refusal)
 }
 
 /// The rows of the verified runs table of `dir`, checked to be exactly the

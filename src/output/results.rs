@@ -547,6 +547,30 @@ pub fn verify_complete(dir: &Path) -> Result<Manifest> {
     verify_complete_except(dir, &[])
 }
 
+/// A complete results folder, opened: its manifest and every file it vouches
+/// for verified ([`verify_complete_except`], `derived` tables excepted), and
+/// its `study.toml` loaded and checked to resolve to the study the manifest
+/// records. The one way `run`'s readers (check, compare, rerun, analyze,
+/// report) open a folder.
+pub fn open_complete(dir: &Path, derived: &[&str]) -> Result<(crate::study::Study, Manifest)> {
+    let manifest = verify_complete_except(dir, derived)?;
+    let path = dir.join(STUDY_FILE);
+    if !path.is_file() {
+        return Err(refused(format!(
+            "{}: no study.toml here; is this a result folder written by `forcesweep run`?",
+            dir.display()
+        )));
+    }
+    let study = crate::study::Study::load(&path).map_err(|e| refused(e.to_string()))?;
+    if study.hash() != manifest.study_hash {
+        return Err(refused(format!(
+            "{}: study.toml does not resolve to the study its manifest records; run the study again",
+            dir.display()
+        )));
+    }
+    Ok((study, manifest))
+}
+
 /// [`verify_complete`], but the files named in `derived` (tables computed
 /// from the runs table, about to be recomputed) may be missing or changed.
 pub fn verify_complete_except(dir: &Path, derived: &[&str]) -> Result<Manifest> {

@@ -266,7 +266,8 @@ pub(crate) fn write_report_with(
 ) -> Result<PathBuf> {
     results::check_report_target(out)?;
     results::remove_stale_report_temps(out);
-    results::verify_complete(results_dir)?;
+    // Verified, and its study.toml the study the manifest records.
+    results::open_complete(results_dir, &[])?;
     register_font();
     build_pages(results_dir, out, |tmp| {
         let mut doc = study_page(results_dir, tmp)?;
