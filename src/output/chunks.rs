@@ -102,15 +102,32 @@ pub fn encode_rows(rows: &[RunRow]) -> std::io::Result<Vec<u8>> {
     Ok(out)
 }
 
+/// Why a chunk file's bytes are not the rows they should hold.
+#[derive(Debug, thiserror::Error)]
+pub enum ChunkError {
+    /// It does not start with [`CHUNK_MAGIC`].
+    #[error("not a forcesweep chunk file")]
+    NotAChunk,
+    /// Its Zstd body does not decompress.
+    #[error("cannot decompress: {0}")]
+    Decompress(std::io::Error),
+    /// It ends inside a row.
+    #[error("cut short")]
+    CutShort,
+    /// It holds bytes after the rows it records.
+    #[error("holds more rows than recorded")]
+    TooLong,
+}
+
 /// The rows of a chunk file's bytes (see [`encode_rows`]); `runs` rows are
 /// expected.
-pub fn decode_rows(bytes: &[u8], runs: usize) -> Result<Vec<RunRow>, String> {
-    let body = bytes.strip_prefix(CHUNK_MAGIC.as_slice()).ok_or("not a forcesweep chunk file")?;
+pub fn decode_rows(bytes: &[u8], runs: usize) -> Result<Vec<RunRow>, ChunkError> {
+    let body = bytes.strip_prefix(CHUNK_MAGIC.as_slice()).ok_or(ChunkError::NotAChunk)?;
     let raw = zstd::bulk::decompress(body, runs * (8 + 8 + 4 + 1 + 2 + 8 * Metric::ALL.len()))
-        .map_err(|e| format!("cannot decompress: {e}"))?;
+        .map_err(ChunkError::Decompress)?;
     let mut at = 0usize;
-    let mut take = |n: usize| -> Result<&[u8], String> {
-        let s = raw.get(at..at + n).ok_or("cut short")?;
+    let mut take = |n: usize| -> Result<&[u8], ChunkError> {
+        let s = raw.get(at..at + n).ok_or(ChunkError::CutShort)?;
         at += n;
         Ok(s)
     };
@@ -138,7 +155,7 @@ pub fn decode_rows(bytes: &[u8], runs: usize) -> Result<Vec<RunRow>, String> {
         rows.push(RunRow { run, seed, gain, outcome, pass: flags & 2 != 0 });
     }
     if at != raw.len() {
-        return Err("holds more rows than recorded".into());
+        return Err(ChunkError::TooLong);
     }
     Ok(rows)
 }

@@ -12,4 +12,4 @@ pub use run::{
     BATCH, Difference, Divergence, RunInput, RunOutcome, RunStatus, TraceRow, simulate, simulate_batch,
     simulate_batch_on, simulate_scenario,
 };
-pub use simd::{SIMD_ENV, SimdPath};
+pub use simd::{SIMD_ENV, SimError, SimdPath};

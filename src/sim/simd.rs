@@ -52,6 +52,23 @@ pub enum SimdPath {
     Portable,
 }
 
+/// Why a SIMD path cannot be used.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SimError {
+    /// [`SIMD_ENV`] names no path.
+    #[error("{SIMD_ENV}={0:?}: expected one of avx512, avx2, portable")]
+    UnknownPath(String),
+    /// [`SIMD_ENV`] names a path this CPU cannot run (it would die on an
+    /// illegal instruction).
+    #[error("{SIMD_ENV}={}: this CPU has no {} (the fastest it has is {})", path.name(), path.name(), fastest.name())]
+    PathUnavailable {
+        /// The path asked for.
+        path: SimdPath,
+        /// The fastest this CPU has.
+        fastest: SimdPath,
+    },
+}
+
 impl SimdPath {
     /// Every path, fastest first.
     pub const ALL: [SimdPath; 3] = [SimdPath::Avx512, SimdPath::Avx2, SimdPath::Portable];
@@ -99,28 +116,23 @@ impl SimdPath {
     /// The path named by `forced` (the value of [`SIMD_ENV`]), or the fastest
     /// the CPU has when it is `None` or empty. Errs on an unknown name and on
     /// a path this CPU cannot run (it would die on an illegal instruction).
-    pub fn choose(forced: Option<&str>) -> Result<SimdPath, String> {
+    pub fn choose(forced: Option<&str>) -> Result<SimdPath, SimError> {
         match forced.map(str::trim).filter(|s| !s.is_empty()) {
             None => Ok(SimdPath::detect()),
             Some(name) => {
-                let path = SimdPath::parse(name)
-                    .ok_or_else(|| format!("{SIMD_ENV}={name:?}: expected one of avx512, avx2, portable"))?;
+                let path = SimdPath::parse(name).ok_or_else(|| SimError::UnknownPath(name.to_string()))?;
                 if path.available() {
                     Ok(path)
                 } else {
-                    Err(format!(
-                        "{SIMD_ENV}={name}: this CPU has no {} (the fastest it has is {})",
-                        path.name(),
-                        SimdPath::detect().name()
-                    ))
+                    Err(SimError::PathUnavailable { path, fastest: SimdPath::detect() })
                 }
             }
         }
     }
 
     /// The path of [`SIMD_ENV`] (or the fastest), read once per process.
-    pub fn from_env() -> Result<SimdPath, String> {
-        static CHOSEN: OnceLock<Result<SimdPath, String>> = OnceLock::new();
+    pub fn from_env() -> Result<SimdPath, SimError> {
+        static CHOSEN: OnceLock<Result<SimdPath, SimError>> = OnceLock::new();
         CHOSEN.get_or_init(|| SimdPath::choose(std::env::var(SIMD_ENV).ok().as_deref())).clone()
     }
 
@@ -150,7 +162,7 @@ mod tests {
             assert_eq!(SimdPath::parse(p.name()), Some(p));
         }
         assert_eq!(SimdPath::parse(" AVX2 "), Some(SimdPath::Avx2));
-        assert!(SimdPath::choose(Some("sse9")).unwrap_err().contains("expected one of"));
+        assert!(SimdPath::choose(Some("sse9")).unwrap_err().to_string().contains("expected one of"));
     }
 
     #[test]
@@ -176,7 +188,7 @@ mod tests {
             let r = SimdPath::choose(Some(p.name()));
             assert_eq!(r.is_ok(), p.available(), "{p}: {r:?}");
             if let Err(e) = r {
-                assert!(e.contains("this CPU has no"), "{e}");
+                assert!(e.to_string().contains("this CPU has no"), "{e}");
             }
         }
     }
