@@ -118,13 +118,17 @@ impl Doc {
     /// The level-2 headings after the contents block, with their anchors.
     fn sections(&self) -> Vec<(String, String)> {
         let start = self.blocks.iter().position(|b| *b == Block::Contents).unwrap_or(0);
+        // Anchors over every level-2 heading, as the HTML numbers them.
         let mut seen = Vec::new();
-        self.blocks[start..]
+        self.blocks
             .iter()
-            .filter_map(|b| match b {
-                Block::Heading { level: 2, text } => Some((text.clone(), anchor(text, &mut seen))),
+            .enumerate()
+            .filter_map(|(i, b)| match b {
+                Block::Heading { level: 2, text } => Some((i, text.clone(), anchor(text, &mut seen))),
                 _ => None,
             })
+            .filter(|(i, _, _)| *i > start)
+            .map(|(_, text, id)| (text, id))
             .collect()
     }
 
@@ -323,6 +327,7 @@ mod tests {
     fn both_renderings_hold_every_block_and_the_contents_link_each_section() {
         let mut d = Doc::new("t", "Study `s`");
         d.paragraph("1000 runs.");
+        d.heading(2, "Summary");
         d.contents();
         d.heading(2, "Gain sets");
         d.list(vec!["**a**: 0.9".into()], true);
@@ -335,7 +340,8 @@ mod tests {
         for want in [
             "<h1>Study <code>s</code></h1>",
             "<a href=\"#gain-sets\">Gain sets</a>",
-            "<h2 id=\"summary-2\">Summary</h2>",
+            "<h2 id=\"summary-3\">Summary</h2>",
+            "<a href=\"#summary-2\">Summary</a>",
             "<ul class=\"answer\">\n<li><b>a</b>: 0.9</li>",
             "<div class=\"wide\"><table>",
             "<a href=\"f.svg\"><img src=\"f.png\" alt=\"a figure\"></a>",

@@ -15,7 +15,7 @@ use super::config::Study;
 use super::sampling::{NOISE_STREAM, Plan, stream};
 pub use super::tolerance::Violation;
 use crate::model::Scenario;
-use crate::sim::{BATCH, Reference, RunInput, RunOutcome, TraceRow, simulate, simulate_batch};
+use crate::sim::{BATCH, Reference, RunInput, RunOutcome, RunStatus, TraceRow, simulate, simulate_batch};
 
 /// One row of the runs table (the varied parameters are recomputed from the
 /// plan when the table is written, so rows stay small).
@@ -155,7 +155,7 @@ impl Shared<'_> {
                     .collect();
                 simulate_batch(&lanes, &reference)
             }
-            Err(_) => vec![RunOutcome::divergent(); inputs.len()],
+            Err(e) => vec![RunOutcome::failed(RunStatus::Infeasible(e)); inputs.len()],
         };
         inputs
             .iter()
@@ -257,7 +257,7 @@ pub fn run_one(study: &Study, plan: &Plan, run: u64, trace: Option<&mut Vec<Trac
     let gains = &study.gains[(run % g) as usize];
     let outcome = match Reference::new(&scenario) {
         Ok(reference) => simulate(&scenario, gains, &reference, stream(seed, NOISE_STREAM), trace),
-        Err(_) => RunOutcome::divergent(),
+        Err(e) => RunOutcome::failed(RunStatus::Infeasible(e)),
     };
     let pass = study.tolerance.passes(&outcome);
     RunRow { run, seed, gain: (run % g) as usize, outcome, pass }
@@ -314,7 +314,7 @@ pub fn simulate_jobs(jobs: &[Job], threads: usize) -> Result<Vec<RunOutcome>, St
                             .collect();
                         simulate_batch(&lanes, &reference)
                     }
-                    Err(_) => vec![RunOutcome::divergent(); part.len()],
+                    Err(e) => vec![RunOutcome::failed(RunStatus::Infeasible(e)); part.len()],
                 }
             })
             .collect()

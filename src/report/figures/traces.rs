@@ -88,8 +88,7 @@ pub fn traces<DB: DrawingBackend>(
             if params.is_empty() { "" } else { "; " },
             params.join(", ")
         );
-        // Two lines at most, broken after a comma, left-aligned.
-        let (head, row) = row.split_vertically(46);
+        // Broken after a comma into lines of about 165 characters, left-aligned.
         let mut lines = vec![String::new()];
         for (i, part) in heading.split(", ").enumerate() {
             let line = lines.last_mut().expect("one line");
@@ -102,7 +101,8 @@ pub fn traces<DB: DrawingBackend>(
                 line.push_str(part);
             }
         }
-        for (k, line) in lines.iter().take(2).enumerate() {
+        let (head, row) = row.split_vertically(6 + 20 * lines.len() as i32);
+        for (k, line) in lines.iter().enumerate() {
             head.draw_text(line, &(FONT, 16).into_font().color(&BLACK), (12, 4 + 20 * k as i32)).map_err(e)?;
         }
         // Force over the run, force zoomed on contact, then the joint errors.
