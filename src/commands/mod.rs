@@ -107,14 +107,7 @@ pub fn metrics_table(o: &RunOutcome) -> String {
 
 /// Loads the resolved study of a result folder.
 pub fn load_results_study(dir: &Path) -> Result<Study> {
-    let path = dir.join("study.toml");
-    if !path.exists() {
-        return Err(input_err(format!(
-            "{}: no study.toml here; is this a result folder written by `forcesweep run`?",
-            dir.display()
-        )));
-    }
-    load_study(&path)
+    results::load_folder_study(dir).map_err(refusal)
 }
 
 /// A complete results folder, verified against its manifest: the study it

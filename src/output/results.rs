@@ -547,13 +547,9 @@ pub fn verify_complete(dir: &Path) -> Result<Manifest> {
     verify_complete_except(dir, &[])
 }
 
-/// A complete results folder, opened: its manifest and every file it vouches
-/// for verified ([`verify_complete_except`], `derived` tables excepted), and
-/// its `study.toml` loaded and checked to resolve to the study the manifest
-/// records. The one way `run`'s readers (check, compare, rerun, analyze,
-/// report) open a folder.
-pub fn open_complete(dir: &Path, derived: &[&str]) -> Result<(crate::study::Study, Manifest)> {
-    let manifest = verify_complete_except(dir, derived)?;
+/// The resolved study of results folder `dir` (its `study.toml`), refused
+/// with the reason when there is none or it does not load.
+pub fn load_folder_study(dir: &Path) -> Result<crate::study::Study> {
     let path = dir.join(STUDY_FILE);
     if !path.is_file() {
         return Err(refused(format!(
@@ -561,7 +557,17 @@ pub fn open_complete(dir: &Path, derived: &[&str]) -> Result<(crate::study::Stud
             dir.display()
         )));
     }
-    let study = crate::study::Study::load(&path).map_err(|e| refused(e.to_string()))?;
+    crate::study::Study::load(&path).map_err(|e| refused(e.to_string()))
+}
+
+/// A complete results folder, opened: its manifest and every file it vouches
+/// for verified ([`verify_complete_except`], `derived` tables excepted), and
+/// its `study.toml` loaded and checked to resolve to the study the manifest
+/// records. The one way `run`'s readers (check, compare, rerun, analyze,
+/// report) open a folder.
+pub fn open_complete(dir: &Path, derived: &[&str]) -> Result<(crate::study::Study, Manifest)> {
+    let manifest = verify_complete_except(dir, derived)?;
+    let study = load_folder_study(dir)?;
     if study.hash() != manifest.study_hash {
         return Err(refused(format!(
             "{}: study.toml does not resolve to the study its manifest records; run the study again",
