@@ -12,13 +12,17 @@
 //! with a link 2 mm short, so the reference creeps to the wall and every
 //! sample after 1 s needs the inverse kinematics of a moved reference).
 //!
+//! `batch_requirements(path)`: the `batch` benchmark with REQUIREMENTS.md's
+//! three example requirements evaluated in the lanes, against `batch`.
+//!
 //! `cargo bench --bench throughput`
 
 use divan::counter::ItemsCount;
 use divan::{Bencher, black_box};
 use forcesweep::control::{Design, Gains};
 use forcesweep::model::Scenario;
-use forcesweep::sim::{BATCH, Reference, RunInput, SimdPath, simulate, simulate_batch_on};
+use forcesweep::requirement::{Requirement, RequirementSet};
+use forcesweep::sim::{BATCH, Reference, RunInput, SimdPath, simulate, simulate_batch_on, simulate_batch_on_with};
 use forcesweep::study::sampling::{NOISE_STREAM, stream};
 use forcesweep::study::{NoProgress, Plan, Study, run_range};
 
@@ -87,6 +91,36 @@ fn bench_lanes(b: Bencher, path: SimdPath, base: Scenario, g: &Gains) {
             .map(|(i, s)| RunInput { scenario: s, gains: g, rng: stream(i as u64, NOISE_STREAM) })
             .collect();
         simulate_batch_on(path, black_box(&lanes), &r)
+    });
+}
+
+/// REQUIREMENTS.md's three example requirements.
+fn example_requirements() -> RequirementSet {
+    let list = [
+        ("holds_force", "always[1.5, 10] abs(f - F_d) < 0.5"),
+        ("settles_after_touch", "always (rose(f > 1) -> eventually[0, 0.3] always[0, 1] abs(e) <= 0.5)"),
+        ("no_spike", "always f <= 80"),
+    ];
+    RequirementSet::new(list.iter().map(|(n, f)| Requirement::new(n, f, None).expect("a valid formula")).collect())
+}
+
+/// [`BATCH`] runs on SIMD lanes with the three example requirements, per
+/// path (compare with `batch`).
+#[divan::bench(args = paths(), sample_count = 20)]
+fn batch_requirements(b: Bencher, path: &str) {
+    let path = SimdPath::parse(path).expect("a path name");
+    let reqs = example_requirements();
+    let g = Gains::default();
+    let scen: Vec<Scenario> =
+        (0..BATCH).map(|i| Scenario { wall_stiffness: 6000.0 + 15000.0 * (i % 4) as f64, ..noisy() }).collect();
+    let r = Reference::new(&scen[0]).unwrap();
+    b.counter(ItemsCount::new(BATCH)).bench(|| {
+        let lanes: Vec<RunInput> = scen
+            .iter()
+            .enumerate()
+            .map(|(i, s)| RunInput { scenario: s, gains: &g, rng: stream(i as u64, NOISE_STREAM) })
+            .collect();
+        simulate_batch_on_with(path, black_box(&lanes), &r, &reqs)
     });
 }
 

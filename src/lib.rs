@@ -8,6 +8,8 @@
 //! - [`control`]: one controller interface over the designs, the shared
 //!   signal chain, the guarded approach, the gain fields declared once;
 //! - [`metrics`]: a run's metrics, accumulated on the fly;
+//! - [`requirement`]: requirements over time in signal temporal logic, their
+//!   robustness evaluated inside the batch;
 //! - [`sim`]: the reference table, RK4, the digital control loop, one run and
 //!   its SIMD batch;
 //! - [`study`]: study files, tolerance, sampling, seeds and the parallel runner;
@@ -19,7 +21,7 @@
 //! - [`commands`]: one file per subcommand; [`cli`]: the command line.
 //!
 //! The dependency rule (a module may use only those to its left): `model →
-//! control → metrics → sim → study → analysis → output → search → report →
+//! control → metrics → requirement → sim → study → analysis → output → search → report →
 //! commands → cli`. `model`, `control`, `sim` and `metrics` do no I/O and never
 //! create an RNG: a run's RNG is handed in.
 
@@ -33,6 +35,7 @@ pub mod metrics;
 pub mod model;
 pub mod output;
 pub mod report;
+pub mod requirement;
 pub mod search;
 pub mod sim;
 pub mod study;

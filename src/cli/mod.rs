@@ -258,6 +258,8 @@ pub struct SimulateArgs {
     pub trace: Option<PathBuf>,
     /// Replace an existing trace file that is not a trace of this tool's.
     pub force: bool,
+    /// Requirement formulas to evaluate on the run (`--requirement`).
+    pub requirements: Vec<String>,
 }
 
 fn flag(name: &str) -> String {
@@ -286,6 +288,12 @@ impl Args for SimulateArgs {
                     .long("force")
                     .action(clap::ArgAction::SetTrue)
                     .help("Replace an existing --trace file that is not a trace of this tool's"),
+            )
+            .arg(
+                Arg::new("requirement").long("requirement").value_name("FORMULA").action(clap::ArgAction::Append).help(
+                    "A requirement formula (docs/requirements.md), repeatable: prints `req_<i> <ρ> <t>` after \
+                         the metrics",
+                ),
             );
         for p in PARAMS {
             let default = if let Some(per_joint) = defaults.joints(p.name) {
@@ -391,6 +399,7 @@ impl FromArgMatches for SimulateArgs {
             seed: *m.get_one::<u64>("seed").expect("has a default"),
             trace: m.get_one::<PathBuf>("trace").cloned(),
             force: m.get_flag("force"),
+            requirements: m.get_many::<String>("requirement").map(|v| v.cloned().collect()).unwrap_or_default(),
         })
     }
     fn update_from_arg_matches(&mut self, m: &ArgMatches) -> Result<(), clap::Error> {
@@ -438,7 +447,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
             Ok(ExitStatus::Success)
         }
         Command::Simulate(a) => {
-            emit(&commands::simulate(&a.scenario, &a.gains, a.seed, a.trace.as_deref(), a.force)?);
+            emit(&commands::simulate(&a.scenario, &a.gains, a.seed, a.trace.as_deref(), a.force, &a.requirements)?);
             Ok(ExitStatus::Success)
         }
         Command::Report { results, out } => {

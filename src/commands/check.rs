@@ -37,15 +37,21 @@ impl Failure {
     pub fn message(&self) -> String {
         self.violations
             .iter()
-            .map(|v| match *v {
+            .map(|v| match v {
                 Violation::Diverged => "diverged".to_string(),
                 Violation::Bound { metric, value: None, bound } => {
                     format!("{metric} = null (never reached), bound {bound}")
                 }
-                Violation::Bound { metric, value: Some(x), bound: 0.0 } => format!("{metric} = {x} exceeds 0"),
+                Violation::Bound { metric, value: Some(x), bound } if *bound == 0.0 => {
+                    format!("{metric} = {x} exceeds 0")
+                }
                 Violation::Bound { metric, value: Some(x), bound } => {
                     format!("{metric} = {x} exceeds {bound} ({:.2}x)", v.severity())
                 }
+                Violation::Requirement { name, rho: Some(r), unit, .. } => {
+                    format!("requirement {name} broken: ρ = {} {unit}", crate::requirement::format_rho(*r))
+                }
+                Violation::Requirement { name, rho: None, .. } => format!("requirement {name}: ρ = null"),
             })
             .collect::<Vec<_>>()
             .join("; ")

@@ -188,7 +188,8 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
     std::fs::write(&tmp, study.resolved_toml()).with_context(|| format!("writing {}", tmp.display()))?;
     files.push((results::STUDY_FILE, tmp));
     let table_tmp = results::temp_path(&dir.join(SEARCH_TABLE));
-    let mut df = search_frame(&sbox.names(), &records)?;
+    let req_cols: Vec<String> = study.tolerance.requirements.list().iter().map(|r| r.column()).collect();
+    let mut df = search_frame(&sbox.names(), &req_cols, &records)?;
     write_parquet_file(&mut df, &table_tmp)?;
     files.push((SEARCH_TABLE, table_tmp));
     let json_tmp = results::temp_path(&dir.join(SEARCH_SUMMARY));

@@ -72,6 +72,8 @@ pub struct Controller<T: Real> {
     /// The joint reference of the last sample's grid point, when some lane's
     /// is its own (the joint-error metrics measure against it there).
     last: Option<(usize, Vec3<T>)>,
+    /// The filtered reading `f̄_x` of the last sample (N).
+    reading: T,
 }
 
 #[inline(always)]
@@ -120,6 +122,7 @@ impl<T: Real> Controller<T> {
             approach: Approach::new(&seek, s0.samples() * substeps, s0.step()),
             step: s0.step(),
             last: None,
+            reading: T::splat(0.0),
         }
     }
 
@@ -132,6 +135,19 @@ impl<T: Real> Controller<T> {
     /// Whether lane `l`'s force loop has latched.
     pub fn engaged(&self, l: usize) -> bool {
         T::mask_lane(self.latch.engaged(), l)
+    }
+
+    /// The controller's reading of the normal force at the last sample,
+    /// `−f̄_x` (N): biased, delayed, filtered and noisy.
+    #[inline(always)]
+    pub fn force_reading(&self) -> T {
+        -self.reading
+    }
+
+    /// The lanes whose force loop has latched, 1 or 0 per lane.
+    #[inline(always)]
+    pub fn engaged_lanes(&self) -> T {
+        T::select(self.latch.engaged(), T::splat(1.0), T::splat(0.0))
     }
 
     /// The lanes whose force loop has latched, bit `l` for lane `l`.
@@ -160,20 +176,22 @@ impl<T: Real> Controller<T> {
     }
 
     /// The joint reference the joint-error metrics are measured against at
-    /// grid point `n` (MODEL.md: `IK(p_r; model_a3)`, with an admittance's
+    /// grid point `n` (MODEL.md: `IK(p_r; model_a3)`, the task reference's
+    /// joints, moved only by a seeking approach, never by an admittance's
     /// compliant motion), by the latch as of the last sample; `None` when
     /// every lane's is the table's `grid_q`.
     #[inline(always)]
     pub fn joint_target(&self, n: usize, grid_q: &Vec3<f64>, grid_xy: [f64; 2]) -> Option<Vec3<T>> {
-        if self.approach.is_none() && !matches!(self.law, Law::Admittance(_)) {
-            return None;
-        }
-        if let Some((at, q)) = self.last
+        let approach = self.approach.as_ref()?;
+        // The last sample's reference is the task reference where the law
+        // adds no offset of its own (an admittance's `q_c` is not).
+        if !matches!(self.law, Law::Admittance(_))
+            && let Some((at, q)) = self.last
             && at == n
         {
             return Some(q);
         }
-        let o = self.own_reference(n as f64 * self.step, n);
+        let o = approach.offset(n as f64 * self.step, n, self.latch.engaged());
         if !o.any {
             return None;
         }
@@ -201,6 +219,7 @@ impl<T: Real> Controller<T> {
         plant: &PlantAt<'_, T>,
     ) -> Vec3<T> {
         let fbar = self.filter.push(self.delay.push(raw));
+        self.reading = fbar[0];
         let latched = self.latch.update(fbar[0]);
         // The reference's own time of this sample: grid point n at n h.
         let n = at.k * self.substeps;

@@ -69,9 +69,10 @@ const CHUNK_ZSTD_LEVEL: i32 = 1;
 
 /// The bytes of `rows` in a chunk file: [`CHUNK_MAGIC`], then Zstd of each
 /// row in turn: run, seed (u64), gain set (u32), flags (u8: 1 diverged, 2
-/// pass), a u16 mask of the metrics present (bit `i` for
-/// `Metric::ALL[i]`), then each present metric (f64, a count u32), all
-/// little-endian. Every value of a row is kept exactly (bit for bit), so the
+/// pass, 4 requirements recorded), a u16 mask of the metrics present (bit
+/// `i` for `Metric::ALL[i]`), then each present metric (f64, a count u32),
+/// then, with flag 4, the number of requirements (u16) and each one's
+/// robustness (f64), all little-endian. Every value of a row is kept exactly (bit for bit), so the
 /// assembled table is the one the rows give.
 pub fn encode_rows(rows: &[RunRow]) -> std::io::Result<Vec<u8>> {
     let mut raw = Vec::with_capacity(rows.len() * 96);
@@ -79,7 +80,8 @@ pub fn encode_rows(rows: &[RunRow]) -> std::io::Result<Vec<u8>> {
         raw.extend_from_slice(&r.run.to_le_bytes());
         raw.extend_from_slice(&r.seed.to_le_bytes());
         raw.extend_from_slice(&(r.gain as u32).to_le_bytes());
-        raw.push(u8::from(r.outcome.diverged()) | (u8::from(r.pass) << 1));
+        let reqs = &r.outcome.requirements;
+        raw.push(u8::from(r.outcome.diverged()) | (u8::from(r.pass) << 1) | (u8::from(!reqs.is_empty()) << 2));
         let m = &r.outcome.metrics;
         let mut mask = 0u16;
         for &metric in Metric::ALL {
@@ -94,6 +96,12 @@ pub fn encode_rows(rows: &[RunRow]) -> std::io::Result<Vec<u8>> {
                 Some(v) if metric.is_count() => raw.extend_from_slice(&(v as u32).to_le_bytes()),
                 Some(v) => raw.extend_from_slice(&v.to_le_bytes()),
                 None => {}
+            }
+        }
+        if !reqs.is_empty() {
+            raw.extend_from_slice(&(reqs.len() as u16).to_le_bytes());
+            for v in reqs {
+                raw.extend_from_slice(&v.to_le_bytes());
             }
         }
     }
@@ -123,8 +131,9 @@ pub enum ChunkError {
 /// expected.
 pub fn decode_rows(bytes: &[u8], runs: usize) -> Result<Vec<RunRow>, ChunkError> {
     let body = bytes.strip_prefix(CHUNK_MAGIC.as_slice()).ok_or(ChunkError::NotAChunk)?;
-    let raw = zstd::bulk::decompress(body, runs * (8 + 8 + 4 + 1 + 2 + 8 * Metric::ALL.len()))
-        .map_err(ChunkError::Decompress)?;
+    // Rows with requirements are longer than those without: the buffer
+    // grows as the frame decodes.
+    let raw = zstd::stream::decode_all(body).map_err(ChunkError::Decompress)?;
     let mut at = 0usize;
     let mut take = |n: usize| -> Result<&[u8], ChunkError> {
         let s = raw.get(at..at + n).ok_or(ChunkError::CutShort)?;
@@ -151,7 +160,14 @@ pub fn decode_rows(bytes: &[u8], runs: usize) -> Result<Vec<RunRow>, ChunkError>
             };
             m.set(metric, Some(v));
         }
-        let outcome = RunOutcome::read_back(m, flags & 1 != 0);
+        let mut reqs = Vec::new();
+        if flags & 4 != 0 {
+            let n = u16::from_le_bytes(take(2)?.try_into().expect("2 bytes"));
+            for _ in 0..n {
+                reqs.push(f64::from_bits(u64_of(take(8)?)));
+            }
+        }
+        let outcome = RunOutcome::read_back_with(m, flags & 1 != 0, reqs);
         rows.push(RunRow { run, seed, gain, outcome, pass: flags & 2 != 0 });
     }
     if at != raw.len() {

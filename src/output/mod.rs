@@ -82,6 +82,9 @@ pub fn runs_schema(study: &Study) -> Vec<(String, DataType)> {
     for &m in Metric::ALL {
         cols.push((m.name().to_string(), if m.is_count() { DataType::UInt32 } else { DataType::Float64 }));
     }
+    for r in study.tolerance.requirements.list() {
+        cols.push((r.column(), DataType::Float64));
+    }
     cols.push(("diverged".into(), DataType::Boolean));
     cols.push(("pass".into(), DataType::Boolean));
     cols
@@ -122,6 +125,8 @@ pub struct RunsBuilder<'a> {
     values: Vec<Vec<f64>>,
     /// Per metric its values (0 where null) and whether each is set.
     metrics: Vec<(Vec<f64>, Vec<bool>)>,
+    /// Per requirement its robustness (0 where null) and whether each is set.
+    requirements: Vec<(Vec<f64>, Vec<bool>)>,
     diverged: Vec<bool>,
     pass: Vec<bool>,
     last: Option<(u64, Scenario)>,
@@ -139,6 +144,13 @@ impl<'a> RunsBuilder<'a> {
             gain: Vec::with_capacity(capacity),
             values: (0..n_cols).map(|_| Vec::with_capacity(capacity)).collect(),
             metrics: Metric::ALL.iter().map(|_| (Vec::with_capacity(capacity), Vec::with_capacity(capacity))).collect(),
+            requirements: study
+                .tolerance
+                .requirements
+                .list()
+                .iter()
+                .map(|_| (Vec::with_capacity(capacity), Vec::with_capacity(capacity)))
+                .collect(),
             diverged: Vec::with_capacity(capacity),
             pass: Vec::with_capacity(capacity),
             last: None,
@@ -173,6 +185,11 @@ impl<'a> RunsBuilder<'a> {
             }
             for (&m, (values, set)) in Metric::ALL.iter().zip(&mut self.metrics) {
                 let v = r.outcome.metrics.get(m);
+                values.push(v.unwrap_or(0.0));
+                set.push(v.is_some());
+            }
+            for (i, (values, set)) in self.requirements.iter_mut().enumerate() {
+                let v = r.outcome.requirements.get(i).copied().filter(|_| !r.outcome.diverged());
                 values.push(v.unwrap_or(0.0));
                 set.push(v.is_some());
             }
@@ -218,6 +235,9 @@ impl<'a> RunsBuilder<'a> {
             } else {
                 cols.push(nullable::<Float64Type>(m.name(), v, set));
             }
+        }
+        for (r, (v, set)) in study.tolerance.requirements.list().iter().zip(self.requirements) {
+            cols.push(nullable::<Float64Type>(&r.column(), v, set));
         }
         cols.push(Column::new("diverged".into(), self.diverged));
         cols.push(Column::new("pass".into(), self.pass));
@@ -478,7 +498,7 @@ fn check_rows(path: &Path, n: usize, rows: usize) -> PolarsResult<()> {
 /// aggregates are computed, so it holds one column (8 bytes a run), the
 /// groups' values (at most 8 bytes a run) and the group numbers (4 bytes a
 /// run): 40 MB at 2·10⁶ runs, and never the table's other columns.
-fn aggregate(path: &Path, grouping: &Grouping) -> PolarsResult<Vec<Column>> {
+fn aggregate(path: &Path, grouping: &Grouping, requirements: &[String]) -> PolarsResult<Vec<Column>> {
     use crate::analysis::summary::{QUANTILES, metric_stats};
     use rayon::prelude::*;
     let rows = grouping.of_row.len();
@@ -510,6 +530,26 @@ fn aggregate(path: &Path, grouping: &Grouping) -> PolarsResult<Vec<Column>> {
         cols.push(Column::new(format!("{m}_max").as_str().into(), stats.iter().map(|s| s.max).collect::<Vec<_>>()));
         release_free_memory();
     }
+    // Each requirement's robustness: its least value, p5 and p50 (the runs
+    // that did not complete have none).
+    for name in requirements {
+        let mut values: Vec<Vec<f64>> = sizes.iter().map(|&s| Vec::with_capacity(s)).collect();
+        let n = for_each_value(path, name, |r, v| {
+            if let Some(v) = v {
+                values[grouping.of_row[r] as usize].push(v);
+            }
+        })?;
+        check_rows(path, n, rows)?;
+        let min: Vec<Option<f64>> = values.iter().map(|v| v.iter().copied().reduce(f64::min)).collect();
+        let stats: Vec<_> = values.par_iter_mut().zip(&sizes).map(|(v, &len)| metric_stats(v, len)).collect();
+        drop(values);
+        cols.push(Column::new(format!("{name}_min").as_str().into(), min));
+        for (i, (_, tag)) in QUANTILES.iter().enumerate().take(2) {
+            let v: Vec<Option<f64>> = stats.iter().map(|s| s.quantiles[i]).collect();
+            cols.push(Column::new(format!("{name}_{tag}").as_str().into(), v));
+        }
+        release_free_memory();
+    }
     Ok(cols)
 }
 
@@ -536,6 +576,9 @@ fn failure_columns(path: &Path, grouping: &Grouping, tol: &Tolerance) -> PolarsR
     for (&m, &bound) in &tol.bounds {
         read(m.name(), &mut |r, v| facts[r].bound(m, bound, v))?;
     }
+    for (i, req) in tol.requirements.list().iter().enumerate() {
+        read(&req.column(), &mut |r, v| facts[r].requirement(i, v))?;
+    }
     let mut counts = vec![FailureCounts::default(); grouping.groups.len()];
     for (f, &g) in facts.iter().zip(&grouping.of_row) {
         counts[g as usize].add_facts(tol, f);
@@ -547,6 +590,10 @@ fn failure_columns(path: &Path, grouping: &Grouping, tol: &Tolerance) -> PolarsR
     let mut cols = vec![column("never_touched", &|c| c.never_touched), column("lost_contact", &|c| c.lost_contact)];
     for &m in tol.bounds.keys() {
         cols.push(column(&format!("broke_{m}"), &|c| c.broke.get(&m).copied().unwrap_or(0)));
+    }
+    for req in tol.requirements.list() {
+        let name = &req.name;
+        cols.push(column(&format!("broke_{}", req.column()), &|c| c.broke_requirement.get(name).copied().unwrap_or(0)));
     }
     cols.push(column("engaged_before_contact", &|c| c.engaged_before_contact));
     Ok(cols)
@@ -621,7 +668,8 @@ pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame>
         let names: Vec<&str> = grouping.groups.iter().map(|(g, _)| study.gains[*g].name.as_str()).collect();
         let mut cols = vec![Column::new("gain_set".into(), names)];
         cols.extend(key_columns(keys, grouping, per_gain_set)?);
-        let mut agg = aggregate(runs_path, grouping)?;
+        let reqs: Vec<String> = study.tolerance.requirements.list().iter().map(|r| r.column()).collect();
+        let mut agg = aggregate(runs_path, grouping, &reqs)?;
         // After runs, diverged and passed (the pass rate goes between).
         let metrics = agg.split_off(3);
         cols.extend(agg);
@@ -657,7 +705,9 @@ pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame>
 }
 
 /// Writes a recorded time series to Parquet: `t`, `theta1`, `d2`, `theta3`,
-/// their rates `*_dot`, references `*_ref`, `f_n`, `fhat_x`, `engaged`.
+/// their rates `*_dot`, references `*_ref`, `f_n`, `fhat_x` (the raw
+/// reading), `engaged`, then the requirements' signals at the sample: `fhat`
+/// (N, the filtered reading `−f̄_x`), `pen` (mm), `v` (mm/s), `u1 … u3`.
 pub fn write_trace(rows: &[TraceRow], path: &Path) -> PolarsResult<()> {
     let f = |g: &dyn Fn(&TraceRow) -> f64| rows.iter().map(g).collect::<Vec<f64>>();
     let names = ["theta1", "d2", "theta3"];
@@ -674,6 +724,13 @@ pub fn write_trace(rows: &[TraceRow], path: &Path) -> PolarsResult<()> {
     cols.push(Column::new("f_n".into(), f(&|r| r.f_n)));
     cols.push(Column::new("fhat_x".into(), f(&|r| r.fhat_x)));
     cols.push(Column::new("engaged".into(), rows.iter().map(|r| r.engaged).collect::<Vec<bool>>()));
+    // What the requirements read besides these (REQUIREMENTS.md's signals).
+    cols.push(Column::new("fhat".into(), f(&|r| r.fhat)));
+    cols.push(Column::new("pen".into(), f(&|r| r.pen * 1e3)));
+    cols.push(Column::new("v".into(), f(&|r| r.v * 1e3)));
+    for i in 0..3 {
+        cols.push(Column::new(format!("u{}", i + 1).as_str().into(), f(&|r| r.u[i])));
+    }
     let mut df = DataFrame::new(rows.len(), cols)?;
     write_parquet(&mut df, path)
 }
@@ -778,7 +835,7 @@ mod tests {
         let check = |grouping: &Grouping, keys: &[Key], by: &[&str]| {
             let want = aggregate_by_polars(lf.clone(), by).unwrap();
             let mut got = key_columns(keys, grouping, false).unwrap();
-            got.extend(aggregate(&path, grouping).unwrap());
+            got.extend(aggregate(&path, grouping, &[]).unwrap());
             assert_eq!(grouping.groups.iter().map(|(g, _)| *g as u32).collect::<Vec<_>>(), {
                 let g = want.column("g").unwrap().u32().unwrap();
                 g.into_no_null_iter().collect::<Vec<_>>()

@@ -37,6 +37,13 @@ pub fn table_rows(df: &DataFrame) -> PolarsResult<Vec<TableRow>> {
     for &m in Metric::ALL {
         metric_cols.push(df.column(m.name())?.cast(&DataType::Float64)?.f64()?.clone());
     }
+    // The requirements' columns, in the table's (the study file's) order.
+    let mut req_cols = Vec::new();
+    for c in df.columns() {
+        if c.name().starts_with("req_") {
+            req_cols.push(c.cast(&DataType::Float64)?.f64()?.clone());
+        }
+    }
     let (runs, seeds) = (df.column("run")?.u64()?, df.column("seed")?.u64()?);
     let names = df.column("gain_set")?.str()?;
     let (diverged, pass) = (df.column("diverged")?.bool()?, df.column("pass")?.bool()?);
@@ -45,9 +52,10 @@ pub fn table_rows(df: &DataFrame) -> PolarsResult<Vec<TableRow>> {
             run: runs.get(i).unwrap_or(0),
             seed: seeds.get(i).unwrap_or(0),
             gain_set: names.get(i).unwrap_or("").to_string(),
-            outcome: RunOutcome::read_back(
+            outcome: RunOutcome::read_back_with(
                 Metrics::from_values(|m| metric_cols[m.index()].get(i)),
                 diverged.get(i).unwrap_or(false),
+                req_cols.iter().map(|c| c.get(i).unwrap_or(f64::NAN)).collect(),
             ),
             pass: pass.get(i).unwrap_or(false),
         })

@@ -6,7 +6,8 @@
 //! (f64, the largest violation margin over the noise streams), `seed` (u64,
 //! the noise seed of the worst stream: `forcesweep simulate --seed`
 //! reproduces it), then the metrics of that worst stream (null where a
-//! metric does not exist) and `diverged` (bool).
+//! metric does not exist), its requirements' robustness `req_<name>` (null
+//! where it did not complete) and `diverged` (bool).
 
 use std::path::Path;
 
@@ -42,8 +43,9 @@ pub struct SearchRecord {
     pub outcome: RunOutcome,
 }
 
-/// The search table of `records`, with `params` naming the parameter columns.
-pub fn search_frame(params: &[String], records: &[SearchRecord]) -> PolarsResult<DataFrame> {
+/// The search table of `records`, with `params` naming the parameter columns
+/// and `requirements` the robustness columns (`req_<name>`, in file order).
+pub fn search_frame(params: &[String], requirements: &[String], records: &[SearchRecord]) -> PolarsResult<DataFrame> {
     let mut cols: Vec<Column> = vec![
         Column::new("gain_set".into(), records.iter().map(|r| r.gain_set.as_str()).collect::<Vec<_>>()),
         Column::new("method".into(), records.iter().map(|r| r.method.as_str()).collect::<Vec<_>>()),
@@ -56,6 +58,10 @@ pub fn search_frame(params: &[String], records: &[SearchRecord]) -> PolarsResult
     cols.push(Column::new("seed".into(), records.iter().map(|r| r.seed).collect::<Vec<u64>>()));
     for &m in Metric::ALL {
         cols.push(super::metric_column(m, records.iter().map(|r| r.outcome.metrics.get(m))));
+    }
+    for (k, name) in requirements.iter().enumerate() {
+        let v: Vec<Option<f64>> = records.iter().map(|r| r.outcome.requirements.get(k).copied()).collect();
+        cols.push(Column::new(name.as_str().into(), v));
     }
     cols.push(Column::new("diverged".into(), records.iter().map(|r| r.outcome.diverged()).collect::<Vec<bool>>()));
     DataFrame::new(records.len(), cols)
@@ -78,6 +84,12 @@ pub fn read_search(path: &Path, params: &[String]) -> PolarsResult<Vec<SearchRec
     let pcols: Vec<Vec<Option<f64>>> = params.iter().map(|p| f64s(p)).collect::<PolarsResult<_>>()?;
     let mcols: Vec<Vec<Option<f64>>> = Metric::ALL.iter().map(|m| f64s(m.name())).collect::<PolarsResult<_>>()?;
     let diverged: Vec<bool> = df.column("diverged")?.bool()?.iter().map(|x| x.unwrap_or(false)).collect();
+    let mut rcols: Vec<Vec<Option<f64>>> = Vec::new();
+    for c in df.columns() {
+        if c.name().starts_with("req_") {
+            rcols.push(f64s(c.name())?);
+        }
+    }
     Ok((0..df.height())
         .map(|i| SearchRecord {
             gain_set: gain[i].clone(),
@@ -86,7 +98,11 @@ pub fn read_search(path: &Path, params: &[String]) -> PolarsResult<Vec<SearchRec
             params: pcols.iter().map(|c| c[i].unwrap_or(f64::NAN)).collect(),
             objective: objective[i].unwrap_or(f64::NAN),
             seed: seed[i],
-            outcome: RunOutcome::read_back(crate::metrics::Metrics::from_values(|m| mcols[m.index()][i]), diverged[i]),
+            outcome: RunOutcome::read_back_with(
+                crate::metrics::Metrics::from_values(|m| mcols[m.index()][i]),
+                diverged[i],
+                rcols.iter().map(|c| c[i].unwrap_or(f64::NAN)).collect(),
+            ),
         })
         .collect())
 }

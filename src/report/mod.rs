@@ -109,9 +109,20 @@ pub(crate) struct Runs {
     pub metrics: Vec<Vec<Option<f64>>>,
     pub pass: Vec<bool>,
     pub diverged: Vec<bool>,
+    /// Each requirement's robustness column (`req_<name>`), in file order.
+    pub requirements: Vec<Vec<Option<f64>>>,
 }
 
 impl Runs {
+    /// Row `i` as a run's outcome (metrics, divergence, robustness).
+    pub fn outcome(&self, i: usize) -> crate::sim::RunOutcome {
+        crate::sim::RunOutcome::read_back_with(
+            crate::metrics::Metrics::from_values(|m| self.metric(m)[i]),
+            self.diverged[i],
+            self.requirements.iter().map(|c| c[i].unwrap_or(f64::NAN)).collect(),
+        )
+    }
+
     /// The column of metric `m`.
     pub fn metric(&self, m: Metric) -> &[Option<f64>] {
         &self.metrics[m.index()]
@@ -122,11 +133,7 @@ impl Runs {
     fn failures(&self, study: &Study, name: &str) -> crate::study::tolerance::FailureCounts {
         let mut c = crate::study::tolerance::FailureCounts::default();
         for i in (0..self.run.len()).filter(|&i| self.gain_set[i] == name) {
-            let outcome = crate::sim::RunOutcome::read_back(
-                crate::metrics::Metrics::from_values(|m| self.metric(m)[i]),
-                self.diverged[i],
-            );
-            c.add(&study.tolerance, &outcome);
+            c.add(&study.tolerance, &self.outcome(i));
         }
         c
     }
@@ -143,6 +150,9 @@ impl Runs {
         let (noise, noise_label) =
             if !varies(&sk) && varies(&sf) { (sf, "force noise σ_f (N)") } else { (sk, "stiffness noise σ_k (N/m)") };
         let metrics = Metric::ALL.iter().map(|m| f64s(m.name())).collect::<Result<Vec<_>>>()?;
+        let req_names: Vec<String> =
+            df.get_column_names().iter().filter(|n| n.starts_with("req_")).map(|n| n.to_string()).collect();
+        let requirements = req_names.iter().map(|n| f64s(n)).collect::<Result<Vec<_>>>()?;
         Ok(Runs {
             run: df.column("run")?.u64()?.iter().map(|x| x.unwrap_or(0)).collect(),
             gain_set: df.column("gain_set")?.str()?.iter().map(|x| x.unwrap_or("").to_string()).collect(),
@@ -152,6 +162,7 @@ impl Runs {
             metrics,
             pass: df.column("pass")?.bool()?.iter().map(|x| x.unwrap_or(false)).collect(),
             diverged: df.column("diverged")?.bool()?.iter().map(|x| x.unwrap_or(false)).collect(),
+            requirements,
         })
     }
 
@@ -311,7 +322,10 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
     // What passing means.
     let total = runs.run.len();
     let tol = study.tolerance.describe("≤", ", ");
-    let gate = if tol.is_empty() { "not diverged".to_string() } else { format!("not diverged, {tol}") };
+    let mut gate = if tol.is_empty() { "not diverged".to_string() } else { format!("not diverged, {tol}") };
+    for r in study.tolerance.requirements.list() {
+        gate.push_str(&format!(", `{}` holds (ρ ≥ 0)", r.name));
+    }
     doc.paragraph(format!("{total} runs. A run passes when: {gate}."));
 
     // The answer first: one line per gain set, best first, and the comparison figure.
@@ -414,6 +428,7 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
     }
     doc.heading(2, "Summary");
     doc.table(head, rows);
+    requirements_section(&mut doc, &study, &runs, &summary, &gain_names)?;
 
     // Full quantiles per gain set (first summary row of each gain set when grouped).
     doc.heading(2, "Metric quantiles");
@@ -524,10 +539,7 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
                 let run = runs.run[i];
                 let mut trace = Vec::new();
                 let row = run_one(&study, &plan, run, Some(&mut trace));
-                let stored = crate::sim::RunOutcome::read_back(
-                    crate::metrics::Metrics::from_values(|m| runs.metric(m)[i]),
-                    runs.diverged[i],
-                );
+                let stored = runs.outcome(i);
                 row.outcome.rerun_matches(&stored).map_err(|d| ReportError::mismatch(run, d))?;
                 shown.push(Shown { label, tag: format!("run {run}"), run, value, trace });
             }
@@ -564,6 +576,67 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
 
 /// Per summary row, why its failing runs fail (`12 never touched, 3 broke
 /// ss_error_max_abs`; `–` when none fail), from the summary's own counts.
+/// One table per requirement: its formula, then per gain set how many runs
+/// meet it (a verdict line with the Wilson interval), how many fail on it
+/// first, and the least, p5 and median robustness in its units.
+fn requirements_section(
+    doc: &mut Doc,
+    study: &Study,
+    runs: &Runs,
+    summary: &DataFrame,
+    gain_names: &[String],
+) -> Result<()> {
+    let reqs = study.tolerance.requirements.list();
+    if reqs.is_empty() {
+        return Ok(());
+    }
+    doc.heading(2, "Requirements");
+    doc.paragraph(
+        "Each requirement's robustness ρ says by how much a run meets it (ρ ≥ 0) or breaks it, in the units of its \
+         formula (docs/requirements.md). \"fails first\" counts the failing runs this requirement explains, each \
+         run once: runs that diverged, never touched the wall or broke a bound are counted there."
+            .to_string(),
+    );
+    let conf = study.tolerance.confidence;
+    for (k, r) in reqs.iter().enumerate() {
+        doc.heading(3, format!("`{}`", r.name));
+        doc.paragraph(format!("`{}` (ρ in {}, margin ρ / {})", r.text, r.unit(), crate::model::short(r.scale)));
+        let col = r.column();
+        let stat = |q: &str| -> Result<Vec<Option<f64>>> { Ok(floats(summary, &format!("{col}_{q}"))?) };
+        let (min, p5, p50) = (stat("min")?, stat("p5")?, stat("p50")?);
+        let first = floats(summary, &format!("broke_{col}"))?;
+        let mut rows = Vec::new();
+        for g in &study.gains {
+            let Some(i) = gain_names.iter().position(|n| *n == g.name) else { continue };
+            let idx = runs.of(&g.name);
+            let held = idx.iter().filter(|&&j| runs.requirements[k][j].is_some_and(|x| x >= 0.0)).count() as u64;
+            let n = idx.len() as u64;
+            let (lo, hi) = crate::analysis::wilson(held, n, conf);
+            rows.push(vec![
+                format!("`{}`", g.name),
+                format!("{held} of {n} [{}, {}]", fmt_opt(Some(lo)), fmt_opt(Some(hi))),
+                fmt_count(first[i]),
+                fmt_opt(min[i]),
+                fmt_opt(p5[i]),
+                fmt_opt(p50[i]),
+            ]);
+        }
+        let u = r.unit();
+        doc.table(
+            vec![
+                "gain set".into(),
+                format!("meet it [{:.0} % CI]", conf * 100.0),
+                "fails first".into(),
+                format!("ρ min ({u})"),
+                format!("ρ p5 ({u})"),
+                format!("ρ p50 ({u})"),
+            ],
+            rows,
+        );
+    }
+    Ok(())
+}
+
 fn why_columns(summary: &DataFrame, study: &Study) -> Result<Vec<String>> {
     let count = |name: &str| -> Result<Vec<u64>> {
         Ok(floats(summary, name)?.into_iter().map(|v| v.unwrap_or(0.0) as u64).collect())
@@ -575,6 +648,9 @@ fn why_columns(summary: &DataFrame, study: &Study) -> Result<Vec<String>> {
     ];
     for m in study.tolerance.bounds.keys() {
         parts.push((format!("broke {m}"), count(&format!("broke_{m}"))?));
+    }
+    for r in study.tolerance.requirements.list() {
+        parts.push((format!("broke {}", r.name), count(&format!("broke_{}", r.column()))?));
     }
     Ok((0..summary.height())
         .map(|i| {

@@ -11,7 +11,7 @@ use super::{Doc, ReportError, Result, Shown, figures, fmt_opt, register_font, sl
 use crate::output::results;
 use crate::output::search::{SEARCH_MANIFEST, SEARCH_TABLE, SearchRecord, read_search};
 use crate::search::{Method, SearchBox, simulate_command, violated, worst_of};
-use crate::sim::simulate_scenario;
+use crate::sim::simulate_scenario_with;
 use crate::study::Study;
 use crate::study::sampling::{NOISE_STREAM, stream};
 
@@ -105,7 +105,13 @@ pub(super) fn section(
                 sc.set(&d.name, *p);
             }
             let mut trace = Vec::new();
-            let again = simulate_scenario(&sc, g, stream(r.seed, NOISE_STREAM), Some(&mut trace));
+            let again = simulate_scenario_with(
+                &sc,
+                g,
+                stream(r.seed, NOISE_STREAM),
+                Some(&mut trace),
+                &study.tolerance.requirements,
+            );
             again.rerun_matches(&r.outcome).map_err(|d| ReportError::mismatch(r.evaluation, d))?;
             let label = match m {
                 Method::Cmaes => "CMA-ES worst",

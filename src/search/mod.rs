@@ -260,7 +260,7 @@ pub fn search_gain(
             .iter()
             .flat_map(|s| seeds.iter().map(move |&seed| Job { scenario: s.clone(), gains, seed }))
             .collect();
-        let outcomes = match simulate_jobs(&jobs, threads) {
+        let outcomes = match simulate_jobs(&jobs, threads, &study.tolerance.requirements) {
             Ok(o) => o,
             Err(e) => {
                 failure = Some(e);

@@ -150,7 +150,7 @@ pub fn evaluate(
         .iter()
         .flat_map(|g| sample.iter().map(move |(s, seed)| Job { scenario: s.clone(), gains: g, seed: *seed }))
         .collect();
-    let outcomes = simulate_jobs(&jobs, threads)?;
+    let outcomes = simulate_jobs(&jobs, threads, &study.tolerance.requirements)?;
     Ok(outcomes.chunks(sample.len().max(1)).map(|o| score(study, t.objective, t.cvar_level, o)).collect())
 }
 

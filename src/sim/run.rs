@@ -32,11 +32,12 @@ use super::rk4;
 use super::simd::SimdPath;
 use crate::control::{Controller, Gains, ModelTerms, PlantAt, Sample};
 use crate::metrics::{Metric, Metrics, Tracker, TrackerSettings};
-use crate::model::dynamics::{Body, solve_symmetric};
+use crate::model::dynamics::{Body, dot, solve_symmetric};
 use crate::model::kinematics::Pose;
 use crate::model::real::{F64x4, MAX_LANES, Real, Twice, abs, array, lanes};
 use crate::model::wall::{Contact, Sensor, Wall};
 use crate::model::{Scenario, Vec3};
+use crate::requirement::{N_SIGNALS, Program, Recorder, RequirementSet, Robustness, Signal};
 
 /// Most runs per [`simulate_batch`] call: the widest path's lane count. The
 /// runner groups runs by this on every path, so the grouping does not depend
@@ -106,23 +107,37 @@ pub struct RunOutcome {
     pub metrics: Metrics,
     /// How it ended.
     pub status: RunStatus,
+    /// The robustness `ρ` of each of the study's requirements, in order
+    /// (empty for a run that did not complete, or without requirements).
+    pub requirements: Vec<f64>,
 }
 
 impl RunOutcome {
     /// A completed run with `metrics`.
     pub fn completed(metrics: Metrics) -> Self {
-        RunOutcome { metrics, status: RunStatus::Completed }
+        RunOutcome { metrics, status: RunStatus::Completed, requirements: Vec::new() }
+    }
+
+    /// A completed run with `metrics` and the robustness of each
+    /// requirement.
+    pub fn completed_with(metrics: Metrics, requirements: Vec<f64>) -> Self {
+        RunOutcome { metrics, status: RunStatus::Completed, requirements }
     }
 
     /// A run that did not complete: every metric null.
     pub fn failed(status: RunStatus) -> Self {
-        RunOutcome { metrics: Metrics::default(), status }
+        RunOutcome { metrics: Metrics::default(), status, requirements: Vec::new() }
     }
 
     /// A run read back from a table: its metrics and `diverged` flag (the
     /// table keeps no time or cause of a divergence).
     pub fn read_back(metrics: Metrics, diverged: bool) -> Self {
-        if diverged { RunOutcome::divergent() } else { RunOutcome::completed(metrics) }
+        RunOutcome::read_back_with(metrics, diverged, Vec::new())
+    }
+
+    /// [`RunOutcome::read_back`] with the requirements' robustness.
+    pub fn read_back_with(metrics: Metrics, diverged: bool, requirements: Vec<f64>) -> Self {
+        if diverged { RunOutcome::divergent() } else { RunOutcome::completed_with(metrics, requirements) }
     }
 
     /// A diverged run read back from a table (no time or cause recorded).
@@ -149,6 +164,19 @@ impl RunOutcome {
         }
         if self.diverged() != stored.diverged() {
             return Err(Difference { metric: None, got: None, stored: None });
+        }
+        let bits = |r: &[f64]| r.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        if bits(&self.requirements) != bits(&stored.requirements) {
+            let at = (0..self.requirements.len().max(stored.requirements.len()))
+                .find(|&i| {
+                    self.requirements.get(i).map(|x| x.to_bits()) != stored.requirements.get(i).map(|x| x.to_bits())
+                })
+                .unwrap_or(0);
+            return Err(Difference {
+                metric: None,
+                got: self.requirements.get(at).copied(),
+                stored: stored.requirements.get(at).copied(),
+            });
         }
         Ok(())
     }
@@ -209,6 +237,14 @@ pub struct TraceRow {
     pub fhat_x: f64,
     /// Whether the force loop is engaged.
     pub engaged: bool,
+    /// The controller's filtered reading of the normal force, `−f̄_x` (N).
+    pub fhat: f64,
+    /// Penetration `δ` (m; negative: distance to the wall).
+    pub pen: f64,
+    /// End-effector velocity along the wall normal, `(J q̇)_x` (m/s).
+    pub v: f64,
+    /// Commanded joint torques after the limits (N·m, N, N·m).
+    pub u: Vec3<f64>,
 }
 
 /// Builds a lane value from a per-run quantity.
@@ -306,21 +342,41 @@ fn tracker_settings(s: &Scenario, reference: &Reference) -> TrackerSettings {
     }
 }
 
+/// The controller's quantities at the last sample, held until the next: what
+/// the requirements' `u1 … u3`, `fhat` and `engaged` read.
+#[derive(Clone, Copy)]
+struct Held<T: Real> {
+    u: Vec3<T>,
+    fhat: T,
+    engaged: T,
+}
+
+/// Radians to degrees, as `f64::to_degrees` multiplies.
+const DEGREES: f64 = 180.0 / std::f64::consts::PI;
+
 /// The lanes still running (bit `l` for lane `l`; a lane stops only when it
-/// diverges), when and why each stopped, and their metrics.
-struct Observer<T: Real> {
+/// diverges), when and why each stopped, their metrics and their
+/// requirements' atom values.
+struct Observer<'p, T: Real> {
     live: u32,
     step: f64,
     stopped: [Option<(f64, Divergence)>; MAX_LANES],
     tracker: Tracker<T>,
+    recorder: Option<Recorder<'p, T>>,
+    /// Every signal of lane 0 at every grid point, when asked for.
+    grid: Option<Vec<[f64; N_SIGNALS]>>,
+    stiffness: T,
+    desired_force: T,
+    a3: T,
 }
 
-impl<T: Real> Observer<T> {
+impl<T: Real> Observer<'_, T> {
     /// Records grid point `n` of every running lane, stopping the lanes that
     /// diverged; whether all have stopped. The joint errors are measured
     /// against `target` (each lane's own reference) or, when `None`, the
     /// table's `grid_q`.
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     fn observe(
         &mut self,
         target: Option<Vec3<T>>,
@@ -329,6 +385,7 @@ impl<T: Real> Observer<T> {
         q: &Vec3<T>,
         qd: &Vec3<T>,
         pen: T,
+        held: &Held<T>,
     ) -> bool {
         let stop = self.live & T::mask_bits(diverged(q, qd, pen));
         if stop != 0 {
@@ -346,15 +403,65 @@ impl<T: Real> Observer<T> {
             Some(q_ref) => array(|i| q[i] - q_ref[i]),
             None => array(|i| q[i] - T::splat(grid_q[i])),
         };
+        if self.recorder.is_some() || self.grid.is_some() {
+            let sig = self.signals(n, q, qd, pen, &err, held);
+            if let Some(r) = self.recorder.as_mut() {
+                r.record(&sig);
+            }
+            if let Some(g) = self.grid.as_mut() {
+                // A loop, not `map`, which may be left out of line.
+                let mut row = [0.0; N_SIGNALS];
+                for (r, v) in row.iter_mut().zip(&sig) {
+                    *r = v.lane(0);
+                }
+                g.push(row);
+            }
+        }
         self.tracker.observe(n, self.live, pen, err);
         self.live == 0
     }
 
-    fn outcomes(&self) -> Vec<RunOutcome> {
+    /// The requirements' signals at grid point `n` (REQUIREMENTS.md's
+    /// table; `v` only when an atom reads it).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn signals(&self, n: usize, q: &Vec3<T>, qd: &Vec3<T>, pen: T, err: &Vec3<T>, held: &Held<T>) -> [T; N_SIGNALS] {
+        let s = T::splat;
+        let mut sig = [s(0.0); N_SIGNALS];
+        let f = crate::model::real::pos(self.stiffness * pen);
+        sig[Signal::T.index()] = s(n as f64 * self.step);
+        sig[Signal::F.index()] = f;
+        sig[Signal::E.index()] = f - self.desired_force;
+        sig[Signal::Fd.index()] = self.desired_force;
+        sig[Signal::Pen.index()] = pen * s(1e3);
+        if self.grid.is_some() || self.recorder.as_ref().is_some_and(|r| r.needs(Signal::V)) {
+            let jx = Pose::new(q).jacobian_x(self.a3);
+            sig[Signal::V.index()] = dot(&jx, qd) * s(1e3);
+        }
+        sig[Signal::Fhat.index()] = held.fhat;
+        sig[Signal::Engaged.index()] = held.engaged;
+        sig[Signal::Q1Err.index()] = err[0] * s(DEGREES);
+        sig[Signal::Q3Err.index()] = err[2] * s(DEGREES);
+        sig[Signal::D2Err.index()] = err[1] * s(1e3);
+        sig[Signal::U1.index()] = held.u[0];
+        sig[Signal::U2.index()] = held.u[1];
+        sig[Signal::U3.index()] = held.u[2];
+        sig
+    }
+
+    /// Each lane's outcome and its requirements' robustness with the time
+    /// that decides it (empty for a lane that did not complete).
+    fn outcomes(&self) -> Vec<(RunOutcome, Vec<Robustness>)> {
         (0..T::LANES)
             .map(|l| match self.stopped[l] {
-                Some((t, cause)) => RunOutcome::failed(RunStatus::Diverged { t: Some(t), cause: Some(cause) }),
-                None => RunOutcome::completed(self.tracker.finish(l)),
+                Some((t, cause)) => {
+                    (RunOutcome::failed(RunStatus::Diverged { t: Some(t), cause: Some(cause) }), Vec::new())
+                }
+                None => {
+                    let rob = self.recorder.as_ref().map_or_else(Vec::new, |r| r.finish(l, self.step));
+                    let rho = rob.iter().map(|x| x.rho).collect();
+                    (RunOutcome::completed_with(self.tracker.finish(l), rho), rob)
+                }
             })
             .collect()
     }
@@ -369,7 +476,9 @@ fn run_lanes<T: Real>(
     inputs: &mut [RunInput],
     reference: &Reference,
     mut trace: Option<&mut Vec<TraceRow>>,
-) -> Vec<RunOutcome> {
+    program: &Program,
+    grid: Option<&mut Vec<[f64; N_SIGNALS]>>,
+) -> Vec<(RunOutcome, Vec<Robustness>)> {
     debug_assert_eq!(inputs.len(), T::LANES);
     let body = Body {
         a3: gather(inputs, |r| r.scenario.a3),
@@ -397,12 +506,19 @@ fn run_lanes<T: Real>(
     // The lanes whose force loop has latched, as the tracker knows them.
     let mut engaged = 0u32;
     let settings: Vec<TrackerSettings> = inputs.iter().map(|r| tracker_settings(r.scenario, reference)).collect();
+    let n_last = reference.control.len() * substeps;
     let mut obs = Observer {
         live: (1u32 << T::LANES) - 1,
         step: reference.step,
         stopped: [None; MAX_LANES],
         tracker: Tracker::new(&settings, wall.stiffness),
+        recorder: Recorder::new(program, n_last + 1),
+        grid: grid.as_ref().map(|_| Vec::with_capacity(n_last + 1)),
+        stiffness: wall.stiffness,
+        desired_force: gather(inputs, |r| r.scenario.desired_force),
+        a3: body.a3,
     };
+    let mut held = Held { u: [T::splat(0.0); 3], fhat: T::splat(0.0), engaged: T::splat(0.0) };
 
     let r0 = &reference.control[0];
     let mut q: Vec3<T> = array(|i| T::splat(r0.q[i]));
@@ -437,6 +553,9 @@ fn run_lanes<T: Real>(
         let plant = PlantAt { terms: &terms, jx: &jx, jy: &jy };
         let u =
             controller.update(&Sample { k, r, task: &reference.task[k] }, &pose, &q, &qd, [fhat_x, contact.fy], &plant);
+        if obs.recorder.is_some() || obs.grid.is_some() {
+            held = Held { u, fhat: controller.force_reading(), engaged: controller.engaged_lanes() };
+        }
         let latched = controller.engaged_bits() & !engaged;
         if latched != 0 {
             engaged |= latched;
@@ -458,6 +577,10 @@ fn run_lanes<T: Real>(
                 f_n: (wall.stiffness.lane(0) * contact.penetration.lane(0)).max(0.0),
                 fhat_x: fhat_x.lane(0),
                 engaged: engaged & 1 != 0,
+                fhat: controller.force_reading().lane(0),
+                pen: contact.penetration.lane(0),
+                v: dot(&jx, &qd).lane(0),
+                u: [u[0].lane(0), u[1].lane(0), u[2].lane(0)],
             });
         }
 
@@ -477,6 +600,7 @@ fn run_lanes<T: Real>(
                 &q,
                 &qd,
                 stage1.1,
+                &held,
             ) {
                 break 'run;
             }
@@ -485,7 +609,6 @@ fn run_lanes<T: Real>(
             qd = [xn[3], xn[4], xn[5]];
         }
     }
-    let n_last = reference.control.len() * substeps;
     if obs.live != 0 {
         let pen = Pose::new(&q).x(body.a3) - wall.position;
         obs.observe(
@@ -495,7 +618,11 @@ fn run_lanes<T: Real>(
             &q,
             &qd,
             pen,
+            &held,
         );
+    }
+    if let (Some(out), Some(g)) = (grid, obs.grid.take()) {
+        *out = g;
     }
     obs.outcomes()
 }
@@ -510,8 +637,52 @@ pub fn simulate(
     rng: ChaCha8Rng,
     trace: Option<&mut Vec<TraceRow>>,
 ) -> RunOutcome {
+    simulate_with(scenario, gains, reference, rng, trace, &RequirementSet::default())
+}
+
+/// [`simulate`], evaluating `requirements` on the run.
+pub fn simulate_with(
+    scenario: &Scenario,
+    gains: &Gains,
+    reference: &Reference,
+    rng: ChaCha8Rng,
+    trace: Option<&mut Vec<TraceRow>>,
+    requirements: &RequirementSet,
+) -> RunOutcome {
+    simulate_robustness(scenario, gains, reference, rng, trace, requirements).0
+}
+
+/// [`simulate_with`], also giving each requirement's robustness with the
+/// grid time (s) of the sample that decides it (empty when the run did not
+/// complete).
+pub fn simulate_robustness(
+    scenario: &Scenario,
+    gains: &Gains,
+    reference: &Reference,
+    rng: ChaCha8Rng,
+    trace: Option<&mut Vec<TraceRow>>,
+    requirements: &RequirementSet,
+) -> (RunOutcome, Vec<Robustness>) {
     let mut inputs = [RunInput { scenario, gains, rng }];
-    run_lanes::<f64>(&mut inputs, reference, trace).pop().expect("one lane")
+    run_lanes::<f64>(&mut inputs, reference, trace, requirements.program(), None).pop().expect("one lane")
+}
+
+/// Every signal the requirements read (REQUIREMENTS.md's table, indexed by
+/// [`Signal::index`]) at every grid point of one run, `[s][i]` for
+/// `i = 0 … N` (up to where it diverged), with its outcome: the trace a
+/// scalar evaluator checks the kernel's robustness on.
+pub fn simulate_signals(
+    scenario: &Scenario,
+    gains: &Gains,
+    reference: &Reference,
+    rng: ChaCha8Rng,
+) -> (RunOutcome, Vec<Vec<f64>>) {
+    let mut inputs = [RunInput { scenario, gains, rng }];
+    let mut grid = Vec::new();
+    let (out, _) =
+        run_lanes::<f64>(&mut inputs, reference, None, &Program::default(), Some(&mut grid)).pop().expect("one lane");
+    let signals = (0..N_SIGNALS).map(|s| grid.iter().map(|row| row[s]).collect()).collect();
+    (out, signals)
 }
 
 /// Eight lanes, compiled for AVX-512F (a partial batch of five to eight runs).
@@ -520,8 +691,11 @@ pub fn simulate(
 /// The CPU must have AVX-512F.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn kernel_avx512_8(inputs: &mut [RunInput], reference: &Reference) -> Vec<RunOutcome> {
-    run_lanes::<crate::model::x86::Avx512x8>(inputs, reference, None)
+unsafe fn kernel_avx512_8(inputs: &mut [RunInput], reference: &Reference, program: &Program) -> Vec<RunOutcome> {
+    run_lanes::<crate::model::x86::Avx512x8>(inputs, reference, None, program, None)
+        .into_iter()
+        .map(|(o, _)| o)
+        .collect()
 }
 
 /// Sixteen lanes, compiled for AVX-512F: two registers per value, whose two
@@ -534,8 +708,11 @@ unsafe fn kernel_avx512_8(inputs: &mut [RunInput], reference: &Reference) -> Vec
 /// The CPU must have AVX-512F.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn kernel_avx512(inputs: &mut [RunInput], reference: &Reference) -> Vec<RunOutcome> {
-    run_lanes::<Twice<crate::model::x86::Avx512x8>>(inputs, reference, None)
+unsafe fn kernel_avx512(inputs: &mut [RunInput], reference: &Reference, program: &Program) -> Vec<RunOutcome> {
+    run_lanes::<Twice<crate::model::x86::Avx512x8>>(inputs, reference, None, program, None)
+        .into_iter()
+        .map(|(o, _)| o)
+        .collect()
 }
 
 /// Four lanes, compiled for AVX2.
@@ -544,14 +721,14 @@ unsafe fn kernel_avx512(inputs: &mut [RunInput], reference: &Reference) -> Vec<R
 /// The CPU must have AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn kernel_avx2(inputs: &mut [RunInput], reference: &Reference) -> Vec<RunOutcome> {
-    run_lanes::<crate::model::x86::Avx2x4>(inputs, reference, None)
+unsafe fn kernel_avx2(inputs: &mut [RunInput], reference: &Reference, program: &Program) -> Vec<RunOutcome> {
+    run_lanes::<crate::model::x86::Avx2x4>(inputs, reference, None, program, None).into_iter().map(|(o, _)| o).collect()
 }
 
 /// Four lanes at the baseline instruction set.
 #[inline(never)]
-fn kernel_portable(inputs: &mut [RunInput], reference: &Reference) -> Vec<RunOutcome> {
-    run_lanes::<F64x4>(inputs, reference, None)
+fn kernel_portable(inputs: &mut [RunInput], reference: &Reference, program: &Program) -> Vec<RunOutcome> {
+    run_lanes::<F64x4>(inputs, reference, None, program, None).into_iter().map(|(o, _)| o).collect()
 }
 
 /// Runs `inputs` (at most `lanes` of them) as one kernel call of `lanes`
@@ -574,29 +751,52 @@ pub fn simulate_batch(inputs: &[RunInput], reference: &Reference) -> Vec<RunOutc
     simulate_batch_on(SimdPath::active(), inputs, reference)
 }
 
+/// [`simulate_batch`], evaluating `requirements` on every run.
+pub fn simulate_batch_with(
+    inputs: &[RunInput],
+    reference: &Reference,
+    requirements: &RequirementSet,
+) -> Vec<RunOutcome> {
+    simulate_batch_on_with(SimdPath::active(), inputs, reference, requirements)
+}
+
 /// [`simulate_batch`] on a given path.
 ///
 /// # Panics
 /// When the CPU cannot run `path` (see [`SimdPath::available`]), or when
 /// `inputs` is empty or longer than [`BATCH`].
 pub fn simulate_batch_on(path: SimdPath, inputs: &[RunInput], reference: &Reference) -> Vec<RunOutcome> {
+    simulate_batch_on_with(path, inputs, reference, &RequirementSet::default())
+}
+
+/// [`simulate_batch_on`], evaluating `requirements` on every run.
+///
+/// # Panics
+/// As [`simulate_batch_on`].
+pub fn simulate_batch_on_with(
+    path: SimdPath,
+    inputs: &[RunInput],
+    reference: &Reference,
+    requirements: &RequirementSet,
+) -> Vec<RunOutcome> {
     assert!(!inputs.is_empty() && inputs.len() <= BATCH, "a batch holds 1 to {BATCH} runs");
     assert!(path.available(), "this CPU cannot run the {path} path");
+    let p = requirements.program();
     match path {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `path.available()` checked that the CPU has AVX-512F.
-        SimdPath::Avx512 if inputs.len() > 8 => padded(inputs, 16, |l| unsafe { kernel_avx512(l, reference) }),
+        SimdPath::Avx512 if inputs.len() > 8 => padded(inputs, 16, |l| unsafe { kernel_avx512(l, reference, p) }),
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above. Fewer runs go on fewer lanes rather than on
         // sixteen half-empty ones: the same bits, less work. Four or fewer
         // go on four AVX2 lanes (AVX-512F implies AVX2).
-        SimdPath::Avx512 if inputs.len() > 4 => padded(inputs, 8, |l| unsafe { kernel_avx512_8(l, reference) }),
+        SimdPath::Avx512 if inputs.len() > 4 => padded(inputs, 8, |l| unsafe { kernel_avx512_8(l, reference, p) }),
         #[cfg(target_arch = "x86_64")]
         // SAFETY: AVX2 was checked (directly, or implied by AVX-512F).
         SimdPath::Avx512 | SimdPath::Avx2 => {
-            inputs.chunks(4).flat_map(|c| padded(c, 4, |l| unsafe { kernel_avx2(l, reference) })).collect()
+            inputs.chunks(4).flat_map(|c| padded(c, 4, |l| unsafe { kernel_avx2(l, reference, p) })).collect()
         }
-        _ => inputs.chunks(4).flat_map(|c| padded(c, 4, |l| kernel_portable(l, reference))).collect(),
+        _ => inputs.chunks(4).flat_map(|c| padded(c, 4, |l| kernel_portable(l, reference, p))).collect(),
     }
 }
 
@@ -608,8 +808,19 @@ pub fn simulate_scenario(
     rng: ChaCha8Rng,
     trace: Option<&mut Vec<TraceRow>>,
 ) -> RunOutcome {
+    simulate_scenario_with(scenario, gains, rng, trace, &RequirementSet::default())
+}
+
+/// [`simulate_scenario`], evaluating `requirements` on the run.
+pub fn simulate_scenario_with(
+    scenario: &Scenario,
+    gains: &Gains,
+    rng: ChaCha8Rng,
+    trace: Option<&mut Vec<TraceRow>>,
+    requirements: &RequirementSet,
+) -> RunOutcome {
     match Reference::new(scenario) {
-        Ok(reference) => simulate(scenario, gains, &reference, rng, trace),
+        Ok(reference) => simulate_with(scenario, gains, &reference, rng, trace, requirements),
         Err(e) => RunOutcome::failed(RunStatus::Infeasible(e)),
     }
 }

@@ -149,7 +149,8 @@ impl Study {
         reach::check_reach(&cx, &scenario, &vary)?;
         let points = header::points(&cx, &head, &vary)?;
         let gains = gains::parse_gains(&cx, raw.gains, &scenario, &vary)?;
-        let tolerance = tolerance::parse_tolerance(&cx, raw.tolerance.as_ref())?;
+        let mut tolerance = tolerance::parse_tolerance(&cx, raw.tolerance.as_ref())?;
+        tolerance.requirements = super::requirements::parse_requirements(&cx, raw.requirement, &scenario, &vary)?;
         let group_by = header::parse_group_by(&cx, head.group_by.as_ref(), &vary)?;
         let sensitivity = settings::parse_sensitivity(&cx, raw.sensitivity, &tolerance, head.sampler)?;
         let search = settings::parse_search(&cx, raw.search)?;

@@ -33,12 +33,20 @@ impl Study {
             vary: BTreeMap<&'a str, &'a Dist>,
             gains: &'a [Gains],
             tolerance: BTreeMap<&'a str, f64>,
+            #[serde(skip_serializing_if = "Vec::is_empty")]
+            requirement: Vec<Req<'a>>,
             #[serde(skip_serializing_if = "Option::is_none")]
             sensitivity: Option<&'a SensitivitySettings>,
             #[serde(skip_serializing_if = "Option::is_none")]
             search: Option<&'a SearchSettings>,
             #[serde(skip_serializing_if = "Option::is_none")]
             tune: Option<Table>,
+        }
+        #[derive(Serialize)]
+        struct Req<'a> {
+            name: &'a str,
+            formula: &'a str,
+            scale: f64,
         }
         let mut tol: BTreeMap<&str, f64> = self.tolerance.bounds.iter().map(|(m, b)| (m.name(), *b)).collect();
         if let Some(r) = self.tolerance.min_pass_rate {
@@ -70,6 +78,13 @@ impl Study {
             vary: self.vary.iter().map(|(n, d)| (n.as_str(), d)).collect(),
             gains: &self.gains,
             tolerance: tol,
+            requirement: self
+                .tolerance
+                .requirements
+                .list()
+                .iter()
+                .map(|r| Req { name: &r.name, formula: &r.text, scale: r.scale })
+                .collect(),
             sensitivity: (self.sensitivity != SensitivitySettings::default_for(&self.tolerance))
                 .then_some(&self.sensitivity),
             search: (self.search != SearchSettings::default()).then_some(&self.search),

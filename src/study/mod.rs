@@ -1,6 +1,7 @@
 //! Studies: a study file validated into a [`Study`] (read into raw tables,
 //! then checked step by step: see [`config`]; its `[vary]` distributions in
-//! [`dist`], its `[tolerance]` in [`tolerance`], its `[sensitivity]` and
+//! [`dist`], its `[tolerance]` in [`tolerance`], its `[[requirement]]`s in
+//! [`requirements`], its `[sensitivity]` and
 //! `[search]` in [`settings`], its `[tune]` table in [`tune`]), its sampling
 //! plan, per-run seeds, and the parallel runner (rayon lives here, and in
 //! `analysis` where a bootstrap needs it).
@@ -12,6 +13,7 @@ mod header;
 mod identity;
 mod raw;
 mod reach;
+pub mod requirements;
 pub mod runner;
 pub mod sampling;
 mod scenario;

@@ -39,7 +39,7 @@ macro_rules! raw_table {
 
 raw_table! {
     /// The top-level tables of a study file.
-    RawStudy { study, scenario, vary, gains, tolerance, sensitivity, search, tune }
+    RawStudy { study, scenario, vary, gains, tolerance, requirement, sensitivity, search, tune }
 }
 
 raw_table! {
@@ -50,6 +50,11 @@ raw_table! {
 raw_table! {
     /// `normal = { mean, std, min, max }` of a `[vary.<param>]`.
     RawNormal { mean, std, min, max }
+}
+
+raw_table! {
+    /// One `[[requirement]]`.
+    RawRequirement { name, formula, scale }
 }
 
 raw_table! {
@@ -286,7 +291,8 @@ mod tests {
             Ctx { file: "f.toml" }.read::<T>("t", Value::Table(t), keys, "key").unwrap()
         }
         let s: RawStudy = all(RawStudy::KEYS);
-        assert_eq!(s.tune, Some(Value::Integer(7)));
+        assert_eq!(s.tune, Some(Value::Integer(8)));
+        let _: RawRequirement = all(RawRequirement::KEYS);
         let h: RawHeader = all(RawHeader::KEYS);
         assert_eq!((h.name, h.group_bins), (Some(Value::Integer(0)), Some(Value::Integer(6))));
         let _: RawNormal = all(RawNormal::KEYS);
@@ -320,7 +326,7 @@ mod tests {
         assert_eq!(
             e.to_string(),
             "f.toml: scenaro: unknown table (did you mean `scenario`?); the known ones are study, scenario, vary, \
-             gains, tolerance, sensitivity, search, tune"
+             gains, tolerance, requirement, sensitivity, search, tune"
         );
     }
 

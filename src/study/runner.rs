@@ -15,7 +15,8 @@ use super::config::Study;
 use super::sampling::{NOISE_STREAM, Plan, stream};
 pub use super::tolerance::Violation;
 use crate::model::Scenario;
-use crate::sim::{BATCH, Reference, RunInput, RunOutcome, RunStatus, TraceRow, simulate, simulate_batch};
+use crate::requirement::RequirementSet;
+use crate::sim::{BATCH, Reference, RunInput, RunOutcome, RunStatus, TraceRow, simulate_batch_with, simulate_with};
 
 /// One row of the runs table (the varied parameters are recomputed from the
 /// plan when the table is written, so rows stay small).
@@ -153,7 +154,7 @@ impl Shared<'_> {
                         rng: stream(*seed, NOISE_STREAM),
                     })
                     .collect();
-                simulate_batch(&lanes, &reference)
+                simulate_batch_with(&lanes, &reference, &self.study.tolerance.requirements)
             }
             Err(e) => vec![RunOutcome::failed(RunStatus::Infeasible(e)); inputs.len()],
         };
@@ -256,7 +257,14 @@ pub fn run_one(study: &Study, plan: &Plan, run: u64, trace: Option<&mut Vec<Trac
     let seed = plan.seed(point);
     let gains = &study.gains[(run % g) as usize];
     let outcome = match Reference::new(&scenario) {
-        Ok(reference) => simulate(&scenario, gains, &reference, stream(seed, NOISE_STREAM), trace),
+        Ok(reference) => simulate_with(
+            &scenario,
+            gains,
+            &reference,
+            stream(seed, NOISE_STREAM),
+            trace,
+            &study.tolerance.requirements,
+        ),
         Err(e) => RunOutcome::failed(RunStatus::Infeasible(e)),
     };
     let pass = study.tolerance.passes(&outcome);
@@ -276,12 +284,12 @@ pub struct Job<'a> {
     pub seed: u64,
 }
 
-/// Simulates `jobs` on `threads` threads (0: all cores) and returns their
-/// outcomes in order. Consecutive jobs sharing a reference trajectory are
+/// Simulates `jobs` on `threads` threads (0: all cores), evaluating
+/// `requirements` on each, and returns their outcomes in order. Consecutive jobs sharing a reference trajectory are
 /// simulated together on the SIMD lanes, [`BATCH`] at a time; the split into
 /// batches depends on the jobs alone, so the outcomes are the same for any
 /// thread count (and, bit for bit, those of [`simulate`] run one by one).
-pub fn simulate_jobs(jobs: &[Job], threads: usize) -> Result<Vec<RunOutcome>, String> {
+pub fn simulate_jobs(jobs: &[Job], threads: usize, requirements: &RequirementSet) -> Result<Vec<RunOutcome>, String> {
     let mut batches: Vec<Range<usize>> = Vec::new();
     let mut start = 0;
     while start < jobs.len() {
@@ -312,7 +320,7 @@ pub fn simulate_jobs(jobs: &[Job], threads: usize) -> Result<Vec<RunOutcome>, St
                                 rng: stream(j.seed, NOISE_STREAM),
                             })
                             .collect();
-                        simulate_batch(&lanes, &reference)
+                        simulate_batch_with(&lanes, &reference, requirements)
                     }
                     Err(e) => vec![RunOutcome::failed(RunStatus::Infeasible(e)); part.len()],
                 }

@@ -11,6 +11,7 @@ use toml::Value;
 use super::config::StudyError;
 use super::raw::{Ctx, join};
 use crate::metrics::{METRIC_NAMES, Metric, Metrics};
+use crate::requirement::RequirementSet;
 use crate::sim::RunOutcome;
 
 /// Upper bounds on metrics, and the statistical gate.
@@ -22,6 +23,9 @@ pub struct Tolerance {
     pub min_pass_rate: Option<f64>,
     /// Confidence level of the Wilson interval (default 0.95).
     pub confidence: f64,
+    /// The `[[requirement]]`s every run must also meet (`ρ ≥ 0`).
+    #[serde(skip)]
+    pub requirements: RequirementSet,
 }
 
 /// Reads `[tolerance]`: a bound (>= 0) on the absolute value of each named
@@ -91,23 +95,45 @@ pub enum Violation {
         /// The bound on its absolute value.
         bound: f64,
     },
+    /// A requirement the run breaks (`ρ < 0`).
+    Requirement {
+        /// Its name.
+        name: String,
+        /// Its robustness, in `unit` (`None`: not recorded for the run).
+        rho: Option<f64>,
+        /// The unit of `rho`.
+        unit: &'static str,
+        /// Its scale: the normalised robustness is `ρ / scale`.
+        scale: f64,
+    },
 }
 
 impl Violation {
     /// How far out of tolerance: `|value| / bound` (infinite for a missing
-    /// value, a divergence or a zero bound).
+    /// value, a divergence or a zero bound); for a requirement `1 − ρ /
+    /// scale`.
     pub fn severity(&self) -> f64 {
         match self {
             Violation::Bound { value: Some(v), bound, .. } if *bound > 0.0 => v.abs() / bound,
+            Violation::Requirement { rho: Some(r), scale, .. } if !r.is_nan() => 1.0 - r / scale,
             _ => f64::INFINITY,
         }
     }
 
-    /// The broken bound's metric (`None` for a divergence).
+    /// The broken bound's metric (`None` for a divergence or a requirement).
     pub fn metric(&self) -> Option<Metric> {
         match self {
-            Violation::Diverged => None,
+            Violation::Diverged | Violation::Requirement { .. } => None,
             Violation::Bound { metric, .. } => Some(*metric),
+        }
+    }
+
+    /// What was broken: `diverged`, the metric's name, or `req_<name>`.
+    pub fn what(&self) -> String {
+        match self {
+            Violation::Diverged => "diverged".into(),
+            Violation::Bound { metric, .. } => metric.name().to_string(),
+            Violation::Requirement { name, .. } => format!("req_{name}"),
         }
     }
 }
@@ -119,6 +145,10 @@ impl std::fmt::Display for Violation {
             Violation::Diverged => f.write_str("diverged"),
             Violation::Bound { metric, value: Some(v), bound } => write!(f, "{metric} = {v:.4} > {bound}"),
             Violation::Bound { metric, value: None, .. } => write!(f, "{metric} missing"),
+            Violation::Requirement { name, rho: Some(r), unit, .. } => {
+                write!(f, "requirement {name}: ρ = {} {unit} < 0", crate::model::short(*r))
+            }
+            Violation::Requirement { name, rho: None, .. } => write!(f, "requirement {name}: ρ missing"),
         }
     }
 }
@@ -130,7 +160,21 @@ impl Tolerance {
         if outcome.diverged() {
             return vec![Violation::Diverged];
         }
-        self.violations_of(&outcome.metrics)
+        self.violations_of_run(&outcome.metrics, &outcome.requirements)
+    }
+
+    /// The bounds `m` breaks (a missing metric breaks its bound), then the
+    /// requirements whose robustness in `rho` is below 0 or missing, in file
+    /// order.
+    pub fn violations_of_run(&self, m: &Metrics, rho: &[f64]) -> Vec<Violation> {
+        let mut v = self.violations_of(m);
+        for (i, r) in self.requirements.list().iter().enumerate() {
+            let value = rho.get(i).copied();
+            if !value.is_some_and(|x| x >= 0.0) {
+                v.push(Violation::Requirement { name: r.name.clone(), rho: value, unit: r.unit(), scale: r.scale });
+            }
+        }
+        v
     }
 
     /// The bounds `m` breaks; a missing metric breaks its bound.
@@ -147,7 +191,8 @@ impl Tolerance {
             .collect()
     }
 
-    /// Whether `outcome` passes: it completed and every bound holds.
+    /// Whether `outcome` passes: it completed, every bound holds and every
+    /// requirement's robustness is `≥ 0`.
     pub fn passes(&self, outcome: &RunOutcome) -> bool {
         self.violations(outcome).is_empty()
     }
@@ -226,6 +271,9 @@ pub struct FailureCounts {
     pub lost_contact: u64,
     /// The other failing runs, by the bound each breaks worst.
     pub broke: BTreeMap<Metric, u64>,
+    /// The failing runs that break no bound, by the first requirement (in
+    /// file order) each breaks.
+    pub broke_requirement: BTreeMap<String, u64>,
     /// Runs whose force loop engaged before they touched the wall (a bias or
     /// noise above the contact threshold).
     pub engaged_before_contact: u64,
@@ -242,6 +290,9 @@ pub enum Failure {
     LostContact,
     /// It broke this bound worst (largest [`Violation::severity`]).
     Broke(Metric),
+    /// It broke no bound, and this requirement first (its index in file
+    /// order).
+    BrokeRequirement(usize),
 }
 
 /// What a run's [`Failure`] depends on, gathered from its outcome
@@ -259,6 +310,8 @@ pub struct RunFacts {
     pub engaged_before_contact: bool,
     /// The worst bound it breaks so far: severity and metric.
     pub worst: Option<(f64, Metric)>,
+    /// The first requirement (in file order) it breaks.
+    pub first_requirement: Option<usize>,
 }
 
 impl RunFacts {
@@ -274,7 +327,18 @@ impl RunFacts {
         for (&metric, &bound) in &tol.bounds {
             f.bound(metric, bound, m.get(metric));
         }
+        for i in 0..tol.requirements.len() {
+            f.requirement(i, outcome.requirements.get(i).copied());
+        }
         f
+    }
+
+    /// Notes the run's robustness `rho` of requirement `i`; call in file
+    /// order.
+    pub fn requirement(&mut self, i: usize, rho: Option<f64>) {
+        if self.first_requirement.is_none() && !rho.is_some_and(|r| r >= 0.0) {
+            self.first_requirement = Some(i);
+        }
     }
 
     /// Notes the run's engage and first-contact times.
@@ -299,14 +363,16 @@ impl RunFacts {
     pub fn failure(&self, tol: &Tolerance) -> Option<Failure> {
         if !self.completed {
             Some(Failure::Diverged)
-        } else if self.worst.is_none() {
+        } else if self.worst.is_none() && self.first_requirement.is_none() {
             None
         } else if !self.touched {
             Some(Failure::NeverTouched)
         } else if self.lost_contact && tol.bounds.contains_key(&Metric::ContactLosses) {
             Some(Failure::LostContact)
+        } else if let Some((_, m)) = self.worst {
+            Some(Failure::Broke(m))
         } else {
-            self.worst.map(|(_, m)| Failure::Broke(m))
+            self.first_requirement.map(Failure::BrokeRequirement)
         }
     }
 }
@@ -331,6 +397,10 @@ impl FailureCounts {
             Failure::NeverTouched => self.never_touched += 1,
             Failure::LostContact => self.lost_contact += 1,
             Failure::Broke(m) => *self.broke.entry(m).or_insert(0) += 1,
+            Failure::BrokeRequirement(i) => {
+                let name = tol.requirements.list()[i].name.clone();
+                *self.broke_requirement.entry(name).or_insert(0) += 1;
+            }
         }
     }
 
@@ -351,6 +421,11 @@ impl FailureCounts {
         broke.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
         for (metric, n) in broke {
             parts.push(format!("{n} broke {metric}"));
+        }
+        let mut broke: Vec<(&String, &u64)> = self.broke_requirement.iter().collect();
+        broke.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
+        for (name, n) in broke {
+            parts.push(format!("{n} broke requirement {name}"));
         }
         parts.join(", ")
     }
@@ -392,19 +467,51 @@ pub fn margins(tol: &Tolerance, outcome: &RunOutcome) -> Vec<(Metric, f64)> {
         .collect()
 }
 
-/// The objective: the largest of [`margins`] (positive: the run fails).
-pub fn margin(tol: &Tolerance, outcome: &RunOutcome) -> f64 {
-    margins(tol, outcome).into_iter().map(|(_, m)| m).fold(f64::NEG_INFINITY, f64::max)
+/// The margin of each requirement of `tol` for `outcome`: `−ρ / scale`
+/// (positive: broken; `ρ = 0` holds at margin 0), [`MISSING_MARGIN`] for a
+/// run that did not complete or whose robustness is missing or NaN.
+pub fn requirement_margins(tol: &Tolerance, outcome: &RunOutcome) -> Vec<f64> {
+    tol.requirements
+        .list()
+        .iter()
+        .enumerate()
+        .map(|(i, r)| match outcome.requirements.get(i) {
+            _ if outcome.diverged() => MISSING_MARGIN,
+            Some(rho) if !rho.is_nan() => -rho / r.scale,
+            _ => MISSING_MARGIN,
+        })
+        .collect()
 }
 
-/// The bounds `outcome` breaks (margin > 0).
-pub fn violated(tol: &Tolerance, outcome: &RunOutcome) -> Vec<Metric> {
-    margins(tol, outcome).into_iter().filter(|(_, m)| *m > 0.0).map(|(n, _)| n).collect()
+/// The objective: the largest of [`margins`] and [`requirement_margins`]
+/// (positive: the run fails; a diverged run: [`MISSING_MARGIN`]).
+pub fn margin(tol: &Tolerance, outcome: &RunOutcome) -> f64 {
+    if outcome.diverged() {
+        return MISSING_MARGIN;
+    }
+    margins(tol, outcome)
+        .into_iter()
+        .map(|(_, m)| m)
+        .chain(requirement_margins(tol, outcome))
+        .fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// What `outcome` breaks: the bounds whose margin is positive (by metric
+/// name), then the requirements (`req_<name>`) whose robustness is below 0.
+pub fn violated(tol: &Tolerance, outcome: &RunOutcome) -> Vec<String> {
+    let mut v: Vec<String> =
+        margins(tol, outcome).into_iter().filter(|(_, m)| *m > 0.0).map(|(n, _)| n.name().to_string()).collect();
+    for (r, m) in tol.requirements.list().iter().zip(requirement_margins(tol, outcome)) {
+        if m > 0.0 {
+            v.push(r.column());
+        }
+    }
+    v
 }
 
 /// `ss_error_max_abs, contact_losses`.
-pub fn names(metrics: &[Metric]) -> String {
-    metrics.iter().map(|m| m.name()).collect::<Vec<_>>().join(", ")
+pub fn names(what: &[String]) -> String {
+    what.join(", ")
 }
 
 #[cfg(test)]
@@ -436,7 +543,7 @@ mod tests {
         assert_eq!(margin(&t, &o), -1.0);
         o.metrics.ss_error_max_abs = None;
         assert_eq!(margin(&t, &o), MISSING_MARGIN);
-        assert_eq!(violated(&t, &o), vec![Metric::SsErrorMaxAbs]);
+        assert_eq!(violated(&t, &o), vec!["ss_error_max_abs".to_string()]);
         assert_eq!(margin(&t, &RunOutcome::divergent()), MISSING_MARGIN);
         // Pass and margin agree: a run passes exactly when its margin is <= 0.
         for (ss, losses) in [(0.5, 0), (0.5000001, 0), (0.1, 1), (0.0, 0)] {

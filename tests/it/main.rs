@@ -18,6 +18,7 @@ mod hostile;
 mod hostile2;
 mod physics;
 mod report;
+mod requirements;
 mod resume;
 mod search;
 mod shards;

@@ -44,7 +44,7 @@ fn options(dir: &std::path::Path, budget: u64, threads: usize) -> SearchOptions 
 fn simulate_line(cmd: &str) -> String {
     let cli = Cli::try_parse_from(cmd.split_whitespace()).expect("the printed command parses");
     let Command::Simulate(a) = cli.command else { panic!("not a simulate command: {cmd}") };
-    commands::simulate(&a.scenario, &a.gains, a.seed, None, false).unwrap()
+    commands::simulate(&a.scenario, &a.gains, a.seed, None, false, &[]).unwrap()
 }
 
 #[test]

@@ -1,0 +1,527 @@
+//! The quantitative semantics of REQUIREMENTS.md on the integrator grid.
+//!
+//! A [`Program`] is every requirement of a study compiled once: its atoms
+//! (each `l < r` as the stack code of its robustness `r − l`, the same atom
+//! shared between requirements), and the operator nodes above them in
+//! post-order. The batch kernel evaluates the atoms in its lanes at every
+//! grid point ([`super::Recorder`]); when the run ends, [`Program::evaluate`]
+//! applies the operators to one lane's atom values:
+//!
+//! - `not`: `−ρ`; `and` / `or`: `min` / `max`; `φ -> ψ`: `max(−ρ(φ), ρ(ψ))`;
+//! - `always[a, b]` / `eventually[a, b]`: the `min` / `max` of the operand
+//!   over `j = i + ⌈a/h⌉ … min(i + ⌊b/h⌋, N)`, `+∞` / `−∞` on an empty
+//!   window, by van Herk / Gil-Werman: the padded signal cut into blocks of
+//!   the window's length, a running `min` forward and backward in each
+//!   block, and each window the `min` of one backward and one forward value
+//!   (three comparisons per sample, whatever the window's length, no branch
+//!   on the data);
+//! - `rose(φ)`: `min(ρ(φ, i), −ρ(φ, i − 1))`, `ρ(φ, −1) = −∞`.
+//!
+//! The requirement's robustness is `ρ(φ, 0)`; [`Robustness::at`] is the
+//! grid time of the earliest sample attaining the outermost temporal
+//! operator's `min` / `max` (through `not`, `and`, `or`, `->`: the deciding
+//! operand's, the left one on a tie). [`naive`] evaluates a formula straight
+//! from the definitions, for the tests.
+
+use super::parse::{Cmp, Expr, Formula, Interval};
+use super::{N_SIGNALS, Signal};
+use crate::model::real::{Real, abs};
+
+/// One instruction of an atom's stack code.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Op {
+    /// Push a signal.
+    Sig(usize),
+    /// Push a number.
+    Num(f64),
+    /// `a + b`.
+    Add,
+    /// `a − b`.
+    Sub,
+    /// `a × b`.
+    Mul,
+    /// `a ÷ b`.
+    Div,
+    /// `−a`.
+    Neg,
+    /// `|a|`.
+    Abs,
+}
+
+/// A window in grid indices: `lo = ⌈a/h⌉ … hi = ⌊b/h⌋` (`usize::MAX`: no end).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Win {
+    a: f64,
+    b: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Node {
+    Atom(usize),
+    Not(usize),
+    And(usize, usize),
+    Or(usize, usize),
+    Implies(usize, usize),
+    Always(Win, usize),
+    Eventually(Win, usize),
+    Rose(usize),
+}
+
+/// Every requirement of a study, compiled (see the module doc).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Program {
+    atoms: Vec<Vec<Op>>,
+    needs: [bool; N_SIGNALS],
+    nodes: Vec<Node>,
+    roots: Vec<usize>,
+    depth: usize,
+}
+
+/// A requirement's robustness at `i = 0` and the time (s) of the sample
+/// that decides it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Robustness {
+    /// `ρ(φ, 0)` in the atoms' units (`±∞` where the semantics give it; a
+    /// zero is `+0`).
+    pub rho: f64,
+    /// The grid time (s) of the deciding sample.
+    pub at: f64,
+}
+
+/// `⌈x⌉`, a value within `1e-9` of an integer taken as that integer.
+fn ceil_index(x: f64) -> usize {
+    let r = x.round();
+    (if (x - r).abs() <= 1e-9 { r } else { x.ceil() }) as usize
+}
+
+/// `⌊x⌋`, a value within `1e-9` of an integer taken as that integer.
+fn floor_index(x: f64) -> usize {
+    let r = x.round();
+    (if (x - r).abs() <= 1e-9 { r } else { x.floor() }) as usize
+}
+
+impl Win {
+    fn of(w: Option<Interval>) -> Win {
+        w.map_or(Win { a: 0.0, b: f64::INFINITY }, |w| Win { a: w.a, b: w.b })
+    }
+
+    /// `(⌈a/h⌉, ⌊b/h⌋)`.
+    fn indices(self, h: f64) -> (usize, usize) {
+        let hi = if self.b.is_finite() { floor_index(self.b / h) } else { usize::MAX };
+        (ceil_index(self.a / h), hi)
+    }
+}
+
+#[inline(always)]
+fn mn(a: f64, b: f64) -> f64 {
+    if b < a { b } else { a }
+}
+
+#[inline(always)]
+fn mx(a: f64, b: f64) -> f64 {
+    if b > a { b } else { a }
+}
+
+/// Stack code of `e`, appended to `ops`.
+fn emit(e: &Expr, ops: &mut Vec<Op>) {
+    match e {
+        Expr::Num(x) => ops.push(Op::Num(*x)),
+        Expr::Sig(s) => ops.push(Op::Sig(s.index())),
+        Expr::Abs(a) => {
+            emit(a, ops);
+            ops.push(Op::Abs);
+        }
+        Expr::Neg(a) => {
+            emit(a, ops);
+            ops.push(Op::Neg);
+        }
+        Expr::Add(a, b) | Expr::Sub(a, b) | Expr::Mul(a, b) | Expr::Div(a, b) => {
+            emit(a, ops);
+            emit(b, ops);
+            ops.push(match e {
+                Expr::Add(..) => Op::Add,
+                Expr::Sub(..) => Op::Sub,
+                Expr::Mul(..) => Op::Mul,
+                _ => Op::Div,
+            });
+        }
+    }
+}
+
+/// The deepest stack `ops` needs.
+fn depth(ops: &[Op]) -> usize {
+    let (mut sp, mut most) = (0usize, 0usize);
+    for op in ops {
+        match op {
+            Op::Sig(_) | Op::Num(_) => sp += 1,
+            Op::Add | Op::Sub | Op::Mul | Op::Div => sp -= 1,
+            Op::Neg | Op::Abs => {}
+        }
+        most = most.max(sp);
+    }
+    most
+}
+
+/// The value of an atom's stack code on the signals `sig`, in lanes.
+#[inline(always)]
+pub fn atom_value<T: Real>(ops: &[Op], sig: &[T; N_SIGNALS], stack: &mut [T]) -> T {
+    let mut sp = 0usize;
+    for op in ops {
+        match *op {
+            Op::Sig(i) => {
+                stack[sp] = sig[i];
+                sp += 1;
+            }
+            Op::Num(x) => {
+                stack[sp] = T::splat(x);
+                sp += 1;
+            }
+            Op::Neg => stack[sp - 1] = -stack[sp - 1],
+            Op::Abs => stack[sp - 1] = abs(stack[sp - 1]),
+            Op::Add | Op::Sub | Op::Mul | Op::Div => {
+                sp -= 1;
+                let (a, b) = (stack[sp - 1], stack[sp]);
+                stack[sp - 1] = match *op {
+                    Op::Add => a + b,
+                    Op::Sub => a - b,
+                    Op::Mul => a * b,
+                    _ => a / b,
+                };
+            }
+        }
+    }
+    stack[0]
+}
+
+impl Program {
+    /// Compiles `formulas` (one root each, in order).
+    pub fn compile<'a>(formulas: impl IntoIterator<Item = &'a Formula>) -> Program {
+        let mut p = Program::default();
+        for f in formulas {
+            let root = p.node(f);
+            p.roots.push(root);
+        }
+        p.depth = p.atoms.iter().map(|a| depth(a)).max().unwrap_or(0);
+        p
+    }
+
+    fn push(&mut self, n: Node) -> usize {
+        self.nodes.push(n);
+        self.nodes.len() - 1
+    }
+
+    fn node(&mut self, f: &Formula) -> usize {
+        match f {
+            Formula::Atom(l, cmp, r) => {
+                let mut ops = Vec::new();
+                let (a, b) = match cmp {
+                    Cmp::Lt | Cmp::Le => (r, l),
+                    Cmp::Gt | Cmp::Ge => (l, r),
+                };
+                emit(a, &mut ops);
+                emit(b, &mut ops);
+                ops.push(Op::Sub);
+                for op in &ops {
+                    if let Op::Sig(i) = op {
+                        self.needs[*i] = true;
+                    }
+                }
+                let k = match self.atoms.iter().position(|o| *o == ops) {
+                    Some(k) => k,
+                    None => {
+                        self.atoms.push(ops);
+                        self.atoms.len() - 1
+                    }
+                };
+                self.push(Node::Atom(k))
+            }
+            Formula::Not(a) => {
+                let a = self.node(a);
+                self.push(Node::Not(a))
+            }
+            Formula::Rose(a) => {
+                let a = self.node(a);
+                self.push(Node::Rose(a))
+            }
+            Formula::And(a, b) | Formula::Or(a, b) | Formula::Implies(a, b) => {
+                let (a, b) = (self.node(a), self.node(b));
+                self.push(match f {
+                    Formula::And(..) => Node::And(a, b),
+                    Formula::Or(..) => Node::Or(a, b),
+                    _ => Node::Implies(a, b),
+                })
+            }
+            Formula::Always(w, a) => {
+                let a = self.node(a);
+                self.push(Node::Always(Win::of(*w), a))
+            }
+            Formula::Eventually(w, a) => {
+                let a = self.node(a);
+                self.push(Node::Eventually(Win::of(*w), a))
+            }
+        }
+    }
+
+    /// Whether there is nothing to evaluate.
+    pub fn is_empty(&self) -> bool {
+        self.roots.is_empty()
+    }
+
+    /// The distinct atoms' stack code.
+    pub fn atoms(&self) -> &[Vec<Op>] {
+        &self.atoms
+    }
+
+    /// The deepest stack an atom needs.
+    pub fn stack_depth(&self) -> usize {
+        self.depth
+    }
+
+    /// Whether some atom reads `s`.
+    #[inline(always)]
+    pub fn needs(&self, s: Signal) -> bool {
+        self.needs[s.index()]
+    }
+
+    /// Each requirement's robustness from one run's atom values
+    /// (`atoms[k][i]`: atom `k` at grid index `i = 0 … N`) on a grid of
+    /// step `h` (s).
+    pub fn evaluate(&self, atoms: &[Vec<f64>], h: f64) -> Vec<Robustness> {
+        let n = atoms.first().map_or(1, Vec::len);
+        let mut vals: Vec<Vec<f64>> = Vec::with_capacity(self.nodes.len());
+        for node in &self.nodes {
+            let v = match *node {
+                Node::Atom(k) => atoms[k].clone(),
+                Node::Not(a) => vals[a].iter().map(|x| -x).collect(),
+                Node::And(a, b) => vals[a].iter().zip(&vals[b]).map(|(x, y)| mn(*x, *y)).collect(),
+                Node::Or(a, b) => vals[a].iter().zip(&vals[b]).map(|(x, y)| mx(*x, *y)).collect(),
+                Node::Implies(a, b) => vals[a].iter().zip(&vals[b]).map(|(x, y)| mx(-x, *y)).collect(),
+                Node::Always(w, a) => {
+                    let (lo, hi) = w.indices(h);
+                    sliding(&vals[a], lo, hi, true)
+                }
+                Node::Eventually(w, a) => {
+                    let (lo, hi) = w.indices(h);
+                    sliding(&vals[a], lo, hi, false)
+                }
+                Node::Rose(a) => {
+                    let x = &vals[a];
+                    (0..n).map(|i| mn(x[i], if i == 0 { f64::INFINITY } else { -x[i - 1] })).collect()
+                }
+            };
+            vals.push(v);
+        }
+        self.roots
+            .iter()
+            .map(|&r| {
+                let j = self.decide(&vals, r, 0, h);
+                Robustness { rho: vals[r][0] + 0.0, at: j as f64 * h }
+            })
+            .collect()
+    }
+
+    /// The sample deciding node `k` at index `i`.
+    fn decide(&self, vals: &[Vec<f64>], k: usize, i: usize, h: f64) -> usize {
+        match self.nodes[k] {
+            Node::Atom(_) | Node::Rose(_) => i,
+            Node::Not(a) => self.decide(vals, a, i, h),
+            Node::And(a, b) => self.decide(vals, if vals[a][i] <= vals[b][i] { a } else { b }, i, h),
+            Node::Or(a, b) => self.decide(vals, if vals[a][i] >= vals[b][i] { a } else { b }, i, h),
+            Node::Implies(a, b) => self.decide(vals, if -vals[a][i] >= vals[b][i] { a } else { b }, i, h),
+            Node::Always(w, a) | Node::Eventually(w, a) => {
+                let (lo, hi) = w.indices(h);
+                let last = vals[a].len() - 1;
+                let start = i.saturating_add(lo);
+                let end = i.saturating_add(hi).min(last);
+                (start..=end).find(|&j| vals[a][j] == vals[k][i]).unwrap_or(start.min(last))
+            }
+        }
+    }
+}
+
+/// `out[i] = min` (or `max`) of `x[j]` over `j = i + lo … min(i + hi, N)`
+/// (`N = x.len() − 1`), the identity (`±∞`) where that is empty, by van
+/// Herk / Gil-Werman.
+pub fn sliding(x: &[f64], lo: usize, hi: usize, is_min: bool) -> Vec<f64> {
+    let n = x.len();
+    let id = if is_min { f64::INFINITY } else { f64::NEG_INFINITY };
+    let mut out = vec![id; n];
+    if lo > hi || lo >= n {
+        return out;
+    }
+    let hi = hi.min(n - 1);
+    let w = hi - lo + 1;
+    let op = if is_min { mn } else { mx };
+    // Windows start at y[i] = x[lo + i] for i = 0 … n − lo − 1.
+    let m = n - lo;
+    let len = (m + w - 1).div_ceil(w) * w;
+    let mut y = vec![id; len];
+    y[..m].copy_from_slice(&x[lo..]);
+    if w == 1 {
+        out[..m].copy_from_slice(&y[..m]);
+        return out;
+    }
+    let mut fwd = vec![id; len];
+    let mut bwd = vec![id; len];
+    for block in (0..len).step_by(w) {
+        let mut acc = id;
+        for j in block..block + w {
+            acc = op(acc, y[j]);
+            fwd[j] = acc;
+        }
+        let mut acc = id;
+        for j in (block..block + w).rev() {
+            acc = op(y[j], acc);
+            bwd[j] = acc;
+        }
+    }
+    for i in 0..m {
+        out[i] = op(bwd[i], fwd[i + w - 1]);
+    }
+    out
+}
+
+/// The value of `e` at grid index `i` of `signals` (`signals[s][i]`).
+fn naive_expr(e: &Expr, signals: &[Vec<f64>], i: usize) -> f64 {
+    match e {
+        Expr::Num(x) => *x,
+        Expr::Sig(s) => signals[s.index()][i],
+        Expr::Abs(a) => naive_expr(a, signals, i).abs(),
+        Expr::Neg(a) => -naive_expr(a, signals, i),
+        Expr::Add(a, b) => naive_expr(a, signals, i) + naive_expr(b, signals, i),
+        Expr::Sub(a, b) => naive_expr(a, signals, i) - naive_expr(b, signals, i),
+        Expr::Mul(a, b) => naive_expr(a, signals, i) * naive_expr(b, signals, i),
+        Expr::Div(a, b) => naive_expr(a, signals, i) / naive_expr(b, signals, i),
+    }
+}
+
+/// `ρ(φ, i)` straight from REQUIREMENTS.md's definitions, on full signal
+/// traces `signals[s][0 … N]` (indexed by [`Signal::index`]) of step `h`;
+/// quadratic in the windows, for the tests.
+pub fn naive(f: &Formula, signals: &[Vec<f64>], h: f64, i: usize) -> f64 {
+    let n = signals.iter().map(Vec::len).max().unwrap_or(1) - 1;
+    let window = |w: &Option<Interval>| -> (usize, usize) {
+        let (lo, hi) = Win::of(*w).indices(h);
+        (i.saturating_add(lo), i.saturating_add(hi).min(n))
+    };
+    match f {
+        Formula::Atom(l, cmp, r) => {
+            let (l, r) = (naive_expr(l, signals, i), naive_expr(r, signals, i));
+            match cmp {
+                Cmp::Lt | Cmp::Le => r - l,
+                Cmp::Gt | Cmp::Ge => l - r,
+            }
+        }
+        Formula::Not(a) => -naive(a, signals, h, i),
+        Formula::And(a, b) => naive(a, signals, h, i).min(naive(b, signals, h, i)),
+        Formula::Or(a, b) => naive(a, signals, h, i).max(naive(b, signals, h, i)),
+        Formula::Implies(a, b) => (-naive(a, signals, h, i)).max(naive(b, signals, h, i)),
+        Formula::Always(w, a) => {
+            let (lo, hi) = window(w);
+            (lo..=hi).map(|j| naive(a, signals, h, j)).fold(f64::INFINITY, f64::min)
+        }
+        Formula::Eventually(w, a) => {
+            let (lo, hi) = window(w);
+            (lo..=hi).map(|j| naive(a, signals, h, j)).fold(f64::NEG_INFINITY, f64::max)
+        }
+        Formula::Rose(a) => {
+            let prev = if i == 0 { f64::NEG_INFINITY } else { naive(a, signals, h, i - 1) };
+            naive(a, signals, h, i).min(-prev)
+        }
+    }
+}
+
+/// The atom values of `program` on full signal traces (`signals[s][i]`), as
+/// the kernel computes them: for [`Program::evaluate`] on a recorded trace.
+pub fn atoms_of(program: &Program, signals: &[Vec<f64>]) -> Vec<Vec<f64>> {
+    let n = signals.iter().map(Vec::len).max().unwrap_or(0);
+    let mut stack = vec![0.0; program.stack_depth().max(1)];
+    program
+        .atoms()
+        .iter()
+        .map(|ops| {
+            (0..n)
+                .map(|i| {
+                    let sig: [f64; N_SIGNALS] = std::array::from_fn(|s| signals[s].get(i).copied().unwrap_or(0.0));
+                    atom_value(ops, &sig, &mut stack)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::requirement::parse;
+
+    #[test]
+    fn sliding_windows_are_the_plain_min_and_max() {
+        let x: Vec<f64> = (0..37).map(|i| ((i * 7919) % 23) as f64 - 11.0).collect();
+        let n = x.len() - 1;
+        for lo in [0, 1, 3, 36, 37, 50] {
+            for hi in [0, 1, 2, 5, 11, 36, 40, usize::MAX] {
+                for is_min in [true, false] {
+                    let got = sliding(&x, lo, hi, is_min);
+                    for (i, g) in got.iter().enumerate() {
+                        let (a, b) = (i.saturating_add(lo), i.saturating_add(hi).min(n));
+                        let want = if a > b {
+                            if is_min { f64::INFINITY } else { f64::NEG_INFINITY }
+                        } else if is_min {
+                            x[a..=b].iter().copied().fold(f64::INFINITY, f64::min)
+                        } else {
+                            x[a..=b].iter().copied().fold(f64::NEG_INFINITY, f64::max)
+                        };
+                        assert_eq!(*g, want, "lo {lo} hi {hi} i {i} min {is_min}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn indices_take_near_integers_as_integers() {
+        assert_eq!(ceil_index(8.0 / 0.0005), 16000);
+        assert_eq!(floor_index(0.3 / 0.001), 300);
+        assert_eq!(ceil_index(2.5), 3);
+        assert_eq!(floor_index(2.5), 2);
+        assert_eq!(ceil_index(3.0 + 2e-9), 4);
+    }
+
+    #[test]
+    fn the_program_is_the_definition_and_says_where_it_was_decided() {
+        let h = 0.1;
+        let n = 40;
+        let f: Vec<f64> = (0..=n).map(|i| if i < 5 { 0.0 } else { 40.0 + (i as f64 * 0.7).sin() }).collect();
+        let mut signals = vec![vec![0.0; n + 1]; N_SIGNALS];
+        signals[Signal::T.index()] = (0..=n).map(|i| i as f64 * h).collect();
+        signals[Signal::F.index()] = f.clone();
+        signals[Signal::Fd.index()] = vec![40.0; n + 1];
+        signals[Signal::E.index()] = f.iter().map(|x| x - 40.0).collect();
+        let texts = [
+            "always[1.5, 10] abs(f - F_d) < 0.5",
+            "always (rose(f > 1) -> eventually[0, 0.3] always[0, 1] abs(e) <= 0.5)",
+            "eventually[0, 2] f > 1",
+            "always f <= 80",
+            "not not always[1, 3] e > -2",
+            "f > 1 or eventually[3.95, 4] f > 40.5",
+            "always[9, 9.99] f > 0",
+        ];
+        let formulas: Vec<Formula> = texts.iter().map(|t| parse(t).unwrap()).collect();
+        let p = Program::compile(&formulas);
+        let r = p.evaluate(&atoms_of(&p, &signals), h);
+        for (k, f) in formulas.iter().enumerate() {
+            assert_eq!(r[k].rho.to_bits(), (naive(f, &signals, h, 0) + 0.0).to_bits(), "{}", texts[k]);
+        }
+        // The peak sample decides `always f <= 80`.
+        let peak = (0..=n).max_by(|a, b| f[*a].total_cmp(&f[*b]).then(b.cmp(a))).unwrap();
+        assert_eq!(r[3].at, peak as f64 * h);
+        assert_eq!(r[3].rho, 80.0 - f[peak]);
+        // The earliest largest force within [0, 2] s decides the eventually.
+        let best = (0..=20).fold(0, |b, i| if f[i] > f[b] { i } else { b });
+        assert_eq!(r[2].at, best as f64 * h);
+        // The same value in both readings of a double negation.
+        assert_eq!(r[4].rho, p.evaluate(&atoms_of(&p, &signals), h)[4].rho);
+        assert_eq!(r[6].rho, f64::INFINITY, "an empty window");
+    }
+}
