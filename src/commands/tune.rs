@@ -212,7 +212,7 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     let mut generation = 0u64;
     let resumed = known.len();
     if resumed > 0 && !opts.quiet {
-        eprintln!("resuming: {resumed} of {budget} candidates already scored");
+        eprintln!("resuming: up to {} of {budget} candidates already scored", resumed.min(budget as usize));
     }
     // Progress on a terminal only (a log or CI gets the summary alone).
     let show = !opts.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
@@ -239,7 +239,15 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     let train_secs = clock.elapsed().as_secs_f64();
     let winner = best(&candidates).expect("a budget of at least 10 candidates").clone();
     let name = tuned_name(&study);
-    let tuned = space.gains(&winner.u, &name);
+    // No candidate beat the start: the tuned set is the start itself.
+    let kept_start = winner.evaluation == 0;
+    let tuned = if kept_start {
+        let mut g = space.start.clone();
+        g.name = name.clone();
+        g
+    } else {
+        space.gains(&winner.u, &name)
+    };
 
     // Validation on fresh points: every gain set, the tuned one appended.
     let v = validation_study(&study, &tuned);
@@ -284,7 +292,7 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     let p_text = if p == 0.0 { "p < 1e-300".to_string() } else { format!("p = {}", sig3(p)) };
     let start_name = &study.gains[t.start].name;
     let cert = format!(
-        "tuned: passes {tk} of {n} fresh points, pass rate ≥ {:.4} ({:.0} % Wilson); {start_name}: {} [{}, {}]; {better} points better, {worse} worse (McNemar {p_text}); worst point found: margin {} at {} (reproduce: {command})",
+        "{name}: passes {tk} of {n} fresh points, pass rate ≥ {:.4} ({:.0} % Wilson); {start_name}: {} [{}, {}]; {better} points better, {worse} worse (McNemar {p_text}); worst point found: margin {} at {} (reproduce: {command})",
         tlo,
         conf * 100.0,
         sig3(sk as f64 / n.max(1) as f64),
@@ -296,13 +304,19 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     let mut text = String::new();
     let _ = writeln!(
         text,
-        "tune of {}: {} candidates × {} training points ({:.1} s), best at evaluation {} (generation {})",
+        "tune of {}: {} candidates × {} training points ({:.1} s), {}",
         study.name,
         candidates.len(),
         sample.len(),
         train_secs,
-        winner.evaluation + 1,
-        winner.generation + 1
+        if kept_start {
+            "no candidate beat the start (evaluation 0): the tuned set is the start".to_string()
+        } else {
+            format!(
+                "best at evaluation {} (generation {}; evaluation 0 is the start)",
+                winner.evaluation, winner.generation
+            )
+        }
     );
     let _ = writeln!(text, "  start ({start_name}): {}", space.start.describe());
     let _ = writeln!(text, "  tuned ({name}):  {}", tuned.describe());
@@ -337,7 +351,7 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     let json = json!({
         "start": {"name": start_name, "gains": gains_json(&space.start)},
         "tuned": {"name": name, "gains": gains_json(&tuned)},
-        "objective": {"kind": match t.objective { crate::study::tune::TuneObjective::Cvar => "cvar", _ => "worst" }, "cvar_level": t.cvar_level, "start": candidates[0].objective, "tuned": winner.objective},
+        "objective": {"kind": match t.objective { crate::study::tune::TuneObjective::Cvar => "cvar", _ => "worst" }, "cvar_level": t.cvar_level, "start": candidates[0].objective, "tuned": winner.objective, "beat_start": !kept_start, "best_evaluation": winner.evaluation},
         "train_pass_rate": train_rate,
         "validate_pass_rate": tk as f64 / n.max(1) as f64,
         "validate_interval": [tlo, thi],

@@ -287,34 +287,106 @@ impl Program {
     /// (`atoms[k][i]`: atom `k` at grid index `i = 0 … N`) on a grid of
     /// step `h` (s).
     pub fn evaluate(&self, atoms: &[Vec<f64>], h: f64) -> Vec<Robustness> {
-        let n = atoms.first().map_or(1, Vec::len);
-        let mut vals: Vec<Vec<f64>> = Vec::with_capacity(self.nodes.len());
-        for node in &self.nodes {
-            let v = match *node {
-                Node::Atom(k) => atoms[k].clone(),
-                Node::Not(a) => vals[a].iter().map(|x| -x).collect(),
-                Node::And(a, b) => vals[a].iter().zip(&vals[b]).map(|(x, y)| mn(*x, *y)).collect(),
-                Node::Or(a, b) => vals[a].iter().zip(&vals[b]).map(|(x, y)| mx(*x, *y)).collect(),
-                Node::Implies(a, b) => vals[a].iter().zip(&vals[b]).map(|(x, y)| mx(-x, *y)).collect(),
-                Node::Always(w, a) => {
-                    let (lo, hi) = w.indices(h);
-                    sliding(&vals[a], lo, hi, true)
+        let refs: Vec<&[f64]> = atoms.iter().map(Vec::as_slice).collect();
+        self.evaluate_in(&refs, h, &mut Scratch::default())
+    }
+
+    /// [`Program::evaluate`] with the working memory of `scratch` (kept
+    /// between calls, so a batch's lanes allocate it once). Each node is
+    /// computed only at the indices its parents read: the roots at `i = 0`,
+    /// an operand of `always[a, b]` needed at `lo … hi` over `lo + ⌈a/h⌉ …
+    /// min(hi + ⌊b/h⌋, N)`.
+    pub fn evaluate_in(&self, atoms: &[&[f64]], h: f64, scratch: &mut Scratch) -> Vec<Robustness> {
+        let n = atoms.first().map_or(1, |a| a.len());
+        let last = n - 1;
+        // The index range each node must be computed over (lo > hi: none).
+        let mut need = vec![(usize::MAX, 0usize); self.nodes.len()];
+        for &r in &self.roots {
+            need[r] = (0, 0);
+        }
+        let widen = |need: &mut Vec<(usize, usize)>, k: usize, lo: usize, hi: usize| {
+            let hi = hi.min(last);
+            if lo <= hi {
+                need[k] = (need[k].0.min(lo), need[k].1.max(hi));
+            }
+        };
+        for k in (0..self.nodes.len()).rev() {
+            let (lo, hi) = need[k];
+            if lo > hi {
+                continue;
+            }
+            match self.nodes[k] {
+                Node::Atom(_) => {}
+                Node::Not(a) => widen(&mut need, a, lo, hi),
+                Node::And(a, b) | Node::Or(a, b) | Node::Implies(a, b) => {
+                    widen(&mut need, a, lo, hi);
+                    widen(&mut need, b, lo, hi);
                 }
-                Node::Eventually(w, a) => {
-                    let (lo, hi) = w.indices(h);
-                    sliding(&vals[a], lo, hi, false)
+                Node::Rose(a) => widen(&mut need, a, lo.saturating_sub(1), hi),
+                Node::Always(w, a) | Node::Eventually(w, a) => {
+                    let (wa, wb) = w.indices(h);
+                    if wa <= wb {
+                        widen(&mut need, a, lo.saturating_add(wa), hi.saturating_add(wb));
+                    }
+                }
+            }
+        }
+        let vals = &mut scratch.vals;
+        if vals.len() < self.nodes.len() {
+            vals.resize_with(self.nodes.len(), Vec::new);
+        }
+        for v in vals.iter_mut().take(self.nodes.len()) {
+            v.resize(n, 0.0);
+        }
+        for k in 0..self.nodes.len() {
+            let (lo, hi) = need[k];
+            if lo > hi {
+                continue;
+            }
+            let (done, rest) = vals.split_at_mut(k);
+            let out = &mut rest[0];
+            match self.nodes[k] {
+                Node::Atom(a) => out[lo..=hi].copy_from_slice(&atoms[a][lo..=hi]),
+                Node::Not(a) => {
+                    for i in lo..=hi {
+                        out[i] = -done[a][i];
+                    }
+                }
+                Node::And(a, b) => {
+                    for i in lo..=hi {
+                        out[i] = mn(done[a][i], done[b][i]);
+                    }
+                }
+                Node::Or(a, b) => {
+                    for i in lo..=hi {
+                        out[i] = mx(done[a][i], done[b][i]);
+                    }
+                }
+                Node::Implies(a, b) => {
+                    for i in lo..=hi {
+                        out[i] = mx(-done[a][i], done[b][i]);
+                    }
                 }
                 Node::Rose(a) => {
-                    let x = &vals[a];
-                    (0..n).map(|i| mn(x[i], if i == 0 { f64::INFINITY } else { -x[i - 1] })).collect()
+                    let x = &done[a];
+                    for i in lo..=hi {
+                        out[i] = mn(x[i], if i == 0 { f64::INFINITY } else { -x[i - 1] });
+                    }
                 }
-            };
-            vals.push(v);
+                Node::Always(w, a) | Node::Eventually(w, a) => {
+                    let (wa, wb) = w.indices(h);
+                    if matches!(self.nodes[k], Node::Always(..)) {
+                        sliding_into::<true>(&done[a], wa, wb, (lo, hi), out, &mut scratch.blocks);
+                    } else {
+                        sliding_into::<false>(&done[a], wa, wb, (lo, hi), out, &mut scratch.blocks);
+                    }
+                }
+            }
         }
         self.roots
             .iter()
             .map(|&r| {
-                let j = self.decide(&vals, r, 0, h);
+                let j = self.decide(vals, r, 0, h);
                 Robustness { rho: vals[r][0] + 0.0, at: j as f64 * h }
             })
             .collect()
@@ -333,36 +405,87 @@ impl Program {
                 let last = vals[a].len() - 1;
                 let start = i.saturating_add(lo);
                 let end = i.saturating_add(hi).min(last);
-                (start..=end).find(|&j| vals[a][j] == vals[k][i]).unwrap_or(start.min(last))
+                if lo > hi || start > last {
+                    return start.min(last);
+                }
+                (start..=end).find(|&j| vals[a][j] == vals[k][i]).unwrap_or(start)
             }
         }
     }
 }
 
-/// `out[i] = min` (or `max`) of `x[j]` over `j = i + lo … min(i + hi, N)`
+/// Working memory of [`Program::evaluate_in`]: one value array per node and
+/// the blocks of the sliding windows.
+#[derive(Debug, Default)]
+pub struct Scratch {
+    vals: Vec<Vec<f64>>,
+    blocks: [Vec<f64>; 3],
+}
+
+/// `out[i] = min` (or `max`) of `x[j]` over `j = i + a … min(i + b, N)`
 /// (`N = x.len() − 1`), the identity (`±∞`) where that is empty, by van
 /// Herk / Gil-Werman.
-pub fn sliding(x: &[f64], lo: usize, hi: usize, is_min: bool) -> Vec<f64> {
-    let n = x.len();
-    let id = if is_min { f64::INFINITY } else { f64::NEG_INFINITY };
-    let mut out = vec![id; n];
-    if lo > hi || lo >= n {
-        return out;
+pub fn sliding(x: &[f64], a: usize, b: usize, is_min: bool) -> Vec<f64> {
+    let mut out = vec![0.0; x.len()];
+    let mut blocks = Default::default();
+    if is_min {
+        sliding_into::<true>(x, a, b, (0, x.len() - 1), &mut out, &mut blocks);
+    } else {
+        sliding_into::<false>(x, a, b, (0, x.len() - 1), &mut out, &mut blocks);
     }
-    let hi = hi.min(n - 1);
-    let w = hi - lo + 1;
-    let op = if is_min { mn } else { mx };
-    // Windows start at y[i] = x[lo + i] for i = 0 … n − lo − 1.
-    let m = n - lo;
-    let len = (m + w - 1).div_ceil(w) * w;
-    let mut y = vec![id; len];
-    y[..m].copy_from_slice(&x[lo..]);
-    if w == 1 {
-        out[..m].copy_from_slice(&y[..m]);
-        return out;
+    out
+}
+
+/// [`sliding`] (`MIN`: the min, else the max) for `i = lo … hi` only (`x`
+/// is read only where those windows reach), into `out`, with `blocks` as
+/// working memory.
+fn sliding_into<const MIN: bool>(
+    x: &[f64],
+    a: usize,
+    b: usize,
+    (lo, hi): (usize, usize),
+    out: &mut [f64],
+    blocks: &mut [Vec<f64>; 3],
+) {
+    let last = x.len() - 1;
+    let id = if MIN { f64::INFINITY } else { f64::NEG_INFINITY };
+    #[inline(always)]
+    fn op<const MIN: bool>(a: f64, b: f64) -> f64 {
+        if MIN { mn(a, b) } else { mx(a, b) }
     }
-    let mut fwd = vec![id; len];
-    let mut bwd = vec![id; len];
+    let op = op::<MIN>;
+    let b = b.min(last);
+    // Windows are non-empty for i + a <= N (and a <= b).
+    if a > b || a > last || lo > last - a {
+        out[lo..=hi].fill(id);
+        return;
+    }
+    let top = hi.min(last - a);
+    out[top + 1..=hi].fill(id);
+    let count = top - lo + 1;
+    let w = b - a + 1;
+    // A few windows, or windows of one sample: directly.
+    if w == 1 || count * w <= 4 * (count + w) {
+        for i in lo..=top {
+            let end = (i + b).min(last);
+            let mut acc = id;
+            for &v in &x[i + a..=end] {
+                acc = op(acc, v);
+            }
+            out[i] = acc;
+        }
+        return;
+    }
+    // y[k] = x[lo + a + k], padded with the identity to whole blocks.
+    let len = (count + w - 1).div_ceil(w) * w;
+    let [y, fwd, bwd] = blocks;
+    y.clear();
+    let from = lo + a;
+    let to = (top + b).min(last);
+    y.extend_from_slice(&x[from..=to]);
+    y.resize(len, id);
+    fwd.resize(len, 0.0);
+    bwd.resize(len, 0.0);
     for block in (0..len).step_by(w) {
         let mut acc = id;
         for j in block..block + w {
@@ -375,10 +498,9 @@ pub fn sliding(x: &[f64], lo: usize, hi: usize, is_min: bool) -> Vec<f64> {
             bwd[j] = acc;
         }
     }
-    for i in 0..m {
-        out[i] = op(bwd[i], fwd[i + w - 1]);
+    for k in 0..count {
+        out[lo + k] = op(bwd[k], fwd[k + w - 1]);
     }
-    out
 }
 
 /// The value of `e` at grid index `i` of `signals` (`signals[s][i]`).
@@ -474,6 +596,26 @@ mod tests {
                         };
                         assert_eq!(*g, want, "lo {lo} hi {hi} i {i} min {is_min}");
                     }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_range_of_windows_is_the_same_as_the_whole() {
+        let x: Vec<f64> = (0..300).map(|i| ((i * 104729) % 97) as f64).collect();
+        let mut blocks = Default::default();
+        for (a, b) in [(0, 0), (0, 5), (3, 40), (10, 299), (0, usize::MAX), (250, 400), (299, 299)] {
+            for is_min in [true, false] {
+                let whole = sliding(&x, a, b, is_min);
+                for (lo, hi) in [(0, 0), (0, 299), (17, 18), (100, 260), (290, 299), (5, 5)] {
+                    let mut out = vec![f64::NAN; x.len()];
+                    if is_min {
+                        sliding_into::<true>(&x, a, b, (lo, hi), &mut out, &mut blocks);
+                    } else {
+                        sliding_into::<false>(&x, a, b, (lo, hi), &mut out, &mut blocks);
+                    }
+                    assert_eq!(&out[lo..=hi], &whole[lo..=hi], "a {a} b {b} range {lo}..={hi} min {is_min}");
                 }
             }
         }

@@ -11,16 +11,45 @@
 //! at `h = 0.5 ms`: 31 MB), released when the batch ends, so it grows with a
 //! run's length but never with the number of runs.
 
-use super::eval::{Program, Robustness, atom_value};
+use std::cell::RefCell;
+
+use super::eval::{Program, Robustness, Scratch, atom_value};
 use super::{N_SIGNALS, Signal};
 use crate::model::real::{MAX_LANES, Real};
+
+thread_local! {
+    /// Buffers of finished batches, reused by the next batch on the same
+    /// thread: a batch's atom values are megabytes, and fresh pages for
+    /// each batch cost more than evaluating the requirements.
+    static POOL: RefCell<(Vec<Vec<f64>>, Option<Scratch>)> = const { RefCell::new((Vec::new(), None)) };
+}
 
 /// The atom values of a batch's lanes, recorded grid point by grid point.
 pub struct Recorder<'p, T: Real> {
     program: &'p Program,
     points: usize,
+    /// Per atom, the lanes' values at each grid point in turn (one vector
+    /// store per atom and grid point).
     bufs: Vec<Vec<f64>>,
+    /// Per atom, the same values lane-major (lane `l`'s run at `l × points`),
+    /// transposed once when the batch ends.
+    lane_major: Vec<Vec<f64>>,
+    transposed: bool,
     stack: Vec<T>,
+    scratch: Scratch,
+}
+
+impl<T: Real> Drop for Recorder<'_, T> {
+    fn drop(&mut self) {
+        let bufs = std::mem::take(&mut self.bufs);
+        let scratch = std::mem::take(&mut self.scratch);
+        POOL.with(|p| {
+            let mut p = p.borrow_mut();
+            p.0.extend(bufs);
+            p.0.extend(std::mem::take(&mut self.lane_major));
+            p.1 = Some(scratch);
+        });
+    }
 }
 
 impl<'p, T: Real> Recorder<'p, T> {
@@ -30,11 +59,27 @@ impl<'p, T: Real> Recorder<'p, T> {
         if program.is_empty() {
             return None;
         }
+        let (mut bufs, scratch) = POOL.with(|p| {
+            let mut p = p.borrow_mut();
+            (std::mem::take(&mut p.0), p.1.take().unwrap_or_default())
+        });
+        let mut take = || {
+            let mut b = bufs.pop().unwrap_or_default();
+            b.clear();
+            b.reserve(points * T::LANES);
+            b
+        };
+        let atoms = program.atoms().len();
+        let mine: Vec<Vec<f64>> = (0..atoms).map(|_| take()).collect();
+        let lane_major: Vec<Vec<f64>> = (0..atoms).map(|_| take()).collect();
         Some(Recorder {
             program,
             points,
-            bufs: program.atoms().iter().map(|_| Vec::with_capacity(points * T::LANES)).collect(),
+            bufs: mine,
+            lane_major,
+            transposed: false,
             stack: vec![T::splat(0.0); program.stack_depth().max(1)],
+            scratch,
         })
     }
 
@@ -56,16 +101,22 @@ impl<'p, T: Real> Recorder<'p, T> {
 
     /// Each requirement's robustness for `lane`, once every grid point is
     /// recorded, on a grid of step `h` (s).
-    pub fn finish(&self, lane: usize, h: f64) -> Vec<Robustness> {
-        let lanes = T::LANES;
-        let atoms: Vec<Vec<f64>> = self
-            .bufs
-            .iter()
-            .map(|b| {
-                debug_assert_eq!(b.len(), self.points * lanes, "every grid point recorded");
-                b.iter().skip(lane).step_by(lanes).copied().collect()
-            })
-            .collect();
-        self.program.evaluate(&atoms, h)
+    pub fn finish(&mut self, lane: usize, h: f64) -> Vec<Robustness> {
+        let (p, lanes) = (self.points, T::LANES);
+        if !self.transposed {
+            for (b, out) in self.bufs.iter().zip(&mut self.lane_major) {
+                debug_assert_eq!(b.len(), p * lanes, "every grid point recorded");
+                out.clear();
+                out.resize(p * lanes, 0.0);
+                for (n, row) in b.chunks_exact(lanes).enumerate() {
+                    for (l, v) in row.iter().enumerate() {
+                        out[l * p + n] = *v;
+                    }
+                }
+            }
+            self.transposed = true;
+        }
+        let refs: Vec<&[f64]> = self.lane_major.iter().map(|b| &b[lane * p..(lane + 1) * p]).collect();
+        self.program.evaluate_in(&refs, h, &mut self.scratch)
     }
 }

@@ -163,10 +163,14 @@ pub fn tune_rng(study: &Study) -> ChaCha8Rng {
 /// by its unit point.
 pub type KnownScore<'a> = dyn Fn(&[f64]) -> Option<(f64, u64)> + 'a;
 
-/// Tunes `space` on `sample` with `budget` candidates. `known` gives the
-/// score of a candidate already evaluated (a resumed tune: keyed by the bits
-/// of its unit point), and `on_generation` receives each generation's
-/// candidates once scored (to record them). Returns every candidate in order.
+/// Tunes `space` on `sample` with `budget` candidates. Evaluation 0 (its own
+/// generation 0) is the start gain set itself, scored on the same training
+/// points as every candidate, so [`best`] never crowns a candidate worse
+/// than the start (a tie goes to the start); CMA-ES, started from the start's
+/// point, asks the other `budget − 1`. `known` gives the score of a candidate
+/// already evaluated (a resumed tune: keyed by the bits of its unit point),
+/// and `on_generation` receives each generation's candidates once scored (to
+/// record them). Returns every candidate in order.
 pub fn tune(
     study: &Study,
     space: &TuneSpace,
@@ -178,7 +182,18 @@ pub fn tune(
 ) -> Result<Vec<Candidate>, String> {
     let mut out: Vec<Candidate> = Vec::with_capacity(budget);
     let mut failure: Option<String> = None;
-    let mut generation = 0u64;
+    // Evaluation 0: the start gain set as given (not its point mapped back,
+    // which may differ in the last bit, nor clamped onto the box).
+    let u0 = space.start_point();
+    let (objective, passes) = match known(&u0) {
+        Some(s) => s,
+        None => evaluate(study, sample, std::slice::from_ref(&space.start), threads)?[0],
+    };
+    let values = space.dims.iter().map(|d| space.start.get(&d.name).unwrap_or(f64::NAN)).collect();
+    let start = Candidate { evaluation: 0, generation: 0, u: u0.clone(), values, objective, passes };
+    on_generation(std::slice::from_ref(&start))?;
+    out.push(start);
+    let mut generation = 1u64;
     let mut f = |us: &[Vec<f64>]| -> Vec<f64> {
         if failure.is_some() {
             return vec![f64::NAN; us.len()];
@@ -225,7 +240,9 @@ pub fn tune(
         values
     };
     let mut rng = tune_rng(study);
-    super::cmaes::maximize_from(space.dims.len(), budget, Some(&space.start_point()), &mut rng, &mut f);
+    if budget > 1 {
+        super::cmaes::maximize_from(space.dims.len(), budget - 1, Some(&u0), &mut rng, &mut f);
+    }
     match failure {
         Some(e) => Err(e),
         None => Ok(out),
@@ -233,7 +250,8 @@ pub fn tune(
 }
 
 /// The best candidate: the lowest objective, more training passes on a tie,
-/// the earliest on a tie of both.
+/// the earliest on a tie of both (so the start, evaluation 0 of [`tune`],
+/// unless a candidate beats it).
 pub fn best(candidates: &[Candidate]) -> Option<&Candidate> {
     candidates.iter().fold(None, |b: Option<&Candidate>, c| match b {
         Some(b) if (b.objective, std::cmp::Reverse(b.passes)) <= (c.objective, std::cmp::Reverse(c.passes)) => Some(b),

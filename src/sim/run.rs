@@ -451,14 +451,15 @@ impl<T: Real> Observer<'_, T> {
 
     /// Each lane's outcome and its requirements' robustness with the time
     /// that decides it (empty for a lane that did not complete).
-    fn outcomes(&self) -> Vec<(RunOutcome, Vec<Robustness>)> {
+    fn outcomes(&mut self) -> Vec<(RunOutcome, Vec<Robustness>)> {
         (0..T::LANES)
             .map(|l| match self.stopped[l] {
                 Some((t, cause)) => {
                     (RunOutcome::failed(RunStatus::Diverged { t: Some(t), cause: Some(cause) }), Vec::new())
                 }
                 None => {
-                    let rob = self.recorder.as_ref().map_or_else(Vec::new, |r| r.finish(l, self.step));
+                    let step = self.step;
+                    let rob = self.recorder.as_mut().map_or_else(Vec::new, |r| r.finish(l, step));
                     let rho = rob.iter().map(|x| x.rho).collect();
                     (RunOutcome::completed_with(self.tracker.finish(l), rho), rob)
                 }

@@ -159,3 +159,55 @@ fn the_tune_is_the_same_on_any_thread_count() {
         assert!(std::fs::read(d.join("one").join(f)).unwrap() == std::fs::read(d.join("two").join(f)).unwrap(), "{f}");
     }
 }
+
+/// A tune from `unit-kp` over `force_kd` within `range` (16 training points).
+fn tune_from_unit_kp(kd_range: &str) -> String {
+    StudyText::new("s")
+        .seed(3)
+        .runs(64)
+        .sampler("lhs")
+        .scenario("duration", 1.5)
+        .scenario("ss_window", 0.5)
+        .vary_uniform("wall_stiffness", 6000.0, 60000.0)
+        .vary_uniform("stiffness_noise_std", 0.0, 1000.0)
+        .gains(crate::common::UNIT_KP_GAINS)
+        .tolerance("ss_error_max_abs", 0.5)
+        .table(&format!(
+            "[tune]\nstart = \"unit-kp\"\nbudget = 12\ntrain = 16\nvalidate = 16\n\n[tune.gains]\nforce_kd = {kd_range}\n"
+        ))
+        .build()
+}
+
+/// The start is scored as evaluation 0 on the training points (the
+/// objective printed and stored is the start's own, computed here
+/// independently), and a tune whose candidates are all worse keeps the
+/// start: it says so, and the tuned set is the start's gains.
+#[test]
+fn tune_scores_the_start_and_never_crowns_a_worse_candidate() {
+    use forcesweep::search::tune::{evaluate, training_sample};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for (case, range) in [("around", "[100.0, 300.0]"), ("away", "[0.0, 1.0]")] {
+        let path = study_file(d, &format!("{case}.toml"), &tune_from_unit_kp(range));
+        let out = format!("out-{case}");
+        let o = run_in(d, &["tune", path.to_str().unwrap(), "--out", &out, "--no-report", "--search-budget", "20"]);
+        assert!(o.status.success(), "{}", text(&o));
+        let j: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.join(&out).join("tune.json")).unwrap()).unwrap();
+        let study = forcesweep::study::Study::load(&path).unwrap();
+        let t = study.tune.as_ref().unwrap();
+        let sample = training_sample(&study, t.train);
+        let (start, _) = evaluate(&study, &sample, std::slice::from_ref(&study.gains[t.start]), 1).unwrap()[0];
+        let stored = j["objective"]["start"].as_f64().unwrap();
+        assert_eq!(stored.to_bits(), start.to_bits(), "{case}: tune.json's start objective is the start's: {j}");
+        let tuned = j["objective"]["tuned"].as_f64().unwrap();
+        assert!(tuned <= start, "{case}: tuned {tuned} is worse than the start {start}");
+        let log = text(&o);
+        if case == "away" {
+            // kd in [0, 1] instead of 200: every candidate is worse.
+            assert_eq!(j["objective"]["beat_start"], false, "{j}");
+            assert!(log.contains("no candidate beat the start"), "{log}");
+            assert_eq!(j["tuned"]["gains"]["force_kd"], 200.0, "the tuned set is the start: {j}");
+        }
+    }
+}
