@@ -100,7 +100,7 @@ pub fn sensitivity_frame(df: &DataFrame, study: &Study) -> PolarsResult<Option<D
 /// `pass`). The rows are those of the whole table in the same order, so the
 /// boxes are the same as from the whole table read at once.
 pub fn regions_frame(runs_path: &Path, study: &Study) -> PolarsResult<Option<DataFrame>> {
-    if study.tolerance.bounds.is_empty() || study.vary.is_empty() {
+    if !study.tolerance.has_criteria() || study.vary.is_empty() {
         return Ok(None);
     }
     // A per-joint parameter, varied, is one value on all three joints: its first column stands for it.
@@ -197,7 +197,7 @@ struct Rows {
 /// `None` where one does not apply to the study (its file, if an earlier
 /// study left one, is then obsolete).
 pub fn analysis_tables(runs_path: &Path, study: &Study) -> PolarsResult<[(&'static str, Option<DataFrame>); 2]> {
-    if study.base_points().is_none() && (study.tolerance.bounds.is_empty() || study.vary.is_empty()) {
+    if study.base_points().is_none() && (!study.tolerance.has_criteria() || study.vary.is_empty()) {
         return Ok([(SENSITIVITY_TABLE, None), (REGIONS_TABLE, None)]);
     }
     let sensitivity = match study.base_points() {

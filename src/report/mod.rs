@@ -322,10 +322,7 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
     // What passing means.
     let total = runs.run.len();
     let tol = study.tolerance.describe("≤", ", ");
-    let mut gate = if tol.is_empty() { "not diverged".to_string() } else { format!("not diverged, {tol}") };
-    for r in study.tolerance.requirements.list() {
-        gate.push_str(&format!(", `{}` holds (ρ ≥ 0)", r.name));
-    }
+    let gate = if tol.is_empty() { "not diverged".to_string() } else { format!("not diverged, {tol}") };
     doc.paragraph(format!("{total} runs. A run passes when: {gate}."));
 
     // The answer first: one line per gain set, best first, and the comparison figure.

@@ -338,8 +338,7 @@ impl Program {
         for v in vals.iter_mut().take(self.nodes.len()) {
             v.resize(n, 0.0);
         }
-        for k in 0..self.nodes.len() {
-            let (lo, hi) = need[k];
+        for (k, &(lo, hi)) in need.iter().enumerate() {
             if lo > hi {
                 continue;
             }

@@ -5,11 +5,14 @@
 //! operators evaluated ([`Program::evaluate`]), so a lane's robustness is the
 //! bits a one-lane run gives.
 //!
-//! Memory: `atoms × (N + 1) × lanes × 8` bytes per batch, `N` the grid
-//! points of a run (for the three example requirements, two distinct atoms
-//! of the default 10 s at `h = 0.5 ms`: 5.1 MB for sixteen lanes; a 60 s run
-//! at `h = 0.5 ms`: 31 MB), released when the batch ends, so it grows with a
-//! run's length but never with the number of runs.
+//! Memory: `2 × atoms × (N + 1) × lanes × 8` bytes per batch (the values as
+//! recorded, and lane by lane), `N` the grid points of a run: for the three
+//! example requirements of REQUIREMENTS.md (three distinct atoms) at the
+//! default 10 s and `h = 0.5 ms`, 15 MB for sixteen lanes; for a 60 s run, 92
+//! MB. The buffers are kept for the next batch on the same thread (fresh
+//! pages for every batch cost more than the evaluation), so the memory is
+//! one batch's per thread: it grows with a run's length, never with the
+//! number of runs.
 
 use std::cell::RefCell;
 

@@ -138,10 +138,11 @@ impl SearchBox {
     /// or with an unbounded distribution.
     pub fn of(study: &Study) -> Result<SearchBox, StudyError> {
         let err = |key: &str, reason: String| StudyError { file: study.source.clone(), key: key.into(), reason };
-        if study.tolerance.bounds.is_empty() {
+        if !study.tolerance.has_criteria() {
             return Err(err(
                 "tolerance",
-                "a search maximizes the violation of the [tolerance] bounds; the study has none".into(),
+                "a search maximizes the violation of the [tolerance] bounds and requirements; the study has none"
+                    .into(),
             ));
         }
         if study.vary.is_empty() {
@@ -334,7 +335,12 @@ pub fn simulate_command(study: &Study, sbox: &SearchBox, gains: &Gains, record: 
     for (d, v) in sbox.dims.iter().zip(&record.params) {
         s.set(&d.name, *v);
     }
-    crate::output::shell_line(&simulate_args(&s, gains, record.seed))
+    let mut args = simulate_args(&s, gains, record.seed);
+    for r in study.tolerance.requirements.list() {
+        args.push("--requirement".into());
+        args.push(r.text.clone());
+    }
+    crate::output::shell_line(&args)
 }
 
 /// The arguments (after the program name) of `forcesweep simulate` for

@@ -197,9 +197,17 @@ impl Tolerance {
         self.violations(outcome).is_empty()
     }
 
-    /// The bounds as `|ss_error_max_abs| ≤ 0.5` (`sep` between them).
+    /// Whether a run can fail other than by diverging: some bound or
+    /// requirement.
+    pub fn has_criteria(&self) -> bool {
+        !self.bounds.is_empty() || !self.requirements.is_empty()
+    }
+
+    /// The bounds as `|ss_error_max_abs| ≤ 0.5`, then the requirements as
+    /// `holds (always[8, 10] abs(e) <= 0.5)` (`sep` between them).
     pub fn describe(&self, le: &str, sep: &str) -> String {
-        let b: Vec<String> = self.bounds.iter().map(|(m, b)| format!("|{m}| {le} {b}")).collect();
+        let mut b: Vec<String> = self.bounds.iter().map(|(m, b)| format!("|{m}| {le} {b}")).collect();
+        b.extend(self.requirements.list().iter().map(|r| format!("{} ({})", r.name, r.text)));
         b.join(sep)
     }
 }

@@ -106,8 +106,11 @@ pub(super) fn parse_tune(cx: &Ctx, v: Value, study: &Study) -> Result<TuneSettin
         );
     }
     let t: RawTune = cx.decode("tune", v)?;
-    if study.tolerance.bounds.is_empty() {
-        return cx.err("tune", "tuning needs [tolerance] bounds to pass: the study has none (nothing to tune for)");
+    if !study.tolerance.has_criteria() {
+        return cx.err(
+            "tune",
+            "tuning needs [tolerance] bounds or [[requirement]]s to pass: the study has none (nothing to tune for)",
+        );
     }
     let start_name = match &t.start {
         Some(Value::String(s)) => s.clone(),
