@@ -214,7 +214,8 @@ pub struct CheckArgs {
     /// Largest allowed drop in pass rate, as a fraction (with --baseline).
     #[arg(long, default_value_t = 0.0, requires = "baseline")]
     pub max_drop: f64,
-    /// Replace an existing --junit file that is not a JUnit report of this tool's.
+    /// Replace an existing --junit file that is not a JUnit report of this tool's, or an output folder
+    /// that holds another study's results.
     #[arg(long)]
     pub force: bool,
 }

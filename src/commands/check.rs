@@ -136,6 +136,17 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
             if let Some(b) = &opts.baseline {
                 super::compare::refuse_overwriting(b, path, opts.out.as_deref())?;
             }
+            // `check` re-runs its own study's folder freely, but replaces
+            // another study's results only with --force, as `run` does.
+            let study = load_study(path)?;
+            let out = opts.out.clone().unwrap_or_else(|| Path::new("results").join(&study.name));
+            let held = results::ResultsDir::new(&out).study_hash().map_err(refusal)?;
+            if !opts.force && held.as_ref().is_some_and(|h| *h != study.hash()) {
+                return Err(input_err(format!(
+                    "{}: holds the results of another study; pass --force to replace them",
+                    out.display()
+                )));
+            }
             let r = run(path, &ro)?;
             let rows = table_run_rows(&r.dir, &r.study)?;
             (r.study, r.dir, rows)

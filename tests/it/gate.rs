@@ -117,3 +117,34 @@ fn simulate_prints_named_metrics_and_writes_a_trace() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(text(&bad).contains("--m2"), "{}", text(&bad));
 }
+
+/// `check STUDY.toml` replaces another study's results (same name, other
+/// gains) only with `--force`, as `run` does; its own study's folder it
+/// re-runs freely.
+#[test]
+fn check_refuses_to_overwrite_another_studys_results_without_force() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let a = crate::common::small_study("same", 4, "random");
+    let b = a.replace("force_kd = 50.0", "force_kd = 60.0");
+    assert_ne!(a, b);
+    crate::common::study_file(d, "a.toml", &a);
+    crate::common::study_file(d, "b.toml", &b);
+    let o = crate::common::run_in(d, &["run", "a.toml", "--no-report", "--quiet"]);
+    assert!(o.status.success(), "{}", crate::common::text(&o));
+    let before = std::fs::read(d.join("results/same/runs.parquet")).unwrap();
+    let o = crate::common::run_in(d, &["check", "b.toml", "--quiet"]);
+    assert_eq!(o.status.code(), Some(2), "{}", crate::common::text(&o));
+    assert!(crate::common::text(&o).contains("holds the results of another study"), "{}", crate::common::text(&o));
+    assert_eq!(
+        std::fs::read(d.join("results/same/runs.parquet")).unwrap(),
+        before,
+        "nothing of the other study's touched"
+    );
+    // Its own folder: check re-runs it (exit 0 or 1 by the gate, never 2).
+    let o = crate::common::run_in(d, &["check", "a.toml", "--quiet"]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", crate::common::text(&o));
+    let o = crate::common::run_in(d, &["check", "b.toml", "--quiet", "--force"]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", crate::common::text(&o));
+    assert_ne!(std::fs::read(d.join("results/same/runs.parquet")).unwrap(), before, "--force replaces them");
+}
