@@ -463,6 +463,23 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
             "Distributions".to_string(),
             both!(tmp, format!("{s}-histograms"), (1500, 900), figures::histograms, &runs, &idx, bounds, &g.name),
         ));
+        let reqs = study.tolerance.requirements.list();
+        if !reqs.is_empty() {
+            let rows = reqs.len().min(6).div_ceil(3) as u32;
+            figs.push((
+                "Requirements".to_string(),
+                both!(
+                    tmp,
+                    format!("{s}-requirements"),
+                    (1500, 80 + 420 * rows),
+                    figures::requirement_histograms,
+                    &runs,
+                    &idx,
+                    reqs,
+                    &g.name
+                ),
+            ));
+        }
         // A study that fixes the wall has no stiffness axis to plot against.
         if k_varies {
             figs.push((

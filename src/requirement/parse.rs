@@ -166,16 +166,17 @@ impl Formula {
         s
     }
 
-    /// The first signal its first atom reads (the unit its robustness is in).
+    /// The signal whose unit its robustness is in: the first signal its
+    /// atoms read that is not a time or the 0/1 `engaged` (those stand in
+    /// guards: `rose(engaged > 0.5) -> … abs(e) <= 1` is in newtons), else
+    /// the first one.
     pub fn first_signal(&self) -> Option<Signal> {
         let mut s = Vec::new();
         self.visit_atoms(&mut |l, r| {
-            if s.is_empty() {
-                l.signals(&mut s);
-                r.signals(&mut s);
-            }
+            l.signals(&mut s);
+            r.signals(&mut s);
         });
-        s.first().copied()
+        s.iter().copied().find(|x| !matches!(x, Signal::T | Signal::Engaged)).or(s.first().copied())
     }
 
     /// The intervals of the outermost temporal operators (reached from the

@@ -8,6 +8,8 @@ fn hist_panel<DB: DrawingBackend>(
     values: &[f64],
     missing: usize,
     bound: Option<f64>,
+    bound_label: &str,
+    missing_what: &str,
 ) -> Drawn {
     if values.is_empty() {
         return message(area, label, &format!("no values ({missing} runs without one)"));
@@ -20,7 +22,7 @@ fn hist_panel<DB: DrawingBackend>(
         counts[(((v - lo) / w) as usize).min(bins - 1)] += 1;
     }
     let top = *counts.iter().max().unwrap_or(&1) as f64 * 1.12;
-    let caption = if missing > 0 { format!("{label}  ({missing} runs without a value)") } else { label.to_string() };
+    let caption = if missing > 0 { format!("{label}  ({missing} {missing_what})") } else { label.to_string() };
     let mut chart = frame(area, &caption, false, true, axis(lo, hi, label), axis(0.0, top, "runs"))?;
     chart
         .draw_series(counts.iter().enumerate().map(|(i, &c)| {
@@ -32,7 +34,7 @@ fn hist_panel<DB: DrawingBackend>(
         chart
             .draw_series(LineSeries::new([(b, 0.0), (b, top)], RED.stroke_width(3)))
             .map_err(e)?
-            .label(format!("tolerance {b}"))
+            .label(bound_label.replace("{}", &crate::model::short(b)))
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(3)));
         legend(&mut chart, SeriesLabelPosition::MiddleRight, 14)?;
     }
@@ -67,7 +69,7 @@ pub fn histograms<DB: DrawingBackend>(
     let panels = area.split_evenly((2, 3));
     for (p, (m, label)) in panels.iter().zip(PLOTTED) {
         let (v, missing) = values_of(runs, &shown, m);
-        hist_panel(p, label, &v, missing, bounds.get(&m).copied())?;
+        hist_panel(p, label, &v, missing, bounds.get(&m).copied(), "tolerance {}", "runs without a value")?;
     }
     text_block(
         &panels[5],
@@ -80,4 +82,52 @@ pub fn histograms<DB: DrawingBackend>(
             "(settling).",
         ],
     )
+}
+
+/// The robustness ρ of each requirement over the runs of gain set `gain`
+/// (one panel per requirement, at most six), the line at ρ = 0 drawn in:
+/// runs to its right meet the requirement. The axis spans the 1st to 99th
+/// percentile, 0, and the failures down to one such width below 0; the runs
+/// outside it and those without a value (not completed, or ±∞) are counted
+/// in the caption.
+pub fn requirement_histograms<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    runs: &Runs,
+    idx: &[usize],
+    requirements: &[crate::requirement::Requirement],
+    gain: &str,
+) -> Drawn {
+    root.fill(&WHITE).map_err(e)?;
+    let title = format!("gain set {gain}: robustness ρ of each requirement over its {} runs", idx.len());
+    let area = root.titled(&title, (FONT, 26)).map_err(e)?;
+    let shown = requirements.len().min(6);
+    let panels = area.split_evenly((shown.div_ceil(3), shown.min(3)));
+    for (k, (p, r)) in panels.iter().zip(requirements).enumerate() {
+        let col = &runs.requirements[k];
+        let mut v: Vec<f64> = idx.iter().filter_map(|&i| col[i]).filter(|x| x.is_finite()).collect();
+        let mut missing = idx.len() - v.len();
+        if v.len() >= 20 {
+            let mut sorted = v.clone();
+            sorted.sort_by(f64::total_cmp);
+            let at = |q: f64| sorted[((q * (sorted.len() - 1) as f64).round() as usize).min(sorted.len() - 1)];
+            // Failures (ρ < 0) stay on the axis down to one width below 0.
+            let (p1, p99) = (at(0.01), at(0.99));
+            let lo = p1.min(0.0).min(sorted[0].max(-(p99 - p1).abs()));
+            let hi = p99.max(0.0);
+            let before = v.len();
+            v.retain(|x| (lo..=hi).contains(x));
+            missing += before - v.len();
+        }
+        let label = format!("{}: ρ ({})", r.name, r.unit());
+        hist_panel(
+            p,
+            &label,
+            &v,
+            missing,
+            Some(0.0),
+            "ρ = 0: meets it to the right",
+            "runs off the axis or without a value",
+        )?;
+    }
+    Ok(())
 }

@@ -22,7 +22,7 @@ mod traces;
 
 pub use failure_box::{BoxView, failure_box};
 pub use heatmap::{HeatAxes, heatmap};
-pub use histograms::histograms;
+pub use histograms::{histograms, requirement_histograms};
 pub use progress::{search_progress, tune_progress};
 pub use scatter::scatter;
 pub use sobol::sobol_bars;
