@@ -120,6 +120,10 @@ pub fn file_stem(name: &str) -> String {
     name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect()
 }
 
+/// Largest study file read (bytes): a study is a few kilobytes; 64 MiB
+/// leaves room for generated ones.
+pub const MAX_STUDY_BYTES: u64 = 64 << 20;
+
 /// Most sample points of a study (at about 1000 runs/s per core, a billion
 /// points is months of computing).
 pub const MAX_POINTS: u64 = 1_000_000_000;
@@ -130,11 +134,18 @@ impl Study {
     /// Reads and validates a study file.
     pub fn load(path: &Path) -> Result<Study, StudyError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| StudyError {
-            file: file.clone(),
-            key: "<file>".into(),
-            reason: format!("cannot read: {e}"),
-        })?;
+        let refuse = |reason: String| StudyError { file: file.clone(), key: "<file>".into(), reason };
+        // Read at most one byte past the cap, so `/dev/zero` or a runaway
+        // file is refused instead of read without bound.
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .and_then(|f| std::io::Read::read_to_end(&mut std::io::Read::take(f, MAX_STUDY_BYTES + 1), &mut bytes))
+            .map_err(|e| refuse(format!("cannot read: {e}")))?;
+        if bytes.len() as u64 > MAX_STUDY_BYTES {
+            return Err(refuse(format!("larger than {} MiB: not a study file", MAX_STUDY_BYTES >> 20)));
+        }
+        let text =
+            String::from_utf8(bytes).map_err(|_| refuse("cannot read: stream did not contain valid UTF-8".into()))?;
         Study::parse(&text, &file)
     }
 

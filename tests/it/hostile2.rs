@@ -303,3 +303,20 @@ fn the_baseline_gate_says_what_failed_and_a_killed_report_leaves_no_temporary_fo
     assert!(run_in(d, &["report", "r", "--out", "rep"]).status.success());
     assert!(!stale.exists(), "the stale temporary report folder is gone");
 }
+
+/// A study path that never ends (`/dev/zero`) is refused with exit 2 after
+/// at most the size cap, for every command that reads a study.
+#[test]
+fn an_endless_study_file_is_refused_not_read_without_bound() {
+    if !std::path::Path::new("/dev/zero").exists() {
+        skipped!("endless study file: no /dev/zero");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    for cmd in [&["run", "/dev/zero", "--out", "o"][..], &["tune", "/dev/zero"], &["check", "/dev/zero"]] {
+        let o = crate::common::run_in(dir.path(), cmd);
+        let msg = crate::common::text(&o);
+        assert_eq!(o.status.code(), Some(2), "{cmd:?}: {msg}");
+        assert!(msg.contains("/dev/zero") && msg.contains("larger than 64 MiB"), "{cmd:?}: {msg}");
+    }
+}
