@@ -182,7 +182,20 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
     let conf = study.tolerance.confidence;
     let (lo, hi) = wilson(passed, n, conf);
     let verdict = study.tolerance.verdict(passed, n, (lo, hi));
-    let ok = verdict.holds;
+    // The gate holds per gain set: each must clear it (with one gain set,
+    // or with "every run must pass", the same as the pooled verdict).
+    let per_gain: Vec<(String, bool)> = study
+        .gains
+        .iter()
+        .enumerate()
+        .map(|(gi, g)| {
+            let (k, m) =
+                rows.iter().filter(|r| r.gain == gi).fold((0u64, 0u64), |(k, m), r| (k + u64::from(r.pass), m + 1));
+            let v = study.tolerance.verdict(k, m, wilson(k, m, conf));
+            (g.name.clone(), v.holds)
+        })
+        .collect();
+    let ok = per_gain.iter().all(|(_, h)| *h);
     let mut text = String::new();
     // One line per gain set, then the pooled line.
     if study.gains.len() > 1 {
@@ -239,7 +252,21 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
             failures.len()
         );
     }
-    let _ = writeln!(text, "gate: {}", verdict.line());
+    match study.tolerance.min_pass_rate {
+        Some(min) if study.gains.len() > 1 => {
+            let failing: Vec<&str> = per_gain.iter().filter(|(_, h)| !*h).map(|(n, _)| n.as_str()).collect();
+            let _ = writeln!(
+                text,
+                "gate: each gain set's lower {:.0} % Wilson bound must exceed min_pass_rate {min} → {}{}",
+                conf * 100.0,
+                if ok { "PASS" } else { "FAIL" },
+                if failing.is_empty() { String::new() } else { format!(" (not: {})", failing.join(", ")) }
+            );
+        }
+        _ => {
+            let _ = writeln!(text, "gate: {}", verdict.line());
+        }
+    }
     if let Some(path) = &opts.junit {
         let by_run: std::collections::HashMap<u64, &Failure> = failures.iter().map(|f| (f.run, f)).collect();
         let cases: Vec<JunitCase> = rows

@@ -71,9 +71,15 @@ fn the_statistical_gate_uses_the_wilson_lower_bound() {
     };
     let strict = judge("min_pass_rate = 0.99");
     assert!(!strict.ok && strict.text.contains("Wilson"), "{}", strict.text);
-    let lax = judge("min_pass_rate = 0.1\nconfidence = 0.9");
+    let lax = judge("min_pass_rate = 0.05\nconfidence = 0.9");
     assert!(lax.ok, "{}", lax.text);
     assert!(lax.text.contains("90 % Wilson interval"), "{}", lax.text);
+    // The gate is per gain set: the seed gains (2 of 12, lower 90 % bound
+    // 0.057) fail 0.1 although the pooled 13 of 24 (lower bound 0.38) would
+    // clear it; the verdict names them.
+    let per_gain = judge("min_pass_rate = 0.1\nconfidence = 0.9");
+    assert!(!per_gain.ok, "{}", per_gain.text);
+    assert!(per_gain.text.contains("→ FAIL (not: seed)"), "{}", per_gain.text);
 }
 
 #[test]
