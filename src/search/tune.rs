@@ -280,7 +280,9 @@ pub fn validation_study(study: &Study, tuned: &Gains) -> Study {
     if v.name.len() > crate::study::config::MAX_NAME_LEN {
         v.name = format!("{}-tune", &study.name[..crate::study::config::MAX_NAME_LEN - 5]);
     }
-    v.description = format!("validation of the gains tuned by `forcesweep tune {}`: fresh points", study.source);
+    // The study's name, not its path as typed: two spellings of one path
+    // are one study.
+    v.description = format!("validation of the gains tuned from study `{}`: fresh points", study.name);
     v.seed = splitmix64(study.seed ^ TUNE_TAG ^ 0x0000_0000_7A11_DA7E) >> 1;
     v.points = t.validate;
     if matches!(v.sampler, Sampler::Grid | Sampler::Saltelli) {

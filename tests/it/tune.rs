@@ -211,3 +211,21 @@ fn tune_scores_the_start_and_never_crowns_a_worse_candidate() {
         }
     }
 }
+
+/// Two spellings of one study path tune to the same validation study (the
+/// same study hash), so `check` and `compare` see one study.
+#[test]
+fn two_spellings_of_a_study_path_are_one_study() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    study_file(d, "t.toml", &tune_from_unit_kp("[100.0, 300.0]"));
+    let mut hashes = Vec::new();
+    for (path, out) in [("t.toml", "a"), ("./t.toml", "b")] {
+        let o = run_in(d, &["tune", path, "--out", out, "--no-report", "--search-budget", "20"]);
+        assert!(o.status.success(), "{}", text(&o));
+        let m: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.join(out).join("manifest.json")).unwrap()).unwrap();
+        hashes.push(m["study_hash"].as_str().unwrap().to_string());
+    }
+    assert_eq!(hashes[0], hashes[1]);
+}
