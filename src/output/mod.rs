@@ -512,22 +512,24 @@ fn aggregate(path: &Path, grouping: &Grouping, requirements: &[String]) -> Polar
         check_rows(path, n, rows)?;
         cols.push(Column::new(out.into(), count));
     }
-    // Column `name`'s statistics per group and its least value per group,
-    // from its non-null values.
-    let column_stats = |name: &str| -> PolarsResult<(Vec<crate::analysis::summary::MetricStats>, Vec<Option<f64>>)> {
-        let mut values: Vec<Vec<f64>> = sizes.iter().map(|&s| Vec::with_capacity(s)).collect();
-        let n = for_each_value(path, name, |r, v| {
-            if let Some(v) = v {
-                values[grouping.of_row[r] as usize].push(v);
-            }
-        })?;
-        check_rows(path, n, rows)?;
-        let min = values.iter().map(|v| v.iter().copied().reduce(f64::min)).collect();
-        let stats = values.par_iter_mut().zip(&sizes).map(|(v, &len)| metric_stats(v, len)).collect();
-        Ok((stats, min))
-    };
+    // Column `name`'s statistics per group from its non-null values, and
+    // (`with_min`) its least value per group.
+    let column_stats =
+        |name: &str, with_min: bool| -> PolarsResult<(Vec<crate::analysis::summary::MetricStats>, Vec<Option<f64>>)> {
+            let mut values: Vec<Vec<f64>> = sizes.iter().map(|&s| Vec::with_capacity(s)).collect();
+            let n = for_each_value(path, name, |r, v| {
+                if let Some(v) = v {
+                    values[grouping.of_row[r] as usize].push(v);
+                }
+            })?;
+            check_rows(path, n, rows)?;
+            let min =
+                if with_min { values.iter().map(|v| v.iter().copied().reduce(f64::min)).collect() } else { Vec::new() };
+            let stats = values.par_iter_mut().zip(&sizes).map(|(v, &len)| metric_stats(v, len)).collect();
+            Ok((stats, min))
+        };
     for m in METRIC_NAMES {
-        let (stats, _) = column_stats(m)?;
+        let (stats, _) = column_stats(m, false)?;
         cols.push(Column::new(format!("{m}_mean").as_str().into(), stats.iter().map(|s| s.mean).collect::<Vec<_>>()));
         for (i, (_, tag)) in QUANTILES.iter().enumerate() {
             let v: Vec<Option<f64>> = stats.iter().map(|s| s.quantiles[i]).collect();
@@ -539,7 +541,7 @@ fn aggregate(path: &Path, grouping: &Grouping, requirements: &[String]) -> Polar
     // Each requirement's robustness: its least value, p5 and p50 (the runs
     // that did not complete have none).
     for name in requirements {
-        let (stats, min) = column_stats(name)?;
+        let (stats, min) = column_stats(name, true)?;
         cols.push(Column::new(format!("{name}_min").as_str().into(), min));
         for (i, (_, tag)) in QUANTILES.iter().enumerate().take(2) {
             let v: Vec<Option<f64>> = stats.iter().map(|s| s.quantiles[i]).collect();

@@ -338,29 +338,30 @@ impl Parser {
         }
     }
 
-    fn deeper(&mut self) -> P<()> {
+    /// `f` one level deeper, refused past [`MAX_DEPTH`]; the depth is
+    /// restored whatever `f` gives, so a reading abandoned for another
+    /// leaves none behind.
+    fn nested<T>(&mut self, f: impl FnOnce(&mut Self) -> P<T>) -> P<T> {
         self.depth += 1;
-        if self.depth > MAX_DEPTH {
+        let out = if self.depth > MAX_DEPTH {
             let column = self.peek().column;
-            return Err(ParseError { column, reason: format!("nested more than {MAX_DEPTH} deep") });
-        }
-        Ok(())
+            Err(ParseError { column, reason: format!("nested more than {MAX_DEPTH} deep") })
+        } else {
+            f(self)
+        };
+        self.depth -= 1;
+        out
     }
 
     fn formula(&mut self) -> P<Formula> {
-        self.deeper()?;
-        let f = self.implies();
-        self.depth -= 1;
-        f
+        self.nested(Self::implies)
     }
 
     fn implies(&mut self) -> P<Formula> {
         let l = self.or()?;
         if self.is_sym("->") {
             self.at += 1;
-            self.deeper()?;
-            let r = self.implies()?;
-            self.depth -= 1;
+            let r = self.nested(Self::implies)?;
             return Ok(Formula::Implies(Box::new(l), Box::new(r)));
         }
         Ok(l)
@@ -387,10 +388,7 @@ impl Parser {
     }
 
     fn unary(&mut self) -> P<Formula> {
-        self.deeper()?;
-        let f = self.unary_inner();
-        self.depth -= 1;
-        f
+        self.nested(Self::unary_inner)
     }
 
     fn unary_inner(&mut self) -> P<Formula> {
@@ -521,10 +519,7 @@ impl Parser {
     }
 
     fn factor(&mut self) -> P<Expr> {
-        self.deeper()?;
-        let f = self.factor_inner();
-        self.depth -= 1;
-        f
+        self.nested(Self::factor_inner)
     }
 
     fn factor_inner(&mut self) -> P<Expr> {
@@ -647,6 +642,11 @@ mod tests {
         assert_eq!(parse("f < 1 $").unwrap_err().column, 7);
         assert!(parse(&"(".repeat(10_000)).is_err());
         assert!(parse(&format!("{}f > 1", "not ".repeat(100))).unwrap_err().reason.contains("nested"));
+        // Many abandoned atom readings of '(' leave no depth behind.
+        let many = vec!["(f > 1)"; 80].join(" and ");
+        assert!(parse(&many).is_ok(), "{:?}", parse(&many));
+        let deep = format!("{}f > 1{}", "(".repeat(70), ")".repeat(70));
+        assert!(parse(&deep).unwrap_err().reason.contains("nested"));
         // The furthest error of the two readings of '('.
         assert_eq!(parse("(f > 1 and e <)").unwrap_err().column, 15);
     }

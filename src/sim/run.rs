@@ -165,13 +165,9 @@ impl RunOutcome {
         if self.diverged() != stored.diverged() {
             return Err(Difference { metric: None, got: None, stored: None });
         }
-        let bits = |r: &[f64]| r.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        if bits(&self.requirements) != bits(&stored.requirements) {
-            let at = (0..self.requirements.len().max(stored.requirements.len()))
-                .find(|&i| {
-                    self.requirements.get(i).map(|x| x.to_bits()) != stored.requirements.get(i).map(|x| x.to_bits())
-                })
-                .unwrap_or(0);
+        let (a, b) = (&self.requirements, &stored.requirements);
+        let differs = |i: &usize| a.get(*i).map(|x| x.to_bits()) != b.get(*i).map(|x| x.to_bits());
+        if let Some(at) = (0..a.len().max(b.len())).find(differs) {
             return Err(Difference {
                 metric: None,
                 got: self.requirements.get(at).copied(),
