@@ -25,6 +25,8 @@
 //! same for any thread count.
 
 pub mod cmaes;
+pub mod objective;
+pub mod subset;
 pub mod tune;
 
 use rand::Rng;
