@@ -82,6 +82,9 @@ pub enum Command {
     /// its training points, then certify them on fresh points and search for
     /// their worst point.
     Tune(TuneArgs),
+    /// Estimate how rare a failure is (a probability down to 1e-6 and below)
+    /// by subset simulation over the study's distributions, per gain set.
+    Estimate(EstimateArgs),
     /// Merge the shards of a study in DIR into runs.parquet and summary.parquet.
     Merge {
         /// Folder the shards wrote into.
@@ -178,6 +181,43 @@ pub struct TuneArgs {
     /// Output, threads, report.
     #[command(flatten)]
     pub folder: FolderArgs,
+}
+
+/// Arguments of `estimate`.
+#[derive(Args, Debug)]
+pub struct EstimateArgs {
+    /// Study file (TOML) with [tolerance] bounds or requirements and at least one [vary.<param>].
+    pub study: PathBuf,
+    /// Only this gain set [default: every one].
+    #[arg(long)]
+    pub gain_set: Option<String>,
+    /// Stop at this coefficient of variation [default: the study's `[estimate] target_cov`, else 0.3].
+    #[arg(long)]
+    pub target_cov: Option<f64>,
+    /// Most runs per gain set [default: the study's `[estimate] budget`, else 50000].
+    #[arg(long)]
+    pub budget: Option<u64>,
+    /// Output folder [default: results/<study name>-estimate].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print one JSON object per gain set (an array).
+    #[arg(long)]
+    pub json: bool,
+    /// Worker threads [default: all cores].
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Skip the report.
+    #[arg(long)]
+    pub no_report: bool,
+    /// Report folder [default: report/<study name>-estimate].
+    #[arg(long)]
+    pub report_dir: Option<PathBuf>,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Replace a finished estimate in the output folder.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// Arguments of `check`.
@@ -537,6 +577,22 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
             };
             let r = commands::tune_study(&a.study, &opts)?;
             emit_summary(f.json, &r.json, &r.text)?;
+            Ok(ExitStatus::Success)
+        }
+        Command::Estimate(a) => {
+            let opts = commands::EstimateOptions {
+                gain_set: a.gain_set,
+                target_cov: a.target_cov,
+                budget: a.budget,
+                out: a.out,
+                threads: a.threads.unwrap_or(0),
+                no_report: a.no_report,
+                report_dir: a.report_dir,
+                quiet: a.quiet,
+                force: a.force,
+            };
+            let r = commands::estimate(&a.study, &opts)?;
+            emit_summary(a.json, &serde_json::Value::Array(r.per_gain), &r.text)?;
             Ok(ExitStatus::Success)
         }
         Command::Merge { dir, no_report, report_dir } => {

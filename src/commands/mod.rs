@@ -10,6 +10,7 @@
 mod analyze;
 mod check;
 mod compare;
+mod estimate;
 mod exit;
 mod merge;
 mod report;
@@ -28,6 +29,7 @@ use anyhow::Result;
 pub use analyze::analyze;
 pub use check::{CheckOptions, CheckReport, Failure, check};
 pub use compare::{Baseline, CompareOptions, CompareReport, Pairing, compare};
+pub use estimate::{EstimateOptions, EstimatePlan, EstimateSummary, estimate, estimate_plan};
 pub use exit::ExitStatus;
 pub use merge::merge;
 pub use report::report;

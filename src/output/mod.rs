@@ -9,6 +9,7 @@
 
 pub mod analyses;
 pub mod chunks;
+pub mod estimate;
 pub mod junit;
 pub mod manifest;
 pub mod results;

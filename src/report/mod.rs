@@ -212,11 +212,13 @@ macro_rules! both {
 
 mod analyses;
 mod doc;
+mod estimate;
 mod search;
 mod tune;
 
 pub use doc::{Block, Doc};
 
+pub use estimate::write_estimate_report;
 pub use search::write_search_report;
 pub use tune::write_tune_report;
 

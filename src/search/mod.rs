@@ -25,6 +25,7 @@
 //! same for any thread count.
 
 pub mod cmaes;
+pub mod estimate;
 pub mod objective;
 pub mod subset;
 pub mod tune;

@@ -10,12 +10,19 @@
 //! - **Levels `j ≥ 1`**: while fewer than `nc = level_probability ·
 //!   per_level` samples fail, the threshold `c_j` is the `nc`-th largest
 //!   margin of the current level; its `nc` samples of largest margin seed
-//!   `nc` Markov chains that refill the level to `per_level` (the seeds are
-//!   the chains' first states). Each step of every chain is the
-//!   component-wise modified Metropolis move: per component a candidate
-//!   `ξ = u + λ ε`, kept with probability `min(1, φ(ξ)/φ(u))`, and the whole
-//!   candidate (with a fresh noise seed) accepted when its margin is at
-//!   least `c_j`. All chains take a step together (one batch of proposals);
+//!   `nc` Markov chains that refill the level to `per_level`. Each step of
+//!   every chain is the component-wise modified Metropolis move: per
+//!   component a candidate `ξ = u + λ s_i ε`, kept with probability
+//!   `min(1, φ(ξ)/φ(u))`, and the whole candidate (with a fresh noise seed)
+//!   accepted when its margin is at least `c_j`; `s_i` is component `i`'s
+//!   standard deviation among the seeds (at most 1, as in Papaioannou et
+//!   al.'s adaptive conditional sampling), so a component the region pins
+//!   down moves on its own scale. Each chain first takes [`BURN_IN`] steps
+//!   that are run but not kept: started from the previous level's most
+//!   extreme samples, a chain that kept them would tie the levels together,
+//!   which Au & Beck's coefficient of variation leaves out (in one or two
+//!   effective dimensions it then understated the spread of the estimate
+//!   threefold). All chains take a step together (one batch of proposals);
 //!   after each step the spread `λ` (1 at first) is moved toward an
 //!   acceptance rate of 0.4 (the fraction of chains that moved to a point
 //!   of another margin, so steps along components the margin does not
@@ -31,9 +38,10 @@
 //!   budget gives an upper bound at 95 %: `Π P_j · (1 − 0.05^(1/n_eff))`,
 //!   `n_eff = N / (1 + γ)` with the last level's chain correlation.
 //! - **Target**: while the coefficient of variation is above `target_cov`
-//!   and the budget holds another repetition as long as the first, an
-//!   independent repetition is run and the repetitions are averaged
-//!   (`δ² = Σ_r (δ_r p̂_r)² / (R p̄)²`).
+//!   and the budget holds it, an independent repetition is run with as
+//!   many samples per level as the target needs (the variance falls as
+//!   `1 / Σ N_r`; at least 100, at most `per_level`), and the repetitions
+//!   are averaged with weights `N_r / Σ N` (`δ² = Σ_r (w_r p̂_r δ_r)² / p̄²`).
 //! - **Determinism**: every sample's `u`, proposal draws and noise seed come
 //!   from a counter-based seed of (seed, repetition, level, chain, step);
 //!   the spread follows from the margins alone; so the estimate is a pure
@@ -73,9 +81,15 @@ impl SubsetSettings {
         ((self.level_probability * self.per_level as f64).round() as usize).clamp(1, self.per_level)
     }
 
+    /// Evaluations of a level after level 0: its new states and each
+    /// chain's burn-in.
+    pub fn level_runs(&self) -> usize {
+        self.per_level - self.chains() + BURN_IN * self.chains()
+    }
+
     /// Evaluations of level 0 and one further level: the least budget.
     pub fn two_levels(&self) -> u64 {
-        (2 * self.per_level - self.chains()) as u64
+        (self.per_level + self.level_runs()) as u64
     }
 }
 
@@ -198,6 +212,12 @@ const U_STREAM: u64 = 0;
 const PROPOSAL_STREAM: u64 = 3;
 /// The acceptance rate the spread is moved toward.
 const TARGET_ACCEPTANCE: f64 = 0.4;
+/// Fewest samples per level of a repetition.
+const MIN_REPETITION: usize = 100;
+/// Steps each chain takes before its level's states are kept.
+pub const BURN_IN: usize = 5;
+/// The least spread of a component relative to `λ`.
+const MIN_SCALE: f64 = 0.05;
 /// The least and the largest proposal spread.
 const MIN_SPREAD: f64 = 0.05;
 const MAX_SPREAD: f64 = 3.0;
@@ -231,6 +251,8 @@ struct Repetition {
     /// Stopped before the failure region for want of budget or levels.
     short: Option<Stop>,
     runs: u64,
+    /// Its samples per level.
+    size: usize,
 }
 
 /// The indicator autocorrelation factor `γ` of chains `chains` (index
@@ -324,7 +346,7 @@ fn repetition(
         let mut order: Vec<usize> = (0..n).collect();
         order.sort_by(|&a, &b| states[b].1.total_cmp(&states[a].1).then(a.cmp(&b)));
         let threshold = states[order[nc - 1]].1;
-        let next_level = (n - nc) as u64;
+        let next_level = s.level_runs() as u64;
         let short = if n_fail >= nc {
             None
         } else if level as usize + 1 >= s.max_levels {
@@ -365,6 +387,7 @@ fn repetition(
                 level0: (level0_fail, n as u64),
                 short,
                 runs,
+                size: n,
             });
         }
         let g = gamma(&chains, &fails, pj);
@@ -378,6 +401,7 @@ fn repetition(
             level0: (level0_fail, n as u64),
             short,
             runs,
+            size: n,
         });
     }
 }
@@ -401,10 +425,27 @@ fn mcmc(
     let (n, nc) = (s.per_level, seeds.len());
     let len = |k: usize| n / nc + usize::from(k < n % nc);
     let mut current: Vec<(Sample, f64)> = seeds.iter().map(|&i| states[i].clone()).collect();
+    // Each component's spread is λ times its spread among the seeds (at
+    // most 1), so a component the region pins down moves in its own scale
+    // while the free ones roam.
+    let d = current.first().map_or(0, |x| x.0.u.len());
+    let scale: Vec<f64> = (0..d)
+        .map(|i| {
+            let m = current.iter().map(|x| x.0.u[i]).sum::<f64>() / nc as f64;
+            let v = current.iter().map(|x| (x.0.u[i] - m).powi(2)).sum::<f64>() / (nc as f64 - 1.0).max(1.0);
+            v.sqrt().clamp(MIN_SCALE, 1.0)
+        })
+        .collect();
     let mut walks: Vec<Vec<(Sample, f64)>> = current.iter().map(|x| vec![x.clone()]).collect();
     let (mut accepted, mut proposed) = (0u64, 0u64);
-    for step in 1..len(0) {
-        let active: Vec<usize> = (0..nc).filter(|&k| len(k) > step).collect();
+    for step in 1..len(0) + BURN_IN {
+        if step == BURN_IN + 1 {
+            // The burn-in is over: each chain's level starts where it is.
+            for (w, c) in walks.iter_mut().zip(&current) {
+                *w = vec![c.clone()];
+            }
+        }
+        let active: Vec<usize> = (0..nc).filter(|&k| len(k) + BURN_IN > step).collect();
         let batch: Vec<Sample> = active
             .iter()
             .map(|&k| {
@@ -415,9 +456,10 @@ fn mcmc(
                     .0
                     .u
                     .iter()
-                    .map(|&x| {
+                    .zip(&scale)
+                    .map(|(&x, &sc)| {
                         let e: f64 = rng.sample(StandardNormal);
-                        let xi = x + *lambda * e;
+                        let xi = x + *lambda * sc * e;
                         let keep: f64 = rng.random();
                         if keep < (-(xi * xi - x * x) / 2.0).exp() { xi } else { x }
                     })
@@ -429,7 +471,7 @@ fn mcmc(
         let mut step_accepted = 0u64;
         for ((&k, x), m) in active.iter().zip(batch).zip(margins) {
             let ok = m >= c;
-            samples.push(Scored { sample: x.clone(), margin: m, state: ok });
+            samples.push(Scored { sample: x.clone(), margin: m, state: ok && step > BURN_IN });
             if ok {
                 // A move counts when the point moved, not only its noise seed.
                 // A move counts when the margin moved: a step of components
@@ -472,9 +514,12 @@ pub fn estimate(
     let mut reps: Vec<Repetition> = Vec::new();
     let mut runs = 0u64;
     let mut dropped = 0u32;
+    let mut size = s.per_level;
     let stop = loop {
         let r = (reps.len() as u32) + dropped;
-        let rep = repetition(obj, s, seed, r, s.budget - runs, &mut levels, &mut samples)?;
+        let this = SubsetSettings { per_level: size, ..s.clone() };
+        let mut rep = repetition(obj, &this, seed, r, s.budget - runs, &mut levels, &mut samples)?;
+        rep.size = size;
         runs += rep.runs;
         let first = reps.is_empty();
         if rep.short.is_some() && !first {
@@ -484,7 +529,6 @@ pub fn estimate(
         }
         let bounded = rep.bound.is_some();
         let short = rep.short;
-        let cost = rep.runs;
         reps.push(rep);
         if bounded {
             break short.unwrap_or(Stop::MaxLevels);
@@ -496,7 +540,15 @@ pub fn estimate(
         if let Some(st) = short {
             break st;
         }
-        if runs + cost > s.budget {
+        // The next repetition: as many samples per level as the target
+        // needs (the pooled variance falls as 1 / Σ N), at most the first's,
+        // and only if its runs (in proportion to the first's) fit.
+        let total: usize = reps.iter().map(|x| x.size).sum();
+        let needed = (total as f64 * (cov / s.target_cov).powi(2)).ceil() as usize - total;
+        let per_sample = reps[0].runs as f64 / reps[0].size as f64;
+        let fits = ((s.budget - runs) as f64 / (per_sample * 1.25)).floor() as usize;
+        size = needed.max(MIN_REPETITION).min(s.per_level).min(fits);
+        if size < MIN_REPETITION {
             break Stop::Budget;
         }
     };
@@ -533,9 +585,10 @@ pub fn estimate(
 
 /// The average of the repetitions and its coefficient of variation.
 fn pooled(reps: &[Repetition]) -> (f64, f64) {
-    let r = reps.len() as f64;
-    let p = reps.iter().map(|x| x.p).sum::<f64>() / r;
-    let var = reps.iter().map(|x| x.delta2 * x.p * x.p).sum::<f64>() / (r * r);
+    let total = reps.iter().map(|x| x.size as f64).sum::<f64>();
+    let w = |x: &Repetition| x.size as f64 / total;
+    let p = reps.iter().map(|x| w(x) * x.p).sum::<f64>();
+    let var = reps.iter().map(|x| (w(x) * x.p).powi(2) * x.delta2).sum::<f64>();
     (p, if p > 0.0 { var.sqrt() / p } else { f64::INFINITY })
 }
 
@@ -664,7 +717,7 @@ mod tests {
             let (mut lambda, mut samples) = (start, Vec::new());
             let (out, chains, _) =
                 mcmc(&mut obj, &s, 9, 0, 1, 0.0, &seeds, &states, &mut lambda, &mut samples).unwrap();
-            assert_eq!((out.len(), chains.len(), samples.len()), (20_000, 2000, 18_000));
+            assert_eq!((out.len(), chains.len(), samples.len()), (20_000, 2000, s.level_runs()));
             assert!(out.iter().all(|x| x.1 >= 0.0));
             let m = out.iter().map(|x| x.0.u[0]).sum::<f64>() / out.len() as f64;
             let above = out.iter().filter(|x| x.0.u[0] > 4.0).count() as f64 / out.len() as f64;

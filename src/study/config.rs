@@ -82,6 +82,8 @@ pub struct Study {
     pub sensitivity: SensitivitySettings,
     /// Settings of the worst-case search (`[search]`).
     pub search: SearchSettings,
+    /// Settings of `forcesweep estimate` (`[estimate]`).
+    pub estimate: super::settings::EstimateSettings,
     /// Settings of `forcesweep tune` (`[tune]`), if the study has them.
     pub tune: Option<super::tune::TuneSettings>,
     /// Path the study was read from (not part of its identity).
@@ -165,6 +167,7 @@ impl Study {
         let group_by = header::parse_group_by(&cx, head.group_by.as_ref(), &vary)?;
         let sensitivity = settings::parse_sensitivity(&cx, raw.sensitivity, &tolerance, head.sampler)?;
         let search = settings::parse_search(&cx, raw.search)?;
+        let estimate = settings::parse_estimate(&cx, raw.estimate)?;
         let mut study = Study {
             name: head.name,
             description: head.description,
@@ -179,6 +182,7 @@ impl Study {
             group_bins: head.group_bins,
             sensitivity,
             search,
+            estimate,
             tune: None,
             source: file.to_string(),
         };

@@ -8,6 +8,7 @@ use serde::Serialize;
 use toml::Table;
 
 use super::config::{Dist, Sampler, SearchSettings, SensitivitySettings, Study};
+use super::settings::EstimateSettings;
 use crate::control::Gains;
 
 impl Study {
@@ -41,6 +42,8 @@ impl Study {
             search: Option<&'a SearchSettings>,
             #[serde(skip_serializing_if = "Option::is_none")]
             tune: Option<Table>,
+            #[serde(skip_serializing_if = "Option::is_none")]
+            estimate: Option<&'a EstimateSettings>,
         }
         #[derive(Serialize)]
         struct Req<'a> {
@@ -89,6 +92,7 @@ impl Study {
                 .then_some(&self.sensitivity),
             search: (self.search != SearchSettings::default()).then_some(&self.search),
             tune: self.tune.as_ref().map(|t| t.to_table(&self.gains)),
+            estimate: (self.estimate != EstimateSettings::default()).then_some(&self.estimate),
         };
         toml::to_string(&out).expect("a study always serializes")
     }

@@ -39,7 +39,7 @@ macro_rules! raw_table {
 
 raw_table! {
     /// The top-level tables of a study file.
-    RawStudy { study, scenario, vary, gains, tolerance, requirement, sensitivity, search, tune }
+    RawStudy { study, scenario, vary, gains, tolerance, requirement, sensitivity, search, tune, estimate }
 }
 
 raw_table! {
@@ -65,6 +65,11 @@ raw_table! {
 raw_table! {
     /// `[search]`.
     RawSearch { noise_seeds, budget }
+}
+
+raw_table! {
+    /// `[estimate]`.
+    RawEstimate { method, level_probability, per_level, max_levels, target_cov, budget }
 }
 
 raw_table! {
@@ -326,7 +331,7 @@ mod tests {
         assert_eq!(
             e.to_string(),
             "f.toml: scenaro: unknown table (did you mean `scenario`?); the known ones are study, scenario, vary, \
-             gains, tolerance, requirement, sensitivity, search, tune"
+             gains, tolerance, requirement, sensitivity, search, tune, estimate"
         );
     }
 

@@ -1,11 +1,11 @@
-//! The `[sensitivity]` and `[search]` tables: settings of the Sobol'
-//! analysis and of `forcesweep search`.
+//! The `[sensitivity]`, `[search]` and `[estimate]` tables: settings of the
+//! Sobol' analysis, of `forcesweep search` and of `forcesweep estimate`.
 
 use serde::Serialize;
 use toml::Value;
 
 use super::config::{Sampler, StudyError};
-use super::raw::{Ctx, RawSearch, RawSensitivity, did_you_mean};
+use super::raw::{Ctx, RawEstimate, RawSearch, RawSensitivity, did_you_mean};
 use super::tolerance::Tolerance;
 use crate::metrics::METRIC_NAMES;
 
@@ -138,6 +138,97 @@ pub(super) fn parse_search(cx: &Ctx, v: Option<Value>) -> Result<SearchSettings,
         if out.noise_seeds > MAX_NOISE_SEEDS {
             return cx.err("search.noise_seeds", format!("at most {MAX_NOISE_SEEDS} noise streams per candidate"));
         }
+    }
+    Ok(out)
+}
+
+/// The `[estimate]` table: how `forcesweep estimate` estimates a failure
+/// probability by subset simulation.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EstimateSettings {
+    /// The method (`subset`, the only one).
+    pub method: String,
+    /// The conditional probability of each intermediate level, in (0, 0.5]
+    /// (default 0.1).
+    pub level_probability: f64,
+    /// Samples per level, at least [`MIN_PER_LEVEL`] (default 2000).
+    pub per_level: u64,
+    /// Most levels, level 0 included (default 10).
+    pub max_levels: u64,
+    /// The coefficient of variation to stop at (default 0.3).
+    pub target_cov: f64,
+    /// Most runs per gain set, over all strata (default 50,000).
+    pub budget: u64,
+}
+
+impl Default for EstimateSettings {
+    fn default() -> Self {
+        EstimateSettings {
+            method: "subset".into(),
+            level_probability: 0.1,
+            per_level: 2000,
+            max_levels: 10,
+            target_cov: 0.3,
+            budget: 50_000,
+        }
+    }
+}
+
+/// Fewest samples per level of an estimate.
+pub const MIN_PER_LEVEL: u64 = 100;
+/// Most samples per level of an estimate.
+pub const MAX_PER_LEVEL: u64 = 1_000_000;
+/// Most levels of an estimate (0.1^50 is far below any probability a
+/// simulation means).
+pub const MAX_LEVELS: u64 = 50;
+/// Most runs of an estimate per gain set.
+pub const MAX_ESTIMATE_BUDGET: u64 = 100_000_000;
+
+/// Reads `[estimate]`: `method = "subset"`, a level probability in (0, 0.5],
+/// at least [`MIN_PER_LEVEL`] samples per level, 2 to [`MAX_LEVELS`]
+/// levels, a positive target CoV and a budget of at least one run (whether
+/// it holds two levels is checked with the study's strata, by the command).
+pub(super) fn parse_estimate(cx: &Ctx, v: Option<Value>) -> Result<EstimateSettings, StudyError> {
+    let mut out = EstimateSettings::default();
+    let Some(v) = v else { return Ok(out) };
+    let raw: RawEstimate = cx.read("estimate", v, RawEstimate::KEYS, "key")?;
+    if let Some(val) = &raw.budget {
+        out.budget = cx.integer("estimate.budget", val, 1)? as u64;
+        if out.budget > MAX_ESTIMATE_BUDGET {
+            return cx.err("estimate.budget", format!("{} runs is more than {MAX_ESTIMATE_BUDGET}", out.budget));
+        }
+    }
+    if let Some(val) = &raw.level_probability {
+        let p = cx.number("estimate.level_probability", val)?;
+        if !(p > 0.0 && p <= 0.5) {
+            return cx.err("estimate.level_probability", "must be in (0, 0.5] (0.1 is the usual choice)");
+        }
+        out.level_probability = p;
+    }
+    if let Some(val) = &raw.max_levels {
+        out.max_levels = cx.integer("estimate.max_levels", val, 2)? as u64;
+        if out.max_levels > MAX_LEVELS {
+            return cx.err("estimate.max_levels", format!("at most {MAX_LEVELS} levels"));
+        }
+    }
+    if let Some(val) = &raw.method {
+        let m = cx.string("estimate.method", val)?;
+        if m != "subset" {
+            return cx.err("estimate.method", format!("`{m}` is not a method; the one method is \"subset\""));
+        }
+    }
+    if let Some(val) = &raw.per_level {
+        out.per_level = cx.integer("estimate.per_level", val, MIN_PER_LEVEL as i64)? as u64;
+        if out.per_level > MAX_PER_LEVEL {
+            return cx.err("estimate.per_level", format!("at most {MAX_PER_LEVEL} samples per level"));
+        }
+    }
+    if let Some(val) = &raw.target_cov {
+        let c = cx.number("estimate.target_cov", val)?;
+        if !(c > 0.0 && c.is_finite()) {
+            return cx.err("estimate.target_cov", "must be a positive number (0.3 is the usual choice)");
+        }
+        out.target_cov = c;
     }
     Ok(out)
 }

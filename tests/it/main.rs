@@ -12,6 +12,7 @@ mod analysis;
 mod common;
 mod compare;
 mod designs;
+mod estimate;
 mod folders;
 mod gate;
 mod hostile;

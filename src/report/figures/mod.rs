@@ -12,6 +12,7 @@ use crate::analysis::bins::{bin_of, data_edges};
 use crate::metrics::Metric;
 use crate::model::Scenario;
 
+mod estimate;
 mod failure_box;
 mod heatmap;
 mod histograms;
@@ -20,6 +21,7 @@ mod scatter;
 mod sobol;
 mod traces;
 
+pub use estimate::{EstimateView, estimate_samples};
 pub use failure_box::{BoxView, failure_box};
 pub use heatmap::{HeatAxes, heatmap};
 pub use histograms::{histograms, requirement_histograms};

@@ -1,0 +1,556 @@
+//! `forcesweep estimate`: how rare a failure is, by subset simulation in
+//! the standard-normal image of the study's distributions (REQUIREMENTS.md
+//! section 2; the estimator is [`crate::search::subset`], the study's side
+//! [`crate::search::estimate`]).
+//!
+//! The folder `results/<name>-estimate/` holds `study.toml`,
+//! `estimate.parquet` (every evaluated sample), `estimate.json` (the
+//! estimate per gain set) and its manifest, written last. Each batch's
+//! margins are kept in `estimate-cache/` as it finishes, so a killed
+//! estimate resumes from them and gives the same bytes.
+
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::{Instant, SystemTime};
+
+use anyhow::{Context, Result};
+use serde_json::{Value, json};
+
+use super::{input_err, load_study, refusal};
+use crate::analysis::sig3;
+use crate::output::estimate::{
+    ESTIMATE_CACHE, ESTIMATE_MANIFEST, ESTIMATE_SUMMARY, ESTIMATE_TABLE, EstimateRow, estimate_frame,
+};
+use crate::output::manifest::Manifest;
+use crate::output::results::{self, LockMode};
+use crate::output::write_parquet_file;
+use crate::search::estimate::{
+    EstimateSpace, GainEstimate, StudyLimitState, combine, most_probable_failure, settings, stratum_seed,
+};
+use crate::search::objective::{Objective, ObjectiveError};
+use crate::search::subset::{self, Sample, Stop, SubsetSettings};
+use crate::study::Study;
+
+/// Options of `estimate`.
+#[derive(Clone, Debug, Default)]
+pub struct EstimateOptions {
+    /// Only this gain set (default: every one).
+    pub gain_set: Option<String>,
+    /// The coefficient of variation to stop at (default: the study's `[estimate] target_cov`).
+    pub target_cov: Option<f64>,
+    /// Most runs per gain set (default: the study's `[estimate] budget`).
+    pub budget: Option<u64>,
+    /// Output folder (default `results/<name>-estimate`).
+    pub out: Option<PathBuf>,
+    /// Worker threads (0: all cores).
+    pub threads: usize,
+    /// Skip the report.
+    pub no_report: bool,
+    /// Report folder (default `report/<name>-estimate`).
+    pub report_dir: Option<PathBuf>,
+    /// No progress output.
+    pub quiet: bool,
+    /// Replace a finished estimate in the folder.
+    pub force: bool,
+}
+
+/// What `estimate` produced.
+pub struct EstimateSummary {
+    /// The folder.
+    pub dir: PathBuf,
+    /// The text for the terminal.
+    pub text: String,
+    /// `estimate.json`.
+    pub json: Value,
+    /// Per gain set, what `--json` prints.
+    pub per_gain: Vec<Value>,
+    /// Per gain set, the estimate.
+    pub estimates: Vec<GainEstimate>,
+}
+
+/// What the estimate of a study will do, checked before any run.
+pub struct EstimatePlan {
+    /// The space.
+    pub space: EstimateSpace,
+    /// The estimator's settings per stratum.
+    pub settings: SubsetSettings,
+    /// The gain sets estimated (indices into the study's).
+    pub gains: Vec<usize>,
+}
+
+/// Checks the study and options of an estimate, before anything runs.
+pub fn estimate_plan(study: &Study, opts: &EstimateOptions) -> Result<EstimatePlan> {
+    let space = EstimateSpace::of(study).map_err(|e| input_err(e.to_string()))?;
+    let gains: Vec<usize> = match &opts.gain_set {
+        None => (0..study.gains.len()).collect(),
+        Some(name) => match study.gains.iter().position(|g| &g.name == name) {
+            Some(i) => vec![i],
+            None => {
+                let names: Vec<&str> = study.gains.iter().map(|g| g.name.as_str()).collect();
+                return Err(input_err(format!(
+                    "{}: --gain-set {name}: no such gain set (the study has {})",
+                    study.source,
+                    names.join(", ")
+                )));
+            }
+        },
+    };
+    if let Some(c) = opts.target_cov
+        && !(c > 0.0 && c.is_finite())
+    {
+        return Err(input_err(format!("--target-cov {c}: must be a positive number (0.3 is the usual choice)")));
+    }
+    let s = settings(study, space.strata.len(), opts.budget, opts.target_cov);
+    let total = opts.budget.unwrap_or(study.estimate.budget);
+    let least = s.two_levels() * space.strata.len() as u64;
+    if total < least {
+        let key = if opts.budget.is_some() { "--budget" } else { "estimate.budget" };
+        return Err(input_err(format!(
+            "{}: {key} {total}: cannot hold two levels of {} samples{}; give at least {least} runs",
+            study.source,
+            s.per_level,
+            if space.strata.len() > 1 {
+                format!(" in each of the {} strata", space.strata.len())
+            } else {
+                String::new()
+            }
+        )));
+    }
+    Ok(EstimatePlan { space, settings: s, gains })
+}
+
+/// One cached batch: the study, the gain set, and per sample its seed, the
+/// bits of its standard normals and of its margin.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct CachedBatch {
+    study_hash: String,
+    gain_set: String,
+    samples: Vec<(u64, Vec<u64>, u64)>,
+}
+
+/// Whether `e` is one of the cache's batch files: the only files an
+/// estimate reads or removes there.
+fn is_batch(e: &std::fs::DirEntry) -> bool {
+    let name = e.file_name().to_string_lossy().into_owned();
+    name.starts_with("batch-") && name.ends_with(".json") && e.file_type().is_ok_and(|t| t.is_file())
+}
+
+type Cache = HashMap<(String, u64), (Vec<u64>, f64)>;
+
+fn load_cache(dir: &Path, hash: &str) -> Cache {
+    let mut out = HashMap::new();
+    let Ok(entries) = std::fs::read_dir(dir) else { return out };
+    for e in entries.flatten().filter(is_batch) {
+        let Ok(text) = std::fs::read_to_string(e.path()) else { continue };
+        let Ok(b) = serde_json::from_str::<CachedBatch>(&text) else { continue };
+        if b.study_hash != hash {
+            continue;
+        }
+        for (seed, u, m) in b.samples {
+            out.insert((b.gain_set.clone(), seed), (u, f64::from_bits(m)));
+        }
+    }
+    out
+}
+
+/// The limit state with the cache in front: known samples are not run
+/// again, each batch's new margins are written before they are used.
+struct Cached<'a> {
+    inner: StudyLimitState<'a>,
+    known: &'a Cache,
+    dir: &'a Path,
+    hash: &'a str,
+    runs: u64,
+    show: Option<String>,
+}
+
+impl Objective for Cached<'_> {
+    type Point = Sample;
+
+    fn dims(&self) -> usize {
+        self.inner.dims()
+    }
+
+    fn evaluate(&mut self, batch: &[Sample]) -> Result<Vec<f64>, ObjectiveError> {
+        let name = self.inner.gains.name.clone();
+        let bits = |x: &Sample| x.u.iter().map(|v| v.to_bits()).collect::<Vec<u64>>();
+        let mut out: Vec<Option<f64>> = batch
+            .iter()
+            .map(|x| match self.known.get(&(name.clone(), x.seed)) {
+                Some((u, m)) if *u == bits(x) => Some(*m),
+                _ => None,
+            })
+            .collect();
+        let todo: Vec<usize> = (0..batch.len()).filter(|&i| out[i].is_none()).collect();
+        if !todo.is_empty() {
+            let misses: Vec<Sample> = todo.iter().map(|&i| batch[i].clone()).collect();
+            let margins = self.inner.evaluate(&misses)?;
+            let record = CachedBatch {
+                study_hash: self.hash.to_string(),
+                gain_set: name.clone(),
+                samples: misses.iter().zip(&margins).map(|(x, m)| (x.seed, bits(x), m.to_bits())).collect(),
+            };
+            let text = serde_json::to_string(&record).map_err(|e| ObjectiveError::Record(e.to_string()))?;
+            let file =
+                self.dir.join(format!("batch-{}-{:016x}.json", crate::study::config::file_stem(&name), misses[0].seed));
+            results::write_atomic(&file, text.as_bytes()).map_err(|e| ObjectiveError::Record(e.to_string()))?;
+            for (&i, m) in todo.iter().zip(margins) {
+                out[i] = Some(m);
+            }
+        }
+        self.runs += batch.len() as u64;
+        if let Some(what) = &self.show {
+            let k = batch.first().map_or(0, |x| x.key.level);
+            eprint!("\r{what}: level {k}, {} runs   ", self.runs);
+        }
+        Ok(out.into_iter().map(|m| m.expect("every sample scored")).collect())
+    }
+}
+
+/// A probability for a sentence.
+fn prob(p: f64) -> String {
+    if p == 0.0 {
+        "0".into()
+    } else if p >= 1e-3 {
+        sig3(p)
+    } else {
+        format!("{p:.2e}")
+    }
+}
+
+/// Plain Monte Carlo runs for coefficient of variation `cov` at `p`.
+fn monte_carlo_runs(p: f64, cov: f64) -> f64 {
+    (1.0 - p) / (p * cov * cov)
+}
+
+fn level_json(stratum: usize, l: &subset::Level) -> Value {
+    json!({
+        "stratum": stratum,
+        "repetition": l.repetition,
+        "level": l.level,
+        "condition": l.condition,
+        "threshold": l.threshold,
+        "probability": l.probability,
+        "acceptance": l.acceptance,
+        "spread": l.spread,
+        "gamma": l.gamma,
+        "cov": if l.cov.is_finite() { json!(l.cov) } else { Value::Null },
+        "runs": l.runs,
+    })
+}
+
+/// The JSON of one gain set's estimate.
+fn gain_json(study: &Study, plan: &EstimatePlan, e: &GainEstimate) -> Value {
+    let space = &plan.space;
+    let gains = study.gains.iter().find(|g| g.name == e.gain_set).expect("an estimated gain set");
+    let levels: Vec<Value> =
+        e.strata.iter().enumerate().flat_map(|(s, x)| x.levels.iter().map(move |l| level_json(s, l))).collect();
+    let strata: Vec<Value> = space
+        .strata
+        .iter()
+        .zip(&e.strata)
+        .map(|(s, x)| {
+            json!({
+                "values": s.values.iter().map(|(n, v)| (n.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
+                "weight": s.weight,
+                "p_f": x.p_f,
+                "cov": x.cov,
+                "interval": [x.interval.0, x.interval.1],
+                "bound": x.bound,
+                "monte_carlo": x.monte_carlo,
+                "stop": x.stop.name(),
+                "runs": x.runs,
+                "repetitions": x.repetitions,
+            })
+        })
+        .collect();
+    let mpf = most_probable_failure(space, e).map(|(s, i)| {
+        let x = &e.strata[s].samples[i];
+        let names = space.columns();
+        let values = space.values(s, &x.sample.u);
+        json!({
+            "parameters": names.iter().cloned().zip(values.iter().map(|v| json!(v))).collect::<serde_json::Map<_, _>>(),
+            "u": x.sample.u,
+            "margin": x.margin,
+            "seed": x.sample.seed,
+            "stratum": s,
+            "command": simulate_line(study, space, gains, s, &x.sample),
+        })
+    });
+    json!({
+        "gain_set": e.gain_set,
+        "p_f": e.p_f,
+        "cov": e.cov,
+        "interval": [e.interval.0, e.interval.1],
+        "bound": e.bound,
+        "confidence": 0.95,
+        "runs": e.runs,
+        "monte_carlo": e.monte_carlo,
+        "stop": e.stop.name(),
+        "monte_carlo_runs_for_same_cov": e.cov.filter(|_| e.p_f > 0.0).map(|c| monte_carlo_runs(e.p_f, c)),
+        "levels": levels,
+        "strata": strata,
+        "most_probable_failure": mpf,
+    })
+}
+
+/// The `forcesweep simulate` line that repeats sample `x` of stratum `s`.
+pub fn simulate_line(
+    study: &Study,
+    space: &EstimateSpace,
+    gains: &crate::control::Gains,
+    s: usize,
+    x: &Sample,
+) -> String {
+    let sc = space.scenario(&study.scenario, s, &x.u);
+    let mut args = crate::search::simulate_args(&sc, gains, x.seed);
+    for r in study.tolerance.requirements.list() {
+        args.push("--requirement".into());
+        args.push(r.text.clone());
+    }
+    crate::output::shell_line(&args)
+}
+
+/// The terminal's lines of one gain set.
+fn gain_text(study: &Study, plan: &EstimatePlan, e: &GainEstimate, out: &mut String) {
+    let _ = writeln!(out, "gain set {}:", e.gain_set);
+    let (lo, hi) = e.interval;
+    match (e.cov, e.bound) {
+        (None, Some(b)) => {
+            let levels = e.strata.iter().map(|x| x.levels.len()).max().unwrap_or(0);
+            let _ = writeln!(out, "  p_f < {} at 95 % (no run failed: {} levels, {} runs)", prob(b), levels, e.runs);
+        }
+        (Some(c), _) => {
+            let how = if e.monte_carlo { " by plain Monte Carlo at level 0 (failures are common)" } else { "" };
+            let _ = writeln!(
+                out,
+                "  p_f = {} (CoV {:.2}, 95 % interval {} … {}){how} in {} runs; plain Monte Carlo would need about {:.2e} runs for the same CoV",
+                prob(e.p_f),
+                c,
+                prob(lo),
+                prob(hi),
+                e.runs,
+                monte_carlo_runs(e.p_f, c)
+            );
+            if let Some(b) = e.bound {
+                let _ = writeln!(out, "  (strata where no run failed add at most {} at 95 %)", prob(b));
+            }
+        }
+        (None, None) => {}
+    }
+    for (s, x) in e.strata.iter().enumerate() {
+        let label = plan.space.strata[s].label();
+        let mut parts = Vec::new();
+        for l in x.levels.iter().filter(|l| l.repetition == 0) {
+            let what = match l.condition {
+                None => "level 0".to_string(),
+                Some(c) => format!(
+                    "level {} (margin ≥ {}, acceptance {:.2}, γ {:.1})",
+                    l.level,
+                    sig3(c),
+                    l.acceptance.unwrap_or(0.0),
+                    l.gamma
+                ),
+            };
+            parts.push(format!("{what}: P {:.3}", l.probability));
+        }
+        let _ = writeln!(out, "  stratum {label}: {}", parts.join("; "));
+        if x.repetitions > 1 {
+            let _ = writeln!(out, "    {} repetitions averaged", x.repetitions);
+        }
+    }
+    let why = match e.stop {
+        Stop::TargetCov => format!("stopped: CoV at or under the target {}", plan.settings.target_cov),
+        Stop::Budget => "stopped: the budget could not hold another level or repetition".to_string(),
+        Stop::MaxLevels => format!("stopped: {} levels without reaching the failure region", plan.settings.max_levels),
+    };
+    let _ = writeln!(out, "  {why}");
+    if let Some((s, i)) = most_probable_failure(&plan.space, e) {
+        let x = &e.strata[s].samples[i];
+        let vals: Vec<String> = plan
+            .space
+            .columns()
+            .iter()
+            .zip(plan.space.values(s, &x.sample.u))
+            .map(|(n, v)| format!("{n} = {}", sig3(v)))
+            .collect();
+        let gains = study.gains.iter().find(|g| g.name == e.gain_set).expect("an estimated gain set");
+        let _ = writeln!(
+            out,
+            "  most probable failure (margin {:+.4}): {}\n    {}",
+            x.margin,
+            vals.join(", "),
+            simulate_line(study, &plan.space, gains, s, &x.sample)
+        );
+    }
+}
+
+/// Claims the estimate folder: never one the tool did not make, nor a
+/// run's, search's or tune's; a finished estimate only with `--force`.
+fn claim(dir: &Path, study: &Study, force: bool) -> Result<results::FolderLock> {
+    results::prepare_results_dir(dir).map_err(refusal)?;
+    let lock = results::lock_folder(dir, LockMode::Exclusive, &format!("estimate of study {}", study.name))
+        .map_err(refusal)?;
+    let other = [
+        (results::MANIFEST, "the results of `forcesweep run` or `tune`"),
+        (crate::output::search::SEARCH_MANIFEST, "a search"),
+        (crate::commands::TUNED_STUDY, "a tune"),
+    ];
+    for (file, what) in other {
+        if dir.join(file).exists() {
+            return Err(input_err(format!(
+                "--out {}: holds {what}; an estimate needs a folder of its own (the default is results/<name>-estimate)",
+                dir.display()
+            )));
+        }
+    }
+    if dir.read_dir().is_ok_and(|mut es| {
+        es.any(|e| {
+            e.is_ok_and(|e| e.file_name().to_string_lossy().starts_with("manifest-") || e.file_name() == "chunks")
+        })
+    }) {
+        return Err(input_err(format!(
+            "--out {}: holds the unfinished results of a run; an estimate needs a folder of its own",
+            dir.display()
+        )));
+    }
+    if dir.join(ESTIMATE_MANIFEST).exists() && !force {
+        let same = results::read_manifest(&dir.join(ESTIMATE_MANIFEST)).is_ok_and(|m| m.study_hash == study.hash());
+        let what = if same { "the finished estimate of this study" } else { "the estimate of another study" };
+        return Err(input_err(format!("{}: holds {what}; pass --force to replace it", dir.display())));
+    }
+    Ok(lock)
+}
+
+/// `forcesweep estimate`: see the module docs.
+pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSummary> {
+    let study = load_study(study_path)?;
+    let plan = estimate_plan(&study, opts)?;
+    let threads = super::run::threads_used(opts.threads)?;
+    let dir = opts.out.clone().unwrap_or_else(|| Path::new("results").join(format!("{}-estimate", study.name)));
+    let rdir = (!opts.no_report).then(|| {
+        opts.report_dir.clone().unwrap_or_else(|| Path::new("report").join(format!("{}-estimate", study.name)))
+    });
+    if let Some(r) = &rdir {
+        results::check_report_target(r).map_err(refusal)?;
+    }
+    let lock = claim(&dir, &study, opts.force)?;
+    results::remove_stale_temps(&dir, None);
+    let _temps = results::OwnTemps(dir.clone());
+    let cache_dir = dir.join(ESTIMATE_CACHE);
+    results::refuse_link(&cache_dir).map_err(refusal)?;
+    std::fs::create_dir_all(&cache_dir).with_context(|| format!("creating {}", cache_dir.display()))?;
+    results::remove_stale_temps(&cache_dir, None);
+    let hash = study.hash();
+    let known = load_cache(&cache_dir, &hash);
+    if !known.is_empty() && !opts.quiet {
+        eprintln!("resuming: {} samples already run", known.len());
+    }
+    let started = SystemTime::now();
+    let clock = Instant::now();
+    let show = !opts.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let mut estimates = Vec::new();
+    for &gi in &plan.gains {
+        let g = &study.gains[gi];
+        let t = Instant::now();
+        let mut strata = Vec::new();
+        for s in 0..plan.space.strata.len() {
+            let label = plan.space.strata[s].label();
+            let mut obj = Cached {
+                inner: StudyLimitState { study: &study, space: &plan.space, gains: g, stratum: s, threads },
+                known: &known,
+                dir: &cache_dir,
+                hash: &hash,
+                runs: 0,
+                show: show.then(|| format!("{}: gain set {}, stratum {label}", study.name, g.name)),
+            };
+            let e = subset::estimate(&mut obj, &plan.settings, stratum_seed(&study, s))
+                .map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+            strata.push(e);
+        }
+        if show {
+            eprintln!();
+        }
+        let e = combine(&g.name, &plan.space, strata);
+        if !opts.quiet {
+            eprintln!("{}: gain set {}: {} runs in {:.1} s", study.name, g.name, e.runs, t.elapsed().as_secs_f64());
+        }
+        estimates.push(e);
+    }
+    let elapsed = clock.elapsed().as_secs_f64();
+    let mut text = String::new();
+    let mut per_gain = Vec::new();
+    for e in &estimates {
+        gain_text(&study, &plan, e, &mut text);
+        per_gain.push(gain_json(&study, &plan, e));
+    }
+    let s = &plan.settings;
+    let json = json!({
+        "study": study.name,
+        "method": "subset",
+        "settings": {
+            "level_probability": s.level_probability,
+            "per_level": s.per_level,
+            "max_levels": s.max_levels,
+            "target_cov": s.target_cov,
+            "budget": opts.budget.unwrap_or(study.estimate.budget),
+        },
+        "parameters": plan.space.names(),
+        "strata": plan.space.strata.len(),
+        "gain_sets": per_gain,
+    });
+    let columns = plan.space.columns();
+    let mut rows = Vec::new();
+    for e in &estimates {
+        for (s, x) in e.strata.iter().enumerate() {
+            rows.extend(x.samples.iter().map(|x| EstimateRow {
+                gain_set: e.gain_set.clone(),
+                stratum: s as u32,
+                repetition: x.sample.key.repetition,
+                level: x.sample.key.level,
+                chain: x.sample.key.chain,
+                step: x.sample.key.step,
+                seed: x.sample.seed,
+                state: x.state,
+                params: plan.space.values(s, &x.sample.u),
+                margin: x.margin,
+            }));
+        }
+    }
+    let mut files: Vec<(&str, PathBuf)> = Vec::new();
+    let tmp = results::temp_path(&dir.join(results::STUDY_FILE));
+    std::fs::write(&tmp, study.resolved_toml()).with_context(|| format!("writing {}", tmp.display()))?;
+    files.push((results::STUDY_FILE, tmp));
+    let table_tmp = results::temp_path(&dir.join(ESTIMATE_TABLE));
+    write_parquet_file(&mut estimate_frame(&columns, &rows)?, &table_tmp)?;
+    files.push((ESTIMATE_TABLE, table_tmp));
+    let json_tmp = results::temp_path(&dir.join(ESTIMATE_SUMMARY));
+    std::fs::write(&json_tmp, serde_json::to_string_pretty(&json)? + "\n")
+        .with_context(|| format!("writing {}", json_tmp.display()))?;
+    files.push((ESTIMATE_SUMMARY, json_tmp));
+    let runs = rows.len() as u64;
+    let manifest = Manifest::new(&study.name, &hash, runs)
+        .timed(started, elapsed, runs)
+        .threads(threads)
+        .counts(rows.iter().filter(|r| r.margin <= 0.0).count() as u64, 0);
+    results::commit(&dir, &files, &[], ESTIMATE_MANIFEST, manifest).map_err(refusal)?;
+    // The cache is spent: remove the tool's own batch files, then the folder if empty.
+    if let Ok(es) = std::fs::read_dir(&cache_dir) {
+        for e in es.flatten().filter(is_batch) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+    let _ = std::fs::remove_dir(&cache_dir);
+    drop(lock);
+    if !opts.quiet {
+        eprintln!("{}: {runs} runs in {elapsed:.1} s → {}", study.name, dir.join(ESTIMATE_SUMMARY).display());
+    }
+    if let Some(r) = rdir {
+        let index = crate::report::write_estimate_report(&dir, &r)?;
+        if !opts.quiet {
+            eprintln!("report: {}", index.display());
+        }
+    }
+    Ok(EstimateSummary { dir, text, json, per_gain, estimates })
+}

@@ -1,0 +1,163 @@
+//! `forcesweep estimate`: refusals before any run, the same bytes for any
+//! thread count and after a kill, the folder rules, and the estimate
+//! against plain Monte Carlo of the same study.
+
+use std::path::Path;
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use crate::common::*;
+
+/// A short noisy study of the unit-kp gains with an `[estimate]` table.
+fn rare(name: &str, bound: f64, estimate: &str) -> String {
+    StudyText::new(name)
+        .seed(5)
+        .runs(20_000)
+        .sampler("random")
+        .scenario("duration", 2.0)
+        .scenario("ss_window", 0.5)
+        .scenario("force_noise_std", 0.05)
+        .scenario("contact_threshold", 1.0)
+        .scenario("engage_samples", 2)
+        .vary_uniform("wall_stiffness", 6000.0, 60000.0)
+        .vary_uniform("stiffness_noise_std", 0.0, 1000.0)
+        .gains(UNIT_KP_GAINS)
+        .tolerance("ss_error_max_abs", bound)
+        .table(estimate)
+        .build()
+}
+
+const SMALL: &str = "[estimate]\nper_level = 200\nbudget = 2000\ntarget_cov = 0.05\n";
+
+fn json_of(o: &std::process::Output) -> serde_json::Value {
+    serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{e}: {}", text(o)))
+}
+
+#[test]
+fn bad_settings_are_refused_before_any_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = vec![
+        (rare("bad", 0.5, "[estimate]\nper_level = 50\n"), "estimate.per_level", "must be >= 100"),
+        (rare("bad", 0.5, "[estimate]\nlevel_probability = 0.7\n"), "estimate.level_probability", "(0, 0.5]"),
+        (rare("bad", 0.5, "[estimate]\nlevel_probability = 0.0\n"), "estimate.level_probability", "(0, 0.5]"),
+        (rare("bad", 0.5, "[estimate]\nmethod = \"mc\"\n"), "estimate.method", "subset"),
+        (rare("bad", 0.5, "[estimate]\nbudget = 2500\n"), "estimate.budget", "cannot hold two levels"),
+        (rare("bad", 0.5, "[estimate]\nbudgte = 2500\n"), "estimate.budgte", "budget"),
+        (
+            StudyText::new("bad").runs(10).gains(UNIT_KP_GAINS).tolerance("ss_error_max_abs", 0.5).build(),
+            "vary",
+            "at least one [vary.<param>]",
+        ),
+    ];
+    assert_refused(dir.path(), cases, &[&["estimate", "bad.toml", "--out", "out", "--no-report"]]);
+    study_file(dir.path(), "ok.toml", &rare("ok", 0.5, SMALL));
+    for (args, what) in [
+        (vec!["--gain-set", "nope"], "no such gain set"),
+        (vec!["--budget", "300"], "cannot hold two levels"),
+        (vec!["--target-cov", "0"], "positive"),
+    ] {
+        let mut cmd = vec!["estimate", "ok.toml", "--out", "out", "--no-report"];
+        cmd.extend(args);
+        let o = run_in(dir.path(), &cmd);
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+        assert!(text(&o).contains(what), "{what}: {}", text(&o));
+        assert!(!dir.path().join("out").exists());
+    }
+}
+
+#[test]
+fn the_estimate_is_the_same_for_any_thread_count_and_after_a_kill() {
+    let dir = tempfile::tempdir().unwrap();
+    study_file(dir.path(), "s.toml", &rare("s", 0.3, "[estimate]\nper_level = 300\nbudget = 3000\n"));
+    let base = ["estimate", "s.toml", "--no-report", "--quiet"];
+    let one = run_in(dir.path(), &[&base[..], &["--out", "one", "--threads", "1"]].concat());
+    assert!(one.status.success(), "{}", text(&one));
+    let two = run_in(dir.path(), &[&base[..], &["--out", "two", "--threads", "2"]].concat());
+    assert!(two.status.success(), "{}", text(&two));
+    for f in ["estimate.parquet", "estimate.json"] {
+        let (a, b) = (
+            std::fs::read(dir.path().join("one").join(f)).unwrap(),
+            std::fs::read(dir.path().join("two").join(f)).unwrap(),
+        );
+        assert!(a == b, "{f} differs between 1 and 2 threads");
+    }
+    // Killed once a batch is recorded, then run again to the same bytes.
+    let out = dir.path().join("killed");
+    let mut child = bin()
+        .current_dir(dir.path())
+        .args([&base[..], &["--out", "killed", "--threads", "1"]].concat())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let batches = |p: &Path| std::fs::read_dir(p.join("estimate-cache")).map_or(0, |es| es.count());
+    let t = Instant::now();
+    while batches(&out) < 3 && child.try_wait().unwrap().is_none() {
+        assert!(t.elapsed() < Duration::from_secs(600));
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    if out.join("estimate-manifest.json").exists() {
+        skipped!("estimate finished before it could be killed");
+        return;
+    }
+    assert!(!out.join("estimate.json").exists(), "a killed estimate left a finished-looking table");
+    let again = run_in(dir.path(), &["estimate", "s.toml", "--no-report", "--out", "killed"]);
+    assert!(again.status.success(), "{}", text(&again));
+    assert!(text(&again).contains("resuming: "), "{}", text(&again));
+    for f in ["estimate.parquet", "estimate.json"] {
+        let (a, b) = (std::fs::read(dir.path().join("one").join(f)).unwrap(), std::fs::read(out.join(f)).unwrap());
+        assert!(a == b, "{f} differs after a kill");
+    }
+    assert!(!out.join("estimate-cache").exists(), "the spent cache stays");
+}
+
+#[test]
+fn an_estimate_needs_a_folder_of_its_own_and_force_to_replace_one() {
+    let dir = tempfile::tempdir().unwrap();
+    study_file(dir.path(), "s.toml", &rare("s", 0.5, SMALL).replace("runs = 20000", "runs = 20"));
+    let run = run_in(dir.path(), &["run", "s.toml", "--out", "r", "--no-report", "--quiet"]);
+    assert!(run.status.success(), "{}", text(&run));
+    let o = run_in(dir.path(), &["estimate", "s.toml", "--out", "r", "--no-report", "--quiet"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("a folder of its own"), "{}", text(&o));
+    let e = run_in(dir.path(), &["estimate", "s.toml", "--out", "e", "--no-report", "--quiet", "--json"]);
+    assert!(e.status.success(), "{}", text(&e));
+    let j = json_of(&e);
+    let g = &j[0];
+    for key in ["gain_set", "p_f", "cov", "interval", "runs", "levels"] {
+        assert!(g.get(key).is_some(), "{key} in {g}");
+    }
+    assert!(g["runs"].as_u64().unwrap() <= 2000);
+    let again = run_in(dir.path(), &["estimate", "s.toml", "--out", "e", "--no-report", "--quiet"]);
+    assert_eq!(again.status.code(), Some(2), "{}", text(&again));
+    assert!(text(&again).contains("pass --force"), "{}", text(&again));
+    let forced = run_in(dir.path(), &["estimate", "s.toml", "--out", "e", "--quiet", "--force", "--report-dir", "rep"]);
+    assert!(forced.status.success(), "{}", text(&forced));
+    assert!(dir.path().join("rep/index.html").is_file());
+    // The report of the folder's own tables only: a changed table is refused.
+    let report = std::fs::read_to_string(dir.path().join("rep/index.html")).unwrap();
+    assert!(report.contains("most probable failure") || report.contains("no run failed"), "{report}");
+}
+
+#[test]
+fn a_failure_probability_near_one_percent_agrees_with_plain_monte_carlo() {
+    // Plain Monte Carlo of the study's 20,000 points, then the estimate.
+    let dir = tempfile::tempdir().unwrap();
+    study_file(dir.path(), "s.toml", &rare("mc", 0.85, "[estimate]\nper_level = 1000\ntarget_cov = 0.2\n"));
+    let mc = run_in(dir.path(), &["run", "s.toml", "--out", "mc", "--no-report", "--quiet"]);
+    let runs = forcesweep::output::read_parquet(&dir.path().join("mc/runs.parquet")).unwrap();
+    assert!(mc.status.success(), "{}", text(&mc));
+    let n = runs.height() as f64;
+    let fails = runs.column("pass").unwrap().bool().unwrap().iter().filter(|p| *p == Some(false)).count() as f64;
+    let p_mc = fails / n;
+    let e = run_in(dir.path(), &["estimate", "s.toml", "--out", "e", "--no-report", "--quiet", "--json"]);
+    assert!(e.status.success(), "{}", text(&e));
+    let g = &json_of(&e)[0];
+    let (p, cov) = (g["p_f"].as_f64().unwrap(), g["cov"].as_f64().unwrap());
+    let sd = ((p * cov).powi(2) + p_mc * (1.0 - p_mc) / n).sqrt();
+    eprintln!("plain Monte Carlo {p_mc:.4e} ({fails} of {n}), estimate {p:.4e} (CoV {cov:.3}) in {} runs", g["runs"]);
+    assert!((0.002..0.05).contains(&p_mc), "the plan's failure probability {p_mc} is not near 1e-2");
+    assert!((p - p_mc).abs() <= 3.0 * sd, "estimate {p} vs Monte Carlo {p_mc} (σ {sd})");
+}
