@@ -136,7 +136,8 @@ fn is_batch(e: &std::fs::DirEntry) -> bool {
     name.starts_with("batch-") && name.ends_with(".json") && e.file_type().is_ok_and(|t| t.is_file())
 }
 
-type Cache = HashMap<(String, u64), (Vec<u64>, f64)>;
+/// Margins by (gain set, noise seed, bits of the standard normals).
+type Cache = HashMap<(String, u64, Vec<u64>), f64>;
 
 fn load_cache(dir: &Path, hash: &str) -> Cache {
     let mut out = HashMap::new();
@@ -148,7 +149,7 @@ fn load_cache(dir: &Path, hash: &str) -> Cache {
             continue;
         }
         for (seed, u, m) in b.samples {
-            out.insert((b.gain_set.clone(), seed), (u, f64::from_bits(m)));
+            out.insert((b.gain_set.clone(), seed, u), f64::from_bits(m));
         }
     }
     out
@@ -175,13 +176,8 @@ impl Objective for Cached<'_> {
     fn evaluate(&mut self, batch: &[Sample]) -> Result<Vec<f64>, ObjectiveError> {
         let name = self.inner.gains.name.clone();
         let bits = |x: &Sample| x.u.iter().map(|v| v.to_bits()).collect::<Vec<u64>>();
-        let mut out: Vec<Option<f64>> = batch
-            .iter()
-            .map(|x| match self.known.get(&(name.clone(), x.seed)) {
-                Some((u, m)) if *u == bits(x) => Some(*m),
-                _ => None,
-            })
-            .collect();
+        let mut out: Vec<Option<f64>> =
+            batch.iter().map(|x| self.known.get(&(name.clone(), x.seed, bits(x))).copied()).collect();
         let todo: Vec<usize> = (0..batch.len()).filter(|&i| out[i].is_none()).collect();
         if !todo.is_empty() {
             let misses: Vec<Sample> = todo.iter().map(|&i| batch[i].clone()).collect();
@@ -288,7 +284,7 @@ fn gain_json(study: &Study, plan: &EstimatePlan, e: &GainEstimate) -> Value {
         "runs": e.runs,
         "monte_carlo": e.monte_carlo,
         "stop": e.stop.name(),
-        "monte_carlo_runs_for_same_cov": e.cov.filter(|_| e.p_f > 0.0).map(|c| monte_carlo_runs(e.p_f, c)),
+        "monte_carlo_runs_for_same_cov": e.cov.filter(|_| e.p_f > 0.0 && !e.monte_carlo).map(|c| monte_carlo_runs(e.p_f, c)),
         "levels": levels,
         "strata": strata,
         "most_probable_failure": mpf,
@@ -322,16 +318,19 @@ fn gain_text(study: &Study, plan: &EstimatePlan, e: &GainEstimate, out: &mut Str
             let _ = writeln!(out, "  p_f < {} at 95 % (no run failed: {} levels, {} runs)", prob(b), levels, e.runs);
         }
         (Some(c), _) => {
-            let how = if e.monte_carlo { " by plain Monte Carlo at level 0 (failures are common)" } else { "" };
+            let how = if e.monte_carlo {
+                " by plain Monte Carlo at level 0 (failures are common enough)".to_string()
+            } else {
+                format!("; plain Monte Carlo would need about {:.2e} runs for the same CoV", monte_carlo_runs(e.p_f, c))
+            };
             let _ = writeln!(
                 out,
-                "  p_f = {} (CoV {:.2}, 95 % interval {} … {}){how} in {} runs; plain Monte Carlo would need about {:.2e} runs for the same CoV",
+                "  p_f = {} (CoV {:.2}, 95 % interval {} … {}) in {} runs{how}",
                 prob(e.p_f),
                 c,
                 prob(lo),
                 prob(hi),
                 e.runs,
-                monte_carlo_runs(e.p_f, c)
             );
             if let Some(b) = e.bound {
                 let _ = writeln!(out, "  (strata where no run failed add at most {} at 95 %)", prob(b));

@@ -19,6 +19,7 @@ use crate::study::Study;
 /// A number of a JSON object for a table cell.
 fn cell(v: &Value, key: &str) -> String {
     match v.get(key) {
+        Some(Value::Number(n)) if n.is_u64() || n.is_i64() => n.to_string(),
         Some(Value::Number(n)) => {
             let x = n.as_f64().unwrap_or(f64::NAN);
             if x != 0.0 && (x.abs() < 1e-3 || x.abs() >= 1e5) { format!("{x:.3e}") } else { crate::analysis::sig3(x) }
@@ -59,9 +60,9 @@ pub fn write_estimate_report(dir: &Path, out: &Path) -> Result<PathBuf> {
         doc.paragraph(study.description.clone());
         doc.paragraph(format!(
             "Subset simulation (Au & Beck, 2001) over the standard-normal image of the study's {} continuous \
-             varied parameters ({}){}: {} samples per level, each level conditioned on the {} of the previous \
-             one with the largest margin (component-wise modified Metropolis chains). A run fails when its margin \
-             is positive: {}{}.",
+             varied parameters ({}){}: {} samples per level, each level conditioned on the {} % of the previous \
+             one with the largest margin (component-wise modified Metropolis chains, {} burn-in steps each). \
+             A run fails when its margin is positive: {}{}.",
             space.dims.len(),
             space.names().join(", "),
             if space.strata.len() > 1 {
@@ -73,7 +74,10 @@ pub fn write_estimate_report(dir: &Path, out: &Path) -> Result<PathBuf> {
                 String::new()
             },
             cell(&json["settings"], "per_level"),
-            cell(&json["settings"], "level_probability"),
+            json["settings"]["level_probability"]
+                .as_f64()
+                .map_or_else(|| "–".into(), |p| crate::analysis::sig3(100.0 * p)),
+            crate::search::subset::BURN_IN,
             study.tolerance.describe("≤", ", "),
             if study.tolerance.requirements.list().is_empty() { "" } else { ", and every requirement holds" },
         ));

@@ -3,7 +3,7 @@
 //!
 //! The space is `d` independent standard normals `u` (the study's
 //! distributions map onto it in [`super::estimate`]); each sample also
-//! carries a noise seed, drawn afresh with every proposal. A sample fails
+//! carries a noise seed, one more component of the state. A sample fails
 //! when its margin is positive (`g = −margin < 0`).
 //!
 //! - **Level 0**: `per_level` samples of `u ~ N(0, I)`.
@@ -13,8 +13,9 @@
 //!   `nc` Markov chains that refill the level to `per_level`. Each step of
 //!   every chain is the component-wise modified Metropolis move: per
 //!   component a candidate `ξ = u + λ s_i ε`, kept with probability
-//!   `min(1, φ(ξ)/φ(u))`, and the whole candidate (with a fresh noise seed)
-//!   accepted when its margin is at least `c_j`; `s_i` is component `i`'s
+//!   `min(1, φ(ξ)/φ(u))`, the noise seed a fresh one with probability 1/2
+//!   (its prior as the proposal) and the state's own otherwise, and the
+//!   whole candidate accepted when its margin is at least `c_j`; `s_i` is component `i`'s
 //!   standard deviation among the seeds (at most 1, as in Papaioannou et
 //!   al.'s adaptive conditional sampling), so a component the region pins
 //!   down moves on its own scale. Each chain first takes [`BURN_IN`] steps
@@ -41,7 +42,9 @@
 //!   and the budget holds it, an independent repetition is run with as
 //!   many samples per level as the target needs (the variance falls as
 //!   `1 / Σ N_r`; at least 100, at most `per_level`), and the repetitions
-//!   are averaged with weights `N_r / Σ N` (`δ² = Σ_r (w_r p̂_r δ_r)² / p̄²`).
+//!   are averaged with weights `w_r = N_r / Σ N`; their squared CoV is
+//!   `Σ_r w_r N_r δ_r² / Σ N` (`N δ²` is the same for every pass to first
+//!   order, and the larger passes estimate it better).
 //! - **Determinism**: every sample's `u`, proposal draws and noise seed come
 //!   from a counter-based seed of (seed, repetition, level, chain, step);
 //!   the spread follows from the margins alone; so the estimate is a pure
@@ -212,6 +215,8 @@ const U_STREAM: u64 = 0;
 const PROPOSAL_STREAM: u64 = 3;
 /// The acceptance rate the spread is moved toward.
 const TARGET_ACCEPTANCE: f64 = 0.4;
+/// The probability that a proposal draws a fresh noise seed.
+const NOISE_REFRESH: f64 = 0.5;
 /// Fewest samples per level of a repetition.
 const MIN_REPETITION: usize = 100;
 /// Steps each chain takes before its level's states are kept.
@@ -464,7 +469,11 @@ fn mcmc(
                         if keep < (-(xi * xi - x * x) / 2.0).exp() { xi } else { x }
                     })
                     .collect();
-                Sample { key, seed: sd, u }
+                // The noise seed: a fresh one (a draw from its prior) or the
+                // state's own, so a chain can keep noise that put it in the
+                // region while its parameters move.
+                let fresh = rng.random::<f64>() < NOISE_REFRESH;
+                Sample { key, seed: if fresh { sd } else { current[k].0.seed }, u }
             })
             .collect();
         let margins = obj.evaluate(&batch)?;
@@ -588,8 +597,12 @@ fn pooled(reps: &[Repetition]) -> (f64, f64) {
     let total = reps.iter().map(|x| x.size as f64).sum::<f64>();
     let w = |x: &Repetition| x.size as f64 / total;
     let p = reps.iter().map(|x| w(x) * x.p).sum::<f64>();
-    let var = reps.iter().map(|x| (w(x) * x.p).powi(2) * x.delta2).sum::<f64>();
-    (p, if p > 0.0 { var.sqrt() / p } else { f64::INFINITY })
+    // A pass's squared CoV times its samples per level is the same for
+    // every pass (to first order); pooled with the larger passes counting
+    // more, since they estimate it better. The average's squared CoV is it
+    // over the samples of all passes.
+    let unit = reps.iter().map(|x| w(x) * x.delta2 * x.size as f64).sum::<f64>();
+    (p, if p > 0.0 { (unit / total).sqrt() } else { f64::INFINITY })
 }
 
 /// Standard normal CDF Φ, accurate in both tails (libm's erfc).
@@ -726,6 +739,32 @@ mod tests {
             assert!((m - mean).abs() < 0.01, "λ {start}: mean {m} vs {mean}");
             assert!((above - tail).abs() < 0.005, "λ {start}: P(u > 4) {above} vs {tail}");
             assert!((free - 1.0).abs() < 0.05, "λ {start}: E[u₂²] {free}");
+        }
+    }
+
+    #[test]
+    fn one_active_factor_at_one_in_a_million_reaches_the_target_cov() {
+        // The failure depends on one of d standard normals: p_f = Φ(−4.753) = 1.0e-6.
+        let beta = 4.753;
+        let truth = phi(-beta);
+        for d in [1usize, 4] {
+            let (mut hit, mut ps, mut covs, mut most) = (0, Vec::new(), 0.0, 0u64);
+            for seed in 0..50u64 {
+                let mut obj = Analytic::new(d, move |x: &Sample| x.u[d - 1] - beta);
+                let e = estimate(&mut obj, &SubsetSettings::default(), 1000 + seed).unwrap();
+                let cov = e.cov.unwrap();
+                assert!(cov <= 0.3, "d {d} seed {seed}: CoV {cov} in {} runs", e.runs);
+                hit += u32::from(e.interval.0 <= truth && truth <= e.interval.1);
+                ps.push(e.p_f);
+                covs += cov / 50.0;
+                most = most.max(e.runs);
+            }
+            let mean = ps.iter().sum::<f64>() / 50.0;
+            let sd = (ps.iter().map(|p| (p - mean).powi(2)).sum::<f64>() / 49.0).sqrt() / mean;
+            eprintln!("one of {d}: {hit}/50 inside, reported CoV {covs:.3}, measured {sd:.3}, at most {most} runs");
+            assert!(hit >= 43, "one of {d}: the interval held p_f in {hit} of 50");
+            assert!((covs - sd).abs() <= 0.3 * sd, "one of {d}: CoV {covs} vs {sd}");
+            assert!(most <= 25_000, "one of {d}: {most} runs");
         }
     }
 }
