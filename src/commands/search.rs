@@ -124,8 +124,7 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
         let mut found: Vec<(Method, Worst)> = Vec::new();
         for method in Method::ALL {
             let t = Instant::now();
-            let recs =
-                search_gain(&study, &sbox, gi, method, budget as usize, opts.threads).map_err(anyhow::Error::msg)?;
+            let recs = search_gain(&study, &sbox, gi, method, budget as usize, opts.threads)?;
             if !opts.quiet {
                 eprintln!(
                     "{}: gain set {}, {}: {} evaluations × {} noise streams in {:.1} s",

@@ -34,7 +34,7 @@ use crate::output::manifest::Manifest;
 use crate::output::results::{self, LockMode, OwnTemps, ResultsDir};
 use crate::output::{runs_frame, summary_frame, table_counts, write_parquet_file};
 use crate::search::tune::{Candidate, TuneSpace, best, training_sample, tune, tuned_name, validation_study};
-use crate::search::{Method, SearchBox, check_budget, search_gain, simulate_command, worst_of};
+use crate::search::{Method, ObjectiveError, SearchBox, check_budget, search_gain, simulate_command, worst_of};
 use crate::study::{Plan, RunRow, Study, run_range};
 
 /// The table of every candidate.
@@ -217,13 +217,15 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     // Progress on a terminal only (a log or CI gets the summary alone).
     let show = !opts.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let key_of = |u: &[f64]| u.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
-    let mut record = |cands: &[Candidate]| -> Result<(), String> {
+    let mut record = |cands: &[Candidate]| -> Result<(), ObjectiveError> {
+        let err = |e: String| ObjectiveError::Record(e);
         let g = CachedGeneration {
             study_hash: tune_key.clone(),
             scores: cands.iter().map(|c| (key_of(&c.u), c.objective.to_bits(), c.passes)).collect(),
         };
-        let text = serde_json::to_string(&g).map_err(|e| e.to_string())?;
-        results::write_atomic(&cache_dir.join(cache_name(generation)), text.as_bytes()).map_err(|e| e.to_string())?;
+        let text = serde_json::to_string(&g).map_err(|e| err(e.to_string()))?;
+        results::write_atomic(&cache_dir.join(cache_name(generation)), text.as_bytes())
+            .map_err(|e| err(e.to_string()))?;
         generation += 1;
         if show {
             eprint!("\r{}: {} of {budget} candidates", study.name, cands.last().map_or(0, |c| c.evaluation + 1));
@@ -278,9 +280,7 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     let vbox = SearchBox::of(&v).map_err(|e| input_err(e.to_string()))?;
     let mut records = Vec::new();
     for m in Method::ALL {
-        records.extend(
-            search_gain(&v, &vbox, ti as usize, m, search_budget as usize, threads).map_err(anyhow::Error::msg)?,
-        );
+        records.extend(search_gain(&v, &vbox, ti as usize, m, search_budget as usize, threads)?);
     }
     let search_secs = sclock.elapsed().as_secs_f64();
     let worst = worst_of(&records).expect("a search budget of at least 10");

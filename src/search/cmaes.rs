@@ -22,6 +22,8 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
+use super::objective::{Objective, ObjectiveError};
+
 /// Step size (relative to the box) below which a run restarts.
 pub const TOL_X: f64 = 1e-4;
 /// Improvement of the best value below which a run has stagnated.
@@ -40,13 +42,14 @@ pub struct Evaluated {
 
 /// Maximizes `f` over `[0, 1]^d` with IPOP-CMA-ES within `budget`
 /// evaluations. `f` receives each generation as one batch and returns one
-/// value per point (NaN counts as −∞). Returns every evaluation in order.
+/// value per point (NaN counts as −∞), or an error, which ends the search.
+/// Returns every evaluation in order.
 pub fn maximize(
     d: usize,
     budget: usize,
     rng: &mut ChaCha8Rng,
-    f: &mut dyn FnMut(&[Vec<f64>]) -> Vec<f64>,
-) -> Vec<Evaluated> {
+    f: &mut dyn Objective<Point = Vec<f64>>,
+) -> Result<Vec<Evaluated>, ObjectiveError> {
     maximize_from(d, budget, None, rng, f)
 }
 
@@ -57,8 +60,8 @@ pub fn maximize_from(
     budget: usize,
     start: Option<&[f64]>,
     rng: &mut ChaCha8Rng,
-    f: &mut dyn FnMut(&[Vec<f64>]) -> Vec<f64>,
-) -> Vec<Evaluated> {
+    f: &mut dyn Objective<Point = Vec<f64>>,
+) -> Result<Vec<Evaluated>, ObjectiveError> {
     assert!(d >= 1, "at least one dimension");
     let first: Vec<f64> = start.map_or_else(|| vec![0.5; d], |s| s.iter().map(|x| x.clamp(0.0, 1.0)).collect());
     let mut out: Vec<Evaluated> = Vec::with_capacity(budget);
@@ -76,7 +79,7 @@ pub fn maximize_from(
             let (xs, ys) = run.ask(rng);
             let take = left.min(lambda);
             let values: Vec<f64> =
-                f(&xs[..take]).into_iter().map(|v| if v.is_nan() { f64::NEG_INFINITY } else { v }).collect();
+                f.evaluate(&xs[..take])?.into_iter().map(|v| if v.is_nan() { f64::NEG_INFINITY } else { v }).collect();
             assert_eq!(values.len(), take, "the objective returns one value per point");
             for (x, v) in xs.iter().zip(&values) {
                 out.push(Evaluated { u: x.clone(), value: *v });
@@ -90,7 +93,7 @@ pub fn maximize_from(
         }
         restart += 1;
     }
-    out
+    Ok(out)
 }
 
 /// One CMA-ES run (between restarts).
@@ -231,6 +234,7 @@ impl Run {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::search::objective::Batch;
     use rand::SeedableRng;
 
     fn best(evals: &[Evaluated]) -> &Evaluated {
@@ -242,12 +246,14 @@ mod tests {
         use rand::SeedableRng;
         // Tuning minimizes: maximize the negated objective, from the start gains' point.
         for (opt, start) in [([0.62, 0.31, 0.77], [0.1, 0.9, 0.2]), ([1.0, 0.0, 1.0], [0.5, 0.5, 0.5])] {
-            let mut f = |xs: &[Vec<f64>]| -> Vec<f64> {
+            let f = |xs: &[Vec<f64>]| -> Vec<f64> {
                 xs.iter()
                     .map(|x| -x.iter().zip(opt).map(|(v, o)| (v - o) * (v - o) + 0.1 * (v - o).abs()).sum::<f64>())
                     .collect()
             };
-            let evals = maximize_from(3, 300, Some(&start), &mut ChaCha8Rng::seed_from_u64(4), &mut f);
+            let evals =
+                maximize_from(3, 300, Some(&start), &mut ChaCha8Rng::seed_from_u64(4), &mut Batch { dims: 3, f })
+                    .unwrap();
             assert_eq!(evals.len(), 300);
             assert_eq!(evals[0].u.len(), 3);
             let b = best(&evals);
@@ -257,9 +263,9 @@ mod tests {
 
     #[test]
     fn the_budget_is_spent_exactly_and_deterministically() {
-        let mut f = |xs: &[Vec<f64>]| xs.iter().map(|x| -x.iter().map(|v| (v - 0.3).powi(2)).sum::<f64>()).collect();
-        let a = maximize(3, 157, &mut ChaCha8Rng::seed_from_u64(4), &mut f);
-        let b = maximize(3, 157, &mut ChaCha8Rng::seed_from_u64(4), &mut f);
+        let f = |xs: &[Vec<f64>]| xs.iter().map(|x| -x.iter().map(|v| (v - 0.3).powi(2)).sum::<f64>()).collect();
+        let a = maximize(3, 157, &mut ChaCha8Rng::seed_from_u64(4), &mut Batch { dims: 3, f }).unwrap();
+        let b = maximize(3, 157, &mut ChaCha8Rng::seed_from_u64(4), &mut Batch { dims: 3, f }).unwrap();
         assert_eq!(a.len(), 157);
         assert_eq!(a, b);
         assert!(a.iter().all(|e| e.u.iter().all(|v| (0.0..=1.0).contains(v))));
@@ -268,8 +274,8 @@ mod tests {
     #[test]
     fn a_sphere_converges_to_its_centre() {
         let c = [0.21, 0.83];
-        let mut f = |xs: &[Vec<f64>]| xs.iter().map(|x| -((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2))).collect();
-        let evals = maximize(2, 400, &mut ChaCha8Rng::seed_from_u64(1), &mut f);
+        let f = |xs: &[Vec<f64>]| xs.iter().map(|x| -((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2))).collect();
+        let evals = maximize(2, 400, &mut ChaCha8Rng::seed_from_u64(1), &mut Batch { dims: 2, f }).unwrap();
         let b = best(&evals);
         assert!((b.u[0] - c[0]).abs() < 1e-3 && (b.u[1] - c[1]).abs() < 1e-3, "{:?}", b.u);
     }
@@ -277,11 +283,11 @@ mod tests {
     #[test]
     fn a_flat_objective_restarts_with_larger_populations() {
         let mut sizes = Vec::new();
-        let mut f = |xs: &[Vec<f64>]| {
+        let f = |xs: &[Vec<f64>]| {
             sizes.push(xs.len());
             vec![0.0; xs.len()]
         };
-        let evals = maximize(2, 600, &mut ChaCha8Rng::seed_from_u64(2), &mut f);
+        let evals = maximize(2, 600, &mut ChaCha8Rng::seed_from_u64(2), &mut Batch { dims: 2, f }).unwrap();
         assert_eq!(evals.len(), 600);
         assert!(sizes.contains(&12) && sizes.contains(&24), "{sizes:?}");
     }

@@ -180,8 +180,7 @@ impl Objective for StudyLimitState<'_> {
                 seed: x.seed,
             })
             .collect();
-        let outcomes =
-            simulate_jobs(&jobs, self.threads, &self.study.tolerance.requirements).map_err(ObjectiveError::Threads)?;
+        let outcomes = simulate_jobs(&jobs, self.threads, &self.study.tolerance.requirements)?;
         Ok(outcomes.iter().map(|o| crate::study::tolerance::margin(&self.study.tolerance, o)).collect())
     }
 }

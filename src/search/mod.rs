@@ -34,6 +34,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 pub use cmaes::Evaluated;
+pub use objective::{Objective, ObjectiveError};
 
 use crate::control::Gains;
 use crate::model::{PARAMS, ParamKind, Scenario};
@@ -72,14 +73,14 @@ impl Method {
 
     /// Maximizes `f` over `[0, 1]^d` with exactly `budget` evaluations,
     /// drawing every random number from `rng`. `f` gets one batch at a time
-    /// and returns a value per point.
+    /// and returns a value per point, or an error, which ends the search.
     pub fn maximize(
         self,
         d: usize,
         budget: usize,
         rng: &mut ChaCha8Rng,
-        f: &mut dyn FnMut(&[Vec<f64>]) -> Vec<f64>,
-    ) -> Vec<Evaluated> {
+        f: &mut dyn Objective<Point = Vec<f64>>,
+    ) -> Result<Vec<Evaluated>, ObjectiveError> {
         match self {
             Method::Cmaes => cmaes::maximize(d, budget, rng, f),
             Method::Random => {
@@ -87,10 +88,10 @@ impl Method {
                 while out.len() < budget {
                     let n = RANDOM_BATCH.min(budget - out.len());
                     let xs: Vec<Vec<f64>> = (0..n).map(|_| (0..d).map(|_| rng.random::<f64>()).collect()).collect();
-                    let vs = f(&xs);
+                    let vs = f.evaluate(&xs)?;
                     out.extend(xs.into_iter().zip(vs).map(|(u, value)| Evaluated { u, value }));
                 }
-                out
+                Ok(out)
             }
         }
     }
@@ -240,37 +241,51 @@ pub fn method_rng(study: &Study, method: Method) -> ChaCha8Rng {
     stream(splitmix64(study.seed ^ SEARCH_TAG), 16 + method as u64)
 }
 
-/// Searches gain set `gain` of `study` over `sbox` with `method` for
-/// `budget` evaluations on `threads` threads (0: all cores); returns every
-/// evaluation as a table row, in order.
-pub fn search_gain(
-    study: &Study,
-    sbox: &SearchBox,
-    gain: usize,
+/// The worst-case objective of one gain set over a study's box: each point
+/// simulated on every noise seed, the worst margin counts; every evaluation
+/// is kept as a table row.
+pub struct WorstCase<'a> {
+    study: &'a Study,
+    sbox: &'a SearchBox,
+    gains: &'a Gains,
     method: Method,
-    budget: usize,
+    seeds: Vec<u64>,
     threads: usize,
-) -> Result<Vec<SearchRecord>, String> {
-    let gains: &Gains = &study.gains[gain];
-    let seeds = noise_seeds(study);
-    let mut records: Vec<SearchRecord> = Vec::with_capacity(budget);
-    let mut failure: Option<String> = None;
-    let mut f = |us: &[Vec<f64>]| -> Vec<f64> {
-        if failure.is_some() {
-            return vec![f64::NAN; us.len()];
+    /// Every evaluation so far, in order.
+    pub records: Vec<SearchRecord>,
+}
+
+impl<'a> WorstCase<'a> {
+    /// The objective of gain set `gain` of `study` over `sbox`, recorded as `method`'s.
+    pub fn new(study: &'a Study, sbox: &'a SearchBox, gain: usize, method: Method, threads: usize) -> Self {
+        WorstCase {
+            study,
+            sbox,
+            gains: &study.gains[gain],
+            method,
+            seeds: noise_seeds(study),
+            threads,
+            records: Vec::new(),
         }
-        let scenarios: Vec<Scenario> = us.iter().map(|u| sbox.scenario(&study.scenario, u)).collect();
+    }
+}
+
+impl Objective for WorstCase<'_> {
+    type Point = Vec<f64>;
+
+    fn dims(&self) -> usize {
+        self.sbox.len()
+    }
+
+    fn evaluate(&mut self, us: &[Vec<f64>]) -> Result<Vec<f64>, ObjectiveError> {
+        let (study, seeds) = (self.study, &self.seeds);
+        let scenarios: Vec<Scenario> = us.iter().map(|u| self.sbox.scenario(&study.scenario, u)).collect();
+        let gains = self.gains;
         let jobs: Vec<Job> = scenarios
             .iter()
             .flat_map(|s| seeds.iter().map(move |&seed| Job { scenario: s.clone(), gains, seed }))
             .collect();
-        let outcomes = match simulate_jobs(&jobs, threads, &study.tolerance.requirements) {
-            Ok(o) => o,
-            Err(e) => {
-                failure = Some(e);
-                return vec![f64::NAN; us.len()];
-            }
-        };
+        let outcomes = simulate_jobs(&jobs, self.threads, &study.tolerance.requirements)?;
         let mut values = Vec::with_capacity(us.len());
         for (c, s) in scenarios.iter().enumerate() {
             let mut worst = (f64::NEG_INFINITY, 0usize);
@@ -281,25 +296,36 @@ pub fn search_gain(
                 }
             }
             let (objective, k) = worst;
-            records.push(SearchRecord {
+            self.records.push(SearchRecord {
                 gain_set: gains.name.clone(),
-                method: method.name().to_string(),
-                evaluation: records.len() as u64,
-                params: sbox.dims.iter().map(|d| s.get(&d.name).expect("a scenario parameter")).collect(),
+                method: self.method.name().to_string(),
+                evaluation: self.records.len() as u64,
+                params: self.sbox.dims.iter().map(|d| s.get(&d.name).expect("a scenario parameter")).collect(),
                 objective,
                 seed: seeds[k],
                 outcome: outcomes[c * seeds.len() + k].clone(),
             });
             values.push(objective);
         }
-        values
-    };
-    let mut rng = method_rng(study, method);
-    method.maximize(sbox.len(), budget, &mut rng, &mut f);
-    match failure {
-        Some(e) => Err(e),
-        None => Ok(records),
+        Ok(values)
     }
+}
+
+/// Searches gain set `gain` of `study` over `sbox` with `method` for
+/// `budget` evaluations on `threads` threads (0: all cores); returns every
+/// evaluation as a table row, in order.
+pub fn search_gain(
+    study: &Study,
+    sbox: &SearchBox,
+    gain: usize,
+    method: Method,
+    budget: usize,
+    threads: usize,
+) -> Result<Vec<SearchRecord>, ObjectiveError> {
+    let mut obj = WorstCase::new(study, sbox, gain, method, threads);
+    let mut rng = method_rng(study, method);
+    method.maximize(sbox.len(), budget, &mut rng, &mut obj)?;
+    Ok(obj.records)
 }
 
 /// The worst evaluation of one method on one gain set.
@@ -393,8 +419,10 @@ mod tests {
     }
 
     fn run(method: Method, d: usize, budget: usize, seed: u64, f: impl Fn(&[f64]) -> f64) -> Vec<Evaluated> {
-        let mut batch = |xs: &[Vec<f64>]| xs.iter().map(|x| f(x)).collect::<Vec<f64>>();
-        method.maximize(d, budget, &mut ChaCha8Rng::seed_from_u64(seed), &mut batch)
+        let batch = |xs: &[Vec<f64>]| xs.iter().map(|x| f(x)).collect::<Vec<f64>>();
+        method
+            .maximize(d, budget, &mut ChaCha8Rng::seed_from_u64(seed), &mut objective::Batch { dims: d, f: batch })
+            .unwrap()
     }
 
     #[test]

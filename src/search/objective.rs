@@ -10,8 +10,8 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum ObjectiveError {
     /// The worker threads could not be started.
-    #[error("could not start the worker threads: {0}")]
-    Threads(String),
+    #[error(transparent)]
+    Threads(#[from] crate::study::ThreadsError),
     /// Scores could not be recorded (a cache or table write failed).
     #[error("could not record the scores: {0}")]
     Record(String),
@@ -58,5 +58,26 @@ impl<P, F: FnMut(&P) -> f64> Objective for Analytic<P, F> {
     fn evaluate(&mut self, batch: &[P]) -> Result<Vec<f64>, ObjectiveError> {
         self.calls += batch.len() as u64;
         Ok(batch.iter().map(|p| (self.f)(p)).collect())
+    }
+}
+
+/// A function of a whole batch of points of `[0, 1]^d` (for tests and
+/// analytic problems).
+pub struct Batch<F> {
+    /// The dimension.
+    pub dims: usize,
+    /// The function.
+    pub f: F,
+}
+
+impl<F: FnMut(&[Vec<f64>]) -> Vec<f64>> Objective for Batch<F> {
+    type Point = Vec<f64>;
+
+    fn dims(&self) -> usize {
+        self.dims
+    }
+
+    fn evaluate(&mut self, batch: &[Vec<f64>]) -> Result<Vec<f64>, ObjectiveError> {
+        Ok((self.f)(batch))
     }
 }

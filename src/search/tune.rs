@@ -27,6 +27,7 @@
 
 use rand_chacha::ChaCha8Rng;
 
+use super::objective::{Objective, ObjectiveError};
 use super::{DimMap, Dimension};
 use crate::control::Gains;
 use crate::model::Scenario;
@@ -35,7 +36,7 @@ use crate::study::config::{Sampler, SensitivitySettings};
 use crate::study::sampling::{Plan, splitmix64, stream};
 use crate::study::tolerance::margin;
 use crate::study::tune::{GainRange, TuneObjective, TuneSettings};
-use crate::study::{Job, Study, simulate_jobs};
+use crate::study::{Job, Study, ThreadsError, simulate_jobs};
 
 /// Mixed into the study seed for the tuner's own seeds.
 const TUNE_TAG: u64 = 0x7E4E_5EED_0000_0002;
@@ -144,7 +145,7 @@ pub fn evaluate(
     sample: &[(Scenario, u64)],
     candidates: &[Gains],
     threads: usize,
-) -> Result<Vec<(f64, u64)>, String> {
+) -> Result<Vec<(f64, u64)>, ThreadsError> {
     let t = study.tune.as_ref().expect("a study with [tune]");
     let jobs: Vec<Job> = candidates
         .iter()
@@ -163,6 +164,65 @@ pub fn tune_rng(study: &Study) -> ChaCha8Rng {
 /// by its unit point.
 pub type KnownScore<'a> = dyn Fn(&[f64]) -> Option<(f64, u64)> + 'a;
 
+/// What a generation's candidates are handed to once scored (to record
+/// them); an error ends the tune.
+pub type OnGeneration<'a> = dyn FnMut(&[Candidate]) -> Result<(), ObjectiveError> + 'a;
+
+/// The training objective: each candidate gain set (a point of the tuned
+/// box) scored on the training sample, negated for the maximizer; every
+/// candidate kept in order.
+struct Training<'a, 'b> {
+    study: &'a Study,
+    space: &'a TuneSpace,
+    sample: &'a [(Scenario, u64)],
+    threads: usize,
+    known: &'a KnownScore<'b>,
+    on_generation: &'a mut OnGeneration<'b>,
+    out: Vec<Candidate>,
+    generation: u64,
+}
+
+impl Objective for Training<'_, '_> {
+    type Point = Vec<f64>;
+
+    fn dims(&self) -> usize {
+        self.space.dims.len()
+    }
+
+    fn evaluate(&mut self, us: &[Vec<f64>]) -> Result<Vec<f64>, ObjectiveError> {
+        let mut scores: Vec<Option<(f64, u64)>> = us.iter().map(|u| (self.known)(u)).collect();
+        let todo: Vec<usize> = (0..us.len()).filter(|&i| scores[i].is_none()).collect();
+        if !todo.is_empty() {
+            let gains: Vec<Gains> = todo.iter().map(|&i| self.space.gains(&us[i], "candidate")).collect();
+            for (&i, v) in todo.iter().zip(evaluate(self.study, self.sample, &gains, self.threads)?) {
+                scores[i] = Some(v);
+            }
+        }
+        let first = self.out.len() as u64;
+        let cands: Vec<Candidate> = us
+            .iter()
+            .zip(&scores)
+            .enumerate()
+            .map(|(i, (u, s))| {
+                let (objective, passes) = s.expect("scored above");
+                Candidate {
+                    evaluation: first + i as u64,
+                    generation: self.generation,
+                    u: u.clone(),
+                    values: self.space.dims.iter().zip(u).map(|(d, x)| d.value(*x)).collect(),
+                    objective,
+                    passes,
+                }
+            })
+            .collect();
+        (self.on_generation)(&cands)?;
+        self.generation += 1;
+        let values = cands.iter().map(|c| -c.objective).collect();
+        self.out.extend(cands);
+        Ok(values)
+    }
+}
+
 /// Tunes `space` on `sample` with `budget` candidates. Evaluation 0 (its own
 /// generation 0) is the start gain set itself, scored on the same training
 /// points as every candidate, so [`best`] never crowns a candidate worse
@@ -178,10 +238,8 @@ pub fn tune(
     budget: usize,
     threads: usize,
     known: &KnownScore,
-    on_generation: &mut dyn FnMut(&[Candidate]) -> Result<(), String>,
-) -> Result<Vec<Candidate>, String> {
-    let mut out: Vec<Candidate> = Vec::with_capacity(budget);
-    let mut failure: Option<String> = None;
+    on_generation: &mut OnGeneration,
+) -> Result<Vec<Candidate>, ObjectiveError> {
     // Evaluation 0: the start gain set as given (not its point mapped back,
     // which may differ in the last bit, nor clamped onto the box).
     let u0 = space.start_point();
@@ -192,61 +250,13 @@ pub fn tune(
     let values = space.dims.iter().map(|d| space.start.get(&d.name).unwrap_or(f64::NAN)).collect();
     let start = Candidate { evaluation: 0, generation: 0, u: u0.clone(), values, objective, passes };
     on_generation(std::slice::from_ref(&start))?;
-    out.push(start);
-    let mut generation = 1u64;
-    let mut f = |us: &[Vec<f64>]| -> Vec<f64> {
-        if failure.is_some() {
-            return vec![f64::NAN; us.len()];
-        }
-        let mut scores: Vec<Option<(f64, u64)>> = us.iter().map(|u| known(u)).collect();
-        let todo: Vec<usize> = (0..us.len()).filter(|&i| scores[i].is_none()).collect();
-        if !todo.is_empty() {
-            let gains: Vec<Gains> = todo.iter().map(|&i| space.gains(&us[i], "candidate")).collect();
-            match evaluate(study, sample, &gains, threads) {
-                Ok(s) => {
-                    for (&i, v) in todo.iter().zip(s) {
-                        scores[i] = Some(v);
-                    }
-                }
-                Err(e) => {
-                    failure = Some(e);
-                    return vec![f64::NAN; us.len()];
-                }
-            }
-        }
-        let first = out.len() as u64;
-        let cands: Vec<Candidate> = us
-            .iter()
-            .zip(&scores)
-            .enumerate()
-            .map(|(i, (u, s))| {
-                let (objective, passes) = s.expect("scored above");
-                Candidate {
-                    evaluation: first + i as u64,
-                    generation,
-                    u: u.clone(),
-                    values: space.dims.iter().zip(u).map(|(d, x)| d.value(*x)).collect(),
-                    objective,
-                    passes,
-                }
-            })
-            .collect();
-        if let Err(e) = on_generation(&cands) {
-            failure = Some(e);
-        }
-        generation += 1;
-        let values = cands.iter().map(|c| -c.objective).collect();
-        out.extend(cands);
-        values
-    };
+    let mut training =
+        Training { study, space, sample, threads, known, on_generation, out: vec![start], generation: 1 };
     let mut rng = tune_rng(study);
     if budget > 1 {
-        super::cmaes::maximize_from(space.dims.len(), budget - 1, Some(&u0), &mut rng, &mut f);
+        super::cmaes::maximize_from(space.dims.len(), budget - 1, Some(&u0), &mut rng, &mut training)?;
     }
-    match failure {
-        Some(e) => Err(e),
-        None => Ok(out),
-    }
+    Ok(training.out)
 }
 
 /// The best candidate: the lowest objective, more training passes on a tie,

@@ -271,6 +271,17 @@ pub fn run_one(study: &Study, plan: &Plan, run: u64, trace: Option<&mut Vec<Trac
     RunRow { run, seed, gain: (run % g) as usize, outcome, pass }
 }
 
+/// The worker threads of a batch of jobs could not be started.
+#[derive(Debug, thiserror::Error)]
+#[error("could not start {threads} worker threads: {source}")]
+pub struct ThreadsError {
+    /// Threads asked for (0: all cores).
+    pub threads: usize,
+    /// What rayon said.
+    #[source]
+    pub source: rayon::ThreadPoolBuildError,
+}
+
 /// One run outside a study's plan: a scenario, its gains and its noise seed
 /// (the run's noise is stream [`NOISE_STREAM`] of `seed`, as in a study, so
 /// `forcesweep simulate --seed SEED` repeats it).
@@ -289,7 +300,11 @@ pub struct Job<'a> {
 /// simulated together on the SIMD lanes, [`BATCH`] at a time; the split into
 /// batches depends on the jobs alone, so the outcomes are the same for any
 /// thread count (and, bit for bit, those of [`simulate`] run one by one).
-pub fn simulate_jobs(jobs: &[Job], threads: usize, requirements: &RequirementSet) -> Result<Vec<RunOutcome>, String> {
+pub fn simulate_jobs(
+    jobs: &[Job],
+    threads: usize,
+    requirements: &RequirementSet,
+) -> Result<Vec<RunOutcome>, ThreadsError> {
     let mut batches: Vec<Range<usize>> = Vec::new();
     let mut start = 0;
     while start < jobs.len() {
@@ -304,7 +319,10 @@ pub fn simulate_jobs(jobs: &[Job], threads: usize, requirements: &RequirementSet
         batches.push(start..end);
         start = end;
     }
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| e.to_string())?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|source| ThreadsError { threads, source })?;
     let out: Vec<Vec<RunOutcome>> = pool.install(|| {
         batches
             .into_par_iter()
