@@ -139,12 +139,23 @@ fn is_batch(e: &std::fs::DirEntry) -> bool {
 /// Margins by (gain set, noise seed, bits of the standard normals).
 type Cache = HashMap<(String, u64, Vec<u64>), f64>;
 
+/// Whether the cache in `dir` holds a batch of a study other than `hash`.
+fn cache_of_another(dir: &Path, hash: &str) -> bool {
+    let Ok(entries) = std::fs::read_dir(dir) else { return false };
+    entries.flatten().filter(is_batch).any(|e| {
+        std::fs::read_to_string(e.path())
+            .ok()
+            .and_then(|t| crate::output::sealed::unseal::<CachedBatch>(&t))
+            .is_some_and(|b| b.study_hash != hash)
+    })
+}
+
 fn load_cache(dir: &Path, hash: &str) -> Cache {
     let mut out = HashMap::new();
     let Ok(entries) = std::fs::read_dir(dir) else { return out };
     for e in entries.flatten().filter(is_batch) {
         let Ok(text) = std::fs::read_to_string(e.path()) else { continue };
-        let Ok(b) = serde_json::from_str::<CachedBatch>(&text) else { continue };
+        let Some(b) = crate::output::sealed::unseal::<CachedBatch>(&text) else { continue };
         if b.study_hash != hash {
             continue;
         }
@@ -187,7 +198,7 @@ impl Objective for Cached<'_> {
                 gain_set: name.clone(),
                 samples: misses.iter().zip(&margins).map(|(x, m)| (x.seed, bits(x), m.to_bits())).collect(),
             };
-            let text = serde_json::to_string(&record).map_err(|e| ObjectiveError::Record(e.to_string()))?;
+            let text = crate::output::sealed::seal(&record).map_err(|e| ObjectiveError::Record(e.to_string()))?;
             let file =
                 self.dir.join(format!("batch-{}-{:016x}.json", crate::study::config::file_stem(&name), misses[0].seed));
             results::write_atomic(&file, text.as_bytes()).map_err(|e| ObjectiveError::Record(e.to_string()))?;
@@ -442,6 +453,12 @@ pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSum
     std::fs::create_dir_all(&cache_dir).with_context(|| format!("creating {}", cache_dir.display()))?;
     results::remove_stale_temps(&cache_dir, None);
     let hash = study.hash();
+    if !opts.force && cache_of_another(&cache_dir, &hash) {
+        return Err(input_err(format!(
+            "{}: holds the unfinished estimate of another study (its {ESTIMATE_CACHE}/); pass --force to discard it",
+            dir.display()
+        )));
+    }
     let known = load_cache(&cache_dir, &hash);
     if !known.is_empty() && !opts.quiet {
         eprintln!("resuming: {} samples already run", known.len());

@@ -98,6 +98,17 @@ fn is_generation(e: &std::fs::DirEntry) -> bool {
     name.starts_with("generation-") && name.ends_with(".json") && e.file_type().is_ok_and(|t| t.is_file())
 }
 
+/// Whether the cache in `dir` holds a generation of a study other than `hash`.
+fn cache_of_another(dir: &Path, hash: &str) -> bool {
+    let Ok(entries) = std::fs::read_dir(dir) else { return false };
+    entries.flatten().filter(is_generation).any(|e| {
+        std::fs::read_to_string(e.path())
+            .ok()
+            .and_then(|t| crate::output::sealed::unseal::<CachedGeneration>(&t))
+            .is_some_and(|g| g.study_hash != hash)
+    })
+}
+
 fn load_cache(dir: &Path, hash: &str) -> HashMap<Vec<u64>, (f64, u64)> {
     let mut out = HashMap::new();
     let Ok(entries) = std::fs::read_dir(dir) else { return out };
@@ -106,7 +117,8 @@ fn load_cache(dir: &Path, hash: &str) -> HashMap<Vec<u64>, (f64, u64)> {
             continue;
         }
         let Ok(text) = std::fs::read_to_string(e.path()) else { continue };
-        let Ok(g) = serde_json::from_str::<CachedGeneration>(&text) else { continue };
+        // A generation file edited or cut short is not trusted: its candidates run again.
+        let Some(g) = crate::output::sealed::unseal::<CachedGeneration>(&text) else { continue };
         if g.study_hash != hash {
             continue;
         }
@@ -204,6 +216,12 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     // Scores are keyed by the study and each candidate's exact point, so any
     // budget reuses them (CMA-ES asks the same points in the same order).
     let tune_key = hash.clone();
+    if !opts.force && cache_of_another(&cache_dir, &tune_key) {
+        return Err(input_err(format!(
+            "{}: holds the unfinished tune of another study (its {CACHE_DIR}/); pass --force to discard it",
+            dir.display()
+        )));
+    }
     let known = load_cache(&cache_dir, &tune_key);
     let started = SystemTime::now();
     let clock = Instant::now();
@@ -223,7 +241,7 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
             study_hash: tune_key.clone(),
             scores: cands.iter().map(|c| (key_of(&c.u), c.objective.to_bits(), c.passes)).collect(),
         };
-        let text = serde_json::to_string(&g).map_err(|e| err(e.to_string()))?;
+        let text = crate::output::sealed::seal(&g).map_err(|e| err(e.to_string()))?;
         results::write_atomic(&cache_dir.join(cache_name(generation)), text.as_bytes())
             .map_err(|e| err(e.to_string()))?;
         generation += 1;

@@ -14,6 +14,7 @@ pub mod junit;
 pub mod manifest;
 pub mod results;
 pub mod rows;
+pub mod sealed;
 pub mod search;
 
 use std::fs::File;

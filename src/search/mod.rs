@@ -122,7 +122,8 @@ impl Dimension {
     pub fn value(&self, u: f64) -> f64 {
         let u = u.clamp(0.0, 1.0);
         match &self.map {
-            DimMap::Linear(a, b) => a + u * (b - a),
+            // Clamped: a + 1 · (b − a) can round past b.
+            DimMap::Linear(a, b) => (a + u * (b - a)).clamp(a.min(*b), a.max(*b)),
             DimMap::Log(a, b) => (a.ln() + u * (b.ln() - a.ln())).exp().clamp(*a, *b),
             DimMap::Choice(v) => v[((u * v.len() as f64) as usize).min(v.len() - 1)],
         }
@@ -493,6 +494,11 @@ mod tests {
         let log = Dimension { name: "b".into(), map: DimMap::Log(1.0, 100.0) };
         assert!((log.value(0.5) - 10.0).abs() < 1e-12);
         assert_eq!(log.value(1.0), 100.0);
+        // a + 1 · (b − a) rounds to 3.0 past b here: clamped onto the range.
+        let b = 2.9999999999999996;
+        let edge = Dimension { name: "s".into(), map: DimMap::Linear(0.7, b) };
+        assert!(0.7 + (b - 0.7) > b);
+        assert_eq!(edge.value(1.0), b);
         let choice = Dimension { name: "c".into(), map: DimMap::Choice(vec![1.0, 2.0, 3.0]) };
         assert_eq!([0.0, 0.34, 0.99, 1.0].map(|u| choice.value(u)), [1.0, 2.0, 3.0, 3.0]);
     }

@@ -11,6 +11,7 @@ use super::dist::range;
 use super::raw::{Ctx, RawTune, did_you_mean};
 use super::settings::MAX_SEARCH_BUDGET;
 use crate::control::{GainRule, Gains, gain_field};
+use crate::model::short;
 
 /// The range a tuned gain field is searched over.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -180,8 +181,11 @@ pub(super) fn parse_tune(cx: &Ctx, v: Value, study: &Study) -> Result<TuneSettin
             }
             _ => {}
         }
-        if field == "seek_start" && b >= study.scenario.duration {
-            return cx.err(key, format!("seek_start must be below the duration ({} s)", study.scenario.duration));
+        // Below the shortest duration the study runs (a varied duration's low end).
+        let shortest =
+            study.vary.iter().find(|(n, _)| n == "duration").map_or(study.scenario.duration, |(_, d)| d.support().0);
+        if field == "seek_start" && b >= shortest {
+            return cx.err(key, format!("seek_start must be below the shortest duration ({} s)", short(shortest)));
         }
         gains.push((field.clone(), range));
     }

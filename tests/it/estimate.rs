@@ -103,6 +103,22 @@ fn the_estimate_is_the_same_for_any_thread_count_and_after_a_kill() {
         return;
     }
     assert!(!out.join("estimate.json").exists(), "a killed estimate left a finished-looking table");
+    // Another study's estimate is refused in that folder without --force.
+    study_file(dir.path(), "other.toml", &rare("s", 0.31, "[estimate]\nper_level = 300\nbudget = 3000\n"));
+    let other = run_in(dir.path(), &["estimate", "other.toml", "--no-report", "--quiet", "--out", "killed"]);
+    assert_eq!(other.status.code(), Some(2), "{}", text(&other));
+    assert!(text(&other).contains("unfinished estimate of another study"), "{}", text(&other));
+    // A cached batch edited on disk is not trusted: its samples run again.
+    let cache = out.join("estimate-cache");
+    let mut files: Vec<_> = std::fs::read_dir(&cache).unwrap().flatten().map(|e| e.path()).collect();
+    files.sort();
+    let body = std::fs::read_to_string(&files[0]).unwrap();
+    let at = body.rfind(',').unwrap() + 1;
+    let digit = at + body[at..].find(|c: char| c.is_ascii_digit()).unwrap();
+    let flipped = if &body[digit..digit + 1] == "1" { "2" } else { "1" };
+    let edited = format!("{}{flipped}{}", &body[..digit], &body[digit + 1..]);
+    assert_ne!(edited, body);
+    std::fs::write(&files[0], edited).unwrap();
     let again = run_in(dir.path(), &["estimate", "s.toml", "--no-report", "--out", "killed"]);
     assert!(again.status.success(), "{}", text(&again));
     assert!(text(&again).contains("resuming: "), "{}", text(&again));

@@ -68,6 +68,14 @@ fn bad_tune_tables_are_refused_before_anything_runs() {
         (good.replace("budget = 30", "budget = 19"), "tune.budget", "at least 20"),
         (good.replace("budget = 30", "budget = 30\nbudgett = 3"), "tune.budgett", "did you mean `budget`"),
         (good.replace("force_kp = [0.0, 3.0]", "position_zeta = [-1.0, 3.0]"), "tune.gains.position_zeta", ">= 0"),
+        // seek_start below the shortest duration the study runs, not only the fixed one.
+        (
+            good.replace("force_kp = [0.0, 3.0]", "seek_start = [0.5, 1.4]")
+                .replace("[vary.wall_stiffness]", "[vary.duration]\nuniform = [1.0, 2.0]\n[vary.wall_stiffness]")
+                .replace("duration = 1.5\n", ""),
+            "tune.gains.seek_start",
+            "below the shortest duration (1 s)",
+        ),
     ];
     crate::common::assert_refused(dir.path(), cases, &[&["tune", "bad.toml", "--out", "out", "--no-report"]]);
     study_file(dir.path(), "ok.toml", &good);
