@@ -442,6 +442,7 @@ pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSum
     let rdir = (!opts.no_report).then(|| {
         opts.report_dir.clone().unwrap_or_else(|| Path::new("report").join(format!("{}-estimate", study.name)))
     });
+    super::check_folders(&dir, rdir.as_deref())?;
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;
     }

@@ -64,6 +64,49 @@ fn input_err(msg: impl Into<String>) -> anyhow::Error {
     InputError(msg.into()).into()
 }
 
+/// `p` made absolute and normalised without touching the file system
+/// (`.` dropped, `..` taken back), so a folder not yet made compares.
+fn lexical(p: &Path) -> std::path::PathBuf {
+    let abs = std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let mut out = std::path::PathBuf::new();
+    for c in abs.components() {
+        match c {
+            std::path::Component::CurDir => {}
+            std::path::Component::ParentDir => {
+                out.pop();
+            }
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+/// Refuses, before anything runs or is written, an output or report folder
+/// whose path is not UTF-8 (the tables name their files in UTF-8) and a
+/// report folder that is the output folder or inside it (the next report
+/// would replace the results).
+pub(crate) fn check_folders(out: &Path, report: Option<&Path>) -> Result<()> {
+    for (flag, p) in [("--out", Some(out)), ("--report-dir", report)] {
+        if let Some(p) = p
+            && p.to_str().is_none()
+        {
+            return Err(input_err(format!("{flag} {}: is not valid UTF-8; give a UTF-8 path", p.display())));
+        }
+    }
+    if let Some(r) = report {
+        let (o, rl) = (lexical(out), lexical(r));
+        let real = |p: &Path| std::fs::canonicalize(p).ok();
+        if rl.starts_with(&o) || real(r).zip(real(out)).is_some_and(|(a, b)| a.starts_with(b)) {
+            return Err(input_err(format!(
+                "--report-dir {}: is inside the results folder {} (or is it); a report needs a folder of its own",
+                r.display(),
+                out.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Loads a study file, mapping every problem to an [`InputError`].
 pub fn load_study(path: &Path) -> Result<Study> {
     Study::load(path).map_err(|e| InputError::from(e).into())

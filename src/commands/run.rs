@@ -146,6 +146,7 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     let rd = ResultsDir::new(&dir);
     let hash = study.hash();
     let rdir = (opts.shard.is_none() && !opts.no_report).then(|| report_dir_of(opts.report_dir.as_deref(), &study));
+    super::check_folders(&dir, rdir.as_deref())?;
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;
     }

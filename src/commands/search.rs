@@ -90,6 +90,7 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
             .clone()
             .unwrap_or_else(|| report_dir_of(None, &study).with_file_name(format!("{}-search", study.name)))
     });
+    super::check_folders(&dir, rdir.as_deref())?;
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;
     }

@@ -181,6 +181,7 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     let dir = opts.out.clone().unwrap_or_else(|| Path::new("results").join(format!("{}-tune", study.name)));
     let rdir = (!opts.no_report)
         .then(|| opts.report_dir.clone().unwrap_or_else(|| Path::new("report").join(format!("{}-tune", study.name))));
+    super::check_folders(&dir, rdir.as_deref())?;
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;
     }

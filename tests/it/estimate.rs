@@ -177,3 +177,41 @@ fn a_failure_probability_near_one_percent_agrees_with_plain_monte_carlo() {
     assert!((0.002..0.05).contains(&p_mc), "the plan's failure probability {p_mc} is not near 1e-2");
     assert!((p - p_mc).abs() <= 3.0 * sd, "estimate {p} vs Monte Carlo {p_mc} (σ {sd})");
 }
+
+#[test]
+fn a_report_folder_inside_the_output_folder_is_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    study_file(dir.path(), "s.toml", &rare("s", 0.5, SMALL).replace("runs = 20000", "runs = 20"));
+    study_file(
+        dir.path(),
+        "t.toml",
+        &format!(
+            "{}[tune]\nstart = \"unit-kp\"\nbudget = 20\ntrain = 8\nvalidate = 16\n[tune.gains]\nforce_kp = [0.5, 2.0]\n",
+            rare("t", 0.5, "").replace("runs = 20000", "runs = 20")
+        ),
+    );
+    for cmd in [
+        vec!["run", "s.toml", "--out", "o", "--report-dir", "o"],
+        vec!["run", "s.toml", "--out", "o", "--report-dir", "o/../o/rep"],
+        vec!["search", "s.toml", "--out", "o", "--report-dir", "./o/rep"],
+        vec!["tune", "t.toml", "--out", "o", "--report-dir", "o/rep"],
+        vec!["estimate", "s.toml", "--out", "o", "--report-dir", "o/rep"],
+    ] {
+        let t = Instant::now();
+        let o = run_in(dir.path(), &cmd);
+        assert_eq!(o.status.code(), Some(2), "{cmd:?}: {}", text(&o));
+        assert!(text(&o).contains("a report needs a folder of its own"), "{cmd:?}: {}", text(&o));
+        assert!(!dir.path().join("o").exists(), "{cmd:?} left the folder behind");
+        assert!(t.elapsed() < Duration::from_secs(60), "{cmd:?} ran before refusing");
+    }
+    // A folder name that is not UTF-8: refused up front, nothing written.
+    use std::os::unix::ffi::OsStrExt;
+    let bad = std::ffi::OsStr::from_bytes(b"o\xff");
+    for cmd in ["run", "search", "tune", "estimate"] {
+        let study = if cmd == "tune" { "t.toml" } else { "s.toml" };
+        let o = bin().current_dir(dir.path()).args([cmd, study, "--no-report", "--out"]).arg(bad).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{cmd}: {}", text(&o));
+        assert!(text(&o).contains("not valid UTF-8"), "{cmd}: {}", text(&o));
+        assert!(!dir.path().join(bad).exists(), "{cmd} wrote the folder");
+    }
+}
