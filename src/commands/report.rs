@@ -11,12 +11,12 @@ use crate::report::{self, ReportError};
 /// `results` into `out`, refusing (exit 2) an incomplete or changed folder
 /// and an `out` that is not a report folder of this tool's.
 pub fn report(results: &Path, out: &Path) -> Result<PathBuf> {
-    // A tune folder's report opens with its certificate.
-    let drawn = if results.join(super::TUNE_SUMMARY).is_file() {
-        report::write_tune_report(results, out)
-    } else {
-        report::write_report(results, out)
-    };
+    // A tune folder's report opens with its certificate: only one its
+    // manifest vouches for (the manifest's hashes are checked as the report
+    // reads the folder).
+    let vouched = crate::output::results::read_manifest(&results.join(crate::output::results::MANIFEST))
+        .is_ok_and(|m| m.tables.contains_key(super::TUNE_SUMMARY));
+    let drawn = if vouched { report::write_tune_report(results, out) } else { report::write_report(results, out) };
     drawn.map_err(|e| match e {
         ReportError::Results(r) => refusal(r),
         other => other.into(),

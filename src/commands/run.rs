@@ -269,6 +269,9 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
             files.push((results::SUMMARY_TABLE, tmp.clone()));
             write_parquet_file(&mut summary, &tmp)?;
             super::analyze::stage_analyses(&dir, &runs_tmp, &study, &mut files, &mut obsolete)?;
+            // A run replacing a tune's folder (with --force) removes the tune's
+            // own files: a certificate the new tables do not back is not left.
+            obsolete.extend([super::TUNE_SUMMARY, super::TUNE_TABLE, super::TUNED_STUDY]);
         }
         Ok(counts)
     })();

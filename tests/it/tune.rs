@@ -237,3 +237,33 @@ fn two_spellings_of_a_study_path_are_one_study() {
     }
     assert_eq!(hashes[0], hashes[1]);
 }
+
+#[test]
+fn a_run_replacing_a_tune_folder_leaves_no_certificate_behind_and_an_edited_one_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    study_file(d, "t.toml", &tune_study("t", ""));
+    let o = run_in(d, &["tune", "t.toml", "--out", "T", "--no-report", "--search-budget", "20", "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let r = run_in(d, &["report", "T", "--out", "rep"]);
+    assert!(r.status.success(), "{}", text(&r));
+    let page = std::fs::read_to_string(d.join("rep/report.md")).unwrap();
+    assert!(page.to_lowercase().contains("certificate"), "the tune's report has its certificate");
+    // An edited certificate is not drawn.
+    let cert = d.join("T/tune.json");
+    let body = std::fs::read_to_string(&cert).unwrap();
+    std::fs::write(&cert, body.replacen("\"passes\"", "\"passes \"", 1) + " ").unwrap();
+    let r = run_in(d, &["report", "T", "--out", "rep"]);
+    assert_eq!(r.status.code(), Some(2), "{}", text(&r));
+    std::fs::write(&cert, body).unwrap();
+    // A run with --force into the tune's folder: its tables, without the tune's files.
+    let run = run_in(d, &["run", "t.toml", "--out", "T", "--no-report", "--quiet", "--force"]);
+    assert!(run.status.success(), "{}", text(&run));
+    for f in ["tune.json", "tune.parquet", "tuned.toml"] {
+        assert!(!d.join("T").join(f).exists(), "{f} left behind");
+    }
+    let r = run_in(d, &["report", "T", "--out", "rep"]);
+    assert!(r.status.success(), "{}", text(&r));
+    let page = std::fs::read_to_string(d.join("rep/report.md")).unwrap();
+    assert!(!page.to_lowercase().contains("certificate"), "a certificate was drawn");
+}
