@@ -22,6 +22,7 @@ use crate::analysis::sig3;
 use crate::output::estimate::{
     ESTIMATE_CACHE, ESTIMATE_MANIFEST, ESTIMATE_SUMMARY, ESTIMATE_TABLE, EstimateRow, estimate_frame,
 };
+use crate::output::kind::FolderKind;
 use crate::output::manifest::Manifest;
 use crate::output::results::{self, LockMode};
 use crate::output::write_parquet_file;
@@ -402,28 +403,8 @@ fn claim(dir: &Path, study: &Study, force: bool) -> Result<results::FolderLock> 
     results::prepare_results_dir(dir).map_err(refusal)?;
     let lock = results::lock_folder(dir, LockMode::Exclusive, &format!("estimate of study {}", study.name))
         .map_err(refusal)?;
-    let other = [
-        (results::MANIFEST, "the results of `forcesweep run` or `tune`"),
-        (crate::output::search::SEARCH_MANIFEST, "a search"),
-        (crate::commands::TUNED_STUDY, "a tune"),
-    ];
-    for (file, what) in other {
-        if dir.join(file).exists() {
-            return Err(input_err(format!(
-                "--out {}: holds {what}; an estimate needs a folder of its own (the default is results/<name>-estimate)",
-                dir.display()
-            )));
-        }
-    }
-    if dir.read_dir().is_ok_and(|mut es| {
-        es.any(|e| {
-            e.is_ok_and(|e| e.file_name().to_string_lossy().starts_with("manifest-") || e.file_name() == "chunks")
-        })
-    }) {
-        return Err(input_err(format!(
-            "--out {}: holds the unfinished results of a run; an estimate needs a folder of its own",
-            dir.display()
-        )));
+    if let Some(k) = FolderKind::of(dir).filter(|k| !FolderKind::Estimate.may_replace(*k)) {
+        return Err(input_err(FolderKind::Estimate.refusal(dir, k)));
     }
     if dir.join(ESTIMATE_MANIFEST).exists() && !force {
         let same = results::read_manifest(&dir.join(ESTIMATE_MANIFEST)).is_ok_and(|m| m.study_hash == study.hash());

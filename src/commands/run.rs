@@ -9,6 +9,7 @@ use anyhow::{Context, Result};
 
 use super::{input_err, load_study, refusal};
 use crate::output::chunks::{CHUNK_RUNS, ChunkRecord, ChunkWriter, assemble_chunks};
+use crate::output::kind::FolderKind;
 use crate::output::manifest::Manifest;
 use crate::output::results::{self, LockMode, ResultsDir};
 use crate::output::{summary_frame, write_parquet_file};
@@ -151,11 +152,8 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
         results::check_report_target(r).map_err(refusal)?;
     }
     rd.prepare().map_err(refusal)?;
-    if rd.file(crate::output::search::SEARCH_MANIFEST).exists() {
-        return Err(input_err(format!(
-            "{}: is a search folder (`forcesweep search`); results of a run need a folder of their own",
-            dir.display()
-        )));
+    if let Some(k) = FolderKind::of(&dir).filter(|k| !FolderKind::Run.may_replace(*k)) {
+        return Err(input_err(FolderKind::Run.refusal(&dir, k)));
     }
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;

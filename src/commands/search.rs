@@ -8,6 +8,7 @@ use anyhow::{Context, Result};
 use serde_json::{Value, json};
 
 use super::{input_err, load_study, refusal, run::report_dir_of};
+use crate::output::kind::FolderKind;
 use crate::output::manifest::Manifest;
 use crate::output::results::{self, LockMode};
 use crate::output::search::{SEARCH_MANIFEST, SEARCH_SUMMARY, SEARCH_TABLE, SearchRecord, search_frame};
@@ -97,16 +98,8 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
     results::prepare_results_dir(&dir).map_err(refusal)?;
     let _lock =
         results::lock_folder(&dir, LockMode::Exclusive, &format!("search of study {}", study.name)).map_err(refusal)?;
-    if dir.join(results::MANIFEST).exists()
-        || dir
-            .read_dir()
-            .is_ok_and(|mut es| es.any(|e| e.is_ok_and(|e| e.file_name().to_string_lossy().starts_with("manifest-"))))
-    {
-        return Err(input_err(format!(
-            "--out {}: holds the results of `forcesweep run`; a search needs a folder of its own \
-             (the default is results/<name>-search)",
-            dir.display()
-        )));
+    if let Some(k) = FolderKind::of(&dir).filter(|k| !FolderKind::Search.may_replace(*k)) {
+        return Err(input_err(FolderKind::Search.refusal(&dir, k)));
     }
     if dir.join(SEARCH_MANIFEST).exists() && !opts.force {
         let same = results::read_manifest(&dir.join(SEARCH_MANIFEST)).is_ok_and(|m| m.study_hash == study.hash());

@@ -30,6 +30,7 @@ use serde_json::{Value, json};
 
 use super::{input_err, load_study, refusal};
 use crate::analysis::{mcnemar_exact, sig3, wilson};
+use crate::output::kind::{FolderKind, TUNE_CACHE, TUNED_STUDY as TUNED};
 use crate::output::manifest::Manifest;
 use crate::output::results::{self, LockMode, OwnTemps, ResultsDir};
 use crate::output::{runs_frame, summary_frame, table_counts, write_parquet_file};
@@ -42,9 +43,9 @@ pub const TUNE_TABLE: &str = "tune.parquet";
 /// The certificate, as `--json` prints it.
 pub const TUNE_SUMMARY: &str = "tune.json";
 /// The validation study with the tuned gain set, ready to run.
-pub const TUNED_STUDY: &str = "tuned.toml";
+pub const TUNED_STUDY: &str = TUNED;
 /// Where a tune keeps the scores of finished generations until it commits.
-const CACHE_DIR: &str = "tune-cache";
+const CACHE_DIR: &str = TUNE_CACHE;
 
 /// Options of `tune`.
 #[derive(Clone, Debug, Default)]
@@ -189,8 +190,9 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     rd.prepare().map_err(refusal)?;
     let lock = rd.lock(LockMode::Exclusive, &format!("tune of study {}", study.name)).map_err(refusal)?;
     let hash = study.hash();
-    if rd.file(crate::output::search::SEARCH_MANIFEST).exists() {
-        return Err(input_err(format!("{}: is a search folder; a tune needs a folder of its own", dir.display())));
+    // A run's folder is refused below unless finished (and --force).
+    if let Some(k) = FolderKind::of(&dir).filter(|k| !matches!(k, FolderKind::Tune | FolderKind::Run)) {
+        return Err(input_err(FolderKind::Tune.refusal(&dir, k)));
     }
     if rd.is_complete() && !opts.force {
         return Err(input_err(format!("{}: holds a finished tune or run; pass --force to replace it", dir.display())));

@@ -11,6 +11,7 @@ pub mod analyses;
 pub mod chunks;
 pub mod estimate;
 pub mod junit;
+pub mod kind;
 pub mod manifest;
 pub mod results;
 pub mod rows;

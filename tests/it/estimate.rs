@@ -137,7 +137,7 @@ fn an_estimate_needs_a_folder_of_its_own_and_force_to_replace_one() {
     assert!(run.status.success(), "{}", text(&run));
     let o = run_in(dir.path(), &["estimate", "s.toml", "--out", "r", "--no-report", "--quiet"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(text(&o).contains("a folder of its own"), "{}", text(&o));
+    assert!(text(&o).contains("results of `forcesweep run`"), "{}", text(&o));
     let e = run_in(dir.path(), &["estimate", "s.toml", "--out", "e", "--no-report", "--quiet", "--json"]);
     assert!(e.status.success(), "{}", text(&e));
     let j = json_of(&e);
@@ -146,6 +146,18 @@ fn an_estimate_needs_a_folder_of_its_own_and_force_to_replace_one() {
         assert!(g.get(key).is_some(), "{key} in {g}");
     }
     assert!(g["runs"].as_u64().unwrap() <= 2000);
+    // No other command writes into an estimate's folder, even with --force.
+    let before = std::fs::read(dir.path().join("e/estimate.parquet")).unwrap();
+    for cmd in [
+        vec!["run", "s.toml", "--out", "e", "--no-report", "--force"],
+        vec!["search", "s.toml", "--out", "e", "--no-report", "--force", "--budget", "20"],
+    ] {
+        let o = run_in(dir.path(), &cmd);
+        assert_eq!(o.status.code(), Some(2), "{cmd:?}: {}", text(&o));
+        assert!(text(&o).contains("results of `forcesweep estimate`"), "{cmd:?}: {}", text(&o));
+    }
+    assert!(!dir.path().join("e/runs.parquet").exists() && !dir.path().join("e/search.parquet").exists());
+    assert_eq!(std::fs::read(dir.path().join("e/estimate.parquet")).unwrap(), before);
     let again = run_in(dir.path(), &["estimate", "s.toml", "--out", "e", "--no-report", "--quiet"]);
     assert_eq!(again.status.code(), Some(2), "{}", text(&again));
     assert!(text(&again).contains("pass --force"), "{}", text(&again));

@@ -137,7 +137,7 @@ fn search_folders_follow_the_folder_rules() {
     let o = run_in(d, &["search", "b.toml", "--out", "sr", "--budget", "20", "--no-report", "--quiet", "--force"]);
     assert!(o.status.success(), "{}", text(&o));
     refused(&run_in(d, &["report", "sr", "--out", "rp"]), &["is a search folder"]);
-    refused(&run_in(d, &["run", "b.toml", "--out", "sr", "--no-report"]), &["is a search folder"]);
+    refused(&run_in(d, &["run", "b.toml", "--out", "sr", "--no-report"]), &["results of `forcesweep search`"]);
 }
 
 #[test]
