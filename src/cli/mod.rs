@@ -494,7 +494,13 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
         Command::Report { results, out } => {
             let out = match out {
                 Some(o) => o,
-                None => PathBuf::from("report").join(commands::load_results_study(&results)?.name),
+                None => {
+                    // An estimate's folder holds the study itself: its report is `<name>-estimate`.
+                    let name = commands::load_results_study(&results)?.name;
+                    let estimate = crate::output::kind::FolderKind::of(&results)
+                        == Some(crate::output::kind::FolderKind::Estimate);
+                    PathBuf::from("report").join(if estimate { format!("{name}-estimate") } else { name })
+                }
             };
             let index = commands::report(&results, &out)?;
             emit(&format!("{}\n", index.display()));

@@ -16,7 +16,14 @@ pub fn report(results: &Path, out: &Path) -> Result<PathBuf> {
     // reads the folder).
     let vouched = crate::output::results::read_manifest(&results.join(crate::output::results::MANIFEST))
         .is_ok_and(|m| m.tables.contains_key(super::TUNE_SUMMARY));
-    let drawn = if vouched { report::write_tune_report(results, out) } else { report::write_report(results, out) };
+    let kind = crate::output::kind::FolderKind::of(results);
+    let drawn = if kind == Some(crate::output::kind::FolderKind::Estimate) {
+        report::write_estimate_report(results, out)
+    } else if vouched {
+        report::write_tune_report(results, out)
+    } else {
+        report::write_report(results, out)
+    };
     drawn.map_err(|e| match e {
         ReportError::Results(r) => refusal(r),
         other => other.into(),

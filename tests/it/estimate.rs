@@ -164,6 +164,10 @@ fn an_estimate_needs_a_folder_of_its_own_and_force_to_replace_one() {
     let forced = run_in(dir.path(), &["estimate", "s.toml", "--out", "e", "--quiet", "--force", "--report-dir", "rep"]);
     assert!(forced.status.success(), "{}", text(&forced));
     assert!(dir.path().join("rep/index.html").is_file());
+    // `report` redraws an estimate's folder.
+    let r = run_in(dir.path(), &["report", "e", "--out", "rep2"]);
+    assert!(r.status.success(), "{}", text(&r));
+    assert!(std::fs::read_to_string(dir.path().join("rep2/report.md")).unwrap().contains("Failure probability"));
     // The report of the folder's own tables only: a changed table is refused.
     let report = std::fs::read_to_string(dir.path().join("rep/index.html")).unwrap();
     assert!(report.contains("most probable failure") || report.contains("no run failed"), "{report}");
