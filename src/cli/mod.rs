@@ -128,13 +128,13 @@ pub struct RunArgs {
     pub report_dir: Option<PathBuf>,
 }
 
-/// The folder flags `search` and `tune` share.
+/// The folder flags `search`, `tune` and `estimate` share.
 #[derive(Args, Debug)]
 pub struct FolderArgs {
-    /// Output folder [default: results/<study name>-search, or -tune].
+    /// Output folder [default: results/<study name>-<command>, e.g. results/rare-estimate].
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Print the result (worst points, or the certificate) as JSON.
+    /// Print the result as JSON (search: the worst points; tune: the certificate; estimate: one object per gain set).
     #[arg(long)]
     pub json: bool,
     /// Worker threads [default: all cores].
@@ -143,13 +143,13 @@ pub struct FolderArgs {
     /// Skip the report.
     #[arg(long)]
     pub no_report: bool,
-    /// Report folder [default: report/<study name>-search, or -tune].
+    /// Report folder [default: report/<study name>-<command>].
     #[arg(long)]
     pub report_dir: Option<PathBuf>,
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
-    /// Replace a finished search or tune in the output folder.
+    /// Replace this command's finished results in the output folder.
     #[arg(long)]
     pub force: bool,
 }
@@ -197,27 +197,9 @@ pub struct EstimateArgs {
     /// Most runs per gain set [default: the study's `[estimate] budget`, else 50000].
     #[arg(long)]
     pub budget: Option<u64>,
-    /// Output folder [default: results/<study name>-estimate].
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Print one JSON object per gain set (an array).
-    #[arg(long)]
-    pub json: bool,
-    /// Worker threads [default: all cores].
-    #[arg(long)]
-    pub threads: Option<usize>,
-    /// Skip the report.
-    #[arg(long)]
-    pub no_report: bool,
-    /// Report folder [default: report/<study name>-estimate].
-    #[arg(long)]
-    pub report_dir: Option<PathBuf>,
-    /// No progress output.
-    #[arg(long)]
-    pub quiet: bool,
-    /// Replace a finished estimate in the output folder.
-    #[arg(long)]
-    pub force: bool,
+    /// Output, threads, report.
+    #[command(flatten)]
+    pub folder: FolderArgs,
 }
 
 /// Arguments of `check`.
@@ -586,19 +568,20 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
             Ok(ExitStatus::Success)
         }
         Command::Estimate(a) => {
+            let f = a.folder;
             let opts = commands::EstimateOptions {
                 gain_set: a.gain_set,
                 target_cov: a.target_cov,
                 budget: a.budget,
-                out: a.out,
-                threads: a.threads.unwrap_or(0),
-                no_report: a.no_report,
-                report_dir: a.report_dir,
-                quiet: a.quiet,
-                force: a.force,
+                out: f.out,
+                threads: f.threads.unwrap_or(0),
+                no_report: f.no_report,
+                report_dir: f.report_dir,
+                quiet: f.quiet,
+                force: f.force,
             };
             let r = commands::estimate(&a.study, &opts)?;
-            emit_summary(a.json, &serde_json::Value::Array(r.per_gain), &r.text)?;
+            emit_summary(f.json, &serde_json::Value::Array(r.per_gain), &r.text)?;
             Ok(ExitStatus::Success)
         }
         Command::Merge { dir, no_report, report_dir } => {
