@@ -373,6 +373,13 @@ pub fn simulate_command(study: &Study, sbox: &SearchBox, gains: &Gains, record: 
     crate::output::shell_line(&args)
 }
 
+/// A number for a command line: its shortest round-trip form, with an
+/// exponent when the plain form runs long (`1e-300`, not 300 zeros).
+pub fn arg_number(v: f64) -> String {
+    let plain = format!("{v}");
+    if plain.len() > 24 { format!("{v:e}") } else { plain }
+}
+
 /// The arguments (after the program name) of `forcesweep simulate` for
 /// scenario `s`, `gains` and noise seed `seed`.
 pub fn simulate_args(s: &Scenario, gains: &Gains, seed: u64) -> Vec<String> {
@@ -384,11 +391,11 @@ pub fn simulate_args(s: &Scenario, gains: &Gains, seed: u64) -> Vec<String> {
             let (v, d) = (s.joints(p.name).expect("per joint"), default.joints(p.name).expect("per joint"));
             if v.map(f64::to_bits) != d.map(f64::to_bits) {
                 args.push(flag);
-                args.push(v.map(|b| format!("{b}")).join(","));
+                args.push(v.map(arg_number).join(","));
             }
         } else if s.get(p.name).map(f64::to_bits) != default.get(p.name).map(f64::to_bits) {
             args.push(flag);
-            args.push(format!("{}", s.get(p.name).expect("a scenario parameter")));
+            args.push(arg_number(s.get(p.name).expect("a scenario parameter")));
         }
     }
     if gains.design() != crate::control::Design::Hybrid {
@@ -402,7 +409,7 @@ pub fn simulate_args(s: &Scenario, gains: &Gains, seed: u64) -> Vec<String> {
             continue;
         }
         args.push(format!("--{}", f.replace('_', "-")));
-        args.push(format!("{v}"));
+        args.push(arg_number(v));
     }
     args.push("--seed".into());
     args.push(seed.to_string());
@@ -485,6 +492,17 @@ mod tests {
         assert!(found[0] as f64 >= 0.8 * seeds as f64, "CMA-ES found it in {} of {seeds} seeds", found[0]);
         // Random sampling finds it with probability 1 − 0.99^120 ≈ 0.70 per seed.
         assert!(found[1] > 0 && found[1] < seeds as u32, "random found it in {} of {seeds} seeds", found[1]);
+    }
+
+    #[test]
+    fn command_line_numbers_round_trip_and_stay_short() {
+        for v in [50.0, 0.5, 1e-300, 1.2345678901234567e-300, 6.02e23, 117.0e100, -3.5e-20, 56769.7894] {
+            let s = arg_number(v);
+            assert!(s.len() <= 24, "{v}: {s}");
+            assert_eq!(s.parse::<f64>().unwrap().to_bits(), v.to_bits(), "{s}");
+        }
+        assert_eq!(arg_number(50.0), "50");
+        assert_eq!(arg_number(1e-300), "1e-300");
     }
 
     #[test]
