@@ -527,7 +527,7 @@ pub fn estimate(
     let stop = loop {
         let r = (reps.len() as u32) + dropped;
         let this = SubsetSettings { per_level: size, ..s.clone() };
-        let mut rep = repetition(obj, &this, seed, r, s.budget - runs, &mut levels, &mut samples)?;
+        let mut rep = repetition(obj, &this, seed, r, s.budget.saturating_sub(runs), &mut levels, &mut samples)?;
         rep.size = size;
         runs += rep.runs;
         let first = reps.is_empty();
@@ -555,7 +555,7 @@ pub fn estimate(
         let total: usize = reps.iter().map(|x| x.size).sum();
         let needed = (total as f64 * (cov / s.target_cov).powi(2)).ceil() as usize - total;
         let per_sample = reps[0].runs as f64 / reps[0].size as f64;
-        let fits = ((s.budget - runs) as f64 / (per_sample * 1.25)).floor() as usize;
+        let fits = (s.budget.saturating_sub(runs) as f64 / (per_sample * 1.25)).floor() as usize;
         size = needed.max(MIN_REPETITION).min(s.per_level).min(fits);
         if size < MIN_REPETITION {
             break Stop::Budget;
