@@ -154,6 +154,21 @@ pub struct FolderArgs {
     pub force: bool,
 }
 
+impl FolderArgs {
+    /// The command's folder options (the defaults are decided in
+    /// [`commands::FolderOptions`]).
+    fn options(&self) -> commands::FolderOptions {
+        commands::FolderOptions {
+            out: self.out.clone(),
+            threads: self.threads.unwrap_or(0),
+            no_report: self.no_report,
+            report_dir: self.report_dir.clone(),
+            quiet: self.quiet,
+            force: self.force,
+        }
+    }
+}
+
 /// Arguments of `search`.
 #[derive(Args, Debug)]
 pub struct SearchArgs {
@@ -537,51 +552,29 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
             Ok(ExitStatus::Success)
         }
         Command::Search(a) => {
-            let f = a.folder;
-            let opts = commands::SearchOptions {
-                budget: a.budget,
-                out: f.out,
-                threads: f.threads.unwrap_or(0),
-                no_report: f.no_report,
-                report_dir: f.report_dir,
-                quiet: f.quiet,
-                force: f.force,
-            };
+            let (f, json) = (&a.folder, a.folder.json);
+            let opts = commands::SearchOptions { budget: a.budget, folder: f.options() };
             let r = commands::search(&a.study, &opts)?;
-            emit_summary(f.json, &r.json, &r.text)?;
+            emit_summary(json, &r.json, &r.text)?;
             Ok(ExitStatus::Success)
         }
         Command::Tune(a) => {
-            let f = a.folder;
-            let opts = commands::TuneOptions {
-                budget: a.budget,
-                search_budget: a.search_budget,
-                out: f.out,
-                threads: f.threads.unwrap_or(0),
-                no_report: f.no_report,
-                report_dir: f.report_dir,
-                quiet: f.quiet,
-                force: f.force,
-            };
+            let (f, json) = (&a.folder, a.folder.json);
+            let opts = commands::TuneOptions { budget: a.budget, search_budget: a.search_budget, folder: f.options() };
             let r = commands::tune_study(&a.study, &opts)?;
-            emit_summary(f.json, &r.json, &r.text)?;
+            emit_summary(json, &r.json, &r.text)?;
             Ok(ExitStatus::Success)
         }
         Command::Estimate(a) => {
-            let f = a.folder;
+            let (f, json) = (&a.folder, a.folder.json);
             let opts = commands::EstimateOptions {
                 gain_set: a.gain_set,
                 target_cov: a.target_cov,
                 budget: a.budget,
-                out: f.out,
-                threads: f.threads.unwrap_or(0),
-                no_report: f.no_report,
-                report_dir: f.report_dir,
-                quiet: f.quiet,
-                force: f.force,
+                folder: f.options(),
             };
             let r = commands::estimate(&a.study, &opts)?;
-            emit_summary(f.json, &serde_json::Value::Array(r.per_gain), &r.text)?;
+            emit_summary(json, &serde_json::Value::Array(r.per_gain), &r.text)?;
             Ok(ExitStatus::Success)
         }
         Command::Merge { dir, no_report, report_dir } => {

@@ -42,18 +42,8 @@ pub struct EstimateOptions {
     pub target_cov: Option<f64>,
     /// Most runs per gain set (default: the study's `[estimate] budget`).
     pub budget: Option<u64>,
-    /// Output folder (default `results/<name>-estimate`).
-    pub out: Option<PathBuf>,
-    /// Worker threads (0: all cores).
-    pub threads: usize,
-    /// Skip the report.
-    pub no_report: bool,
-    /// Report folder (default `report/<name>-estimate`).
-    pub report_dir: Option<PathBuf>,
-    /// No progress output.
-    pub quiet: bool,
-    /// Replace a finished estimate in the folder.
-    pub force: bool,
+    /// Output folder, threads, report, progress and --force.
+    pub folder: super::FolderOptions,
 }
 
 /// What `estimate` produced.
@@ -418,16 +408,14 @@ fn claim(dir: &Path, study: &Study, force: bool) -> Result<results::FolderLock> 
 pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSummary> {
     let study = load_study(study_path)?;
     let plan = estimate_plan(&study, opts)?;
-    let threads = super::run::threads_used(opts.threads)?;
-    let dir = opts.out.clone().unwrap_or_else(|| Path::new("results").join(format!("{}-estimate", study.name)));
-    let rdir = (!opts.no_report).then(|| {
-        opts.report_dir.clone().unwrap_or_else(|| Path::new("report").join(format!("{}-estimate", study.name)))
-    });
+    let threads = super::run::threads_used(opts.folder.threads)?;
+    let dir = opts.folder.out_dir(&study, FolderKind::Estimate);
+    let rdir = opts.folder.report(&study, FolderKind::Estimate);
     super::check_folders(&dir, rdir.as_deref())?;
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;
     }
-    let lock = claim(&dir, &study, opts.force)?;
+    let lock = claim(&dir, &study, opts.folder.force)?;
     results::remove_stale_temps(&dir, None);
     let _temps = results::OwnTemps(dir.clone());
     let cache_dir = dir.join(ESTIMATE_CACHE);
@@ -435,19 +423,19 @@ pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSum
     std::fs::create_dir_all(&cache_dir).with_context(|| format!("creating {}", cache_dir.display()))?;
     results::remove_stale_temps(&cache_dir, None);
     let hash = study.hash();
-    if !opts.force && cache_of_another(&cache_dir, &hash) {
+    if !opts.folder.force && cache_of_another(&cache_dir, &hash) {
         return Err(input_err(format!(
             "{}: holds the unfinished estimate of another study (its {ESTIMATE_CACHE}/); pass --force to discard it",
             dir.display()
         )));
     }
     let known = load_cache(&cache_dir, &hash);
-    if !known.is_empty() && !opts.quiet {
+    if !known.is_empty() && !opts.folder.quiet {
         eprintln!("resuming: {} samples already run", known.len());
     }
     let started = SystemTime::now();
     let clock = Instant::now();
-    let show = !opts.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let show = !opts.folder.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let mut estimates = Vec::new();
     for &gi in &plan.gains {
         let g = &study.gains[gi];
@@ -471,7 +459,7 @@ pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSum
             eprintln!();
         }
         let e = combine(&g.name, &plan.space, strata);
-        if !opts.quiet {
+        if !opts.folder.quiet {
             eprintln!("{}: gain set {}: {} runs in {:.1} s", study.name, g.name, e.runs, t.elapsed().as_secs_f64());
         }
         estimates.push(e);
@@ -541,12 +529,12 @@ pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSum
     }
     let _ = std::fs::remove_dir(&cache_dir);
     drop(lock);
-    if !opts.quiet {
+    if !opts.folder.quiet {
         eprintln!("{}: {runs} runs in {elapsed:.1} s → {}", study.name, dir.join(ESTIMATE_SUMMARY).display());
     }
     if let Some(r) = rdir {
         let index = crate::report::write_estimate_report(&dir, &r)?;
-        if !opts.quiet {
+        if !opts.folder.quiet {
             eprintln!("report: {}", index.display());
         }
     }

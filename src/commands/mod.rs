@@ -64,6 +64,41 @@ fn input_err(msg: impl Into<String>) -> anyhow::Error {
     InputError(msg.into()).into()
 }
 
+/// The folder options `search`, `tune` and `estimate` share, with their
+/// defaults decided here: `results/<name>-<command>` and
+/// `report/<name>-<command>`.
+#[derive(Clone, Debug, Default)]
+pub struct FolderOptions {
+    /// Output folder (default `results/<name>-<command>`).
+    pub out: Option<std::path::PathBuf>,
+    /// Worker threads (0: all cores).
+    pub threads: usize,
+    /// Skip the report.
+    pub no_report: bool,
+    /// Report folder (default `report/<name>-<command>`).
+    pub report_dir: Option<std::path::PathBuf>,
+    /// No progress output.
+    pub quiet: bool,
+    /// Replace this command's finished results in the folder.
+    pub force: bool,
+}
+
+impl FolderOptions {
+    /// The output folder of a `kind` command on `study`.
+    pub fn out_dir(&self, study: &Study, kind: crate::output::kind::FolderKind) -> std::path::PathBuf {
+        self.out.clone().unwrap_or_else(|| Path::new("results").join(format!("{}{}", study.name, kind.suffix())))
+    }
+
+    /// The report folder of a `kind` command on `study` (`None` with `--no-report`).
+    pub fn report(&self, study: &Study, kind: crate::output::kind::FolderKind) -> Option<std::path::PathBuf> {
+        (!self.no_report).then(|| {
+            self.report_dir
+                .clone()
+                .unwrap_or_else(|| Path::new("report").join(format!("{}{}", study.name, kind.suffix())))
+        })
+    }
+}
+
 /// `p` made absolute and normalised without touching the file system
 /// (`.` dropped, `..` taken back), so a folder not yet made compares.
 fn lexical(p: &Path) -> std::path::PathBuf {

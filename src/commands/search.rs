@@ -7,7 +7,7 @@ use std::time::{Instant, SystemTime};
 use anyhow::{Context, Result};
 use serde_json::{Value, json};
 
-use super::{input_err, load_study, refusal, run::report_dir_of};
+use super::{input_err, load_study, refusal};
 use crate::output::kind::FolderKind;
 use crate::output::manifest::Manifest;
 use crate::output::results::{self, LockMode};
@@ -24,18 +24,8 @@ use crate::study::{Study, StudyError};
 pub struct SearchOptions {
     /// Evaluations per method and gain set (default: the study's `[search] budget`).
     pub budget: Option<u64>,
-    /// Output folder (default `results/<name>-search`).
-    pub out: Option<PathBuf>,
-    /// Worker threads (0: all cores).
-    pub threads: usize,
-    /// Skip the report.
-    pub no_report: bool,
-    /// Report folder (default `report/<name>-search`).
-    pub report_dir: Option<PathBuf>,
-    /// No progress output.
-    pub quiet: bool,
-    /// Replace a finished search in the folder (this study's or another's).
-    pub force: bool,
+    /// Output folder, threads, report, progress and --force.
+    pub folder: super::FolderOptions,
 }
 
 /// What `search` found.
@@ -85,12 +75,8 @@ pub fn search_plan(study: &Study, budget: Option<u64>) -> Result<(SearchBox, u64
 pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> {
     let study = load_study(study_path)?;
     let (sbox, budget) = search_plan(&study, opts.budget)?;
-    let dir = opts.out.clone().unwrap_or_else(|| Path::new("results").join(format!("{}-search", study.name)));
-    let rdir = (!opts.no_report).then(|| {
-        opts.report_dir
-            .clone()
-            .unwrap_or_else(|| report_dir_of(None, &study).with_file_name(format!("{}-search", study.name)))
-    });
+    let dir = opts.folder.out_dir(&study, FolderKind::Search);
+    let rdir = opts.folder.report(&study, FolderKind::Search);
     super::check_folders(&dir, rdir.as_deref())?;
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;
@@ -101,7 +87,7 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
     if let Some(k) = FolderKind::of(&dir).filter(|k| !FolderKind::Search.may_replace(*k)) {
         return Err(input_err(FolderKind::Search.refusal(&dir, k)));
     }
-    if dir.join(SEARCH_MANIFEST).exists() && !opts.force {
+    if dir.join(SEARCH_MANIFEST).exists() && !opts.folder.force {
         let same = results::read_manifest(&dir.join(SEARCH_MANIFEST)).is_ok_and(|m| m.study_hash == study.hash());
         let what = if same { "the finished search of this study" } else { "the search of another study" };
         return Err(input_err(format!("{}: holds {what}; pass --force to replace it", dir.display())));
@@ -118,8 +104,8 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
         let mut found: Vec<(Method, Worst)> = Vec::new();
         for method in Method::ALL {
             let t = Instant::now();
-            let recs = search_gain(&study, &sbox, gi, method, budget as usize, opts.threads)?;
-            if !opts.quiet {
+            let recs = search_gain(&study, &sbox, gi, method, budget as usize, opts.folder.threads)?;
+            if !opts.folder.quiet {
                 eprintln!(
                     "{}: gain set {}, {}: {} evaluations × {} noise streams in {:.1} s",
                     study.name,
@@ -192,19 +178,19 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
     let runs = records.len() as u64 * seeds.len() as u64;
     let manifest = Manifest::new(&study.name, &study.hash(), runs)
         .timed(started, elapsed, runs)
-        .threads(super::run::threads_used(opts.threads)?)
+        .threads(super::run::threads_used(opts.folder.threads)?)
         .counts(
             records.iter().filter(|r| r.objective <= 0.0).count() as u64,
             records.iter().filter(|r| r.outcome.diverged()).count() as u64,
         );
     results::commit(&dir, &files, &[], SEARCH_MANIFEST, manifest).map_err(refusal)?;
     drop(_lock);
-    if !opts.quiet {
+    if !opts.folder.quiet {
         eprintln!("{}: {runs} runs in {elapsed:.1} s → {}", study.name, dir.join(SEARCH_TABLE).display());
     }
     if let Some(r) = rdir {
         let index = crate::report::write_search_report(&dir, &r)?;
-        if !opts.quiet {
+        if !opts.folder.quiet {
             eprintln!("report: {}", index.display());
         }
     }

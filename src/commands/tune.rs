@@ -54,18 +54,8 @@ pub struct TuneOptions {
     pub budget: Option<u64>,
     /// Evaluations of the search on the tuned gains, per method (default 400).
     pub search_budget: Option<u64>,
-    /// Output folder (default `results/<name>-tune`).
-    pub out: Option<PathBuf>,
-    /// Worker threads (0: all cores).
-    pub threads: usize,
-    /// Skip the report.
-    pub no_report: bool,
-    /// Report folder (default `report/<name>-tune`).
-    pub report_dir: Option<PathBuf>,
-    /// No progress output.
-    pub quiet: bool,
-    /// Replace a finished tune in the folder.
-    pub force: bool,
+    /// Output folder, threads, report, progress and --force.
+    pub folder: super::FolderOptions,
 }
 
 /// What `tune` produced.
@@ -178,10 +168,9 @@ pub fn tune_plan(study: &Study, opts: &TuneOptions) -> Result<(TuneSpace, u64, u
 pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> {
     let study = load_study(study_path)?;
     let (space, budget, search_budget, _) = tune_plan(&study, opts)?;
-    let threads = super::run::threads_used(opts.threads)?;
-    let dir = opts.out.clone().unwrap_or_else(|| Path::new("results").join(format!("{}-tune", study.name)));
-    let rdir = (!opts.no_report)
-        .then(|| opts.report_dir.clone().unwrap_or_else(|| Path::new("report").join(format!("{}-tune", study.name))));
+    let threads = super::run::threads_used(opts.folder.threads)?;
+    let dir = opts.folder.out_dir(&study, FolderKind::Tune);
+    let rdir = opts.folder.report(&study, FolderKind::Tune);
     super::check_folders(&dir, rdir.as_deref())?;
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;
@@ -194,14 +183,14 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     if let Some(k) = FolderKind::of(&dir).filter(|k| !matches!(k, FolderKind::Tune | FolderKind::Run)) {
         return Err(input_err(FolderKind::Tune.refusal(&dir, k)));
     }
-    if rd.is_complete() && !opts.force {
+    if rd.is_complete() && !opts.folder.force {
         return Err(input_err(format!("{}: holds a finished tune or run; pass --force to replace it", dir.display())));
     }
     if !rd.is_complete()
         && rd.study_hash().map_err(refusal)?.is_some()
         && !rd.file(TUNED_STUDY).exists()
         && !rd.file(CACHE_DIR).exists()
-        && !opts.force
+        && !opts.folder.force
     {
         return Err(input_err(format!(
             "{}: holds the unfinished results of a run; a tune needs a folder of its own (or pass --force)",
@@ -219,7 +208,7 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     // Scores are keyed by the study and each candidate's exact point, so any
     // budget reuses them (CMA-ES asks the same points in the same order).
     let tune_key = hash.clone();
-    if !opts.force && cache_of_another(&cache_dir, &tune_key) {
+    if !opts.folder.force && cache_of_another(&cache_dir, &tune_key) {
         return Err(input_err(format!(
             "{}: holds the unfinished tune of another study (its {CACHE_DIR}/); pass --force to discard it",
             dir.display()
@@ -232,11 +221,11 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     let sample = training_sample(&study, t.train);
     let mut generation = 0u64;
     let resumed = known.len();
-    if resumed > 0 && !opts.quiet {
+    if resumed > 0 && !opts.folder.quiet {
         eprintln!("resuming: up to {} of {budget} candidates already scored", resumed.min(budget as usize));
     }
     // Progress on a terminal only (a log or CI gets the summary alone).
-    let show = !opts.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let show = !opts.folder.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let key_of = |u: &[f64]| u.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
     let mut record = |cands: &[Candidate]| -> Result<(), ObjectiveError> {
         let err = |e: String| ObjectiveError::Record(e);
@@ -439,7 +428,7 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     drop(lock);
     if let Some(r) = rdir {
         let index = crate::report::write_tune_report(&dir, &r)?;
-        if !opts.quiet {
+        if !opts.folder.quiet {
             eprintln!("report: {}", index.display());
         }
     }

@@ -30,12 +30,13 @@ ss_error_max_abs = 0.5
 fn options(dir: &std::path::Path, budget: u64, threads: usize) -> SearchOptions {
     SearchOptions {
         budget: Some(budget),
-        out: Some(dir.join("out")),
-        threads,
-        no_report: true,
-        report_dir: None,
-        quiet: true,
-        force: false,
+        folder: commands::FolderOptions {
+            out: Some(dir.join("out")),
+            threads,
+            no_report: true,
+            quiet: true,
+            ..Default::default()
+        },
     }
 }
 
