@@ -24,7 +24,7 @@ use crate::output::estimate::{
 };
 use crate::output::kind::FolderKind;
 use crate::output::manifest::Manifest;
-use crate::output::results::{self, LockMode};
+use crate::output::results;
 use crate::output::write_parquet_file;
 use crate::search::estimate::{
     EstimateSpace, GainEstimate, StudyLimitState, combine, most_probable_failure, settings, stratum_seed,
@@ -387,23 +387,6 @@ fn gain_text(study: &Study, plan: &EstimatePlan, e: &GainEstimate, out: &mut Str
     }
 }
 
-/// Claims the estimate folder: never one the tool did not make, nor a
-/// run's, search's or tune's; a finished estimate only with `--force`.
-fn claim(dir: &Path, study: &Study, force: bool) -> Result<results::FolderLock> {
-    results::prepare_results_dir(dir).map_err(refusal)?;
-    let lock = results::lock_folder(dir, LockMode::Exclusive, &format!("estimate of study {}", study.name))
-        .map_err(refusal)?;
-    if let Some(k) = FolderKind::of(dir).filter(|k| !FolderKind::Estimate.may_replace(*k)) {
-        return Err(input_err(FolderKind::Estimate.refusal(dir, k)));
-    }
-    if dir.join(ESTIMATE_MANIFEST).exists() && !force {
-        let same = results::read_manifest(&dir.join(ESTIMATE_MANIFEST)).is_ok_and(|m| m.study_hash == study.hash());
-        let what = if same { "the finished estimate of this study" } else { "the estimate of another study" };
-        return Err(input_err(format!("{}: holds {what}; pass --force to replace it", dir.display())));
-    }
-    Ok(lock)
-}
-
 /// `forcesweep estimate`: see the module docs.
 pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSummary> {
     let study = load_study(study_path)?;
@@ -415,7 +398,7 @@ pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSum
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;
     }
-    let lock = claim(&dir, &study, opts.folder.force)?;
+    let lock = super::claim_folder(&dir, FolderKind::Estimate, ESTIMATE_MANIFEST, &study, opts.folder.force)?;
     results::remove_stale_temps(&dir, None);
     let _temps = results::OwnTemps(dir.clone());
     let cache_dir = dir.join(ESTIMATE_CACHE);

@@ -99,6 +99,36 @@ impl FolderOptions {
     }
 }
 
+/// Claims `dir` for a `kind` command of one manifest (`search`,
+/// `estimate`) on `study`: makes or adopts the folder (never one the tool
+/// did not make), locks it, refuses another kind's folder, and a finished
+/// one of this kind without `force`. The lock is held until dropped.
+pub(crate) fn claim_folder(
+    dir: &Path,
+    kind: crate::output::kind::FolderKind,
+    manifest: &str,
+    study: &Study,
+    force: bool,
+) -> Result<results::FolderLock> {
+    let command = kind.command();
+    results::prepare_results_dir(dir).map_err(refusal)?;
+    let lock = results::lock_folder(dir, results::LockMode::Exclusive, &format!("{command} of study {}", study.name))
+        .map_err(refusal)?;
+    if let Some(k) = crate::output::kind::FolderKind::of(dir).filter(|k| !kind.may_replace(*k)) {
+        return Err(input_err(kind.refusal(dir, k)));
+    }
+    if dir.join(manifest).exists() && !force {
+        let same = results::read_manifest(&dir.join(manifest)).is_ok_and(|m| m.study_hash == study.hash());
+        let what = if same {
+            format!("the finished {command} of this study")
+        } else {
+            format!("the {command} of another study")
+        };
+        return Err(input_err(format!("{}: holds {what}; pass --force to replace it", dir.display())));
+    }
+    Ok(lock)
+}
+
 /// `p` made absolute and normalised without touching the file system
 /// (`.` dropped, `..` taken back), so a folder not yet made compares.
 fn lexical(p: &Path) -> std::path::PathBuf {

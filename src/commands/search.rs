@@ -10,7 +10,7 @@ use serde_json::{Value, json};
 use super::{input_err, load_study, refusal};
 use crate::output::kind::FolderKind;
 use crate::output::manifest::Manifest;
-use crate::output::results::{self, LockMode};
+use crate::output::results;
 use crate::output::search::{SEARCH_MANIFEST, SEARCH_SUMMARY, SEARCH_TABLE, SearchRecord, search_frame};
 use crate::output::write_parquet_file;
 use crate::search::{
@@ -81,17 +81,7 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;
     }
-    results::prepare_results_dir(&dir).map_err(refusal)?;
-    let _lock =
-        results::lock_folder(&dir, LockMode::Exclusive, &format!("search of study {}", study.name)).map_err(refusal)?;
-    if let Some(k) = FolderKind::of(&dir).filter(|k| !FolderKind::Search.may_replace(*k)) {
-        return Err(input_err(FolderKind::Search.refusal(&dir, k)));
-    }
-    if dir.join(SEARCH_MANIFEST).exists() && !opts.folder.force {
-        let same = results::read_manifest(&dir.join(SEARCH_MANIFEST)).is_ok_and(|m| m.study_hash == study.hash());
-        let what = if same { "the finished search of this study" } else { "the search of another study" };
-        return Err(input_err(format!("{}: holds {what}; pass --force to replace it", dir.display())));
-    }
+    let _lock = super::claim_folder(&dir, FolderKind::Search, SEARCH_MANIFEST, &study, opts.folder.force)?;
     results::remove_stale_temps(&dir, None);
 
     let started = SystemTime::now();
