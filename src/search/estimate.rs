@@ -133,8 +133,11 @@ impl EstimateSpace {
     /// `base` with every varied parameter set from `u` in stratum `s`.
     pub fn scenario(&self, base: &Scenario, s: usize, u: &[f64]) -> Scenario {
         let mut sc = base.clone();
-        for (name, v) in self.columns().iter().zip(self.values(s, u)) {
-            sc.set(name, v);
+        for ((name, d), x) in self.dims.iter().zip(u) {
+            sc.set(name, value(d, *x));
+        }
+        for (name, v) in &self.strata[s].values {
+            sc.set(name, *v);
         }
         sc
     }
