@@ -127,41 +127,32 @@ fn is_batch(e: &std::fs::DirEntry) -> bool {
     name.starts_with("batch-") && name.ends_with(".json") && e.file_type().is_ok_and(|t| t.is_file())
 }
 
-/// Margins by (gain set, noise seed, bits of the standard normals).
-type Cache = HashMap<(String, u64, Vec<u64>), f64>;
+/// Per gain set, margins by (noise seed, bits of the standard normals).
+type Cache = HashMap<String, HashMap<(u64, Vec<u64>), f64>>;
 
-/// Whether the cache in `dir` holds a batch of a study other than `hash`.
-fn cache_of_another(dir: &Path, hash: &str) -> bool {
-    let Ok(entries) = std::fs::read_dir(dir) else { return false };
-    entries.flatten().filter(is_batch).any(|e| {
-        std::fs::read_to_string(e.path())
-            .ok()
-            .and_then(|t| crate::output::sealed::unseal::<CachedBatch>(&t))
-            .is_some_and(|b| b.study_hash != hash)
-    })
-}
-
-fn load_cache(dir: &Path, hash: &str) -> Cache {
-    let mut out = HashMap::new();
-    let Ok(entries) = std::fs::read_dir(dir) else { return out };
-    for e in entries.flatten().filter(is_batch) {
-        let Ok(text) = std::fs::read_to_string(e.path()) else { continue };
-        let Some(b) = crate::output::sealed::unseal::<CachedBatch>(&text) else { continue };
+/// The cache in `dir`, read once: the margins of `hash`'s batches, and
+/// whether a batch of another study is there.
+fn load_cache(dir: &Path, hash: &str) -> (Cache, bool) {
+    let mut out: Cache = HashMap::new();
+    let mut another = false;
+    for b in crate::output::sealed::read_dir::<CachedBatch>(dir, is_batch) {
         if b.study_hash != hash {
+            another = true;
             continue;
         }
+        let of = out.entry(b.gain_set).or_default();
         for (seed, u, m) in b.samples {
-            out.insert((b.gain_set.clone(), seed, u), f64::from_bits(m));
+            of.insert((seed, u), f64::from_bits(m));
         }
     }
-    out
+    (out, another)
 }
 
 /// The limit state with the cache in front: known samples are not run
 /// again, each batch's new margins are written before they are used.
 struct Cached<'a> {
     inner: StudyLimitState<'a>,
-    known: &'a Cache,
+    known: Option<&'a HashMap<(u64, Vec<u64>), f64>>,
     dir: &'a Path,
     hash: &'a str,
     runs: u64,
@@ -176,10 +167,10 @@ impl Objective for Cached<'_> {
     }
 
     fn evaluate(&mut self, batch: &[Sample]) -> Result<Vec<f64>, ObjectiveError> {
-        let name = self.inner.gains.name.clone();
+        let name = &self.inner.gains.name;
         let bits = |x: &Sample| x.u.iter().map(|v| v.to_bits()).collect::<Vec<u64>>();
         let mut out: Vec<Option<f64>> =
-            batch.iter().map(|x| self.known.get(&(name.clone(), x.seed, bits(x))).copied()).collect();
+            batch.iter().map(|x| self.known.and_then(|k| k.get(&(x.seed, bits(x))).copied())).collect();
         let todo: Vec<usize> = (0..batch.len()).filter(|&i| out[i].is_none()).collect();
         if !todo.is_empty() {
             let misses: Vec<Sample> = todo.iter().map(|&i| batch[i].clone()).collect();
@@ -190,8 +181,17 @@ impl Objective for Cached<'_> {
                 samples: misses.iter().zip(&margins).map(|(x, m)| (x.seed, bits(x), m.to_bits())).collect(),
             };
             let text = crate::output::sealed::seal(&record).map_err(|e| ObjectiveError::Record(e.to_string()))?;
-            let file =
-                self.dir.join(format!("batch-{}-{:016x}.json", crate::study::config::file_stem(&name), misses[0].seed));
+            // Named by where the batch sits (one batch per level 0 and per chain
+            // step): a kept noise seed may repeat, so a seed would not name it.
+            let k = misses[0].key;
+            let file = self.dir.join(format!(
+                "batch-{}-{}-{}-{}-{}.json",
+                crate::study::config::file_stem(name),
+                self.inner.stratum,
+                k.repetition,
+                k.level,
+                k.step
+            ));
             results::write_atomic(&file, text.as_bytes()).map_err(|e| ObjectiveError::Record(e.to_string()))?;
             for (&i, m) in todo.iter().zip(margins) {
                 out[i] = Some(m);
@@ -238,10 +238,21 @@ fn level_json(stratum: usize, l: &subset::Level) -> Value {
     })
 }
 
-/// The JSON of one gain set's estimate.
-fn gain_json(study: &Study, plan: &EstimatePlan, e: &GainEstimate) -> Value {
-    let space = &plan.space;
+/// The most probable failure of a gain set's estimate: its stratum, its
+/// sample's index there and the `simulate` line that repeats it.
+type Failing = Option<(usize, usize, String)>;
+
+/// The most probable failure of `e` with its command, found once for the
+/// JSON and the text.
+fn failing(study: &Study, plan: &EstimatePlan, e: &GainEstimate) -> Failing {
     let gains = study.gains.iter().find(|g| g.name == e.gain_set).expect("an estimated gain set");
+    most_probable_failure(&plan.space, e)
+        .map(|(s, i)| (s, i, simulate_line(study, &plan.space, gains, s, &e.strata[s].samples[i].sample)))
+}
+
+/// The JSON of one gain set's estimate.
+fn gain_json(plan: &EstimatePlan, e: &GainEstimate, failure: &Failing) -> Value {
+    let space = &plan.space;
     let levels: Vec<Value> =
         e.strata.iter().enumerate().flat_map(|(s, x)| x.levels.iter().map(move |l| level_json(s, l))).collect();
     let strata: Vec<Value> = space
@@ -263,8 +274,8 @@ fn gain_json(study: &Study, plan: &EstimatePlan, e: &GainEstimate) -> Value {
             })
         })
         .collect();
-    let mpf = most_probable_failure(space, e).map(|(s, i)| {
-        let x = &e.strata[s].samples[i];
+    let mpf = failure.as_ref().map(|(s, i, command)| {
+        let (s, x) = (*s, &e.strata[*s].samples[*i]);
         let names = space.columns();
         let values = space.values(s, &x.sample.u);
         json!({
@@ -273,7 +284,7 @@ fn gain_json(study: &Study, plan: &EstimatePlan, e: &GainEstimate) -> Value {
             "margin": x.margin,
             "seed": x.sample.seed,
             "stratum": s,
-            "command": simulate_line(study, space, gains, s, &x.sample),
+            "command": command,
         })
     });
     json!({
@@ -311,7 +322,7 @@ pub fn simulate_line(
 }
 
 /// The terminal's lines of one gain set.
-fn gain_text(study: &Study, plan: &EstimatePlan, e: &GainEstimate, out: &mut String) {
+fn gain_text(plan: &EstimatePlan, e: &GainEstimate, failure: &Failing, out: &mut String) {
     let _ = writeln!(out, "gain set {}:", e.gain_set);
     let (lo, hi) = e.interval;
     match (e.cov, e.bound) {
@@ -367,8 +378,8 @@ fn gain_text(study: &Study, plan: &EstimatePlan, e: &GainEstimate, out: &mut Str
         Stop::MaxLevels => format!("stopped: {} levels without reaching the failure region", plan.settings.max_levels),
     };
     let _ = writeln!(out, "  {why}");
-    if let Some((s, i)) = most_probable_failure(&plan.space, e) {
-        let x = &e.strata[s].samples[i];
+    if let Some((s, i, command)) = failure {
+        let (s, x) = (*s, &e.strata[*s].samples[*i]);
         let vals: Vec<String> = plan
             .space
             .columns()
@@ -376,14 +387,7 @@ fn gain_text(study: &Study, plan: &EstimatePlan, e: &GainEstimate, out: &mut Str
             .zip(plan.space.values(s, &x.sample.u))
             .map(|(n, v)| format!("{n} = {}", sig3(v)))
             .collect();
-        let gains = study.gains.iter().find(|g| g.name == e.gain_set).expect("an estimated gain set");
-        let _ = writeln!(
-            out,
-            "  most probable failure (margin {:+.4}): {}\n    {}",
-            x.margin,
-            vals.join(", "),
-            simulate_line(study, &plan.space, gains, s, &x.sample)
-        );
+        let _ = writeln!(out, "  most probable failure (margin {:+.4}): {}\n    {command}", x.margin, vals.join(", "));
     }
 }
 
@@ -406,15 +410,16 @@ pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSum
     std::fs::create_dir_all(&cache_dir).with_context(|| format!("creating {}", cache_dir.display()))?;
     results::remove_stale_temps(&cache_dir, None);
     let hash = study.hash();
-    if !opts.folder.force && cache_of_another(&cache_dir, &hash) {
+    let (known, another) = load_cache(&cache_dir, &hash);
+    if !opts.folder.force && another {
         return Err(input_err(format!(
             "{}: holds the unfinished estimate of another study (its {ESTIMATE_CACHE}/); pass --force to discard it",
             dir.display()
         )));
     }
-    let known = load_cache(&cache_dir, &hash);
-    if !known.is_empty() && !opts.folder.quiet {
-        eprintln!("resuming: {} samples already run", known.len());
+    let resumed: usize = known.values().map(HashMap::len).sum();
+    if resumed > 0 && !opts.folder.quiet {
+        eprintln!("resuming: {resumed} samples already run");
     }
     let started = SystemTime::now();
     let clock = Instant::now();
@@ -428,7 +433,7 @@ pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSum
             let label = plan.space.strata[s].label();
             let mut obj = Cached {
                 inner: StudyLimitState { study: &study, space: &plan.space, gains: g, stratum: s, threads },
-                known: &known,
+                known: known.get(&g.name),
                 dir: &cache_dir,
                 hash: &hash,
                 runs: 0,
@@ -451,8 +456,9 @@ pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSum
     let mut text = String::new();
     let mut per_gain = Vec::new();
     for e in &estimates {
-        gain_text(&study, &plan, e, &mut text);
-        per_gain.push(gain_json(&study, &plan, e));
+        let failure = failing(&study, &plan, e);
+        gain_text(&plan, e, &failure, &mut text);
+        per_gain.push(gain_json(&plan, e, &failure));
     }
     let s = &plan.settings;
     let json = json!({

@@ -89,35 +89,23 @@ fn is_generation(e: &std::fs::DirEntry) -> bool {
     name.starts_with("generation-") && name.ends_with(".json") && e.file_type().is_ok_and(|t| t.is_file())
 }
 
-/// Whether the cache in `dir` holds a generation of a study other than `hash`.
-fn cache_of_another(dir: &Path, hash: &str) -> bool {
-    let Ok(entries) = std::fs::read_dir(dir) else { return false };
-    entries.flatten().filter(is_generation).any(|e| {
-        std::fs::read_to_string(e.path())
-            .ok()
-            .and_then(|t| crate::output::sealed::unseal::<CachedGeneration>(&t))
-            .is_some_and(|g| g.study_hash != hash)
-    })
-}
-
-fn load_cache(dir: &Path, hash: &str) -> HashMap<Vec<u64>, (f64, u64)> {
+/// The cache in `dir`, read once: the scores of `hash`'s generations by
+/// their unit point's bits, and whether a generation of another study is
+/// there. A generation file edited or cut short is not trusted: its
+/// candidates run again.
+fn load_cache(dir: &Path, hash: &str) -> (HashMap<Vec<u64>, (f64, u64)>, bool) {
     let mut out = HashMap::new();
-    let Ok(entries) = std::fs::read_dir(dir) else { return out };
-    for e in entries.flatten() {
-        if !is_generation(&e) {
-            continue;
-        }
-        let Ok(text) = std::fs::read_to_string(e.path()) else { continue };
-        // A generation file edited or cut short is not trusted: its candidates run again.
-        let Some(g) = crate::output::sealed::unseal::<CachedGeneration>(&text) else { continue };
+    let mut another = false;
+    for g in crate::output::sealed::read_dir::<CachedGeneration>(dir, is_generation) {
         if g.study_hash != hash {
+            another = true;
             continue;
         }
         for (u, v, p) in g.scores {
             out.insert(u, (f64::from_bits(v), p));
         }
     }
-    out
+    (out, another)
 }
 
 fn candidates_frame(space: &TuneSpace, train: u64, c: &[Candidate]) -> polars::prelude::PolarsResult<DataFrame> {
@@ -208,13 +196,13 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     // Scores are keyed by the study and each candidate's exact point, so any
     // budget reuses them (CMA-ES asks the same points in the same order).
     let tune_key = hash.clone();
-    if !opts.folder.force && cache_of_another(&cache_dir, &tune_key) {
+    let (known, another) = load_cache(&cache_dir, &tune_key);
+    if !opts.folder.force && another {
         return Err(input_err(format!(
             "{}: holds the unfinished tune of another study (its {CACHE_DIR}/); pass --force to discard it",
             dir.display()
         )));
     }
-    let known = load_cache(&cache_dir, &tune_key);
     let started = SystemTime::now();
     let clock = Instant::now();
     let t = &space.settings;

@@ -2,6 +2,8 @@
 //! trusts only what the tool wrote (a cache file edited or cut short is
 //! ignored and its work done again), as chunk files are checked.
 
+use std::path::Path;
+
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
@@ -25,6 +27,18 @@ pub fn seal<T: Serialize>(body: &T) -> serde_json::Result<String> {
 pub fn unseal<T: Serialize + DeserializeOwned>(text: &str) -> Option<T> {
     let s: Sealed<T> = serde_json::from_str(text).ok()?;
     (hash_of(&s.body)? == s.hash).then_some(s.body)
+}
+
+/// The bodies of the sealed files in `dir` that `mine` picks (a file that
+/// cannot be read, or whose seal does not hold, is left out), in no order.
+pub fn read_dir<T: Serialize + DeserializeOwned>(dir: &Path, mine: fn(&std::fs::DirEntry) -> bool) -> Vec<T> {
+    let Ok(entries) = std::fs::read_dir(dir) else { return Vec::new() };
+    entries
+        .flatten()
+        .filter(mine)
+        .filter_map(|e| std::fs::read_to_string(e.path()).ok())
+        .filter_map(|t| unseal(&t))
+        .collect()
 }
 
 #[cfg(test)]
