@@ -16,9 +16,9 @@ use crate::output::results;
 use crate::search::estimate::EstimateSpace;
 use crate::study::Study;
 
-/// A number of a JSON object for a table cell.
-fn cell(v: &Value, key: &str) -> String {
-    match v.get(key) {
+/// A JSON value for a table cell (`–` when missing or null).
+fn shown(v: Option<&Value>) -> String {
+    match v {
         Some(Value::Number(n)) if n.is_u64() || n.is_i64() => n.to_string(),
         Some(Value::Number(n)) => {
             let x = n.as_f64().unwrap_or(f64::NAN);
@@ -28,6 +28,11 @@ fn cell(v: &Value, key: &str) -> String {
         Some(Value::String(s)) => s.clone(),
         _ => "–".into(),
     }
+}
+
+/// Field `key` of JSON object `v` for a table cell.
+fn cell(v: &Value, key: &str) -> String {
+    shown(v.get(key))
 }
 
 /// Writes the report of the estimate folder `dir` into `out` (replacing it
@@ -101,7 +106,7 @@ fn gain_section(
     let name = g["gain_set"].as_str().unwrap_or("");
     doc.heading(2, format!("Gain set `{name}`"));
     let interval = g["interval"].as_array().map(|a| {
-        let f = |v: &Value| cell(&serde_json::json!({ "x": v }), "x");
+        let f = |v: &Value| shown(Some(v));
         format!("{} … {}", f(&a[0]), f(&a[1]))
     });
     let estimate =
@@ -156,7 +161,7 @@ fn gain_section(
     if let Some(m) = g.get("most_probable_failure").filter(|m| !m.is_null()) {
         let params: Vec<String> = m["parameters"]
             .as_object()
-            .map(|o| o.iter().map(|(k, v)| format!("{k} = {}", cell(&serde_json::json!({ "x": v }), "x"))).collect())
+            .map(|o| o.iter().map(|(k, v)| format!("{k} = {}", shown(Some(v)))).collect())
             .unwrap_or_default();
         doc.paragraph(format!(
             "The most probable failure (the failing sample nearest the origin of the standard-normal space): {}, \
