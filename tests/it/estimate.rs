@@ -231,3 +231,58 @@ fn a_report_folder_inside_the_output_folder_is_refused_before_any_work() {
         assert!(!dir.path().join(bad).exists(), "{cmd} wrote the folder");
     }
 }
+
+#[test]
+fn killed_again_and_again_and_raced_the_estimate_ends_as_if_run_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    study_file(d, "s.toml", &rare("s", 0.3, "[estimate]\nper_level = 300\nbudget = 3000\n"));
+    let whole = run_in(d, &["estimate", "s.toml", "--no-report", "--quiet", "--out", "whole"]);
+    assert!(whole.status.success(), "{}", text(&whole));
+    // A kill loop: each restart resumes what the last one left, killed a few batches later.
+    let out = d.join("k");
+    let batches = |p: &Path| std::fs::read_dir(p.join("estimate-cache")).map_or(0, |es| es.count());
+    let mut kills = 0;
+    for stop_at in [1usize, 2, 3, 5, 8] {
+        let mut child = bin()
+            .current_dir(d)
+            .args(["estimate", "s.toml", "--no-report", "--quiet", "--threads", "1", "--out", "k"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let t = Instant::now();
+        while batches(&out) < stop_at && child.try_wait().unwrap().is_none() {
+            assert!(t.elapsed() < Duration::from_secs(600));
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+        if out.join("estimate-manifest.json").exists() {
+            break;
+        }
+        kills += 1;
+        assert!(!out.join("estimate.json").exists(), "a killed estimate left a finished-looking table");
+    }
+    eprintln!("{kills} kills landed before the estimate finished");
+    // Two processes at the same instant into the folder: one finishes it, the
+    // other is refused (the lock, or the finished estimate) and writes nothing.
+    let race: Vec<_> = (0..2)
+        .map(|_| {
+            bin()
+                .current_dir(d)
+                .args(["estimate", "s.toml", "--no-report", "--quiet", "--out", "k"])
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let codes: Vec<Option<i32>> = race.into_iter().map(|c| c.wait_with_output().unwrap().status.code()).collect();
+    assert!(codes.contains(&Some(0)) || out.join("estimate-manifest.json").exists(), "{codes:?}");
+    assert!(codes.iter().all(|c| matches!(c, Some(0) | Some(2))), "{codes:?}");
+    for f in ["estimate.parquet", "estimate.json"] {
+        let (a, b) = (std::fs::read(d.join("whole").join(f)).unwrap(), std::fs::read(out.join(f)).unwrap());
+        assert!(a == b, "{f} differs after {kills} kills and a race");
+    }
+}
