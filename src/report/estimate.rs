@@ -63,6 +63,10 @@ pub fn write_estimate_report(dir: &Path, out: &Path) -> Result<PathBuf> {
             format!("Failure probability of study `{}`", study.name),
         );
         doc.paragraph(study.description.clone());
+        // The answer first: every gain set's failure probability on one screen.
+        let empty = Vec::new();
+        let gain_sets = json["gain_sets"].as_array().unwrap_or(&empty);
+        doc.table(ESTIMATE_HEAD.map(String::from).to_vec(), gain_sets.iter().map(estimate_row).collect());
         doc.paragraph(format!(
             "Subset simulation (Au & Beck, 2001) over the standard-normal image of the study's {} continuous \
              varied parameters ({}){}: {} samples per level, each level conditioned on the {} % of the previous \
@@ -86,12 +90,38 @@ pub fn write_estimate_report(dir: &Path, out: &Path) -> Result<PathBuf> {
             study.tolerance.describe("≤", ", "),
             if study.tolerance.requirements.list().is_empty() { "" } else { ", and every requirement holds" },
         ));
-        let empty = Vec::new();
-        for g in json["gain_sets"].as_array().unwrap_or(&empty) {
+        for g in gain_sets {
             gain_section(&study, &space, g, &rows, tmp, &mut doc)?;
         }
         Ok(doc)
     })
+}
+
+/// The columns of a gain set's estimate.
+const ESTIMATE_HEAD: [&str; 7] = [
+    "gain set",
+    "failure probability",
+    "CoV",
+    "95 % interval",
+    "runs",
+    "plain Monte Carlo for the same CoV",
+    "stopped at",
+];
+
+/// A gain set's estimate as a table row under [`ESTIMATE_HEAD`].
+fn estimate_row(g: &Value) -> Vec<String> {
+    let interval = g["interval"].as_array().map(|a| format!("{} … {}", shown(a.first()), shown(a.get(1))));
+    let estimate =
+        if g["cov"].is_null() { format!("below {} at 95 % (no run failed)", cell(g, "bound")) } else { cell(g, "p_f") };
+    vec![
+        cell(g, "gain_set"),
+        estimate,
+        cell(g, "cov"),
+        interval.unwrap_or_else(|| "–".into()),
+        cell(g, "runs"),
+        cell(g, "monte_carlo_runs_for_same_cov"),
+        cell(g, "stop").replace('_', " "),
+    ]
 }
 
 /// One gain set's section.
@@ -105,25 +135,7 @@ fn gain_section(
 ) -> Result<()> {
     let name = g["gain_set"].as_str().unwrap_or("");
     doc.heading(2, format!("Gain set `{name}`"));
-    let interval = g["interval"].as_array().map(|a| {
-        let f = |v: &Value| shown(Some(v));
-        format!("{} … {}", f(&a[0]), f(&a[1]))
-    });
-    let estimate =
-        if g["cov"].is_null() { format!("below {} at 95 % (no run failed)", cell(g, "bound")) } else { cell(g, "p_f") };
-    doc.table(
-        ["failure probability", "CoV", "95 % interval", "runs", "plain Monte Carlo for the same CoV", "stopped at"]
-            .map(String::from)
-            .to_vec(),
-        vec![vec![
-            estimate,
-            cell(g, "cov"),
-            interval.unwrap_or_else(|| "–".into()),
-            cell(g, "runs"),
-            cell(g, "monte_carlo_runs_for_same_cov"),
-            cell(g, "stop").replace('_', " "),
-        ]],
-    );
+    doc.table(ESTIMATE_HEAD[1..].iter().map(|h| h.to_string()).collect(), vec![estimate_row(g)[1..].to_vec()]);
     if g["monte_carlo"].as_bool() == Some(true) {
         doc.paragraph("Failures are common enough that level 0, plain Monte Carlo, decided the estimate.");
     }
