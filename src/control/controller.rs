@@ -8,13 +8,12 @@
 //! shares one controller value whose lanes never interact, and each lane
 //! computes the bits the scalar path computes.
 
-use super::admittance::Admittance;
 use super::approach::{Approach, Offset, ik_near, joint_rates};
-use super::hybrid::Hybrid;
-use super::impedance::{Impedance, TaskLanes};
+use super::impedance::TaskLanes;
+use super::law::{BuiltIn, ControlLaw, LawInput, Reading};
 use super::signal::{DelayLine, Latch, LowPass, clamp};
-use super::{Design, Gains, JointRef, LaneRef, ModelTerms, PositionGains, position_torque};
-use crate::model::dynamics::{Body, dot};
+use super::{Gains, JointRef, LaneRef, ModelTerms, PositionGains};
+use crate::model::dynamics::Body;
 use crate::model::kinematics::Pose;
 use crate::model::real::{Real, array, lanes};
 use crate::model::{Scenario, Vec3};
@@ -44,21 +43,14 @@ pub struct Sample<'a> {
     pub task: &'a [Vec3<f64>; 3],
 }
 
-/// The state of one design, per lane.
-#[derive(Clone, Debug)]
-enum Law<T> {
-    Hybrid(Hybrid<T>),
-    Admittance(Admittance<T>),
-    Impedance(Impedance<T>),
-}
-
-/// The digital controller of `T::LANES` runs of one design.
-#[derive(Clone, Debug)]
-pub struct Controller<T: Real> {
+/// The digital controller of `T::LANES` runs sharing one law: the shell
+/// every design shares around the law `L` (the three designs by default).
+pub struct Controller<'l, T: Real, L: ControlLaw = BuiltIn> {
     model: Body<T>,
     model_is_plant: bool,
     position: PositionGains<T>,
-    law: Law<T>,
+    law: &'l L,
+    state: L::State<T>,
     desired_force: T,
     period: f64,
     substeps: usize,
@@ -70,7 +62,8 @@ pub struct Controller<T: Real> {
     /// Integrator step `h` (s): grid point `n` is at `n h`.
     step: f64,
     /// The joint reference of the last sample's grid point, when some lane's
-    /// is its own (the joint-error metrics measure against it there).
+    /// is its own and it is the task reference's (the joint-error metrics
+    /// measure against it there).
     last: Option<(usize, Vec3<T>)>,
     /// The filtered reading `f̄_x` of the last sample (N).
     reading: T,
@@ -81,15 +74,22 @@ fn gather<T: Real>(runs: &[(&Scenario, &Gains)], f: impl Fn(&Scenario, &Gains) -
     lanes(runs.iter().map(|(s, g)| f(s, g)))
 }
 
-impl<T: Real> Controller<T> {
-    /// The controller of each run `(scenario, gains)`, one per lane
-    /// (`runs.len() == T::LANES`; the runs share one design and one
-    /// reference, so one `control_period` and `substeps`).
+impl<T: Real> Controller<'static, T> {
+    /// The controller of each run `(scenario, gains)` by its built-in
+    /// design, one per lane (see [`Controller::with_law`]).
     #[inline(always)]
     pub fn new(runs: &[(&Scenario, &Gains)]) -> Self {
+        Controller::with_law(&BuiltIn, runs)
+    }
+}
+
+impl<'l, T: Real, L: ControlLaw> Controller<'l, T, L> {
+    /// The controller of each run `(scenario, gains)` under `law`, one per
+    /// lane (`runs.len() == T::LANES`; the runs share one reference, so one
+    /// `control_period` and `substeps`).
+    #[inline(always)]
+    pub fn with_law(law: &'l L, runs: &[(&Scenario, &Gains)]) -> Self {
         assert_eq!(runs.len(), T::LANES, "one run per lane");
-        let design = runs[0].1.design();
-        assert!(runs.iter().all(|(_, g)| g.design() == design), "the lanes of a batch share one design");
         let s0 = runs[0].0;
         let period = s0.control_period;
         let substeps = s0.substeps as usize;
@@ -107,11 +107,8 @@ impl<T: Real> Controller<T> {
             },
             model_is_plant: runs.iter().all(|(s, _)| s.model_is_plant()),
             position: PositionGains::lanes(&gains),
-            law: match design {
-                Design::Hybrid => Law::Hybrid(Hybrid::new(&gains)),
-                Design::Admittance => Law::Admittance(Admittance::new(&gains)),
-                Design::Impedance => Law::Impedance(Impedance::new(&gains)),
-            },
+            law,
+            state: law.start(runs),
             desired_force: gather(runs, |s, _| s.desired_force),
             period,
             substeps,
@@ -157,36 +154,32 @@ impl<T: Real> Controller<T> {
     }
 
     /// The lanes whose commanded reference is their own (a seeking
-    /// approach that moved, or an engaged admittance) and its x offset from
-    /// the table's task reference, with rate and acceleration, at time `t`
-    /// (grid index `n`), by the latch as it is now.
+    /// approach that moved, or the law's displacement in the engaged lanes)
+    /// and its x offset from the table's task reference, with rate and
+    /// acceleration, at time `t` (grid index `n`), by the latch as it is now.
     #[inline(always)]
-    fn own_reference(&self, t: f64, n: usize) -> Offset<T> {
+    fn own_reference(&self, t: f64, n: usize, displaced: Option<[T; 3]>) -> Offset<T> {
         let mut o = match &self.approach {
             Some(a) => a.offset(t, n, self.latch.engaged()),
             None => Offset::none(),
         };
-        if let Law::Admittance(a) = &self.law {
+        if let Some([dx, dv, da]) = displaced {
             let on = self.latch.engaged();
-            if T::mask_bits(on) != 0 {
-                o = Offset { moved: o.moved | on, any: true, dx: o.dx + a.dx, dv: o.dv + a.dv, da: o.da + a.da };
-            }
+            o = Offset { moved: o.moved | on, any: true, dx: o.dx + dx, dv: o.dv + dv, da: o.da + da };
         }
         o
     }
 
     /// The joint reference the joint-error metrics are measured against at
     /// grid point `n` (MODEL.md: `IK(p_r; model_a3)`, the task reference's
-    /// joints, moved only by a seeking approach, never by an admittance's
-    /// compliant motion), by the latch as of the last sample; `None` when
-    /// every lane's is the table's `grid_q`.
+    /// joints, moved only by a seeking approach, never by a law's
+    /// displacement such as an admittance's compliant motion), by the latch
+    /// as of the last sample; `None` when every lane's is the table's
+    /// `grid_q`.
     #[inline(always)]
     pub fn joint_target(&self, n: usize, grid_q: &Vec3<f64>, grid_xy: [f64; 2]) -> Option<Vec3<T>> {
         let approach = self.approach.as_ref()?;
-        // The last sample's reference is the task reference where the law
-        // adds no offset of its own (an admittance's `q_c` is not).
-        if !matches!(self.law, Law::Admittance(_))
-            && let Some((at, q)) = self.last
+        if let Some((at, q)) = self.last
             && at == n
         {
             return Some(q);
@@ -205,9 +198,9 @@ impl<T: Real> Controller<T> {
     /// raw sensor reading `raw = (f̂_x, f̂_y)` taken at this sample.
     ///
     /// The reading is delayed, then filtered; the latch is updated on the
-    /// result (once latched, a lane stays engaged), then the reference of
-    /// this sample is evaluated, then the design's law; the torques are
-    /// clamped to the limits last.
+    /// result (once latched, a lane stays engaged), then the law's
+    /// displacement and the reference of this sample are evaluated, then the
+    /// law's torque; the torques are clamped to the limits last.
     #[inline(always)]
     pub fn update(
         &mut self,
@@ -229,9 +222,13 @@ impl<T: Real> Controller<T> {
         {
             a.engaged(latched, t, n);
         }
-        let on = self.latch.engaged();
-        let e_f = self.desired_force + fbar[0];
-        let period = T::splat(self.period);
+        let reading = Reading {
+            engaged: self.latch.engaged(),
+            force: fbar,
+            force_error: self.desired_force + fbar[0],
+            desired_force: self.desired_force,
+            period: T::splat(self.period),
+        };
 
         let own;
         let (terms, jx, jy) = if self.model_is_plant {
@@ -244,36 +241,37 @@ impl<T: Real> Controller<T> {
             );
             (&own.0, &own.1, &own.2)
         };
-        if let Law::Admittance(a) = &mut self.law {
-            a.step(on, e_f, period);
-        }
-        let o = self.own_reference(t, n);
-        let u: Vec3<T> = match &mut self.law {
-            Law::Hybrid(h) => {
-                let vx = dot(jx, qd);
-                let (fux, fuy) = h.command(on, e_f, fbar, vx, period);
-                let r = Self::joint_reference_of(self.model.a3, at, &o);
-                self.last = o.any.then_some((n, r.q));
-                let u_pos = position_torque(terms, q, qd, &r, &self.position);
-                array(|i| u_pos[i] + jx[i] * fux + jy[i] * fuy)
-            }
-            Law::Admittance(_) => {
-                let r = Self::joint_reference_of(self.model.a3, at, &o);
-                self.last = o.any.then_some((n, r.q));
-                position_torque(terms, q, qd, &r, &self.position)
-            }
-            Law::Impedance(imp) => {
-                let s = T::splat;
-                let [p, v, a] = at.task;
-                let r = TaskLanes {
-                    p: [s(p[0]) + o.dx, s(p[1]), s(p[2])],
-                    v: [s(v[0]) + o.dv, s(v[1]), s(v[2])],
-                    a: [s(a[0]) + o.da, s(a[1]), s(a[2])],
-                };
-                let push = T::select(on, self.desired_force, s(0.0));
-                imp.torque(terms, pose, self.model.a3, (jx, jy), q, qd, &r, fbar, push, &self.position)
-            }
+        let displaced = self.law.displace(&mut self.state, &reading);
+        let o = self.own_reference(t, n, displaced);
+        let joint = if self.law.joint_reference(&self.state) {
+            let r = Self::joint_reference_of(self.model.a3, at, &o);
+            // The metrics' reference is this one where the law moved nothing.
+            self.last = (o.any && displaced.is_none()).then_some((n, r.q));
+            r
+        } else {
+            LaneRef::splat(at.r)
         };
+        let s = T::splat;
+        let [p, v, a] = at.task;
+        let task = TaskLanes {
+            p: [s(p[0]) + o.dx, s(p[1]), s(p[2])],
+            v: [s(v[0]) + o.dv, s(v[1]), s(v[2])],
+            a: [s(a[0]) + o.da, s(a[1]), s(a[2])],
+        };
+        let input = LawInput {
+            reading: &reading,
+            pose,
+            q,
+            qd,
+            terms,
+            jx,
+            jy,
+            model_a3: self.model.a3,
+            position: &self.position,
+            joint: &joint,
+            task: &task,
+        };
+        let u = self.law.torque(&mut self.state, &input);
         match &self.limit {
             None => u,
             Some(max) => clamp(u, max),
@@ -299,8 +297,9 @@ impl<T: Real> Controller<T> {
 
 #[cfg(test)]
 mod tests {
-    use super::super::PositionGains;
+    use super::super::{PositionGains, position_torque};
     use super::*;
+    use crate::model::dynamics::dot;
     use crate::model::real::F64x4;
 
     fn at(q: &Vec3<f64>, qd: &Vec3<f64>, s: &Scenario) -> (Pose<f64>, ModelTerms<f64>, Vec3<f64>, Vec3<f64>) {

@@ -3,10 +3,12 @@
 //!
 //! One interface, [`Controller`], built from the runs' scenarios and gain
 //! sets and updated once per sample, returns the torque `U` and the latch.
-//! Around it: the shared signal chain ([`signal`]: delay line, low-pass,
-//! engagement latch, torque clamp), the guarded approach ([`approach`]) and
-//! one file per design ([`hybrid`], [`admittance`], [`impedance`]). The gain
-//! sets and their fields are declared once, in [`gains`].
+//! It is the shell every design shares (the signal chain of [`signal`]:
+//! delay line, low-pass, engagement latch, torque clamp; the guarded
+//! approach of [`approach`]) around a [`ControlLaw`] ([`law`]): the three
+//! designs, one file each ([`hybrid`], [`admittance`], [`impedance`]), or a
+//! law of your own. The gain sets and their fields are declared once, in
+//! [`gains`].
 //!
 //! The controller owns what it knows and remembers: its own model of the
 //! arm (`model_m2`, `model_m3`, `model_a3`, which may differ from the
@@ -18,10 +20,12 @@ mod controller;
 pub mod gains;
 pub mod hybrid;
 pub mod impedance;
+pub mod law;
 pub mod signal;
 
 pub use controller::{Controller, PlantAt, Sample};
 pub use gains::{Design, GAIN_FIELDS, GainError, GainField, GainRule, Gains, Law, gain_field};
+pub use law::{BuiltIn, BuiltInState, ControlLaw, LawInput, Reading};
 
 use crate::model::dynamics::{Body, mat_vec};
 use crate::model::kinematics::Pose;
