@@ -15,6 +15,9 @@
 //! `batch_requirements(path)`: the `batch` benchmark with REQUIREMENTS.md's
 //! three example requirements evaluated in the lanes, against `batch`.
 //!
+//! `own_law(path)`: the `batch` benchmark under `examples/own_law.rs`'s
+//! deadband law (a law of your own through `ControlLaw`), against `batch`.
+//!
 //! `cargo bench --bench throughput`
 
 use divan::counter::ItemsCount;
@@ -26,7 +29,12 @@ use forcesweep::sim::{BATCH, Reference, RunInput, SimdPath, simulate, simulate_b
 use forcesweep::study::sampling::{NOISE_STREAM, stream};
 use forcesweep::study::{NoProgress, Plan, Study, run_range};
 
+#[allow(dead_code)]
+#[path = "../examples/own_law.rs"]
+mod example;
+
 fn main() {
+    example::register();
     divan::main();
 }
 
@@ -131,6 +139,14 @@ fn batch_mismatch(b: Bencher, path: &str) {
 }
 
 /// [`BATCH`] runs in lock-step on SIMD lanes, per path.
+/// [`batch`] under the deadband law of `examples/own_law.rs`.
+#[divan::bench(args = paths(), sample_count = 20)]
+fn own_law(b: Bencher, path: &str) {
+    let path = SimdPath::parse(path).expect("a path name");
+    let g = Gains { name: "deadband".into(), own_law: Some("deadband".into()), ..Gains::default() };
+    bench_lanes(b, path, noisy(), &g);
+}
+
 #[divan::bench(args = paths(), sample_count = 20)]
 fn batch(b: Bencher, path: &str) {
     bench_batch(b, path, noisy);

@@ -362,6 +362,10 @@ impl Args for SimulateArgs {
                 .value_name("DESIGN")
                 .help(format!("Controller design: {} [default: hybrid]", designs.join(", "))),
         );
+        cmd = cmd.arg(Arg::new("law").long("law").value_name("LAW").help(
+            "A control law this program registered (forcesweep::sim::register_law) in place of the design's; the \
+             design still names the gains",
+        ));
         for f in GAIN_FIELDS {
             let of: Vec<&str> = Design::ALL.iter().filter(|d| d.fields().contains(&f.name)).map(|d| d.name()).collect();
             let which = if f.optional { "any design".to_string() } else { of.join(", ") };
@@ -419,6 +423,14 @@ impl FromArgMatches for SimulateArgs {
             })?,
         };
         let mut gains = Gains::of(design, "cli");
+        if let Some(law) = m.get_one::<String>("law") {
+            let known = crate::sim::registered_laws();
+            if !known.contains(law) {
+                let have = if known.is_empty() { "none".to_string() } else { known.join(", ") };
+                return Err(bad("law", law, &format!("not a law this program registered (it has: {have})")));
+            }
+            gains.own_law = Some(law.clone());
+        }
         for f in GAIN_FIELDS {
             if let Some(v) = m.get_one::<f64>(f.name)
                 && !gains.set(f.name, *v)

@@ -243,6 +243,10 @@ pub struct Gains {
     pub seek_speed: f64,
     /// Seeking start `t_s` (s).
     pub seek_start: f64,
+    /// The name of a control law of the program's own
+    /// ([`crate::sim::register_law`]) that runs this gain set in place of
+    /// its design's (the `law` key; the design still names its gains).
+    pub own_law: Option<String>,
 }
 
 impl Default for Gains {
@@ -271,6 +275,7 @@ impl Gains {
             law: Law::defaults(d),
             seek_speed: default_of("seek_speed"),
             seek_start: default_of("seek_start"),
+            own_law: None,
         }
     }
 
@@ -386,7 +391,8 @@ impl Gains {
 }
 
 impl Serialize for Gains {
-    /// `name`, `design` (left out for `hybrid`, the default), the design's
+    /// `name`, `design` (left out for `hybrid`, the default), `law` (only
+    /// for a law of the program's own), the design's
     /// gains in order, then `seek_speed` and `seek_start` only when they
     /// differ from their defaults: a study of `hybrid` gain sets without
     /// seeking resolves to the same text, and so the same hash, as before
@@ -396,6 +402,9 @@ impl Serialize for Gains {
         m.serialize_entry("name", &self.name)?;
         if self.design() != Design::Hybrid {
             m.serialize_entry("design", self.design().name())?;
+        }
+        if let Some(law) = &self.own_law {
+            m.serialize_entry("law", law)?;
         }
         for f in self.design().fields() {
             m.serialize_entry(f, &self.law.get(f).expect("own field"))?;

@@ -402,6 +402,10 @@ pub fn simulate_args(s: &Scenario, gains: &Gains, seed: u64) -> Vec<String> {
         args.push("--design".into());
         args.push(gains.design().name().into());
     }
+    if let Some(law) = &gains.own_law {
+        args.push("--law".into());
+        args.push(law.clone());
+    }
     for f in gains.fields() {
         let v = gains.get(f).expect("own field");
         let default = crate::control::gain_field(f).map(|g| g.default);

@@ -24,13 +24,16 @@
 //! same operations, so a run's result does not depend on which lane, batch,
 //! thread or SIMD path it ran in.
 
+use std::sync::{Arc, RwLock};
+
 use rand_chacha::ChaCha8Rng;
 
 use super::normal::standard_normal;
 use super::reference::{D2_MAX, D2_MIN, Reference, ReferenceError};
 use super::rk4;
 use super::simd::SimdPath;
-use crate::control::{Controller, Gains, ModelTerms, PlantAt, Sample};
+
+use crate::control::{BuiltIn, ControlLaw, Controller, Gains, ModelTerms, PlantAt, Sample};
 use crate::metrics::{Metric, Metrics, Tracker, TrackerSettings};
 use crate::model::dynamics::{Body, dot, solve_symmetric};
 use crate::model::kinematics::Pose;
@@ -469,7 +472,8 @@ impl<T: Real> Observer<'_, T> {
 /// Always inlined, so that each per-target instantiation below compiles the
 /// whole kernel for its target.
 #[inline(always)]
-fn run_lanes<T: Real>(
+fn run_lanes<T: Real, L: ControlLaw>(
+    law: &L,
     inputs: &mut [RunInput],
     reference: &Reference,
     mut trace: Option<&mut Vec<TraceRow>>,
@@ -490,7 +494,7 @@ fn run_lanes<T: Real>(
         friction: gather(inputs, |r| r.scenario.wall_friction),
     };
     let runs: Vec<(&Scenario, &Gains)> = inputs.iter().map(|r| (r.scenario, r.gains)).collect();
-    let mut controller = Controller::<T>::new(&runs);
+    let mut controller = Controller::<T, L>::with_law(law, &runs);
     let s0 = inputs[0].scenario;
     let tc = s0.control_period;
     let substeps = reference.substeps;
@@ -661,7 +665,13 @@ pub fn simulate_robustness(
     requirements: &RequirementSet,
 ) -> (RunOutcome, Vec<Robustness>) {
     let mut inputs = [RunInput { scenario, gains, rng }];
-    run_lanes::<f64>(&mut inputs, reference, trace, requirements.program(), None).pop().expect("one lane")
+    let p = requirements.program();
+    match own_kernel(gains) {
+        Some(k) => k.scalar(&mut inputs, reference, trace, p, None),
+        None => run_lanes::<f64, _>(&BuiltIn, &mut inputs, reference, trace, p, None),
+    }
+    .pop()
+    .expect("one lane")
 }
 
 /// Every signal the requirements read (REQUIREMENTS.md's table, indexed by
@@ -676,8 +686,13 @@ pub fn simulate_signals(
 ) -> (RunOutcome, Vec<Vec<f64>>) {
     let mut inputs = [RunInput { scenario, gains, rng }];
     let mut grid = Vec::new();
-    let (out, _) =
-        run_lanes::<f64>(&mut inputs, reference, None, &Program::default(), Some(&mut grid)).pop().expect("one lane");
+    let p = Program::default();
+    let (out, _) = match own_kernel(gains) {
+        Some(k) => k.scalar(&mut inputs, reference, None, &p, Some(&mut grid)),
+        None => run_lanes::<f64, _>(&BuiltIn, &mut inputs, reference, None, &p, Some(&mut grid)),
+    }
+    .pop()
+    .expect("one lane");
     let signals = (0..N_SIGNALS).map(|s| grid.iter().map(|row| row[s]).collect()).collect();
     (out, signals)
 }
@@ -688,8 +703,13 @@ pub fn simulate_signals(
 /// The CPU must have AVX-512F.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn kernel_avx512_8(inputs: &mut [RunInput], reference: &Reference, program: &Program) -> Vec<RunOutcome> {
-    run_lanes::<crate::model::x86::Avx512x8>(inputs, reference, None, program, None)
+unsafe fn kernel_avx512_8<L: ControlLaw>(
+    law: &L,
+    inputs: &mut [RunInput],
+    reference: &Reference,
+    program: &Program,
+) -> Vec<RunOutcome> {
+    run_lanes::<crate::model::x86::Avx512x8, L>(law, inputs, reference, None, program, None)
         .into_iter()
         .map(|(o, _)| o)
         .collect()
@@ -705,8 +725,13 @@ unsafe fn kernel_avx512_8(inputs: &mut [RunInput], reference: &Reference, progra
 /// The CPU must have AVX-512F.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn kernel_avx512(inputs: &mut [RunInput], reference: &Reference, program: &Program) -> Vec<RunOutcome> {
-    run_lanes::<Twice<crate::model::x86::Avx512x8>>(inputs, reference, None, program, None)
+unsafe fn kernel_avx512<L: ControlLaw>(
+    law: &L,
+    inputs: &mut [RunInput],
+    reference: &Reference,
+    program: &Program,
+) -> Vec<RunOutcome> {
+    run_lanes::<Twice<crate::model::x86::Avx512x8>, L>(law, inputs, reference, None, program, None)
         .into_iter()
         .map(|(o, _)| o)
         .collect()
@@ -718,14 +743,27 @@ unsafe fn kernel_avx512(inputs: &mut [RunInput], reference: &Reference, program:
 /// The CPU must have AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn kernel_avx2(inputs: &mut [RunInput], reference: &Reference, program: &Program) -> Vec<RunOutcome> {
-    run_lanes::<crate::model::x86::Avx2x4>(inputs, reference, None, program, None).into_iter().map(|(o, _)| o).collect()
+unsafe fn kernel_avx2<L: ControlLaw>(
+    law: &L,
+    inputs: &mut [RunInput],
+    reference: &Reference,
+    program: &Program,
+) -> Vec<RunOutcome> {
+    run_lanes::<crate::model::x86::Avx2x4, L>(law, inputs, reference, None, program, None)
+        .into_iter()
+        .map(|(o, _)| o)
+        .collect()
 }
 
 /// Four lanes at the baseline instruction set.
 #[inline(never)]
-fn kernel_portable(inputs: &mut [RunInput], reference: &Reference, program: &Program) -> Vec<RunOutcome> {
-    run_lanes::<F64x4>(inputs, reference, None, program, None).into_iter().map(|(o, _)| o).collect()
+fn kernel_portable<L: ControlLaw>(
+    law: &L,
+    inputs: &mut [RunInput],
+    reference: &Reference,
+    program: &Program,
+) -> Vec<RunOutcome> {
+    run_lanes::<F64x4, L>(law, inputs, reference, None, program, None).into_iter().map(|(o, _)| o).collect()
 }
 
 /// Runs `inputs` (at most `lanes` of them) as one kernel call of `lanes`
@@ -779,22 +817,128 @@ pub fn simulate_batch_on_with(
     assert!(!inputs.is_empty() && inputs.len() <= BATCH, "a batch holds 1 to {BATCH} runs");
     assert!(path.available(), "this CPU cannot run the {path} path");
     let p = requirements.program();
+    match own_kernel(inputs[0].gains) {
+        Some(k) => k.batch(path, inputs, reference, p),
+        None => batch_of(&BuiltIn, path, inputs, reference, p),
+    }
+}
+
+/// One batch of runs under `law` on `path` (checked by the caller).
+#[inline(always)]
+fn batch_of<L: ControlLaw>(
+    law: &L,
+    path: SimdPath,
+    inputs: &[RunInput],
+    reference: &Reference,
+    p: &Program,
+) -> Vec<RunOutcome> {
     match path {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `path.available()` checked that the CPU has AVX-512F.
-        SimdPath::Avx512 if inputs.len() > 8 => padded(inputs, 16, |l| unsafe { kernel_avx512(l, reference, p) }),
+        SimdPath::Avx512 if inputs.len() > 8 => padded(inputs, 16, |l| unsafe { kernel_avx512(law, l, reference, p) }),
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above. Fewer runs go on fewer lanes rather than on
         // sixteen half-empty ones: the same bits, less work. Four or fewer
         // go on four AVX2 lanes (AVX-512F implies AVX2).
-        SimdPath::Avx512 if inputs.len() > 4 => padded(inputs, 8, |l| unsafe { kernel_avx512_8(l, reference, p) }),
+        SimdPath::Avx512 if inputs.len() > 4 => padded(inputs, 8, |l| unsafe { kernel_avx512_8(law, l, reference, p) }),
         #[cfg(target_arch = "x86_64")]
         // SAFETY: AVX2 was checked (directly, or implied by AVX-512F).
         SimdPath::Avx512 | SimdPath::Avx2 => {
-            inputs.chunks(4).flat_map(|c| padded(c, 4, |l| unsafe { kernel_avx2(l, reference, p) })).collect()
+            inputs.chunks(4).flat_map(|c| padded(c, 4, |l| unsafe { kernel_avx2(law, l, reference, p) })).collect()
         }
-        _ => inputs.chunks(4).flat_map(|c| padded(c, 4, |l| kernel_portable(l, reference, p))).collect(),
+        _ => inputs.chunks(4).flat_map(|c| padded(c, 4, |l| kernel_portable(law, l, reference, p))).collect(),
     }
+}
+
+/// The kernel compiled for a law of the program's own, behind a pointer so
+/// that a registry can hold laws of different types.
+trait Kernel: Send + Sync {
+    /// One batch on `path`, as [`simulate_batch_on_with`].
+    fn batch(&self, path: SimdPath, inputs: &[RunInput], reference: &Reference, p: &Program) -> Vec<RunOutcome>;
+    /// One run on the scalar path, optionally with its trace and signals.
+    fn scalar(
+        &self,
+        inputs: &mut [RunInput],
+        reference: &Reference,
+        trace: Option<&mut Vec<TraceRow>>,
+        p: &Program,
+        grid: Option<&mut Vec<[f64; N_SIGNALS]>>,
+    ) -> Vec<(RunOutcome, Vec<Robustness>)>;
+}
+
+impl<L: ControlLaw> Kernel for L {
+    fn batch(&self, path: SimdPath, inputs: &[RunInput], reference: &Reference, p: &Program) -> Vec<RunOutcome> {
+        batch_of(self, path, inputs, reference, p)
+    }
+
+    fn scalar(
+        &self,
+        inputs: &mut [RunInput],
+        reference: &Reference,
+        trace: Option<&mut Vec<TraceRow>>,
+        p: &Program,
+        grid: Option<&mut Vec<[f64; N_SIGNALS]>>,
+    ) -> Vec<(RunOutcome, Vec<Robustness>)> {
+        run_lanes::<f64, L>(self, inputs, reference, trace, p, grid)
+    }
+}
+
+/// The laws registered by [`register_law`], by name.
+static LAWS: RwLock<Vec<(String, Arc<dyn Kernel>)>> = RwLock::new(Vec::new());
+
+/// A control law could not be registered.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum LawError {
+    /// The name is empty, too long, or has a character a study file's
+    /// `law` key cannot carry.
+    #[error("`{0}` cannot name a law: use 1 to 64 letters, digits, '-', '_' or '.'")]
+    Name(String),
+    /// The name is a built-in design's.
+    #[error("`{0}` is a built-in design; give your law a name of its own")]
+    BuiltIn(String),
+    /// Another law has the name.
+    #[error("a law named `{0}` is already registered")]
+    Taken(String),
+}
+
+/// Registers `law` under `name`: every gain set whose `law` key is `name`
+/// then runs under it, on every path, in every command of this process
+/// (`forcesweep::cli::main_with` after registering gives a `forcesweep` with
+/// the law built in; see `examples/own_law.rs`). Name a law anew when what
+/// it computes changes: the name, not the code, is part of the study's
+/// identity.
+pub fn register_law<L: ControlLaw>(name: &str, law: L) -> Result<(), LawError> {
+    let valid =
+        !name.is_empty() && name.len() <= 64 && name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
+    if !valid {
+        return Err(LawError::Name(name.to_string()));
+    }
+    if crate::control::Design::parse(name).is_some() {
+        return Err(LawError::BuiltIn(name.to_string()));
+    }
+    let mut laws = LAWS.write().unwrap_or_else(|p| p.into_inner());
+    if laws.iter().any(|(n, _)| n == name) {
+        return Err(LawError::Taken(name.to_string()));
+    }
+    laws.push((name.to_string(), Arc::new(law)));
+    Ok(())
+}
+
+/// The names of the registered laws, in the order they were registered.
+pub fn registered_laws() -> Vec<String> {
+    LAWS.read().unwrap_or_else(|p| p.into_inner()).iter().map(|(n, _)| n.clone()).collect()
+}
+
+/// The kernel of `gains`' own law, or `None` for its built-in design.
+///
+/// # Panics
+/// When the law is not registered (a study naming one is refused when it
+/// is loaded).
+fn own_kernel(gains: &Gains) -> Option<Arc<dyn Kernel>> {
+    let name = gains.own_law.as_deref()?;
+    let laws = LAWS.read().unwrap_or_else(|p| p.into_inner());
+    let k = laws.iter().find(|(n, _)| n == name).map(|(_, k)| k.clone());
+    Some(k.unwrap_or_else(|| panic!("gain set `{}` names law `{name}`, which is not registered", gains.name)))
 }
 
 /// Tabulates the reference and simulates one run. A trajectory that leaves

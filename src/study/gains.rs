@@ -56,10 +56,11 @@ pub(super) fn parse_gains(
 }
 
 /// Reads the gain set `v` at `path`: a name, a design (default `hybrid`),
-/// every gain of the design and no gain of another, each within its rule,
+/// a registered law of the program's own if it names one (`law`), every
+/// gain of the design and no gain of another, each within its rule,
 /// `seek_start` below `shortest` (the shortest duration).
 fn parse_gain_set(cx: &Ctx, path: &str, v: Value, shortest: f64) -> Result<Gains, StudyError> {
-    let known: Vec<&str> = GAIN_FIELDS.iter().map(|f| f.name).chain(["name", "design"]).collect();
+    let known: Vec<&str> = GAIN_FIELDS.iter().map(|f| f.name).chain(["name", "design", "law"]).collect();
     let t: RawGainSet = cx.read(path, v, &known, "gain")?;
     let name = match &t.name {
         Some(v) => cx.string(&join(path, "name"), v)?.to_string(),
@@ -88,6 +89,27 @@ fn parse_gain_set(cx: &Ctx, path: &str, v: Value, shortest: f64) -> Result<Gains
         }
     };
     let mut set = Gains::of(design, &name);
+    if let Some(v) = &t.law {
+        let law = cx.string(&join(path, "law"), v)?;
+        let known = crate::sim::registered_laws();
+        if !known.iter().any(|k| k == law) {
+            let have = if known.is_empty() {
+                "this program has none of its own".to_string()
+            } else {
+                format!("this program's are {}", known.join(", "))
+            };
+            return cx.err(
+                join(path, "law"),
+                format!(
+                    "`{law}` is not a control law this program knows (gain set `{name}`; {have}{}). A law of your \
+                     own runs in a program that registers it with forcesweep::sim::register_law: see \
+                     examples/own_law.rs",
+                    did_you_mean(law, known.iter().map(String::as_str))
+                ),
+            );
+        }
+        set.own_law = Some(law.to_string());
+    }
     for (key, v) in &t.fields {
         let f = gain_field(key).expect("the keys were checked against GAIN_FIELDS");
         if !f.optional && !design.fields().contains(&f.name) {

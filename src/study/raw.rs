@@ -83,6 +83,7 @@ raw_table! {
 pub(super) struct RawGainSet {
     pub(super) name: Option<Value>,
     pub(super) design: Option<Value>,
+    pub(super) law: Option<Value>,
     #[serde(flatten)]
     pub(super) fields: Table,
 }

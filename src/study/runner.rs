@@ -86,6 +86,12 @@ pub fn chunk_ranges(runs: Range<u64>, chunk: u64) -> Vec<Range<u64>> {
     out
 }
 
+/// Whether runs of gain sets `a` and `b` may share a batch: the same design,
+/// under the same law.
+fn same_law(a: &crate::control::Gains, b: &crate::control::Gains) -> bool {
+    a.design() == b.design() && a.own_law == b.own_law
+}
+
 /// What [`run_range`] needs besides the study: the plan and, when the
 /// trajectory is fixed, the one shared reference.
 struct Shared<'a> {
@@ -102,10 +108,13 @@ impl Shared<'_> {
     /// window, so the lanes stay full. No row depends on this grouping.
     fn batches(&self, window: Range<u64>) -> Vec<Vec<u64>> {
         let g = self.study.gains.len() as u64;
-        let design = |run: u64| self.study.gains[(run % g) as usize].design();
+        // Gain sets run by the same law share a class: the first such set.
+        let gains = &self.study.gains;
+        let class: Vec<usize> =
+            (0..gains.len()).map(|i| (0..=i).find(|&j| same_law(&gains[j], &gains[i])).unwrap_or(i)).collect();
+        let law = |run: u64| class[(run % g) as usize];
         let mut groups: Vec<Vec<u64>> = Vec::new();
-        let mut index: std::collections::HashMap<(crate::control::Design, [u64; 12]), usize> =
-            std::collections::HashMap::new();
+        let mut index: std::collections::HashMap<(usize, [u64; 12]), usize> = std::collections::HashMap::new();
         let mut last_point: Option<(u64, [u64; 12])> = None;
         for run in window {
             let point = run / g;
@@ -118,7 +127,7 @@ impl Shared<'_> {
                     k
                 }
             };
-            let at = *index.entry((design(run), reference)).or_insert_with(|| {
+            let at = *index.entry((law(run), reference)).or_insert_with(|| {
                 groups.push(Vec::new());
                 groups.len() - 1
             });
@@ -308,11 +317,12 @@ pub fn simulate_jobs(
     let mut batches: Vec<Range<usize>> = Vec::new();
     let mut start = 0;
     while start < jobs.len() {
-        let key = (Reference::key(&jobs[start].scenario), jobs[start].gains.design());
+        let key = Reference::key(&jobs[start].scenario);
         let mut end = start + 1;
         while end < jobs.len()
             && end - start < BATCH
-            && (Reference::key(&jobs[end].scenario), jobs[end].gains.design()) == key
+            && same_law(jobs[end].gains, jobs[start].gains)
+            && Reference::key(&jobs[end].scenario) == key
         {
             end += 1;
         }
