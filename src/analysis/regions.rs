@@ -12,25 +12,37 @@
 //!    no cut keeps at least the minimum support (5 % of all runs) or the
 //!    density is already 1. Each step's box is one point of the *peeling
 //!    trajectory*, from large and diluted to small and pure.
-//! 2. **Choosing the box.** On the trajectory, the box with the highest
-//!    F1 score, the harmonic mean `2 c d / (c + d)` of its coverage `c`
-//!    (share of the searched failures inside) and density `d` (share of the
-//!    runs inside that fail): the box that best trades losing failures
-//!    against admitting passes, both counted equally.
+//! 2. **Choosing the box.** The candidates are the trajectory's boxes and
+//!    every one-sided box `x_j ≤ v` or `x_j ≥ v` of one parameter, each
+//!    holding at least the minimum support and at most half of the runs
+//!    searched (a box of most of the runs says nothing about where). With
+//!    `b` the failure rate of those runs, the chosen box has the highest
+//!    score `coverage · (density − b) / (1 − b)` (then the most failures):
+//!    its share of the failures times the share of the way from the base
+//!    rate to purity. The whole range scores 0 and a pure region its
+//!    coverage; diluting it with passing runs or cutting failures off it
+//!    scores less (F1, used before, chose the whole range whenever most runs
+//!    fail).
 //! 3. **Pasting.** The chosen box is then widened, one `alpha` share of its
 //!    runs at a time along one side of one parameter, while that does not
-//!    lower the density (the densest widening first, then the largest).
+//!    lower the density and the box holds at most half of the runs (the
+//!    densest widening first, then the largest).
+//! 4. **Dropping idle sides.** A side whose removal lowers the density by
+//!    at most 0.01 (within the half) does not describe the region and goes,
+//!    the least costly first.
 //!
 //! **Covering.** The runs in the box are set aside and the search repeats
-//! on the rest, for up to `max_boxes` boxes. A further box is kept only if
-//! it holds at least 5 % of all failures and the lower end of the 95 %
-//! Wilson interval of its density is above the failure rate of the runs it
-//! was searched among (it is a real concentration of failures, not noise);
-//! a box that restricts nothing (failures everywhere, e.g. every run fails)
-//! is returned alone. The numbers of a box count the runs it was searched
-//! among (those outside earlier boxes), so coverages add up.
+//! on the rest, for up to `max_boxes` boxes. A box is kept only if it is a
+//! region worth reading: at least [`MIN_BOX_FAILURES`] failures, a density
+//! that reaches `d*` or twice `b` (its *lift*, density / `b`, is reported),
+//! the lower end of the 95 % Wilson interval of its density above `b` (not
+//! noise), and, after the first, at least 5 % of all failures. When the
+//! first box is not, the whole range is returned alone (failures spread
+//! everywhere: no region). Each restricted parameter gets its quasi-p-value
+//! (the EMA Workbench's). The numbers of a box count the runs it was
+//! searched among (those outside earlier boxes), so coverages add up.
 
-use super::stats::wilson;
+use super::stats::{binomial_upper_tail, wilson};
 
 /// Settings of the search.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -59,6 +71,14 @@ pub struct FailureBox {
     pub coverage: f64,
     /// Share of the runs inside that fail.
     pub density: f64,
+    /// `density` over the failure rate of the runs it was searched among.
+    pub lift: f64,
+    /// Per parameter the box restricts, the quasi-p-value of that
+    /// restriction (as the EMA Workbench computes it): the chance that a
+    /// box of as many runs, drawn from the box without this restriction,
+    /// holds at least as many failures, `P(X ≥ failures)` with
+    /// `X ~ Binomial(runs, density without it)`. Small: the side matters.
+    pub quasi_p: Vec<Option<f64>>,
     /// Runs inside (not counting runs of earlier boxes).
     pub runs: usize,
     /// Failing runs inside (not counting runs of earlier boxes).
@@ -152,21 +172,62 @@ fn apply(bounds: &mut Bounds, c: &Cut) {
     }
 }
 
-fn f1(fails: usize, n: usize, total_fail: usize) -> f64 {
-    if fails == 0 {
-        return 0.0;
-    }
-    let (c, d) = (fails as f64 / total_fail as f64, fails as f64 / n as f64);
-    2.0 * c * d / (c + d)
+/// The rule that picks a box among the candidates (see the module docs):
+/// the highest [`box_score`], then the most failures; only boxes of `min_n`
+/// to `max_n` runs are candidates.
+struct Chooser {
+    min_n: usize,
+    max_n: usize,
+    base: f64,
+    total_fail: usize,
+    best: Option<((f64, usize), Bounds)>,
 }
 
-/// The box of `active` runs found by peeling, choosing and pasting.
-fn find_box(x: &[Vec<f64>], fail: &[bool], active: &[Row], min_n: usize, alpha: f64) -> Bounds {
+impl Chooser {
+    fn key(&self, fails: usize, n: usize) -> Option<(f64, usize)> {
+        if n < self.min_n || n > self.max_n || fails == 0 {
+            return None;
+        }
+        Some((box_score(fails, n, self.total_fail, self.base), fails))
+    }
+
+    fn offer(&mut self, fails: usize, n: usize, bounds: impl FnOnce() -> Bounds) {
+        let Some(k) = self.key(fails, n) else { return };
+        if self.best.as_ref().is_none_or(|(b, _)| k.0 > b.0 || (k.0 == b.0 && k.1 > b.1)) {
+            self.best = Some((k, bounds()));
+        }
+    }
+}
+
+/// How good a box of `fails` failures in `n` runs is among runs holding
+/// `total_fail` failures at rate `base`: its coverage times the share of the
+/// way its density goes from the base rate to purity,
+/// `(fails / total_fail) · (d − base) / (1 − base)`. The whole range scores
+/// 0, a pure box its coverage; diluting a pure region with passing runs, or
+/// cutting failures off it, lowers it.
+pub fn box_score(fails: usize, n: usize, total_fail: usize, base: f64) -> f64 {
+    let d = fails as f64 / n as f64;
+    let excess = if base < 1.0 { (d - base) / (1.0 - base) } else { 0.0 };
+    fails as f64 / total_fail as f64 * excess
+}
+
+/// The density a box must reach among runs failing at rate `base`, unless
+/// it has twice that rate: halfway from the base rate to purity.
+pub fn density_threshold(base: f64) -> f64 {
+    base + 0.5 * (1.0 - base)
+}
+
+/// The box of `active` runs found by peeling, choosing, pasting and dropping
+/// the sides that do not change its density; `None` when no box of `min_n`
+/// to half of the runs holds a failure.
+fn find_box(x: &[Vec<f64>], fail: &[bool], active: &[Row], min_n: usize, alpha: f64) -> Option<Bounds> {
     let k = x.len();
-    let total_fail = count(active, fail).1;
+    let (n_all, total_fail) = count(active, fail);
+    let base = total_fail as f64 / n_all as f64;
+    let max_n = n_all / 2;
+    let mut chooser = Chooser { min_n, max_n, base, total_fail, best: None };
     let mut bounds: Bounds = vec![(None, None); k];
     let mut rows = active.to_vec();
-    let mut best = (f1(total_fail, rows.len(), total_fail), bounds.clone());
     let mut scratch = Vec::with_capacity(rows.len());
     loop {
         let (n, nf) = count(&rows, fail);
@@ -195,32 +256,25 @@ fn find_box(x: &[Vec<f64>], fail: &[bool], active: &[Row], min_n: usize, alpha: 
         let col = &x[c.dim];
         rows.retain(|&r| if c.upper { col[r as usize] <= c.bound } else { col[r as usize] >= c.bound });
         let (n, nf) = count(&rows, fail);
-        let score = f1(nf, n, total_fail);
-        if score > best.0 {
-            best = (score, bounds.clone());
-        }
+        chooser.offer(nf, n, || bounds.clone());
     }
     drop((rows, scratch));
     // The greedy trajectory peels whichever side raises the density most,
     // and with a high base failure rate it can wander off a pure region
-    // (every run with a short link fails) into a small corner whose F1 never
-    // beats the whole box. One-sided boxes of each parameter alone are on
-    // the table too, so such a region is never thrown away.
+    // (every run with a short link fails) into a small corner. One-sided
+    // boxes of each parameter alone are candidates too, so such a region
+    // is never thrown away.
     for (dim, col) in x.iter().enumerate() {
-        if let Some((score, b)) = best_one_sided(col, fail, active, min_n, total_fail)
-            && score > best.0
-        {
-            let mut bounds: Bounds = vec![(None, None); k];
-            bounds[dim] = b;
-            best = (score, bounds);
-        }
+        one_sided(col, fail, active, &mut chooser, dim, k);
     }
-    paste(x, fail, active, best.1, alpha)
+    let (_, chosen) = chooser.best?;
+    let pasted = paste(x, fail, active, chosen, alpha, max_n);
+    Some(drop_idle_sides(x, fail, active, pasted, max_n))
 }
 
-/// The best F1 of a box `col ≤ v` or `col ≥ v` over `active` holding at
-/// least `min_n` runs, and its bounds.
-fn best_one_sided(col: &[f64], fail: &[bool], active: &[Row], min_n: usize, total_fail: usize) -> Option<(f64, Side)> {
+/// Offers `chooser` every box `col ≤ v` and `col ≥ v` over `active`
+/// (parameter `dim` of `k`), cut between distinct values.
+fn one_sided(col: &[f64], fail: &[bool], active: &[Row], chooser: &mut Chooser, dim: usize, k: usize) {
     let mut order: Vec<Row> = active.to_vec();
     order.sort_by(|&a, &b| col[a as usize].total_cmp(&col[b as usize]));
     let n = order.len();
@@ -229,27 +283,61 @@ fn best_one_sided(col: &[f64], fail: &[bool], active: &[Row], min_n: usize, tota
     for &r in &order {
         prefix.push(prefix.last().copied().unwrap_or(0) + usize::from(fail[r as usize]));
     }
-    let mut best: Option<(f64, Side)> = None;
-    for m in min_n.max(1)..n {
+    let side = |s: Side| {
+        move || {
+            let mut b: Bounds = vec![(None, None); k];
+            b[dim] = s;
+            b
+        }
+    };
+    for m in 1..n {
         // Cut only between distinct values, so a bound holds whole ties.
         let (here, next) = (col[order[m - 1] as usize], col[order[m] as usize]);
         if here == next {
             continue;
         }
-        let below = f1(prefix[m], m, total_fail);
-        let above = if n - m >= min_n { f1(prefix[n] - prefix[m], n - m, total_fail) } else { 0.0 };
-        if best.as_ref().is_none_or(|b| below > b.0) {
-            best = Some((below, (None, Some(here))));
-        }
-        if best.as_ref().is_none_or(|b| above > b.0) {
-            best = Some((above, (Some(next), None)));
-        }
+        chooser.offer(prefix[m], m, side((None, Some(here))));
+        chooser.offer(prefix[n] - prefix[m], n - m, side((Some(next), None)));
     }
-    best
 }
 
-/// Widens `bounds` while that does not lower the density of the box among `active`.
-fn paste(x: &[Vec<f64>], fail: &[bool], active: &[Row], mut bounds: Bounds, alpha: f64) -> Bounds {
+/// Removes, one at a time, the side whose removal lowers the density of the
+/// box among `active` least, while that lowers it by at most 0.01 and the
+/// box stays within `max_n` runs: a side that does not change the density
+/// does not describe the region.
+fn drop_idle_sides(x: &[Vec<f64>], fail: &[bool], active: &[Row], mut bounds: Bounds, max_n: usize) -> Bounds {
+    let density_of = |b: &Bounds| {
+        let (n, nf) = active.iter().fold((0usize, 0usize), |(n, nf), &r| {
+            if inside(x, b, r) { (n + 1, nf + usize::from(fail[r as usize])) } else { (n, nf) }
+        });
+        (n, if n == 0 { 0.0 } else { nf as f64 / n as f64 })
+    };
+    loop {
+        let (_, d) = density_of(&bounds);
+        let mut pick: Option<(f64, Bounds)> = None;
+        for j in 0..bounds.len() {
+            for upper in [false, true] {
+                let mut b = bounds.clone();
+                let side = if upper { &mut b[j].1 } else { &mut b[j].0 };
+                if side.take().is_none() {
+                    continue;
+                }
+                let (n2, d2) = density_of(&b);
+                if n2 <= max_n && d2 >= d - 0.01 && pick.as_ref().is_none_or(|(p, _)| d2 > *p) {
+                    pick = Some((d2, b));
+                }
+            }
+        }
+        match pick {
+            Some((_, b)) => bounds = b,
+            None => return bounds,
+        }
+    }
+}
+
+/// Widens `bounds` while that does not lower the density of the box among
+/// `active` and the box holds at most `max_n` runs.
+fn paste(x: &[Vec<f64>], fail: &[bool], active: &[Row], mut bounds: Bounds, alpha: f64, max_n: usize) -> Bounds {
     loop {
         let rows: Vec<Row> = active.iter().copied().filter(|&r| inside(x, &bounds, r)).collect();
         let (n, nf) = count(&rows, fail);
@@ -283,6 +371,9 @@ fn paste(x: &[Vec<f64>], fail: &[bool], active: &[Row], mut bounds: Bounds, alph
                     .filter(|&r| if upper { col[r as usize] <= edge } else { col[r as usize] >= edge })
                     .collect();
                 let (an, af) = count(&added, fail);
+                if n + an > max_n {
+                    continue;
+                }
                 let d = (nf + af) as f64 / (n + an) as f64;
                 let new = if added.len() == beyond.len() { None } else { Some(edge) };
                 // Strictly denser, or as dense and larger (a pure box grows
@@ -317,14 +408,30 @@ pub fn prim(x: &[Vec<f64>], fail: &[bool], opts: PrimOptions) -> Vec<FailureBox>
     let min_n = ((opts.min_support * n_all as f64).ceil() as usize).max(1);
     let n_rows = Row::try_from(n_all).expect("at most 2³² runs per search");
     let mut active: Vec<Row> = (0..n_rows).collect();
-    let mut boxes = Vec::new();
+    let mut boxes: Vec<FailureBox> = Vec::new();
+    // No region: the whole range, with every failure, alone.
+    let whole = |n: usize, nf: usize| FailureBox {
+        bounds: vec![(None, None); x.len()],
+        coverage: nf as f64 / all_fail as f64,
+        density: nf as f64 / n as f64,
+        lift: 1.0,
+        quasi_p: vec![None; x.len()],
+        runs: n,
+        failures: nf,
+    };
     while boxes.len() < opts.max_boxes {
         let (n, nf) = count(&active, fail);
         if nf == 0 || n < min_n {
             break;
         }
-        let mut bounds = find_box(x, fail, &active, min_n, opts.alpha);
-        let (inside_rows, rest): (Vec<Row>, Vec<Row>) = active.iter().copied().partition(|&r| inside(x, &bounds, r));
+        let base = nf as f64 / n as f64;
+        let found = find_box(x, fail, &active, min_n, opts.alpha);
+        let Some(mut bounds) = found else {
+            if boxes.is_empty() {
+                boxes.push(whole(n, nf));
+            }
+            break;
+        };
         // A side that excludes none of the searched runs is no restriction.
         for (j, (lo, hi)) in bounds.iter_mut().enumerate() {
             let (min, max) = active
@@ -338,38 +445,42 @@ pub fn prim(x: &[Vec<f64>], fail: &[bool], opts: PrimOptions) -> Vec<FailureBox>
                 *hi = None;
             }
         }
+        let (inside_rows, rest): (Vec<Row>, Vec<Row>) = active.iter().copied().partition(|&r| inside(x, &bounds, r));
         let (bn, bf) = count(&inside_rows, fail);
-        if bf < MIN_BOX_FAILURES {
-            // Too few failures for a region: the first box is the whole range.
+        let density = bf as f64 / bn.max(1) as f64;
+        // A region worth reading: enough failures, clearly denser than the
+        // runs it was searched among (halfway to purity, or twice the base
+        // rate), and not by chance (Wilson's lower end above the base).
+        let clear = density >= density_threshold(base) || density >= 2.0 * base;
+        let real = bf >= MIN_BOX_FAILURES && clear && wilson(bf as u64, bn as u64, 0.95).0 > base;
+        let restricted = bounds.iter().any(|(lo, hi)| lo.is_some() || hi.is_some());
+        if !real || !restricted || (!boxes.is_empty() && (bf as f64 / all_fail as f64) < 0.05) {
             if boxes.is_empty() {
-                boxes.push(FailureBox {
-                    bounds: vec![(None, None); x.len()],
-                    coverage: nf as f64 / all_fail as f64,
-                    density: nf as f64 / n as f64,
-                    runs: n,
-                    failures: nf,
-                });
+                boxes.push(whole(n, nf));
             }
             break;
         }
-        let b = FailureBox {
+        let quasi_p = (0..x.len())
+            .map(|j| {
+                let (lo, hi) = bounds[j];
+                (lo.is_some() || hi.is_some()).then(|| {
+                    let (nj, fj) = active
+                        .iter()
+                        .filter(|&&r| inside_but(x, &bounds, r, j))
+                        .fold((0u64, 0u64), |(n, f), &r| (n + 1, f + u64::from(fail[r as usize])));
+                    binomial_upper_tail(bf as u64, bn as u64, fj as f64 / nj as f64)
+                })
+            })
+            .collect();
+        boxes.push(FailureBox {
             bounds,
             coverage: bf as f64 / all_fail as f64,
-            density: bf as f64 / bn.max(1) as f64,
+            density,
+            lift: density / base,
+            quasi_p,
             runs: bn,
             failures: bf,
-        };
-        if !b.is_restricted() {
-            if boxes.is_empty() {
-                boxes.push(b);
-            }
-            break;
-        }
-        let base = nf as f64 / n as f64;
-        if !boxes.is_empty() && (b.coverage < 0.05 || wilson(bf as u64, bn as u64, 0.95).0 <= base) {
-            break;
-        }
-        boxes.push(b);
+        });
         active = rest;
     }
     boxes
@@ -429,6 +540,29 @@ mod tests {
         assert!(b.density >= 0.95, "density {}", b.density);
         assert!(b.bounds[0].0.is_none() && b.bounds[0].1.is_some_and(|h| (h - 0.43).abs() < 0.03), "{:?}", b.bounds);
         assert!(b.coverage > 0.5, "coverage {}", b.coverage);
+    }
+
+    #[test]
+    fn with_most_runs_failing_the_first_box_is_the_pure_region_not_the_whole_range() {
+        // As a short-link study under the seed gains: 74 % fail; every run
+        // with x0 < 0.2 fails (a link too short to touch), elsewhere 67.5 %,
+        // more with a high x1. F1 chose the whole range here.
+        let mut rng = stream(11, 4);
+        let n = 2000;
+        let x: Vec<Vec<f64>> = (0..3).map(|_| (0..n).map(|_| rng.random_range(0.0..1.0)).collect()).collect();
+        let fail: Vec<bool> =
+            (0..n).map(|r| x[0][r] < 0.2 || rng.random_range(0.0..1.0) < 0.475 + 0.4 * x[1][r]).collect();
+        let base = fail.iter().filter(|f| **f).count() as f64 / n as f64;
+        assert!((0.70..0.78).contains(&base), "base {base}");
+        let b = &prim(&x, &fail, PrimOptions::default())[0];
+        assert_eq!(b.density, 1.0, "{b:?}");
+        assert!(b.bounds[0].0.is_none() && b.bounds[0].1.is_some_and(|h| (h - 0.2).abs() < 0.01), "{b:?}");
+        assert_eq!((b.bounds[1], b.bounds[2]), ((None, None), (None, None)), "{b:?}");
+        assert!((b.lift - 1.0 / base).abs() < 1e-12, "{b:?}");
+        // Without its one side the box is the whole range: P(X ≥ n | n, b) = bⁿ.
+        let p = b.quasi_p[0].expect("x0 restricted");
+        assert!((p.ln() - b.runs as f64 * base.ln()).abs() < 1e-6, "{p} vs {base}^{}", b.runs);
+        assert_eq!(&b.quasi_p[1..], &[None, None]);
     }
 
     #[test]

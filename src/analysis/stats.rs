@@ -99,6 +99,19 @@ pub fn binomial_half_cdf(k: u64, n: u64) -> f64 {
     (ln_sum_exp(row[..=k as usize].iter().copied()) - ln_half_n).exp().min(1.0)
 }
 
+/// `P(X ≥ k)` for `X ~ Binomial(n, p)` (scipy's `binom.sf(k − 1, n, p)`).
+pub fn binomial_upper_tail(k: u64, n: u64, p: f64) -> f64 {
+    if k == 0 || p >= 1.0 {
+        return 1.0;
+    }
+    if k > n || p <= 0.0 {
+        return 0.0;
+    }
+    let row = ln_binomial_row(n);
+    let (lp, lq) = (p.ln(), (-p).ln_1p());
+    ln_sum_exp((k..=n).map(|i| row[i as usize] + i as f64 * lp + (n - i) as f64 * lq)).exp().min(1.0)
+}
+
 /// Exact McNemar test of paired pass/fail outcomes, from the discordant
 /// counts: `first_only` pairs where only the first passes, `second_only`
 /// where only the second does. Under the null hypothesis each discordant
@@ -206,6 +219,15 @@ mod tests {
         assert!((lo - 0.4902).abs() < 1e-4 && (hi - 0.9433).abs() < 1e-4, "{lo} {hi}");
         let (lo, hi) = wilson(100, 100, 0.95);
         assert!(lo > 0.96 && hi == 1.0);
+    }
+
+    #[test]
+    fn the_binomial_upper_tail_matches_scipy() {
+        // scipy.stats.binom.sf(6, 10, 0.3) = 0.010592078, sf(49, 100, 0.5) = 0.5397946.
+        assert!((binomial_upper_tail(7, 10, 0.3) - 0.010592078).abs() < 1e-8);
+        assert!((binomial_upper_tail(50, 100, 0.5) - 0.539794618).abs() < 1e-8);
+        assert_eq!((binomial_upper_tail(0, 5, 0.2), binomial_upper_tail(6, 5, 0.2)), (1.0, 0.0));
+        assert_eq!((binomial_upper_tail(3, 5, 0.0), binomial_upper_tail(3, 5, 1.0)), (0.0, 1.0));
     }
 
     #[test]

@@ -122,7 +122,7 @@ pub fn regions_frame(runs_path: &Path, study: &Study) -> PolarsResult<Option<Dat
         for (b, bx) in prim(&x, &fail, PrimOptions::default()).iter().enumerate() {
             let restricted: Vec<(usize, Bound)> =
                 bx.bounds.iter().copied().enumerate().filter(|(_, (lo, hi))| lo.is_some() || hi.is_some()).collect();
-            let mut push = |param: Option<String>, lo, hi| {
+            let mut push = |param: Option<String>, lo, hi, qp| {
                 o.gain.push(gs.name.clone());
                 o.bx.push(b as u32 + 1);
                 o.param.push(param);
@@ -132,12 +132,14 @@ pub fn regions_frame(runs_path: &Path, study: &Study) -> PolarsResult<Option<Dat
                 o.density.push(bx.density);
                 o.runs.push(bx.runs as u64);
                 o.failures.push(bx.failures as u64);
+                o.lift.push(bx.lift);
+                o.quasi_p.push(qp);
             };
             if restricted.is_empty() {
-                push(None, None, None);
+                push(None, None, None, None);
             }
             for (j, (lo, hi)) in restricted {
-                push(Some(names[j].0.clone()), lo, hi);
+                push(Some(names[j].0.clone()), lo, hi, bx.quasi_p[j]);
             }
         }
     }
@@ -154,6 +156,8 @@ pub fn regions_frame(runs_path: &Path, study: &Study) -> PolarsResult<Option<Dat
             Column::new("density".into(), o.density),
             Column::new("runs_in_box".into(), o.runs),
             Column::new("failures_in_box".into(), o.failures),
+            Column::new("lift".into(), o.lift),
+            Column::new("quasi_p".into(), o.quasi_p),
         ],
     )
     .map(Some)
@@ -191,6 +195,8 @@ struct Rows {
     density: Vec<f64>,
     runs: Vec<u64>,
     failures: Vec<u64>,
+    lift: Vec<f64>,
+    quasi_p: Vec<Option<f64>>,
 }
 
 /// Both analysis tables of the runs table at `runs_path`, by file name:

@@ -556,7 +556,7 @@ fn aggregate(path: &Path, grouping: &Grouping, requirements: &[String]) -> Polar
 }
 
 /// Why the failing runs of each group of `grouping` fail, by the one rule of
-/// [`RunFacts::failure`]: `never_touched`, `lost_contact`, `broke_<metric>`
+/// [`RunFacts::failure`]: `never_touched`, `never_engaged`, `lost_contact`, `broke_<metric>`
 /// per bound (each failing run counted once, in the first that applies, so
 /// with `diverged` they add up to the failing runs), then
 /// `engaged_before_contact` (runs, passing or not, whose force loop latched
@@ -589,7 +589,11 @@ fn failure_columns(path: &Path, grouping: &Grouping, tol: &Tolerance) -> PolarsR
     let column = |name: &str, of: &dyn Fn(&FailureCounts) -> u64| {
         Column::new(name.into(), counts.iter().map(of).collect::<Vec<u64>>())
     };
-    let mut cols = vec![column("never_touched", &|c| c.never_touched), column("lost_contact", &|c| c.lost_contact)];
+    let mut cols = vec![
+        column("never_touched", &|c| c.never_touched),
+        column("never_engaged", &|c| c.never_engaged),
+        column("lost_contact", &|c| c.lost_contact),
+    ];
     for &m in tol.bounds.keys() {
         cols.push(column(&format!("broke_{m}"), &|c| c.broke.get(&m).copied().unwrap_or(0)));
     }

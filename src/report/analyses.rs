@@ -404,6 +404,17 @@ fn box_view(
     })
 }
 
+/// A quasi-p-value as the page prints it: `< 1e-12`, `= 3e-5`, `= 0.04`.
+fn p_value(q: f64) -> String {
+    if q < 1e-12 {
+        "< 1e-12".into()
+    } else if q < 0.001 {
+        format!("= {q:.0e}")
+    } else {
+        format!("= {q:.2}")
+    }
+}
+
 fn boxes(
     df: &DataFrame,
     indices: Option<&DataFrame>,
@@ -421,13 +432,21 @@ fn boxes(
     let bx = ints(df, "box")?;
     let (lo, hi, cov, dens) = (floats(df, "lo")?, floats(df, "hi")?, floats(df, "coverage")?, floats(df, "density")?);
     let (runs_in, fails_in) = (ints(df, "runs_in_box")?, ints(df, "failures_in_box")?);
+    // Tables written before the lift and quasi-p-values existed lack them.
+    let optional = |name: &str| -> Result<Vec<Option<f64>>> {
+        if df.column(name).is_ok() { Ok(floats(df, name)?) } else { Ok(vec![None; df.height()]) }
+    };
+    let (lift, quasi_p) = (optional("lift")?, optional("quasi_p")?);
     let unit = |p: &str| crate::model::PARAMS.iter().find(|s| s.name == p).map_or("", |s| s.unit);
     doc.heading(3, "Failure regions (PRIM)");
     doc.paragraph(
-        "Boxes in the varied parameters that hold most failing runs (patient rule induction: peeling 5 % at a time, \
-         the box with the best balance of coverage and density, pasting; up to three boxes, each among the runs \
-         outside the earlier ones). Coverage: share of all failures inside; density: share of the runs inside that \
-         fail.",
+        "Boxes in the varied parameters that hold most failing runs (patient rule induction: peeling 5 % at a time; \
+         of the boxes holding at most half of the runs, the one with the highest coverage × (density − base rate) \
+         / (1 − base rate); pasting; sides that do not change the density dropped; up to three boxes, each among \
+         the runs outside the earlier ones, each kept only when clearly denser than the rest). Coverage: share of \
+         all failures inside; density: share of the runs inside that fail; lift: density over the base failure \
+         rate; p: the chance that, without this side, a box as large would hold as many failures (quasi-p-value, \
+         as the EMA Workbench gives).",
     );
     for g in &study.gains {
         let rows: Vec<usize> = (0..gain.len()).filter(|&i| gain[i] == g.name).collect();
@@ -446,16 +465,23 @@ fn boxes(
                     let p = param[i].as_deref()?;
                     let u = unit(p);
                     let u = if u.is_empty() || u == "1" { String::new() } else { format!(" {u}") };
-                    Some(match (lo[i], hi[i]) {
+                    let side = match (lo[i], hi[i]) {
                         (Some(l), Some(h)) => format!("{} ≤ {p} ≤ {}{u}", bound(study, p, l), bound(study, p, h)),
                         (Some(l), None) => format!("{p} ≥ {}{u}", bound(study, p, l)),
                         (None, Some(h)) => format!("{p} ≤ {}{u}", bound(study, p, h)),
                         (None, None) => p.to_string(),
+                    };
+                    Some(match quasi_p[i] {
+                        Some(q) => format!("{side} (p {})", p_value(q)),
+                        None => side,
                     })
                 })
                 .collect();
             let (c, d) = (pct(cov[first]), pct(dens[first]));
-            let headline = format!("{c} % of the failures, {d} % of its runs fail");
+            let headline = match lift[first] {
+                Some(l) if !conds.is_empty() => format!("{c} % of the failures, {d} % of its runs fail (lift {l:.1}×)"),
+                _ => format!("{c} % of the failures, {d} % of its runs fail"),
+            };
             let sides: Vec<Sides> = of
                 .iter()
                 .filter_map(|&i| {
@@ -507,8 +533,9 @@ fn boxes(
                         if idle.len() == 1 { "it" } else { "them" }
                     )
                 };
+                let lifted = lift[first].map_or(String::new(), |l| format!("; {l:.1}× the base failure rate"));
                 format!(
-                    "**{}**: {c} % of failures lie where {}; {d} % of runs there fail ({} of {}).{caveat}",
+                    "**{}**: {c} % of failures lie where {}; {d} % of runs there fail ({} of {}{lifted}).{caveat}",
                     g.name,
                     conds.join(" and "),
                     fails_in[first],

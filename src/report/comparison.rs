@@ -40,9 +40,9 @@ pub(crate) struct Overview {
     /// that is the best) and candidate (the best).
     pub pair: (String, String),
     /// Paired (base, candidate) values of the metric, of the points where
-    /// both touched the wall.
+    /// both engaged the force loop.
     pub points: Vec<(f64, f64)>,
-    /// Paired points left out because one of the two never touched.
+    /// Paired points left out because one of the two never engaged.
     pub untouched: usize,
     /// Stiffness bin edges (N/m).
     pub edges: Vec<f64>,
@@ -112,9 +112,9 @@ pub(crate) fn overview(study: &Study, runs: &Runs) -> Option<Overview> {
     let base = if best == 0 { arms.len().min(2) - 1 } else { 0 };
     let col = runs.metric(metric.0);
     let by_point: HashMap<u64, usize> = arms[best].1.iter().map(|&i| (runs.run[i] / g, i)).collect();
-    // A run that never touched has the error F_d itself: such pairs would
-    // flood the scatter, so they are counted instead.
-    let contact = runs.metric(Metric::ContactTime);
+    // A run that never engaged (never touched, or grazed) has the error F_d
+    // itself: such pairs would flood the scatter, so they are counted instead.
+    let contact = runs.metric(Metric::EngageTime);
     let mut untouched = 0;
     let points: Vec<(f64, f64)> = arms[base]
         .1
@@ -278,7 +278,7 @@ pub(crate) fn figure<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, o: &Over
         let mut c = frame(
             &panels[1],
             &if o.untouched > 0 {
-                format!("{m}, paired by sample point ({} where one never touched left out)", o.untouched)
+                format!("{m}, paired by sample point ({} where one never engaged left out)", o.untouched)
             } else {
                 format!("{m}, paired by sample point")
             },

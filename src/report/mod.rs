@@ -537,9 +537,10 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
         }
 
         // Best, median and worst run by steady-state error, re-simulated.
-        // Among the runs that touched the wall: a run that never did is a
-        // flat 0 N line (the verdicts count those).
-        let touched = |i: usize| runs.metric(Metric::ContactTime)[i].is_some();
+        // Among the runs whose force loop engaged: a run that never touched
+        // or only grazed the wall is a flat line near 0 N (the verdicts
+        // count those).
+        let touched = |i: usize| runs.metric(Metric::EngageTime)[i].is_some();
         let mut ranked: Vec<(f64, usize)> = idx
             .iter()
             .filter(|&&i| touched(i))
@@ -573,7 +574,7 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
                         "gain set {}: best, median and worst run by steady-state |error| max{}",
                         g.name,
                         if untouched > 0 {
-                            format!(" (of the {} runs that touched the wall; {untouched} never did)", ranked.len())
+                            format!(" (of the {} runs that engaged; {untouched} never did)", ranked.len())
                         } else {
                             String::new()
                         }
@@ -660,6 +661,14 @@ fn why_columns(summary: &DataFrame, study: &Study) -> Result<Vec<String>> {
     let mut parts: Vec<(String, Vec<u64>)> = vec![
         ("diverged".into(), count("diverged")?),
         ("never touched".into(), count("never_touched")?),
+        // Summaries written before the category existed have no column.
+        (
+            "touched but never engaged".into(),
+            match summary.column("never_engaged") {
+                Ok(_) => count("never_engaged")?,
+                Err(_) => vec![0; summary.height()],
+            },
+        ),
         ("lost contact".into(), count("lost_contact")?),
     ];
     for m in study.tolerance.bounds.keys() {

@@ -262,8 +262,9 @@ impl Verdict {
 }
 
 /// Why the failing runs of a gain set fail, each failing run counted once in
-/// the first category that applies: diverged, never touched the wall, lost
-/// contact, else the bound it breaks worst. Also how many runs (passing or
+/// the first category that applies: diverged, never touched the wall,
+/// touched but never engaged the force loop (a graze), lost contact, else the
+/// bound it breaks worst, else the first requirement it breaks. Also how many runs (passing or
 /// not) engaged the force loop before touching the wall.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct FailureCounts {
@@ -275,6 +276,9 @@ pub struct FailureCounts {
     pub diverged: u64,
     /// Failing runs that never touched the wall.
     pub never_touched: u64,
+    /// Failing runs that touched the wall but whose force loop never latched
+    /// (a graze: the contact never reached the threshold for long enough).
+    pub never_engaged: u64,
     /// Failing runs that lost contact after touching.
     pub lost_contact: u64,
     /// The other failing runs, by the bound each breaks worst.
@@ -294,6 +298,8 @@ pub enum Failure {
     Diverged,
     /// It never touched the wall.
     NeverTouched,
+    /// It touched the wall, but its force loop never latched (a graze).
+    NeverEngaged,
     /// It lost contact after touching (under a `contact_losses` bound).
     LostContact,
     /// It broke this bound worst (largest [`Violation::severity`]).
@@ -312,6 +318,8 @@ pub struct RunFacts {
     pub completed: bool,
     /// It touched the wall.
     pub touched: bool,
+    /// Its force loop latched.
+    pub engaged: bool,
     /// It lost contact after touching.
     pub lost_contact: bool,
     /// Its force loop engaged before it touched the wall.
@@ -352,6 +360,7 @@ impl RunFacts {
     /// Notes the run's engage and first-contact times.
     pub fn times(&mut self, engage: Option<f64>, contact: Option<f64>) {
         self.touched = contact.is_some();
+        self.engaged = engage.is_some();
         self.engaged_before_contact = engage.is_some_and(|e| contact.is_none_or(|c| e < c));
     }
 
@@ -375,6 +384,8 @@ impl RunFacts {
             None
         } else if !self.touched {
             Some(Failure::NeverTouched)
+        } else if !self.engaged {
+            Some(Failure::NeverEngaged)
         } else if self.lost_contact && tol.bounds.contains_key(&Metric::ContactLosses) {
             Some(Failure::LostContact)
         } else if let Some((_, m)) = self.worst {
@@ -403,6 +414,7 @@ impl FailureCounts {
         match failure {
             Failure::Diverged => self.diverged += 1,
             Failure::NeverTouched => self.never_touched += 1,
+            Failure::NeverEngaged => self.never_engaged += 1,
             Failure::LostContact => self.lost_contact += 1,
             Failure::Broke(m) => *self.broke.entry(m).or_insert(0) += 1,
             Failure::BrokeRequirement(i) => {
@@ -412,7 +424,8 @@ impl FailureCounts {
         }
     }
 
-    /// `4436 never touched the wall, 36 lost contact, 42 broke ss_error_max_abs`
+    /// `4316 never touched the wall, 120 touched but never engaged, 42 broke
+    /// ss_error_max_abs`
     /// (empty when nothing fails).
     pub fn describe(&self) -> String {
         let mut parts = Vec::new();
@@ -421,6 +434,9 @@ impl FailureCounts {
         }
         if self.never_touched > 0 {
             parts.push(format!("{} never touched the wall", self.never_touched));
+        }
+        if self.never_engaged > 0 {
+            parts.push(format!("{} touched but never engaged", self.never_engaged));
         }
         if self.lost_contact > 0 {
             parts.push(format!("{} lost contact", self.lost_contact));

@@ -342,6 +342,7 @@ fn the_summary_counts_why_runs_fail_as_check_and_the_report_do() {
     let (runs, passed, diverged) = (u64s("runs"), u64s("passed"), u64s("diverged"));
     let (never, lost, broke) = (u64s("never_touched"), u64s("lost_contact"), u64s("broke_ss_error_max_abs"));
     let (broke_losses, early) = (u64s("broke_contact_losses"), u64s("engaged_before_contact"));
+    let grazed = u64s("never_engaged");
     for (g, gain) in study.gains.iter().enumerate() {
         let mut want = forcesweep::study::tolerance::FailureCounts::default();
         for r in rows.iter().filter(|r| r.gain_set == gain.name) {
@@ -349,12 +350,13 @@ fn the_summary_counts_why_runs_fail_as_check_and_the_report_do() {
         }
         let broke_of = |m| want.broke.get(&m).copied().unwrap_or(0);
         assert_eq!(
-            (runs[g], passed[g], diverged[g], never[g], lost[g], early[g]),
+            (runs[g], passed[g], diverged[g], never[g], grazed[g], lost[g], early[g]),
             (
                 want.runs,
                 want.runs - want.failing,
                 want.diverged,
                 want.never_touched,
+                want.never_engaged,
                 want.lost_contact,
                 want.engaged_before_contact
             ),
@@ -363,8 +365,38 @@ fn the_summary_counts_why_runs_fail_as_check_and_the_report_do() {
         );
         assert_eq!((broke[g], broke_losses[g]), (broke_of(Metric::SsErrorMaxAbs), broke_of(Metric::ContactLosses)));
         // Each failing run is counted once.
-        assert_eq!(diverged[g] + never[g] + lost[g] + broke[g] + broke_losses[g], runs[g] - passed[g], "{}", gain.name);
+        assert_eq!(
+            diverged[g] + never[g] + grazed[g] + lost[g] + broke[g] + broke_losses[g],
+            runs[g] - passed[g],
+            "{}",
+            gain.name
+        );
     }
     assert!(never.iter().sum::<u64>() > 0, "a short link never touches: {never:?}");
     assert!(broke.iter().sum::<u64>() > 0, "the seed gains break the force bound: {broke:?}");
+}
+
+#[test]
+fn a_run_that_touches_but_never_engages_is_a_graze_not_a_broken_bound() {
+    // A contact threshold above any contact force: every run touches the
+    // wall and the force loop never latches, so every failure is a graze,
+    // in the summary, the run's verdict and check's list.
+    let dir = tempfile::tempdir().unwrap();
+    let body = small_study("graze", 6, "lhs")
+        .replace("contact_threshold = 1.0", "contact_threshold = 500.0")
+        .replace("ss_error_max_abs = 0.5", "ss_error_max_abs = 0.5\ncontact_losses = 0");
+    let file = study_file(dir.path(), "graze.toml", &body);
+    let out = run_in(dir.path(), &["run", file.to_str().unwrap(), "--no-report", "--quiet"]);
+    assert!(out.status.success(), "{}", text(&out));
+    let summary = read_parquet(&dir.path().join("results/graze/summary.parquet")).unwrap();
+    let u64s =
+        |name: &str| -> Vec<u64> { summary.column(name).unwrap().u64().unwrap().iter().map(|x| x.unwrap()).collect() };
+    let runs = u64s("runs");
+    assert_eq!(u64s("never_engaged"), runs, "every run grazes");
+    for c in ["never_touched", "lost_contact", "broke_ss_error_max_abs", "broke_contact_losses"] {
+        assert!(u64s(c).iter().all(|&n| n == 0), "{c}: {:?}", u64s(c));
+    }
+    let check = run_in(dir.path(), &["check", file.to_str().unwrap(), "--results", "results/graze"]);
+    assert_eq!(check.status.code(), Some(1), "{}", text(&check));
+    assert!(text(&check).contains("touched but never engaged"), "{}", text(&check));
 }

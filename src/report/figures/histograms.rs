@@ -59,11 +59,11 @@ pub fn histograms<DB: DrawingBackend>(
     root.fill(&WHITE).map_err(e)?;
     let diverged = idx.iter().filter(|&&i| runs.diverged[i]).count();
     let passed = idx.iter().filter(|&&i| runs.pass[i]).count();
-    let (shown, untouched) = touching(runs, idx);
+    let (shown, untouched) = engaging(runs, idx);
     let title = format!(
         "gain set {gain}: {} runs, {passed} pass, {diverged} diverged{}",
         idx.len(),
-        untouched_note(untouched, shown.len())
+        unengaged_note(untouched, shown.len())
     );
     let area = root.titled(&title, (FONT, 26)).map_err(e)?;
     let panels = area.split_evenly((2, 3));
@@ -75,7 +75,7 @@ pub fn histograms<DB: DrawingBackend>(
         &panels[5],
         &[
             "Histograms over the runs of this gain set",
-            "that touched the wall.",
+            "that engaged the force loop.",
             "Red line: the study's tolerance on the metric.",
             "Runs without a value: diverged, never reached",
             "90 % of F_d (rise) or never stayed in the band",

@@ -227,20 +227,21 @@ pub(super) fn message<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: 
     Ok(())
 }
 
-/// The runs of `idx` that touched the wall, and how many did not (their
-/// force errors are `F_d` itself and would flood the figures).
-fn touching(runs: &Runs, idx: &[usize]) -> (Vec<usize>, usize) {
-    let contact = runs.metric(Metric::ContactTime);
-    let shown: Vec<usize> = idx.iter().copied().filter(|&i| contact[i].is_some() || runs.diverged[i]).collect();
-    let untouched = idx.len() - shown.len();
-    (shown, untouched)
+/// The runs of `idx` whose force loop engaged (or that diverged), and how
+/// many did not: a run that never touched the wall, or only grazed it, has
+/// the error `F_d` itself and would flood the figures.
+fn engaging(runs: &Runs, idx: &[usize]) -> (Vec<usize>, usize) {
+    let engage = runs.metric(Metric::EngageTime);
+    let shown: Vec<usize> = idx.iter().copied().filter(|&i| engage[i].is_some() || runs.diverged[i]).collect();
+    let left_out = idx.len() - shown.len();
+    (shown, left_out)
 }
 
-/// `; 4316 never touched the wall (not shown)`, or nothing.
-fn untouched_note(untouched: usize, shown: usize) -> String {
+/// `; 4364 that engaged shown, 4436 that never did left out`, or nothing.
+fn unengaged_note(untouched: usize, shown: usize) -> String {
     if untouched == 0 {
         String::new()
     } else {
-        format!("; {shown} that touched the wall shown, {untouched} that never did left out")
+        format!("; {shown} that engaged the force loop shown, {untouched} that never did left out")
     }
 }

@@ -16,12 +16,12 @@ pub fn scatter<DB: DrawingBackend>(
     let by_stiffness = varies(&runs.stiffness) || !varies(&runs.noise);
     let (xs, xlabel): (&[f64], &str) =
         if by_stiffness { (&runs.stiffness, "wall stiffness (N/m)") } else { (&runs.noise, runs.noise_label) };
-    let (shown, untouched) = touching(runs, idx);
+    let (shown, untouched) = engaging(runs, idx);
     let idx = shown.as_slice();
     let title = format!(
         "gain set {gain}: metrics against {}{}",
         xlabel.split(" (").next().unwrap_or(xlabel),
-        untouched_note(untouched, idx.len())
+        unengaged_note(untouched, idx.len())
     );
     let area = root.titled(&title, (FONT, 26)).map_err(e)?;
     let panels = area.split_evenly((2, 3));
