@@ -75,7 +75,19 @@ fn tables_name_each_factor_and_an_inert_parameter_gets_exactly_zero() {
     let names: Vec<String> = rg.get_column_names().iter().map(|c| c.to_string()).collect();
     assert_eq!(
         names,
-        ["gain_set", "box", "parameter", "lo", "hi", "coverage", "density", "runs_in_box", "failures_in_box"]
+        [
+            "gain_set",
+            "box",
+            "parameter",
+            "lo",
+            "hi",
+            "coverage",
+            "density",
+            "runs_in_box",
+            "failures_in_box",
+            "lift",
+            "quasi_p"
+        ]
     );
     // `analyze` recomputes the same tables from the runs table alone.
     let before =
