@@ -710,33 +710,126 @@ pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame>
     Ok(df)
 }
 
-/// Writes a recorded time series to Parquet: `t`, `theta1`, `d2`, `theta3`,
-/// their rates `*_dot`, references `*_ref`, `f_n`, `fhat_x` (the raw
-/// reading), `engaged`, then the requirements' signals at the sample: `fhat`
-/// (N, the filtered reading `−f̄_x`), `pen` (mm), `v` (mm/s), `u1 … u3`.
+/// The file formats a trace is written in, named by the file's extension.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TraceFormat {
+    /// `.parquet`.
+    Parquet,
+    /// `.csv`: a header line, then one line per sample, every number at
+    /// full precision (it reads back to the same bits).
+    Csv,
+}
+
+impl TraceFormat {
+    /// The format `path`'s extension names (case-insensitive), if any.
+    pub fn of(path: &Path) -> Option<TraceFormat> {
+        let ext = path.extension()?.to_str()?.to_ascii_lowercase();
+        match ext.as_str() {
+            "parquet" => Some(TraceFormat::Parquet),
+            "csv" => Some(TraceFormat::Csv),
+            _ => None,
+        }
+    }
+}
+
+/// The trace's columns, in order.
+pub const TRACE_COLUMNS: [&str; 19] = [
+    "t",
+    "theta1",
+    "d2",
+    "theta3",
+    "theta1_dot",
+    "d2_dot",
+    "theta3_dot",
+    "theta1_ref",
+    "d2_ref",
+    "theta3_ref",
+    "f_n",
+    "fhat_x",
+    "engaged",
+    "fhat",
+    "pen",
+    "v",
+    "u1",
+    "u2",
+    "u3",
+];
+
+/// One sample's values in [`TRACE_COLUMNS`] order (`engaged` as 1 or 0).
+fn trace_values(r: &TraceRow) -> [f64; 19] {
+    [
+        r.t,
+        r.q[0],
+        r.q[1],
+        r.q[2],
+        r.qd[0],
+        r.qd[1],
+        r.qd[2],
+        r.q_ref[0],
+        r.q_ref[1],
+        r.q_ref[2],
+        r.f_n,
+        r.fhat_x,
+        f64::from(u8::from(r.engaged)),
+        r.fhat,
+        r.pen * 1e3,
+        r.v * 1e3,
+        r.u[0],
+        r.u[1],
+        r.u[2],
+    ]
+}
+
+/// Writes a recorded time series in the format `path`'s extension names
+/// ([`TraceFormat`]; the caller has checked it), via a temporary file and a
+/// rename: `t`, `theta1`, `d2`, `theta3`, their rates `*_dot`, references
+/// `*_ref`, `f_n`, `fhat_x` (the raw reading), `engaged`, then the
+/// requirements' signals at the sample: `fhat` (N, the filtered reading
+/// `−f̄_x`), `pen` (mm), `v` (mm/s), `u1 … u3`.
 pub fn write_trace(rows: &[TraceRow], path: &Path) -> PolarsResult<()> {
-    let f = |g: &dyn Fn(&TraceRow) -> f64| rows.iter().map(g).collect::<Vec<f64>>();
-    let names = ["theta1", "d2", "theta3"];
-    let mut cols = vec![Column::new("t".into(), f(&|r| r.t))];
-    for (i, n) in names.iter().enumerate() {
-        cols.push(Column::new((*n).into(), f(&|r| r.q[i])));
+    match TraceFormat::of(path) {
+        Some(TraceFormat::Csv) => write_trace_csv(rows, path),
+        _ => write_trace_parquet(rows, path),
     }
-    for (i, n) in names.iter().enumerate() {
-        cols.push(Column::new(format!("{n}_dot").as_str().into(), f(&|r| r.qd[i])));
-    }
-    for (i, n) in names.iter().enumerate() {
-        cols.push(Column::new(format!("{n}_ref").as_str().into(), f(&|r| r.q_ref[i])));
-    }
-    cols.push(Column::new("f_n".into(), f(&|r| r.f_n)));
-    cols.push(Column::new("fhat_x".into(), f(&|r| r.fhat_x)));
-    cols.push(Column::new("engaged".into(), rows.iter().map(|r| r.engaged).collect::<Vec<bool>>()));
-    // What the requirements read besides these (REQUIREMENTS.md's signals).
-    cols.push(Column::new("fhat".into(), f(&|r| r.fhat)));
-    cols.push(Column::new("pen".into(), f(&|r| r.pen * 1e3)));
-    cols.push(Column::new("v".into(), f(&|r| r.v * 1e3)));
-    for i in 0..3 {
-        cols.push(Column::new(format!("u{}", i + 1).as_str().into(), f(&|r| r.u[i])));
-    }
+}
+
+fn write_trace_csv(rows: &[TraceRow], path: &Path) -> PolarsResult<()> {
+    use std::io::Write as _;
+    let tmp = temp_path(path);
+    let result = (|| -> std::io::Result<()> {
+        let mut w = std::io::BufWriter::new(File::create(&tmp)?);
+        writeln!(w, "{}", TRACE_COLUMNS.join(","))?;
+        for r in rows {
+            let v = trace_values(r);
+            let line: Vec<String> = v
+                .iter()
+                .enumerate()
+                .map(|(i, x)| if TRACE_COLUMNS[i] == "engaged" { (*x != 0.0).to_string() } else { format!("{x:?}") })
+                .collect();
+            writeln!(w, "{}", line.join(","))?;
+        }
+        w.into_inner().map_err(|e| e.into_error())?.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    result.map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        at_path(path, e.into())
+    })
+}
+
+fn write_trace_parquet(rows: &[TraceRow], path: &Path) -> PolarsResult<()> {
+    let values: Vec<[f64; 19]> = rows.iter().map(trace_values).collect();
+    let cols: Vec<Column> = TRACE_COLUMNS
+        .iter()
+        .enumerate()
+        .map(|(i, name)| {
+            if *name == "engaged" {
+                Column::new((*name).into(), rows.iter().map(|r| r.engaged).collect::<Vec<bool>>())
+            } else {
+                Column::new((*name).into(), values.iter().map(|v| v[i]).collect::<Vec<f64>>())
+            }
+        })
+        .collect();
     let mut df = DataFrame::new(rows.len(), cols)?;
     write_parquet(&mut df, path)
 }

@@ -619,7 +619,7 @@ pub fn verify_complete_except(dir: &Path, derived: &[&str]) -> Result<Manifest> 
 pub enum OutputKind {
     /// A JUnit XML report (`check --junit`).
     Junit,
-    /// A time-series Parquet file (`--trace`).
+    /// A trace (`--trace`): Parquet or CSV, as its extension says.
     Trace,
 }
 
@@ -629,6 +629,12 @@ pub enum OutputKind {
 /// a trace Parquet file); anything else that exists (a TOML file, a
 /// document) only with `force`.
 pub fn check_output_file(path: &Path, flag: &str, kind: OutputKind, force: bool, study: Option<&Path>) -> Result<()> {
+    if kind == OutputKind::Trace && super::TraceFormat::of(path).is_none() {
+        return Err(refused(format!(
+            "{flag} {}: the extension names the trace's format: .parquet or .csv",
+            path.display()
+        )));
+    }
     refuse_inside_results(path, flag)?;
     let meta = std::fs::symlink_metadata(path);
     if let Some(s) = study
@@ -658,7 +664,10 @@ pub fn check_output_file(path: &Path, flag: &str, kind: OutputKind, force: bool,
                 text.trim_start().starts_with("<?xml") && text.contains("<testsuites name=\"forcesweep\"")
             }
             OutputKind::Trace => {
-                head.starts_with(b"PAR1") && head.windows(6).any(|w| w == b"fhat_x") && head.ends_with(b"PAR1")
+                let parquet =
+                    head.starts_with(b"PAR1") && head.windows(6).any(|w| w == b"fhat_x") && head.ends_with(b"PAR1");
+                let header = format!("{}\n", super::TRACE_COLUMNS.join(","));
+                parquet || head.starts_with(header.as_bytes())
             }
         }
     };

@@ -119,6 +119,34 @@ fn simulate_prints_named_metrics_and_writes_a_trace() {
     for c in ["t", "theta1", "d2", "theta3", "theta1_dot", "theta1_ref", "f_n", "fhat_x", "engaged"] {
         assert!(names.iter().any(|n| n == c), "{c} not in {names:?}");
     }
+    // The same run as CSV: the same values, bit for bit, and its own CSV it
+    // replaces; an extension that names no format is refused before the run.
+    for _ in 0..2 {
+        let csv = run_in(dir.path(), &["simulate", "--wall-stiffness", "30000", "--duration", "2", "--trace", "t.csv"]);
+        assert!(csv.status.success(), "{}", text(&csv));
+    }
+    let body = std::fs::read_to_string(dir.path().join("t.csv")).unwrap();
+    let mut lines = body.lines();
+    assert_eq!(lines.next().unwrap().split(',').collect::<Vec<_>>(), forcesweep::output::TRACE_COLUMNS);
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), df.height());
+    for (j, name) in forcesweep::output::TRACE_COLUMNS.iter().enumerate() {
+        let col = df.column(name).unwrap();
+        for (i, row) in rows.iter().enumerate() {
+            let want = match col.dtype() {
+                polars::prelude::DataType::Boolean => col.bool().unwrap().get(i).unwrap().to_string(),
+                _ => format!("{:?}", col.f64().unwrap().get(i).unwrap()),
+            };
+            assert_eq!(row[j], want, "{name} at sample {i}");
+            if *name != "engaged" {
+                assert_eq!(row[j].parse::<f64>().unwrap().to_bits(), col.f64().unwrap().get(i).unwrap().to_bits());
+            }
+        }
+    }
+    let other = run_in(dir.path(), &["simulate", "--duration", "2", "--trace", "t.txt"]);
+    assert_eq!(other.status.code(), Some(2), "{}", text(&other));
+    assert!(text(&other).contains("--trace t.txt: the extension names the trace's format: .parquet or .csv"));
+    assert!(!dir.path().join("t.txt").exists());
     let bad = run_in(dir.path(), &["simulate", "--m2", "-3"]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(text(&bad).contains("--m2"), "{}", text(&bad));

@@ -88,7 +88,10 @@ fn outputs_never_replace_a_file_the_tool_did_not_write() {
     );
     // Traces: never over a TOML or a document; over its own trace, yes.
     refused(&run_in(d, &["rerun", "r", "--run", "1", "--trace", "s.toml"]), &["--trace", "s.toml"]);
-    refused(&run_in(d, &["simulate", "--duration", "3", "--trace", "notes.xml"]), &["--trace", "--force"]);
+    refused(&run_in(d, &["simulate", "--duration", "3", "--trace", "notes.xml"]), &["--trace", ".parquet or .csv"]);
+    std::fs::write(d.join("notes.csv"), "my,notes").unwrap();
+    refused(&run_in(d, &["simulate", "--duration", "3", "--trace", "notes.csv"]), &["--trace", "--force"]);
+    assert_eq!(std::fs::read_to_string(d.join("notes.csv")).unwrap(), "my,notes");
     assert!(run_in(d, &["simulate", "--duration", "3", "--trace", "t.parquet"]).status.success());
     assert!(run_in(d, &["simulate", "--duration", "3", "--trace", "t.parquet"]).status.success());
     assert!(run_in(d, &["rerun", "r", "--run", "1", "--trace", "t.parquet"]).status.success());
