@@ -174,7 +174,7 @@ impl Runs {
 
 /// A re-simulated run shown in the report.
 pub(crate) struct Shown {
-    pub label: &'static str,
+    pub label: String,
     /// What identifies it in its caption (`run 12`).
     pub tag: String,
     pub run: u64,
@@ -536,48 +536,36 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
             ));
         }
 
-        // Best, median and worst run by steady-state error, re-simulated.
-        // Among the runs whose force loop engaged: a run that never touched
-        // or only grazed the wall is a flat line near 0 N (the verdicts
-        // count those).
-        let touched = |i: usize| runs.metric(Metric::EngageTime)[i].is_some();
-        let mut ranked: Vec<(f64, usize)> = idx
-            .iter()
-            .filter(|&&i| touched(i))
-            .filter_map(|&i| runs.metric(Metric::SsErrorMaxAbs)[i].map(|v| (v, i)))
-            .collect();
-        let untouched = idx.iter().filter(|&&i| !touched(i)).count();
-        ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        if !ranked.is_empty() {
-            let picks = [("best", 0), ("median", ranked.len() / 2), ("worst", ranked.len() - 1)];
+        // Traces by how runs end: the best and median passing run by
+        // steady-state error, then the worst run of each failure category
+        // the gain set has (a run that never touched is a flat line: the
+        // verdicts count those), re-simulated and checked against its row.
+        let picks = trace_picks(&study, &runs, &idx);
+        if !picks.is_empty() {
             let mut shown = Vec::new();
-            for (label, at) in picks {
-                let (value, i) = ranked[at];
+            for (label, i) in picks {
                 let run = runs.run[i];
                 let mut trace = Vec::new();
                 let row = run_one(&study, &plan, run, Some(&mut trace));
                 let stored = runs.outcome(i);
                 row.outcome.rerun_matches(&stored).map_err(|d| ReportError::mismatch(run, d))?;
+                let value = runs.metric(Metric::SsErrorMaxAbs)[i].unwrap_or(f64::NAN);
                 shown.push(Shown { label, tag: format!("run {run}"), run, value, trace });
             }
             let scen: Vec<_> = shown.iter().map(|sh| plan.scenario(sh.run / study.gains.len() as u64)).collect();
+            let height = 130 + 340 * shown.len() as u32;
             figs.push((
-                "Best, median and worst run".to_string(),
+                "Runs by how they end".to_string(),
                 both!(
                     tmp,
                     format!("{s}-traces"),
-                    (1500, 1150),
+                    (1500, height),
                     figures::traces,
                     &shown,
                     &scen,
                     &format!(
-                        "gain set {}: best, median and worst run by steady-state |error| max{}",
-                        g.name,
-                        if untouched > 0 {
-                            format!(" (of the {} runs that engaged; {untouched} never did)", ranked.len())
-                        } else {
-                            String::new()
-                        }
+                        "gain set {}: best and median passing run, and the worst run of each way it fails",
+                        g.name
                     ),
                     &figures::TraceContext::of(&study)
                 ),
@@ -589,6 +577,58 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
         }
     }
     Ok(doc)
+}
+
+/// The runs a gain set's trace figure shows, of its runs `idx`: the best
+/// and median passing run by steady-state |error| max, then, in the order
+/// of [`crate::study::tolerance::Failure`], the worst run of each failure
+/// category it has: the first that diverged, the graze that pressed
+/// hardest, the run that lost contact most often, the run furthest past
+/// each bound (by |value| / bound), the run furthest below each
+/// requirement. A run that never touched the wall is not drawn (a flat
+/// line); the verdicts count them.
+fn trace_picks(study: &Study, runs: &Runs, idx: &[usize]) -> Vec<(String, usize)> {
+    use crate::study::tolerance::{Failure, RunFacts};
+    let tol = &study.tolerance;
+    let ss = runs.metric(Metric::SsErrorMaxAbs);
+    let mut passing: Vec<(f64, usize)> =
+        idx.iter().filter(|&&i| runs.pass[i]).filter_map(|&i| ss[i].map(|v| (v, i))).collect();
+    passing.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let mut picks = Vec::new();
+    if let Some(&(_, best)) = passing.first() {
+        picks.push(("best passing".to_string(), best));
+    }
+    if passing.len() > 2 {
+        picks.push(("median passing".to_string(), passing[passing.len() / 2].1));
+    }
+    // Per category: (order, label) → (how bad, run); the first run wins a tie.
+    let mut worst: std::collections::BTreeMap<(usize, String), (f64, usize)> = std::collections::BTreeMap::new();
+    let peak = runs.metric(Metric::PeakForce);
+    let losses = runs.metric(Metric::ContactLosses);
+    for &i in idx.iter().filter(|&&i| !runs.pass[i]) {
+        let outcome = runs.outcome(i);
+        let facts = RunFacts::of(tol, &outcome);
+        let (key, bad) = match facts.failure(tol) {
+            None | Some(Failure::NeverTouched) => continue,
+            Some(Failure::Diverged) => ((0, "diverged".to_string()), 0.0),
+            Some(Failure::NeverEngaged) => ((1, "grazed, never engaged".to_string()), peak[i].unwrap_or(0.0)),
+            Some(Failure::LostContact) => ((2, "lost contact".to_string()), losses[i].unwrap_or(0.0)),
+            Some(Failure::Broke(m)) => {
+                let order = 3 + tol.bounds.keys().position(|k| *k == m).unwrap_or(0);
+                ((order, format!("worst {m}")), facts.worst.map_or(0.0, |w| w.0))
+            }
+            Some(Failure::BrokeRequirement(k)) => {
+                let name = &tol.requirements.list()[k].name;
+                ((3 + tol.bounds.len() + k, format!("worst {name}")), -outcome.requirements[k])
+            }
+        };
+        let e = worst.entry(key).or_insert((bad, i));
+        if bad > e.0 {
+            *e = (bad, i);
+        }
+    }
+    picks.extend(worst.into_iter().map(|((_, label), (_, i))| (label, i)));
+    picks
 }
 
 /// Per summary row, why its failing runs fail (`12 never touched, 3 broke

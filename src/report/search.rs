@@ -118,7 +118,7 @@ pub(super) fn section(
                 Method::Random => "random worst",
             };
             shown.push(Shown {
-                label,
+                label: label.to_string(),
                 tag: format!("eval. {}", r.evaluation + 1),
                 run: r.evaluation,
                 value: r.outcome.metrics.ss_error_max_abs.unwrap_or(f64::NAN),

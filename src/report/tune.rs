@@ -67,7 +67,7 @@ fn certificate(dir: &Path, out: &Path, doc: &mut Doc) -> Result<()> {
     let mut trace = Vec::new();
     let o = simulate_scenario(&sc, &tuned, stream(seed, NOISE_STREAM), Some(&mut trace));
     let shown = vec![Shown {
-        label: "worst point",
+        label: "worst point".to_string(),
         tag: format!("margin {}", crate::analysis::sig3(j["worst"]["margin"].as_f64().unwrap_or(f64::NAN))),
         run: 0,
         value: o.metrics.ss_error_max_abs.unwrap_or(f64::NAN),

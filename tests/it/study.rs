@@ -386,8 +386,13 @@ fn a_run_that_touches_but_never_engages_is_a_graze_not_a_broken_bound() {
         .replace("contact_threshold = 1.0", "contact_threshold = 500.0")
         .replace("ss_error_max_abs = 0.5", "ss_error_max_abs = 0.5\ncontact_losses = 0");
     let file = study_file(dir.path(), "graze.toml", &body);
-    let out = run_in(dir.path(), &["run", file.to_str().unwrap(), "--no-report", "--quiet"]);
+    let out = run_in(dir.path(), &["run", file.to_str().unwrap(), "--quiet"]);
     assert!(out.status.success(), "{}", text(&out));
+    // The trace figure shows the graze that pressed hardest, and no passing
+    // run (there is none).
+    let svg = std::fs::read_to_string(dir.path().join("report/graze/seed-traces.svg")).unwrap();
+    assert!(svg.contains("grazed, never engaged: run"), "no graze in the traces");
+    assert!(!svg.contains("passing: run"));
     let summary = read_parquet(&dir.path().join("results/graze/summary.parquet")).unwrap();
     let u64s =
         |name: &str| -> Vec<u64> { summary.column(name).unwrap().u64().unwrap().iter().map(|x| x.unwrap()).collect() };

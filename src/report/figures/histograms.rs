@@ -66,6 +66,9 @@ pub fn histograms<DB: DrawingBackend>(
         unengaged_note(untouched, shown.len())
     );
     let area = root.titled(&title, (FONT, 26)).map_err(e)?;
+    if shown.is_empty() {
+        return message(&area, "no run engaged", "No run of this gain set engaged the force loop: nothing to plot.");
+    }
     let panels = area.split_evenly((2, 3));
     for (p, (m, label)) in panels.iter().zip(PLOTTED) {
         let (v, missing) = values_of(runs, &shown, m);

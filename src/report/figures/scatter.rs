@@ -24,6 +24,9 @@ pub fn scatter<DB: DrawingBackend>(
         unengaged_note(untouched, idx.len())
     );
     let area = root.titled(&title, (FONT, 26)).map_err(e)?;
+    if idx.is_empty() {
+        return message(&area, "no run engaged", "No run of this gain set engaged the force loop: nothing to plot.");
+    }
     let panels = area.split_evenly((2, 3));
     let (xlo, xhi) = span(idx.iter().map(|&i| xs[i]), None);
     let (nlo, nhi) = {

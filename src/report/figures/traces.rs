@@ -58,7 +58,7 @@ fn sig5(x: f64) -> String {
     if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s }
 }
 
-/// Force and joint-error traces of the best, median and worst runs.
+/// Force and joint-error traces of re-simulated runs, one row each.
 pub fn traces<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     shown: &[Shown],
