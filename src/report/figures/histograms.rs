@@ -14,15 +14,22 @@ fn hist_panel<DB: DrawingBackend>(
     if values.is_empty() {
         return message(area, label, &format!("no values ({missing} runs without one)"));
     }
-    let (lo, hi) = span(values.iter().copied(), bound);
+    let ((lo, hi), outside) = robust_span(values, bound);
     let bins = ((values.len() as f64).sqrt() as usize).clamp(10, 40);
     let w = (hi - lo) / bins as f64;
     let mut counts = vec![0u32; bins];
-    for v in values {
+    for v in values.iter().filter(|v| (lo..=hi).contains(*v)) {
         counts[(((v - lo) / w) as usize).min(bins - 1)] += 1;
     }
     let top = *counts.iter().max().unwrap_or(&1) as f64 * 1.12;
-    let caption = if missing > 0 { format!("{label}  ({missing} {missing_what})") } else { label.to_string() };
+    let mut notes = Vec::new();
+    if missing > 0 {
+        notes.push(format!("{missing} {missing_what}"));
+    }
+    if outside > 0 {
+        notes.push(format!("{outside} beyond the axis"));
+    }
+    let caption = if notes.is_empty() { label.to_string() } else { format!("{label}  ({})", notes.join("; ")) };
     let mut chart = frame(area, &caption, false, true, axis(lo, hi, label), axis(0.0, top, "runs"))?;
     chart
         .draw_series(counts.iter().enumerate().map(|(i, &c)| {

@@ -91,6 +91,33 @@ pub(super) fn span(values: impl Iterator<Item = f64>, extra: Option<f64>) -> (f6
     (lo - pad, hi + pad)
 }
 
+/// An axis range that shows the data rather than its outliers: the span of
+/// `values` and `bound`, cut to `[q1 − ½ r, max(q99 + ½ r, 3 · bound)]`
+/// where `q1`, `q99` are the 1st and 99th percentiles and `r = q99 − q1`
+/// (never cut inside `bound`), with how many values fall outside it (the
+/// figure says so). A run whose rise time is 3 s where nearly all take
+/// 0.2 s no longer squashes the rest into one bin.
+pub(super) fn robust_span(values: &[f64], bound: Option<f64>) -> ((f64, f64), usize) {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.len() < 20 {
+        return (span(values.iter().copied(), bound), 0);
+    }
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| crate::analysis::stats::quantile_sorted(&v, p).expect("values");
+    let (q1, q99) = (q(0.01), q(0.99));
+    let r = q99 - q1;
+    let mut lo_cap = q1 - 0.5 * r;
+    let mut hi_cap = (q99 + 0.5 * r).max(bound.map_or(f64::NEG_INFINITY, |b| 3.0 * b));
+    if let Some(b) = bound {
+        lo_cap = lo_cap.min(b);
+        hi_cap = hi_cap.max(b);
+    }
+    let (min, max) = (v[0], v[v.len() - 1]);
+    let (lo, hi) = span([min.max(lo_cap), max.min(hi_cap)].into_iter(), bound);
+    let outside = v.iter().filter(|&&x| x < lo || x > hi).count();
+    ((lo, hi), outside)
+}
+
 /// One axis of a chart: its range and its label (with unit).
 pub(super) struct Axis<'a> {
     lo: f64,
@@ -140,12 +167,12 @@ pub(super) fn frame<'a, DB: DrawingBackend>(
     Ok(c)
 }
 
-/// Colour of a noise level `f ∈ [0, 1]`: blue (low) to red (high).
-fn noise_colour(f: f64) -> HSLColor {
-    HSLColor(0.66 * (1.0 - f.clamp(0.0, 1.0)), 0.85, 0.45)
+/// Colour of a noise level `f ∈ [0, 1]`: viridis, dark violet (low) to
+/// yellow (high), ordered in lightness (a rainbow is not).
+fn noise_colour(f: f64) -> RGBColor {
+    viridis(f)
 }
 
-/// Colour of a goodness `f ∈ [0, 1]`: red (0) to green (1).
 /// Viridis (matplotlib's perceptually uniform map) at `f ∈ [0, 1]`, by
 /// linear interpolation between nine of its colours: dark violet at 0,
 /// yellow at 1, readable in grey and by colour-blind eyes.
@@ -243,5 +270,28 @@ fn unengaged_note(untouched: usize, shown: usize) -> String {
         String::new()
     } else {
         format!("; {shown} that engaged the force loop shown, {untouched} that never did left out")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::robust_span;
+
+    #[test]
+    fn an_axis_shows_the_data_not_its_outliers_and_counts_what_it_leaves_out() {
+        // Rise times: nearly all under 0.2 s, three runs at 3 s.
+        let mut v: Vec<f64> = (0..1000).map(|i| 0.01 + 0.19 * i as f64 / 999.0).collect();
+        v.extend([3.0, 3.0, 3.0]);
+        let ((lo, hi), out) = robust_span(&v, None);
+        assert!(lo < 0.01 && hi < 0.35, "({lo}, {hi})");
+        assert_eq!(out, 3);
+        // A bound is always on the axis, and up to three times it is kept.
+        let ((_, hi), out) = robust_span(&v, Some(0.5));
+        assert!(hi >= 1.5 && hi < 3.0 && out == 3, "{hi} {out}");
+        let ((_, hi), out) = robust_span(&v[..1000], Some(0.5));
+        assert!(hi >= 0.5 && out == 0, "{hi}");
+        // Few values: their whole span.
+        let ((lo, hi), out) = robust_span(&[1.0, 100.0], None);
+        assert!(lo < 1.0 && hi > 100.0 && out == 0);
     }
 }

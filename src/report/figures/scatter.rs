@@ -36,8 +36,8 @@ pub fn scatter<DB: DrawingBackend>(
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
         (a, if b > a { b } else { a + 1.0 })
     };
-    // Failing runs: black crosses on the noise colours, red on plain dots.
-    let cross = if by_stiffness { BLACK } else { RED };
+    // Failing runs: red crosses, on the noise colours or on plain dots.
+    let cross = RED;
     let shade = |i: usize| {
         if by_stiffness { noise_colour((runs.noise[i] - nlo) / (nhi - nlo)) } else { noise_colour(0.0) }
     };
@@ -49,8 +49,10 @@ pub fn scatter<DB: DrawingBackend>(
             continue;
         }
         let bound = bounds.get(&m).copied();
-        let (ylo, yhi) = span(pts.iter().map(|x| x.1), bound);
-        let mut chart = frame(p, label, false, true, axis(xlo, xhi, xlabel), axis(ylo, yhi, label))?;
+        let ((ylo, yhi), outside) = robust_span(&pts.iter().map(|x| x.1).collect::<Vec<_>>(), bound);
+        let pts: Vec<(usize, f64)> = pts.into_iter().filter(|(_, v)| (ylo..=yhi).contains(v)).collect();
+        let caption = if outside > 0 { format!("{label}  ({outside} beyond the axis)") } else { label.to_string() };
+        let mut chart = frame(p, &caption, false, true, axis(xlo, xhi, xlabel), axis(ylo, yhi, label))?;
         chart.draw_series(pts.iter().map(|&(i, v)| Circle::new((xs[i], v), 3, shade(i).filled()))).map_err(e)?;
         chart
             .draw_series(
@@ -98,7 +100,7 @@ pub fn scatter<DB: DrawingBackend>(
         Rectangle::new([(x0, 0.35), (x0 + (nhi - nlo) / steps as f64, 1.0)], noise_colour(f).filled())
     }))
     .map_err(e)?;
-    bar.draw_series([Cross::new((nlo + 0.05 * (nhi - nlo), 0.15), 5, BLACK.stroke_width(2))]).map_err(e)?;
+    bar.draw_series([Cross::new((nlo + 0.05 * (nhi - nlo), 0.15), 5, cross.stroke_width(2))]).map_err(e)?;
     bar.draw_series([Text::new(
         "run fails the tolerance;  red line: tolerance",
         (nlo + 0.1 * (nhi - nlo), 0.2),
