@@ -287,7 +287,7 @@ mod tests {
         assert_eq!(out, 3);
         // A bound is always on the axis, and up to three times it is kept.
         let ((_, hi), out) = robust_span(&v, Some(0.5));
-        assert!(hi >= 1.5 && hi < 3.0 && out == 3, "{hi} {out}");
+        assert!((1.5..3.0).contains(&hi) && out == 3, "{hi} {out}");
         let ((_, hi), out) = robust_span(&v[..1000], Some(0.5));
         assert!(hi >= 0.5 && out == 0, "{hi}");
         // Few values: their whole span.
