@@ -36,12 +36,15 @@ pub enum Block {
         /// Body rows, each as long as `head`.
         rows: Vec<Vec<String>>,
     },
-    /// A figure: the PNG shown, linked to its SVG.
+    /// A figure: the PNG shown, linked to its SVG when there is one.
     Figure {
         /// PNG file name, relative to the page.
         png: String,
         /// What it shows.
         alt: String,
+        /// Whether the SVG beside it is linked (a figure of many thousand
+        /// points is drawn as PNG only: its SVG would weigh megabytes).
+        vector: bool,
     },
     /// Preformatted text (a command, a study file) in a `lang` code block.
     Pre {
@@ -93,7 +96,17 @@ impl Doc {
 
     /// Appends a figure.
     pub fn figure(&mut self, png: impl Into<String>, alt: impl Into<String>) {
-        self.blocks.push(Block::Figure { png: png.into(), alt: alt.into() });
+        self.blocks.push(Block::Figure { png: png.into(), alt: alt.into(), vector: true });
+    }
+
+    /// Links no SVG that is not in the page's folder `dir`.
+    pub fn unlink_missing_vectors(&mut self, dir: &std::path::Path) {
+        for b in &mut self.blocks {
+            if let Block::Figure { png, vector, .. } = b {
+                let svg = png.strip_suffix(".png").map(|s| format!("{s}.svg"));
+                *vector = svg.is_some_and(|f| dir.join(f).is_file());
+            }
+        }
     }
 
     /// Appends preformatted text.
@@ -174,15 +187,14 @@ impl Doc {
                     }
                     out.push_str("</table></div>\n");
                 }
-                Block::Figure { png, alt } => {
+                Block::Figure { png, alt, vector } => {
                     let svg = png.strip_suffix(".png").map_or_else(|| png.clone(), |s| format!("{s}.svg"));
-                    let _ = writeln!(
-                        out,
-                        "<figure><a href=\"{}\"><img src=\"{}\" alt=\"{}\"></a></figure>",
-                        escape(&svg),
-                        escape(png),
-                        escape(alt)
-                    );
+                    let img = format!("<img src=\"{}\" alt=\"{}\">", escape(png), escape(alt));
+                    if *vector {
+                        let _ = writeln!(out, "<figure><a href=\"{}\">{img}</a></figure>", escape(&svg));
+                    } else {
+                        let _ = writeln!(out, "<figure>{img}</figure>");
+                    }
                 }
                 Block::Pre { text, .. } => {
                     let _ = writeln!(out, "<pre>{}</pre>", escape(text));
@@ -228,7 +240,7 @@ impl Doc {
                     }
                     out.push('\n');
                 }
-                Block::Figure { png, alt } => {
+                Block::Figure { png, alt, .. } => {
                     let _ = writeln!(out, "![{alt}]({png})\n");
                 }
                 Block::Pre { text, lang } => {
@@ -321,6 +333,20 @@ mod tests {
     fn marks_become_tags_and_everything_else_is_escaped() {
         assert_eq!(inline_html("a `<b>` **x `y`** & z"), "a <code>&lt;b&gt;</code> <b>x <code>y</code></b> &amp; z");
         assert_eq!(inline_html("|e| ≤ 0.5, unpaired ` mark"), "|e| ≤ 0.5, unpaired ` mark");
+    }
+
+    #[test]
+    fn a_figure_links_its_svg_only_when_the_folder_has_it() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("light.svg"), "<svg></svg>").unwrap();
+        let mut d = Doc::new("t", "t");
+        d.figure("light.png", "kept");
+        d.figure("heavy.png", "png only");
+        d.unlink_missing_vectors(dir.path());
+        let html = d.html();
+        assert!(html.contains("<a href=\"light.svg\"><img src=\"light.png\""), "{html}");
+        assert!(html.contains("<figure><img src=\"heavy.png\" alt=\"png only\"></figure>"), "{html}");
+        assert!(!html.contains("heavy.svg"));
     }
 
     #[test]

@@ -206,9 +206,17 @@ macro_rules! both {
             $draw(&root, $($arg),*).map_err(|e| ReportError::Draw(format!("{}: {e}", svg.display())))?;
             root.present().map_err(|e| ReportError::Draw(format!("{}: {e:?}", svg.display())))?;
         }
+        // A figure of many thousand points is a PNG only (the page then
+        // links no SVG): its SVG would weigh megabytes.
+        if std::fs::metadata(&svg).is_ok_and(|m| m.len() > $crate::report::MAX_SVG_BYTES) {
+            std::fs::remove_file(&svg).map_err(|e| ReportError::Draw(format!("{}: {e}", svg.display())))?;
+        }
         format!("{}.png", $stem)
     }};
 }
+
+/// The largest SVG a report keeps beside its PNG (bytes).
+pub(crate) const MAX_SVG_BYTES: u64 = 400_000;
 
 mod analyses;
 mod doc;
@@ -242,6 +250,7 @@ fn finish_pages(results_dir: &Path, tmp: &Path, mut doc: Doc) -> Result<()> {
     let resolved = std::fs::read_to_string(&study_path).map_err(io_at(&study_path))?;
     doc.heading(2, "Study parameters");
     doc.pre(resolved, "toml");
+    doc.unlink_missing_vectors(tmp);
     for (file, text) in [("index.html", doc.html()), ("report.md", doc.markdown())] {
         let path = tmp.join(file);
         std::fs::write(&path, text).map_err(io_at(&path))?;
