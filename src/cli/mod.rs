@@ -298,6 +298,10 @@ pub struct SimulateArgs {
     pub force: bool,
     /// Requirement formulas to evaluate on the run (`--requirement`).
     pub requirements: Vec<String>,
+    /// Why a parameter, design, law or gain flag was refused (`--design foo:
+    /// not a design; …`): said as every other bad input is, one line and
+    /// exit 2, before the run.
+    pub refusal: Option<String>,
 }
 
 fn flag(name: &str) -> String {
@@ -386,9 +390,31 @@ impl Args for SimulateArgs {
 
 impl FromArgMatches for SimulateArgs {
     fn from_arg_matches(m: &ArgMatches) -> Result<Self, clap::Error> {
-        let bad = |name: &str, v: &str, why: &str| {
-            clap::Error::raw(clap::error::ErrorKind::ValueValidation, format!("--{} {v}: {why}\n", flag(name)))
+        let seed = *m.get_one::<u64>("seed").expect("has a default");
+        let (scenario, gains, refusal) = match simulate_inputs(m) {
+            Ok((s, g)) => (s, g, None),
+            Err(why) => (Scenario::default(), Gains::default(), Some(why)),
         };
+        Ok(SimulateArgs {
+            scenario,
+            gains,
+            seed,
+            trace: m.get_one::<PathBuf>("trace").cloned(),
+            force: m.get_flag("force"),
+            requirements: m.get_many::<String>("requirement").map(|v| v.cloned().collect()).unwrap_or_default(),
+            refusal,
+        })
+    }
+    fn update_from_arg_matches(&mut self, m: &ArgMatches) -> Result<(), clap::Error> {
+        *self = Self::from_arg_matches(m)?;
+        Ok(())
+    }
+}
+
+/// The scenario and gains `simulate`'s flags give, or why a flag is refused.
+fn simulate_inputs(m: &ArgMatches) -> Result<(Scenario, Gains), String> {
+    {
+        let bad = |name: &str, v: &str, why: &str| format!("--{} {v}: {why}", flag(name));
         let mut scenario = Scenario::default();
         for p in PARAMS {
             let Some(v) = m.get_one::<String>(p.name) else {
@@ -443,18 +469,7 @@ impl FromArgMatches for SimulateArgs {
                 return Err(bad(f.name, &v.to_string(), &why));
             }
         }
-        Ok(SimulateArgs {
-            scenario,
-            gains,
-            seed: *m.get_one::<u64>("seed").expect("has a default"),
-            trace: m.get_one::<PathBuf>("trace").cloned(),
-            force: m.get_flag("force"),
-            requirements: m.get_many::<String>("requirement").map(|v| v.cloned().collect()).unwrap_or_default(),
-        })
-    }
-    fn update_from_arg_matches(&mut self, m: &ArgMatches) -> Result<(), clap::Error> {
-        *self = Self::from_arg_matches(m)?;
-        Ok(())
+        Ok((scenario, gains))
     }
 }
 
@@ -497,6 +512,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
             Ok(ExitStatus::Success)
         }
         Command::Simulate(a) => {
+            if let Some(why) = &a.refusal {
+                return Err(commands::InputError(why.clone()).into());
+            }
             emit(&commands::simulate(&a.scenario, &a.gains, a.seed, a.trace.as_deref(), a.force, &a.requirements)?);
             Ok(ExitStatus::Success)
         }

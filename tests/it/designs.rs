@@ -301,6 +301,10 @@ fn bad_design_input_is_refused_naming_file_gain_set_key_and_reason() {
         let o = run_in(dir.path(), &args);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
         assert!(text(&o).contains(want), "{args:?}: `{want}` in {}", text(&o));
+        // One line, as every bad input is: no top-level usage after it.
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+        assert!(err.starts_with("error: --"), "{args:?}: {err}");
     }
 }
 
