@@ -367,8 +367,19 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
     // Where it breaks and why, right after the verdicts.
     analyses::section(results_dir, &study, tmp, &mut doc)?;
 
+    let gain_names = summary_section(&mut doc, &study, &summary)?;
+    requirements_section(&mut doc, &study, &runs, &summary, &gain_names)?;
+    quantile_tables(&mut doc, &study, &summary, &gain_names)?;
+    gain_set_sections(&mut doc, results_dir, tmp, &study, &runs, &plan)?;
+    Ok(doc)
+}
+
+/// The summary table: per summary row its gain set, group cells, runs,
+/// diverged, pass rate with its interval, the plotted metrics' p50 / p95
+/// and why its failing runs fail; returns the rows' gain-set names.
+fn summary_section(doc: &mut Doc, study: &Study, summary: &DataFrame) -> Result<Vec<String>> {
     // Summary table.
-    let sum_cols = |name: &str| -> Result<Vec<Option<f64>>> { Ok(floats(&summary, name)?) };
+    let sum_cols = |name: &str| -> Result<Vec<Option<f64>>> { Ok(floats(summary, name)?) };
     let gain_names: Vec<String> =
         summary.column("gain_set")?.str()?.iter().map(|s| s.unwrap_or("").to_string()).collect();
     // One column per group_by parameter: its value, or its bin as "lo–hi"; "all" on the overall rows.
@@ -411,7 +422,7 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
         head.push(format!("{m} p50 / p95"));
     }
     // A summary written before it counted why runs fail has no such column.
-    let why = why_columns(&summary, &study).ok();
+    let why = why_columns(summary, study).ok();
     if why.is_some() {
         head.push("why failing runs fail".into());
     }
@@ -436,8 +447,12 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
     }
     doc.heading(2, "Summary");
     doc.table(head, rows);
-    requirements_section(&mut doc, &study, &runs, &summary, &gain_names)?;
+    Ok(gain_names)
+}
 
+/// Every metric's mean and quantiles per gain set (its ungrouped row).
+fn quantile_tables(doc: &mut Doc, study: &Study, summary: &DataFrame, gain_names: &[String]) -> Result<()> {
+    let sum_cols = |name: &str| -> Result<Vec<Option<f64>>> { Ok(floats(summary, name)?) };
     // Full quantiles per gain set (first summary row of each gain set when grouped).
     doc.heading(2, "Metric quantiles");
     for g in &study.gains {
@@ -457,9 +472,23 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
         doc.table(["metric", "mean", "p5", "p50", "p95", "max"].map(String::from).to_vec(), rows);
     }
 
+    Ok(())
+}
+
+/// Per gain set: its design, distributions, requirements, metrics against
+/// the wall, the heat map over the factors ranked highest and the traces of
+/// the runs by how they end.
+fn gain_set_sections(
+    doc: &mut Doc,
+    results_dir: &Path,
+    tmp: &Path,
+    study: &Study,
+    runs: &Runs,
+    plan: &Plan,
+) -> Result<()> {
     // Figures per gain set.
     let k_varies = runs.stiffness.iter().any(|k| k.to_bits() != runs.stiffness[0].to_bits());
-    let ranked = analyses::ranked_factors(results_dir, &study)?;
+    let ranked = analyses::ranked_factors(results_dir, study)?;
     let bounds = &study.tolerance.bounds;
     for g in &study.gains {
         let idx = runs.of(&g.name);
@@ -525,7 +554,7 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
                 y: (ly.clone(), yv),
                 what: format!("{} × {} (ranked highest)", top[0], top[1]),
             }),
-            None => k_varies.then(|| figures::HeatAxes::stiffness_noise(&runs)),
+            None => k_varies.then(|| figures::HeatAxes::stiffness_noise(runs)),
         };
         if let Some(axes) = axes {
             let title = heat.as_ref().map_or_else(|| "Over stiffness × noise".to_string(), |h| h.0.clone());
@@ -549,13 +578,13 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
         // steady-state error, then the worst run of each failure category
         // the gain set has (a run that never touched is a flat line: the
         // verdicts count those), re-simulated and checked against its row.
-        let picks = trace_picks(&study, &runs, &idx);
+        let picks = trace_picks(study, runs, &idx);
         if !picks.is_empty() {
             let mut shown = Vec::new();
             for (label, i) in picks {
                 let run = runs.run[i];
                 let mut trace = Vec::new();
-                let row = run_one(&study, &plan, run, Some(&mut trace));
+                let row = run_one(study, plan, run, Some(&mut trace));
                 let stored = runs.outcome(i);
                 row.outcome.rerun_matches(&stored).map_err(|d| ReportError::mismatch(run, d))?;
                 let value = runs.metric(Metric::SsErrorMaxAbs)[i].unwrap_or(f64::NAN);
@@ -576,7 +605,7 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
                         "gain set {}: best and median passing run, and the worst run of each way it fails",
                         g.name
                     ),
-                    &figures::TraceContext::of(&study)
+                    &figures::TraceContext::of(study)
                 ),
             ));
         }
@@ -585,7 +614,7 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
             doc.figure(file, title);
         }
     }
-    Ok(doc)
+    Ok(())
 }
 
 /// The runs a gain set's trace figure shows, of its runs `idx`: the best
