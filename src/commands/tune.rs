@@ -321,10 +321,7 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     let _ = writeln!(
         text,
         "  objective ({}) {} → {}; training passes {} of {} ({} %) against {} % fresh (overfitting shows as a gap)",
-        match t.objective {
-            crate::study::tune::TuneObjective::Cvar => format!("CVaR {}", t.cvar_level),
-            crate::study::tune::TuneObjective::Worst => "worst margin".to_string(),
-        },
+        objective_label(t.objective, t.cvar_level),
         sig3(candidates[0].objective),
         sig3(winner.objective),
         winner.passes,
@@ -430,4 +427,26 @@ fn gains_json(g: &crate::control::Gains) -> Value {
         m.insert(f.into(), json!(g.get(f)));
     }
     Value::Object(m)
+}
+
+/// The objective as the certificate names it: `CVaR 0.1`, `CVaR 1e-300`
+/// (short form: never hundreds of digits), `worst margin`.
+fn objective_label(objective: crate::study::tune::TuneObjective, cvar_level: f64) -> String {
+    match objective {
+        crate::study::tune::TuneObjective::Cvar => format!("CVaR {}", crate::model::short(cvar_level)),
+        crate::study::tune::TuneObjective::Worst => "worst margin".to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::objective_label;
+    use crate::study::tune::TuneObjective;
+
+    #[test]
+    fn the_objective_label_is_short_for_any_level() {
+        assert_eq!(objective_label(TuneObjective::Cvar, 0.1), "CVaR 0.1");
+        assert_eq!(objective_label(TuneObjective::Cvar, 1e-300), "CVaR 1e-300");
+        assert_eq!(objective_label(TuneObjective::Worst, 0.1), "worst margin");
+    }
 }
