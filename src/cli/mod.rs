@@ -413,64 +413,62 @@ impl FromArgMatches for SimulateArgs {
 
 /// The scenario and gains `simulate`'s flags give, or why a flag is refused.
 fn simulate_inputs(m: &ArgMatches) -> Result<(Scenario, Gains), String> {
-    {
-        let bad = |name: &str, v: &str, why: &str| format!("--{} {v}: {why}", flag(name));
-        let mut scenario = Scenario::default();
-        for p in PARAMS {
-            let Some(v) = m.get_one::<String>(p.name) else {
-                continue;
-            };
-            match p.kind {
-                ParamKind::Real => scenario.set(p.name, v.parse().map_err(|_| bad(p.name, v, "not a number"))?),
-                ParamKind::Count => {
-                    scenario.set(p.name, v.parse::<u32>().map_err(|_| bad(p.name, v, "not a whole number"))? as f64)
-                }
-                ParamKind::PerJoint => {
-                    let vals: Vec<f64> = v
-                        .split(',')
-                        .map(|x| x.trim().parse())
-                        .collect::<Result<_, _>>()
-                        .map_err(|_| bad(p.name, v, "not numbers"))?;
-                    match vals.as_slice() {
-                        [b] => scenario.set_joints(p.name, [*b; 3]),
-                        [a, b, c] => scenario.set_joints(p.name, [*a, *b, *c]),
-                        _ => {
-                            return Err(bad(p.name, v, "give one value or three, comma-separated"));
-                        }
+    let bad = |name: &str, v: &str, why: &str| format!("--{} {v}: {why}", flag(name));
+    let mut scenario = Scenario::default();
+    for p in PARAMS {
+        let Some(v) = m.get_one::<String>(p.name) else {
+            continue;
+        };
+        match p.kind {
+            ParamKind::Real => scenario.set(p.name, v.parse().map_err(|_| bad(p.name, v, "not a number"))?),
+            ParamKind::Count => {
+                scenario.set(p.name, v.parse::<u32>().map_err(|_| bad(p.name, v, "not a whole number"))? as f64)
+            }
+            ParamKind::PerJoint => {
+                let vals: Vec<f64> = v
+                    .split(',')
+                    .map(|x| x.trim().parse())
+                    .collect::<Result<_, _>>()
+                    .map_err(|_| bad(p.name, v, "not numbers"))?;
+                match vals.as_slice() {
+                    [b] => scenario.set_joints(p.name, [*b; 3]),
+                    [a, b, c] => scenario.set_joints(p.name, [*a, *b, *c]),
+                    _ => {
+                        return Err(bad(p.name, v, "give one value or three, comma-separated"));
                     }
                 }
-            };
-        }
-        let design = match m.get_one::<String>("design") {
-            None => Design::Hybrid,
-            Some(d) => Design::parse(d).ok_or_else(|| {
-                let all: Vec<&str> = Design::ALL.iter().map(|d| d.name()).collect();
-                bad("design", d, &format!("not a design; one of {}", all.join(", ")))
-            })?,
+            }
         };
-        let mut gains = Gains::of(design, "cli");
-        if let Some(law) = m.get_one::<String>("law") {
-            let known = crate::sim::registered_laws();
-            if !known.contains(law) {
-                let have = if known.is_empty() { "none".to_string() } else { known.join(", ") };
-                return Err(bad("law", law, &format!("not a law this program registered (it has: {have})")));
-            }
-            gains.own_law = Some(law.clone());
-        }
-        for f in GAIN_FIELDS {
-            if let Some(v) = m.get_one::<f64>(f.name)
-                && !gains.set(f.name, *v)
-            {
-                let why = format!(
-                    "not a gain of the {} design (its gains: {}); choose the design with --design",
-                    design.name(),
-                    design.fields().iter().map(|k| format!("--{}", flag(k))).collect::<Vec<_>>().join(", ")
-                );
-                return Err(bad(f.name, &v.to_string(), &why));
-            }
-        }
-        Ok((scenario, gains))
     }
+    let design = match m.get_one::<String>("design") {
+        None => Design::Hybrid,
+        Some(d) => Design::parse(d).ok_or_else(|| {
+            let all: Vec<&str> = Design::ALL.iter().map(|d| d.name()).collect();
+            bad("design", d, &format!("not a design; one of {}", all.join(", ")))
+        })?,
+    };
+    let mut gains = Gains::of(design, "cli");
+    if let Some(law) = m.get_one::<String>("law") {
+        let known = crate::sim::registered_laws();
+        if !known.contains(law) {
+            let have = if known.is_empty() { "none".to_string() } else { known.join(", ") };
+            return Err(bad("law", law, &format!("not a law this program registered (it has: {have})")));
+        }
+        gains.own_law = Some(law.clone());
+    }
+    for f in GAIN_FIELDS {
+        if let Some(v) = m.get_one::<f64>(f.name)
+            && !gains.set(f.name, *v)
+        {
+            let why = format!(
+                "not a gain of the {} design (its gains: {}); choose the design with --design",
+                design.name(),
+                design.fields().iter().map(|k| format!("--{}", flag(k))).collect::<Vec<_>>().join(", ")
+            );
+            return Err(bad(f.name, &v.to_string(), &why));
+        }
+    }
+    Ok((scenario, gains))
 }
 
 /// Writes `text` to standard output. A reader that went away (`| head`)

@@ -794,27 +794,21 @@ pub fn write_trace(rows: &[TraceRow], path: &Path) -> PolarsResult<()> {
 }
 
 fn write_trace_csv(rows: &[TraceRow], path: &Path) -> PolarsResult<()> {
-    use std::io::Write as _;
-    let tmp = temp_path(path);
-    let result = (|| -> std::io::Result<()> {
-        let mut w = std::io::BufWriter::new(File::create(&tmp)?);
-        writeln!(w, "{}", TRACE_COLUMNS.join(","))?;
-        for r in rows {
-            let v = trace_values(r);
-            let line: Vec<String> = v
-                .iter()
-                .enumerate()
-                .map(|(i, x)| if TRACE_COLUMNS[i] == "engaged" { (*x != 0.0).to_string() } else { format!("{x:?}") })
-                .collect();
-            writeln!(w, "{}", line.join(","))?;
+    use std::fmt::Write as _;
+    let mut text = TRACE_COLUMNS.join(",");
+    text.push('\n');
+    for r in rows {
+        for (i, x) in trace_values(r).iter().enumerate() {
+            let sep = if i == 0 { "" } else { "," };
+            let _ = if TRACE_COLUMNS[i] == "engaged" {
+                write!(text, "{sep}{}", *x != 0.0)
+            } else {
+                write!(text, "{sep}{x:?}")
+            };
         }
-        w.into_inner().map_err(|e| e.into_error())?.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    result.map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        at_path(path, e.into())
-    })
+        text.push('\n');
+    }
+    results::write_atomic(path, text.as_bytes()).map_err(|e| PolarsError::ComputeError(e.to_string().into()))
 }
 
 fn write_trace_parquet(rows: &[TraceRow], path: &Path) -> PolarsResult<()> {

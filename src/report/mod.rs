@@ -209,7 +209,7 @@ macro_rules! both {
         // A figure of many thousand points is a PNG only (the page then
         // links no SVG): its SVG would weigh megabytes.
         if std::fs::metadata(&svg).is_ok_and(|m| m.len() > $crate::report::MAX_SVG_BYTES) {
-            std::fs::remove_file(&svg).map_err(|e| ReportError::Draw(format!("{}: {e}", svg.display())))?;
+            std::fs::remove_file(&svg).map_err($crate::report::io_at(&svg))?;
         }
         format!("{}.png", $stem)
     }};

@@ -32,7 +32,6 @@ use super::normal::standard_normal;
 use super::reference::{D2_MAX, D2_MIN, Reference, ReferenceError};
 use super::rk4;
 use super::simd::SimdPath;
-
 use crate::control::{BuiltIn, ControlLaw, Controller, Gains, ModelTerms, PlantAt, Sample};
 use crate::metrics::{Metric, Metrics, Tracker, TrackerSettings};
 use crate::model::dynamics::{Body, dot, solve_symmetric};
@@ -708,11 +707,8 @@ unsafe fn kernel_avx512_8<L: ControlLaw>(
     inputs: &mut [RunInput],
     reference: &Reference,
     program: &Program,
-) -> Vec<RunOutcome> {
+) -> Vec<(RunOutcome, Vec<Robustness>)> {
     run_lanes::<crate::model::x86::Avx512x8, L>(law, inputs, reference, None, program, None)
-        .into_iter()
-        .map(|(o, _)| o)
-        .collect()
 }
 
 /// Sixteen lanes, compiled for AVX-512F: two registers per value, whose two
@@ -730,11 +726,8 @@ unsafe fn kernel_avx512<L: ControlLaw>(
     inputs: &mut [RunInput],
     reference: &Reference,
     program: &Program,
-) -> Vec<RunOutcome> {
+) -> Vec<(RunOutcome, Vec<Robustness>)> {
     run_lanes::<Twice<crate::model::x86::Avx512x8>, L>(law, inputs, reference, None, program, None)
-        .into_iter()
-        .map(|(o, _)| o)
-        .collect()
 }
 
 /// Four lanes, compiled for AVX2.
@@ -748,11 +741,8 @@ unsafe fn kernel_avx2<L: ControlLaw>(
     inputs: &mut [RunInput],
     reference: &Reference,
     program: &Program,
-) -> Vec<RunOutcome> {
+) -> Vec<(RunOutcome, Vec<Robustness>)> {
     run_lanes::<crate::model::x86::Avx2x4, L>(law, inputs, reference, None, program, None)
-        .into_iter()
-        .map(|(o, _)| o)
-        .collect()
 }
 
 /// Four lanes at the baseline instruction set.
@@ -762,21 +752,20 @@ fn kernel_portable<L: ControlLaw>(
     inputs: &mut [RunInput],
     reference: &Reference,
     program: &Program,
-) -> Vec<RunOutcome> {
-    run_lanes::<F64x4, L>(law, inputs, reference, None, program, None).into_iter().map(|(o, _)| o).collect()
+) -> Vec<(RunOutcome, Vec<Robustness>)> {
+    run_lanes::<F64x4, L>(law, inputs, reference, None, program, None)
 }
 
 /// Runs `inputs` (at most `lanes` of them) as one kernel call of `lanes`
-/// lanes, padding with copies of the last run.
+/// lanes, padding with copies of the last run, and keeps the outcomes of
+/// `inputs` (a batch's robustness times are not kept).
 fn padded(
     inputs: &[RunInput],
     lanes: usize,
-    kernel: impl FnOnce(&mut [RunInput]) -> Vec<RunOutcome>,
+    kernel: impl FnOnce(&mut [RunInput]) -> Vec<(RunOutcome, Vec<Robustness>)>,
 ) -> Vec<RunOutcome> {
     let mut all: Vec<RunInput> = (0..lanes).map(|i| inputs[i.min(inputs.len() - 1)].clone()).collect();
-    let mut out = kernel(&mut all);
-    out.truncate(inputs.len());
-    out
+    kernel(&mut all).into_iter().take(inputs.len()).map(|(o, _)| o).collect()
 }
 
 /// Simulates up to [`BATCH`] runs sharing one reference in lock-step on SIMD

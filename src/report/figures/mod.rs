@@ -265,11 +265,11 @@ fn engaging(runs: &Runs, idx: &[usize]) -> (Vec<usize>, usize) {
 }
 
 /// `; 4364 that engaged shown, 4436 that never did left out`, or nothing.
-fn unengaged_note(untouched: usize, shown: usize) -> String {
-    if untouched == 0 {
+fn unengaged_note(left_out: usize, shown: usize) -> String {
+    if left_out == 0 {
         String::new()
     } else {
-        format!("; {shown} that engaged the force loop shown, {untouched} that never did left out")
+        format!("; {shown} that engaged the force loop shown, {left_out} that never did left out")
     }
 }
 
