@@ -22,24 +22,23 @@
 
 use divan::counter::ItemsCount;
 use divan::{Bencher, black_box};
-use forcesweep::control::{Design, Gains};
+use forcesweep::control::Gains;
 use forcesweep::model::Scenario;
-use forcesweep::requirement::{Requirement, RequirementSet};
-use forcesweep::sim::{BATCH, Reference, RunInput, SimdPath, simulate, simulate_batch_on, simulate_batch_on_with};
+use forcesweep::requirement::RequirementSet;
+use forcesweep::sim::{BATCH, Reference, SimdPath, simulate};
 use forcesweep::study::sampling::{NOISE_STREAM, stream};
 use forcesweep::study::{NoProgress, Plan, Study, run_range};
 
+mod common;
 #[allow(dead_code)]
 #[path = "../examples/own_law.rs"]
 mod example;
 
+use common::{design_gains, example_requirements, noisy};
+
 fn main() {
     example::register();
     divan::main();
-}
-
-fn noisy() -> Scenario {
-    Scenario { stiffness_noise_std: 500.0, ..Scenario::default() }
 }
 
 /// Latency of one run on the scalar path.
@@ -89,27 +88,8 @@ fn bench_batch(b: Bencher, path: &str, scenario: fn() -> Scenario) {
 /// [`BATCH`] runs of `base` on four wall stiffnesses, four times, with
 /// gains `g`, in one call on `path`'s lanes.
 fn bench_lanes(b: Bencher, path: SimdPath, base: Scenario, g: &Gains) {
-    let scen: Vec<Scenario> =
-        (0..BATCH).map(|i| Scenario { wall_stiffness: 6000.0 + 15000.0 * (i % 4) as f64, ..base.clone() }).collect();
-    let r = Reference::new(&scen[0]).unwrap();
-    b.counter(ItemsCount::new(BATCH)).bench(|| {
-        let lanes: Vec<RunInput> = scen
-            .iter()
-            .enumerate()
-            .map(|(i, s)| RunInput { scenario: s, gains: g, rng: stream(i as u64, NOISE_STREAM) })
-            .collect();
-        simulate_batch_on(path, black_box(&lanes), &r)
-    });
-}
-
-/// REQUIREMENTS.md's three example requirements.
-fn example_requirements() -> RequirementSet {
-    let list = [
-        ("holds_force", "always[1.5, 10] abs(f - F_d) < 0.5"),
-        ("settles_after_touch", "always (rose(f > 1) -> eventually[0, 0.3] always[0, 1] abs(e) <= 0.5)"),
-        ("no_spike", "always f <= 80"),
-    ];
-    RequirementSet::new(list.iter().map(|(n, f)| Requirement::new(n, f, None).expect("a valid formula")).collect())
+    let batch = common::Batch::new(base, g.clone(), RequirementSet::default());
+    b.counter(ItemsCount::new(BATCH)).bench(|| batch.run(path));
 }
 
 /// [`BATCH`] runs on SIMD lanes with the three example requirements, per
@@ -117,19 +97,8 @@ fn example_requirements() -> RequirementSet {
 #[divan::bench(args = paths(), sample_count = 20)]
 fn batch_requirements(b: Bencher, path: &str) {
     let path = SimdPath::parse(path).expect("a path name");
-    let reqs = example_requirements();
-    let g = Gains::default();
-    let scen: Vec<Scenario> =
-        (0..BATCH).map(|i| Scenario { wall_stiffness: 6000.0 + 15000.0 * (i % 4) as f64, ..noisy() }).collect();
-    let r = Reference::new(&scen[0]).unwrap();
-    b.counter(ItemsCount::new(BATCH)).bench(|| {
-        let lanes: Vec<RunInput> = scen
-            .iter()
-            .enumerate()
-            .map(|(i, s)| RunInput { scenario: s, gains: &g, rng: stream(i as u64, NOISE_STREAM) })
-            .collect();
-        simulate_batch_on_with(path, black_box(&lanes), &r, &reqs)
-    });
+    let batch = common::Batch::new(noisy(), Gains::default(), example_requirements());
+    b.counter(ItemsCount::new(BATCH)).bench(|| batch.run(path));
 }
 
 /// [`BATCH`] mismatched runs on SIMD lanes, per path.
@@ -138,7 +107,6 @@ fn batch_mismatch(b: Bencher, path: &str) {
     bench_batch(b, path, mismatched);
 }
 
-/// [`BATCH`] runs in lock-step on SIMD lanes, per path.
 /// [`batch`] under the deadband law of `examples/own_law.rs`.
 #[divan::bench(args = paths(), sample_count = 20)]
 fn own_law(b: Bencher, path: &str) {
@@ -147,25 +115,10 @@ fn own_law(b: Bencher, path: &str) {
     bench_lanes(b, path, noisy(), &g);
 }
 
+/// [`BATCH`] runs in lock-step on SIMD lanes, per path.
 #[divan::bench(args = paths(), sample_count = 20)]
 fn batch(b: Bencher, path: &str) {
     bench_batch(b, path, noisy);
-}
-
-/// The gain set of a design benchmark.
-fn design_gains(name: &str) -> Gains {
-    let seek = name.ends_with("-seek");
-    let g = match name.trim_end_matches("-seek") {
-        "hybrid" => Gains::hybrid("unit-kp", [50.0, 1.0, 1.0, 5.0, 200.0]),
-        "admittance" => {
-            Gains::of(Design::Admittance, "a").with("admittance_mass", 20.0).with("admittance_damping", 1000.0)
-        }
-        _ => Gains::of(Design::Impedance, "i")
-            .with("impedance_mass", 2.0)
-            .with("impedance_stiffness", 20.0)
-            .with("impedance_damping", 700.0),
-    };
-    if seek { g.with("seek_speed", 0.005) } else { g }
 }
 
 /// [`BATCH`] runs of one design on the fastest SIMD path.

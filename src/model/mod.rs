@@ -1,6 +1,7 @@
 //! The plant: scenario parameters, kinematics, dynamics, the wall and the
 //! force sensor (MODEL.md). Pure functions, no I/O, no RNG creation.
 
+pub mod counted;
 pub mod dynamics;
 pub mod kinematics;
 pub mod libm;

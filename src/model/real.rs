@@ -11,6 +11,7 @@
 //! construction, not approximately equal. Fused multiply-add is never used,
 //! so results do not depend on the CPU's instruction set either.
 
+use super::counted::Part;
 use std::ops::{Add, AddAssign, BitAnd, BitOr, Div, Mul, MulAssign, Neg, Not, Sub, SubAssign};
 
 /// Most lanes a [`Real`] has (scratch arrays of per-lane values are this long).
@@ -70,6 +71,11 @@ pub trait Real:
     fn mask_lane(m: Self::Mask, i: usize) -> bool;
     /// The mask as bits: bit `i` for lane `i`.
     fn mask_bits(m: Self::Mask) -> u32;
+    /// Announces that the kernel enters `part`: a no-op (compiled away)
+    /// except for [`Counted`](super::counted::Counted), which counts the
+    /// operations that follow under that part.
+    #[inline(always)]
+    fn enter(_part: Part) {}
 }
 
 impl Real for f64 {

@@ -444,6 +444,7 @@ fn assemble(
             starts.push(at);
             at += s.1 as usize;
         }
+        let mut file = std::io::BufWriter::new(File::create(out)?);
         let mut writer = None;
         for group in row_groups(n as usize) {
             let mut parts: Vec<(&Path, Range<usize>, usize)> = Vec::new();
@@ -456,14 +457,14 @@ fn assemble(
             }
             let df = group_frame(group, &parts)?;
             if writer.is_none() {
-                writer = Some(parquet_writer(File::create(out)?, &df).batched(df.schema())?);
+                writer = Some(parquet_writer(&mut file, &df).batched(df.schema())?);
             }
             writer.as_mut().expect("set above").write_batch(&df)?;
             drop(df);
             super::release_free_memory();
         }
         writer.expect("at least one row group").finish()?;
-        File::open(out)?.sync_all()?;
+        file.into_inner().map_err(std::io::IntoInnerError::into_error)?.sync_all()?;
         Ok(())
     })();
     if result.is_err() {

@@ -281,9 +281,12 @@ fn arrow_schema_hint(df: &DataFrame) -> KeyValueMetadata {
 }
 
 /// The one Parquet writer configuration of every table (Zstd, statistics,
-/// the Arrow schema hint of `df`).
-pub(crate) fn parquet_writer(file: File, df: &DataFrame) -> ParquetWriter<File> {
-    ParquetWriter::new(file)
+/// the Arrow schema hint of `df`), writing to `out`: a buffered file (the
+/// writer emits its page headers a few bytes at a time, which unbuffered
+/// were thousands of `write` calls per table), flushed and synced by the
+/// caller.
+pub(crate) fn parquet_writer<W: std::io::Write>(out: W, df: &DataFrame) -> ParquetWriter<W> {
+    ParquetWriter::new(out)
         .with_compression(ParquetCompression::Zstd(None))
         .with_statistics(StatisticsOptions::default())
         .with_key_value_metadata(Some(arrow_schema_hint(df)))
@@ -297,9 +300,9 @@ pub fn write_parquet_file(df: &mut DataFrame, path: &Path) -> PolarsResult<()> {
 
 fn write_unnamed(df: &mut DataFrame, path: &Path) -> PolarsResult<()> {
     let result = (|| {
-        let file = File::create(path)?;
-        parquet_writer(file, df).finish(df)?;
-        File::open(path)?.sync_all()?;
+        let mut out = std::io::BufWriter::new(File::create(path)?);
+        parquet_writer(&mut out, df).finish(df)?;
+        out.into_inner().map_err(std::io::IntoInnerError::into_error)?.sync_all()?;
         Ok(())
     })();
     if result.is_err() {
@@ -330,12 +333,18 @@ pub fn read_parquet(path: &Path) -> PolarsResult<DataFrame> {
     ParquetReader::new(file).finish().map_err(|e| at_path(path, e))
 }
 
-/// Reads only the columns `names` of a Parquet table.
+/// Reads only the columns `names` of a Parquet table, in that order.
+///
+/// Polars' eager reader, not a lazy scan: the summary reads a table one
+/// column at a time (dozens of reads), and each lazy scan starts the
+/// streaming engine (about 3 ms), which was most of a small study's time
+/// after its runs.
 pub fn read_columns(path: &Path, names: &[&str]) -> PolarsResult<DataFrame> {
-    let p = path.to_string_lossy().into_owned();
-    LazyFrame::scan_parquet(PlRefPath::new(p.as_str()), ScanArgsParquet::default())?
-        .select(names.iter().map(|n| col(*n)).collect::<Vec<_>>())
-        .collect()
+    let file = File::open(path).map_err(|e| at_path(path, e.into()))?;
+    ParquetReader::new(file)
+        .with_columns(Some(names.iter().map(|n| n.to_string()).collect()))
+        .finish()
+        .and_then(|df| df.select(names.iter().copied()))
         .map_err(|e| at_path(path, e))
 }
 

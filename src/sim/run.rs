@@ -34,6 +34,7 @@ use super::rk4;
 use super::simd::SimdPath;
 use crate::control::{BuiltIn, ControlLaw, Controller, Gains, ModelTerms, PlantAt, Sample};
 use crate::metrics::{Metric, Metrics, Tracker, TrackerSettings};
+use crate::model::counted::{Counted, Counts, Part};
 use crate::model::dynamics::{Body, dot, solve_symmetric};
 use crate::model::kinematics::Pose;
 use crate::model::real::{F64x4, MAX_LANES, Real, Twice, abs, array, lanes};
@@ -301,7 +302,10 @@ impl<T: Real> rk4::System<T, 6> for &Plant<'_, T> {
     type Aux = T;
     #[inline(always)]
     fn deriv(&mut self, x: &[T; 6]) -> ([T; 6], T) {
-        deriv(self.body, self.wall, self.u, x)
+        T::enter(Part::Dynamics);
+        let d = deriv(self.body, self.wall, self.u, x);
+        T::enter(Part::Integrator);
+        d
     }
 }
 
@@ -402,6 +406,7 @@ impl<T: Real> Observer<'_, T> {
             None => array(|i| q[i] - T::splat(grid_q[i])),
         };
         if self.recorder.is_some() || self.grid.is_some() {
+            T::enter(Part::Requirements);
             let sig = self.signals(n, q, qd, pen, &err, held);
             if let Some(r) = self.recorder.as_mut() {
                 r.record(&sig);
@@ -414,6 +419,7 @@ impl<T: Real> Observer<'_, T> {
                 }
                 g.push(row);
             }
+            T::enter(Part::Metrics);
         }
         self.tracker.observe(n, self.live, pen, err);
         self.live == 0
@@ -457,8 +463,10 @@ impl<T: Real> Observer<'_, T> {
                 }
                 None => {
                     let step = self.step;
+                    T::enter(Part::Requirements);
                     let rob = self.recorder.as_mut().map_or_else(Vec::new, |r| r.finish(l, step));
                     let rho = rob.iter().map(|x| x.rho).collect();
+                    T::enter(Part::Metrics);
                     (RunOutcome::completed_with(self.tracker.finish(l), rho), rob)
                 }
             })
@@ -543,17 +551,22 @@ fn run_lanes<T: Real, L: ControlLaw>(
         if k + 1 < samples {
             draw(inputs, &mut draws_k, &mut draws_f);
         }
+        T::enter(Part::Dynamics);
         let pose = Pose::new(&q);
         let jx = pose.jacobian_x(body.a3);
         let jy = pose.jacobian_y(body.a3);
         let contact = wall.contact(&pose, body.a3, &jy, &qd);
 
+        T::enter(Part::Sensor);
         let fhat_x = sensor.normal_force(wall.stiffness, contact.penetration, z_k, z_f);
+        T::enter(Part::Dynamics);
         let terms = ModelTerms::new(&body, &pose, &qd);
         let plant = PlantAt { terms: &terms, jx: &jx, jy: &jy };
+        T::enter(Part::Controller);
         let u =
             controller.update(&Sample { k, r, task: &reference.task[k] }, &pose, &q, &qd, [fhat_x, contact.fy], &plant);
         if obs.recorder.is_some() || obs.grid.is_some() {
+            T::enter(Part::Requirements);
             held = Held { u, fhat: controller.force_reading(), engaged: controller.engaged_lanes() };
         }
         let latched = controller.engaged_bits() & !engaged;
@@ -585,41 +598,35 @@ fn run_lanes<T: Real, L: ControlLaw>(
         }
 
         let plant = Plant { body: &body, wall: &wall, u: &u };
+        T::enter(Part::Dynamics);
         let mut first = Some((accel(&body, &terms, &jx, &jy, &contact, &qd, &u), contact.penetration));
         for j in 0..substeps {
             let x = [q[0], q[1], q[2], qd[0], qd[1], qd[2]];
+            T::enter(Part::Dynamics);
             let stage1 = match first.take() {
                 Some(s) => s,
                 None => deriv(&body, &wall, &u, &x),
             };
             let n = k * substeps + j;
-            if obs.observe(
-                controller.joint_target(n, &reference.grid[n], reference.grid_xy[n]),
-                &reference.grid[n],
-                n,
-                &q,
-                &qd,
-                stage1.1,
-                &held,
-            ) {
+            T::enter(Part::Reference);
+            let target = controller.joint_target(n, &reference.grid[n], reference.grid_xy[n]);
+            T::enter(Part::Metrics);
+            if obs.observe(target, &reference.grid[n], n, &q, &qd, stage1.1, &held) {
                 break 'run;
             }
+            T::enter(Part::Integrator);
             let (xn, _) = rk4::step(&x, h, stage1, &plant);
             q = [xn[0], xn[1], xn[2]];
             qd = [xn[3], xn[4], xn[5]];
         }
     }
     if obs.live != 0 {
+        T::enter(Part::Dynamics);
         let pen = Pose::new(&q).x(body.a3) - wall.position;
-        obs.observe(
-            controller.joint_target(n_last, &reference.grid[n_last], reference.grid_xy[n_last]),
-            &reference.grid[n_last],
-            n_last,
-            &q,
-            &qd,
-            pen,
-            &held,
-        );
+        T::enter(Part::Reference);
+        let target = controller.joint_target(n_last, &reference.grid[n_last], reference.grid_xy[n_last]);
+        T::enter(Part::Metrics);
+        obs.observe(target, &reference.grid[n_last], n_last, &q, &qd, pen, &held);
     }
     if let (Some(out), Some(g)) = (grid, obs.grid.take()) {
         *out = g;
@@ -694,6 +701,24 @@ pub fn simulate_signals(
     .expect("one lane");
     let signals = (0..N_SIGNALS).map(|s| grid.iter().map(|row| row[s]).collect()).collect();
     (out, signals)
+}
+
+/// [`simulate_with`] on [`Counted`] lanes: the run's outcome (the same bits
+/// as every other path) and the floating-point operations each lane of a
+/// batch does for it, by part of the kernel (`model::counted`).
+pub fn count_operations(
+    scenario: &Scenario,
+    gains: &Gains,
+    reference: &Reference,
+    rng: ChaCha8Rng,
+    requirements: &RequirementSet,
+) -> (RunOutcome, Counts) {
+    let mut inputs = [RunInput { scenario, gains, rng }];
+    let p = requirements.program();
+    match own_kernel(gains) {
+        Some(k) => k.counted(&mut inputs, reference, p),
+        None => BuiltIn.counted(&mut inputs, reference, p),
+    }
 }
 
 /// Eight lanes, compiled for AVX-512F (a partial batch of five to eight runs).
@@ -853,6 +878,8 @@ trait Kernel: Send + Sync {
         p: &Program,
         grid: Option<&mut Vec<[f64; N_SIGNALS]>>,
     ) -> Vec<(RunOutcome, Vec<Robustness>)>;
+    /// One run on [`Counted`] lanes, as [`count_operations`].
+    fn counted(&self, inputs: &mut [RunInput], reference: &Reference, p: &Program) -> (RunOutcome, Counts);
 }
 
 impl<L: ControlLaw> Kernel for L {
@@ -869,6 +896,12 @@ impl<L: ControlLaw> Kernel for L {
         grid: Option<&mut Vec<[f64; N_SIGNALS]>>,
     ) -> Vec<(RunOutcome, Vec<Robustness>)> {
         run_lanes::<f64, L>(self, inputs, reference, trace, p, grid)
+    }
+
+    fn counted(&self, inputs: &mut [RunInput], reference: &Reference, p: &Program) -> (RunOutcome, Counts) {
+        let (mut out, counts) =
+            crate::model::counted::count(|| run_lanes::<Counted, L>(self, inputs, reference, None, p, None));
+        (out.pop().expect("one lane").0, counts)
     }
 }
 

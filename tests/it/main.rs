@@ -17,6 +17,7 @@ mod folders;
 mod gate;
 mod hostile;
 mod hostile2;
+mod operations;
 mod own_law;
 mod physics;
 mod report;

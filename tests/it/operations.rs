@@ -1,0 +1,100 @@
+//! The work one run is: the lane operations of one default run, counted on
+//! `model::counted::Counted` lanes by part of the kernel, pinned so that a
+//! change that adds work to the kernel shows up here (update the figures and
+//! docs/performance.md's table with `cargo bench --bench peak`).
+
+use forcesweep::control::{Design, Gains};
+use forcesweep::model::Scenario;
+use forcesweep::model::counted::{Counts, Part};
+use forcesweep::requirement::{Requirement, RequirementSet};
+use forcesweep::sim::{Reference, count_operations, simulate_with};
+use forcesweep::study::sampling::{NOISE_STREAM, stream};
+
+fn noisy() -> Scenario {
+    Scenario { stiffness_noise_std: 500.0, ..Scenario::default() }
+}
+
+fn counted(s: &Scenario, g: &Gains, reqs: &RequirementSet) -> Counts {
+    let r = Reference::new(s).unwrap();
+    let (out, c) = count_operations(s, g, &r, stream(3, NOISE_STREAM), reqs);
+    // Counting changes nothing: the run is the scalar path's, bit for bit.
+    assert_eq!(out, simulate_with(s, g, &r, stream(3, NOISE_STREAM), None, reqs));
+    assert!(!out.diverged());
+    c
+}
+
+fn by_part(c: &Counts) -> Vec<(&'static str, u64)> {
+    Part::ALL.iter().map(|&p| (p.name(), c.part(p).total())).collect()
+}
+
+fn admittance() -> Gains {
+    Gains::of(Design::Admittance, "a").with("admittance_mass", 20.0).with("admittance_damping", 1000.0)
+}
+
+fn impedance() -> Gains {
+    Gains::of(Design::Impedance, "i")
+        .with("impedance_mass", 2.0)
+        .with("impedance_stiffness", 20.0)
+        .with("impedance_damping", 700.0)
+}
+
+#[test]
+fn one_default_hybrid_run_does_the_work_it_did() {
+    let c = counted(&noisy(), &Gains::default(), &RequirementSet::default());
+    assert_eq!(by_part(&c), PINNED_HYBRID);
+    // Stage shapes: every RK4 stage evaluates the same model, every
+    // sample the same sensor.
+    let s = noisy();
+    let (samples, steps) = (s.samples() as u64, (s.samples() * s.substeps as usize) as u64);
+    assert_eq!(c.part(Part::Sensor).total() % samples, 0);
+    assert_eq!(c.part(Part::Integrator).total() % steps, 0);
+    assert_eq!(c.part(Part::Requirements).total(), 0, "no requirement, no work");
+}
+
+#[test]
+fn each_design_and_the_requirements_do_the_work_they_did() {
+    let seek = |g: Gains| g.with("seek_speed", 0.005);
+    let short = Scenario { a3: 0.998, ..noisy() };
+    let none = RequirementSet::default();
+    let list = [
+        ("admittance", counted(&noisy(), &admittance(), &none)),
+        ("impedance", counted(&noisy(), &impedance(), &none)),
+        ("hybrid-seek", counted(&short, &seek(Gains::default()), &none)),
+        ("admittance-seek", counted(&short, &seek(admittance()), &none)),
+        ("three requirements", counted(&noisy(), &Gains::default(), &example_requirements())),
+    ];
+    let got: Vec<(&str, u64)> = list.iter().map(|(n, c)| (*n, c.total().total())).collect();
+    assert_eq!(got, PINNED_OTHERS);
+}
+
+fn example_requirements() -> RequirementSet {
+    let list = [
+        ("holds_force", "always[1.5, 10] abs(f - F_d) < 0.5"),
+        ("settles_after_touch", "always (rose(f > 1) -> eventually[0, 0.3] always[0, 1] abs(e) <= 0.5)"),
+        ("no_spike", "always f <= 80"),
+    ];
+    RequirementSet::new(list.iter().map(|(n, f)| Requirement::new(n, f, None).unwrap()).collect())
+}
+
+/// One default hybrid run: 254 operations per RK4 stage (80 000 stages, and
+/// the pose of the last state), 74 per RK4 step's combinations, 9 per
+/// sample for the sensor and 80 for the controller, 51 per grid point for
+/// the metrics and the divergence test.
+const PINNED_HYBRID: [(&str, u64); 8] = [
+    ("setup", 7),
+    ("dynamics", 20_320_108),
+    ("integrator", 1_480_000),
+    ("sensor", 90_000),
+    ("controller", 800_000),
+    ("reference", 0),
+    ("metrics", 1_020_091),
+    ("requirements", 0),
+];
+
+const PINNED_OTHERS: [(&str, u64); 5] = [
+    ("admittance", 25_093_922),
+    ("impedance", 24_280_196),
+    ("hybrid-seek", 27_014_150),
+    ("admittance-seek", 27_800_723),
+    ("three requirements", 24_010_220),
+];
