@@ -36,17 +36,23 @@ fn main() {
     let rounds = if quick { 1 } else { ROUNDS };
 
     let batch = Batch::new(noisy(), Gains::default(), RequirementSet::default());
+    let with_reqs = Batch::new(noisy(), Gains::default(), example_requirements());
     let mut peak: Vec<Vec<f64>> = vec![Vec::new(); paths.len()];
     let mut runs: Vec<Vec<f64>> = vec![Vec::new(); paths.len()];
+    let mut reqs: Vec<Vec<f64>> = vec![Vec::new(); paths.len()];
+    let reps = if quick { 1 } else { 8 };
+    let rate = |b: &Batch, p: SimdPath| {
+        let t = Instant::now();
+        for _ in 0..reps {
+            std::hint::black_box(b.run(p));
+        }
+        (reps * BATCH) as f64 / t.elapsed().as_secs_f64()
+    };
     for _ in 0..rounds {
         for (i, &p) in paths.iter().enumerate() {
             peak[i].push(peak_rate(p, if quick { 1_000 } else { 20_000_000 }));
-            let reps = if quick { 1 } else { 8 };
-            let t = Instant::now();
-            for _ in 0..reps {
-                std::hint::black_box(batch.run(p));
-            }
-            runs[i].push((reps * BATCH) as f64 / t.elapsed().as_secs_f64());
+            runs[i].push(rate(&batch, p));
+            reqs[i].push(rate(&with_reqs, p));
         }
     }
 
@@ -69,6 +75,14 @@ fn main() {
             achieved / 1e9,
             100.0 * achieved / pk,
         );
+    }
+
+    println!("\nThe same batches with REQUIREMENTS.md's three example requirements:\n");
+    println!("| path | runs/s without | runs/s with | with / without |");
+    println!("|---|---|---|---|");
+    for (i, p) in paths.iter().enumerate() {
+        let (a, b) = (median(&mut runs[i]), median(&mut reqs[i]));
+        println!("| `{p}` | {a:.0} | {b:.0} | {:.2} |", b / a);
     }
 
     println!(

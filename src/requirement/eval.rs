@@ -112,14 +112,23 @@ impl Win {
     }
 }
 
+/// The lanes of grid index `i` of lane-interleaved values `x` (a function,
+/// not a closure, so that it is always inlined into the kernel).
 #[inline(always)]
-fn mn(a: f64, b: f64) -> f64 {
-    if b < a { b } else { a }
+fn ld<T: Real>(x: &[f64], i: usize) -> T {
+    T::from_lanes(&x[i * T::LANES..(i + 1) * T::LANES])
 }
 
+/// `min(a, b)` as the semantics take it: `b` where `b < a`, else `a`.
 #[inline(always)]
-fn mx(a: f64, b: f64) -> f64 {
-    if b > a { b } else { a }
+fn mn<T: Real>(a: T, b: T) -> T {
+    T::select(b.lt(a), b, a)
+}
+
+/// `max(a, b)`: `b` where `b > a`, else `a` (one `MAXPD`).
+#[inline(always)]
+fn mx<T: Real>(a: T, b: T) -> T {
+    b.larger(a)
 }
 
 /// Stack code of `e`, appended to `ops`.
@@ -292,12 +301,24 @@ impl Program {
     }
 
     /// [`Program::evaluate`] with the working memory of `scratch` (kept
-    /// between calls, so a batch's lanes allocate it once). Each node is
-    /// computed only at the indices its parents read: the roots at `i = 0`,
-    /// an operand of `always[a, b]` needed at `lo … hi` over `lo + ⌈a/h⌉ …
-    /// min(hi + ⌊b/h⌋, N)`.
+    /// between calls, so that runs allocate it once).
     pub fn evaluate_in(&self, atoms: &[&[f64]], h: f64, scratch: &mut Scratch) -> Vec<Robustness> {
-        let n = atoms.first().map_or(1, |a| a.len());
+        self.evaluate_lanes::<f64>(atoms, h, scratch).pop().expect("one lane")
+    }
+
+    /// Each lane's robustness of every requirement, from the atom values of
+    /// `T::LANES` runs interleaved lane by lane (`atoms[k][i · LANES + l]`:
+    /// atom `k` of lane `l` at grid index `i = 0 … N`), the operators applied
+    /// to all lanes at once with `T`'s operations (so a lane computes the
+    /// bits one lane alone computes). Each node is computed only at the
+    /// indices its parents read: the roots at `i = 0`, an operand of
+    /// `always[a, b]` needed at `lo … hi` over `lo + ⌈a/h⌉ … min(hi + ⌊b/h⌋,
+    /// N)`. Always inlined, so that the batch kernel evaluates its lanes
+    /// with its own instruction set.
+    #[inline(always)]
+    pub fn evaluate_lanes<T: Real>(&self, atoms: &[&[f64]], h: f64, scratch: &mut Scratch) -> Vec<Vec<Robustness>> {
+        let lanes = T::LANES;
+        let n = atoms.first().map_or(1, |a| a.len() / lanes);
         let last = n - 1;
         // The index range each node must be computed over (lo > hi: none).
         let mut need = vec![(usize::MAX, 0usize); self.nodes.len()];
@@ -335,81 +356,127 @@ impl Program {
         if vals.len() < self.nodes.len() {
             vals.resize_with(self.nodes.len(), Vec::new);
         }
-        for v in vals.iter_mut().take(self.nodes.len()) {
-            v.resize(n, 0.0);
-        }
-        for (k, &(lo, hi)) in need.iter().enumerate() {
-            if lo > hi {
+        let ld = ld::<T>;
+        let mut i = 0;
+        while i < self.nodes.len() {
+            let (k, (lo, hi)) = (i, need[i]);
+            i += 1;
+            if lo > hi || matches!(self.nodes[k], Node::Atom(_)) {
+                // An atom's values are read where they were recorded.
                 continue;
             }
             let (done, rest) = vals.split_at_mut(k);
             let out = &mut rest[0];
+            // Up to the last index the parents read (a root: one value).
+            if out.len() < (hi + 1) * lanes {
+                out.resize((hi + 1) * lanes, 0.0);
+            }
+            let src = |a: usize| -> &[f64] {
+                match self.nodes[a] {
+                    Node::Atom(j) => atoms[j],
+                    _ => &done[a],
+                }
+            };
             match self.nodes[k] {
-                Node::Atom(a) => out[lo..=hi].copy_from_slice(&atoms[a][lo..=hi]),
+                Node::Atom(_) => {}
                 Node::Not(a) => {
+                    let x = src(a);
                     for i in lo..=hi {
-                        out[i] = -done[a][i];
+                        (-ld(x, i)).write_lanes(&mut out[i * lanes..]);
                     }
                 }
-                Node::And(a, b) => {
+                Node::And(a, b) | Node::Or(a, b) | Node::Implies(a, b) => {
+                    let (x, y) = (src(a), src(b));
                     for i in lo..=hi {
-                        out[i] = mn(done[a][i], done[b][i]);
-                    }
-                }
-                Node::Or(a, b) => {
-                    for i in lo..=hi {
-                        out[i] = mx(done[a][i], done[b][i]);
-                    }
-                }
-                Node::Implies(a, b) => {
-                    for i in lo..=hi {
-                        out[i] = mx(-done[a][i], done[b][i]);
+                        let (u, v) = (ld(x, i), ld(y, i));
+                        let r = match self.nodes[k] {
+                            Node::And(..) => mn(u, v),
+                            Node::Or(..) => mx(u, v),
+                            _ => mx(-u, v),
+                        };
+                        r.write_lanes(&mut out[i * lanes..]);
                     }
                 }
                 Node::Rose(a) => {
-                    let x = &done[a];
+                    let x = src(a);
                     for i in lo..=hi {
-                        out[i] = mn(x[i], if i == 0 { f64::INFINITY } else { -x[i - 1] });
+                        let before = if i == 0 { T::splat(f64::INFINITY) } else { -ld(x, i - 1) };
+                        mn(ld(x, i), before).write_lanes(&mut out[i * lanes..]);
                     }
                 }
                 Node::Always(w, a) | Node::Eventually(w, a) => {
                     let (wa, wb) = w.indices(h);
                     if matches!(self.nodes[k], Node::Always(..)) {
-                        sliding_into::<true>(&done[a], wa, wb, (lo, hi), out, &mut scratch.blocks);
+                        sliding_into::<T, true>(src(a), last, wa, wb, (lo, hi), out, &mut scratch.blocks);
                     } else {
-                        sliding_into::<false>(&done[a], wa, wb, (lo, hi), out, &mut scratch.blocks);
+                        sliding_into::<T, false>(src(a), last, wa, wb, (lo, hi), out, &mut scratch.blocks);
                     }
                 }
             }
         }
-        self.roots
-            .iter()
-            .map(|&r| {
-                let j = self.decide(vals, r, 0, h);
-                Robustness { rho: vals[r][0] + 0.0, at: j as f64 * h }
+        let view = Values { nodes: &self.nodes, atoms, vals, lanes };
+        (0..lanes)
+            .map(|l| {
+                self.roots
+                    .iter()
+                    .map(|&r| {
+                        let j = view.decide(r, 0, l, h);
+                        Robustness { rho: view.at(r, 0, l) + 0.0, at: j as f64 * h }
+                    })
+                    .collect()
             })
             .collect()
     }
+}
 
-    /// The sample deciding node `k` at index `i`.
-    fn decide(&self, vals: &[Vec<f64>], k: usize, i: usize, h: f64) -> usize {
+/// The values of every node of a [`Program`] for the lanes of one
+/// evaluation, interleaved lane by lane.
+struct Values<'a> {
+    nodes: &'a [Node],
+    atoms: &'a [&'a [f64]],
+    vals: &'a [Vec<f64>],
+    lanes: usize,
+}
+
+impl Values<'_> {
+    /// Node `k`'s values.
+    fn of(&self, k: usize) -> &[f64] {
+        match self.nodes[k] {
+            Node::Atom(j) => self.atoms[j],
+            _ => &self.vals[k],
+        }
+    }
+
+    /// Node `k` at index `i` of lane `l`.
+    fn at(&self, k: usize, i: usize, l: usize) -> f64 {
+        self.of(k)[i * self.lanes + l]
+    }
+
+    /// The sample deciding node `k` at index `i` of lane `l`.
+    fn decide(&self, k: usize, i: usize, l: usize, h: f64) -> usize {
         match self.nodes[k] {
             Node::Atom(_) | Node::Rose(_) => i,
-            Node::Not(a) => self.decide(vals, a, i, h),
-            Node::And(a, b) => self.decide(vals, if vals[a][i] <= vals[b][i] { a } else { b }, i, h),
-            Node::Or(a, b) => self.decide(vals, if vals[a][i] >= vals[b][i] { a } else { b }, i, h),
-            Node::Implies(a, b) => self.decide(vals, if -vals[a][i] >= vals[b][i] { a } else { b }, i, h),
+            Node::Not(a) => self.decide(a, i, l, h),
+            Node::And(a, b) => self.decide(if self.at(a, i, l) <= self.at(b, i, l) { a } else { b }, i, l, h),
+            Node::Or(a, b) => self.decide(if self.at(a, i, l) >= self.at(b, i, l) { a } else { b }, i, l, h),
+            Node::Implies(a, b) => self.decide(if -self.at(a, i, l) >= self.at(b, i, l) { a } else { b }, i, l, h),
             Node::Always(w, a) | Node::Eventually(w, a) => {
                 let (lo, hi) = w.indices(h);
-                let last = vals[a].len() - 1;
+                let last = self.len() - 1;
                 let start = i.saturating_add(lo);
                 let end = i.saturating_add(hi).min(last);
                 if lo > hi || start > last {
                     return start.min(last);
                 }
-                (start..=end).find(|&j| vals[a][j] == vals[k][i]).unwrap_or(start)
+                let (v, x) = (self.at(k, i, l), self.of(a));
+                (start..=end).find(|&j| x[j * self.lanes + l] == v).unwrap_or(start)
             }
         }
+    }
+
+    /// Grid points of a run.
+    fn len(&self) -> usize {
+        self.atoms.first().map_or(1, |a| a.len() / self.lanes)
     }
 }
 
@@ -428,77 +495,91 @@ pub fn sliding(x: &[f64], a: usize, b: usize, is_min: bool) -> Vec<f64> {
     let mut out = vec![0.0; x.len()];
     let mut blocks = Default::default();
     if is_min {
-        sliding_into::<true>(x, a, b, (0, x.len() - 1), &mut out, &mut blocks);
+        sliding_into::<f64, true>(x, x.len() - 1, a, b, (0, x.len() - 1), &mut out, &mut blocks);
     } else {
-        sliding_into::<false>(x, a, b, (0, x.len() - 1), &mut out, &mut blocks);
+        sliding_into::<f64, false>(x, x.len() - 1, a, b, (0, x.len() - 1), &mut out, &mut blocks);
     }
     out
 }
 
-/// [`sliding`] (`MIN`: the min, else the max) for `i = lo … hi` only (`x`
-/// is read only where those windows reach), into `out`, with `blocks` as
-/// working memory.
-fn sliding_into<const MIN: bool>(
+/// [`sliding`] (`MIN`: the min, else the max) on the lanes of `T` at once
+/// (`x[j · LANES + l]`: lane `l` at `j = 0 … last`; `x` may be longer, or
+/// hold values only where the windows reach), for `i = lo … hi` only, into
+/// `out`, with `blocks` as working memory.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn sliding_into<T: Real, const MIN: bool>(
     x: &[f64],
+    last: usize,
     a: usize,
     b: usize,
     (lo, hi): (usize, usize),
     out: &mut [f64],
     blocks: &mut [Vec<f64>; 3],
 ) {
-    let last = x.len() - 1;
+    let lanes = T::LANES;
     let id = if MIN { f64::INFINITY } else { f64::NEG_INFINITY };
     #[inline(always)]
-    fn op<const MIN: bool>(a: f64, b: f64) -> f64 {
+    fn op<T: Real, const MIN: bool>(a: T, b: T) -> T {
         if MIN { mn(a, b) } else { mx(a, b) }
     }
-    let op = op::<MIN>;
+    let op = op::<T, MIN>;
+    let ld = ld::<T>;
     let b = b.min(last);
     // Windows are non-empty for i + a <= N (and a <= b).
     if a > b || a > last || lo > last - a {
-        out[lo..=hi].fill(id);
+        out[lo * lanes..(hi + 1) * lanes].fill(id);
         return;
     }
     let top = hi.min(last - a);
-    out[top + 1..=hi].fill(id);
+    out[(top + 1) * lanes..(hi + 1) * lanes].fill(id);
     let count = top - lo + 1;
     let w = b - a + 1;
     // A few windows, or windows of one sample: directly.
     if w == 1 || count * w <= 4 * (count + w) {
         for i in lo..=top {
             let end = (i + b).min(last);
-            let mut acc = id;
-            for &v in &x[i + a..=end] {
-                acc = op(acc, v);
+            let mut acc = T::splat(id);
+            for j in i + a..=end {
+                acc = op(acc, ld(x, j));
             }
-            out[i] = acc;
+            acc.write_lanes(&mut out[i * lanes..]);
         }
         return;
     }
-    // y[k] = x[lo + a + k], padded with the identity to whole blocks.
+    // Over y[k] = x[lo + a + k] (the identity past `to`) cut into blocks of
+    // `w`: bwd[k] is the min from k to the end of its block, and the window
+    // of `lo + k` is min(bwd[k], the min from the start of the block of
+    // k + w − 1 to k + w − 1), which a running value gives as k grows. Two
+    // passes over the values (one array written besides `out`): the arrays
+    // are megabytes for sixteen lanes, so the passes are what it costs.
     let len = (count + w - 1).div_ceil(w) * w;
-    let [y, fwd, bwd] = blocks;
-    y.clear();
     let from = lo + a;
     let to = (top + b).min(last);
-    y.extend_from_slice(&x[from..=to]);
-    y.resize(len, id);
-    fwd.resize(len, 0.0);
-    bwd.resize(len, 0.0);
+    let y = |k: usize| if from + k <= to { ld(x, from + k) } else { T::splat(id) };
+    let bwd = &mut blocks[0];
+    bwd.resize(count * lanes, 0.0);
     for block in (0..len).step_by(w) {
-        let mut acc = id;
-        for j in block..block + w {
-            acc = op(acc, y[j]);
-            fwd[j] = acc;
-        }
-        let mut acc = id;
-        for j in (block..block + w).rev() {
-            acc = op(y[j], acc);
-            bwd[j] = acc;
+        let mut acc = T::splat(id);
+        for k in (block..block + w).rev() {
+            acc = op(y(k), acc);
+            if k < count {
+                acc.write_lanes(&mut bwd[k * lanes..]);
+            }
         }
     }
+    // The first window's block starts at 0: its prefix up to w − 2 first.
+    let mut acc = T::splat(id);
+    for j in 0..w - 1 {
+        acc = op(acc, y(j));
+    }
     for k in 0..count {
-        out[lo + k] = op(bwd[k], fwd[k + w - 1]);
+        let j = k + w - 1;
+        if j.is_multiple_of(w) {
+            acc = T::splat(id);
+        }
+        acc = op(acc, y(j));
+        op(ld(bwd, k), acc).write_lanes(&mut out[(lo + k) * lanes..]);
     }
 }
 
@@ -610,11 +691,76 @@ mod tests {
                 for (lo, hi) in [(0, 0), (0, 299), (17, 18), (100, 260), (290, 299), (5, 5)] {
                     let mut out = vec![f64::NAN; x.len()];
                     if is_min {
-                        sliding_into::<true>(&x, a, b, (lo, hi), &mut out, &mut blocks);
+                        sliding_into::<f64, true>(&x, x.len() - 1, a, b, (lo, hi), &mut out, &mut blocks);
                     } else {
-                        sliding_into::<false>(&x, a, b, (lo, hi), &mut out, &mut blocks);
+                        sliding_into::<f64, false>(&x, x.len() - 1, a, b, (lo, hi), &mut out, &mut blocks);
                     }
                     assert_eq!(&out[lo..=hi], &whole[lo..=hi], "a {a} b {b} range {lo}..={hi} min {is_min}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn lanes_evaluate_each_lane_as_it_alone_would() {
+        // Four runs interleaved: every operator, windows long and short,
+        // NaN and ties in the data; each lane's robustness and deciding
+        // time are its own run's, bit for bit.
+        use crate::model::real::F64x4;
+        let (h, n) = (0.01, 400);
+        let texts = [
+            "always[0.5, 2] abs(f - 3) < 1 and eventually[0, 0.3] e > -0.5",
+            "always (rose(f > 1) -> eventually[0, 0.3] always[0, 1] abs(e) <= 0.5)",
+            "not (f <= 2 or always[1, 1.5] u1 >= -1)",
+            "eventually[3.5, 10] f > 4",
+            "f <= 80",
+        ];
+        let formulas: Vec<Formula> = texts.iter().map(|t| parse::parse(t).unwrap()).collect();
+        let p = Program::compile(&formulas);
+        #[allow(clippy::needless_range_loop)] // one grid index into several signals
+        let run = |lane: usize| -> Vec<Vec<f64>> {
+            let mut sig = vec![vec![0.0; n + 1]; N_SIGNALS];
+            for i in 0..=n {
+                let t = i as f64 * h;
+                let f = if lane == 3 && i == 200 { f64::NAN } else { 3.0 + ((lane + 1) as f64 * t).sin() * 1.5 };
+                sig[Signal::F.index()][i] = if lane == 2 { f.round() } else { f };
+                sig[Signal::E.index()][i] = f - 3.0;
+                sig[Signal::U1.index()][i] = (t * 0.7 + lane as f64).cos();
+            }
+            atoms_of(&p, &sig)
+        };
+        let runs: Vec<Vec<Vec<f64>>> = (0..8).map(run).collect();
+        let interleave = |width: usize| -> Vec<Vec<f64>> {
+            (0..p.atoms().len())
+                .map(|k| (0..=n).flat_map(|i| runs[..width].iter().map(move |r| r[k][i])).collect())
+                .collect()
+        };
+        let (four, eight) = (interleave(4), interleave(8));
+        // One scratch for both widths, the wider first: what a thread's pool
+        // holds after a sixteen-lane batch.
+        let mut scratch = Scratch::default();
+        let refs: Vec<&[f64]> = eight.iter().map(Vec::as_slice).collect();
+        let mut wide = p.evaluate_lanes::<crate::model::real::F64x8>(&refs, h, &mut scratch);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            #[target_feature(enable = "avx512f")]
+            unsafe fn on_avx512(p: &Program, refs: &[&[f64]], h: f64, scratch: &mut Scratch) -> Vec<Vec<Robustness>> {
+                p.evaluate_lanes::<crate::model::x86::Avx512x8>(refs, h, scratch)
+            }
+            // SAFETY: the CPU has AVX-512F.
+            let zmm = unsafe { on_avx512(&p, &refs, h, &mut scratch) };
+            assert_eq!(zmm, wide, "avx512 lanes");
+            wide = zmm;
+        }
+        let refs: Vec<&[f64]> = four.iter().map(Vec::as_slice).collect();
+        let narrow = p.evaluate_lanes::<F64x4>(&refs, h, &mut scratch);
+        for (l, r) in runs.iter().enumerate() {
+            let alone = p.evaluate(r, h);
+            let results = if l < 4 { vec![&narrow[l], &wide[l]] } else { vec![&wide[l]] };
+            for got in results {
+                for (got, want) in got.iter().zip(&alone) {
+                    assert_eq!(got.rho.to_bits(), want.rho.to_bits(), "lane {l}: {got:?} vs {want:?}");
+                    assert_eq!(got.at, want.at, "lane {l}");
                 }
             }
         }

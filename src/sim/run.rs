@@ -454,23 +454,37 @@ impl<T: Real> Observer<'_, T> {
     }
 
     /// Each lane's outcome and its requirements' robustness with the time
-    /// that decides it (empty for a lane that did not complete).
+    /// that decides it (empty for a lane that did not complete). Always
+    /// inlined: the requirements are evaluated in the lanes, with the
+    /// kernel's instruction set.
+    #[inline(always)]
     fn outcomes(&mut self) -> Vec<(RunOutcome, Vec<Robustness>)> {
-        (0..T::LANES)
-            .map(|l| match self.stopped[l] {
+        // Loops, not iterator adapters, whose closures may be left out of
+        // line (compiled without the kernel's instruction set).
+        T::enter(Part::Requirements);
+        let mut completed = false;
+        for l in 0..T::LANES {
+            completed |= self.stopped[l].is_none();
+        }
+        let mut robs = match self.recorder.as_mut() {
+            Some(r) if completed => r.finish(self.step),
+            _ => Vec::new(),
+        };
+        robs.resize(T::LANES, Vec::new());
+        T::enter(Part::Metrics);
+        let mut out = Vec::with_capacity(T::LANES);
+        for (l, rob) in robs.into_iter().enumerate() {
+            out.push(match self.stopped[l] {
                 Some((t, cause)) => {
                     (RunOutcome::failed(RunStatus::Diverged { t: Some(t), cause: Some(cause) }), Vec::new())
                 }
                 None => {
-                    let step = self.step;
-                    T::enter(Part::Requirements);
-                    let rob = self.recorder.as_mut().map_or_else(Vec::new, |r| r.finish(l, step));
                     let rho = rob.iter().map(|x| x.rho).collect();
-                    T::enter(Part::Metrics);
                     (RunOutcome::completed_with(self.tracker.finish(l), rho), rob)
                 }
-            })
-            .collect()
+            });
+        }
+        out
     }
 }
 
