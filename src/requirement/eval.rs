@@ -4,8 +4,9 @@
 //! (each `l < r` as the stack code of its robustness `r − l`, the same atom
 //! shared between requirements), and the operator nodes above them in
 //! post-order. The batch kernel evaluates the atoms in its lanes at every
-//! grid point ([`super::Recorder`]); when the run ends, [`Program::evaluate`]
-//! applies the operators to one lane's atom values:
+//! grid point ([`super::Recorder`]); when the batch ends,
+//! [`Program::evaluate_lanes`] applies the operators to every lane's atom
+//! values at once, in the lanes ([`Program::evaluate`] is its one-lane form):
 //!
 //! - `not`: `−ρ`; `and` / `or`: `min` / `max`; `φ -> ψ`: `max(−ρ(φ), ρ(ψ))`;
 //! - `always[a, b]` / `eventually[a, b]`: the `min` / `max` of the operand

@@ -12,10 +12,10 @@
 //! array of the sliding windows), `N` the grid points of a run: for the
 //! three example requirements of REQUIREMENTS.md (three distinct atoms, four
 //! inner operators) at the default 10 s and `h = 0.5 ms`, 20 MB for sixteen
-//! lanes; for a 60 s run, 123 MB. The buffers are kept for the next batch on the same thread (fresh
-//! pages for every batch cost more than the evaluation), so the memory is
-//! one batch's per thread: it grows with a run's length, never with the
-//! number of runs.
+//! lanes; for a 60 s run, 123 MB. The buffers are kept for the next batch on
+//! the same thread (fresh pages for every batch cost more than the
+//! evaluation), so the memory is one batch's per thread: it grows with a
+//! run's length, never with the number of runs.
 
 use std::cell::RefCell;
 
