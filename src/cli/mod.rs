@@ -17,7 +17,8 @@ use crate::commands::{self, Baseline, CheckOptions, CompareOptions, InputError, 
 use crate::control::{Design, GAIN_FIELDS, Gains};
 use crate::model::{PARAMS, ParamKind, Scenario};
 
-/// Monte Carlo robustness studies of an RPR arm under hybrid force control.
+/// Monte Carlo robustness studies of an RPR arm under force control (hybrid,
+/// admittance, impedance, or a law of your own).
 #[derive(Parser, Debug)]
 #[command(name = "forcesweep", version, about, long_about = None, after_help = "\
 `forcesweep STUDY.toml` is short for `forcesweep run STUDY.toml`.\n\

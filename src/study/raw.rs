@@ -103,8 +103,16 @@ impl RawStudy {
     }
 }
 
-/// The closest known key, if it is close enough to be a typo.
+/// The closest known key, if it is close enough to be a typo: a known key
+/// that begins with `key` (a name cut short, the shortest such), else the
+/// one fewest edits away.
 pub fn suggest<'a>(key: &str, known: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
+    let known: Vec<&str> = known.into_iter().collect();
+    let cut_short =
+        known.iter().filter(|k| key.len() >= 4 && k.len() > key.len() && k.starts_with(key)).min_by_key(|k| k.len());
+    if let Some(k) = cut_short {
+        return Some(k);
+    }
     known
         .into_iter()
         .map(|k| (strsim::levenshtein(key, k), k))
@@ -334,6 +342,17 @@ mod tests {
             "f.toml: scenaro: unknown table (did you mean `scenario`?); the known ones are study, scenario, vary, \
              gains, tolerance, requirement, sensitivity, search, tune, estimate"
         );
+    }
+
+    #[test]
+    fn a_name_cut_short_is_suggested_whole() {
+        // `ss_error_max` is two edits from `ss_error_mean` but the start of
+        // `ss_error_max_abs`, which is what was meant.
+        let metrics = ["ss_error_mean", "ss_error_rms", "ss_error_max_abs", "peak_force"];
+        assert_eq!(suggest("ss_error_max", metrics), Some("ss_error_max_abs"));
+        assert_eq!(suggest("ss_error_maen", metrics), Some("ss_error_mean"));
+        assert_eq!(suggest("peak", metrics), Some("peak_force"));
+        assert_eq!(suggest("zzz", metrics), None);
     }
 
     #[test]

@@ -53,7 +53,7 @@ pub(super) fn check_reach(cx: &Ctx, scenario: &Scenario, vary: &[(String, Dist)]
             if let (Err(e), Err(_)) = (s.validate(), alone.validate()) {
                 let what = match dist {
                     Dist::Normal { min: None, .. } | Dist::Normal { max: None, .. } => {
-                        format!("an unbounded normal reaches {} (mean ± {NORMAL_REACH} std)", short(end))
+                        format!("an unbounded normal reaches {} (mean ± {NORMAL_REACH} std), which", short(end))
                     }
                     _ => format!("the value {}", short(end)),
                 };

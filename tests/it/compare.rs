@@ -243,3 +243,31 @@ fn the_baseline_gate_fails_a_regression_and_names_the_new_failures() {
     let better = run_in(dir.path(), &["check", "--results", "results/main", "--baseline", "results/branch:g"]);
     assert_eq!(better.status.code(), Some(0), "{}", text(&better));
 }
+
+/// docs/ci.md quotes `compare` on studies/robustness.toml: the quote is what
+/// the tool prints (the numbers, the plan hash, the wording), line for line.
+#[test]
+fn the_compare_quoted_in_docs_ci_is_what_compare_prints() {
+    let doc = std::fs::read_to_string(crate::common::root().join("docs/ci.md")).unwrap();
+    let quote: Vec<&str> = doc
+        .split("```\n")
+        .find(|block| block.starts_with("base       results/robustness:seed"))
+        .expect("docs/ci.md quotes compare")
+        .lines()
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("results/robustness");
+    let study = crate::common::root().join("studies/robustness.toml");
+    let o =
+        run_in(dir.path(), &["run", study.to_str().unwrap(), "--out", out.to_str().unwrap(), "--no-report", "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = run_in(dir.path(), &["compare", "results/robustness:seed", "results/robustness:unit-kp"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let printed = String::from_utf8_lossy(&o.stdout).into_owned();
+    for line in quote {
+        assert!(
+            printed.lines().any(|l| l == line),
+            "docs/ci.md quotes\n{line}\nwhich compare does not print:\n{printed}"
+        );
+    }
+}

@@ -375,3 +375,42 @@ fn every_gain_field_is_documented_in_the_readme_and_the_help() {
     }
     assert!(help.contains("--design"));
 }
+
+#[test]
+fn the_help_names_every_design_not_only_the_hybrid_law() {
+    for args in [&["--help"][..], &["-h"][..]] {
+        let help = text(&run_in(&crate::common::root(), args));
+        assert!(!help.contains("hybrid force control"), "{args:?}: {help}");
+        for design in ["hybrid", "admittance", "impedance"] {
+            assert!(help.contains(design), "{args:?} does not name {design}: {help}");
+        }
+    }
+}
+
+#[test]
+fn the_readme_command_table_names_every_flag_of_run() {
+    let readme = std::fs::read_to_string(crate::common::root().join("README.md")).unwrap();
+    let row = readme.lines().find(|l| l.starts_with("| `forcesweep run STUDY.toml")).expect("the run row");
+    let help = text(&run_in(&crate::common::root(), &["run", "--help"]));
+    let flags: Vec<&str> = help
+        .split_whitespace()
+        .filter(|w| w.starts_with("--") && w.len() > 2 && *w != "--help")
+        .map(|w| w.trim_end_matches(','))
+        .collect();
+    assert!(flags.contains(&"--report-dir"), "{help}");
+    for flag in flags {
+        assert!(row.contains(&format!("[{flag}")), "README's run row lacks {flag}: {row}");
+    }
+}
+
+#[test]
+fn the_gain_table_calls_its_defaults_simulates_since_a_study_must_give_every_field() {
+    let doc = std::fs::read_to_string(crate::common::root().join("docs/designs.md")).unwrap();
+    assert!(doc.contains("| key | unit | `simulate` default | designs | meaning |"), "the gain table's header");
+    let dir = tempfile::tempdir().unwrap();
+    let study = "[study]\nname = \"g\"\nseed = 1\nruns = 2\n[[gains]]\nname = \"g\"\nforce_kp = 1.0\n";
+    crate::common::study_file(dir.path(), "g.toml", study);
+    let o = run_in(dir.path(), &["run", "g.toml", "--out", "out"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("gains[0].position_omega_n: missing in gain set `g`"), "{}", text(&o));
+}

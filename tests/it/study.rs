@@ -146,7 +146,7 @@ fn bad_studies_name_the_file_key_and_reason() {
         (
             good.replace("uniform = [0.0, 1000.0]", "normal = { mean = 100.0, std = 50.0 }"),
             "vary.stiffness_noise_std",
-            "min",
+            "std), which would make stiffness_noise_std invalid",
         ),
         (good.replace("runs = 4", "runs = 4\nrnus = 3"), "study.rnus", "did you mean `runs`"),
         (good.replace("[study]", "[study\n"), "line 2", "invalid TOML"),
