@@ -221,7 +221,7 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
             }
         }
     }
-    let bounds = study.tolerance.describe("<=", ", ");
+    let bounds = study.tolerance.describe("≤", ", ");
     let _ = writeln!(
         text,
         "{}: {passed} of {n} runs pass ({}; not diverged); pass rate {:.4}, {:.0} % Wilson interval [{lo:.4}, {hi:.4}]",

@@ -287,10 +287,10 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     let at: Vec<String> = vbox.names().iter().zip(&wr.params).map(|(k, x)| format!("{k} = {}", num(*x))).collect();
 
     let pct = |x: f64| format!("{:.1}", 100.0 * x);
-    let p_text = if p == 0.0 { "p < 1e-300".to_string() } else { format!("p = {}", sig3(p)) };
+    let p_text = mcnemar_text(p, conf);
     let start_name = &study.gains[t.start].name;
     let cert = format!(
-        "{name}: passes {tk} of {n} fresh points, pass rate ≥ {:.4} ({:.0} % Wilson); {start_name}: {} [{}, {}]; {better} points better, {worse} worse (McNemar {p_text}); worst point found: margin {} at {} (reproduce: {command})",
+        "{name}: passes {tk} of {n} fresh points, pass rate ≥ {:.4} ({:.0} % Wilson); {start_name}: {} [{}, {}]; {better} points better, {worse} worse ({p_text}); worst point found: margin {} at {} (reproduce: {command})",
         tlo,
         conf * 100.0,
         sig3(sk as f64 / n.max(1) as f64),
@@ -438,8 +438,24 @@ fn objective_label(objective: crate::study::tune::TuneObjective, cvar_level: f64
     }
 }
 
+/// The paired test's line: `McNemar p = …, significant at the 95 % level`
+/// (or `not significant`), so that "4 points better, 0 worse" at p = 0.125
+/// is not read as a win.
+fn mcnemar_text(p: f64, conf: f64) -> String {
+    let p_text = if p == 0.0 { "p < 1e-300".to_string() } else { format!("p = {}", sig3(p)) };
+    let verdict = if p < 1.0 - conf { "significant" } else { "not significant" };
+    format!("McNemar {p_text}, {verdict} at the {:.0} % level", conf * 100.0)
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_paired_test_says_whether_it_is_significant() {
+        assert_eq!(super::mcnemar_text(0.125, 0.95), "McNemar p = 0.125, not significant at the 95 % level");
+        assert_eq!(super::mcnemar_text(0.01, 0.95), "McNemar p = 0.0100, significant at the 95 % level");
+        assert_eq!(super::mcnemar_text(0.0, 0.99), "McNemar p < 1e-300, significant at the 99 % level");
+    }
+
     use super::objective_label;
     use crate::study::tune::TuneObjective;
 

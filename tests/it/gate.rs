@@ -22,6 +22,8 @@ fn a_study_known_to_fail_makes_check_exit_1_and_names_the_runs() {
     let t = text(&out);
     assert_eq!(out.status.code(), Some(1), "{t}");
     assert!(t.contains("0 of 6 runs pass"), "{t}");
+    // The bounds as the report writes them.
+    assert!(t.contains("(|ss_error_max_abs| ≤ 0.5; not diverged)") && !t.contains("<="), "{t}");
     assert_eq!(t.matches("FAIL run ").count(), 4, "{t}");
     assert!(t.contains("... and 2 more failing runs (6 of 6 fail in all)"), "{t}");
     assert!(t.contains("ss_error_max_abs = ") && t.contains("exceeds 0.5"), "{t}");

@@ -405,3 +405,15 @@ fn a_run_that_touches_but_never_engages_is_a_graze_not_a_broken_bound() {
     assert_eq!(check.status.code(), Some(1), "{}", text(&check));
     assert!(text(&check).contains("touched but never engaged"), "{}", text(&check));
 }
+
+#[test]
+fn the_study_file_page_lists_every_metric_a_tolerance_can_bound() {
+    let doc = std::fs::read_to_string(crate::common::root().join("docs/study-file.md")).unwrap();
+    let outputs = std::fs::read_to_string(crate::common::root().join("docs/outputs.md")).unwrap();
+    assert!(doc.contains("docs/outputs.md"), "docs/study-file.md links the metrics' definitions");
+    for m in forcesweep::metrics::Metric::ALL {
+        let name = format!("`{}`", m.name());
+        assert!(doc.contains(&name), "docs/study-file.md does not list {name}");
+        assert!(outputs.contains(m.name()), "docs/outputs.md does not define {name}");
+    }
+}
