@@ -212,8 +212,11 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     if resumed > 0 && !opts.folder.quiet {
         eprintln!("resuming: up to {} of {budget} candidates already scored", resumed.min(budget as usize));
     }
-    // Progress on a terminal only (a log or CI gets the summary alone).
-    let show = !opts.folder.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
+    // Progress: a line redrawn in place on a terminal; in a log, a line at
+    // every tenth of the budget, as `run` does, so CI is not silent.
+    let terminal = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let show = !opts.folder.quiet && terminal;
+    let mut logged = 0u64;
     let key_of = |u: &[f64]| u.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
     let mut record = |cands: &[Candidate]| -> Result<(), ObjectiveError> {
         let err = |e: String| ObjectiveError::Record(e);
@@ -225,8 +228,12 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
         results::write_atomic(&cache_dir.join(cache_name(generation)), text.as_bytes())
             .map_err(|e| err(e.to_string()))?;
         generation += 1;
+        let done = cands.last().map_or(0, |c| c.evaluation + 1);
         if show {
-            eprint!("\r{}: {} of {budget} candidates", study.name, cands.last().map_or(0, |c| c.evaluation + 1));
+            eprint!("\r{}: {done} of {budget} candidates", study.name);
+        } else if !opts.folder.quiet && !terminal && done * 10 / budget.max(1) > logged {
+            logged = done * 10 / budget.max(1);
+            eprintln!("{}: {done} of {budget} candidates scored", study.name);
         }
         Ok(())
     };

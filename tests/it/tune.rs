@@ -91,6 +91,9 @@ fn the_tuned_study_reproduces_the_validation_rows_and_a_killed_tune_resumes_to_t
     study_file(d, "t.toml", &tune_study("t", ""));
     let o = run_in(d, &["tune", "t.toml", "--out", "whole", "--no-report", "--search-budget", "20", "--json"]);
     assert!(o.status.success(), "{}", text(&o));
+    // Not on a terminal, the training still says how far it is.
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.lines().any(|l| l.starts_with("t: ") && l.ends_with(" candidates scored")), "{err}");
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     for k in [
         "start",
