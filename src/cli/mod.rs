@@ -664,18 +664,23 @@ pub fn main_with(args: Vec<OsString>) -> ExitCode {
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| dispatch(cli))) {
         Ok(Ok(status)) => status.into(),
         Ok(Err(e)) => {
-            eprintln!("error: {e:#}");
+            let msg = format!("{e:#}");
+            eprintln!("error: {msg}{}", fd_hint(&msg));
             (if e.downcast_ref::<InputError>().is_some() { ExitStatus::BadInput } else { ExitStatus::Error }).into()
         }
         Err(_) => {
             let msg = PANIC.lock().ok().and_then(|p| p.clone()).unwrap_or_else(|| "unknown cause".into());
-            let hint = if msg.contains("Too many open files") || msg.contains("os error 24") {
-                "; raise the limit of open files (`ulimit -n 4096`) and run the same command again"
-            } else {
-                ""
-            };
-            eprintln!("error: forcesweep stopped: {msg}{hint}");
+            eprintln!("error: forcesweep stopped: {msg}{}", fd_hint(&msg));
             ExitStatus::Error.into()
         }
+    }
+}
+
+/// What to do about an error that is the limit of open files.
+fn fd_hint(msg: &str) -> &'static str {
+    if msg.contains("Too many open files") || msg.contains("os error 24") {
+        "; raise the limit of open files (`ulimit -n 4096`) and run the same command again"
+    } else {
+        ""
     }
 }

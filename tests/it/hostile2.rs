@@ -230,13 +230,13 @@ fn a_file_descriptor_limit_is_an_error_with_its_cause_and_leaves_no_temporary_fi
     let o = std::process::Command::new("sh")
         .current_dir(d)
         .arg("-c")
-        .arg(format!("ulimit -n 6 && exec '{exe}' run s.toml --out r --no-report --quiet"))
+        .arg(format!("ulimit -n 5 && exec '{exe}' run s.toml --out r --no-report --quiet"))
         .env_remove("RUST_BACKTRACE")
         .output()
         .unwrap();
     let t = text(&o);
     if o.status.success() {
-        skipped!("this machine ran with 6 file descriptors");
+        skipped!("this machine ran with 5 file descriptors");
         return;
     }
     assert_eq!(o.status.code(), Some(3), "{t}");
