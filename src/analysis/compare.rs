@@ -368,6 +368,11 @@ pub fn sig3(x: f64) -> String {
     format!("{rounded:.*}", (2 - mag).max(0) as usize)
 }
 
+/// `p = 0.0123`, or `p < 1e-300` where the exact p-value underflows.
+pub fn p_text(p: f64) -> String {
+    if p == 0.0 { "p < 1e-300".into() } else { format!("p = {}", sig3(p)) }
+}
+
 /// [`sig3`] of an optional value.
 pub fn sig3_opt(x: Option<f64>) -> String {
     x.map_or_else(|| "–".to_string(), sig3)

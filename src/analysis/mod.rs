@@ -11,7 +11,9 @@ pub mod regions;
 pub mod sensitivity;
 pub mod summary;
 
-pub use compare::{Arm, CompareError, CompareSettings, Comparison, GateOutcome, MetricChange, Verdict, sig3, sig3_opt};
+pub use compare::{
+    Arm, CompareError, CompareSettings, Comparison, GateOutcome, MetricChange, Verdict, p_text, sig3, sig3_opt,
+};
 pub use stats::{
     binomial_half_cdf, bootstrap_interval, fisher_exact, mcnemar_exact, mcnemar_exact_worse, newcombe_paired,
     newcombe_unpaired, quantile_sorted, wilson,

@@ -11,7 +11,7 @@ use serde::Serialize;
 
 use super::check::{CheckReport, Failure, write_junit};
 use super::{input_err, load_study, open_results, read_rows};
-use crate::analysis::compare::{self as cmp, Arm, CompareSettings, Comparison, sig3, sig3_opt};
+use crate::analysis::compare::{self as cmp, Arm, CompareSettings, Comparison, p_text, sig3, sig3_opt};
 use crate::metrics::Metric;
 use crate::output::junit::JunitCase;
 use crate::sim::RunOutcome;
@@ -211,11 +211,6 @@ fn interval(iv: [f64; 2]) -> String {
 
 fn signed(x: f64) -> String {
     if x > 0.0 { format!("+{}", sig3(x)) } else { sig3(x) }
-}
-
-/// `p = 0.0123`, or `p < 1e-300` where the exact p-value underflows.
-fn p_text(p: f64) -> String {
-    if p == 0.0 { "p < 1e-300".into() } else { format!("p = {}", sig3(p)) }
 }
 
 /// The text form of a comparison.

@@ -449,7 +449,7 @@ fn objective_label(objective: crate::study::tune::TuneObjective, cvar_level: f64
 /// (or `not significant`), so that "4 points better, 0 worse" at p = 0.125
 /// is not read as a win.
 fn mcnemar_text(p: f64, conf: f64) -> String {
-    let p_text = if p == 0.0 { "p < 1e-300".to_string() } else { format!("p = {}", sig3(p)) };
+    let p_text = crate::analysis::p_text(p);
     let verdict = if p < 1.0 - conf { "significant" } else { "not significant" };
     format!("McNemar {p_text}, {verdict} at the {:.0} % level", conf * 100.0)
 }

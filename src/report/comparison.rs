@@ -12,7 +12,7 @@ use plotters::prelude::*;
 use super::Runs;
 use super::figures::{FONT, axis, e, frame, legend, span};
 use crate::analysis::compare::{Arm, CompareSettings, Comparison, Verdict, compare};
-use crate::analysis::{sig3, wilson};
+use crate::analysis::{p_text, sig3, wilson};
 use crate::metrics::Metric;
 use crate::study::Study;
 
@@ -177,7 +177,7 @@ pub(crate) fn line_text(l: &Line, best: &str, is_only: bool, conf: f64) -> (Stri
         None if l.name == best => "the best".to_string(),
         None => "not compared".to_string(),
         Some(c) => {
-            let p = if c.p_value == 0.0 { "p < 1e-300".to_string() } else { format!("p = {}", sig3(c.p_value)) };
+            let p = p_text(c.p_value);
             let how = match c.verdict {
                 Verdict::Worse => "significantly worse",
                 Verdict::Better => "significantly better",

@@ -358,10 +358,7 @@ impl Program {
             vals.resize_with(self.nodes.len(), Vec::new);
         }
         let ld = ld::<T>;
-        let mut i = 0;
-        while i < self.nodes.len() {
-            let (k, (lo, hi)) = (i, need[i]);
-            i += 1;
+        for (k, &(lo, hi)) in need.iter().enumerate() {
             if lo > hi || matches!(self.nodes[k], Node::Atom(_)) {
                 // An atom's values are read where they were recorded.
                 continue;

@@ -109,11 +109,8 @@ impl<'p, T: Real> Recorder<'p, T> {
     /// lane at once, those that diverged too (whose results nobody reads).
     #[inline(always)]
     pub fn finish(&mut self, h: f64) -> Vec<Vec<Robustness>> {
-        let mut refs: Vec<&[f64]> = Vec::with_capacity(self.bufs.len());
         debug_assert_eq!(self.next, self.points, "every grid point recorded");
-        for b in &self.bufs {
-            refs.push(b.as_slice());
-        }
+        let refs: Vec<&[f64]> = self.bufs.iter().map(Vec::as_slice).collect();
         self.program.evaluate_lanes::<T>(&refs, h, &mut self.scratch)
     }
 }

@@ -459,13 +459,11 @@ impl<T: Real> Observer<'_, T> {
     /// kernel's instruction set.
     #[inline(always)]
     fn outcomes(&mut self) -> Vec<(RunOutcome, Vec<Robustness>)> {
-        // Loops, not iterator adapters, whose closures may be left out of
-        // line (compiled without the kernel's instruction set).
+        // The lane work (the requirements' evaluation) in loops, not in an
+        // iterator adapter's closure, which may be left out of line
+        // (compiled without the kernel's instruction set).
         T::enter(Part::Requirements);
-        let mut completed = false;
-        for l in 0..T::LANES {
-            completed |= self.stopped[l].is_none();
-        }
+        let completed = self.stopped[..T::LANES].iter().any(Option::is_none);
         let mut robs = match self.recorder.as_mut() {
             Some(r) if completed => r.finish(self.step),
             _ => Vec::new(),
