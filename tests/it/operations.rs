@@ -3,16 +3,19 @@
 //! change that adds work to the kernel shows up here (update the figures and
 //! docs/performance.md's table with `cargo bench --bench peak`).
 
-use forcesweep::control::{Design, Gains};
+use forcesweep::control::Gains;
 use forcesweep::model::Scenario;
 use forcesweep::model::counted::{Counts, Part};
-use forcesweep::requirement::{Requirement, RequirementSet};
+use forcesweep::requirement::RequirementSet;
 use forcesweep::sim::{Reference, count_operations, simulate_with};
 use forcesweep::study::sampling::{NOISE_STREAM, stream};
 
-fn noisy() -> Scenario {
-    Scenario { stiffness_noise_std: 500.0, ..Scenario::default() }
-}
+/// The benchmarks' scenario, gains and requirements: the runs counted here
+/// are the runs `cargo bench --bench peak` times.
+#[path = "../../benches/common/mod.rs"]
+mod bench;
+
+use bench::{design_gains, example_requirements, noisy};
 
 fn counted(s: &Scenario, g: &Gains, reqs: &RequirementSet) -> Counts {
     let r = Reference::new(s).unwrap();
@@ -25,17 +28,6 @@ fn counted(s: &Scenario, g: &Gains, reqs: &RequirementSet) -> Counts {
 
 fn by_part(c: &Counts) -> Vec<(&'static str, u64)> {
     Part::ALL.iter().map(|&p| (p.name(), c.part(p).total())).collect()
-}
-
-fn admittance() -> Gains {
-    Gains::of(Design::Admittance, "a").with("admittance_mass", 20.0).with("admittance_damping", 1000.0)
-}
-
-fn impedance() -> Gains {
-    Gains::of(Design::Impedance, "i")
-        .with("impedance_mass", 2.0)
-        .with("impedance_stiffness", 20.0)
-        .with("impedance_damping", 700.0)
 }
 
 #[test]
@@ -57,23 +49,14 @@ fn each_design_and_the_requirements_do_the_work_they_did() {
     let short = Scenario { a3: 0.998, ..noisy() };
     let none = RequirementSet::default();
     let list = [
-        ("admittance", counted(&noisy(), &admittance(), &none)),
-        ("impedance", counted(&noisy(), &impedance(), &none)),
+        ("admittance", counted(&noisy(), &design_gains("admittance"), &none)),
+        ("impedance", counted(&noisy(), &design_gains("impedance"), &none)),
         ("hybrid-seek", counted(&short, &seek(Gains::default()), &none)),
-        ("admittance-seek", counted(&short, &seek(admittance()), &none)),
+        ("admittance-seek", counted(&short, &design_gains("admittance-seek"), &none)),
         ("three requirements", counted(&noisy(), &Gains::default(), &example_requirements())),
     ];
     let got: Vec<(&str, u64)> = list.iter().map(|(n, c)| (*n, c.total().total())).collect();
     assert_eq!(got, PINNED_OTHERS);
-}
-
-fn example_requirements() -> RequirementSet {
-    let list = [
-        ("holds_force", "always[1.5, 10] abs(f - F_d) < 0.5"),
-        ("settles_after_touch", "always (rose(f > 1) -> eventually[0, 0.3] always[0, 1] abs(e) <= 0.5)"),
-        ("no_spike", "always f <= 80"),
-    ];
-    RequirementSet::new(list.iter().map(|(n, f)| Requirement::new(n, f, None).unwrap()).collect())
 }
 
 /// One default hybrid run: 254 operations per RK4 stage (80 000 stages, and
