@@ -9,30 +9,19 @@ use anyhow::{Context, Result};
 use super::run::report_dir_of;
 use super::{open_results_except, refusal};
 use crate::output::analyses::{REGIONS_TABLE, SENSITIVITY_TABLE, analysis_tables};
-use crate::output::results::{self, LockMode};
+use crate::output::results::{self, Transaction};
 use crate::output::write_parquet_file;
 use crate::study::Study;
 
 /// Computes the analysis tables (`sensitivity.parquet`, `regions.parquet`)
-/// of the runs table at `runs_path` and writes them under temporary names
-/// in `dir`: they are pushed onto `files` to be committed, and the names of
-/// those that do not apply onto `obsolete`.
-pub(crate) fn stage_analyses<'a>(
-    dir: &Path,
-    runs_path: &Path,
-    study: &Study,
-    files: &mut Vec<(&'a str, PathBuf)>,
-    obsolete: &mut Vec<&'a str>,
-) -> Result<()> {
+/// of the runs table at `runs_path` and stages them in `tx`; those that do
+/// not apply are marked obsolete (an earlier study's are removed).
+pub(crate) fn stage_analyses(tx: &mut Transaction, runs_path: &Path, study: &Study) -> Result<()> {
     let tables = analysis_tables(runs_path, study).with_context(|| format!("analysing {}", runs_path.display()))?;
     for (name, frame) in tables {
         match frame {
-            Some(mut f) => {
-                let tmp = results::temp_path(&dir.join(name));
-                write_parquet_file(&mut f, &tmp)?;
-                files.push((name, tmp));
-            }
-            None => obsolete.push(name),
+            Some(mut f) => tx.stage(name, |p| write_parquet_file(&mut f, p))?,
+            None => tx.obsolete(name),
         }
     }
     Ok(())
@@ -50,15 +39,14 @@ pub fn analyze(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;
     }
-    let lock = results::lock_folder(dir, LockMode::Exclusive, "analyze").map_err(refusal)?;
+    let mut tx = Transaction::reopen(dir, "analyze").map_err(refusal)?;
     // Verified again under the lock: no writer can have changed it since.
     let (study, manifest) = open_results_except(dir, &derived)?;
+    tx.clear_stale(None);
     let t = Instant::now();
-    let (mut files, mut obsolete) = (Vec::new(), Vec::new());
-    stage_analyses(dir, &dir.join(results::RUNS_TABLE), &study, &mut files, &mut obsolete)?;
+    stage_analyses(&mut tx, &dir.join(results::RUNS_TABLE), &study)?;
     let secs = t.elapsed().as_secs_f64();
-    results::commit(dir, &files, &obsolete, results::MANIFEST, manifest).map_err(refusal)?;
-    drop(lock);
+    drop(tx.commit(manifest).map_err(refusal)?);
     match rdir {
         Some(r) => {
             super::report(dir, &r)?;

@@ -14,14 +14,12 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::{Instant, SystemTime};
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use serde_json::{Value, json};
 
 use super::{input_err, load_study, refusal};
 use crate::analysis::sig3;
-use crate::output::estimate::{
-    ESTIMATE_CACHE, ESTIMATE_MANIFEST, ESTIMATE_SUMMARY, ESTIMATE_TABLE, EstimateRow, estimate_frame,
-};
+use crate::output::estimate::{ESTIMATE_CACHE, ESTIMATE_SUMMARY, ESTIMATE_TABLE, EstimateRow, estimate_frame};
 use crate::output::kind::FolderKind;
 use crate::output::manifest::Manifest;
 use crate::output::results;
@@ -398,17 +396,9 @@ pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSum
     let threads = super::run::threads_used(opts.folder.threads)?;
     let dir = opts.folder.out_dir(&study, FolderKind::Estimate);
     let rdir = opts.folder.report(&study, FolderKind::Estimate);
-    super::check_folders(&dir, rdir.as_deref())?;
-    if let Some(r) = &rdir {
-        results::check_report_target(r).map_err(refusal)?;
-    }
-    let lock = super::claim_folder(&dir, FolderKind::Estimate, ESTIMATE_MANIFEST, &study, opts.folder.force)?;
-    results::remove_stale_temps(&dir, None);
-    let _temps = results::OwnTemps(dir.clone());
-    let cache_dir = dir.join(ESTIMATE_CACHE);
-    results::refuse_link(&cache_dir).map_err(refusal)?;
-    std::fs::create_dir_all(&cache_dir).with_context(|| format!("creating {}", cache_dir.display()))?;
-    results::remove_stale_temps(&cache_dir, None);
+    super::check_targets(&dir, rdir.as_deref())?;
+    let mut tx = super::begin(&dir, FolderKind::Estimate, &study, opts.folder.force)?;
+    let cache_dir = tx.cache(ESTIMATE_CACHE).map_err(refusal)?;
     let hash = study.hash();
     let (known, another) = load_cache(&cache_dir, &hash);
     if !opts.folder.force && another {
@@ -493,31 +483,19 @@ pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSum
             }));
         }
     }
-    let mut files: Vec<(&str, PathBuf)> = Vec::new();
-    let tmp = results::temp_path(&dir.join(results::STUDY_FILE));
-    std::fs::write(&tmp, study.resolved_toml()).with_context(|| format!("writing {}", tmp.display()))?;
-    files.push((results::STUDY_FILE, tmp));
-    let table_tmp = results::temp_path(&dir.join(ESTIMATE_TABLE));
-    write_parquet_file(&mut estimate_frame(&columns, &rows)?, &table_tmp)?;
-    files.push((ESTIMATE_TABLE, table_tmp));
-    let json_tmp = results::temp_path(&dir.join(ESTIMATE_SUMMARY));
-    std::fs::write(&json_tmp, serde_json::to_string_pretty(&json)? + "\n")
-        .with_context(|| format!("writing {}", json_tmp.display()))?;
-    files.push((ESTIMATE_SUMMARY, json_tmp));
+    tx.stage_bytes(results::STUDY_FILE, study.resolved_toml().as_bytes()).map_err(refusal)?;
+    let mut frame = estimate_frame(&columns, &rows)?;
+    tx.stage(ESTIMATE_TABLE, |p| write_parquet_file(&mut frame, p))?;
+    tx.stage_bytes(ESTIMATE_SUMMARY, (serde_json::to_string_pretty(&json)? + "\n").as_bytes()).map_err(refusal)?;
     let runs = rows.len() as u64;
     let manifest = Manifest::new(&study.name, &hash, runs)
         .timed(started, elapsed, runs)
         .threads(threads)
         .counts(rows.iter().filter(|r| r.margin <= 0.0).count() as u64, 0);
-    results::commit(&dir, &files, &[], ESTIMATE_MANIFEST, manifest).map_err(refusal)?;
-    // The cache is spent: remove the tool's own batch files, then the folder if empty.
-    if let Ok(es) = std::fs::read_dir(&cache_dir) {
-        for e in es.flatten().filter(is_batch) {
-            let _ = std::fs::remove_file(e.path());
-        }
-    }
-    let _ = std::fs::remove_dir(&cache_dir);
-    drop(lock);
+    let done = tx.commit(manifest).map_err(refusal)?;
+    // The cache is spent: the tool's own batch files go, then the folder if empty.
+    done.remove_cache(ESTIMATE_CACHE, is_batch);
+    drop(done);
     if !opts.folder.quiet {
         eprintln!("{}: {runs} runs in {elapsed:.1} s → {}", study.name, dir.join(ESTIMATE_SUMMARY).display());
     }

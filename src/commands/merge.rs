@@ -9,7 +9,7 @@ use super::run::report_dir_of;
 use super::{check_run_column, input_err, load_results_study, refusal};
 use crate::output::chunks::assemble_runs;
 use crate::output::manifest::Manifest;
-use crate::output::results::{self, LockMode};
+use crate::output::results::{self, Transaction};
 use crate::output::{runs_frame, summary_frame, write_parquet_file};
 use crate::study::Shard;
 
@@ -20,14 +20,7 @@ use crate::study::Shard;
 /// `summary.parquet` and the manifest (last), and (unless `no_report`) draws
 /// the report. On any error it writes nothing.
 pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<PathBuf> {
-    if !dir.join(results::RESULTS_MARKER).is_file() {
-        return Err(input_err(format!(
-            "{}: not a results folder written by forcesweep (no {}); merge writes only into the folder its shards made",
-            dir.display(),
-            results::RESULTS_MARKER
-        )));
-    }
-    let _lock = results::lock_folder(dir, LockMode::Exclusive, "merge").map_err(refusal)?;
+    let mut tx = Transaction::reopen(dir, "merge").map_err(refusal)?;
     let study = load_results_study(dir)?;
     let hash = study.hash();
     let rdir = (!no_report).then(|| report_dir_of(report_dir, &study));
@@ -118,18 +111,16 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
     if next != total {
         return Err(input_err(format!("{}: the shards hold runs 0..{next} of {total}", dir.display())));
     }
-    results::remove_stale_temps(dir, None);
-    let runs_path = dir.join(results::RUNS_TABLE);
-    let runs_tmp = results::temp_path(&runs_path);
+    tx.clear_stale(None);
     let plan = crate::study::Plan::new(&study);
     crate::output::map_large_allocations();
-    assemble_runs(&sources, &runs_tmp, || runs_frame(&study, &plan, &[]))?;
-    let (passed, diverged) = crate::output::table_counts(&runs_tmp)?;
+    let (runs_tmp, (passed, diverged)) = tx.stage(results::RUNS_TABLE, |p| -> Result<_> {
+        assemble_runs(&sources, p, || runs_frame(&study, &plan, &[]))?;
+        Ok((p.to_path_buf(), crate::output::table_counts(p)?))
+    })?;
     let mut summary = summary_frame(&runs_tmp, &study)?;
-    let summary_tmp = results::temp_path(&dir.join(results::SUMMARY_TABLE));
-    write_parquet_file(&mut summary, &summary_tmp)?;
-    let study_tmp = results::temp_path(&dir.join(results::STUDY_FILE));
-    std::fs::write(&study_tmp, study.resolved_toml()).with_context(|| format!("writing {}", study_tmp.display()))?;
+    tx.stage(results::SUMMARY_TABLE, |p| write_parquet_file(&mut summary, p))?;
+    tx.stage_bytes(results::STUDY_FILE, study.resolved_toml().as_bytes()).map_err(refusal)?;
     let elapsed: f64 = shards.iter().map(|(_, m)| m.elapsed_s).sum();
     let mut manifest = Manifest::new(&study.name, &hash, total)
         .timed(SystemTime::now(), elapsed, total)
@@ -138,21 +129,14 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
     // The merged table started with its first shard, on its shards' paths.
     manifest.started = shards.iter().map(|(_, m)| m.started.clone()).min().unwrap_or_default();
     manifest.simd = merged_simd(&shards);
-    let mut files = vec![
-        (results::RUNS_TABLE, runs_tmp.clone()),
-        (results::SUMMARY_TABLE, summary_tmp),
-        (results::STUDY_FILE, study_tmp),
-    ];
-    let mut obsolete = Vec::new();
-    super::analyze::stage_analyses(dir, &runs_tmp, &study, &mut files, &mut obsolete)?;
-    let rd = results::ResultsDir::new(dir);
-    rd.commit(&files, &obsolete, results::MANIFEST, manifest).map_err(refusal)?;
-    rd.remove_chunks(None);
-    drop(_lock);
+    super::analyze::stage_analyses(&mut tx, &runs_tmp, &study)?;
+    let done = tx.commit(manifest).map_err(refusal)?;
+    results::ResultsDir::new(dir).remove_chunks(None);
+    drop(done);
     if let Some(rdir) = rdir {
         super::report(dir, &rdir)?;
     }
-    Ok(runs_path)
+    Ok(dir.join(results::RUNS_TABLE))
 }
 
 /// The distinct SIMD paths of the shards, in first-seen order, joined by `+`.

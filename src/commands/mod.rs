@@ -45,7 +45,8 @@ pub use crate::output::rows::{TableRow, table_rows};
 pub use crate::study::shard::{SCHEDULER_VARS, Shard};
 
 use crate::metrics::Metric;
-use crate::output::results::{self, ResultsError};
+use crate::output::kind::FolderKind;
+use crate::output::results::{self, ResultsError, Transaction};
 use crate::sim::RunOutcome;
 use crate::study::{Study, StudyError};
 
@@ -99,34 +100,15 @@ impl FolderOptions {
     }
 }
 
-/// Claims `dir` for a `kind` command of one manifest (`search`,
-/// `estimate`) on `study`: makes or adopts the folder (never one the tool
-/// did not make), locks it, refuses another kind's folder, and a finished
-/// one of this kind without `force`. The lock is held until dropped.
-pub(crate) fn claim_folder(
-    dir: &Path,
-    kind: crate::output::kind::FolderKind,
-    manifest: &str,
-    study: &Study,
-    force: bool,
-) -> Result<results::FolderLock> {
-    let command = kind.command();
-    results::prepare_results_dir(dir).map_err(refusal)?;
-    let lock = results::lock_folder(dir, results::LockMode::Exclusive, &format!("{command} of study {}", study.name))
-        .map_err(refusal)?;
-    if let Some(k) = crate::output::kind::FolderKind::of(dir).filter(|k| !kind.may_replace(*k)) {
-        return Err(input_err(kind.refusal(dir, k)));
-    }
-    if dir.join(manifest).exists() && !force {
-        let same = results::read_manifest(&dir.join(manifest)).is_ok_and(|m| m.study_hash == study.hash());
-        let what = if same {
-            format!("the finished {command} of this study")
-        } else {
-            format!("the {command} of another study")
-        };
-        return Err(input_err(format!("{}: holds {what}; pass --force to replace it", dir.display())));
-    }
-    Ok(lock)
+/// Begins the write of a `kind` command of one manifest (`search`,
+/// `estimate`) of `study` into `dir`: claims and locks the folder (see
+/// [`Transaction::begin`]), refuses a finished one of this kind without
+/// `force`, and clears what killed writers left.
+pub(crate) fn begin(dir: &Path, kind: FolderKind, study: &Study, force: bool) -> Result<Transaction> {
+    let tx = Transaction::begin(dir, kind, &format!("{} of study {}", kind.command(), study.name)).map_err(refusal)?;
+    tx.refuse_finished(&study.hash(), force).map_err(refusal)?;
+    tx.clear_stale(None);
+    Ok(tx)
 }
 
 /// `p` made absolute and normalised without touching the file system
@@ -144,6 +126,17 @@ fn lexical(p: &Path) -> std::path::PathBuf {
         }
     }
     out
+}
+
+/// Refuses, before anything runs or is written, the output folder `out`
+/// and report folder `report` a command cannot write (see
+/// [`check_folders`] and [`results::check_report_target`]).
+pub(crate) fn check_targets(out: &Path, report: Option<&Path>) -> Result<()> {
+    check_folders(out, report)?;
+    if let Some(r) = report {
+        results::check_report_target(r).map_err(refusal)?;
+    }
+    Ok(())
 }
 
 /// Refuses, before anything runs or is written, an output or report folder

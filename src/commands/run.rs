@@ -11,7 +11,7 @@ use super::{input_err, load_study, refusal};
 use crate::output::chunks::{CHUNK_RUNS, ChunkRecord, ChunkWriter, assemble_chunks};
 use crate::output::kind::FolderKind;
 use crate::output::manifest::Manifest;
-use crate::output::results::{self, LockMode, ResultsDir};
+use crate::output::results::{self, ResultsDir, Transaction};
 use crate::output::{summary_frame, write_parquet_file};
 use crate::study::{NoProgress, Plan, Progress, Shard, Study, run_into};
 
@@ -144,180 +144,32 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     let study = load_study(study_path)?;
     let threads = threads_used(opts.threads)?;
     let dir = opts.out.clone().unwrap_or_else(|| Path::new("results").join(&study.name));
-    let rd = ResultsDir::new(&dir);
-    let hash = study.hash();
     let rdir = (opts.shard.is_none() && !opts.no_report).then(|| report_dir_of(opts.report_dir.as_deref(), &study));
-    super::check_folders(&dir, rdir.as_deref())?;
-    if let Some(r) = &rdir {
-        results::check_report_target(r).map_err(refusal)?;
-    }
-    rd.prepare().map_err(refusal)?;
-    if let Some(k) = FolderKind::of(&dir).filter(|k| !FolderKind::Run.may_replace(*k)) {
-        return Err(input_err(FolderKind::Run.refusal(&dir, k)));
-    }
-    if let Some(r) = &rdir {
-        results::check_report_target(r).map_err(refusal)?;
-    }
+    super::check_targets(&dir, rdir.as_deref())?;
     let total = study.total_runs();
     let range = opts.shard.map_or(0..total, |s| s.range(total));
-    let doing = format!("run of study {}", study.name);
-    let (table, manifest_name, _locks) = match opts.shard {
-        Some(s) => {
-            let folder = rd.lock(LockMode::Shared, &doing).map_err(refusal)?;
-            let own = rd.lock_shard(&s.suffix()).map_err(refusal)?;
-            rd.claim_study(&study.resolved_toml(), &hash).map_err(refusal)?;
-            let (table, manifest) = (format!("runs-{}.parquet", s.suffix()), format!("manifest-{}.json", s.suffix()));
-            if rd.file(&manifest).exists() && !opts.force {
-                return Err(input_err(format!(
-                    "{}: shard {} of this study is already complete; pass --force to run it again",
-                    dir.display(),
-                    s.suffix()
-                )));
-            }
-            results::remove_stale_temps(&dir, Some(&[table.as_str(), manifest.as_str()]));
-            // With --force the chunks of this study already on disk are still
-            // this study's runs (each is checked against its record and the
-            // study hash), so a killed `--force` run resumes from them.
-            (table, manifest, vec![folder, own])
-        }
-        None => {
-            let folder = rd.lock(LockMode::Exclusive, &doing).map_err(refusal)?;
-            let complete = rd.is_complete();
-            let other = rd.study_hash().map_err(refusal)?.filter(|h| *h != hash);
-            if !opts.force && (complete || other.is_some()) {
-                let interrupted = complete && rd.has_chunks();
-                let what = match (complete, other.is_some()) {
-                    _ if interrupted => {
-                        "holds finished results and the chunks of an interrupted `run --force`; run the same \
-                         command with --force again to resume it (its chunks are kept), or"
-                    }
-                    (true, false) => "holds the finished results of this study;",
-                    (true, true) => "holds the finished results of another study;",
-                    _ => "holds the unfinished results of another study;",
-                };
-                return Err(input_err(format!("{}: {what} pass --force to replace them", dir.display())));
-            }
-            results::remove_stale_temps(&dir, None);
-            // With --force the finished tables stay until the new ones commit,
-            // and chunks of this study already on disk are resumed (a chunk of
-            // another study fails its record's study hash and is run again).
-            // An unfinished folder names its study from the start, so an
-            // interrupted run is resumed only by the same study.
-            if !complete && rd.study_hash().map_err(refusal)?.as_deref() != Some(hash.as_str()) {
-                results::write_atomic(&rd.file(results::STUDY_FILE), study.resolved_toml().as_bytes())
-                    .map_err(refusal)?;
-            }
-            let keep: Vec<_> = crate::study::chunk_ranges(range.clone(), CHUNK_RUNS);
-            crate::output::chunks::remove_chunks_except(&rd.chunks(), &keep);
-            (results::RUNS_TABLE.to_string(), results::MANIFEST.to_string(), vec![folder])
-        }
+    let mut tx = match opts.shard {
+        Some(s) => claim_shard(&dir, &study, s, opts.force)?,
+        None => claim_whole(&dir, &study, range.clone(), opts.force)?,
     };
-    // Every temporary file this process stages is removed again if anything
-    // fails before the commit (an error or a panic), so no `.tmp` is left.
-    let _temps = (results::OwnTemps(dir.clone()), results::OwnTemps(rd.chunks()));
+    let rd = ResultsDir::new(&dir);
+    tx.own_temps_in(&rd.chunks());
     let plan = Plan::new(&study);
-
-    let chunks = rd.completed_chunks(range.clone(), &hash);
-    let done: u64 = chunks.iter().filter_map(|(_, r)| r.as_ref()).map(|r| r.runs).sum();
-    let todo: Vec<Range<u64>> = chunks.iter().filter(|(_, r)| r.is_none()).map(|(c, _)| c.clone()).collect();
-    let runs_n = range.end - range.start;
-    if done > 0 && !opts.quiet {
-        eprintln!("resuming: {} of {} runs already done", thousands(done), thousands(runs_n));
-    }
-
-    let started = SystemTime::now();
-    let clock = Instant::now();
-    let progress = &*opts.progress.0;
-    progress.begin(&study.name, runs_n, done);
-    let mut writer = ChunkWriter::new(&rd.chunks(), &hash).map_err(refusal)?;
-    let ran = run_into(&study, &plan, &todo, CHUNK_RUNS, threads, progress, &mut writer);
-    progress.finish();
-    ran.map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-    let elapsed = clock.elapsed().as_secs_f64();
-    let mut records: Vec<ChunkRecord> = chunks.into_iter().filter_map(|(_, r)| r).collect();
-    records.append(&mut writer.records);
-    records.sort_by_key(|r| r.first_run);
-    drop(writer);
-
-    let mut files: Vec<(&str, PathBuf)> = Vec::new();
-    let runs_path = rd.file(&table);
-    let runs_tmp = rd.temp(&table);
-    let mut obsolete = Vec::new();
-    let staged = (|| -> Result<(u64, u64)> {
-        if opts.shard.is_none() {
-            let tmp = rd.temp(results::STUDY_FILE);
-            std::fs::write(&tmp, study.resolved_toml()).with_context(|| format!("writing {}", tmp.display()))?;
-            files.push((results::STUDY_FILE, tmp));
-        }
-        crate::output::map_large_allocations();
-        let sources: Vec<(u64, u64, PathBuf)> = records
-            .iter()
-            .map(|r| (r.first_run, r.runs, rd.chunk_path(&(r.first_run..r.first_run + r.runs))))
-            .collect();
-        assemble_chunks(&sources, &runs_tmp, &study, &plan).with_context(|| {
-            format!(
-                "{}: assembling {table} from its chunks (they are kept: run the same command again to resume)",
-                dir.display()
-            )
-        })?;
-        let counts = crate::output::table_counts(&runs_tmp)?;
-        if opts.shard.is_none() {
-            let mut summary = summary_frame(&runs_tmp, &study)?;
-            let tmp = rd.temp(results::SUMMARY_TABLE);
-            files.push((results::SUMMARY_TABLE, tmp.clone()));
-            write_parquet_file(&mut summary, &tmp)?;
-            super::analyze::stage_analyses(&dir, &runs_tmp, &study, &mut files, &mut obsolete)?;
-            // A run replacing a tune's folder (with --force) removes the tune's
-            // own files: a certificate the new tables do not back is not left.
-            obsolete.extend([super::TUNE_SUMMARY, super::TUNE_TABLE, super::TUNED_STUDY]);
-        }
-        Ok(counts)
-    })();
-    let (passed, diverged) = match staged {
-        Ok(c) => c,
-        Err(e) => {
-            let _ = std::fs::remove_file(&runs_tmp);
-            for (_, tmp) in &files {
-                let _ = std::fs::remove_file(tmp);
-            }
-            return Err(e);
-        }
-    };
-    files.insert(0, (table.as_str(), runs_tmp));
-    let manifest = Manifest::new(&study.name, &hash, runs_n)
+    let ran = run_chunks(&rd, &study, &plan, range.clone(), threads, opts)?;
+    let (passed, diverged) = stage_tables(&mut tx, &study, &plan, &ran.records, opts.shard)?;
+    let manifest = Manifest::new(&study.name, &study.hash(), ran.runs)
         .part(opts.shard, range.start, total)
-        .timed(started, elapsed, runs_n - done)
+        .timed(ran.started, ran.elapsed, ran.runs - ran.resumed)
         .threads(threads)
         .counts(passed, diverged);
-    let manifest = rd.commit(&files, &obsolete, &manifest_name, manifest).map_err(refusal)?;
+    let done = tx.commit(manifest).map_err(refusal)?;
     // The committed table holds the rows now; the chunks are spent.
     rd.remove_chunks(opts.shard.map(|_| range.clone()));
-    drop(_locks);
+    let manifest = done.manifest.clone();
+    drop(done);
     if !opts.quiet {
-        if opts.shard.is_none() {
-            eprint!("{}", gain_set_lines(&rd.file(results::SUMMARY_TABLE), &study));
-        }
-        let ran = runs_n - done;
-        let speed = if ran == 0 {
-            format!("all {} resumed from chunks, none run again", thousands(done))
-        } else if done > 0 {
-            format!(
-                "{} run in {elapsed:.1} s, {:.0} runs/s on {threads} threads; {} resumed from chunks",
-                thousands(ran),
-                manifest.runs_per_s,
-                thousands(done)
-            )
-        } else {
-            format!("{elapsed:.1} s, {:.0} runs/s on {threads} threads", manifest.runs_per_s)
-        };
-        eprintln!(
-            "{}: {} runs ({speed}), {} passed, {} diverged → {}",
-            study.name,
-            thousands(manifest.runs),
-            thousands(manifest.passed),
-            thousands(manifest.diverged),
-            runs_path.display()
-        );
+        let table = opts.shard.map_or(results::RUNS_TABLE.to_string(), |s| format!("runs-{}.parquet", s.suffix()));
+        print_outcome(&study, &rd, opts.shard.is_none(), &ran, &manifest, threads, &rd.file(&table));
     }
     if let Some(rdir) = rdir {
         super::report(&dir, &rdir)?;
@@ -325,5 +177,185 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
             eprintln!("report: {}", rdir.join("index.html").display());
         }
     }
-    Ok(RunSummary { dir, manifest, study, resumed: done })
+    Ok(RunSummary { dir, manifest, study, resumed: ran.resumed })
+}
+
+/// Claims `dir` for one shard of `study`: refused when the shard is
+/// already complete (without `force`); only the shard's own stale
+/// temporary files are removed. With `force` the chunks of this study
+/// already on disk are still this study's runs (each is checked against its
+/// record and the study hash), so a killed `--force` run resumes from them.
+fn claim_shard(dir: &Path, study: &Study, s: Shard, force: bool) -> Result<Transaction> {
+    let doing = format!("run of study {}", study.name);
+    let tx =
+        Transaction::begin_shard(dir, &doing, &s.suffix(), &study.resolved_toml(), &study.hash()).map_err(refusal)?;
+    let table = format!("runs-{}.parquet", s.suffix());
+    if tx.file(tx.manifest_name()).exists() && !force {
+        return Err(input_err(format!(
+            "{}: shard {} of this study is already complete; pass --force to run it again",
+            dir.display(),
+            s.suffix()
+        )));
+    }
+    tx.clear_stale(Some(&[table.as_str(), tx.manifest_name()]));
+    Ok(tx)
+}
+
+/// Claims `dir` for the whole of `study` under the exclusive lock:
+/// refuses finished results, or another study's, without `force`; names
+/// the study in an unfinished folder from the start (so an interrupted run
+/// is resumed only by the same study) and removes the chunks outside
+/// `range`. With `force` the finished tables stay until the new ones
+/// commit, and chunks of this study already on disk are resumed (a chunk of
+/// another study fails its record's study hash and is run again).
+fn claim_whole(dir: &Path, study: &Study, range: Range<u64>, force: bool) -> Result<Transaction> {
+    let tx = Transaction::begin(dir, FolderKind::Run, &format!("run of study {}", study.name)).map_err(refusal)?;
+    let rd = ResultsDir::new(dir);
+    let hash = study.hash();
+    let complete = rd.is_complete();
+    let other = rd.study_hash().map_err(refusal)?.filter(|h| *h != hash);
+    if !force && (complete || other.is_some()) {
+        let interrupted = complete && rd.has_chunks();
+        let what = match (complete, other.is_some()) {
+            _ if interrupted => {
+                "holds finished results and the chunks of an interrupted `run --force`; run the same \
+                 command with --force again to resume it (its chunks are kept), or"
+            }
+            (true, false) => "holds the finished results of this study;",
+            (true, true) => "holds the finished results of another study;",
+            _ => "holds the unfinished results of another study;",
+        };
+        return Err(input_err(format!("{}: {what} pass --force to replace them", dir.display())));
+    }
+    tx.clear_stale(None);
+    if !complete && rd.study_hash().map_err(refusal)?.as_deref() != Some(hash.as_str()) {
+        results::write_atomic(&rd.file(results::STUDY_FILE), study.resolved_toml().as_bytes()).map_err(refusal)?;
+    }
+    let keep: Vec<_> = crate::study::chunk_ranges(range, CHUNK_RUNS);
+    crate::output::chunks::remove_chunks_except(&rd.chunks(), &keep);
+    Ok(tx)
+}
+
+/// What running the chunks gave.
+struct Ran {
+    /// Every chunk's record, in run order.
+    records: Vec<ChunkRecord>,
+    /// Runs of the range.
+    runs: u64,
+    /// Of them, found done in chunks (a resume).
+    resumed: u64,
+    /// When the runs started.
+    started: SystemTime,
+    /// Seconds they took.
+    elapsed: f64,
+}
+
+/// Runs the runs of `range` not already in trusted chunks, each chunk
+/// committed to disk as it finishes, with progress.
+fn run_chunks(
+    rd: &ResultsDir,
+    study: &Study,
+    plan: &Plan,
+    range: Range<u64>,
+    threads: usize,
+    opts: &RunOptions,
+) -> Result<Ran> {
+    let chunks = rd.completed_chunks(range.clone(), &study.hash());
+    let resumed: u64 = chunks.iter().filter_map(|(_, r)| r.as_ref()).map(|r| r.runs).sum();
+    let todo: Vec<Range<u64>> = chunks.iter().filter(|(_, r)| r.is_none()).map(|(c, _)| c.clone()).collect();
+    let runs = range.end - range.start;
+    if resumed > 0 && !opts.quiet {
+        eprintln!("resuming: {} of {} runs already done", thousands(resumed), thousands(runs));
+    }
+    let started = SystemTime::now();
+    let clock = Instant::now();
+    let progress = &*opts.progress.0;
+    progress.begin(&study.name, runs, resumed);
+    let mut writer = ChunkWriter::new(&rd.chunks(), &study.hash()).map_err(refusal)?;
+    let result = run_into(study, plan, &todo, CHUNK_RUNS, threads, progress, &mut writer);
+    progress.finish();
+    result.map_err(|e| anyhow::anyhow!("{}: {e}", rd.path().display()))?;
+    let elapsed = clock.elapsed().as_secs_f64();
+    let mut records: Vec<ChunkRecord> = chunks.into_iter().filter_map(|(_, r)| r).collect();
+    records.append(&mut writer.records);
+    records.sort_by_key(|r| r.first_run);
+    Ok(Ran { records, runs, resumed, started, elapsed })
+}
+
+/// Stages the runs table assembled from the chunks (a shard's
+/// `runs-I-of-N.parquet`) and, for the whole study, `study.toml`, the
+/// summary and the analyses; returns the passes and divergences. A run
+/// replacing a tune's folder (with --force) removes the tune's own files:
+/// a certificate the new tables do not back is not left.
+fn stage_tables(
+    tx: &mut Transaction,
+    study: &Study,
+    plan: &Plan,
+    records: &[ChunkRecord],
+    shard: Option<Shard>,
+) -> Result<(u64, u64)> {
+    let table = shard.map_or(results::RUNS_TABLE.to_string(), |s| format!("runs-{}.parquet", s.suffix()));
+    let rd = ResultsDir::new(tx.dir());
+    if shard.is_none() {
+        tx.stage_bytes(results::STUDY_FILE, study.resolved_toml().as_bytes()).map_err(refusal)?;
+    }
+    crate::output::map_large_allocations();
+    let sources: Vec<(u64, u64, PathBuf)> =
+        records.iter().map(|r| (r.first_run, r.runs, rd.chunk_path(&(r.first_run..r.first_run + r.runs)))).collect();
+    let (runs_tmp, counts) = tx.stage(&table, |p| -> Result<_> {
+        assemble_chunks(&sources, p, study, plan).with_context(|| {
+            format!(
+                "{}: assembling {table} from its chunks (they are kept: run the same command again to resume)",
+                rd.path().display()
+            )
+        })?;
+        Ok((p.to_path_buf(), crate::output::table_counts(p)?))
+    })?;
+    if shard.is_none() {
+        let mut summary = summary_frame(&runs_tmp, study)?;
+        tx.stage(results::SUMMARY_TABLE, |p| write_parquet_file(&mut summary, p))?;
+        super::analyze::stage_analyses(tx, &runs_tmp, study)?;
+        for name in [super::TUNE_SUMMARY, super::TUNE_TABLE, super::TUNED_STUDY] {
+            tx.obsolete(name);
+        }
+    }
+    Ok(counts)
+}
+
+/// What a finished run prints: the gain sets' lines (whole study), then the
+/// runs, speed, passes and divergences.
+fn print_outcome(
+    study: &Study,
+    rd: &ResultsDir,
+    whole: bool,
+    ran: &Ran,
+    manifest: &Manifest,
+    threads: usize,
+    table: &Path,
+) {
+    if whole {
+        eprint!("{}", gain_set_lines(&rd.file(results::SUMMARY_TABLE), study));
+    }
+    let (done, elapsed) = (ran.resumed, ran.elapsed);
+    let fresh = ran.runs - done;
+    let speed = if fresh == 0 {
+        format!("all {} resumed from chunks, none run again", thousands(done))
+    } else if done > 0 {
+        format!(
+            "{} run in {elapsed:.1} s, {:.0} runs/s on {threads} threads; {} resumed from chunks",
+            thousands(fresh),
+            manifest.runs_per_s,
+            thousands(done)
+        )
+    } else {
+        format!("{elapsed:.1} s, {:.0} runs/s on {threads} threads", manifest.runs_per_s)
+    };
+    eprintln!(
+        "{}: {} runs ({speed}), {} passed, {} diverged → {}",
+        study.name,
+        thousands(manifest.runs),
+        thousands(manifest.passed),
+        thousands(manifest.diverged),
+        table.display()
+    );
 }

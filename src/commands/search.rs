@@ -4,14 +4,14 @@
 use std::path::{Path, PathBuf};
 use std::time::{Instant, SystemTime};
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use serde_json::{Value, json};
 
 use super::{input_err, load_study, refusal};
 use crate::output::kind::FolderKind;
 use crate::output::manifest::Manifest;
 use crate::output::results;
-use crate::output::search::{SEARCH_MANIFEST, SEARCH_SUMMARY, SEARCH_TABLE, SearchRecord, search_frame};
+use crate::output::search::{SEARCH_SUMMARY, SEARCH_TABLE, SearchRecord, search_frame};
 use crate::output::write_parquet_file;
 use crate::search::{
     Method, SearchBox, Worst, check_budget, noise_seeds, search_gain, simulate_command, violated, worst_of,
@@ -77,12 +77,8 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
     let (sbox, budget) = search_plan(&study, opts.budget)?;
     let dir = opts.folder.out_dir(&study, FolderKind::Search);
     let rdir = opts.folder.report(&study, FolderKind::Search);
-    super::check_folders(&dir, rdir.as_deref())?;
-    if let Some(r) = &rdir {
-        results::check_report_target(r).map_err(refusal)?;
-    }
-    let _lock = super::claim_folder(&dir, FolderKind::Search, SEARCH_MANIFEST, &study, opts.folder.force)?;
-    results::remove_stale_temps(&dir, None);
+    super::check_targets(&dir, rdir.as_deref())?;
+    let mut tx = super::begin(&dir, FolderKind::Search, &study, opts.folder.force)?;
 
     let started = SystemTime::now();
     let clock = Instant::now();
@@ -152,19 +148,11 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
         "gain_sets": Value::Object(per_gain),
     });
 
-    let mut files: Vec<(&str, PathBuf)> = Vec::new();
-    let tmp = results::temp_path(&dir.join(results::STUDY_FILE));
-    std::fs::write(&tmp, study.resolved_toml()).with_context(|| format!("writing {}", tmp.display()))?;
-    files.push((results::STUDY_FILE, tmp));
-    let table_tmp = results::temp_path(&dir.join(SEARCH_TABLE));
+    tx.stage_bytes(results::STUDY_FILE, study.resolved_toml().as_bytes()).map_err(refusal)?;
     let req_cols: Vec<String> = study.tolerance.requirements.list().iter().map(|r| r.column()).collect();
     let mut df = search_frame(&sbox.names(), &req_cols, &records)?;
-    write_parquet_file(&mut df, &table_tmp)?;
-    files.push((SEARCH_TABLE, table_tmp));
-    let json_tmp = results::temp_path(&dir.join(SEARCH_SUMMARY));
-    std::fs::write(&json_tmp, serde_json::to_string_pretty(&json)? + "\n")
-        .with_context(|| format!("writing {}", json_tmp.display()))?;
-    files.push((SEARCH_SUMMARY, json_tmp));
+    tx.stage(SEARCH_TABLE, |p| write_parquet_file(&mut df, p))?;
+    tx.stage_bytes(SEARCH_SUMMARY, (serde_json::to_string_pretty(&json)? + "\n").as_bytes()).map_err(refusal)?;
     let runs = records.len() as u64 * seeds.len() as u64;
     let manifest = Manifest::new(&study.name, &study.hash(), runs)
         .timed(started, elapsed, runs)
@@ -173,8 +161,7 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
             records.iter().filter(|r| r.objective <= 0.0).count() as u64,
             records.iter().filter(|r| r.outcome.diverged()).count() as u64,
         );
-    results::commit(&dir, &files, &[], SEARCH_MANIFEST, manifest).map_err(refusal)?;
-    drop(_lock);
+    drop(tx.commit(manifest).map_err(refusal)?);
     if !opts.folder.quiet {
         eprintln!("{}: {runs} runs in {elapsed:.1} s → {}", study.name, dir.join(SEARCH_TABLE).display());
     }

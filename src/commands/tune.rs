@@ -24,15 +24,16 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::{Instant, SystemTime};
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use polars::prelude::{Column, DataFrame};
 use serde_json::{Value, json};
 
 use super::{input_err, load_study, refusal};
-use crate::analysis::{mcnemar_exact, sig3, wilson};
+use crate::analysis::{Arm, CompareSettings, Comparison, sig3};
 use crate::output::kind::{FolderKind, TUNE_CACHE, TUNED_STUDY as TUNED};
 use crate::output::manifest::Manifest;
-use crate::output::results::{self, LockMode, OwnTemps, ResultsDir};
+use crate::output::results::{self, ResultsDir, Transaction};
+use crate::output::search::SearchRecord;
 use crate::output::{runs_frame, summary_frame, table_counts, write_parquet_file};
 use crate::search::tune::{Candidate, TuneSpace, best, training_sample, tune, tuned_name, validation_study};
 use crate::search::{Method, ObjectiveError, SearchBox, check_budget, search_gain, simulate_command, worst_of};
@@ -152,71 +153,122 @@ pub fn tune_plan(study: &Study, opts: &TuneOptions) -> Result<(TuneSpace, u64, u
     Ok((space, budget, search_budget, sbox))
 }
 
-/// `forcesweep tune`: see the module docs.
+/// `forcesweep tune`: see the module docs. Its steps: claim the folder,
+/// train, validate, attack, write the certificate, commit, report.
 pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> {
     let study = load_study(study_path)?;
     let (space, budget, search_budget, _) = tune_plan(&study, opts)?;
     let threads = super::run::threads_used(opts.folder.threads)?;
     let dir = opts.folder.out_dir(&study, FolderKind::Tune);
     let rdir = opts.folder.report(&study, FolderKind::Tune);
-    super::check_folders(&dir, rdir.as_deref())?;
-    if let Some(r) = &rdir {
-        results::check_report_target(r).map_err(refusal)?;
+    super::check_targets(&dir, rdir.as_deref())?;
+    let mut tx = claim(&dir, &study, opts.folder.force)?;
+    let started = SystemTime::now();
+    let clock = Instant::now();
+    let trained = train(&mut tx, &study, &space, budget, threads, &opts.folder)?;
+    let validated = validate(&study, space.settings.start, &trained.tuned, threads)?;
+    let attack = attack(&validated.study, &trained.tuned, search_budget, threads)?;
+    let (text, json) = certificate(&study, &space, &trained, &validated, &attack);
+
+    let v = &validated.study;
+    let (passed, diverged) = stage(&mut tx, &study, &space, &trained, &validated, &json)?;
+    let total = v.total_runs();
+    let mut manifest = Manifest::new(&v.name, &v.hash(), total)
+        .timed(started, clock.elapsed().as_secs_f64(), total)
+        .threads(threads)
+        .counts(passed, diverged);
+    // The validation's own rate (the training and the search ran other runs).
+    manifest.runs_per_s = total as f64 / validated.secs.max(1e-9);
+    let done = tx.commit(manifest).map_err(refusal)?;
+    // The cache is spent: the tool's own generation files go, then the folder if empty.
+    done.remove_cache(CACHE_DIR, is_generation);
+    drop(done);
+    if let Some(r) = rdir {
+        let index = crate::report::write_tune_report(&dir, &r)?;
+        if !opts.folder.quiet {
+            eprintln!("report: {}", index.display());
+        }
     }
-    let rd = ResultsDir::new(&dir);
-    rd.prepare().map_err(refusal)?;
-    let lock = rd.lock(LockMode::Exclusive, &format!("tune of study {}", study.name)).map_err(refusal)?;
-    let hash = study.hash();
-    // A run's folder is refused below unless finished (and --force).
-    if let Some(k) = FolderKind::of(&dir).filter(|k| !matches!(k, FolderKind::Tune | FolderKind::Run)) {
-        return Err(input_err(FolderKind::Tune.refusal(&dir, k)));
-    }
-    if rd.is_complete() && !opts.folder.force {
+    Ok(TuneSummary { dir, text, json, candidates: trained.candidates })
+}
+
+/// Claims the tune's folder: a tune's (finished only with `force`), or
+/// with `force` a run's; never another kind, nor the unfinished results of
+/// a run without `force`.
+fn claim(dir: &Path, study: &Study, force: bool) -> Result<Transaction> {
+    let tx = Transaction::begin(dir, FolderKind::Tune, &format!("tune of study {}", study.name)).map_err(refusal)?;
+    let rd = ResultsDir::new(dir);
+    if rd.is_complete() && !force {
         return Err(input_err(format!("{}: holds a finished tune or run; pass --force to replace it", dir.display())));
     }
     if !rd.is_complete()
         && rd.study_hash().map_err(refusal)?.is_some()
         && !rd.file(TUNED_STUDY).exists()
         && !rd.file(CACHE_DIR).exists()
-        && !opts.folder.force
+        && !force
     {
         return Err(input_err(format!(
             "{}: holds the unfinished results of a run; a tune needs a folder of its own (or pass --force)",
             dir.display()
         )));
     }
-    results::remove_stale_temps(&dir, None);
-    let _temps = OwnTemps(dir.clone());
-    let cache_dir = rd.file(CACHE_DIR);
-    results::refuse_link(&cache_dir).map_err(refusal)?;
-    std::fs::create_dir_all(&cache_dir).with_context(|| format!("creating {}", cache_dir.display()))?;
-    // Under the exclusive lock a temporary file there is a killed tune's.
-    results::remove_stale_temps(&cache_dir, None);
-    // The tune's identity: the study and the budget (a resume must ask for the same).
+    tx.clear_stale(None);
+    Ok(tx)
+}
+
+/// The training's outcome.
+struct Trained {
+    /// Training points.
+    points: usize,
+    /// Every candidate, the start first.
+    candidates: Vec<Candidate>,
+    /// The best candidate (the start when none beat it).
+    winner: Candidate,
+    /// The tuned gain set.
+    tuned: crate::control::Gains,
+    /// Seconds.
+    secs: f64,
+}
+
+impl Trained {
+    /// No candidate beat the start: the tuned set is the start itself.
+    fn kept_start(&self) -> bool {
+        self.winner.evaluation == 0
+    }
+}
+
+/// Step 1: CMA-ES on the training points, each generation's scores
+/// recorded in the folder's cache as they finish (a killed tune resumes
+/// from them), with progress on the terminal or, in a log, a line at every
+/// tenth of the budget.
+fn train(
+    tx: &mut Transaction,
+    study: &Study,
+    space: &TuneSpace,
+    budget: u64,
+    threads: usize,
+    folder: &super::FolderOptions,
+) -> Result<Trained> {
+    let cache_dir = tx.cache(CACHE_DIR).map_err(refusal)?;
     // Scores are keyed by the study and each candidate's exact point, so any
     // budget reuses them (CMA-ES asks the same points in the same order).
-    let tune_key = hash.clone();
+    let tune_key = study.hash();
     let (known, another) = load_cache(&cache_dir, &tune_key);
-    if !opts.folder.force && another {
+    if !folder.force && another {
         return Err(input_err(format!(
             "{}: holds the unfinished tune of another study (its {CACHE_DIR}/); pass --force to discard it",
-            dir.display()
+            tx.dir().display()
         )));
     }
-    let started = SystemTime::now();
     let clock = Instant::now();
-    let t = &space.settings;
-    let sample = training_sample(&study, t.train);
-    let mut generation = 0u64;
+    let sample = training_sample(study, space.settings.train);
     let resumed = known.len();
-    if resumed > 0 && !opts.folder.quiet {
+    if resumed > 0 && !folder.quiet {
         eprintln!("resuming: up to {} of {budget} candidates already scored", resumed.min(budget as usize));
     }
-    // Progress: a line redrawn in place on a terminal; in a log, a line at
-    // every tenth of the budget, as `run` does, so CI is not silent.
     let terminal = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let show = !opts.folder.quiet && terminal;
-    let mut logged = 0u64;
+    let show = !folder.quiet && terminal;
+    let (mut generation, mut logged) = (0u64, 0u64);
     let key_of = |u: &[f64]| u.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
     let mut record = |cands: &[Candidate]| -> Result<(), ObjectiveError> {
         let err = |e: String| ObjectiveError::Record(e);
@@ -231,200 +283,221 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
         let done = cands.last().map_or(0, |c| c.evaluation + 1);
         if show {
             eprint!("\r{}: {done} of {budget} candidates", study.name);
-        } else if !opts.folder.quiet && !terminal && done * 10 / budget.max(1) > logged {
+        } else if !folder.quiet && !terminal && done * 10 / budget.max(1) > logged {
             logged = done * 10 / budget.max(1);
             eprintln!("{}: {done} of {budget} candidates scored", study.name);
         }
         Ok(())
     };
     let lookup = |u: &[f64]| known.get(&key_of(u)).copied();
-    let candidates = tune(&study, &space, &sample, budget as usize, threads, &lookup, &mut record)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+    let candidates = tune(study, space, &sample, budget as usize, threads, &lookup, &mut record)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", tx.dir().display()))?;
     if show {
         eprintln!();
     }
-    let train_secs = clock.elapsed().as_secs_f64();
     let winner = best(&candidates).expect("a budget of at least 10 candidates").clone();
-    let name = tuned_name(&study);
-    // No candidate beat the start: the tuned set is the start itself.
-    let kept_start = winner.evaluation == 0;
-    let tuned = if kept_start {
+    let name = tuned_name(study);
+    let tuned = if winner.evaluation == 0 {
         let mut g = space.start.clone();
-        g.name = name.clone();
+        g.name = name;
         g
     } else {
         space.gains(&winner.u, &name)
     };
+    Ok(Trained { points: sample.len(), candidates, winner, tuned, secs: clock.elapsed().as_secs_f64() })
+}
 
-    // Validation on fresh points: every gain set, the tuned one appended.
-    let v = validation_study(&study, &tuned);
-    let vplan = Plan::new(&v);
-    let vclock = Instant::now();
-    let rows =
-        run_range(&v, &vplan, 0..v.total_runs(), threads, &crate::study::NoProgress).map_err(anyhow::Error::msg)?;
-    let validate_secs = vclock.elapsed().as_secs_f64();
+/// The validation's outcome.
+struct Validated {
+    /// The validation study: every gain set, the tuned one appended, on fresh points.
+    study: Study,
+    /// Its runs.
+    rows: Vec<RunRow>,
+    /// Start against tuned, paired point by point.
+    paired: Comparison,
+    /// Seconds.
+    secs: f64,
+}
+
+/// Step 2: every gain set and the tuned one on fresh points; the start and
+/// the tuned set compared point by point as `compare` does (Wilson
+/// intervals, the exact McNemar test).
+fn validate(study: &Study, start: usize, tuned: &crate::control::Gains, threads: usize) -> Result<Validated> {
+    let v = validation_study(study, tuned);
+    let clock = Instant::now();
+    let rows = run_range(&v, &Plan::new(&v), 0..v.total_runs(), threads, &crate::study::NoProgress)
+        .map_err(anyhow::Error::msg)?;
+    let secs = clock.elapsed().as_secs_f64();
     let g = v.gains.len() as u64;
-    let (si, ti) = (t.start as u64, g - 1);
-    let of = |gi: u64| -> Vec<&RunRow> { rows.iter().filter(|r| r.run % g == gi).collect() };
-    let (srows, trows) = (of(si), of(ti));
-    let n = trows.len() as u64;
+    let arm = |gi: u64| {
+        let of: Vec<&RunRow> = rows.iter().filter(|r| r.run % g == gi).collect();
+        Arm {
+            point: of.iter().map(|r| r.run / g).collect(),
+            pass: of.iter().map(|r| r.pass).collect(),
+            metrics: vec![],
+        }
+    };
     let conf = v.tolerance.confidence;
-    let (tk, sk) = (trows.iter().filter(|r| r.pass).count() as u64, srows.iter().filter(|r| r.pass).count() as u64);
-    let (better, worse) = srows.iter().zip(&trows).fold((0u64, 0u64), |(b, w), (s, t)| match (s.pass, t.pass) {
-        (false, true) => (b + 1, w),
-        (true, false) => (b, w + 1),
-        _ => (b, w),
-    });
-    let p = mcnemar_exact(better, worse);
-    let (tlo, thi) = wilson(tk, n, conf);
-    let (slo, shi) = wilson(sk, n, conf);
-    let train_rate = winner.passes as f64 / sample.len().max(1) as f64;
+    let settings = CompareSettings { alpha: 1.0 - conf, confidence: conf, resamples: 0, seed: 0 };
+    let paired = crate::analysis::compare::compare(&arm(start as u64), &arm(g - 1), true, &settings)
+        .map_err(|e| anyhow::anyhow!("{}: validation: {e}", study.source))?;
+    Ok(Validated { study: v, rows, paired, secs })
+}
 
-    // The attack: the worst point of the study's box for the tuned gains.
-    let sclock = Instant::now();
-    let vbox = SearchBox::of(&v).map_err(|e| input_err(e.to_string()))?;
+/// The attack's outcome: the worst point the search found for the tuned gains.
+struct Attack {
+    /// The search box of the validation study.
+    sbox: SearchBox,
+    /// The worst evaluation.
+    worst: SearchRecord,
+    /// Evaluations per method.
+    budget: u64,
+    /// Seconds.
+    secs: f64,
+}
+
+/// Step 3: `search` (both methods) on the tuned gains over the study's box.
+fn attack(v: &Study, tuned: &crate::control::Gains, budget: u64, threads: usize) -> Result<Attack> {
+    let clock = Instant::now();
+    let sbox = SearchBox::of(v).map_err(|e| input_err(e.to_string()))?;
+    let ti = v.gains.iter().position(|g| g.name == tuned.name).expect("the tuned set is in its validation study");
     let mut records = Vec::new();
     for m in Method::ALL {
-        records.extend(search_gain(&v, &vbox, ti as usize, m, search_budget as usize, threads)?);
+        records.extend(search_gain(v, &sbox, ti, m, budget as usize, threads)?);
     }
-    let search_secs = sclock.elapsed().as_secs_f64();
-    let worst = worst_of(&records).expect("a search budget of at least 10");
-    let wr = &worst.record;
-    let command = simulate_command(&v, &vbox, &tuned, wr);
-    let at: Vec<String> = vbox.names().iter().zip(&wr.params).map(|(k, x)| format!("{k} = {}", num(*x))).collect();
+    let worst = worst_of(&records).expect("a search budget of at least 10").record;
+    Ok(Attack { sbox, worst, budget, secs: clock.elapsed().as_secs_f64() })
+}
 
+/// Step 4: the certificate: the text for the terminal and `tune.json`.
+fn certificate(study: &Study, space: &TuneSpace, t: &Trained, v: &Validated, a: &Attack) -> (String, Value) {
+    let (c, s) = (&v.paired, &space.settings);
+    let (n, tk) = (c.candidate_runs, c.candidate_passes);
+    let (better, worse) = (c.candidate_only_pass.unwrap_or(0), c.base_only_pass.unwrap_or(0));
+    let ([tlo, thi], [slo, shi]) = (c.candidate_interval, c.base_interval);
+    let (rate, start_rate) = (c.candidate_pass_rate, c.base_pass_rate);
+    let (w, name) = (&a.worst, &t.tuned.name);
+    let command = simulate_command(&v.study, &a.sbox, &t.tuned, w);
+    let at: Vec<String> = a.sbox.names().iter().zip(&w.params).map(|(k, x)| format!("{k} = {}", num(*x))).collect();
     let pct = |x: f64| format!("{:.1}", 100.0 * x);
-    let p_text = mcnemar_text(p, conf);
-    let start_name = &study.gains[t.start].name;
+    let start_name = &study.gains[s.start].name;
     let cert = format!(
-        "{name}: passes {tk} of {n} fresh points, pass rate ≥ {:.4} ({:.0} % Wilson); {start_name}: {} [{}, {}]; {better} points better, {worse} worse ({p_text}); worst point found: margin {} at {} (reproduce: {command})",
-        tlo,
-        conf * 100.0,
-        sig3(sk as f64 / n.max(1) as f64),
+        "{name}: passes {tk} of {n} fresh points, pass rate ≥ {tlo:.4} ({:.0} % Wilson); {start_name}: {} [{}, {}]; \
+         {better} points better, {worse} worse ({}); worst point found: margin {} at {} (reproduce: {command})",
+        c.confidence * 100.0,
+        sig3(start_rate),
         sig3(slo),
         sig3(shi),
-        sig3(wr.objective),
+        mcnemar_text(c.p_value, c.confidence),
+        sig3(w.objective),
         at.join(", ")
     );
+    let train_rate = t.winner.passes as f64 / t.points.max(1) as f64;
     let mut text = String::new();
+    let best = if t.kept_start() {
+        "no candidate beat the start (evaluation 0): the tuned set is the start".to_string()
+    } else {
+        format!(
+            "best at evaluation {} (generation {}; evaluation 0 is the start)",
+            t.winner.evaluation, t.winner.generation
+        )
+    };
     let _ = writeln!(
         text,
-        "tune of {}: {} candidates × {} training points ({:.1} s), {}",
+        "tune of {}: {} candidates × {} training points ({:.1} s), {best}",
         study.name,
-        candidates.len(),
-        sample.len(),
-        train_secs,
-        if kept_start {
-            "no candidate beat the start (evaluation 0): the tuned set is the start".to_string()
-        } else {
-            format!(
-                "best at evaluation {} (generation {}; evaluation 0 is the start)",
-                winner.evaluation, winner.generation
-            )
-        }
+        t.candidates.len(),
+        t.points,
+        t.secs
     );
     let _ = writeln!(text, "  start ({start_name}): {}", space.start.describe());
-    let _ = writeln!(text, "  tuned ({name}):  {}", tuned.describe());
+    let _ = writeln!(text, "  tuned ({name}):  {}", t.tuned.describe());
     let _ = writeln!(
         text,
         "  objective ({}) {} → {}; training passes {} of {} ({} %) against {} % fresh (overfitting shows as a gap)",
-        objective_label(t.objective, t.cvar_level),
-        sig3(candidates[0].objective),
-        sig3(winner.objective),
-        winner.passes,
-        sample.len(),
+        objective_label(s.objective, s.cvar_level),
+        sig3(t.candidates[0].objective),
+        sig3(t.winner.objective),
+        t.winner.passes,
+        t.points,
         pct(train_rate),
-        pct(tk as f64 / n.max(1) as f64)
+        pct(rate)
     );
     let _ = writeln!(
         text,
-        "  validation: {n} fresh points ({:.1} s): tuned {} % [{}, {}], {start_name} {} % [{}, {}]; search: {} evaluations per method ({:.1} s)",
-        validate_secs,
-        pct(tk as f64 / n.max(1) as f64),
+        "  validation: {n} fresh points ({:.1} s): tuned {} % [{}, {}], {start_name} {} % [{}, {}]; search: {} \
+         evaluations per method ({:.1} s)",
+        v.secs,
+        pct(rate),
         pct(tlo),
         pct(thi),
-        pct(sk as f64 / n.max(1) as f64),
+        pct(start_rate),
         pct(slo),
         pct(shi),
-        search_budget,
-        search_secs
+        a.budget,
+        a.secs
     );
     let _ = writeln!(text, "{cert}");
+    let kind = match s.objective {
+        crate::study::tune::TuneObjective::Cvar => "cvar",
+        _ => "worst",
+    };
     let json = json!({
         "start": {"name": start_name, "gains": gains_json(&space.start)},
-        "tuned": {"name": name, "gains": gains_json(&tuned)},
-        "objective": {"kind": match t.objective { crate::study::tune::TuneObjective::Cvar => "cvar", _ => "worst" }, "cvar_level": t.cvar_level, "start": candidates[0].objective, "tuned": winner.objective, "beat_start": !kept_start, "best_evaluation": winner.evaluation},
+        "tuned": {"name": name, "gains": gains_json(&t.tuned)},
+        "objective": {"kind": kind, "cvar_level": s.cvar_level, "start": t.candidates[0].objective, "tuned": t.winner.objective, "beat_start": !t.kept_start(), "best_evaluation": t.winner.evaluation},
         "train_pass_rate": train_rate,
-        "validate_pass_rate": tk as f64 / n.max(1) as f64,
+        "validate_pass_rate": rate,
         "validate_interval": [tlo, thi],
-        "start_validate_pass_rate": sk as f64 / n.max(1) as f64,
+        "start_validate_pass_rate": start_rate,
         "start_validate_interval": [slo, shi],
         "better": better,
         "worse": worse,
-        "p_value": p,
+        "p_value": c.p_value,
         "worst": {
-            "margin": wr.objective,
-            "method": wr.method,
-            "parameters": vbox.names().iter().zip(&wr.params).map(|(k, x)| (k.clone(), json!(x))).collect::<serde_json::Map<_, _>>(),
-            "seed": wr.seed,
+            "margin": w.objective,
+            "method": w.method,
+            "parameters": a.sbox.names().iter().zip(&w.params).map(|(k, x)| (k.clone(), json!(x))).collect::<serde_json::Map<_, _>>(),
+            "seed": w.seed,
             "command": command,
         },
         "certificate": cert,
     });
+    (text, json)
+}
 
-    // Stage and commit.
-    let mut files: Vec<(&str, PathBuf)> = Vec::new();
-    let resolved = v.resolved_toml();
-    let study_tmp = rd.temp(results::STUDY_FILE);
-    std::fs::write(&study_tmp, &resolved).with_context(|| format!("writing {}", study_tmp.display()))?;
-    files.push((results::STUDY_FILE, study_tmp));
-    let tuned_tmp = rd.temp(TUNED_STUDY);
+/// Step 5: stages the validation study's tables and analyses, `tuned.toml`,
+/// `tune.parquet` and `tune.json`; returns the validation's passes and
+/// divergences.
+fn stage(
+    tx: &mut Transaction,
+    study: &Study,
+    space: &TuneSpace,
+    t: &Trained,
+    v: &Validated,
+    json: &Value,
+) -> Result<(u64, u64)> {
+    let vs = &v.study;
+    let resolved = vs.resolved_toml();
+    tx.stage_bytes(results::STUDY_FILE, resolved.as_bytes()).map_err(refusal)?;
     let head = format!(
-        "# Written by `forcesweep tune {}`: the study with the tuned gain set `{name}` appended,\n# on the fresh validation sample (seed {}, {} points). Run, compare or check it as it is.\n",
-        study.source, v.seed, v.points
+        "# Written by `forcesweep tune {}`: the study with the tuned gain set `{}` appended,\n# on the fresh \
+         validation sample (seed {}, {} points). Run, compare or check it as it is.\n",
+        study.source, t.tuned.name, vs.seed, vs.points
     );
-    std::fs::write(&tuned_tmp, head + &resolved).with_context(|| format!("writing {}", tuned_tmp.display()))?;
-    files.push((TUNED_STUDY, tuned_tmp));
-    let runs_tmp = rd.temp(results::RUNS_TABLE);
-    write_parquet_file(&mut runs_frame(&v, &vplan, &rows)?, &runs_tmp)?;
-    let (passed, diverged) = table_counts(&runs_tmp)?;
-    let summary_tmp = rd.temp(results::SUMMARY_TABLE);
-    write_parquet_file(&mut summary_frame(&runs_tmp, &v)?, &summary_tmp)?;
-    files.push((results::RUNS_TABLE, runs_tmp.clone()));
-    files.push((results::SUMMARY_TABLE, summary_tmp));
-    let mut obsolete = Vec::new();
-    super::analyze::stage_analyses(&dir, &runs_tmp, &v, &mut files, &mut obsolete)?;
-    let table_tmp = rd.temp(TUNE_TABLE);
-    write_parquet_file(&mut candidates_frame(&space, sample.len() as u64, &candidates)?, &table_tmp)?;
-    files.push((TUNE_TABLE, table_tmp));
-    let json_tmp = rd.temp(TUNE_SUMMARY);
-    std::fs::write(&json_tmp, serde_json::to_string_pretty(&json)? + "\n")
-        .with_context(|| format!("writing {}", json_tmp.display()))?;
-    files.push((TUNE_SUMMARY, json_tmp));
-    let total = v.total_runs();
-    let elapsed = clock.elapsed().as_secs_f64();
-    let mut manifest = Manifest::new(&v.name, &v.hash(), total)
-        .timed(started, elapsed, total)
-        .threads(threads)
-        .counts(passed, diverged);
-    // The validation's own rate (the training and the search ran other runs).
-    manifest.runs_per_s = total as f64 / validate_secs.max(1e-9);
-    rd.commit(&files, &obsolete, results::MANIFEST, manifest).map_err(refusal)?;
-    // The cache is spent: remove the tool's own generation files, then the folder if empty.
-    if let Ok(es) = std::fs::read_dir(&cache_dir) {
-        for e in es.flatten().filter(is_generation) {
-            let _ = std::fs::remove_file(e.path());
-        }
-    }
-    let _ = std::fs::remove_dir(&cache_dir);
-    drop(lock);
-    if let Some(r) = rdir {
-        let index = crate::report::write_tune_report(&dir, &r)?;
-        if !opts.folder.quiet {
-            eprintln!("report: {}", index.display());
-        }
-    }
-    Ok(TuneSummary { dir, text, json, candidates })
+    tx.stage_bytes(TUNED_STUDY, (head + &resolved).as_bytes()).map_err(refusal)?;
+    let mut runs = runs_frame(vs, &Plan::new(vs), &v.rows)?;
+    let (runs_tmp, counts) = tx.stage(results::RUNS_TABLE, |p| -> Result<_> {
+        write_parquet_file(&mut runs, p)?;
+        Ok((p.to_path_buf(), table_counts(p)?))
+    })?;
+    let mut summary = summary_frame(&runs_tmp, vs)?;
+    tx.stage(results::SUMMARY_TABLE, |p| write_parquet_file(&mut summary, p))?;
+    super::analyze::stage_analyses(tx, &runs_tmp, vs)?;
+    let mut table = candidates_frame(space, t.points as u64, &t.candidates)?;
+    tx.stage(TUNE_TABLE, |p| write_parquet_file(&mut table, p))?;
+    tx.stage_bytes(TUNE_SUMMARY, (serde_json::to_string_pretty(json)? + "\n").as_bytes()).map_err(refusal)?;
+    Ok(counts)
 }
 
 fn gains_json(g: &crate::control::Gains) -> Value {

@@ -37,6 +37,15 @@ impl FolderKind {
         }
     }
 
+    /// The manifest a finished folder of this kind carries (written last).
+    pub fn manifest(self) -> &'static str {
+        match self {
+            FolderKind::Run | FolderKind::Tune => MANIFEST,
+            FolderKind::Search => SEARCH_MANIFEST,
+            FolderKind::Estimate => ESTIMATE_MANIFEST,
+        }
+    }
+
     /// The default folder's suffix after the study name.
     pub fn suffix(self) -> &'static str {
         match self {
@@ -72,10 +81,12 @@ impl FolderKind {
     }
 
     /// Whether a `self` command may write into a folder of kind `other`:
-    /// the same kind, or a run replacing a tune's folder (a complete folder
-    /// of its validation study; `--force` decides).
+    /// the same kind, or a run and a tune replacing each other's folder
+    /// (both hold a study's tables; the command's own checks and `--force`
+    /// decide).
     pub fn may_replace(self, other: FolderKind) -> bool {
-        self == other || (self == FolderKind::Run && other == FolderKind::Tune)
+        use FolderKind::{Run, Tune};
+        self == other || matches!((self, other), (Run, Tune) | (Tune, Run))
     }
 
     /// The refusal of writing a `self` folder into `dir` of kind `other`.
@@ -109,7 +120,7 @@ mod tests {
             std::fs::write(e.path().join(file), "{}").unwrap();
             assert_eq!(FolderKind::of(e.path()), Some(kind));
         }
-        assert!(FolderKind::Run.may_replace(FolderKind::Tune));
+        assert!(FolderKind::Run.may_replace(FolderKind::Tune) && FolderKind::Tune.may_replace(FolderKind::Run));
         assert!(!FolderKind::Tune.may_replace(FolderKind::Estimate));
         assert!(!FolderKind::Estimate.may_replace(FolderKind::Run));
     }

@@ -293,7 +293,7 @@ pub(crate) fn parquet_writer<W: std::io::Write>(out: W, df: &DataFrame) -> Parqu
 }
 
 /// Writes `df` as Parquet to exactly `path` and syncs it (the caller gives a
-/// temporary name and renames it into place; see [`results::commit`]).
+/// temporary name and renames it into place; see [`results::Transaction`]).
 pub fn write_parquet_file(df: &mut DataFrame, path: &Path) -> PolarsResult<()> {
     write_unnamed(df, path).map_err(|e| at_path(path, e))
 }

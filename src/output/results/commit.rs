@@ -8,7 +8,7 @@ use super::*;
 /// that this one does not have), the files are renamed into place, and
 /// `manifest` (with the content hash of every file filled in) is written
 /// last.
-pub fn commit(
+pub(super) fn commit(
     dir: &Path,
     files: &[(&str, PathBuf)],
     obsolete: &[&str],

@@ -17,6 +17,9 @@
 //!   part ([`temp_path`]). A temporary file is removed only when it is
 //!   provably stale: by the holder of the exclusive lock (no other writer can
 //!   exist), or by a shard for its own files while it holds its shard's lock.
+//! - **One transaction.** Every writing command goes through a
+//!   [`Transaction`]: claim, lock, refuse the wrong kind of folder, clear
+//!   stale temporaries, stage, commit with the manifest last.
 //! - **Commit.** New tables are written beside the old ones under temporary
 //!   names; then the old manifest is removed (the folder is now visibly
 //!   incomplete), the tables are renamed into place, and the new manifest,
@@ -38,6 +41,7 @@ mod lock;
 mod output_file;
 mod report_dir;
 mod temp;
+mod transaction;
 
 pub use commit::*;
 pub use folder::*;
@@ -45,6 +49,7 @@ pub use lock::*;
 pub use output_file::*;
 pub use report_dir::*;
 pub use temp::*;
+pub use transaction::*;
 
 /// Marker file of a results folder made by this tool.
 pub const RESULTS_MARKER: &str = ".forcesweep-results";
@@ -196,17 +201,6 @@ impl ResultsDir {
                 // The folder stays: other shards may be writing into it.
             }
         }
-    }
-
-    /// See [`commit`].
-    pub fn commit(
-        &self,
-        files: &[(&str, PathBuf)],
-        obsolete: &[&str],
-        manifest_name: &str,
-        manifest: Manifest,
-    ) -> Result<Manifest> {
-        commit(&self.dir, files, obsolete, manifest_name, manifest)
     }
 }
 

@@ -66,6 +66,7 @@ pub fn remove_stale_temps(dir: &Path, targets: Option<&[&str]>) {
 /// host's name and this process's id. Committed files were renamed away from
 /// those names, so after a commit it removes nothing; after a failure it
 /// leaves no `.tmp` table behind.
+#[derive(Debug)]
 pub struct OwnTemps(pub PathBuf);
 
 impl Drop for OwnTemps {
