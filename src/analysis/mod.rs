@@ -10,6 +10,7 @@ pub mod bins;
 pub mod regions;
 pub mod sensitivity;
 pub mod summary;
+pub mod verdict;
 
 pub use compare::{
     Arm, CompareError, CompareSettings, Comparison, GateOutcome, MetricChange, Verdict, p_text, sig3, sig3_opt,
@@ -18,3 +19,4 @@ pub use stats::{
     binomial_half_cdf, bootstrap_interval, fisher_exact, mcnemar_exact, mcnemar_exact_worse, newcombe_paired,
     newcombe_unpaired, quantile_sorted, wilson,
 };
+pub use verdict::{GainSetVerdict, percent, thousands};

@@ -7,9 +7,10 @@ use anyhow::Result;
 
 use super::compare::{Baseline, baseline_check};
 use super::{RunOptions, input_err, load_study, open_results, read_rows, refusal, run, write_text};
-use crate::analysis::wilson;
+use crate::analysis::{GainSetVerdict, wilson};
 use crate::output::junit::{JunitCase, junit_xml};
 use crate::output::results;
+use crate::study::tolerance::FailureCounts;
 use crate::study::{Plan, RunRow, Violation};
 
 /// One failing run, for `check`.
@@ -184,42 +185,24 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
     let verdict = study.tolerance.verdict(passed, n, (lo, hi));
     // The gate holds per gain set: each must clear it (with one gain set,
     // or with "every run must pass", the same as the pooled verdict).
-    let per_gain: Vec<(String, bool)> = study
+    let per_gain: Vec<GainSetVerdict> = study
         .gains
         .iter()
         .enumerate()
         .map(|(gi, g)| {
-            let (k, m) =
-                rows.iter().filter(|r| r.gain == gi).fold((0u64, 0u64), |(k, m), r| (k + u64::from(r.pass), m + 1));
-            let v = study.tolerance.verdict(k, m, wilson(k, m, conf));
-            (g.name.clone(), v.holds)
+            let mut counts = FailureCounts::default();
+            for r in rows.iter().filter(|r| r.gain == gi) {
+                counts.add(&study.tolerance, &r.outcome);
+            }
+            GainSetVerdict::new(&g.name, counts, &study.tolerance)
         })
         .collect();
-    let ok = per_gain.iter().all(|(_, h)| *h);
+    let ok = per_gain.iter().all(|v| v.verdict.holds);
     let mut text = String::new();
-    // One line per gain set, then the pooled line.
+    // One line per gain set (as `run` prints them), then the pooled line.
     if study.gains.len() > 1 {
         let width = study.gains.iter().map(|g| g.name.len()).max().unwrap_or(0);
-        for (gi, g) in study.gains.iter().enumerate() {
-            let mine: Vec<&RunRow> = rows.iter().filter(|r| r.gain == gi).collect();
-            let (k, m) = (mine.iter().filter(|r| r.pass).count() as u64, mine.len() as u64);
-            let (lo, hi) = wilson(k, m, study.tolerance.confidence);
-            let mut why = crate::study::tolerance::FailureCounts::default();
-            for r in &mine {
-                why.add(&study.tolerance, &r.outcome);
-            }
-            let fails = why.describe();
-            let _ = writeln!(
-                text,
-                "  {:<width$}  {k} of {m} pass, pass rate {:.4} [{lo:.4}, {hi:.4}]{}",
-                g.name,
-                k as f64 / m.max(1) as f64,
-                if fails.is_empty() { String::new() } else { format!("; fails: {fails}") }
-            );
-            if let Some(w) = why.warning() {
-                let _ = writeln!(text, "  {:<width$}  warning: {w}", "");
-            }
-        }
+        text.extend(per_gain.iter().map(|v| v.lines(width)));
     }
     let bounds = study.tolerance.describe("≤", ", ");
     let _ = writeln!(
@@ -254,7 +237,7 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
     }
     match study.tolerance.min_pass_rate {
         Some(min) if study.gains.len() > 1 => {
-            let failing: Vec<&str> = per_gain.iter().filter(|(_, h)| !*h).map(|(n, _)| n.as_str()).collect();
+            let failing: Vec<&str> = per_gain.iter().filter(|v| !v.verdict.holds).map(|v| v.name.as_str()).collect();
             let _ = writeln!(
                 text,
                 "gate: each gain set's lower {:.0} % Wilson bound must exceed min_pass_rate {min} → {}{}",

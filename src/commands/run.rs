@@ -8,6 +8,7 @@ use std::time::{Instant, SystemTime};
 use anyhow::{Context, Result};
 
 use super::{input_err, load_study, refusal};
+use crate::analysis::{GainSetVerdict, thousands};
 use crate::output::chunks::{CHUNK_RUNS, ChunkRecord, ChunkWriter, assemble_chunks};
 use crate::output::kind::FolderKind;
 use crate::output::manifest::Manifest;
@@ -77,55 +78,18 @@ pub(crate) fn threads_used(threads: usize) -> Result<usize> {
     Ok(if threads == 0 { cores } else { threads })
 }
 
-/// `n` with thousands separators (`96,000`).
-pub(crate) fn thousands(n: u64) -> String {
-    let s = n.to_string();
-    let mut out = String::new();
-    for (i, c) in s.chars().enumerate() {
-        if i > 0 && (s.len() - i).is_multiple_of(3) {
-            out.push(',');
-        }
-        out.push(c);
-    }
-    out
-}
-
 /// One line per gain set from the per-gain-set rows of the summary at
-/// `summary`: runs, passes with the pass rate and its Wilson interval,
-/// divergences (empty if the summary cannot be read).
+/// `summary` ([`GainSetVerdict::lines`]; empty if the summary cannot be read).
 pub(crate) fn gain_set_lines(summary: &Path, study: &Study) -> String {
-    use std::fmt::Write as _;
-    let cols = ["gain_set", "runs", "passed", "diverged", "pass_rate", "pass_rate_lo", "pass_rate_hi"];
-    let Ok(df) = crate::output::read_columns(summary, &cols) else { return String::new() };
-    let get = |c: &str| df.column(c).ok().and_then(|c| c.cast(&polars::prelude::DataType::Float64).ok());
-    let (Ok(names), Some(runs), Some(passed), Some(div), Some(rate), Some(lo), Some(hi)) = (
-        df.column("gain_set").and_then(|c| Ok(c.str()?.clone())),
-        get("runs"),
-        get("passed"),
-        get("diverged"),
-        get("pass_rate"),
-        get("pass_rate_lo"),
-        get("pass_rate_hi"),
-    ) else {
-        return String::new();
-    };
-    let f = |c: &polars::prelude::Column, i: usize| c.f64().ok().and_then(|v| v.get(i)).unwrap_or(f64::NAN);
+    let Ok(df) = crate::output::read_parquet(summary) else { return String::new() };
+    let Ok(counts) = crate::output::summary_failure_counts(&df, study) else { return String::new() };
     let width = study.gains.iter().map(|g| g.name.len()).max().unwrap_or(0);
-    let mut out = String::new();
-    for i in 0..study.gains.len().min(df.height()) {
-        let name = names.get(i).unwrap_or("");
-        let _ = writeln!(
-            out,
-            "  {name:<width$}  {} of {} pass ({:.1} % [{:.1}, {:.1}], 95 % Wilson), {} diverged",
-            thousands(f(&passed, i) as u64),
-            thousands(f(&runs, i) as u64),
-            100.0 * f(&rate, i),
-            100.0 * f(&lo, i),
-            100.0 * f(&hi, i),
-            thousands(f(&div, i) as u64),
-        );
-    }
-    out
+    study
+        .gains
+        .iter()
+        .zip(counts)
+        .map(|(g, c)| GainSetVerdict::new(&g.name, c, &study.tolerance).lines(width))
+        .collect()
 }
 
 /// The report folder of a study: `--report-dir`, or `report/<name>`.

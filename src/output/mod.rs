@@ -614,6 +614,47 @@ fn failure_columns(path: &Path, grouping: &Grouping, tol: &Tolerance) -> PolarsR
     Ok(cols)
 }
 
+/// Every row of the summary table `summary` read back as the failure
+/// counts of its runs (the inverse of [`failure_columns`]; a summary
+/// written before a category existed counts 0 in it). The first
+/// `study.gains.len()` rows are the gain sets'.
+pub fn summary_failure_counts(summary: &DataFrame, study: &Study) -> PolarsResult<Vec<FailureCounts>> {
+    let h = summary.height();
+    let counts = |name: &str, optional: bool| -> PolarsResult<Vec<u64>> {
+        let c = match summary.column(name) {
+            Ok(c) => c.cast(&DataType::UInt64)?,
+            Err(_) if optional => return Ok(vec![0; h]),
+            Err(e) => return Err(e),
+        };
+        Ok(c.u64()?.iter().map(|v| v.unwrap_or(0)).collect())
+    };
+    let (runs, passed, diverged) = (counts("runs", false)?, counts("passed", false)?, counts("diverged", false)?);
+    let (touched, engaged) = (counts("never_touched", false)?, counts("never_engaged", true)?);
+    let (lost, early) = (counts("lost_contact", false)?, counts("engaged_before_contact", true)?);
+    let tol = &study.tolerance;
+    let mut broke = Vec::new();
+    for &m in tol.bounds.keys() {
+        broke.push((m, counts(&format!("broke_{m}"), false)?));
+    }
+    let mut broke_req = Vec::new();
+    for r in tol.requirements.list() {
+        broke_req.push((r.name.clone(), counts(&format!("broke_{}", r.column()), false)?));
+    }
+    Ok((0..h)
+        .map(|i| FailureCounts {
+            runs: runs[i],
+            failing: runs[i] - passed[i].min(runs[i]),
+            diverged: diverged[i],
+            never_touched: touched[i],
+            never_engaged: engaged[i],
+            lost_contact: lost[i],
+            broke: broke.iter().filter(|(_, v)| v[i] > 0).map(|(m, v)| (*m, v[i])).collect(),
+            broke_requirement: broke_req.iter().filter(|(_, v)| v[i] > 0).map(|(n, v)| (n.clone(), v[i])).collect(),
+            engaged_before_contact: early[i],
+        })
+        .collect())
+}
+
 /// The key columns of the summary rows of `grouping` (`None`: the
 /// per-gain-set rows, where every key is null).
 fn key_columns(keys: &[Key], grouping: &Grouping, per_gain_set: bool) -> PolarsResult<Vec<Column>> {

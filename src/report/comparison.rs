@@ -160,19 +160,10 @@ pub(crate) fn overview(study: &Study, runs: &Runs) -> Option<Overview> {
     })
 }
 
-/// The opening sentence of a gain set: pass rate, interval and how it
-/// compares with the best (plain text; the caller escapes it).
-pub(crate) fn line_text(l: &Line, best: &str, is_only: bool, conf: f64) -> (String, String) {
-    let head = format!(
-        "pass rate {} [{}, {}] ({} of {} runs; {:.0} % Wilson interval)",
-        sig3(l.rate()),
-        sig3(l.interval.0),
-        sig3(l.interval.1),
-        l.passes,
-        l.runs,
-        conf * 100.0
-    );
-    let tail = match &l.vs_best {
+/// How a gain set compares with the best (plain text; the caller escapes
+/// it and opens the line with the gain set's verdict).
+pub(crate) fn line_text(l: &Line, best: &str, is_only: bool) -> String {
+    match &l.vs_best {
         None if is_only => "the only gain set".to_string(),
         None if l.name == best => "the best".to_string(),
         None => "not compared".to_string(),
@@ -192,8 +183,7 @@ pub(crate) fn line_text(l: &Line, best: &str, is_only: bool, conf: f64) -> (Stri
                 c.candidate_only_pass.unwrap_or(0),
             )
         }
-    };
-    (head, tail)
+    }
 }
 
 /// Colour of gain set `i`.

@@ -17,6 +17,7 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 use polars::prelude::{DataFrame, DataType, PolarsError};
 
+use crate::analysis::GainSetVerdict;
 use crate::metrics::Metric;
 use crate::output::read_parquet;
 use crate::output::results::{self, ResultsError};
@@ -342,12 +343,10 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
         let best = o.lines[0].name.clone();
         let mut items = Vec::new();
         for l in &o.lines {
-            let (head, tail) = comparison::line_text(l, &best, o.lines.len() == 1, o.confidence);
-            let why = runs.failures(&study, &l.name);
-            let fails = why.describe();
-            let tail = if fails.is_empty() { tail } else { format!("{tail}; fails: {fails}") };
-            items.push(format!("**{}**: {head}; {tail}", l.name));
-            if let Some(w) = why.warning() {
+            let tail = comparison::line_text(l, &best, o.lines.len() == 1);
+            let v = GainSetVerdict::new(&l.name, runs.failures(&study, &l.name), &study.tolerance);
+            items.push(format!("**{}**: {}; {tail}", l.name, v.text()));
+            if let Some(w) = v.counts.warning() {
                 items.push(format!("⚠ `{}`: {w}", l.name));
             }
         }
@@ -732,34 +731,17 @@ fn requirements_section(
     Ok(())
 }
 
+/// Why each summary row's failing runs fail ([`FailureCounts::describe`]
+/// of the counts the summary keeps), `–` when none fail.
+///
+/// [`FailureCounts::describe`]: crate::study::tolerance::FailureCounts::describe
 fn why_columns(summary: &DataFrame, study: &Study) -> Result<Vec<String>> {
-    let count = |name: &str| -> Result<Vec<u64>> {
-        Ok(floats(summary, name)?.into_iter().map(|v| v.unwrap_or(0.0) as u64).collect())
-    };
-    let mut parts: Vec<(String, Vec<u64>)> = vec![
-        ("diverged".into(), count("diverged")?),
-        ("never touched".into(), count("never_touched")?),
-        // Summaries written before the category existed have no column.
-        (
-            "touched but never engaged".into(),
-            match summary.column("never_engaged") {
-                Ok(_) => count("never_engaged")?,
-                Err(_) => vec![0; summary.height()],
-            },
-        ),
-        ("lost contact".into(), count("lost_contact")?),
-    ];
-    for m in study.tolerance.bounds.keys() {
-        parts.push((format!("broke {m}"), count(&format!("broke_{m}"))?));
-    }
-    for r in study.tolerance.requirements.list() {
-        parts.push((format!("broke {}", r.name), count(&format!("broke_{}", r.column()))?));
-    }
-    Ok((0..summary.height())
-        .map(|i| {
-            let s: Vec<String> =
-                parts.iter().filter(|(_, v)| v[i] > 0).map(|(what, v)| format!("{} {what}", v[i])).collect();
-            if s.is_empty() { "–".into() } else { s.join(", ") }
+    let counts = crate::output::summary_failure_counts(summary, study)?;
+    Ok(counts
+        .iter()
+        .map(|c| {
+            let d = c.describe();
+            if d.is_empty() { "–".into() } else { d }
         })
         .collect())
 }

@@ -428,10 +428,18 @@ impl FailureCounts {
     /// ss_error_max_abs`
     /// (empty when nothing fails).
     pub fn describe(&self) -> String {
-        let mut parts = Vec::new();
-        if self.diverged > 0 {
-            parts.push(format!("{} diverged", self.diverged));
+        let causes = self.causes();
+        match (self.diverged, causes.is_empty()) {
+            (0, _) => causes,
+            (d, true) => format!("{d} diverged"),
+            (d, false) => format!("{d} diverged, {causes}"),
         }
+    }
+
+    /// [`FailureCounts::describe`] without the divergences (for a line that
+    /// says them on their own).
+    pub fn causes(&self) -> String {
+        let mut parts = Vec::new();
         if self.never_touched > 0 {
             parts.push(format!("{} never touched the wall", self.never_touched));
         }

@@ -184,3 +184,28 @@ fn check_refuses_to_overwrite_another_studys_results_without_force() {
     assert!(matches!(o.status.code(), Some(0 | 1)), "{}", crate::common::text(&o));
     assert_ne!(std::fs::read(d.join("results/same/runs.parquet")).unwrap(), before, "--force replaces them");
 }
+
+/// A gain set's verdict is said one way: the lines `run` prints from the
+/// summary are the lines `check` prints from the rows it judged, and the
+/// report opens each gain set with the same text.
+#[test]
+fn run_check_and_the_report_say_a_gain_sets_verdict_the_same_way() {
+    let dir = tempfile::tempdir().unwrap();
+    study_file(dir.path(), "two.toml", &small_study("two", 24, "lhs"));
+    let ran = run_in(dir.path(), &["run", "two.toml", "--report-dir", "rep"]);
+    assert!(ran.status.success(), "{}", text(&ran));
+    let lines = |t: &str| -> Vec<String> {
+        t.lines().filter(|l| l.contains(" pass (") && l.contains("% Wilson), ")).map(str::to_string).collect()
+    };
+    let from_run = lines(&text(&ran));
+    assert_eq!(from_run.len(), 2, "{}", text(&ran));
+    assert!(from_run[0].trim_start().starts_with("seed ") && from_run[1].contains("unit-kp"), "{from_run:?}");
+    let checked = run_in(dir.path(), &["check", "--results", "results/two"]);
+    assert_eq!(lines(&text(&checked)), from_run, "{}", text(&checked));
+    let html = std::fs::read_to_string(dir.path().join("rep/index.html")).unwrap();
+    for l in &from_run {
+        let body = l.trim_start().split_once("  ").unwrap().1.trim_start();
+        let body = body.split("; fails:").next().unwrap();
+        assert!(html.contains(body), "{body} not in the report");
+    }
+}
