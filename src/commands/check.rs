@@ -11,7 +11,7 @@ use crate::analysis::{GainSetVerdict, wilson};
 use crate::output::junit::{JunitCase, junit_xml};
 use crate::output::results;
 use crate::study::tolerance::FailureCounts;
-use crate::study::{Plan, RunRow, Violation};
+use crate::study::{Plan, Violation};
 
 /// One failing run, for `check`.
 #[derive(Clone, Debug)]
@@ -121,7 +121,7 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
                 }
             };
             // Judged against the study's tolerance, not the stored `pass`.
-            let rows = read_rows(dir, &study)?.into_iter().map(|t| t.judged(&study)).collect();
+            let rows = read_rows(dir, &study)?;
             (study, dir.clone(), rows)
         }
         None => {
@@ -149,7 +149,7 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
                 )));
             }
             let r = run(path, &ro)?;
-            let rows = table_run_rows(&r.dir, &r.study)?;
+            let rows = read_rows(&r.dir, &r.study)?;
             (r.study, r.dir, rows)
         }
     };
@@ -273,10 +273,4 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
 pub(super) fn write_junit(path: &Path, suite: &str, cases: &[JunitCase]) -> Result<()> {
     let xml = junit_xml(suite, cases).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     write_text(path, &xml)
-}
-
-/// The rows of the complete results folder `dir`, judged against `study`'s
-/// tolerance.
-fn table_run_rows(dir: &Path, study: &crate::study::Study) -> Result<Vec<RunRow>> {
-    Ok(read_rows(dir, study)?.into_iter().map(|t| t.judged(study)).collect())
 }

@@ -14,7 +14,6 @@ use super::{input_err, load_study, open_results, read_rows};
 use crate::analysis::compare::{self as cmp, Arm, CompareSettings, Comparison, p_text, sig3, sig3_opt};
 use crate::metrics::Metric;
 use crate::output::junit::JunitCase;
-use crate::sim::RunOutcome;
 use crate::study::{Plan, RunRow, Study, Tolerance};
 
 /// Whether to pair runs by sample point.
@@ -68,20 +67,12 @@ pub struct CompareReport {
     pub comparison: Comparison,
 }
 
-/// One run of one side.
-struct SideRun {
-    run: u64,
-    seed: u64,
-    point: u64,
-    outcome: RunOutcome,
-}
-
 /// One side: a gain set of a result folder.
 struct Side {
     dir: PathBuf,
     gain_set: String,
     study: Study,
-    runs: Vec<SideRun>,
+    runs: Vec<RunRow>,
 }
 
 impl Side {
@@ -91,7 +82,7 @@ impl Side {
 
     fn arm(&self, tol: &Tolerance) -> Arm {
         Arm {
-            point: self.runs.iter().map(|r| r.point).collect(),
+            point: self.runs.iter().map(|r| r.point(&self.study)).collect(),
             pass: self.runs.iter().map(|r| tol.passes(&r.outcome)).collect(),
             metrics: Metric::ALL
                 .iter()
@@ -114,7 +105,7 @@ fn parse_spec(spec: &str) -> (PathBuf, Option<String>) {
 
 /// A complete result folder's study and every row of its runs table, both
 /// verified against its manifest.
-fn read_folder(dir: &Path) -> Result<(Study, Vec<super::TableRow>)> {
+fn read_folder(dir: &Path) -> Result<(Study, Vec<RunRow>)> {
     let (study, _) = open_results(dir)?;
     let rows = read_rows(dir, &study)?;
     Ok((study, rows))
@@ -138,13 +129,8 @@ fn pick_gain_set(dir: &Path, study: &Study, wanted: Option<&str>) -> Result<Stri
     }
 }
 
-fn side_from_table(dir: PathBuf, study: Study, rows: &[super::TableRow], gain_set: String) -> Side {
-    let g = study.gains.len() as u64;
-    let runs = rows
-        .iter()
-        .filter(|t| t.gain_set == gain_set)
-        .map(|t| SideRun { run: t.run, seed: t.seed, point: t.run / g, outcome: t.outcome.clone() })
-        .collect();
+fn side_from_table(dir: PathBuf, study: Study, rows: &[RunRow], gain_set: String) -> Side {
+    let runs = rows.iter().filter(|t| study.gains[t.gain].name == gain_set).cloned().collect();
     Side { dir, gain_set, study, runs }
 }
 
@@ -410,11 +396,7 @@ pub fn baseline_check(
             dir: dir.to_path_buf(),
             gain_set: gains.name.clone(),
             study: study.clone(),
-            runs: rows
-                .iter()
-                .filter(|r| r.gain == gi)
-                .map(|r| SideRun { run: r.run, seed: r.seed, point: r.run / g, outcome: r.outcome.clone() })
-                .collect(),
+            runs: rows.iter().filter(|r| r.gain == gi).cloned().collect(),
         };
         let start = text.len();
         let c = compare_sides(&base, &cand, &study.tolerance, Pairing::Auto, baseline.alpha)?;
@@ -471,13 +453,14 @@ pub fn baseline_check(
             let _ = writeln!(text, "  one-sided Fisher's exact {}", p_text(c.p_value_worse));
         }
         // The points the candidate newly fails, worst first.
-        let by_point: std::collections::HashMap<u64, &SideRun> = cand.runs.iter().map(|r| (r.point, r)).collect();
+        let by_point: std::collections::HashMap<u64, &RunRow> =
+            cand.runs.iter().map(|r| (r.point(&cand.study), r)).collect();
         let mut newly: Vec<Failure> = c
             .newly_failing
             .iter()
             .filter_map(|p| by_point.get(p))
             .map(|r| {
-                let s = plan.scenario(r.point);
+                let s = plan.scenario(r.point(study));
                 let mut violations = study.tolerance.violations(&r.outcome);
                 violations.sort_by(|a, b| b.severity().total_cmp(&a.severity()));
                 Failure {

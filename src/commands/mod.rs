@@ -41,14 +41,14 @@ pub use tune::{TUNE_SUMMARY, TUNE_TABLE, TUNED_STUDY, TuneOptions, TuneSummary, 
 
 pub use crate::output::manifest::{Manifest, utc_iso};
 use crate::output::read_parquet;
-pub use crate::output::rows::{TableRow, table_rows};
+pub use crate::output::rows::table_rows;
 pub use crate::study::shard::{SCHEDULER_VARS, Shard};
 
 use crate::metrics::Metric;
 use crate::output::kind::FolderKind;
 use crate::output::results::{self, ResultsError, Transaction};
 use crate::sim::RunOutcome;
-use crate::study::{Study, StudyError};
+use crate::study::{RunRow, Study, StudyError};
 
 /// Bad input (exit code 2): the message says the file, key and reason.
 #[derive(Debug, thiserror::Error)]
@@ -225,72 +225,54 @@ pub(crate) fn open_results_except(dir: &Path, derived: &[&str]) -> Result<(Study
 }
 
 /// The rows of the verified runs table of `dir`, checked to be exactly the
-/// study's runs `0..N`, once each, in order, each with its own gain set.
-pub fn read_rows(dir: &Path, study: &Study) -> Result<Vec<TableRow>> {
+/// study's runs `0..N`, once each, in order, each with its own gain set,
+/// and judged against `study`'s tolerance.
+pub fn read_rows(dir: &Path, study: &Study) -> Result<Vec<RunRow>> {
     let table = dir.join(results::RUNS_TABLE);
-    let rows = crate::output::rows::table_rows(&read_parquet(&table)?)?;
-    check_rows(&table, &rows, study, 0..study.total_runs())?;
-    Ok(rows)
+    check_run_column(&table, study, 0..study.total_runs())?;
+    Ok(crate::output::rows::table_rows(&read_parquet(&table)?, study)?)
 }
 
-/// Refuses a table whose rows are not exactly `range`, once each and in
-/// order, with the gain set each run index stands for.
-/// Checks the `run` and `gain_set` columns of the runs table at `table`
-/// (read alone, not the whole table) against `range` of `study`, as
-/// [`check_rows`] does.
+/// Refuses a runs table at `table` whose rows are not exactly `range` of
+/// `study`, once each and in order, with the seed and gain set each run
+/// index stands for (its `run`, `seed` and `gain_set` columns are read,
+/// not the whole table).
 pub(crate) fn check_run_column(table: &Path, study: &Study, range: Range<u64>) -> Result<()> {
     let df = crate::output::read_columns(table, &["run", "seed", "gain_set"])?;
     let (runs, seeds, names) = (df.column("run")?.u64()?, df.column("seed")?.u64()?, df.column("gain_set")?.str()?);
-    let rows: Vec<TableRow> = runs
-        .iter()
-        .zip(seeds.iter())
-        .zip(names.iter())
-        .map(|((r, seed), g)| TableRow {
-            run: r.unwrap_or(u64::MAX),
-            seed: seed.unwrap_or(0),
-            gain_set: g.unwrap_or("").to_string(),
-            outcome: RunOutcome::divergent(),
-            pass: false,
-        })
-        .collect();
-    check_rows(table, &rows, study, range)
-}
-
-pub(crate) fn check_rows(table: &Path, rows: &[TableRow], study: &Study, range: Range<u64>) -> Result<()> {
     let want = range.end - range.start;
-    if rows.len() as u64 != want {
+    if df.height() as u64 != want {
         return Err(input_err(format!(
             "{}: holds {} rows where runs {}..{} need {want}; the table is not complete",
             table.display(),
-            rows.len(),
+            df.height(),
             range.start,
             range.end
         )));
     }
     let g = study.gains.len() as u64;
     let seed_of = |point: u64| crate::study::sampling::seed_of(study, point);
-    for (r, want) in rows.iter().zip(range) {
-        if r.run != want {
+    for (i, want) in range.enumerate() {
+        let (run, seed) = (runs.get(i).unwrap_or(u64::MAX), seeds.get(i).unwrap_or(0));
+        let name = names.get(i).unwrap_or("");
+        if run != want {
             return Err(input_err(format!(
-                "{}: run {want} expected, found run {} (rows missing, duplicated or out of order)",
-                table.display(),
-                r.run
+                "{}: run {want} expected, found run {run} (rows missing, duplicated or out of order)",
+                table.display()
             )));
         }
-        if r.seed != seed_of(want / g) {
+        if seed != seed_of(want / g) {
             return Err(input_err(format!(
-                "{}: run {want} has seed {}, the study's seed rule gives {}: these rows are not this study's",
+                "{}: run {want} has seed {seed}, the study's seed rule gives {}: these rows are not this study's",
                 table.display(),
-                r.seed,
                 seed_of(want / g)
             )));
         }
         let gain = &study.gains[(want % g) as usize].name;
-        if r.gain_set != *gain {
+        if name != gain.as_str() {
             return Err(input_err(format!(
-                "{}: run {want} has gain_set `{}`, the study gives it `{gain}`",
-                table.display(),
-                r.gain_set
+                "{}: run {want} has gain_set `{name}`, the study gives it `{gain}`",
+                table.display()
             )));
         }
     }

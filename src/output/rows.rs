@@ -1,5 +1,7 @@
-//! The rows of a runs table read back: each run's index, seed, gain set,
-//! outcome and stored `pass`, and the row judged against a study.
+//! The rows of a runs table read back, as the one row type the runner
+//! makes ([`RunRow`]): each run's index, seed, gain set, outcome, and
+//! `pass` judged against a study's tolerance (not the stored flag, so a
+//! study file may judge a folder against its own bounds).
 
 use polars::prelude::*;
 
@@ -7,32 +9,10 @@ use crate::metrics::{Metric, Metrics};
 use crate::sim::RunOutcome;
 use crate::study::{RunRow, Study};
 
-/// One row of a runs table, read back.
-pub struct TableRow {
-    /// Run index.
-    pub run: u64,
-    /// The run's seed.
-    pub seed: u64,
-    /// Gain-set name.
-    pub gain_set: String,
-    /// Metrics and divergence.
-    pub outcome: RunOutcome,
-    /// The stored `pass`.
-    pub pass: bool,
-}
-
-impl TableRow {
-    /// The row as a run of `study`: its gain set by index, and `pass` judged
-    /// against the study's tolerance (not the stored flag).
-    pub fn judged(self, study: &Study) -> RunRow {
-        let gain = (self.run % study.gains.len() as u64) as usize;
-        let pass = study.tolerance.passes(&self.outcome);
-        RunRow { run: self.run, seed: self.seed, gain, outcome: self.outcome, pass }
-    }
-}
-
-/// Every row of a runs table (each column read once).
-pub fn table_rows(df: &DataFrame) -> PolarsResult<Vec<TableRow>> {
+/// Every row of a runs table of `study` (each column read once), judged
+/// against its tolerance; the caller has checked the rows are the study's
+/// (`commands::read_rows` does).
+pub fn table_rows(df: &DataFrame, study: &Study) -> PolarsResult<Vec<RunRow>> {
     let mut metric_cols = Vec::new();
     for &m in Metric::ALL {
         metric_cols.push(df.column(m.name())?.cast(&DataType::Float64)?.f64()?.clone());
@@ -45,19 +25,18 @@ pub fn table_rows(df: &DataFrame) -> PolarsResult<Vec<TableRow>> {
         }
     }
     let (runs, seeds) = (df.column("run")?.u64()?, df.column("seed")?.u64()?);
-    let names = df.column("gain_set")?.str()?;
-    let (diverged, pass) = (df.column("diverged")?.bool()?, df.column("pass")?.bool()?);
+    let diverged = df.column("diverged")?.bool()?;
+    let g = study.gains.len() as u64;
     Ok((0..df.height())
-        .map(|i| TableRow {
-            run: runs.get(i).unwrap_or(0),
-            seed: seeds.get(i).unwrap_or(0),
-            gain_set: names.get(i).unwrap_or("").to_string(),
-            outcome: RunOutcome::read_back_with(
+        .map(|i| {
+            let run = runs.get(i).unwrap_or(0);
+            let outcome = RunOutcome::read_back_with(
                 Metrics::from_values(|m| metric_cols[m.index()].get(i)),
                 diverged.get(i).unwrap_or(false),
                 req_cols.iter().map(|c| c.get(i).unwrap_or(f64::NAN)).collect(),
-            ),
-            pass: pass.get(i).unwrap_or(false),
+            );
+            let pass = study.tolerance.passes(&outcome);
+            RunRow { run, seed: seeds.get(i).unwrap_or(0), gain: (run % g) as usize, outcome, pass }
         })
         .collect())
 }

@@ -34,6 +34,13 @@ pub struct RunRow {
     pub pass: bool,
 }
 
+impl RunRow {
+    /// Its sample point in `study` (the run index over the number of gain sets).
+    pub fn point(&self, study: &Study) -> u64 {
+        self.run / study.gains.len() as u64
+    }
+}
+
 /// Reports progress; implementations must be cheap and thread-safe.
 pub trait Progress: Sync + Send {
     /// Work on `total` runs of `label` begins, `done` of them already done

@@ -345,9 +345,13 @@ fn the_summary_counts_why_runs_fail_as_check_and_the_report_do() {
     let grazed = u64s("never_engaged");
     for (g, gain) in study.gains.iter().enumerate() {
         let mut want = forcesweep::study::tolerance::FailureCounts::default();
-        for r in rows.iter().filter(|r| r.gain_set == gain.name) {
+        for r in rows.iter().filter(|r| r.gain == g) {
             want.add(&study.tolerance, &r.outcome);
         }
+        assert_eq!(study.gains[g].name, gain.name);
+        // The summary's counts read back are the counts of the rows.
+        let back = forcesweep::output::summary_failure_counts(&summary, &study).unwrap();
+        assert_eq!(back[g], want, "gain set {}", gain.name);
         let broke_of = |m| want.broke.get(&m).copied().unwrap_or(0);
         assert_eq!(
             (runs[g], passed[g], diverged[g], never[g], grazed[g], lost[g], early[g]),
