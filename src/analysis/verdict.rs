@@ -71,18 +71,7 @@ pub fn percent(x: f64) -> String {
     format!("{p:.3e}")
 }
 
-/// `n` with thousands separators (`96,000`).
-pub fn thousands(n: u64) -> String {
-    let s = n.to_string();
-    let mut out = String::new();
-    for (i, c) in s.chars().enumerate() {
-        if i > 0 && (s.len() - i).is_multiple_of(3) {
-            out.push(',');
-        }
-        out.push(c);
-    }
-    out
-}
+pub use crate::model::thousands;
 
 #[cfg(test)]
 mod tests {

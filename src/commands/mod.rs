@@ -39,6 +39,7 @@ pub use search::{SearchOptions, SearchSummary, search, search_plan};
 pub use simulate::simulate;
 pub use tune::{TUNE_SUMMARY, TUNE_TABLE, TUNED_STUDY, TuneOptions, TuneSummary, tune_plan, tune_study};
 
+use crate::output::columns;
 pub use crate::output::manifest::{Manifest, utc_iso};
 use crate::output::read_parquet;
 pub use crate::output::rows::table_rows;
@@ -238,8 +239,9 @@ pub fn read_rows(dir: &Path, study: &Study) -> Result<Vec<RunRow>> {
 /// index stands for (its `run`, `seed` and `gain_set` columns are read,
 /// not the whole table).
 pub(crate) fn check_run_column(table: &Path, study: &Study, range: Range<u64>) -> Result<()> {
-    let df = crate::output::read_columns(table, &["run", "seed", "gain_set"])?;
-    let (runs, seeds, names) = (df.column("run")?.u64()?, df.column("seed")?.u64()?, df.column("gain_set")?.str()?);
+    let df = crate::output::read_columns(table, &[columns::RUN, columns::SEED, columns::GAIN_SET])?;
+    let (runs, seeds, names) =
+        (df.column(columns::RUN)?.u64()?, df.column(columns::SEED)?.u64()?, df.column(columns::GAIN_SET)?.str()?);
     let want = range.end - range.start;
     if df.height() as u64 != want {
         return Err(input_err(format!(

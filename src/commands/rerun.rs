@@ -8,7 +8,7 @@ use anyhow::Result;
 use super::{input_err, metrics_table, open_results, read_rows, refusal};
 use crate::output::results;
 use crate::output::write_trace;
-use crate::study::{Plan, run_one};
+use crate::study::{Plan, rerun_checked};
 
 /// `forcesweep rerun`: re-simulates run `run` from the resolved study alone,
 /// prints its metrics and compares them with its row.
@@ -23,7 +23,7 @@ pub fn rerun(dir: &Path, run: u64, trace: Option<&Path>, force: bool) -> Result<
     let stored = read_rows(dir, &study)?.swap_remove(run as usize);
     let plan = Plan::new(&study);
     let mut rows = Vec::new();
-    let row = run_one(&study, &plan, run, trace.is_some().then_some(&mut rows));
+    let (row, matches) = rerun_checked(&study, &plan, run, &stored.outcome, trace.is_some().then_some(&mut rows));
     if let Some(path) = trace {
         write_trace(&rows, path)?;
     }
@@ -36,7 +36,7 @@ pub fn rerun(dir: &Path, run: u64, trace: Option<&Path>, force: bool) -> Result<
     text.push_str(&metrics_table(&row.outcome));
     let _ = writeln!(text, "{:<22} {}", "pass", row.pass);
     let table = dir.join(results::RUNS_TABLE);
-    let same = row.outcome.rerun_matches(&stored.outcome).is_ok() && stored.pass == row.pass;
+    let same = matches.is_ok() && stored.pass == row.pass;
     let verdict = if same { "identical, bit for bit, to its row in" } else { "DIFFERENT from its row in" };
     let _ = writeln!(text, "{verdict} {}", table.display());
     Ok((text, same))

@@ -13,6 +13,19 @@ pub(crate) mod x86;
 
 pub use params::{PARAMS, ParamKind, ParamSpec, Scenario, ScenarioError, value_column};
 
+/// `n` with thousands separators (`96,000`).
+pub fn thousands(n: u64) -> String {
+    let s = n.to_string();
+    let mut out = String::new();
+    for (i, c) in s.chars().enumerate() {
+        if i > 0 && (s.len() - i).is_multiple_of(3) {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
+}
+
 /// `v` for a message: shortest round-trip form, in exponent form when very
 /// large or small (1e308, not 309 digits).
 pub fn short(v: f64) -> String {

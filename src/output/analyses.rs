@@ -10,6 +10,7 @@
 //!   where the box is open on that side, `parameter` null for a box that
 //!   restricts nothing (failures everywhere).
 
+use crate::output::columns;
 use std::path::Path;
 
 use polars::prelude::*;
@@ -31,7 +32,7 @@ fn numbers(df: &DataFrame, name: &str) -> PolarsResult<Vec<Option<f64>>> {
 }
 
 fn runs_of(df: &DataFrame) -> PolarsResult<Vec<u64>> {
-    Ok(df.column("run")?.u64()?.iter().map(|r| r.unwrap_or(u64::MAX)).collect())
+    Ok(df.column(columns::RUN)?.u64()?.iter().map(|r| r.unwrap_or(u64::MAX)).collect())
 }
 
 /// The Sobol' indices of a saltelli study's runs table `df` (at least its
@@ -76,7 +77,7 @@ pub fn sensitivity_frame(df: &DataFrame, study: &Study) -> PolarsResult<Option<D
     }
     let h = gain_col.len();
     let mut cols = vec![
-        Column::new("gain_set".into(), gain_col),
+        Column::new(columns::GAIN_SET.into(), gain_col),
         Column::new("metric".into(), metric_col),
         Column::new("parameter".into(), param_col),
     ];
@@ -147,7 +148,7 @@ pub fn regions_frame(runs_path: &Path, study: &Study) -> PolarsResult<Option<Dat
     DataFrame::new(
         h,
         vec![
-            Column::new("gain_set".into(), o.gain),
+            Column::new(columns::GAIN_SET.into(), o.gain),
             Column::new("box".into(), o.bx),
             Column::new("parameter".into(), o.param),
             Column::new("lo".into(), o.lo),

@@ -10,6 +10,7 @@
 //! parameter (the value simulated: the continuous ones, then the strata's),
 //! `margin` (f64, positive: the run fails).
 
+use crate::output::columns;
 use std::path::Path;
 
 use polars::prelude::*;
@@ -53,13 +54,13 @@ pub struct EstimateRow {
 pub fn estimate_frame(params: &[String], rows: &[EstimateRow]) -> PolarsResult<DataFrame> {
     let u32s = |f: fn(&EstimateRow) -> u32| rows.iter().map(f).collect::<Vec<u32>>();
     let mut cols: Vec<Column> = vec![
-        Column::new("gain_set".into(), rows.iter().map(|r| r.gain_set.as_str()).collect::<Vec<_>>()),
+        Column::new(columns::GAIN_SET.into(), rows.iter().map(|r| r.gain_set.as_str()).collect::<Vec<_>>()),
         Column::new("stratum".into(), u32s(|r| r.stratum)),
         Column::new("repetition".into(), u32s(|r| r.repetition)),
         Column::new("level".into(), u32s(|r| r.level)),
         Column::new("chain".into(), u32s(|r| r.chain)),
         Column::new("step".into(), u32s(|r| r.step)),
-        Column::new("seed".into(), rows.iter().map(|r| r.seed).collect::<Vec<u64>>()),
+        Column::new(columns::SEED.into(), rows.iter().map(|r| r.seed).collect::<Vec<u64>>()),
         Column::new("state".into(), rows.iter().map(|r| r.state).collect::<Vec<bool>>()),
     ];
     for (j, p) in params.iter().enumerate() {
@@ -77,10 +78,10 @@ pub fn read_estimate(path: &Path, params: &[String]) -> PolarsResult<Vec<Estimat
     let f64s = |n: &str| -> PolarsResult<Vec<f64>> {
         Ok(df.column(n)?.cast(&DataType::Float64)?.f64()?.iter().map(|x| x.unwrap_or(f64::NAN)).collect())
     };
-    let gain: Vec<String> = df.column("gain_set")?.str()?.iter().map(|s| s.unwrap_or("").to_string()).collect();
+    let gain: Vec<String> = df.column(columns::GAIN_SET)?.str()?.iter().map(|s| s.unwrap_or("").to_string()).collect();
     let (stratum, repetition, level, chain, step) =
         (u32s("stratum")?, u32s("repetition")?, u32s("level")?, u32s("chain")?, u32s("step")?);
-    let seed: Vec<u64> = df.column("seed")?.u64()?.iter().map(|x| x.unwrap_or(0)).collect();
+    let seed: Vec<u64> = df.column(columns::SEED)?.u64()?.iter().map(|x| x.unwrap_or(0)).collect();
     let state: Vec<bool> = df.column("state")?.bool()?.iter().map(|x| x.unwrap_or(false)).collect();
     let pcols: Vec<Vec<f64>> = params.iter().map(|p| f64s(p)).collect::<PolarsResult<_>>()?;
     let margin = f64s("margin")?;

@@ -9,6 +9,7 @@
 
 pub mod analyses;
 pub mod chunks;
+pub mod columns;
 pub mod estimate;
 pub mod junit;
 pub mod kind;
@@ -74,9 +75,9 @@ pub fn map_large_allocations() {
 /// Column names and types of `runs.parquet` for `study` (a stable interface).
 pub fn runs_schema(study: &Study) -> Vec<(String, DataType)> {
     let mut cols = vec![
-        ("run".to_string(), DataType::UInt64),
-        ("seed".into(), DataType::UInt64),
-        ("gain_set".into(), DataType::String),
+        (columns::RUN.to_string(), DataType::UInt64),
+        (columns::SEED.into(), DataType::UInt64),
+        (columns::GAIN_SET.into(), DataType::String),
     ];
     for name in param_columns(study) {
         let kind = PARAMS.iter().find(|p| name.starts_with(p.name)).map(|p| p.kind);
@@ -88,8 +89,8 @@ pub fn runs_schema(study: &Study) -> Vec<(String, DataType)> {
     for r in study.tolerance.requirements.list() {
         cols.push((r.column(), DataType::Float64));
     }
-    cols.push(("diverged".into(), DataType::Boolean));
-    cols.push(("pass".into(), DataType::Boolean));
+    cols.push((columns::DIVERGED.into(), DataType::Boolean));
+    cols.push((columns::PASS.into(), DataType::Boolean));
     cols
 }
 
@@ -218,10 +219,13 @@ impl<'a> RunsBuilder<'a> {
         let n = self.run.len();
         let study = self.study;
         let names = self.gain.iter().map(|&g| study.gains[g as usize].name.as_str());
-        let gains = StringChunked::from_iter_values("gain_set".into(), names);
+        let gains = StringChunked::from_iter_values(columns::GAIN_SET.into(), names);
         drop(self.gain);
-        let mut cols: Vec<Column> =
-            vec![Column::new("run".into(), self.run), Column::new("seed".into(), self.seed), gains.into_column()];
+        let mut cols: Vec<Column> = vec![
+            Column::new(columns::RUN.into(), self.run),
+            Column::new(columns::SEED.into(), self.seed),
+            gains.into_column(),
+        ];
         let n_cols = self.values.len();
         for ((name, dtype), v) in runs_schema(study).into_iter().skip(3).take(n_cols).zip(self.values) {
             if dtype == DataType::UInt32 {
@@ -242,8 +246,8 @@ impl<'a> RunsBuilder<'a> {
         for (r, (v, set)) in study.tolerance.requirements.list().iter().zip(self.requirements) {
             cols.push(nullable::<Float64Type>(&r.column(), v, set));
         }
-        cols.push(Column::new("diverged".into(), self.diverged));
-        cols.push(Column::new("pass".into(), self.pass));
+        cols.push(Column::new(columns::DIVERGED.into(), self.diverged));
+        cols.push(Column::new(columns::PASS.into(), self.pass));
         DataFrame::new(n, cols)
     }
 }
@@ -515,7 +519,7 @@ fn aggregate(path: &Path, grouping: &Grouping, requirements: &[String]) -> Polar
     use rayon::prelude::*;
     let rows = grouping.of_row.len();
     let sizes = grouping.sizes();
-    let mut cols = vec![Column::new("runs".into(), sizes.iter().map(|&s| s as u64).collect::<Vec<u64>>())];
+    let mut cols = vec![Column::new(columns::RUNS.into(), sizes.iter().map(|&s| s as u64).collect::<Vec<u64>>())];
     for (name, out) in [("diverged", "diverged"), ("pass", "passed")] {
         let mut count = vec![0u64; sizes.len()];
         let n = for_each_value(path, name, |r, v| {
@@ -722,7 +726,7 @@ pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame>
     }
     let frame = |grouping: &Grouping, keys: &[Key], per_gain_set: bool| -> PolarsResult<DataFrame> {
         let names: Vec<&str> = grouping.groups.iter().map(|(g, _)| study.gains[*g].name.as_str()).collect();
-        let mut cols = vec![Column::new("gain_set".into(), names)];
+        let mut cols = vec![Column::new(columns::GAIN_SET.into(), names)];
         cols.extend(key_columns(keys, grouping, per_gain_set)?);
         let reqs: Vec<String> = study.tolerance.requirements.list().iter().map(|r| r.column()).collect();
         let mut agg = aggregate(runs_path, grouping, &reqs)?;
@@ -742,8 +746,8 @@ pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame>
         df.vstack_mut(&grouped)?;
         release_free_memory();
     }
-    let runs = df.column("runs")?.u64()?.clone();
-    let passed = df.column("passed")?.u64()?.clone();
+    let runs = df.column(columns::RUNS)?.u64()?.clone();
+    let passed = df.column(columns::PASSED)?.u64()?.clone();
     let (mut rate, mut lo, mut hi) = (Vec::new(), Vec::new(), Vec::new());
     for (n, k) in runs.iter().zip(passed.iter()) {
         let (n, k) = (n.unwrap_or(0), k.unwrap_or(0));
@@ -753,9 +757,9 @@ pub fn summary_frame(runs_path: &Path, study: &Study) -> PolarsResult<DataFrame>
         hi.push(h);
     }
     let at = df.get_column_index("passed").expect("aggregated") + 1;
-    df.insert_column(at, Column::new("pass_rate".into(), rate))?;
-    df.insert_column(at + 1, Column::new("pass_rate_lo".into(), lo))?;
-    df.insert_column(at + 2, Column::new("pass_rate_hi".into(), hi))?;
+    df.insert_column(at, Column::new(columns::PASS_RATE.into(), rate))?;
+    df.insert_column(at + 1, Column::new(columns::PASS_RATE_LO.into(), lo))?;
+    df.insert_column(at + 2, Column::new(columns::PASS_RATE_HI.into(), hi))?;
     df.rechunk_mut();
     Ok(df)
 }

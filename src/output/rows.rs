@@ -3,6 +3,7 @@
 //! `pass` judged against a study's tolerance (not the stored flag, so a
 //! study file may judge a folder against its own bounds).
 
+use crate::output::columns;
 use polars::prelude::*;
 
 use crate::metrics::{Metric, Metrics};
@@ -24,8 +25,8 @@ pub fn table_rows(df: &DataFrame, study: &Study) -> PolarsResult<Vec<RunRow>> {
             req_cols.push(c.cast(&DataType::Float64)?.f64()?.clone());
         }
     }
-    let (runs, seeds) = (df.column("run")?.u64()?, df.column("seed")?.u64()?);
-    let diverged = df.column("diverged")?.bool()?;
+    let (runs, seeds) = (df.column(columns::RUN)?.u64()?, df.column(columns::SEED)?.u64()?);
+    let diverged = df.column(columns::DIVERGED)?.bool()?;
     let g = study.gains.len() as u64;
     Ok((0..df.height())
         .map(|i| {

@@ -9,6 +9,7 @@
 //! metric does not exist), its requirements' robustness `req_<name>` (null
 //! where it did not complete) and `diverged` (bool).
 
+use crate::output::columns;
 use std::path::Path;
 
 use polars::prelude::*;
@@ -47,7 +48,7 @@ pub struct SearchRecord {
 /// and `requirements` the robustness columns (`req_<name>`, in file order).
 pub fn search_frame(params: &[String], requirements: &[String], records: &[SearchRecord]) -> PolarsResult<DataFrame> {
     let mut cols: Vec<Column> = vec![
-        Column::new("gain_set".into(), records.iter().map(|r| r.gain_set.as_str()).collect::<Vec<_>>()),
+        Column::new(columns::GAIN_SET.into(), records.iter().map(|r| r.gain_set.as_str()).collect::<Vec<_>>()),
         Column::new("method".into(), records.iter().map(|r| r.method.as_str()).collect::<Vec<_>>()),
         Column::new("evaluation".into(), records.iter().map(|r| r.evaluation).collect::<Vec<u64>>()),
     ];
@@ -55,7 +56,7 @@ pub fn search_frame(params: &[String], requirements: &[String], records: &[Searc
         cols.push(Column::new(p.as_str().into(), records.iter().map(|r| r.params[j]).collect::<Vec<f64>>()));
     }
     cols.push(Column::new("objective".into(), records.iter().map(|r| r.objective).collect::<Vec<f64>>()));
-    cols.push(Column::new("seed".into(), records.iter().map(|r| r.seed).collect::<Vec<u64>>()));
+    cols.push(Column::new(columns::SEED.into(), records.iter().map(|r| r.seed).collect::<Vec<u64>>()));
     for &m in Metric::ALL {
         cols.push(super::metric_column(m, records.iter().map(|r| r.outcome.metrics.get(m))));
     }
@@ -63,7 +64,10 @@ pub fn search_frame(params: &[String], requirements: &[String], records: &[Searc
         let v: Vec<Option<f64>> = records.iter().map(|r| r.outcome.requirements.get(k).copied()).collect();
         cols.push(Column::new(name.as_str().into(), v));
     }
-    cols.push(Column::new("diverged".into(), records.iter().map(|r| r.outcome.diverged()).collect::<Vec<bool>>()));
+    cols.push(Column::new(
+        columns::DIVERGED.into(),
+        records.iter().map(|r| r.outcome.diverged()).collect::<Vec<bool>>(),
+    ));
     DataFrame::new(records.len(), cols)
 }
 
@@ -79,11 +83,11 @@ pub fn read_search(path: &Path, params: &[String]) -> PolarsResult<Vec<SearchRec
     };
     let (gain, method) = (strs("gain_set")?, strs("method")?);
     let evaluation: Vec<u64> = df.column("evaluation")?.u64()?.iter().map(|x| x.unwrap_or(0)).collect();
-    let seed: Vec<u64> = df.column("seed")?.u64()?.iter().map(|x| x.unwrap_or(0)).collect();
+    let seed: Vec<u64> = df.column(columns::SEED)?.u64()?.iter().map(|x| x.unwrap_or(0)).collect();
     let objective = f64s("objective")?;
     let pcols: Vec<Vec<Option<f64>>> = params.iter().map(|p| f64s(p)).collect::<PolarsResult<_>>()?;
     let mcols: Vec<Vec<Option<f64>>> = Metric::ALL.iter().map(|m| f64s(m.name())).collect::<PolarsResult<_>>()?;
-    let diverged: Vec<bool> = df.column("diverged")?.bool()?.iter().map(|x| x.unwrap_or(false)).collect();
+    let diverged: Vec<bool> = df.column(columns::DIVERGED)?.bool()?.iter().map(|x| x.unwrap_or(false)).collect();
     let mut rcols: Vec<Vec<Option<f64>>> = Vec::new();
     for c in df.columns() {
         if c.name().starts_with("req_") {

@@ -1,16 +1,15 @@
 //! The report's "Where it breaks and why" section: Sobol' indices per gain
 //! set (a sentence per output and a bar chart) and the failure boxes as
-//! sentences for a design note, read from `sensitivity.parquet` and
-//! `regions.parquet`.
+//! sentences for a design note, drawn from the report model's
+//! `sensitivity.parquet` and `regions.parquet`.
 
 use std::path::Path;
 
 use plotters::prelude::*;
 use polars::prelude::DataFrame;
 
-use super::{Doc, ReportError, Result, figures, floats, slug};
-use crate::output::analyses::{REGIONS_TABLE, SENSITIVITY_TABLE};
-use crate::output::{read_columns, read_parquet};
+use super::{Doc, Model, Result, Runs, figures, floats, slug};
+use crate::output::columns;
 use crate::study::Study;
 
 fn strings(df: &DataFrame, name: &str) -> Result<Vec<String>> {
@@ -67,34 +66,25 @@ fn num(x: f64) -> String {
 }
 
 /// Appends the section to `doc`, its figures drawn into `tmp`.
-pub(super) fn section(results: &Path, study: &Study, tmp: &Path, doc: &mut Doc) -> Result<()> {
-    let sens = results.join(SENSITIVITY_TABLE);
-    let regions = results.join(REGIONS_TABLE);
-    if !sens.exists() && !regions.exists() {
+pub(super) fn section(m: &Model, tmp: &Path, doc: &mut Doc) -> Result<()> {
+    if m.sensitivity.is_none() && m.regions.is_none() {
         return Ok(());
     }
     doc.heading(2, "Where it breaks and why");
-    let mut indices = None;
-    if sens.exists() {
-        let df = read_parquet(&sens).map_err(|source| ReportError::Table { path: sens.clone(), source })?;
-        let failing = failing_runs(results, study)?;
-        sensitivity(&df, study, &failing, tmp, doc)?;
-        indices = Some(df);
+    if let Some(df) = &m.sensitivity {
+        sensitivity(df, &m.study, &failing_runs(m)?, tmp, doc)?;
     }
-    if regions.exists() {
-        let df = read_parquet(&regions).map_err(|source| ReportError::Table { path: regions.clone(), source })?;
-        boxes(&df, indices.as_ref(), study, results, tmp, doc)?;
+    if let Some(df) = &m.regions {
+        boxes(df, m.sensitivity.as_ref(), m, tmp, doc)?;
     }
     Ok(())
 }
 
 /// Failing runs per gain set, from the summary's per-gain-set rows.
-fn failing_runs(results: &Path, study: &Study) -> Result<Vec<(String, u64)>> {
-    let path = results.join(crate::output::results::SUMMARY_TABLE);
-    let df = read_columns(&path, &["gain_set", "runs", "passed"])
-        .map_err(|source| ReportError::Table { path: path.clone(), source })?;
-    let (gain, runs, passed) = (strings(&df, "gain_set")?, ints(&df, "runs")?, ints(&df, "passed")?);
-    Ok(study
+fn failing_runs(m: &Model) -> Result<Vec<(String, u64)>> {
+    let df = &m.summary;
+    let (gain, runs, passed) = (strings(df, columns::GAIN_SET)?, ints(df, columns::RUNS)?, ints(df, columns::PASSED)?);
+    Ok(m.study
         .gains
         .iter()
         .filter_map(|g| gain.iter().position(|n| *n == g.name).map(|i| (g.name.clone(), runs[i] - passed[i])))
@@ -130,7 +120,7 @@ fn untrusted(name: &str, v: [Option<f64>; 3]) -> Option<String> {
 }
 
 fn sensitivity(df: &DataFrame, study: &Study, failing: &[(String, u64)], tmp: &Path, doc: &mut Doc) -> Result<()> {
-    let (gain, metric, param) = (strings(df, "gain_set")?, strings(df, "metric")?, strings(df, "parameter")?);
+    let (gain, metric, param) = (strings(df, columns::GAIN_SET)?, strings(df, "metric")?, strings(df, "parameter")?);
     let col = |n: &str| floats(df, n);
     let (s1, s1_lo, s1_hi, st, st_lo, st_hi) =
         (col("s1")?, col("s1_lo")?, col("s1_hi")?, col("st")?, col("st_lo")?, col("st_hi")?);
@@ -239,34 +229,6 @@ fn sensitivity(df: &DataFrame, study: &Study, failing: &[(String, u64)], tmp: &P
 /// 100,000-run study still draws quickly and its SVG stays small.
 const MAX_BOX_POINTS: usize = 12_000;
 
-/// The varied parameters' columns of the runs table, with the gain sets and
-/// the verdicts: what the box figures scatter.
-struct VariedRuns {
-    gain: Vec<String>,
-    pass: Vec<bool>,
-    /// Per varied parameter (study order), its value in each run.
-    x: Vec<Vec<f64>>,
-}
-
-impl VariedRuns {
-    fn load(results: &Path, study: &Study) -> Result<VariedRuns> {
-        let path = results.join(crate::output::results::RUNS_TABLE);
-        let cols: Vec<String> = study.vary.iter().map(|(p, _)| crate::model::value_column(p)).collect();
-        let mut names: Vec<&str> = vec!["gain_set", "pass"];
-        names.extend(cols.iter().map(String::as_str));
-        let df = read_columns(&path, &names).map_err(|source| ReportError::Table { path: path.clone(), source })?;
-        let x = cols
-            .iter()
-            .map(|c| Ok(floats(&df, c)?.into_iter().map(|v| v.unwrap_or(f64::NAN)).collect()))
-            .collect::<Result<Vec<Vec<f64>>>>()?;
-        Ok(VariedRuns {
-            gain: strings(&df, "gain_set")?,
-            pass: df.column("pass")?.bool()?.iter().map(|p| p.unwrap_or(false)).collect(),
-            x,
-        })
-    }
-}
-
 /// A deterministic jitter in `[-0.5, 0.5)` for row `i` (the golden-ratio
 /// sequence), to spread a discrete parameter's stacked points.
 fn jitter(i: usize) -> f64 {
@@ -284,7 +246,7 @@ type Sides = (usize, Option<f64>, Option<f64>);
 /// only or the box restricts nothing.
 fn box_view(
     study: &Study,
-    runs: &VariedRuns,
+    runs: &Runs,
     g: &str,
     b: u64,
     sides: &[Sides],
@@ -295,14 +257,16 @@ fn box_view(
         return None;
     }
     let within = |r: usize, sides: &[Sides]| {
-        sides.iter().all(|&(j, l, h)| l.is_none_or(|l| runs.x[j][r] >= l) && h.is_none_or(|h| runs.x[j][r] <= h))
+        sides
+            .iter()
+            .all(|&(j, l, h)| l.is_none_or(|l| runs.varied[j][r] >= l) && h.is_none_or(|h| runs.varied[j][r] <= h))
     };
     // The gain set's runs the box was searched among: those outside its earlier boxes.
     let rows: Vec<usize> =
-        (0..runs.gain.len()).filter(|&r| runs.gain[r] == g && !earlier.iter().any(|e| within(r, e))).collect();
+        (0..runs.gain_set.len()).filter(|&r| runs.gain_set[r] == g && !earlier.iter().any(|e| within(r, e))).collect();
     let range = |j: usize| {
         rows.iter()
-            .map(|&r| runs.x[j][r])
+            .map(|&r| runs.varied[j][r])
             .filter(|v| v.is_finite())
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, z), v| (a.min(v), z.max(v)))
     };
@@ -314,7 +278,9 @@ fn box_view(
                 Some(&(_, l, h)) => {
                     let n = rows
                         .iter()
-                        .filter(|&&r| l.is_none_or(|l| runs.x[j][r] >= l) && h.is_none_or(|h| runs.x[j][r] <= h))
+                        .filter(|&&r| {
+                            l.is_none_or(|l| runs.varied[j][r] >= l) && h.is_none_or(|h| runs.varied[j][r] <= h)
+                        })
                         .count();
                     n as f64 / rows.len().max(1) as f64
                 }
@@ -359,7 +325,12 @@ fn box_view(
         .step_by(step)
         .enumerate()
         .map(|(k, &r)| {
-            (runs.x[jx][r] + wx * jitter(2 * k), runs.x[jy][r] + wy * jitter(2 * k + 1), !runs.pass[r], inside(r))
+            (
+                runs.varied[jx][r] + wx * jitter(2 * k),
+                runs.varied[jy][r] + wy * jitter(2 * k + 1),
+                !runs.pass[r],
+                inside(r),
+            )
         })
         .collect();
     let side_of = |j: usize, w: f64| {
@@ -415,18 +386,12 @@ fn p_value(q: f64) -> String {
     }
 }
 
-fn boxes(
-    df: &DataFrame,
-    indices: Option<&DataFrame>,
-    study: &Study,
-    results: &Path,
-    tmp: &Path,
-    doc: &mut Doc,
-) -> Result<()> {
+fn boxes(df: &DataFrame, indices: Option<&DataFrame>, m: &Model, tmp: &Path, doc: &mut Doc) -> Result<()> {
+    let study = &m.study;
     let inert = inert_factors(indices)?;
-    let runs = if study.vary.len() >= 2 && df.height() > 0 { Some(VariedRuns::load(results, study)?) } else { None };
+    let runs = (study.vary.len() >= 2 && df.height() > 0).then_some(&m.runs);
     let (gain, param) = (
-        strings(df, "gain_set")?,
+        strings(df, columns::GAIN_SET)?,
         df.column("parameter")?.str()?.iter().map(|s| s.map(str::to_string)).collect::<Vec<_>>(),
     );
     let bx = ints(df, "box")?;
@@ -564,7 +529,7 @@ const INERT_ST: f64 = 0.02;
 /// (gain set, factor, ST) of the factors the `pass` indices call inert.
 fn inert_factors(indices: Option<&DataFrame>) -> Result<Vec<(String, String, f64)>> {
     let Some(df) = indices else { return Ok(Vec::new()) };
-    let (gain, metric, param) = (strings(df, "gain_set")?, strings(df, "metric")?, strings(df, "parameter")?);
+    let (gain, metric, param) = (strings(df, columns::GAIN_SET)?, strings(df, "metric")?, strings(df, "parameter")?);
     let (st, st_hi) = (floats(df, "st")?, floats(df, "st_hi")?);
     Ok((0..gain.len())
         .filter(|&i| metric[i] == "pass" && st_hi[i].is_some_and(|h| h < INERT_ST))
@@ -577,21 +542,13 @@ fn inert_factors(indices: Option<&DataFrame>) -> Result<Vec<(String, String, f64
 /// then the rest by their total Sobol' index on `pass` (largest first), and
 /// a ranking of one factor gets the wall stiffness (if varied) as the
 /// second; a gain set with neither table has no ranking.
-pub(super) fn ranked_factors(results: &Path, study: &Study) -> Result<Vec<(String, Vec<String>)>> {
-    let sens = results.join(SENSITIVITY_TABLE);
-    let regions = results.join(REGIONS_TABLE);
-    let table = |path: &Path| -> Result<Option<DataFrame>> {
-        if !path.exists() {
-            return Ok(None);
-        }
-        read_parquet(path).map(Some).map_err(|source| ReportError::Table { path: path.to_path_buf(), source })
-    };
-    let (sens, regions) = (table(&sens)?, table(&regions)?);
+pub(super) fn ranked_factors(m: &Model) -> Result<Vec<(String, Vec<String>)>> {
+    let (study, sens, regions) = (&m.study, &m.sensitivity, &m.regions);
     let mut out = Vec::new();
     for g in &study.gains {
         let mut ranked: Vec<String> = Vec::new();
         if let Some(df) = &regions {
-            let gain = strings(df, "gain_set")?;
+            let gain = strings(df, columns::GAIN_SET)?;
             let bx = ints(df, "box")?;
             let param = df.column("parameter")?.str()?.iter().map(|s| s.map(str::to_string)).collect::<Vec<_>>();
             let mut of: Vec<usize> = (0..gain.len()).filter(|&i| gain[i] == g.name).collect();
@@ -605,7 +562,8 @@ pub(super) fn ranked_factors(results: &Path, study: &Study) -> Result<Vec<(Strin
             }
         }
         if let Some(df) = &sens {
-            let (gain, metric, param) = (strings(df, "gain_set")?, strings(df, "metric")?, strings(df, "parameter")?);
+            let (gain, metric, param) =
+                (strings(df, columns::GAIN_SET)?, strings(df, "metric")?, strings(df, "parameter")?);
             let st = floats(df, "st")?;
             let mut by: Vec<(f64, String)> = (0..gain.len())
                 .filter(|&i| gain[i] == g.name && metric[i] == "pass")
@@ -626,16 +584,6 @@ pub(super) fn ranked_factors(results: &Path, study: &Study) -> Result<Vec<(Strin
         out.push((g.name.clone(), ranked));
     }
     Ok(out)
-}
-
-/// Each run's value of parameter `p` (its first joint's, for a per-joint
-/// one), from the runs table at `results`.
-pub(super) fn parameter_values(results: &Path, p: &str) -> Result<Vec<f64>> {
-    let path = results.join(crate::output::results::RUNS_TABLE);
-    let col = crate::model::value_column(p);
-    let df =
-        read_columns(&path, &[col.as_str()]).map_err(|source| ReportError::Table { path: path.clone(), source })?;
-    Ok(floats(&df, &col)?.into_iter().map(|v| v.unwrap_or(f64::NAN)).collect())
 }
 
 #[cfg(test)]

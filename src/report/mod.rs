@@ -11,6 +11,9 @@
 
 mod comparison;
 mod figures;
+mod model;
+
+pub(crate) use model::{Model, Runs};
 
 use std::path::{Path, PathBuf};
 
@@ -19,10 +22,10 @@ use polars::prelude::{DataFrame, DataType, PolarsError};
 
 use crate::analysis::GainSetVerdict;
 use crate::metrics::Metric;
-use crate::output::read_parquet;
+use crate::output::columns;
 use crate::output::results::{self, ResultsError};
 use crate::sim::TraceRow;
-use crate::study::{Plan, Study, StudyError, run_one};
+use crate::study::{Study, StudyError};
 
 /// Why a report could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -99,80 +102,6 @@ pub const PLOTTED: [(Metric, &str); 5] = [
     (Metric::SsErrorRms, "steady-state error RMS (N)"),
 ];
 
-/// The runs table, as the report needs it.
-pub(crate) struct Runs {
-    pub run: Vec<u64>,
-    pub gain_set: Vec<String>,
-    pub stiffness: Vec<f64>,
-    pub noise: Vec<f64>,
-    pub noise_label: &'static str,
-    /// Each metric's column, in [`Metric::ALL`] order (see [`Runs::metric`]).
-    pub metrics: Vec<Vec<Option<f64>>>,
-    pub pass: Vec<bool>,
-    pub diverged: Vec<bool>,
-    /// Each requirement's robustness column (`req_<name>`), in file order.
-    pub requirements: Vec<Vec<Option<f64>>>,
-}
-
-impl Runs {
-    /// Row `i` as a run's outcome (metrics, divergence, robustness).
-    pub fn outcome(&self, i: usize) -> crate::sim::RunOutcome {
-        crate::sim::RunOutcome::read_back_with(
-            crate::metrics::Metrics::from_values(|m| self.metric(m)[i]),
-            self.diverged[i],
-            self.requirements.iter().map(|c| c[i].unwrap_or(f64::NAN)).collect(),
-        )
-    }
-
-    /// The column of metric `m`.
-    pub fn metric(&self, m: Metric) -> &[Option<f64>] {
-        &self.metrics[m.index()]
-    }
-
-    /// Why the runs of gain set `name` fail (see
-    /// [`crate::study::tolerance::FailureCounts`]).
-    fn failures(&self, study: &Study, name: &str) -> crate::study::tolerance::FailureCounts {
-        let mut c = crate::study::tolerance::FailureCounts::default();
-        for i in (0..self.run.len()).filter(|&i| self.gain_set[i] == name) {
-            c.add(&study.tolerance, &self.outcome(i));
-        }
-        c
-    }
-
-    fn load(path: &Path) -> Result<Runs> {
-        let table = |source| ReportError::Table { path: path.to_path_buf(), source };
-        // read_parquet's errors name the file already.
-        let df = read_parquet(path)?;
-        let f64s = |name: &str| -> Result<Vec<Option<f64>>> { floats(&df, name).map_err(table) };
-        let dense = |v: Vec<Option<f64>>| v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect::<Vec<f64>>();
-        let sk = dense(f64s("stiffness_noise_std")?);
-        let sf = dense(f64s("force_noise_std")?);
-        let varies = |v: &[f64]| v.iter().any(|x| *x != v[0]);
-        let (noise, noise_label) =
-            if !varies(&sk) && varies(&sf) { (sf, "force noise σ_f (N)") } else { (sk, "stiffness noise σ_k (N/m)") };
-        let metrics = Metric::ALL.iter().map(|m| f64s(m.name())).collect::<Result<Vec<_>>>()?;
-        let req_names: Vec<String> =
-            df.get_column_names().iter().filter(|n| n.starts_with("req_")).map(|n| n.to_string()).collect();
-        let requirements = req_names.iter().map(|n| f64s(n)).collect::<Result<Vec<_>>>()?;
-        Ok(Runs {
-            run: df.column("run")?.u64()?.iter().map(|x| x.unwrap_or(0)).collect(),
-            gain_set: df.column("gain_set")?.str()?.iter().map(|x| x.unwrap_or("").to_string()).collect(),
-            stiffness: dense(f64s("wall_stiffness")?),
-            noise,
-            noise_label,
-            metrics,
-            pass: df.column("pass")?.bool()?.iter().map(|x| x.unwrap_or(false)).collect(),
-            diverged: df.column("diverged")?.bool()?.iter().map(|x| x.unwrap_or(false)).collect(),
-            requirements,
-        })
-    }
-
-    /// Row indices of gain set `g`.
-    fn of(&self, g: &str) -> Vec<usize> {
-        (0..self.run.len()).filter(|&i| self.gain_set[i] == g).collect()
-    }
-}
-
 /// A re-simulated run shown in the report.
 pub(crate) struct Shown {
     pub label: String,
@@ -198,14 +127,14 @@ macro_rules! both {
         let png = $dir.join(format!("{}.png", $stem));
         {
             let root = BitMapBackend::new(&png, $size).into_drawing_area();
-            $draw(&root, $($arg),*).map_err(|e| ReportError::Draw(format!("{}: {e}", png.display())))?;
-            root.present().map_err(|e| ReportError::Draw(format!("{}: {e:?}", png.display())))?;
+            $draw(&root, $($arg),*).map_err(|e| $crate::report::ReportError::Draw(format!("{}: {e}", png.display())))?;
+            root.present().map_err(|e| $crate::report::ReportError::Draw(format!("{}: {e:?}", png.display())))?;
         }
         let svg = $dir.join(format!("{}.svg", $stem));
         {
             let root = SVGBackend::new(&svg, $size).into_drawing_area();
-            $draw(&root, $($arg),*).map_err(|e| ReportError::Draw(format!("{}: {e}", svg.display())))?;
-            root.present().map_err(|e| ReportError::Draw(format!("{}: {e:?}", svg.display())))?;
+            $draw(&root, $($arg),*).map_err(|e| $crate::report::ReportError::Draw(format!("{}: {e}", svg.display())))?;
+            root.present().map_err(|e| $crate::report::ReportError::Draw(format!("{}: {e:?}", svg.display())))?;
         }
         // A figure of many thousand points is a PNG only (the page then
         // links no SVG): its SVG would weigh megabytes.
@@ -290,10 +219,10 @@ pub(crate) fn write_report_with(
     results::check_report_target(out)?;
     results::remove_stale_report_temps(out);
     // Verified, and its study.toml the study the manifest records.
-    results::open_complete(results_dir, &[])?;
+    let model = Model::load(results_dir)?;
     register_font();
     build_pages(results_dir, out, |tmp| {
-        let mut doc = study_page(results_dir, tmp)?;
+        let mut doc = study_page(&model, tmp)?;
         let mut lead = Doc::default();
         front(tmp, &mut lead)?;
         doc.insert_front(lead);
@@ -319,14 +248,10 @@ fn build_pages(results_dir: &Path, out: &Path, page: impl FnOnce(&Path) -> Resul
     Ok(out.join("index.html"))
 }
 
-/// The page of the complete results folder `results_dir`, its figures drawn
-/// into `tmp`.
-fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
-    let study = Study::load(&results_dir.join("study.toml"))?;
-    let runs = Runs::load(&results_dir.join(results::RUNS_TABLE))?;
-    let summary_path = results_dir.join(results::SUMMARY_TABLE);
-    let summary = read_parquet(&summary_path)?;
-    let plan = Plan::new(&study);
+/// The page of a complete results folder, drawn from its model, its
+/// figures drawn into `tmp`.
+fn study_page(m: &Model, tmp: &Path) -> Result<Doc> {
+    let (study, runs, summary) = (&m.study, &m.runs, &m.summary);
 
     let mut doc = Doc::new(format!("forcesweep: {}", study.name), format!("Study `{}`", study.name));
     doc.paragraph(study.description.clone());
@@ -339,12 +264,12 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
 
     // The answer first: one line per gain set, best first, and the comparison figure.
     let mut verdicts = None;
-    if let Some(o) = comparison::overview(&study, &runs) {
+    if let Some(o) = comparison::overview(study, runs) {
         let best = o.lines[0].name.clone();
         let mut items = Vec::new();
         for l in &o.lines {
             let tail = comparison::line_text(l, &best, o.lines.len() == 1);
-            let v = GainSetVerdict::new(&l.name, runs.failures(&study, &l.name), &study.tolerance);
+            let v = GainSetVerdict::new(&l.name, runs.failures(study, &l.name), &study.tolerance);
             items.push(format!("**{}**: {}; {tail}", l.name, v.text()));
             if let Some(w) = v.counts.warning() {
                 items.push(format!("⚠ `{}`: {w}", l.name));
@@ -364,12 +289,12 @@ fn study_page(results_dir: &Path, tmp: &Path) -> Result<Doc> {
     }
 
     // Where it breaks and why, right after the verdicts.
-    analyses::section(results_dir, &study, tmp, &mut doc)?;
+    analyses::section(m, tmp, &mut doc)?;
 
-    let gain_names = summary_section(&mut doc, &study, &summary)?;
-    requirements_section(&mut doc, &study, &runs, &summary, &gain_names)?;
-    quantile_tables(&mut doc, &study, &summary, &gain_names)?;
-    gain_set_sections(&mut doc, results_dir, tmp, &study, &runs, &plan)?;
+    let gain_names = summary_section(&mut doc, study, summary)?;
+    requirements_section(&mut doc, study, runs, summary, &gain_names)?;
+    quantile_tables(&mut doc, study, summary, &gain_names)?;
+    gain_set_sections(&mut doc, m, tmp)?;
     Ok(doc)
 }
 
@@ -380,7 +305,7 @@ fn summary_section(doc: &mut Doc, study: &Study, summary: &DataFrame) -> Result<
     // Summary table.
     let sum_cols = |name: &str| -> Result<Vec<Option<f64>>> { Ok(floats(summary, name)?) };
     let gain_names: Vec<String> =
-        summary.column("gain_set")?.str()?.iter().map(|s| s.unwrap_or("").to_string()).collect();
+        summary.column(columns::GAIN_SET)?.str()?.iter().map(|s| s.unwrap_or("").to_string()).collect();
     // One column per group_by parameter: its value, or its bin as "lo–hi"; "all" on the overall rows.
     let mut groups: Vec<(String, Vec<String>)> = Vec::new();
     for name in &study.group_by {
@@ -407,11 +332,11 @@ fn summary_section(doc: &mut Doc, study: &Study, summary: &DataFrame) -> Result<
         groups.push((name.clone(), cells));
     }
     let (n_runs, n_div, rate, lo, hi) = (
-        sum_cols("runs")?,
-        sum_cols("diverged")?,
-        sum_cols("pass_rate")?,
-        sum_cols("pass_rate_lo")?,
-        sum_cols("pass_rate_hi")?,
+        sum_cols(columns::RUNS)?,
+        sum_cols(columns::DIVERGED)?,
+        sum_cols(columns::PASS_RATE)?,
+        sum_cols(columns::PASS_RATE_LO)?,
+        sum_cols(columns::PASS_RATE_HI)?,
     );
     let conf = study.tolerance.confidence * 100.0;
     let mut head = vec!["gain set".to_string()];
@@ -477,17 +402,11 @@ fn quantile_tables(doc: &mut Doc, study: &Study, summary: &DataFrame, gain_names
 /// Per gain set: its design, distributions, requirements, metrics against
 /// the wall, the heat map over the factors ranked highest and the traces of
 /// the runs by how they end.
-fn gain_set_sections(
-    doc: &mut Doc,
-    results_dir: &Path,
-    tmp: &Path,
-    study: &Study,
-    runs: &Runs,
-    plan: &Plan,
-) -> Result<()> {
+fn gain_set_sections(doc: &mut Doc, m: &Model, tmp: &Path) -> Result<()> {
+    let (study, runs, plan) = (&m.study, &m.runs, &m.plan);
     // Figures per gain set.
     let k_varies = runs.stiffness.iter().any(|k| k.to_bits() != runs.stiffness[0].to_bits());
-    let ranked = analyses::ranked_factors(results_dir, study)?;
+    let ranked = analyses::ranked_factors(m)?;
     let bounds = &study.tolerance.bounds;
     for g in &study.gains {
         let idx = runs.of(&g.name);
@@ -535,8 +454,7 @@ fn gain_set_sections(
                 "" | "1" => p.to_string(),
                 u => format!("{p} ({u})"),
             };
-            let (xv, yv) =
-                (analyses::parameter_values(results_dir, &top[0])?, analyses::parameter_values(results_dir, &top[1])?);
+            let (xv, yv) = (runs.values(study, &top[0]).to_vec(), runs.values(study, &top[1]).to_vec());
             Some((
                 format!("Over {} × {}, ranked highest by the analyses", top[0], top[1]),
                 label(&top[0]),
@@ -582,10 +500,7 @@ fn gain_set_sections(
             let mut shown = Vec::new();
             for (label, i) in picks {
                 let run = runs.run[i];
-                let mut trace = Vec::new();
-                let row = run_one(study, plan, run, Some(&mut trace));
-                let stored = runs.outcome(i);
-                row.outcome.rerun_matches(&stored).map_err(|d| ReportError::mismatch(run, d))?;
+                let trace = m.resimulate(i)?;
                 let value = runs.metric(Metric::SsErrorMaxAbs)[i].unwrap_or(f64::NAN);
                 shown.push(Shown { label, tag: format!("run {run}"), run, value, trace });
             }

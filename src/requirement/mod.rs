@@ -22,6 +22,9 @@ pub use eval::{Program, Robustness};
 pub use lanes::Recorder;
 pub use parse::{Cmp, Expr, Formula, Interval, ParseError, parse};
 
+/// The prefix of a requirement's robustness column in the tables (`req_<name>`).
+pub const COLUMN_PREFIX: &str = "req_";
+
 /// Declares the signals once: variant, name in formulas, unit, meaning.
 macro_rules! signals {
     ($( $variant:ident $name:literal $unit:literal $doc:literal; )+) => {
@@ -128,7 +131,7 @@ impl Requirement {
 
     /// Its column in `runs.parquet`.
     pub fn column(&self) -> String {
-        format!("req_{}", self.name)
+        format!("{COLUMN_PREFIX}{}", self.name)
     }
 
     /// The unit its robustness is in: that of its atoms' first signal

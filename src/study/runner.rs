@@ -287,6 +287,22 @@ pub fn run_one(study: &Study, plan: &Plan, run: u64, trace: Option<&mut Vec<Trac
     RunRow { run, seed, gain: (run % g) as usize, outcome, pass }
 }
 
+/// Re-simulates run `run` alone ([`run_one`], its trace into `trace` if
+/// given) and checks it bit for bit against `stored`, the outcome its row
+/// holds: the one check `rerun` and the report's traces make. Gives the
+/// re-simulated row and the first difference, if any.
+pub fn rerun_checked(
+    study: &Study,
+    plan: &Plan,
+    run: u64,
+    stored: &RunOutcome,
+    trace: Option<&mut Vec<TraceRow>>,
+) -> (RunRow, Result<(), crate::sim::Difference>) {
+    let row = run_one(study, plan, run, trace);
+    let same = row.outcome.rerun_matches(stored);
+    (row, same)
+}
+
 /// The worker threads of a batch of jobs could not be started.
 #[derive(Debug, thiserror::Error)]
 #[error("could not start {threads} worker threads: {source}")]

@@ -11,6 +11,7 @@ use toml::Value;
 use super::config::StudyError;
 use super::raw::{Ctx, join};
 use crate::metrics::{METRIC_NAMES, Metric, Metrics};
+use crate::model::thousands;
 use crate::requirement::RequirementSet;
 use crate::sim::RunOutcome;
 
@@ -424,15 +425,15 @@ impl FailureCounts {
         }
     }
 
-    /// `4316 never touched the wall, 120 touched but never engaged, 42 broke
+    /// `4,316 never touched the wall, 120 touched but never engaged, 42 broke
     /// ss_error_max_abs`
     /// (empty when nothing fails).
     pub fn describe(&self) -> String {
         let causes = self.causes();
         match (self.diverged, causes.is_empty()) {
             (0, _) => causes,
-            (d, true) => format!("{d} diverged"),
-            (d, false) => format!("{d} diverged, {causes}"),
+            (d, true) => format!("{} diverged", thousands(d)),
+            (d, false) => format!("{} diverged, {causes}", thousands(d)),
         }
     }
 
@@ -441,23 +442,23 @@ impl FailureCounts {
     pub fn causes(&self) -> String {
         let mut parts = Vec::new();
         if self.never_touched > 0 {
-            parts.push(format!("{} never touched the wall", self.never_touched));
+            parts.push(format!("{} never touched the wall", thousands(self.never_touched)));
         }
         if self.never_engaged > 0 {
-            parts.push(format!("{} touched but never engaged", self.never_engaged));
+            parts.push(format!("{} touched but never engaged", thousands(self.never_engaged)));
         }
         if self.lost_contact > 0 {
-            parts.push(format!("{} lost contact", self.lost_contact));
+            parts.push(format!("{} lost contact", thousands(self.lost_contact)));
         }
         let mut broke: Vec<(&Metric, &u64)> = self.broke.iter().collect();
         broke.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
         for (metric, n) in broke {
-            parts.push(format!("{n} broke {metric}"));
+            parts.push(format!("{} broke {metric}", thousands(*n)));
         }
         let mut broke: Vec<(&String, &u64)> = self.broke_requirement.iter().collect();
         broke.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
         for (name, n) in broke {
-            parts.push(format!("{n} broke requirement {name}"));
+            parts.push(format!("{} broke requirement {name}", thousands(*n)));
         }
         parts.join(", ")
     }
