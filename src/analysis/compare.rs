@@ -322,7 +322,7 @@ pub fn compare(base: &Arm, candidate: &Arm, paired: bool, s: &CompareSettings) -
 }
 
 /// Why a regression gate failed, if it did.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GateOutcome {
     /// The candidate is significantly worse (one-sided test at α).
     pub significantly_worse: bool,

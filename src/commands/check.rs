@@ -11,7 +11,7 @@ use crate::analysis::{GainSetVerdict, wilson};
 use crate::output::junit::{JunitCase, junit_xml};
 use crate::output::results;
 use crate::study::tolerance::FailureCounts;
-use crate::study::{Plan, Violation};
+use crate::study::{Plan, RunRow, Violation};
 
 /// One failing run, for `check`.
 #[derive(Clone, Debug)]
@@ -29,6 +29,21 @@ pub struct Failure {
 }
 
 impl Failure {
+    /// Run `r` of `study` as a failure: its varied parameters (from `plan`)
+    /// and the bounds it breaks, worst first.
+    pub fn of(study: &crate::study::Study, plan: &Plan, r: &RunRow) -> Failure {
+        let s = plan.scenario(r.point(study));
+        let mut violations = study.tolerance.violations(&r.outcome);
+        violations.sort_by(|a, b| b.severity().total_cmp(&a.severity()));
+        Failure {
+            run: r.run,
+            seed: r.seed,
+            gain_set: study.gains[r.gain].name.clone(),
+            params: study.vary.iter().map(|(n, _)| (n.clone(), s.get(n).expect("known"))).collect(),
+            violations,
+        }
+    }
+
     /// The worst violation's severity (bound multiples).
     pub fn severity(&self) -> f64 {
         self.violations.iter().map(Violation::severity).fold(0.0, f64::max)
@@ -97,85 +112,12 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
         results::check_output_file(path, "--junit", results::OutputKind::Junit, opts.force, study_path)
             .map_err(refusal)?;
     }
-    let (study, dir, rows) = match &opts.results {
-        Some(dir) => {
-            let (study, manifest) = open_results(dir)?;
-            // A given study file may judge the folder against its own
-            // tolerance, but must otherwise be the study that made it.
-            let study = match study_path {
-                None => study,
-                Some(p) => {
-                    let given = load_study(p)?;
-                    let mut same_plan = given.clone();
-                    same_plan.tolerance = study.tolerance.clone();
-                    if same_plan.hash() != manifest.study_hash {
-                        return Err(input_err(format!(
-                            "{}: holds the results of another study than {} (they differ in more than \
-                             [tolerance]): run `forcesweep check {}` to simulate it, or check the folder alone",
-                            dir.display(),
-                            p.display(),
-                            p.display()
-                        )));
-                    }
-                    given
-                }
-            };
-            // Judged against the study's tolerance, not the stored `pass`.
-            let rows = read_rows(dir, &study)?;
-            (study, dir.clone(), rows)
-        }
-        None => {
-            let path = study_path.ok_or_else(|| input_err("check: give a study file or --results DIR"))?;
-            let ro = RunOptions {
-                out: opts.out.clone(),
-                threads: opts.threads,
-                force: true,
-                no_report: true,
-                quiet: opts.quiet,
-                ..RunOptions::default()
-            };
-            if let Some(b) = &opts.baseline {
-                super::compare::refuse_overwriting(b, path, opts.out.as_deref())?;
-            }
-            // `check` re-runs its own study's folder freely, but replaces
-            // another study's results only with --force, as `run` does.
-            let study = load_study(path)?;
-            let out = opts.out.clone().unwrap_or_else(|| Path::new("results").join(&study.name));
-            let held = results::ResultsDir::new(&out).study_hash().map_err(refusal)?;
-            if !opts.force && held.as_ref().is_some_and(|h| *h != study.hash()) {
-                return Err(input_err(format!(
-                    "{}: holds the results of another study; pass --force to replace them",
-                    out.display()
-                )));
-            }
-            let r = run(path, &ro)?;
-            let rows = read_rows(&r.dir, &r.study)?;
-            (r.study, r.dir, rows)
-        }
-    };
+    let (study, dir, rows) = judged_rows(study_path, opts)?;
     if let Some(b) = &opts.baseline {
         return baseline_check(&study, &dir, &rows, b, opts.max_lines, opts.junit.as_deref());
     }
     let plan = Plan::new(&study);
-    let g = study.gains.len() as u64;
-    let mut failures: Vec<Failure> = rows
-        .iter()
-        .filter(|r| !r.pass)
-        .map(|r| {
-            let s = plan.scenario(r.run / g);
-            Failure {
-                run: r.run,
-                seed: r.seed,
-                gain_set: study.gains[r.gain].name.clone(),
-                params: study.vary.iter().map(|(n, _)| (n.clone(), s.get(n).expect("known"))).collect(),
-                violations: {
-                    let mut v = study.tolerance.violations(&r.outcome);
-                    v.sort_by(|a, b| b.severity().total_cmp(&a.severity()));
-                    v
-                },
-            }
-        })
-        .collect();
+    let mut failures: Vec<Failure> = rows.iter().filter(|r| !r.pass).map(|r| Failure::of(&study, &plan, r)).collect();
     failures.sort_by(|a, b| b.severity().total_cmp(&a.severity()).then(a.run.cmp(&b.run)));
 
     let n = rows.len() as u64;
@@ -213,28 +155,7 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
         passed as f64 / n.max(1) as f64,
         conf * 100.0
     );
-    for f in failures.iter().take(opts.max_lines) {
-        let params: Vec<String> = f.params.iter().map(|(k, v)| format!("{k}={v}")).collect();
-        let _ = writeln!(
-            text,
-            "FAIL run {} (seed {}, gain_set {}{}{}): {}",
-            f.run,
-            f.seed,
-            f.gain_set,
-            if params.is_empty() { "" } else { ", " },
-            params.join(", "),
-            f.message()
-        );
-        let _ = writeln!(text, "     reproduce: {}", super::rerun_line(&dir, f.run));
-    }
-    if failures.len() > opts.max_lines {
-        let _ = writeln!(
-            text,
-            "... and {} more failing runs ({} of {n} fail in all)",
-            failures.len() - opts.max_lines,
-            failures.len()
-        );
-    }
+    fail_lines(&mut text, &failures, opts.max_lines, &dir, rows.len());
     match study.tolerance.min_pass_rate {
         Some(min) if study.gains.len() > 1 => {
             let failing: Vec<&str> = per_gain.iter().filter(|v| !v.verdict.holds).map(|v| v.name.as_str()).collect();
@@ -251,22 +172,115 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
         }
     }
     if let Some(path) = &opts.junit {
-        let by_run: std::collections::HashMap<u64, &Failure> = failures.iter().map(|f| (f.run, f)).collect();
-        let cases: Vec<JunitCase> = rows
-            .iter()
-            .map(|r| JunitCase {
-                class: format!("{}.{}", study.name, study.gains[r.gain].name),
-                name: format!("run {} (seed {})", r.run, r.seed),
-                failure: by_run.get(&r.run).map(|f| {
-                    let msg = f.message();
-                    let body = format!("{msg}\nreproduce: {}", super::rerun_line(&dir, f.run));
-                    (msg, body)
-                }),
-            })
-            .collect();
-        write_junit(path, &study.name, &cases)?;
+        write_junit(path, &study.name, &junit_cases(&study, &dir, &rows, &failures))?;
     }
     Ok(CheckReport { text, ok })
+}
+
+/// The rows `check` judges, with their study and folder: those of
+/// `--results DIR` (judged against a given study file's tolerance, if it is
+/// otherwise the folder's study), or of the study run into its folder.
+fn judged_rows(study_path: Option<&Path>, opts: &CheckOptions) -> Result<(crate::study::Study, PathBuf, Vec<RunRow>)> {
+    match &opts.results {
+        Some(dir) => {
+            let (study, manifest) = open_results(dir)?;
+            // A given study file may judge the folder against its own
+            // tolerance, but must otherwise be the study that made it.
+            let study = match study_path {
+                None => study,
+                Some(p) => {
+                    let given = load_study(p)?;
+                    let mut same_plan = given.clone();
+                    same_plan.tolerance = study.tolerance.clone();
+                    if same_plan.hash() != manifest.study_hash {
+                        return Err(input_err(format!(
+                            "{}: holds the results of another study than {} (they differ in more than \
+                             [tolerance]): run `forcesweep check {}` to simulate it, or check the folder alone",
+                            dir.display(),
+                            p.display(),
+                            p.display()
+                        )));
+                    }
+                    given
+                }
+            };
+            // Judged against the study's tolerance, not the stored `pass`.
+            let rows = read_rows(dir, &study)?;
+            Ok((study, dir.clone(), rows))
+        }
+        None => {
+            let path = study_path.ok_or_else(|| input_err("check: give a study file or --results DIR"))?;
+            let ro = RunOptions {
+                out: opts.out.clone(),
+                threads: opts.threads,
+                force: true,
+                no_report: true,
+                quiet: opts.quiet,
+                ..RunOptions::default()
+            };
+            if let Some(b) = &opts.baseline {
+                super::compare::refuse_overwriting(b, path, opts.out.as_deref())?;
+            }
+            // `check` re-runs its own study's folder freely, but replaces
+            // another study's results only with --force, as `run` does.
+            let study = load_study(path)?;
+            let out = opts.out.clone().unwrap_or_else(|| Path::new("results").join(&study.name));
+            let held = results::ResultsDir::new(&out).study_hash().map_err(refusal)?;
+            if !opts.force && held.as_ref().is_some_and(|h| *h != study.hash()) {
+                return Err(input_err(format!(
+                    "{}: holds the results of another study; pass --force to replace them",
+                    out.display()
+                )));
+            }
+            let r = run(path, &ro)?;
+            let rows = read_rows(&r.dir, &r.study)?;
+            Ok((r.study, r.dir, rows))
+        }
+    }
+}
+
+/// The `FAIL run` lines of the first `max_lines` failures (of `runs` runs),
+/// each with the command that re-runs it from `dir`.
+fn fail_lines(text: &mut String, failures: &[Failure], max_lines: usize, dir: &Path, runs: usize) {
+    for f in failures.iter().take(max_lines) {
+        let params: Vec<String> = f.params.iter().map(|(k, v)| format!("{k}={v}")).collect();
+        let _ = writeln!(
+            text,
+            "FAIL run {} (seed {}, gain_set {}{}{}): {}",
+            f.run,
+            f.seed,
+            f.gain_set,
+            if params.is_empty() { "" } else { ", " },
+            params.join(", "),
+            f.message()
+        );
+        let _ = writeln!(text, "     reproduce: {}", super::rerun_line(dir, f.run));
+    }
+    if failures.len() > max_lines {
+        let _ = writeln!(
+            text,
+            "... and {} more failing runs ({} of {runs} fail in all)",
+            failures.len() - max_lines,
+            failures.len()
+        );
+    }
+}
+
+/// One JUnit test case per run, its failure (if any) with the command that
+/// re-runs it from `dir`.
+fn junit_cases(study: &crate::study::Study, dir: &Path, rows: &[RunRow], failures: &[Failure]) -> Vec<JunitCase> {
+    let by_run: std::collections::HashMap<u64, &Failure> = failures.iter().map(|f| (f.run, f)).collect();
+    rows.iter()
+        .map(|r| JunitCase {
+            class: format!("{}.{}", study.name, study.gains[r.gain].name),
+            name: format!("run {} (seed {})", r.run, r.seed),
+            failure: by_run.get(&r.run).map(|f| {
+                let msg = f.message();
+                let body = format!("{msg}\nreproduce: {}", super::rerun_line(dir, f.run));
+                (msg, body)
+            }),
+        })
+        .collect()
 }
 
 /// Writes the JUnit report of `cases` (one suite, `suite`) to `path`.

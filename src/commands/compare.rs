@@ -373,7 +373,6 @@ pub fn baseline_check(
     }
     let (bdir, wanted) = parse_spec(&baseline.spec);
     let (bstudy, brows) = read_folder(&bdir)?;
-    let g = study.gains.len() as u64;
     let plan = Plan::new(study);
     let mut text = String::new();
     let mut ok = true;
@@ -420,88 +419,9 @@ pub fn baseline_check(
                 baseline.max_drop
             ));
         }
-        let _ = writeln!(
-            text,
-            "gain set {} against baseline {}: {}",
-            cand.gain_set,
-            base.gain_set,
-            if c.paired {
-                format!("paired on {} points", c.points.unwrap_or(0))
-            } else {
-                "unpaired (different sample plans)".to_string()
-            }
-        );
-        let _ = writeln!(
-            text,
-            "  pass rate {} {} against {} {}; difference {} {}",
-            sig3(c.candidate_pass_rate),
-            interval(c.candidate_interval),
-            sig3(c.base_pass_rate),
-            interval(c.base_interval),
-            signed(c.difference),
-            interval(c.difference_interval)
-        );
-        if c.paired {
-            let _ = writeln!(
-                text,
-                "  newly failing points {}, newly passing {}; one-sided exact McNemar {}",
-                c.base_only_pass.unwrap_or(0),
-                c.candidate_only_pass.unwrap_or(0),
-                p_text(c.p_value_worse)
-            );
-        } else {
-            let _ = writeln!(text, "  one-sided Fisher's exact {}", p_text(c.p_value_worse));
-        }
-        // The points the candidate newly fails, worst first.
-        let by_point: std::collections::HashMap<u64, &RunRow> =
-            cand.runs.iter().map(|r| (r.point(&cand.study), r)).collect();
-        let mut newly: Vec<Failure> = c
-            .newly_failing
-            .iter()
-            .filter_map(|p| by_point.get(p))
-            .map(|r| {
-                let s = plan.scenario(r.point(study));
-                let mut violations = study.tolerance.violations(&r.outcome);
-                violations.sort_by(|a, b| b.severity().total_cmp(&a.severity()));
-                Failure {
-                    run: r.run,
-                    seed: r.seed,
-                    gain_set: cand.gain_set.clone(),
-                    params: study.vary.iter().map(|(n, _)| (n.clone(), s.get(n).expect("known"))).collect(),
-                    violations,
-                }
-            })
-            .collect();
-        newly.sort_by(|a, b| b.severity().total_cmp(&a.severity()).then(a.run.cmp(&b.run)));
-        for f in newly.iter().take(max_lines) {
-            let params: Vec<String> = f.params.iter().map(|(k, v)| format!("{k}={v}")).collect();
-            let _ = writeln!(
-                text,
-                "  NEW FAIL run {} (point {}, seed {}{}{}): {}",
-                f.run,
-                f.run / g,
-                f.seed,
-                if params.is_empty() { "" } else { ", " },
-                params.join(", "),
-                f.message()
-            );
-            let _ = writeln!(text, "       reproduce: {}", super::rerun_line(dir, f.run));
-        }
-        if newly.len() > max_lines {
-            let _ = writeln!(text, "  ... and {} more newly failing points", newly.len() - max_lines);
-        }
-        let _ = writeln!(
-            text,
-            "  gate: {} (one-sided {} {} α = {}); pass-rate drop {} {} max-drop {} → {}",
-            if gate.significantly_worse { "significantly worse" } else { "not significantly worse" },
-            p_text(c.p_value_worse),
-            if gate.significantly_worse { "<" } else { "≥" },
-            c.alpha,
-            sig3(c.base_pass_rate - c.candidate_pass_rate),
-            if gate.dropped_too_far { ">" } else { "≤" },
-            baseline.max_drop,
-            if gate.ok() { "PASS" } else { "FAIL" }
-        );
+        let newly = newly_failing(study, &plan, &cand, &c);
+        let judged = Judged { base: &base, cand: &cand, c, gate, newly };
+        judged.write(&mut text, dir, baseline.max_drop, max_lines);
         let verdict = text.lines().last().unwrap_or_default().trim().to_string();
         let section = text[start..].to_string();
         case(
@@ -536,6 +456,98 @@ pub fn baseline_check(
         write_junit(path, &format!("{} against {}", study.name, bdir.display()), &cases)?;
     }
     Ok(CheckReport { text, ok })
+}
+
+/// One gain set of `check --baseline` judged against its baseline.
+struct Judged<'a> {
+    base: &'a Side,
+    cand: &'a Side,
+    c: Comparison,
+    gate: cmp::GateOutcome,
+    /// The runs at the points it newly fails, worst first.
+    newly: Vec<Failure>,
+}
+
+impl Judged<'_> {
+    /// Writes its section: how it was paired, the pass rates and their
+    /// difference, the test, the points it newly fails (at most `max_lines`,
+    /// each with the command that re-runs it from `dir`) and its gate line
+    /// (the section's last line).
+    fn write(&self, text: &mut String, dir: &Path, max_drop: f64, max_lines: usize) {
+        let (base, cand, c, gate, newly) = (self.base, self.cand, &self.c, &self.gate, &self.newly);
+        let _ = writeln!(
+            text,
+            "gain set {} against baseline {}: {}",
+            cand.gain_set,
+            base.gain_set,
+            if c.paired {
+                format!("paired on {} points", c.points.unwrap_or(0))
+            } else {
+                "unpaired (different sample plans)".to_string()
+            }
+        );
+        let _ = writeln!(
+            text,
+            "  pass rate {} {} against {} {}; difference {} {}",
+            sig3(c.candidate_pass_rate),
+            interval(c.candidate_interval),
+            sig3(c.base_pass_rate),
+            interval(c.base_interval),
+            signed(c.difference),
+            interval(c.difference_interval)
+        );
+        if c.paired {
+            let _ = writeln!(
+                text,
+                "  newly failing points {}, newly passing {}; one-sided exact McNemar {}",
+                c.base_only_pass.unwrap_or(0),
+                c.candidate_only_pass.unwrap_or(0),
+                p_text(c.p_value_worse)
+            );
+        } else {
+            let _ = writeln!(text, "  one-sided Fisher's exact {}", p_text(c.p_value_worse));
+        }
+        for f in newly.iter().take(max_lines) {
+            let params: Vec<String> = f.params.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            let _ = writeln!(
+                text,
+                "  NEW FAIL run {} (point {}, seed {}{}{}): {}",
+                f.run,
+                f.run / cand.study.gains.len() as u64,
+                f.seed,
+                if params.is_empty() { "" } else { ", " },
+                params.join(", "),
+                f.message()
+            );
+            let _ = writeln!(text, "       reproduce: {}", super::rerun_line(dir, f.run));
+        }
+        if newly.len() > max_lines {
+            let _ = writeln!(text, "  ... and {} more newly failing points", newly.len() - max_lines);
+        }
+        let _ = writeln!(
+            text,
+            "  gate: {} (one-sided {} {} α = {}); pass-rate drop {} {} max-drop {} → {}",
+            if gate.significantly_worse { "significantly worse" } else { "not significantly worse" },
+            p_text(c.p_value_worse),
+            if gate.significantly_worse { "<" } else { "≥" },
+            c.alpha,
+            sig3(c.base_pass_rate - c.candidate_pass_rate),
+            if gate.dropped_too_far { ">" } else { "≤" },
+            max_drop,
+            if gate.ok() { "PASS" } else { "FAIL" }
+        );
+    }
+}
+
+/// The runs of `cand` at the points the comparison `c` found it newly
+/// failing, worst first.
+fn newly_failing(study: &Study, plan: &Plan, cand: &Side, c: &Comparison) -> Vec<Failure> {
+    let by_point: std::collections::HashMap<u64, &RunRow> =
+        cand.runs.iter().map(|r| (r.point(&cand.study), r)).collect();
+    let mut newly: Vec<Failure> =
+        c.newly_failing.iter().filter_map(|p| by_point.get(p)).map(|r| Failure::of(study, plan, r)).collect();
+    newly.sort_by(|a, b| b.severity().total_cmp(&a.severity()).then(a.run.cmp(&b.run)));
+    newly
 }
 
 #[cfg(test)]
