@@ -496,7 +496,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
                 .as_deref()
                 .map(|s| Shard::parse(s, |k| std::env::var(k).ok()))
                 .transpose()
-                .map_err(InputError)?;
+                .map_err(|e| InputError(e.to_string()))?;
             let opts = RunOptions {
                 out: a.out,
                 threads: a.threads.unwrap_or(0),

@@ -326,7 +326,7 @@ fn validate(study: &Study, start: usize, tuned: &crate::control::Gains, threads:
     let v = validation_study(study, tuned);
     let clock = Instant::now();
     let rows = run_range(&v, &Plan::new(&v), 0..v.total_runs(), threads, &crate::study::NoProgress)
-        .map_err(anyhow::Error::msg)?;
+        .map_err(|e| anyhow::anyhow!(e))?;
     let secs = clock.elapsed().as_secs_f64();
     let g = v.gains.len() as u64;
     let arm = |gi: u64| {

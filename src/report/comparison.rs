@@ -202,7 +202,10 @@ fn colour(i: usize) -> RGBColor {
 }
 
 /// The comparison figure: three panels side by side.
-pub(crate) fn figure<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, o: &Overview) -> Result<(), String> {
+pub(crate) fn figure<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    o: &Overview,
+) -> Result<(), super::figures::DrawError> {
     root.fill(&WHITE).map_err(e)?;
     let area =
         root.titled("gain sets compared (every gain set meets the same sample points)", (FONT, 26)).map_err(e)?;

@@ -56,8 +56,29 @@ pub enum ReportError {
         error: std::io::Error,
     },
     /// Drawing a figure failed.
-    #[error("drawing {0}")]
-    Draw(String),
+    #[error("drawing {}: {source}", path.display())]
+    Draw {
+        /// The figure's file.
+        path: PathBuf,
+        /// What the plotting backend said.
+        source: figures::DrawError,
+    },
+    /// A JSON file the report reads does not parse.
+    #[error("{}: {source}", path.display())]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// What the parser said.
+        source: serde_json::Error,
+    },
+    /// A gain set the folder's files name is not in its study.
+    #[error("{}: no gain set `{name}`", path.display())]
+    NoGainSet {
+        /// The study file.
+        path: PathBuf,
+        /// The gain set.
+        name: String,
+    },
     /// A re-simulated run does not reproduce its row.
     #[error(
         "re-simulated run {run} gives {metric} = {got:?}, its row says {row:?}: the tables do not come from this study"
@@ -127,14 +148,14 @@ macro_rules! both {
         let png = $dir.join(format!("{}.png", $stem));
         {
             let root = BitMapBackend::new(&png, $size).into_drawing_area();
-            $draw(&root, $($arg),*).map_err(|e| $crate::report::ReportError::Draw(format!("{}: {e}", png.display())))?;
-            root.present().map_err(|e| $crate::report::ReportError::Draw(format!("{}: {e:?}", png.display())))?;
+            $draw(&root, $($arg),*).map_err(|source| $crate::report::ReportError::Draw { path: png.clone(), source })?;
+            root.present().map_err(|x| $crate::report::ReportError::Draw { path: png.clone(), source: $crate::report::figures::e(x) })?;
         }
         let svg = $dir.join(format!("{}.svg", $stem));
         {
             let root = SVGBackend::new(&svg, $size).into_drawing_area();
-            $draw(&root, $($arg),*).map_err(|e| $crate::report::ReportError::Draw(format!("{}: {e}", svg.display())))?;
-            root.present().map_err(|e| $crate::report::ReportError::Draw(format!("{}: {e:?}", svg.display())))?;
+            $draw(&root, $($arg),*).map_err(|source| $crate::report::ReportError::Draw { path: svg.clone(), source })?;
+            root.present().map_err(|x| $crate::report::ReportError::Draw { path: svg.clone(), source: $crate::report::figures::e(x) })?;
         }
         // A figure of many thousand points is a PNG only (the page then
         // links no SVG): its SVG would weigh megabytes.

@@ -27,7 +27,7 @@ fn certificate(dir: &Path, out: &Path, doc: &mut Doc) -> Result<()> {
     let json_path = dir.join("tune.json");
     let text = std::fs::read_to_string(&json_path).map_err(io_at(&json_path))?;
     let j: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| ReportError::Draw(format!("{}: {e}", json_path.display())))?;
+        serde_json::from_str(&text).map_err(|source| ReportError::Json { path: json_path.clone(), source })?;
     let table = dir.join("tune.parquet");
     let df = read_parquet(&table).map_err(|source| ReportError::Table { path: table.clone(), source })?;
     let col = |n: &str| -> Vec<f64> {
@@ -52,9 +52,12 @@ fn certificate(dir: &Path, out: &Path, doc: &mut Doc) -> Result<()> {
 
     // The worst point the search found for the tuned gains, re-simulated.
     let tuned_name = j["tuned"]["name"].as_str().unwrap_or("tuned").to_string();
-    let tuned = study.gains.iter().find(|g| g.name == tuned_name).cloned().ok_or_else(|| {
-        ReportError::Draw(format!("{}: no gain set `{tuned_name}`", dir.join(results::STUDY_FILE).display()))
-    })?;
+    let tuned = study
+        .gains
+        .iter()
+        .find(|g| g.name == tuned_name)
+        .cloned()
+        .ok_or_else(|| ReportError::NoGainSet { path: dir.join(results::STUDY_FILE), name: tuned_name.clone() })?;
     let mut sc = study.scenario.clone();
     if let Some(params) = j["worst"]["parameters"].as_object() {
         for (k, v) in params {

@@ -486,6 +486,30 @@ impl<T: Real> Observer<'_, T> {
     }
 }
 
+/// The lanes' arm, wall and sensor: each scenario's values gathered into
+/// one lane each.
+#[inline(always)]
+fn plant_lanes<T: Real>(inputs: &[RunInput]) -> (Body<T>, Wall<T>, Sensor<T>) {
+    let body = Body {
+        a3: gather(inputs, |r| r.scenario.a3),
+        m2: gather(inputs, |r| r.scenario.m2),
+        m3: gather(inputs, |r| r.scenario.m3),
+        g: gather(inputs, |r| r.scenario.gravity),
+        b: array(|i| gather(inputs, |r| r.scenario.joint_damping[i])),
+    };
+    let wall = Wall {
+        position: gather(inputs, |r| r.scenario.wall_position),
+        stiffness: gather(inputs, |r| r.scenario.wall_stiffness),
+        friction: gather(inputs, |r| r.scenario.wall_friction),
+    };
+    let sensor = Sensor {
+        sigma_k: gather(inputs, |r| r.scenario.stiffness_noise_std),
+        sigma_f: gather(inputs, |r| r.scenario.force_noise_std),
+        bias: gather(inputs, |r| r.scenario.force_bias),
+    };
+    (body, wall, sensor)
+}
+
 /// The kernel: `inputs.len() == T::LANES` runs sharing `reference`.
 ///
 /// Always inlined, so that each per-target instantiation below compiles the
@@ -500,29 +524,13 @@ fn run_lanes<T: Real, L: ControlLaw>(
     grid: Option<&mut Vec<[f64; N_SIGNALS]>>,
 ) -> Vec<(RunOutcome, Vec<Robustness>)> {
     debug_assert_eq!(inputs.len(), T::LANES);
-    let body = Body {
-        a3: gather(inputs, |r| r.scenario.a3),
-        m2: gather(inputs, |r| r.scenario.m2),
-        m3: gather(inputs, |r| r.scenario.m3),
-        g: gather(inputs, |r| r.scenario.gravity),
-        b: array(|i| gather(inputs, |r| r.scenario.joint_damping[i])),
-    };
-    let wall = Wall {
-        position: gather(inputs, |r| r.scenario.wall_position),
-        stiffness: gather(inputs, |r| r.scenario.wall_stiffness),
-        friction: gather(inputs, |r| r.scenario.wall_friction),
-    };
+    let (body, wall, sensor) = plant_lanes::<T>(inputs);
     let runs: Vec<(&Scenario, &Gains)> = inputs.iter().map(|r| (r.scenario, r.gains)).collect();
     let mut controller = Controller::<T, L>::with_law(law, &runs);
     let s0 = inputs[0].scenario;
     let tc = s0.control_period;
     let substeps = reference.substeps;
     let h = T::splat(reference.step);
-    let sensor = Sensor {
-        sigma_k: gather(inputs, |r| r.scenario.stiffness_noise_std),
-        sigma_f: gather(inputs, |r| r.scenario.force_noise_std),
-        bias: gather(inputs, |r| r.scenario.force_bias),
-    };
     // The lanes whose force loop has latched, as the tracker knows them.
     let mut engaged = 0u32;
     let settings: Vec<TrackerSettings> = inputs.iter().map(|r| tracker_settings(r.scenario, reference)).collect();

@@ -28,4 +28,4 @@ pub use runner::{
     run_into, run_one, run_range, simulate_jobs,
 };
 pub use sampling::{Plan, SaltelliRole};
-pub use shard::{SCHEDULER_VARS, Shard};
+pub use shard::{SCHEDULER_VARS, Shard, ShardError, ShardWhy};

@@ -202,11 +202,10 @@ pub fn run_range(
     runs: Range<u64>,
     threads: usize,
     progress: &dyn Progress,
-) -> Result<Vec<RunRow>, String> {
+) -> Result<Vec<RunRow>, SinkError> {
     let mut rows = Vec::with_capacity((runs.end - runs.start) as usize);
     let chunk = (runs.end - runs.start).max(1);
-    run_into(study, plan, std::slice::from_ref(&runs), chunk, threads, progress, &mut rows)
-        .map_err(|e| e.to_string())?;
+    run_into(study, plan, std::slice::from_ref(&runs), chunk, threads, progress, &mut rows)?;
     Ok(rows)
 }
 

@@ -21,50 +21,88 @@ pub const SCHEDULER_VARS: [(&str, bool); 5] = [
     ("JOB_COMPLETION_INDEX", false),
 ];
 
+/// Why a `--shard` spec is refused.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("--shard {spec}: {why}")]
+pub struct ShardError {
+    /// The spec as given.
+    pub spec: String,
+    /// What is wrong with it.
+    pub why: ShardWhy,
+}
+
+/// What is wrong with a `--shard` spec.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ShardWhy {
+    /// `auto` without a count, and no `SLURM_ARRAY_TASK_COUNT`.
+    #[error("give the shard count (auto/N); SLURM_ARRAY_TASK_COUNT is not set")]
+    NoCount,
+    /// The count is not a number.
+    #[error("`{0}` is not a shard count")]
+    BadCount(String),
+    /// The count is 0.
+    #[error("the shard count must be >= 1")]
+    ZeroCount,
+    /// `auto`, but no scheduler's array index in the environment.
+    #[error("no array index in the environment (looked for {})", SCHEDULER_VARS.map(|v| v.0).join(", "))]
+    NoIndex,
+    /// The scheduler's index variable is not a number.
+    #[error("{var}={value} is not an index")]
+    BadIndexVar {
+        /// The variable.
+        var: &'static str,
+        /// Its value.
+        value: String,
+    },
+    /// A scheduler index that counts from 1 is 0.
+    #[error("{0}=0 but it counts from 1")]
+    ZeroOneBased(&'static str),
+    /// The index is not a number.
+    #[error("`{0}` is not a shard index")]
+    BadIndex(String),
+    /// The index is not below the count.
+    #[error("index {index} is not below the count {count} (indices run 0..{})", count - 1)]
+    OutOfRange {
+        /// The index.
+        index: u64,
+        /// The count.
+        count: u64,
+    },
+}
+
 impl Shard {
     /// Parses `I/N`, `auto/N`, `N` (auto) or `auto` (index and count from the
     /// scheduler: the count from `SLURM_ARRAY_TASK_COUNT`), reading the index
     /// of `auto` from the scheduler's environment through `env`.
-    pub fn parse(spec: &str, env: impl Fn(&str) -> Option<String>) -> Result<Shard, String> {
+    pub fn parse(spec: &str, env: impl Fn(&str) -> Option<String>) -> Result<Shard, ShardError> {
         let slurm_count = env("SLURM_ARRAY_TASK_COUNT");
         let spec = spec.trim();
+        let bad = |why: ShardWhy| ShardError { spec: spec.to_string(), why };
         let (i, n) = match spec.split_once('/') {
             Some((i, n)) => (i.trim(), n.trim()),
             None if spec == "auto" => match slurm_count.as_deref() {
                 Some(c) => ("auto", c),
-                None => {
-                    return Err("--shard auto: give the shard count (auto/N); SLURM_ARRAY_TASK_COUNT is not set".into());
-                }
+                None => return Err(bad(ShardWhy::NoCount)),
             },
             None => ("auto", spec),
         };
-        let count: u64 = n.trim().parse().map_err(|_| format!("--shard {spec}: `{n}` is not a shard count"))?;
+        let count: u64 = n.trim().parse().map_err(|_| bad(ShardWhy::BadCount(n.to_string())))?;
         if count == 0 {
-            return Err(format!("--shard {spec}: the shard count must be >= 1"));
+            return Err(bad(ShardWhy::ZeroCount));
         }
         let index = if i == "auto" {
-            let (var, value, one_based) =
-                SCHEDULER_VARS.iter().find_map(|(v, one)| env(v).map(|x| (*v, x, *one))).ok_or_else(|| {
-                    format!(
-                        "--shard {spec}: no array index in the environment (looked for {})",
-                        SCHEDULER_VARS.map(|v| v.0).join(", ")
-                    )
-                })?;
+            let (var, value, one_based) = SCHEDULER_VARS
+                .iter()
+                .find_map(|(v, one)| env(v).map(|x| (*v, x, *one)))
+                .ok_or_else(|| bad(ShardWhy::NoIndex))?;
             let raw: u64 =
-                value.trim().parse().map_err(|_| format!("--shard {spec}: {var}={value} is not an index"))?;
-            if one_based {
-                raw.checked_sub(1).ok_or_else(|| format!("--shard {spec}: {var}=0 but it counts from 1"))?
-            } else {
-                raw
-            }
+                value.trim().parse().map_err(|_| bad(ShardWhy::BadIndexVar { var, value: value.clone() }))?;
+            if one_based { raw.checked_sub(1).ok_or_else(|| bad(ShardWhy::ZeroOneBased(var)))? } else { raw }
         } else {
-            i.parse().map_err(|_| format!("--shard {spec}: `{i}` is not a shard index"))?
+            i.parse().map_err(|_| bad(ShardWhy::BadIndex(i.to_string())))?
         };
         if index >= count {
-            return Err(format!(
-                "--shard {spec}: index {index} is not below the count {count} (indices run 0..{})",
-                count - 1
-            ));
+            return Err(bad(ShardWhy::OutOfRange { index, count }));
         }
         Ok(Shard { index, count })
     }

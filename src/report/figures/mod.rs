@@ -30,10 +30,16 @@ pub use scatter::scatter;
 pub use sobol::sobol_bars;
 pub use traces::{TraceContext, traces};
 
-type Drawn = Result<(), String>;
+/// Drawing a figure failed: what the plotting backend said (its error
+/// type is generic over the backend, so its message is kept).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct DrawError(pub String);
 
-pub(super) fn e<E: std::fmt::Debug>(x: E) -> String {
-    format!("{x:?}")
+type Drawn = Result<(), DrawError>;
+
+pub(super) fn e<E: std::fmt::Debug>(x: E) -> DrawError {
+    DrawError(format!("{x:?}"))
 }
 
 pub(super) const FONT: &str = "sans-serif";
@@ -140,7 +146,7 @@ pub(super) fn frame<'a, DB: DrawingBackend>(
     grid: bool,
     x: Axis,
     y: Axis,
-) -> Result<Chart<'a, DB>, String> {
+) -> Result<Chart<'a, DB>, DrawError> {
     let (cap, label, desc, margin) = if small { (17, 13, 15, 10) } else { (19, 14, 16, 14) };
     let mut c = ChartBuilder::on(area)
         .margin(margin)
