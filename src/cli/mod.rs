@@ -69,12 +69,9 @@ pub enum Command {
     Analyze {
         /// Result folder (with study.toml and runs.parquet).
         results: PathBuf,
-        /// Do not draw the report.
-        #[arg(long)]
-        no_report: bool,
-        /// Report folder [default: report/<study name>].
-        #[arg(long)]
-        report_dir: Option<PathBuf>,
+        /// The report.
+        #[command(flatten)]
+        report: ReportArgs,
     },
     /// Search each gain set's box of varied parameters for the point that
     /// breaks the tolerance most (CMA-ES and random sampling, same budget).
@@ -90,12 +87,9 @@ pub enum Command {
     Merge {
         /// Folder the shards wrote into.
         dir: PathBuf,
-        /// Do not draw the report.
-        #[arg(long)]
-        no_report: bool,
-        /// Report folder [default: report/<study name>].
-        #[arg(long)]
-        report_dir: Option<PathBuf>,
+        /// The report.
+        #[command(flatten)]
+        report: ReportArgs,
     },
 }
 
@@ -104,66 +98,58 @@ pub enum Command {
 pub struct RunArgs {
     /// Study file (TOML).
     pub study: PathBuf,
-    /// Output folder [default: results/<study name>].
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Worker threads [default: all cores].
-    #[arg(long)]
-    pub threads: Option<usize>,
-    /// Overwrite existing results.
-    #[arg(long)]
-    pub force: bool,
-    /// Skip the report.
-    #[arg(long)]
-    pub no_report: bool,
-    /// No progress output.
-    #[arg(long)]
-    pub quiet: bool,
+    /// Output folder, threads, progress, --force.
+    #[command(flatten)]
+    pub folder: FolderArgs,
+    /// The report.
+    #[command(flatten)]
+    pub report: ReportArgs,
     /// Run only shard I of N (`I/N`), or `auto/N` (`auto`: N too) to read I from the
     /// scheduler (SLURM_ARRAY_TASK_ID, PBS_ARRAY_INDEX, SGE_TASK_ID,
     /// LSB_JOBINDEX, JOB_COMPLETION_INDEX).
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
-    /// Report folder [default: report/<study name>].
-    #[arg(long)]
-    pub report_dir: Option<PathBuf>,
 }
 
-/// The folder flags `search`, `tune` and `estimate` share.
+/// The folder flags every writing command shares (`run`, `check`,
+/// `search`, `tune`, `estimate`).
 #[derive(Args, Debug)]
 pub struct FolderArgs {
-    /// Output folder [default: results/<study name>-<command>, e.g. results/rare-estimate].
+    /// Output folder [default: results/<study name>; search, tune and estimate: results/<study name>-<command>, e.g. results/rare-estimate].
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Print the result as JSON (search: the worst points; tune: the certificate; estimate: one object per gain set).
-    #[arg(long)]
-    pub json: bool,
     /// Worker threads [default: all cores].
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Skip the report.
-    #[arg(long)]
-    pub no_report: bool,
-    /// Report folder [default: report/<study name>-<command>].
-    #[arg(long)]
-    pub report_dir: Option<PathBuf>,
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
-    /// Replace this command's finished results in the output folder.
+    /// Replace finished results in the output folder (this command's, or another study's); check: also a JUnit
+    /// file that is not this tool's.
     #[arg(long)]
     pub force: bool,
 }
 
+/// The report flags.
+#[derive(Args, Debug)]
+pub struct ReportArgs {
+    /// Skip the report.
+    #[arg(long)]
+    pub no_report: bool,
+    /// Report folder [default: report/<study name>; search, tune and estimate: report/<study name>-<command>].
+    #[arg(long)]
+    pub report_dir: Option<PathBuf>,
+}
+
 impl FolderArgs {
-    /// The command's folder options (the defaults are decided in
-    /// [`commands::FolderOptions`]).
-    fn options(&self) -> commands::FolderOptions {
+    /// The command's folder options, with `report` (`None`: no report);
+    /// the defaults are decided in [`commands::FolderOptions`].
+    fn options(&self, report: Option<&ReportArgs>) -> commands::FolderOptions {
         commands::FolderOptions {
             out: self.out.clone(),
             threads: self.threads.unwrap_or(0),
-            no_report: self.no_report,
-            report_dir: self.report_dir.clone(),
+            no_report: report.is_none_or(|r| r.no_report),
+            report_dir: report.and_then(|r| r.report_dir.clone()),
             quiet: self.quiet,
             force: self.force,
         }
@@ -178,9 +164,15 @@ pub struct SearchArgs {
     /// Evaluations per method and gain set [default: the study's `[search] budget`, else 400].
     #[arg(long)]
     pub budget: Option<u64>,
-    /// Output, threads, report.
+    /// Print the worst points as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Output folder, threads, progress, --force.
     #[command(flatten)]
     pub folder: FolderArgs,
+    /// The report.
+    #[command(flatten)]
+    pub report: ReportArgs,
 }
 
 /// Arguments of `tune`.
@@ -194,9 +186,15 @@ pub struct TuneArgs {
     /// Evaluations of the search on the tuned gains, per method [default: 400].
     #[arg(long)]
     pub search_budget: Option<u64>,
-    /// Output, threads, report.
+    /// Print the certificate as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Output folder, threads, progress, --force.
     #[command(flatten)]
     pub folder: FolderArgs,
+    /// The report.
+    #[command(flatten)]
+    pub report: ReportArgs,
 }
 
 /// Arguments of `estimate`.
@@ -213,9 +211,15 @@ pub struct EstimateArgs {
     /// Most runs per gain set [default: the study's `[estimate] budget`, else 50000].
     #[arg(long)]
     pub budget: Option<u64>,
-    /// Output, threads, report.
+    /// Print one JSON object per gain set.
+    #[arg(long)]
+    pub json: bool,
+    /// Output folder, threads, progress, --force.
     #[command(flatten)]
     pub folder: FolderArgs,
+    /// The report.
+    #[command(flatten)]
+    pub report: ReportArgs,
 }
 
 /// Arguments of `check`.
@@ -232,15 +236,9 @@ pub struct CheckArgs {
     /// Most failing runs to list.
     #[arg(long, default_value_t = 20)]
     pub max_lines: usize,
-    /// Worker threads [default: all cores].
-    #[arg(long)]
-    pub threads: Option<usize>,
-    /// Output folder when running [default: results/<study name>].
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// No progress output.
-    #[arg(long)]
-    pub quiet: bool,
+    /// Output folder when running, threads, progress, --force.
+    #[command(flatten)]
+    pub folder: FolderArgs,
     /// Gate on a comparison with these results (DIR or DIR:GAIN_SET): fail
     /// when significantly worse or when the pass rate drops by more than
     /// --max-drop, instead of when any run fails.
@@ -252,10 +250,6 @@ pub struct CheckArgs {
     /// Largest allowed drop in pass rate, as a fraction (with --baseline).
     #[arg(long, default_value_t = 0.0, requires = "baseline")]
     pub max_drop: f64,
-    /// Replace an existing --junit file that is not a JUnit report of this tool's, or an output folder
-    /// that holds another study's results.
-    #[arg(long)]
-    pub force: bool,
 }
 
 /// Arguments of `compare`.
@@ -498,14 +492,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
                 .transpose()
                 .map_err(|e| InputError(e.to_string()))?;
             let opts = RunOptions {
-                out: a.out,
-                threads: a.threads.unwrap_or(0),
-                force: a.force,
-                no_report: a.no_report,
-                quiet: a.quiet,
+                folder: a.folder.options(Some(&a.report)),
                 shard,
-                report_dir: a.report_dir,
-                progress: commands::ProgressHandle(std::sync::Arc::new(Reporter::new(a.quiet))),
+                progress: commands::ProgressHandle(std::sync::Arc::new(Reporter::new(a.folder.quiet))),
             };
             commands::run(&a.study, &opts)?;
             Ok(ExitStatus::Success)
@@ -524,8 +513,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
                     // An estimate's folder holds the study itself: its report is `<name>-estimate`.
                     let name = commands::load_results_study(&results)?.name;
                     let estimate = crate::output::kind::FolderKind::of(&results)
-                        == Some(crate::output::kind::FolderKind::Estimate);
-                    PathBuf::from("report").join(if estimate { format!("{name}-estimate") } else { name })
+                        .filter(|k| *k == crate::output::kind::FolderKind::Estimate);
+                    commands::report_dir_for(None, &name, estimate.unwrap_or(crate::output::kind::FolderKind::Run))
                 }
             };
             let index = commands::report(&results, &out)?;
@@ -537,11 +526,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
                 results: a.results,
                 junit: a.junit,
                 max_lines: a.max_lines,
-                threads: a.threads.unwrap_or(0),
-                out: a.out,
-                quiet: a.quiet,
                 baseline: a.baseline.map(|spec| Baseline { spec, alpha: a.alpha, max_drop: a.max_drop }),
-                force: a.force,
+                // `check` draws no report: its text and --junit are what CI reads.
+                folder: a.folder.options(None),
             };
             let r = commands::check(a.study.as_deref(), &opts)?;
             emit(&r.text);
@@ -572,8 +559,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
             emit(&text);
             Ok(ExitStatus::holds(same))
         }
-        Command::Analyze { results, no_report, report_dir } => {
-            let (rdir, secs) = commands::analyze(&results, no_report, report_dir.as_deref())?;
+        Command::Analyze { results, report } => {
+            let (rdir, secs) = commands::analyze(&results, report.no_report, report.report_dir.as_deref())?;
             eprintln!("analyses of {} in {secs:.2} s", results.display());
             if let Some(r) = rdir {
                 emit(&format!("{}\n", r.join("index.html").display()));
@@ -581,33 +568,31 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
             Ok(ExitStatus::Success)
         }
         Command::Search(a) => {
-            let (f, json) = (&a.folder, a.folder.json);
-            let opts = commands::SearchOptions { budget: a.budget, folder: f.options() };
+            let opts = commands::SearchOptions { budget: a.budget, folder: a.folder.options(Some(&a.report)) };
             let r = commands::search(&a.study, &opts)?;
-            emit_summary(json, &r.json, &r.text)?;
+            emit_summary(a.json, &r.json, &r.text)?;
             Ok(ExitStatus::Success)
         }
         Command::Tune(a) => {
-            let (f, json) = (&a.folder, a.folder.json);
-            let opts = commands::TuneOptions { budget: a.budget, search_budget: a.search_budget, folder: f.options() };
+            let folder = a.folder.options(Some(&a.report));
+            let opts = commands::TuneOptions { budget: a.budget, search_budget: a.search_budget, folder };
             let r = commands::tune_study(&a.study, &opts)?;
-            emit_summary(json, &r.json, &r.text)?;
+            emit_summary(a.json, &r.json, &r.text)?;
             Ok(ExitStatus::Success)
         }
         Command::Estimate(a) => {
-            let (f, json) = (&a.folder, a.folder.json);
             let opts = commands::EstimateOptions {
                 gain_set: a.gain_set,
                 target_cov: a.target_cov,
                 budget: a.budget,
-                folder: f.options(),
+                folder: a.folder.options(Some(&a.report)),
             };
             let r = commands::estimate(&a.study, &opts)?;
-            emit_summary(json, &serde_json::Value::Array(r.per_gain), &r.text)?;
+            emit_summary(a.json, &serde_json::Value::Array(r.per_gain), &r.text)?;
             Ok(ExitStatus::Success)
         }
-        Command::Merge { dir, no_report, report_dir } => {
-            let path = commands::merge(&dir, no_report, report_dir.as_deref())?;
+        Command::Merge { dir, report } => {
+            let path = commands::merge(&dir, report.no_report, report.report_dir.as_deref())?;
             emit(&format!("{}\n", path.display()));
             Ok(ExitStatus::Success)
         }

@@ -6,9 +6,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 
-use super::run::report_dir_of;
 use super::{open_results_except, refusal};
 use crate::output::analyses::{REGIONS_TABLE, SENSITIVITY_TABLE, analysis_tables};
+use crate::output::kind::FolderKind;
 use crate::output::results::{self, Transaction};
 use crate::output::write_parquet_file;
 use crate::study::Study;
@@ -35,7 +35,7 @@ pub(crate) fn stage_analyses(tx: &mut Transaction, runs_path: &Path, study: &Stu
 pub fn analyze(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<(Option<PathBuf>, f64)> {
     let derived = [SENSITIVITY_TABLE, REGIONS_TABLE];
     let (study, _) = open_results_except(dir, &derived)?;
-    let rdir = (!no_report).then(|| report_dir_of(report_dir, &study));
+    let rdir = (!no_report).then(|| super::report_dir_for(report_dir, &study.name, FolderKind::Run));
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;
     }

@@ -83,7 +83,7 @@ pub struct CheckReport {
 }
 
 /// Options of `check`.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct CheckOptions {
     /// Check these existing results instead of running.
     pub results: Option<PathBuf>,
@@ -91,16 +91,27 @@ pub struct CheckOptions {
     pub junit: Option<PathBuf>,
     /// Most failing runs to print.
     pub max_lines: usize,
-    /// Worker threads.
-    pub threads: usize,
-    /// Output folder when running.
-    pub out: Option<PathBuf>,
-    /// No progress.
-    pub quiet: bool,
     /// Gate on a comparison with these results instead of "every run passes".
     pub baseline: Option<Baseline>,
-    /// Replace an existing `--junit` file that is not a JUnit report of this tool's.
-    pub force: bool,
+    /// The output folder when running (`check` re-runs its own study's
+    /// folder freely), threads, progress, the report (`no_report` unless a
+    /// report is wanted), and --force (replace another study's results, or a
+    /// `--junit` file that is not a JUnit report of this tool's).
+    pub folder: super::FolderOptions,
+}
+
+impl Default for CheckOptions {
+    /// No `--results`, `--junit` or baseline, 20 failing runs listed, and no
+    /// report (`check`'s text and JUnit file are what CI reads).
+    fn default() -> Self {
+        CheckOptions {
+            results: None,
+            junit: None,
+            max_lines: 20,
+            baseline: None,
+            folder: super::FolderOptions { no_report: true, ..super::FolderOptions::default() },
+        }
+    }
 }
 
 /// `forcesweep check`: exit 0 only when every run passes (or, with
@@ -109,7 +120,7 @@ pub struct CheckOptions {
 /// baseline's results (no significant or too-large drop in pass rate).
 pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckReport> {
     if let Some(path) = &opts.junit {
-        results::check_output_file(path, "--junit", results::OutputKind::Junit, opts.force, study_path)
+        results::check_output_file(path, "--junit", results::OutputKind::Junit, opts.folder.force, study_path)
             .map_err(refusal)?;
     }
     let (study, dir, rows) = judged_rows(study_path, opts)?;
@@ -211,22 +222,18 @@ fn judged_rows(study_path: Option<&Path>, opts: &CheckOptions) -> Result<(crate:
         None => {
             let path = study_path.ok_or_else(|| input_err("check: give a study file or --results DIR"))?;
             let ro = RunOptions {
-                out: opts.out.clone(),
-                threads: opts.threads,
-                force: true,
-                no_report: true,
-                quiet: opts.quiet,
+                folder: super::FolderOptions { force: true, ..opts.folder.clone() },
                 ..RunOptions::default()
             };
             if let Some(b) = &opts.baseline {
-                super::compare::refuse_overwriting(b, path, opts.out.as_deref())?;
+                super::compare::refuse_overwriting(b, path, opts.folder.out.as_deref())?;
             }
             // `check` re-runs its own study's folder freely, but replaces
             // another study's results only with --force, as `run` does.
             let study = load_study(path)?;
-            let out = opts.out.clone().unwrap_or_else(|| Path::new("results").join(&study.name));
+            let out = opts.folder.out_dir(&study, crate::output::kind::FolderKind::Run);
             let held = results::ResultsDir::new(&out).study_hash().map_err(refusal)?;
-            if !opts.force && held.as_ref().is_some_and(|h| *h != study.hash()) {
+            if !opts.folder.force && held.as_ref().is_some_and(|h| *h != study.hash()) {
                 return Err(input_err(format!(
                     "{}: holds the results of another study; pass --force to replace them",
                     out.display()

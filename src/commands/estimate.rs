@@ -17,7 +17,7 @@ use std::time::{Instant, SystemTime};
 use anyhow::Result;
 use serde_json::{Value, json};
 
-use super::{input_err, load_study, refusal};
+use super::{Printer, input_err, load_study, refusal};
 use crate::analysis::sig3;
 use crate::output::estimate::{ESTIMATE_CACHE, ESTIMATE_SUMMARY, ESTIMATE_TABLE, EstimateRow, estimate_frame};
 use crate::output::kind::FolderKind;
@@ -154,7 +154,9 @@ struct Cached<'a> {
     dir: &'a Path,
     hash: &'a str,
     runs: u64,
-    show: Option<String>,
+    /// What the progress line says before its level and runs.
+    label: String,
+    printer: &'a mut Printer,
 }
 
 impl Objective for Cached<'_> {
@@ -196,10 +198,8 @@ impl Objective for Cached<'_> {
             }
         }
         self.runs += batch.len() as u64;
-        if let Some(what) = &self.show {
-            let k = batch.first().map_or(0, |x| x.key.level);
-            eprint!("\r{what}: level {k}, {} runs   ", self.runs);
-        }
+        let k = batch.first().map_or(0, |x| x.key.level);
+        self.printer.redraw(|| format!("{}: level {k}, {} runs   ", self.label, self.runs));
         Ok(out.into_iter().map(|m| m.expect("every sample scored")).collect())
     }
 }
@@ -408,12 +408,12 @@ pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSum
         )));
     }
     let resumed: usize = known.values().map(HashMap::len).sum();
-    if resumed > 0 && !opts.folder.quiet {
-        eprintln!("resuming: {resumed} samples already run");
+    let mut printer = opts.folder.printer();
+    if resumed > 0 {
+        printer.line(format!("resuming: {resumed} samples already run"));
     }
     let started = SystemTime::now();
     let clock = Instant::now();
-    let show = !opts.folder.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let mut estimates = Vec::new();
     for &gi in &plan.gains {
         let g = &study.gains[gi];
@@ -427,19 +427,21 @@ pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSum
                 dir: &cache_dir,
                 hash: &hash,
                 runs: 0,
-                show: show.then(|| format!("{}: gain set {}, stratum {label}", study.name, g.name)),
+                label: format!("{}: gain set {}, stratum {label}", study.name, g.name),
+                printer: &mut printer,
             };
             let e = subset::estimate(&mut obj, &plan.settings, stratum_seed(&study, s))
                 .map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
             strata.push(e);
         }
-        if show {
-            eprintln!();
-        }
         let e = combine(&g.name, &plan.space, strata);
-        if !opts.folder.quiet {
-            eprintln!("{}: gain set {}: {} runs in {:.1} s", study.name, g.name, e.runs, t.elapsed().as_secs_f64());
-        }
+        printer.line(format!(
+            "{}: gain set {}: {} runs in {:.1} s",
+            study.name,
+            g.name,
+            e.runs,
+            t.elapsed().as_secs_f64()
+        ));
         estimates.push(e);
     }
     let elapsed = clock.elapsed().as_secs_f64();
@@ -496,14 +498,10 @@ pub fn estimate(study_path: &Path, opts: &EstimateOptions) -> Result<EstimateSum
     // The cache is spent: the tool's own batch files go, then the folder if empty.
     done.remove_cache(ESTIMATE_CACHE, is_batch);
     drop(done);
-    if !opts.folder.quiet {
-        eprintln!("{}: {runs} runs in {elapsed:.1} s → {}", study.name, dir.join(ESTIMATE_SUMMARY).display());
-    }
+    printer.line(format!("{}: {runs} runs in {elapsed:.1} s → {}", study.name, dir.join(ESTIMATE_SUMMARY).display()));
     if let Some(r) = rdir {
         let index = crate::report::write_estimate_report(&dir, &r)?;
-        if !opts.folder.quiet {
-            eprintln!("report: {}", index.display());
-        }
+        printer.line(format!("report: {}", index.display()));
     }
     Ok(EstimateSummary { dir, text, json, per_gain, estimates })
 }

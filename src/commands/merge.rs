@@ -5,9 +5,9 @@ use std::time::SystemTime;
 
 use anyhow::{Context, Result};
 
-use super::run::report_dir_of;
 use super::{check_run_column, input_err, load_results_study, refusal};
 use crate::output::chunks::assemble_runs;
+use crate::output::kind::FolderKind;
 use crate::output::manifest::Manifest;
 use crate::output::results::{self, Transaction};
 use crate::output::{runs_frame, summary_frame, write_parquet_file};
@@ -23,7 +23,7 @@ pub fn merge(dir: &Path, no_report: bool, report_dir: Option<&Path>) -> Result<P
     let mut tx = Transaction::reopen(dir, "merge").map_err(refusal)?;
     let study = load_results_study(dir)?;
     let hash = study.hash();
-    let rdir = (!no_report).then(|| report_dir_of(report_dir, &study));
+    let rdir = (!no_report).then(|| super::report_dir_for(report_dir, &study.name, FolderKind::Run));
     if let Some(r) = &rdir {
         results::check_report_target(r).map_err(refusal)?;
     }

@@ -13,6 +13,7 @@ mod compare;
 mod estimate;
 mod exit;
 mod merge;
+mod printer;
 mod report;
 mod rerun;
 mod run;
@@ -32,6 +33,7 @@ pub use compare::{Baseline, CompareOptions, CompareReport, Pairing, compare};
 pub use estimate::{EstimateOptions, EstimatePlan, EstimateSummary, estimate, estimate_plan};
 pub use exit::ExitStatus;
 pub use merge::merge;
+pub use printer::Printer;
 pub use report::report;
 pub use rerun::rerun;
 pub use run::{ProgressHandle, RunOptions, RunSummary, run};
@@ -66,18 +68,19 @@ fn input_err(msg: impl Into<String>) -> anyhow::Error {
     InputError(msg.into()).into()
 }
 
-/// The folder options `search`, `tune` and `estimate` share, with their
-/// defaults decided here: `results/<name>-<command>` and
-/// `report/<name>-<command>`.
+/// The folder options every writing command shares (`run`, `check`,
+/// `search`, `tune`, `estimate`), with their defaults decided here:
+/// `results/<name><suffix>` and `report/<name><suffix>`, the suffix being
+/// the command's (none for `run`, `-search`, `-tune`, `-estimate`).
 #[derive(Clone, Debug, Default)]
 pub struct FolderOptions {
-    /// Output folder (default `results/<name>-<command>`).
+    /// Output folder (default `results/<name><suffix>`).
     pub out: Option<std::path::PathBuf>,
     /// Worker threads (0: all cores).
     pub threads: usize,
     /// Skip the report.
     pub no_report: bool,
-    /// Report folder (default `report/<name>-<command>`).
+    /// Report folder (default `report/<name><suffix>`).
     pub report_dir: Option<std::path::PathBuf>,
     /// No progress output.
     pub quiet: bool,
@@ -93,12 +96,19 @@ impl FolderOptions {
 
     /// The report folder of a `kind` command on `study` (`None` with `--no-report`).
     pub fn report(&self, study: &Study, kind: crate::output::kind::FolderKind) -> Option<std::path::PathBuf> {
-        (!self.no_report).then(|| {
-            self.report_dir
-                .clone()
-                .unwrap_or_else(|| Path::new("report").join(format!("{}{}", study.name, kind.suffix())))
-        })
+        (!self.no_report).then(|| report_dir_for(self.report_dir.as_deref(), &study.name, kind))
     }
+
+    /// The printer of the command's status lines (silent with `quiet`).
+    pub fn printer(&self) -> Printer {
+        Printer::new(self.quiet)
+    }
+}
+
+/// The report folder of a `kind` folder of the study `name`: `given`, or
+/// `report/<name><suffix>`.
+pub fn report_dir_for(given: Option<&Path>, name: &str, kind: FolderKind) -> std::path::PathBuf {
+    given.map(Path::to_path_buf).unwrap_or_else(|| Path::new("report").join(format!("{name}{}", kind.suffix())))
 }
 
 /// Begins the write of a `kind` command of one manifest (`search`,

@@ -7,7 +7,7 @@ use std::time::{Instant, SystemTime};
 
 use anyhow::{Context, Result};
 
-use super::{input_err, load_study, refusal};
+use super::{Printer, input_err, load_study, refusal};
 use crate::analysis::{GainSetVerdict, thousands};
 use crate::output::chunks::{CHUNK_RUNS, ChunkRecord, ChunkWriter, assemble_chunks};
 use crate::output::kind::FolderKind;
@@ -36,20 +36,11 @@ impl std::fmt::Debug for ProgressHandle {
 /// Options of `run`.
 #[derive(Clone, Debug, Default)]
 pub struct RunOptions {
-    /// Output folder (default `results/<name>`).
-    pub out: Option<PathBuf>,
-    /// Worker threads (0: all cores).
-    pub threads: usize,
-    /// Overwrite existing results.
-    pub force: bool,
-    /// Skip the report.
-    pub no_report: bool,
-    /// No progress output.
-    pub quiet: bool,
-    /// Run one shard only.
+    /// Output folder, threads, report, progress and --force (replace
+    /// finished results, or another study's).
+    pub folder: super::FolderOptions,
+    /// Run one shard only (no report).
     pub shard: Option<Shard>,
-    /// Report folder (default `report/<name>`).
-    pub report_dir: Option<PathBuf>,
     /// Progress of the runs.
     pub progress: ProgressHandle,
 }
@@ -92,11 +83,6 @@ pub(crate) fn gain_set_lines(summary: &Path, study: &Study) -> String {
         .collect()
 }
 
-/// The report folder of a study: `--report-dir`, or `report/<name>`.
-pub(crate) fn report_dir_of(given: Option<&Path>, study: &Study) -> PathBuf {
-    given.map(Path::to_path_buf).unwrap_or_else(|| Path::new("report").join(&study.name))
-}
-
 /// `forcesweep run`: validates, claims the results folder (refusing one it
 /// did not make, another writer, or another study's results without
 /// `--force`), runs every run (or one shard) with the rows committed to disk
@@ -106,20 +92,22 @@ pub(crate) fn report_dir_of(given: Option<&Path>, study: &Study) -> PathBuf {
 /// report.
 pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     let study = load_study(study_path)?;
-    let threads = threads_used(opts.threads)?;
-    let dir = opts.out.clone().unwrap_or_else(|| Path::new("results").join(&study.name));
-    let rdir = (opts.shard.is_none() && !opts.no_report).then(|| report_dir_of(opts.report_dir.as_deref(), &study));
+    let folder = &opts.folder;
+    let threads = threads_used(folder.threads)?;
+    let dir = folder.out_dir(&study, FolderKind::Run);
+    let rdir = folder.report(&study, FolderKind::Run).filter(|_| opts.shard.is_none());
+    let mut printer = folder.printer();
     super::check_targets(&dir, rdir.as_deref())?;
     let total = study.total_runs();
     let range = opts.shard.map_or(0..total, |s| s.range(total));
     let mut tx = match opts.shard {
-        Some(s) => claim_shard(&dir, &study, s, opts.force)?,
-        None => claim_whole(&dir, &study, range.clone(), opts.force)?,
+        Some(s) => claim_shard(&dir, &study, s, folder.force)?,
+        None => claim_whole(&dir, &study, range.clone(), folder.force)?,
     };
     let rd = ResultsDir::new(&dir);
     tx.own_temps_in(&rd.chunks());
     let plan = Plan::new(&study);
-    let ran = run_chunks(&rd, &study, &plan, range.clone(), threads, opts)?;
+    let ran = run_chunks(&rd, &study, &plan, range.clone(), threads, &opts.progress, &mut printer)?;
     let (passed, diverged) = stage_tables(&mut tx, &study, &plan, &ran.records, opts.shard)?;
     let manifest = Manifest::new(&study.name, &study.hash(), ran.runs)
         .part(opts.shard, range.start, total)
@@ -131,15 +119,10 @@ pub fn run(study_path: &Path, opts: &RunOptions) -> Result<RunSummary> {
     rd.remove_chunks(opts.shard.map(|_| range.clone()));
     let manifest = done.manifest.clone();
     drop(done);
-    if !opts.quiet {
-        let table = opts.shard.map_or(results::RUNS_TABLE.to_string(), |s| format!("runs-{}.parquet", s.suffix()));
-        print_outcome(&study, &rd, opts.shard.is_none(), &ran, &manifest, threads, &rd.file(&table));
-    }
+    print_outcome(&mut printer, &study, &rd, opts.shard, &ran, &manifest, threads);
     if let Some(rdir) = rdir {
         super::report(&dir, &rdir)?;
-        if !opts.quiet {
-            eprintln!("report: {}", rdir.join("index.html").display());
-        }
+        printer.line(format!("report: {}", rdir.join("index.html").display()));
     }
     Ok(RunSummary { dir, manifest, study, resumed: ran.resumed })
 }
@@ -222,18 +205,19 @@ fn run_chunks(
     plan: &Plan,
     range: Range<u64>,
     threads: usize,
-    opts: &RunOptions,
+    progress: &ProgressHandle,
+    printer: &mut Printer,
 ) -> Result<Ran> {
     let chunks = rd.completed_chunks(range.clone(), &study.hash());
     let resumed: u64 = chunks.iter().filter_map(|(_, r)| r.as_ref()).map(|r| r.runs).sum();
     let todo: Vec<Range<u64>> = chunks.iter().filter(|(_, r)| r.is_none()).map(|(c, _)| c.clone()).collect();
     let runs = range.end - range.start;
-    if resumed > 0 && !opts.quiet {
-        eprintln!("resuming: {} of {} runs already done", thousands(resumed), thousands(runs));
+    if resumed > 0 {
+        printer.line(format!("resuming: {} of {} runs already done", thousands(resumed), thousands(runs)));
     }
     let started = SystemTime::now();
     let clock = Instant::now();
-    let progress = &*opts.progress.0;
+    let progress = &*progress.0;
     progress.begin(&study.name, runs, resumed);
     let mut writer = ChunkWriter::new(&rd.chunks(), &study.hash()).map_err(refusal)?;
     let result = run_into(study, plan, &todo, CHUNK_RUNS, threads, progress, &mut writer);
@@ -289,17 +273,21 @@ fn stage_tables(
 /// What a finished run prints: the gain sets' lines (whole study), then the
 /// runs, speed, passes and divergences.
 fn print_outcome(
+    printer: &mut Printer,
     study: &Study,
     rd: &ResultsDir,
-    whole: bool,
+    shard: Option<Shard>,
     ran: &Ran,
     manifest: &Manifest,
     threads: usize,
-    table: &Path,
 ) {
-    if whole {
-        eprint!("{}", gain_set_lines(&rd.file(results::SUMMARY_TABLE), study));
+    if printer.is_quiet() {
+        return;
     }
+    if shard.is_none() {
+        printer.text(&gain_set_lines(&rd.file(results::SUMMARY_TABLE), study));
+    }
+    let table = rd.file(&shard.map_or(results::RUNS_TABLE.to_string(), |s| format!("runs-{}.parquet", s.suffix())));
     let (done, elapsed) = (ran.resumed, ran.elapsed);
     let fresh = ran.runs - done;
     let speed = if fresh == 0 {
@@ -314,12 +302,12 @@ fn print_outcome(
     } else {
         format!("{elapsed:.1} s, {:.0} runs/s on {threads} threads", manifest.runs_per_s)
     };
-    eprintln!(
+    printer.line(format!(
         "{}: {} runs ({speed}), {} passed, {} diverged → {}",
         study.name,
         thousands(manifest.runs),
         thousands(manifest.passed),
         thousands(manifest.diverged),
         table.display()
-    );
+    ));
 }

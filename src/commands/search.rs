@@ -79,6 +79,7 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
     let rdir = opts.folder.report(&study, FolderKind::Search);
     super::check_targets(&dir, rdir.as_deref())?;
     let mut tx = super::begin(&dir, FolderKind::Search, &study, opts.folder.force)?;
+    let mut printer = opts.folder.printer();
 
     let started = SystemTime::now();
     let clock = Instant::now();
@@ -91,17 +92,15 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
         for method in Method::ALL {
             let t = Instant::now();
             let recs = search_gain(&study, &sbox, gi, method, budget as usize, opts.folder.threads)?;
-            if !opts.folder.quiet {
-                eprintln!(
-                    "{}: gain set {}, {}: {} evaluations × {} noise streams in {:.1} s",
-                    study.name,
-                    g.name,
-                    method.name(),
-                    recs.len(),
-                    seeds.len(),
-                    t.elapsed().as_secs_f64()
-                );
-            }
+            printer.line(format!(
+                "{}: gain set {}, {}: {} evaluations × {} noise streams in {:.1} s",
+                study.name,
+                g.name,
+                method.name(),
+                recs.len(),
+                seeds.len(),
+                t.elapsed().as_secs_f64()
+            ));
             if let Some(w) = worst_of(&recs) {
                 found.push((method, w));
             }
@@ -162,14 +161,10 @@ pub fn search(study_path: &Path, opts: &SearchOptions) -> Result<SearchSummary> 
             records.iter().filter(|r| r.outcome.diverged()).count() as u64,
         );
     drop(tx.commit(manifest).map_err(refusal)?);
-    if !opts.folder.quiet {
-        eprintln!("{}: {runs} runs in {elapsed:.1} s → {}", study.name, dir.join(SEARCH_TABLE).display());
-    }
+    printer.line(format!("{}: {runs} runs in {elapsed:.1} s → {}", study.name, dir.join(SEARCH_TABLE).display()));
     if let Some(r) = rdir {
         let index = crate::report::write_search_report(&dir, &r)?;
-        if !opts.folder.quiet {
-            eprintln!("report: {}", index.display());
-        }
+        printer.line(format!("report: {}", index.display()));
     }
     Ok(SearchSummary { dir, records, text, json })
 }

@@ -185,9 +185,7 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     drop(done);
     if let Some(r) = rdir {
         let index = crate::report::write_tune_report(&dir, &r)?;
-        if !opts.folder.quiet {
-            eprintln!("report: {}", index.display());
-        }
+        opts.folder.printer().line(format!("report: {}", index.display()));
     }
     Ok(TuneSummary { dir, text, json, candidates: trained.candidates })
 }
@@ -262,13 +260,12 @@ fn train(
     }
     let clock = Instant::now();
     let sample = training_sample(study, space.settings.train);
+    let mut printer = folder.printer();
     let resumed = known.len();
-    if resumed > 0 && !folder.quiet {
-        eprintln!("resuming: up to {} of {budget} candidates already scored", resumed.min(budget as usize));
+    if resumed > 0 {
+        printer.line(format!("resuming: up to {} of {budget} candidates already scored", resumed.min(budget as usize)));
     }
-    let terminal = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let show = !folder.quiet && terminal;
-    let (mut generation, mut logged) = (0u64, 0u64);
+    let mut generation = 0u64;
     let key_of = |u: &[f64]| u.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
     let mut record = |cands: &[Candidate]| -> Result<(), ObjectiveError> {
         let err = |e: String| ObjectiveError::Record(e);
@@ -281,20 +278,18 @@ fn train(
             .map_err(|e| err(e.to_string()))?;
         generation += 1;
         let done = cands.last().map_or(0, |c| c.evaluation + 1);
-        if show {
-            eprint!("\r{}: {done} of {budget} candidates", study.name);
-        } else if !folder.quiet && !terminal && done * 10 / budget.max(1) > logged {
-            logged = done * 10 / budget.max(1);
-            eprintln!("{}: {done} of {budget} candidates scored", study.name);
-        }
+        printer.progress(
+            done,
+            budget,
+            || format!("{}: {done} of {budget} candidates", study.name),
+            || format!("{}: {done} of {budget} candidates scored", study.name),
+        );
         Ok(())
     };
     let lookup = |u: &[f64]| known.get(&key_of(u)).copied();
     let candidates = tune(study, space, &sample, budget as usize, threads, &lookup, &mut record)
         .map_err(|e| anyhow::anyhow!("{}: {e}", tx.dir().display()))?;
-    if show {
-        eprintln!();
-    }
+    printer.end_progress();
     let winner = best(&candidates).expect("a budget of at least 10 candidates").clone();
     let name = tuned_name(study);
     let tuned = if winner.evaluation == 0 {

@@ -1,7 +1,7 @@
 //! Sensitivity and failure regions on the real model: the saltelli design,
 //! its tables, `forcesweep analyze`, and bad input.
 
-use forcesweep::commands::{RunOptions, analyze, run};
+use forcesweep::commands::{FolderOptions, RunOptions, analyze, run};
 use forcesweep::output::read_parquet;
 use forcesweep::study::{NoProgress, Plan, Study, run_one, run_range};
 
@@ -45,7 +45,16 @@ fn tables_name_each_factor_and_an_inert_parameter_gets_exactly_zero() {
     let dir = tempfile::tempdir().unwrap();
     let path = study_file(dir.path(), "s.toml", &saltelli(""));
     let out = dir.path().join("res");
-    let opts = RunOptions { out: Some(out.clone()), threads: 2, no_report: true, quiet: true, ..RunOptions::default() };
+    let opts = RunOptions {
+        folder: FolderOptions {
+            out: Some(out.clone()),
+            threads: 2,
+            no_report: true,
+            quiet: true,
+            ..FolderOptions::default()
+        },
+        ..RunOptions::default()
+    };
     run(&path, &opts).unwrap();
     let df = read_parquet(&out.join("sensitivity.parquet")).unwrap();
     let names: Vec<String> = df.get_column_names().iter().map(|c| c.to_string()).collect();
@@ -128,10 +137,13 @@ fn each_failure_box_is_drawn_over_its_two_most_restricted_parameters() {
     let path = study_file(dir.path(), "s.toml", &saltelli(""));
     let (out, rep) = (dir.path().join("res"), dir.path().join("rep"));
     let opts = RunOptions {
-        out: Some(out.clone()),
-        report_dir: Some(rep.clone()),
-        threads: 2,
-        quiet: true,
+        folder: FolderOptions {
+            out: Some(out.clone()),
+            report_dir: Some(rep.clone()),
+            threads: 2,
+            quiet: true,
+            ..FolderOptions::default()
+        },
         ..RunOptions::default()
     };
     run(&path, &opts).unwrap();

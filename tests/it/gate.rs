@@ -1,6 +1,6 @@
 //! `check` gates on tolerances; `rerun` reproduces rows bit for bit.
 
-use forcesweep::commands::{CheckOptions, RunOptions, check, rerun, run};
+use forcesweep::commands::{CheckOptions, FolderOptions, RunOptions, check, rerun, run};
 
 use crate::common::{StudyText, root, run_in, small_study, study_file, text};
 
@@ -50,7 +50,16 @@ fn a_study_known_to_fail_makes_check_exit_1_and_names_the_runs() {
 #[test]
 fn the_ci_study_passes_with_its_gain_set() {
     let dir = tempfile::tempdir().unwrap();
-    let opts = CheckOptions { out: Some(dir.path().join("ci")), max_lines: 10, quiet: true, ..CheckOptions::default() };
+    let opts = CheckOptions {
+        max_lines: 10,
+        folder: FolderOptions {
+            out: Some(dir.path().join("ci")),
+            quiet: true,
+            no_report: true,
+            ..FolderOptions::default()
+        },
+        ..CheckOptions::default()
+    };
     let r = check(Some(&root().join("studies/ci.toml")), &opts).unwrap();
     assert!(r.ok, "{}", r.text);
     assert!(r.text.contains("32 of 32 runs pass"), "{}", r.text);
@@ -62,7 +71,14 @@ fn the_statistical_gate_uses_the_wilson_lower_bound() {
     let base = small_study("rate", 12, "lhs");
     let out = dir.path().join("r");
     let study = study_file(dir.path(), "r.toml", &base);
-    run(&study, &RunOptions { out: Some(out.clone()), no_report: true, quiet: true, ..RunOptions::default() }).unwrap();
+    run(
+        &study,
+        &RunOptions {
+            folder: FolderOptions { out: Some(out.clone()), no_report: true, quiet: true, ..FolderOptions::default() },
+            ..RunOptions::default()
+        },
+    )
+    .unwrap();
     let judge = |extra: &str| {
         let p = study_file(
             dir.path(),
@@ -89,7 +105,14 @@ fn rerun_reproduces_rows_bit_for_bit() {
     let dir = tempfile::tempdir().unwrap();
     let study = study_file(dir.path(), "s.toml", &small_study("re", 9, "random"));
     let out = dir.path().join("re");
-    run(&study, &RunOptions { out: Some(out.clone()), no_report: true, quiet: true, ..RunOptions::default() }).unwrap();
+    run(
+        &study,
+        &RunOptions {
+            folder: FolderOptions { out: Some(out.clone()), no_report: true, quiet: true, ..FolderOptions::default() },
+            ..RunOptions::default()
+        },
+    )
+    .unwrap();
     for n in [0, 3, 8, 13, 17] {
         let (t, same) = rerun(&out, n, None, false).unwrap();
         assert!(same, "run {n}:\n{t}");

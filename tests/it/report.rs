@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use forcesweep::commands::{RunOptions, run};
+use forcesweep::commands::{FolderOptions, RunOptions, run};
 
 use crate::common::{small_study, study_file};
 
@@ -21,8 +21,19 @@ fn the_report_holds_valid_figures_and_working_links() {
     let study = study_file(dir.path(), "s.toml", &small_study("rep", 10, "lhs"));
     let out = dir.path().join("res");
     let rdir = dir.path().join("rep-report");
-    run(&study, &RunOptions { out: Some(out), report_dir: Some(rdir.clone()), quiet: true, ..RunOptions::default() })
-        .unwrap();
+    run(
+        &study,
+        &RunOptions {
+            folder: FolderOptions {
+                out: Some(out),
+                report_dir: Some(rdir.clone()),
+                quiet: true,
+                ..FolderOptions::default()
+            },
+            ..RunOptions::default()
+        },
+    )
+    .unwrap();
     let html = std::fs::read_to_string(rdir.join("index.html")).unwrap();
     assert!(std::fs::read_to_string(rdir.join("report.md")).unwrap().contains("## Summary"));
     let mut refs = Vec::new();
@@ -74,7 +85,14 @@ fn the_report_refuses_tables_that_are_not_from_its_study() {
     let dir = tempfile::tempdir().unwrap();
     let study = study_file(dir.path(), "s.toml", &small_study("mix", 4, "lhs"));
     let out = dir.path().join("res");
-    run(&study, &RunOptions { out: Some(out.clone()), no_report: true, quiet: true, ..RunOptions::default() }).unwrap();
+    run(
+        &study,
+        &RunOptions {
+            folder: FolderOptions { out: Some(out.clone()), no_report: true, quiet: true, ..FolderOptions::default() },
+            ..RunOptions::default()
+        },
+    )
+    .unwrap();
     // Swap in another study's resolved file: the re-simulated traces no longer match.
     let other =
         forcesweep::study::Study::parse(&small_study("mix", 4, "lhs").replace("seed = 11", "seed = 12"), "x.toml")
@@ -114,9 +132,12 @@ fn the_report_opens_with_the_gain_sets_compared_at_three_significant_figures() {
     run(
         &study,
         &RunOptions {
-            out: Some(dir.path().join("res")),
-            report_dir: Some(rdir.clone()),
-            quiet: true,
+            folder: FolderOptions {
+                out: Some(dir.path().join("res")),
+                report_dir: Some(rdir.clone()),
+                quiet: true,
+                ..FolderOptions::default()
+            },
             ..RunOptions::default()
         },
     )
@@ -162,9 +183,12 @@ fn where_it_breaks_names_the_region_and_the_figures_follow_the_ranking() {
     let study = study_file(dir.path(), "brk.toml", &text);
     let rdir = dir.path().join("brk-report");
     let opts = RunOptions {
-        out: Some(dir.path().join("res")),
-        report_dir: Some(rdir.clone()),
-        quiet: true,
+        folder: FolderOptions {
+            out: Some(dir.path().join("res")),
+            report_dir: Some(rdir.clone()),
+            quiet: true,
+            ..FolderOptions::default()
+        },
         ..RunOptions::default()
     };
     run(&study, &opts).unwrap();

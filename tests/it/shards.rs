@@ -1,6 +1,6 @@
 //! A study split into shards and merged equals the single-process run.
 
-use forcesweep::commands::{RunOptions, Shard, merge, run};
+use forcesweep::commands::{FolderOptions, RunOptions, Shard, merge, run};
 
 use crate::common::{run_in, small_study, study_file, text};
 
@@ -9,15 +9,24 @@ fn merged_shards_are_byte_identical_to_one_run() {
     let dir = tempfile::tempdir().unwrap();
     let study = study_file(dir.path(), "s.toml", &small_study("sh", 13, "lhs"));
     let single = dir.path().join("single");
-    run(&study, &RunOptions { out: Some(single.clone()), no_report: true, quiet: true, ..RunOptions::default() })
-        .unwrap();
+    run(
+        &study,
+        &RunOptions {
+            folder: FolderOptions {
+                out: Some(single.clone()),
+                no_report: true,
+                quiet: true,
+                ..FolderOptions::default()
+            },
+            ..RunOptions::default()
+        },
+    )
+    .unwrap();
     let shared = dir.path().join("shared");
     for i in [2, 0, 3, 1] {
         let o = RunOptions {
-            out: Some(shared.clone()),
             shard: Some(Shard { index: i, count: 4 }),
-            threads: 1,
-            quiet: true,
+            folder: FolderOptions { out: Some(shared.clone()), threads: 1, quiet: true, ..FolderOptions::default() },
             ..RunOptions::default()
         };
         run(&study, &o).unwrap();

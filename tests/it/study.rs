@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use forcesweep::commands::{RunOptions, run};
+use forcesweep::commands::{FolderOptions, RunOptions, run};
 use forcesweep::metrics::Metric;
 use forcesweep::output::read_parquet;
 use forcesweep::study::{Plan, Study};
@@ -11,7 +11,16 @@ use polars::prelude::{CompatLevel, DataType, SchemaExt};
 use crate::common::{SEED_GAINS, StudyText, UNIT_KP_GAINS, root, run_in, small_study, study_file, text};
 
 fn opts(out: &Path, threads: usize) -> RunOptions {
-    RunOptions { out: Some(out.to_path_buf()), threads, no_report: true, quiet: true, ..RunOptions::default() }
+    RunOptions {
+        folder: FolderOptions {
+            out: Some(out.to_path_buf()),
+            threads,
+            no_report: true,
+            quiet: true,
+            ..FolderOptions::default()
+        },
+        ..RunOptions::default()
+    }
 }
 
 #[test]
