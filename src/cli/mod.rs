@@ -444,10 +444,8 @@ fn simulate_inputs(m: &ArgMatches) -> Result<(Scenario, Gains), String> {
     };
     let mut gains = Gains::of(design, "cli");
     if let Some(law) = m.get_one::<String>("law") {
-        let known = crate::sim::registered_laws();
-        if !known.contains(law) {
-            let have = if known.is_empty() { "none".to_string() } else { known.join(", ") };
-            return Err(bad("law", law, &format!("not a law this program registered (it has: {have})")));
+        if let Err(e) = crate::sim::known_law(law) {
+            return Err(bad("law", law, &format!("not a control law this program knows ({})", e.have())));
         }
         gains.own_law = Some(law.clone());
     }

@@ -971,6 +971,34 @@ pub fn registered_laws() -> Vec<String> {
     LAWS.read().unwrap_or_else(|p| p.into_inner()).iter().map(|(n, _)| n.clone()).collect()
 }
 
+/// A control law name no registered law has (see [`known_law`]).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("`{name}` is not a control law this program knows ({})", self.have())]
+pub struct UnknownLaw {
+    /// The name asked for.
+    pub name: String,
+    /// The registered laws' names.
+    pub known: Vec<String>,
+}
+
+impl UnknownLaw {
+    /// `this program has none of its own`, or `this program's are a, b`.
+    pub fn have(&self) -> String {
+        if self.known.is_empty() {
+            "this program has none of its own".to_string()
+        } else {
+            format!("this program's are {}", self.known.join(", "))
+        }
+    }
+}
+
+/// Checks that `name` is a registered law: the one check a study's
+/// `law = "name"` and `simulate --law` make.
+pub fn known_law(name: &str) -> Result<(), UnknownLaw> {
+    let known = registered_laws();
+    if known.iter().any(|k| k == name) { Ok(()) } else { Err(UnknownLaw { name: name.to_string(), known }) }
+}
+
 /// The kernel of `gains`' own law, or `None` for its built-in design.
 ///
 /// # Panics

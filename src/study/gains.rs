@@ -91,20 +91,15 @@ fn parse_gain_set(cx: &Ctx, path: &str, v: Value, shortest: f64) -> Result<Gains
     let mut set = Gains::of(design, &name);
     if let Some(v) = &t.law {
         let law = cx.string(&join(path, "law"), v)?;
-        let known = crate::sim::registered_laws();
-        if !known.iter().any(|k| k == law) {
-            let have = if known.is_empty() {
-                "this program has none of its own".to_string()
-            } else {
-                format!("this program's are {}", known.join(", "))
-            };
+        if let Err(e) = crate::sim::known_law(law) {
             return cx.err(
                 join(path, "law"),
                 format!(
-                    "`{law}` is not a control law this program knows (gain set `{name}`; {have}{}). A law of your \
+                    "`{law}` is not a control law this program knows (gain set `{name}`; {}{}). A law of your \
                      own runs in a program that registers it with forcesweep::sim::register_law: see \
                      examples/own_law.rs",
-                    did_you_mean(law, known.iter().map(String::as_str))
+                    e.have(),
+                    did_you_mean(law, e.known.iter().map(String::as_str))
                 ),
             );
         }

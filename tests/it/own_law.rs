@@ -168,5 +168,9 @@ fn a_study_naming_a_law_the_program_lacks_is_refused_before_any_run() {
     assert!(!dir.path().join("out").exists());
     let o = bin().args(["simulate", "--law", "deadband"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(text(&o).contains("--law deadband: not a law this program registered"), "{}", text(&o));
+    assert!(
+        text(&o).contains("--law deadband: not a control law this program knows (this program has none of its own)"),
+        "{}",
+        text(&o)
+    );
 }
