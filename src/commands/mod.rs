@@ -190,7 +190,7 @@ pub fn write_text(path: &Path, text: &str) -> Result<()> {
 /// (exit 2), an I/O failure is not.
 pub(crate) fn refusal(e: ResultsError) -> anyhow::Error {
     match e {
-        ResultsError::Refused(m) => InputError(m).into(),
+        ResultsError::Refused(m) => InputError(m.to_string()).into(),
         io => io.into(),
     }
 }

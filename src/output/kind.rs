@@ -88,18 +88,6 @@ impl FolderKind {
         use FolderKind::{Run, Tune};
         self == other || matches!((self, other), (Run, Tune) | (Tune, Run))
     }
-
-    /// The refusal of writing a `self` folder into `dir` of kind `other`.
-    pub fn refusal(self, dir: &Path, other: FolderKind) -> String {
-        format!(
-            "--out {}: holds the results of `forcesweep {}`; `forcesweep {}` needs a folder of its own \
-             (the default is results/<name>{})",
-            dir.display(),
-            other.command(),
-            self.command(),
-            self.suffix()
-        )
-    }
 }
 
 #[cfg(test)]

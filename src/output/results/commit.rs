@@ -47,7 +47,7 @@ pub(super) fn commit(
 /// Reads a manifest file.
 pub fn read_manifest(path: &Path) -> Result<Manifest> {
     let text = std::fs::read_to_string(path).map_err(io_at(path))?;
-    serde_json::from_str(&text).map_err(|e| refused(format!("{}: not a forcesweep manifest ({e})", path.display())))
+    serde_json::from_str(&text).map_err(|source| Refusal::NotManifest { path: path.into(), source }.into())
 }
 
 /// Checks that every file `manifest` vouches for is present in `dir` and
@@ -64,30 +64,20 @@ pub(super) fn verify_tables_except(
     except: &[&str],
 ) -> Result<()> {
     if manifest.tables.is_empty() {
-        return Err(refused(format!(
-            "{}: lists no content hashes (written by an older forcesweep); run the study again",
-            dir.join(manifest_name).display()
-        )));
+        return Err(Refusal::NoHashes { path: dir.join(manifest_name) }.into());
     }
     for r in required {
         if !manifest.tables.contains_key(*r) {
-            return Err(refused(format!("{}: does not vouch for {r}", dir.join(manifest_name).display())));
+            return Err(Refusal::DoesNotVouch { path: dir.join(manifest_name), name: r.to_string() }.into());
         }
     }
     for (name, want) in manifest.tables.iter().filter(|(n, _)| !except.contains(&n.as_str())) {
         let path = dir.join(name);
         if !path.is_file() {
-            return Err(refused(format!(
-                "{}: is missing, though {manifest_name} lists it; the folder is incomplete: run the study again",
-                path.display()
-            )));
+            return Err(Refusal::Missing { path, manifest: manifest_name.into() }.into());
         }
         if file_hash(&path)? != *want {
-            return Err(refused(format!(
-                "{}: has been changed since forcesweep wrote it (its content hash differs from {manifest_name}); \
-                 run the study again to get tables that can be trusted",
-                path.display()
-            )));
+            return Err(Refusal::Changed { path, manifest: manifest_name.into() }.into());
         }
     }
     Ok(())
@@ -108,12 +98,9 @@ pub fn verify_complete(dir: &Path) -> Result<Manifest> {
 pub fn load_folder_study(dir: &Path) -> Result<crate::study::Study> {
     let path = dir.join(STUDY_FILE);
     if !path.is_file() {
-        return Err(refused(format!(
-            "{}: no study.toml here; is this a result folder written by `forcesweep run`?",
-            dir.display()
-        )));
+        return Err(Refusal::NoStudy { dir: dir.into() }.into());
     }
-    crate::study::Study::load(&path).map_err(|e| refused(e.to_string()))
+    crate::study::Study::load(&path).map_err(|e| Refusal::from(e).into())
 }
 
 /// A complete results folder, opened: its manifest and every file it vouches
@@ -125,10 +112,7 @@ pub fn open_complete(dir: &Path, derived: &[&str]) -> Result<(crate::study::Stud
     let manifest = verify_complete_except(dir, derived)?;
     let study = load_folder_study(dir)?;
     if study.hash() != manifest.study_hash {
-        return Err(refused(format!(
-            "{}: study.toml does not resolve to the study its manifest records; run the study again",
-            dir.display()
-        )));
+        return Err(Refusal::StudyMismatch { dir: dir.into() }.into());
     }
     Ok((study, manifest))
 }
@@ -137,18 +121,14 @@ pub fn open_complete(dir: &Path, derived: &[&str]) -> Result<(crate::study::Stud
 /// from the runs table, about to be recomputed) may be missing or changed.
 pub fn verify_complete_except(dir: &Path, derived: &[&str]) -> Result<Manifest> {
     if !dir.is_dir() {
-        return Err(refused(format!("{}: no such results folder", dir.display())));
+        return Err(Refusal::NoSuchFolder { dir: dir.into() }.into());
     }
     let path = dir.join(MANIFEST);
     if !path.is_file() {
         let shards = std::fs::read_dir(dir)
             .is_ok_and(|es| es.flatten().any(|e| e.file_name().to_string_lossy().starts_with("manifest-")));
         if dir.join(crate::output::search::SEARCH_MANIFEST).is_file() {
-            return Err(refused(format!(
-                "{}: is a search folder (`forcesweep search`), not the results of a run: read its search.parquet \
-                 and search.json, or open its report",
-                dir.display()
-            )));
+            return Err(Refusal::SearchFolder { dir: dir.into() }.into());
         }
         let why = if shards {
             "it holds shards: run `forcesweep merge` on it first"
@@ -157,15 +137,15 @@ pub fn verify_complete_except(dir: &Path, derived: &[&str]) -> Result<Manifest> 
         } else {
             "is it a folder written by `forcesweep run`?"
         };
-        return Err(refused(format!("{}: incomplete results, no {MANIFEST} ({why})", dir.display())));
+        return Err(Refusal::Incomplete { dir: dir.into(), why }.into());
     }
     let manifest = read_manifest(&path)?;
     if manifest.shard.is_some() || manifest.first_run != 0 || manifest.runs != manifest.total_runs {
-        return Err(refused(format!("{}: does not describe a whole study", path.display())));
+        return Err(Refusal::NotWhole { path }.into());
     }
     verify_tables_except(dir, MANIFEST, &manifest, &[STUDY_FILE, RUNS_TABLE, SUMMARY_TABLE], derived)?;
     if manifest.tables[STUDY_FILE] != manifest.study_hash {
-        return Err(refused(format!("{}: its study hash does not match {STUDY_FILE}", path.display())));
+        return Err(Refusal::StudyHashMismatch { path }.into());
     }
     Ok(manifest)
 }

@@ -28,42 +28,23 @@ pub(super) fn is_empty_dir(dir: &Path) -> bool {
 /// `.` or a folder of documents), before anything is written into it.
 pub fn prepare_results_dir(dir: &Path) -> Result<()> {
     if std::fs::symlink_metadata(dir).is_ok_and(|m| m.file_type().is_symlink()) && !dir.exists() {
-        return Err(refused(format!(
-            "--out {}: is a symbolic link to nothing; remove it or choose another folder",
-            dir.display()
-        )));
+        return Err(Refusal::OutDangling { dir: dir.into() }.into());
     }
     refuse_links_in(dir)?;
     if let Some(r) = enclosing(dir, REPORT_MARKER) {
-        return Err(refused(format!(
-            "--out {}: is inside the report folder {}, which the next report there would replace; \
-             results need a folder of their own",
-            dir.display(),
-            r.display()
-        )));
+        return Err(Refusal::OutInsideReport { dir: dir.into(), report: r }.into());
     }
     if let Some(r) = enclosing(dir, RESULTS_MARKER).filter(|r| std::fs::canonicalize(dir).ok().as_ref() != Some(r)) {
-        return Err(refused(format!(
-            "--out {}: is inside the results folder {}; results need a folder of their own",
-            dir.display(),
-            r.display()
-        )));
+        return Err(Refusal::OutInsideResults { dir: dir.into(), results: r }.into());
     }
     if dir.exists() && !dir.is_dir() {
-        return Err(refused(format!("--out {}: is a file, not a folder", dir.display())));
+        return Err(Refusal::OutIsFile { dir: dir.into() }.into());
     }
     if dir.is_dir() && !is_empty_dir(dir) && !is_results_folder(dir) {
         if dir.join(REPORT_MARKER).is_file() {
-            return Err(refused(format!(
-                "--out {}: is a report folder; results need a folder of their own",
-                dir.display()
-            )));
+            return Err(Refusal::OutIsReport { dir: dir.into() }.into());
         }
-        return Err(refused(format!(
-            "--out {}: exists and holds files that forcesweep did not write (no {RESULTS_MARKER}); \
-             refusing to write into it: choose a new or empty folder",
-            dir.display()
-        )));
+        return Err(Refusal::NotOurs { dir: dir.into() }.into());
     }
     std::fs::create_dir_all(dir).map_err(io_at(dir))?;
     let marker = dir.join(RESULTS_MARKER);
@@ -78,11 +59,7 @@ pub fn prepare_results_dir(dir: &Path) -> Result<()> {
 /// never links; following one could write or delete outside the folder).
 pub fn refuse_link(path: &Path) -> Result<()> {
     match std::fs::symlink_metadata(path) {
-        Ok(m) if m.file_type().is_symlink() => Err(refused(format!(
-            "{}: is a symbolic link where forcesweep keeps its own file; refusing to follow it \
-             (remove the link, or choose another folder)",
-            path.display()
-        ))),
+        Ok(m) if m.file_type().is_symlink() => Err(Refusal::OwnFileIsLink { path: path.into() }.into()),
         _ => Ok(()),
     }
 }
@@ -146,13 +123,12 @@ pub fn claim_study(dir: &Path, resolved: &str, hash: &str) -> Result<()> {
         remove_stale_temps(dir, Some(&[STUDY_FILE]));
         match folder_study_hash(dir)? {
             Some(h) if h == hash => Ok(()),
-            Some(h) => Err(refused(format!(
-                "{}: holds results of another study (study.toml hash {} ≠ {}); shards join only a folder of \
-                 their own study: choose another --out, or run the whole study with --force to replace it",
-                dir.display(),
-                &h[..12],
-                &hash[..12]
-            ))),
+            Some(h) => Err(Refusal::ShardOfAnotherStudy {
+                dir: dir.into(),
+                held: h[..12].to_string(),
+                want: hash[..12].to_string(),
+            }
+            .into()),
             None => write_atomic(&dir.join(STUDY_FILE), resolved.as_bytes()),
         }
     })();

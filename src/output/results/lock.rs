@@ -53,10 +53,7 @@ pub fn lock_folder(dir: &Path, mode: LockMode, doing: &str) -> Result<FolderLock
     refuse_links_in(dir)?;
     let chunks = dir.join(crate::output::chunks::CHUNKS_DIR);
     if std::fs::symlink_metadata(&chunks).is_ok_and(|m| !m.is_dir()) {
-        return Err(refused(format!(
-            "{}: is not a folder (forcesweep keeps the chunks of unfinished runs there); move it away",
-            chunks.display()
-        )));
+        return Err(Refusal::ChunksNotFolder { path: chunks }.into());
     }
     let path = dir.join(LOCK_FILE);
     let mut file = open_lock(&path)?;
@@ -74,10 +71,7 @@ pub fn lock_folder(dir: &Path, mode: LockMode, doing: &str) -> Result<FolderLock
             } else {
                 format!("{holder} holds it")
             };
-            return Err(refused(format!(
-                "{}: another forcesweep process is writing this folder ({who}); wait for it to finish or choose another --out",
-                dir.display()
-            )));
+            return Err(Refusal::Busy { dir: dir.into(), who }.into());
         }
         Err(TryLockError::Error(e)) => return Err(io_at(&path)(e)),
     }
@@ -98,11 +92,7 @@ pub fn lock_shard(dir: &Path, tag: &str) -> Result<FolderLock> {
         Ok(()) => {}
         Err(TryLockError::WouldBlock) => {
             let holder = std::fs::read_to_string(&path).unwrap_or_default();
-            return Err(refused(format!(
-                "{}: shard {tag} is already being run here ({}); wait for it to finish",
-                dir.display(),
-                holder.trim()
-            )));
+            return Err(Refusal::ShardBusy { dir: dir.into(), tag: tag.into(), holder: holder.trim().into() }.into());
         }
         Err(TryLockError::Error(e)) => return Err(io_at(&path)(e)),
     }

@@ -39,6 +39,7 @@ mod commit;
 mod folder;
 mod lock;
 mod output_file;
+mod refusal;
 mod report_dir;
 mod temp;
 mod transaction;
@@ -47,6 +48,7 @@ pub use commit::*;
 pub use folder::*;
 pub use lock::*;
 pub use output_file::*;
+pub use refusal::Refusal;
 pub use report_dir::*;
 pub use temp::*;
 pub use transaction::*;
@@ -75,7 +77,7 @@ pub enum ResultsError {
     /// The folder is not usable as asked: someone else's folder, another
     /// study, a table that does not match its manifest, another writer.
     #[error("{0}")]
-    Refused(String),
+    Refused(Box<Refusal>),
     /// Reading or writing a file failed.
     #[error("{}: {error}", path.display())]
     Io {
@@ -90,10 +92,6 @@ type Result<T> = std::result::Result<T, ResultsError>;
 
 fn io_at(path: &Path) -> impl FnOnce(io::Error) -> ResultsError + '_ {
     move |error| ResultsError::Io { path: path.to_path_buf(), error }
-}
-
-fn refused(msg: impl Into<String>) -> ResultsError {
-    ResultsError::Refused(msg.into())
 }
 
 /// A results folder: the one place that knows its paths (tables, manifest,

@@ -18,10 +18,7 @@ pub enum OutputKind {
 /// document) only with `force`.
 pub fn check_output_file(path: &Path, flag: &str, kind: OutputKind, force: bool, study: Option<&Path>) -> Result<()> {
     if kind == OutputKind::Trace && crate::output::TraceFormat::of(path).is_none() {
-        return Err(refused(format!(
-            "{flag} {}: the extension names the trace's format: .parquet or .csv",
-            path.display()
-        )));
+        return Err(Refusal::TraceExtension { flag: flag.into(), path: path.into() }.into());
     }
     refuse_inside_results(path, flag)?;
     let meta = std::fs::symlink_metadata(path);
@@ -29,20 +26,20 @@ pub fn check_output_file(path: &Path, flag: &str, kind: OutputKind, force: bool,
         && path.exists()
         && std::fs::canonicalize(path).ok() == std::fs::canonicalize(s).ok()
     {
-        return Err(refused(format!("{flag} {}: is the study file being read; write it elsewhere", path.display())));
+        return Err(Refusal::IsStudyFile { flag: flag.into(), path: path.into() }.into());
     }
     let Ok(meta) = meta else {
         let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
         if !parent.is_dir() {
-            return Err(refused(format!("{flag} {}: its folder {} does not exist", path.display(), parent.display())));
+            return Err(Refusal::NoParent { flag: flag.into(), path: path.into(), parent: parent.into() }.into());
         }
         return Ok(());
     };
     if meta.is_dir() {
-        return Err(refused(format!("{flag} {}: is a folder; give a file name", path.display())));
+        return Err(Refusal::OutputIsFolder { flag: flag.into(), path: path.into() }.into());
     }
     if meta.file_type().is_symlink() {
-        return Err(refused(format!("{flag} {}: is a symbolic link; refusing to write through it", path.display())));
+        return Err(Refusal::OutputIsLink { flag: flag.into(), path: path.into() }.into());
     }
     let ours = {
         let head = std::fs::read(path).unwrap_or_default();
@@ -71,7 +68,7 @@ pub fn check_output_file(path: &Path, flag: &str, kind: OutputKind, force: bool,
         OutputKind::Trace => "a trace written by forcesweep",
     };
     let fix = if toml { "write it elsewhere" } else { "pass --force to replace it, or write it elsewhere" };
-    Err(refused(format!("{flag} {}: exists and is not {what}; refusing to overwrite it: {fix}", path.display())))
+    Err(Refusal::NotOurFile { flag: flag.into(), path: path.into(), what, fix }.into())
 }
 
 /// Refuses `path` as an output file for a trace or JUnit report when it
@@ -79,11 +76,9 @@ pub fn check_output_file(path: &Path, flag: &str, kind: OutputKind, force: bool,
 pub fn refuse_inside_results(path: &Path, flag: &str) -> Result<()> {
     let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     if is_results_folder(parent) {
-        return Err(refused(format!(
-            "{flag} {}: is inside the results folder {}; write it elsewhere",
-            path.display(),
-            parent.display()
-        )));
+        return Err(
+            Refusal::OutputInsideResults { flag: flag.into(), path: path.into(), results: parent.into() }.into()
+        );
     }
     Ok(())
 }

@@ -9,30 +9,19 @@ use super::*;
 /// make.
 pub fn check_report_target(out: &Path) -> Result<()> {
     if std::fs::symlink_metadata(out).is_ok_and(|m| m.file_type().is_symlink()) {
-        return Err(refused(format!(
-            "report folder {}: is a symbolic link; refusing to replace it with a folder: give the real path",
-            out.display()
-        )));
+        return Err(Refusal::ReportIsLink { out: out.into() }.into());
     }
     if let Some(r) = enclosing(out, RESULTS_MARKER) {
-        return Err(refused(format!(
-            "report folder {}: is inside the results folder {}; a report needs a folder of its own",
-            out.display(),
-            r.display()
-        )));
+        return Err(Refusal::ReportInsideResults { out: out.into(), results: r }.into());
     }
     if let Some(r) = enclosing(out, REPORT_MARKER).filter(|r| std::fs::canonicalize(out).ok().as_ref() != Some(r)) {
-        return Err(refused(format!(
-            "report folder {}: is inside the report folder {}, which the next report there would replace",
-            out.display(),
-            r.display()
-        )));
+        return Err(Refusal::ReportInsideReport { out: out.into(), report: r }.into());
     }
     if !out.exists() {
         return Ok(());
     }
     if !out.is_dir() {
-        return Err(refused(format!("report folder {}: is a file", out.display())));
+        return Err(Refusal::ReportIsFile { out: out.into() }.into());
     }
     if out.join(REPORT_MARKER).is_file() {
         let foreign: Vec<String> = std::fs::read_dir(out)
@@ -46,25 +35,11 @@ pub fn check_report_target(out: &Path) -> Result<()> {
             })
             .unwrap_or_default();
         if !foreign.is_empty() {
-            return Err(refused(format!(
-                "report folder {}: holds {} that forcesweep did not write ({}); a new report replaces the folder \
-                 whole, so move them out first, or choose another --out / --report-dir",
-                out.display(),
-                if foreign.len() == 1 { "an entry" } else { "entries" },
-                foreign.join(", ")
-            )));
+            return Err(Refusal::ReportHoldsForeign { out: out.into(), entries: foreign }.into());
         }
         return Ok(());
     }
-    let what = if is_results_folder(out) {
-        "is a results folder".to_string()
-    } else {
-        format!("exists and was not written by forcesweep (no {REPORT_MARKER})")
-    };
-    Err(refused(format!(
-        "report folder {}: {what}; refusing to replace it: choose another --out / --report-dir",
-        out.display()
-    )))
+    Err(Refusal::ReportNotOurs { out: out.into(), results: is_results_folder(out) }.into())
 }
 
 /// Whether `name` (a regular file when `file`) is one a report writes.

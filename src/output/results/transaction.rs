@@ -35,7 +35,7 @@ impl Transaction {
         prepare_results_dir(dir)?;
         let lock = lock_folder(dir, LockMode::Exclusive, doing)?;
         if let Some(k) = FolderKind::of(dir).filter(|k| !kind.may_replace(*k)) {
-            return Err(refused(kind.refusal(dir, k)));
+            return Err(Refusal::WrongKind { dir: dir.into(), held: k, writer: kind }.into());
         }
         Ok(Transaction::holding(dir, kind, kind.manifest(), vec![lock]))
     }
@@ -48,7 +48,7 @@ impl Transaction {
         prepare_results_dir(dir)?;
         let folder = lock_folder(dir, LockMode::Shared, doing)?;
         if let Some(k) = FolderKind::of(dir).filter(|k| !FolderKind::Run.may_replace(*k)) {
-            return Err(refused(FolderKind::Run.refusal(dir, k)));
+            return Err(Refusal::WrongKind { dir: dir.into(), held: k, writer: FolderKind::Run }.into());
         }
         let own = lock_shard(dir, tag)?;
         claim_study(dir, resolved, hash)?;
@@ -60,11 +60,7 @@ impl Transaction {
     /// tool's marker is refused, never adopted.
     pub fn reopen(dir: &Path, doing: &str) -> Result<Transaction> {
         if !dir.join(RESULTS_MARKER).is_file() {
-            return Err(refused(format!(
-                "{}: not a results folder written by forcesweep (no {RESULTS_MARKER}); {doing} writes only into a \
-                 folder the tool made",
-                dir.display()
-            )));
+            return Err(Refusal::NotMadeByTool { dir: dir.into(), doing: doing.into() }.into());
         }
         let lock = lock_folder(dir, LockMode::Exclusive, doing)?;
         Ok(Transaction::holding(dir, FolderKind::Run, MANIFEST, vec![lock]))
@@ -104,14 +100,8 @@ impl Transaction {
         if force || !path.exists() {
             return Ok(());
         }
-        let command = self.kind.command();
-        let same = read_manifest(&path).is_ok_and(|m| m.study_hash == hash);
-        let what = if same {
-            format!("the finished {command} of this study")
-        } else {
-            format!("the {command} of another study")
-        };
-        Err(refused(format!("{}: holds {what}; pass --force to replace it", self.dir.display())))
+        let same_study = read_manifest(&path).is_ok_and(|m| m.study_hash == hash);
+        Err(Refusal::Finished { dir: self.dir.clone(), command: self.kind.command(), same_study }.into())
     }
 
     /// Removes the temporary files killed writers left in the folder: all
