@@ -180,7 +180,7 @@ impl Objective for Cached<'_> {
                 gain_set: name.clone(),
                 samples: misses.iter().zip(&margins).map(|(x, m)| (x.seed, bits(x), m.to_bits())).collect(),
             };
-            let text = crate::output::sealed::seal(&record).map_err(|e| ObjectiveError::Record(e.to_string()))?;
+            let text = crate::output::sealed::seal(&record).map_err(ObjectiveError::record)?;
             // Named by where the batch sits (one batch per level 0 and per chain
             // step): a kept noise seed may repeat, so a seed would not name it.
             let k = misses[0].key;
@@ -192,7 +192,7 @@ impl Objective for Cached<'_> {
                 k.level,
                 k.step
             ));
-            results::write_atomic(&file, text.as_bytes()).map_err(|e| ObjectiveError::Record(e.to_string()))?;
+            results::write_atomic(&file, text.as_bytes()).map_err(ObjectiveError::record)?;
             for (&i, m) in todo.iter().zip(margins) {
                 out[i] = Some(m);
             }

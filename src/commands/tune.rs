@@ -268,14 +268,13 @@ fn train(
     let mut generation = 0u64;
     let key_of = |u: &[f64]| u.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
     let mut record = |cands: &[Candidate]| -> Result<(), ObjectiveError> {
-        let err = |e: String| ObjectiveError::Record(e);
         let g = CachedGeneration {
             study_hash: tune_key.clone(),
             scores: cands.iter().map(|c| (key_of(&c.u), c.objective.to_bits(), c.passes)).collect(),
         };
-        let text = crate::output::sealed::seal(&g).map_err(|e| err(e.to_string()))?;
+        let text = crate::output::sealed::seal(&g).map_err(ObjectiveError::record)?;
         results::write_atomic(&cache_dir.join(cache_name(generation)), text.as_bytes())
-            .map_err(|e| err(e.to_string()))?;
+            .map_err(ObjectiveError::record)?;
         generation += 1;
         let done = cands.last().map_or(0, |c| c.evaluation + 1);
         printer.progress(

@@ -14,7 +14,14 @@ pub enum ObjectiveError {
     Threads(#[from] crate::study::ThreadsError),
     /// Scores could not be recorded (a cache or table write failed).
     #[error("could not record the scores: {0}")]
-    Record(String),
+    Record(Box<dyn std::error::Error + Send + Sync>),
+}
+
+impl ObjectiveError {
+    /// A failure to record scores, with its cause.
+    pub fn record(e: impl std::error::Error + Send + Sync + 'static) -> Self {
+        ObjectiveError::Record(Box::new(e))
+    }
 }
 
 /// A function scored a batch at a time.
