@@ -141,6 +141,28 @@ pub struct ReportArgs {
     pub report_dir: Option<PathBuf>,
 }
 
+/// The output flags of `search`, `tune` and `estimate`: the folder and
+/// report flags, and `--json`.
+#[derive(Args, Debug)]
+pub struct OutputArgs {
+    /// Print the result as JSON (search: the worst points; tune: the certificate; estimate: one object per gain set).
+    #[arg(long)]
+    pub json: bool,
+    /// Output folder, threads, progress, --force.
+    #[command(flatten)]
+    pub folder: FolderArgs,
+    /// The report.
+    #[command(flatten)]
+    pub report: ReportArgs,
+}
+
+impl OutputArgs {
+    /// The command's folder options.
+    fn options(&self) -> commands::FolderOptions {
+        self.folder.options(Some(&self.report))
+    }
+}
+
 impl FolderArgs {
     /// The command's folder options, with `report` (`None`: no report);
     /// the defaults are decided in [`commands::FolderOptions`].
@@ -164,15 +186,9 @@ pub struct SearchArgs {
     /// Evaluations per method and gain set [default: the study's `[search] budget`, else 400].
     #[arg(long)]
     pub budget: Option<u64>,
-    /// Print the worst points as JSON.
-    #[arg(long)]
-    pub json: bool,
-    /// Output folder, threads, progress, --force.
+    /// Output folder, threads, progress, --force, the report, --json.
     #[command(flatten)]
-    pub folder: FolderArgs,
-    /// The report.
-    #[command(flatten)]
-    pub report: ReportArgs,
+    pub output: OutputArgs,
 }
 
 /// Arguments of `tune`.
@@ -186,15 +202,9 @@ pub struct TuneArgs {
     /// Evaluations of the search on the tuned gains, per method [default: 400].
     #[arg(long)]
     pub search_budget: Option<u64>,
-    /// Print the certificate as JSON.
-    #[arg(long)]
-    pub json: bool,
-    /// Output folder, threads, progress, --force.
+    /// Output folder, threads, progress, --force, the report, --json.
     #[command(flatten)]
-    pub folder: FolderArgs,
-    /// The report.
-    #[command(flatten)]
-    pub report: ReportArgs,
+    pub output: OutputArgs,
 }
 
 /// Arguments of `estimate`.
@@ -211,15 +221,9 @@ pub struct EstimateArgs {
     /// Most runs per gain set [default: the study's `[estimate] budget`, else 50000].
     #[arg(long)]
     pub budget: Option<u64>,
-    /// Print one JSON object per gain set.
-    #[arg(long)]
-    pub json: bool,
-    /// Output folder, threads, progress, --force.
+    /// Output folder, threads, progress, --force, the report, --json.
     #[command(flatten)]
-    pub folder: FolderArgs,
-    /// The report.
-    #[command(flatten)]
-    pub report: ReportArgs,
+    pub output: OutputArgs,
 }
 
 /// Arguments of `check`.
@@ -566,16 +570,16 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
             Ok(ExitStatus::Success)
         }
         Command::Search(a) => {
-            let opts = commands::SearchOptions { budget: a.budget, folder: a.folder.options(Some(&a.report)) };
+            let opts = commands::SearchOptions { budget: a.budget, folder: a.output.options() };
             let r = commands::search(&a.study, &opts)?;
-            emit_summary(a.json, &r.json, &r.text)?;
+            emit_summary(a.output.json, &r.json, &r.text)?;
             Ok(ExitStatus::Success)
         }
         Command::Tune(a) => {
-            let folder = a.folder.options(Some(&a.report));
+            let folder = a.output.options();
             let opts = commands::TuneOptions { budget: a.budget, search_budget: a.search_budget, folder };
             let r = commands::tune_study(&a.study, &opts)?;
-            emit_summary(a.json, &r.json, &r.text)?;
+            emit_summary(a.output.json, &r.json, &r.text)?;
             Ok(ExitStatus::Success)
         }
         Command::Estimate(a) => {
@@ -583,10 +587,10 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
                 gain_set: a.gain_set,
                 target_cov: a.target_cov,
                 budget: a.budget,
-                folder: a.folder.options(Some(&a.report)),
+                folder: a.output.options(),
             };
             let r = commands::estimate(&a.study, &opts)?;
-            emit_summary(a.json, &serde_json::Value::Array(r.per_gain), &r.text)?;
+            emit_summary(a.output.json, &serde_json::Value::Array(r.per_gain), &r.text)?;
             Ok(ExitStatus::Success)
         }
         Command::Merge { dir, report } => {

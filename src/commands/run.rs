@@ -45,6 +45,15 @@ pub struct RunOptions {
     pub progress: ProgressHandle,
 }
 
+impl RunOptions {
+    /// Runs quietly into the folder `out`, without a report (a program
+    /// driving studies, a test).
+    pub fn into_folder(out: impl Into<PathBuf>) -> Self {
+        let folder = super::FolderOptions { out: Some(out.into()), no_report: true, quiet: true, ..Default::default() };
+        RunOptions { folder, ..RunOptions::default() }
+    }
+}
+
 /// What `run` produced.
 pub struct RunSummary {
     /// The result folder.

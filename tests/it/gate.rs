@@ -71,14 +71,7 @@ fn the_statistical_gate_uses_the_wilson_lower_bound() {
     let base = small_study("rate", 12, "lhs");
     let out = dir.path().join("r");
     let study = study_file(dir.path(), "r.toml", &base);
-    run(
-        &study,
-        &RunOptions {
-            folder: FolderOptions { out: Some(out.clone()), no_report: true, quiet: true, ..FolderOptions::default() },
-            ..RunOptions::default()
-        },
-    )
-    .unwrap();
+    run(&study, &RunOptions::into_folder(out.clone())).unwrap();
     let judge = |extra: &str| {
         let p = study_file(
             dir.path(),
@@ -105,14 +98,7 @@ fn rerun_reproduces_rows_bit_for_bit() {
     let dir = tempfile::tempdir().unwrap();
     let study = study_file(dir.path(), "s.toml", &small_study("re", 9, "random"));
     let out = dir.path().join("re");
-    run(
-        &study,
-        &RunOptions {
-            folder: FolderOptions { out: Some(out.clone()), no_report: true, quiet: true, ..FolderOptions::default() },
-            ..RunOptions::default()
-        },
-    )
-    .unwrap();
+    run(&study, &RunOptions::into_folder(out.clone())).unwrap();
     for n in [0, 3, 8, 13, 17] {
         let (t, same) = rerun(&out, n, None, false).unwrap();
         assert!(same, "run {n}:\n{t}");

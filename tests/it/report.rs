@@ -85,14 +85,7 @@ fn the_report_refuses_tables_that_are_not_from_its_study() {
     let dir = tempfile::tempdir().unwrap();
     let study = study_file(dir.path(), "s.toml", &small_study("mix", 4, "lhs"));
     let out = dir.path().join("res");
-    run(
-        &study,
-        &RunOptions {
-            folder: FolderOptions { out: Some(out.clone()), no_report: true, quiet: true, ..FolderOptions::default() },
-            ..RunOptions::default()
-        },
-    )
-    .unwrap();
+    run(&study, &RunOptions::into_folder(out.clone())).unwrap();
     // Swap in another study's resolved file: the re-simulated traces no longer match.
     let other =
         forcesweep::study::Study::parse(&small_study("mix", 4, "lhs").replace("seed = 11", "seed = 12"), "x.toml")
