@@ -300,7 +300,7 @@ pub struct SimulateArgs {
     /// Why a parameter, design, law or gain flag was refused (`--design foo:
     /// not a design; …`): said as every other bad input is, one line and
     /// exit 2, before the run.
-    pub refusal: Option<String>,
+    pub refusal: Option<InputError>,
 }
 
 fn flag(name: &str) -> String {
@@ -411,8 +411,8 @@ impl FromArgMatches for SimulateArgs {
 }
 
 /// The scenario and gains `simulate`'s flags give, or why a flag is refused.
-fn simulate_inputs(m: &ArgMatches) -> Result<(Scenario, Gains), String> {
-    let bad = |name: &str, v: &str, why: &str| format!("--{} {v}: {why}", flag(name));
+fn simulate_inputs(m: &ArgMatches) -> Result<(Scenario, Gains), InputError> {
+    let bad = |name: &str, v: &str, why: &str| InputError(format!("--{} {v}: {why}", flag(name)));
     let mut scenario = Scenario::default();
     for p in PARAMS {
         let Some(v) = m.get_one::<String>(p.name) else {
@@ -502,8 +502,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
             Ok(ExitStatus::Success)
         }
         Command::Simulate(a) => {
-            if let Some(why) = &a.refusal {
-                return Err(commands::InputError(why.clone()).into());
+            if let Some(why) = a.refusal {
+                return Err(why.into());
             }
             emit(&commands::simulate(&a.scenario, &a.gains, a.seed, a.trace.as_deref(), a.force, &a.requirements)?);
             Ok(ExitStatus::Success)

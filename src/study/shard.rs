@@ -134,8 +134,12 @@ mod tests {
             next = r.end;
         }
         assert_eq!(next, total);
-        assert!(Shard::parse("4/4", env).is_err());
-        assert!(Shard::parse("auto/4", env).is_err());
+        let e = Shard::parse("4/4", env).unwrap_err();
+        assert_eq!(e.why, ShardWhy::OutOfRange { index: 4, count: 4 });
+        assert_eq!(e.to_string(), "--shard 4/4: index 4 is not below the count 4 (indices run 0..3)");
+        assert_eq!(Shard::parse("auto/4", env).unwrap_err().why, ShardWhy::NoIndex);
+        assert_eq!(Shard::parse("x/4", env).unwrap_err().to_string(), "--shard x/4: `x` is not a shard index");
+        assert_eq!(Shard::parse("1/0", env).unwrap_err().why, ShardWhy::ZeroCount);
     }
 
     #[test]
@@ -152,6 +156,11 @@ mod tests {
             _ => None,
         };
         assert_eq!(Shard::parse("auto", array).unwrap(), Shard { index: 5, count: 8 });
-        assert!(Shard::parse("auto", slurm).is_err());
+        assert_eq!(Shard::parse("auto", slurm).unwrap_err().why, ShardWhy::NoCount);
+        let zero = |k: &str| (k == "SLURM_ARRAY_TASK_ID").then(|| "0".to_string());
+        assert!(Shard::parse("auto/4", zero).is_ok(), "SLURM counts from 0");
+        let sge = |k: &str| (k == "SGE_TASK_ID").then(|| "0".to_string());
+        let e = Shard::parse("auto/4", sge).unwrap_err();
+        assert_eq!(e.why, ShardWhy::ZeroOneBased("SGE_TASK_ID"), "{e}");
     }
 }
