@@ -11,6 +11,7 @@
 //!   restricts nothing (failures everywhere).
 
 use crate::output::columns;
+use crate::output::columns::{regions as reg, sensitivity as sens};
 use std::path::Path;
 
 use polars::prelude::*;
@@ -78,13 +79,13 @@ pub fn sensitivity_frame(df: &DataFrame, study: &Study) -> PolarsResult<Option<D
     let h = gain_col.len();
     let mut cols = vec![
         Column::new(columns::GAIN_SET.into(), gain_col),
-        Column::new("metric".into(), metric_col),
-        Column::new("parameter".into(), param_col),
+        Column::new(sens::METRIC.into(), metric_col),
+        Column::new(sens::PARAMETER.into(), param_col),
     ];
-    for (name, v) in ["s1", "s1_lo", "s1_hi", "st", "st_lo", "st_hi"].into_iter().zip(out) {
+    for (name, v) in sens::S1.into_iter().chain(sens::ST).zip(out) {
         cols.push(Column::new(name.into(), v));
     }
-    cols.push(Column::new("base_points_used".into(), used_col));
+    cols.push(Column::new(sens::BASE_POINTS_USED.into(), used_col));
     DataFrame::new(h, cols).map(Some)
 }
 
@@ -149,16 +150,16 @@ pub fn regions_frame(runs_path: &Path, study: &Study) -> PolarsResult<Option<Dat
         h,
         vec![
             Column::new(columns::GAIN_SET.into(), o.gain),
-            Column::new("box".into(), o.bx),
-            Column::new("parameter".into(), o.param),
-            Column::new("lo".into(), o.lo),
-            Column::new("hi".into(), o.hi),
-            Column::new("coverage".into(), o.coverage),
-            Column::new("density".into(), o.density),
-            Column::new("runs_in_box".into(), o.runs),
-            Column::new("failures_in_box".into(), o.failures),
-            Column::new("lift".into(), o.lift),
-            Column::new("quasi_p".into(), o.quasi_p),
+            Column::new(reg::BOX.into(), o.bx),
+            Column::new(reg::PARAMETER.into(), o.param),
+            Column::new(reg::LO.into(), o.lo),
+            Column::new(reg::HI.into(), o.hi),
+            Column::new(reg::COVERAGE.into(), o.coverage),
+            Column::new(reg::DENSITY.into(), o.density),
+            Column::new(reg::RUNS_IN_BOX.into(), o.runs),
+            Column::new(reg::FAILURES_IN_BOX.into(), o.failures),
+            Column::new(reg::LIFT.into(), o.lift),
+            Column::new(reg::QUASI_P.into(), o.quasi_p),
         ],
     )
     .map(Some)

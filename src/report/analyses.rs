@@ -10,6 +10,7 @@ use polars::prelude::DataFrame;
 
 use super::{Doc, Model, Result, Runs, figures, floats, slug};
 use crate::output::columns;
+use crate::output::columns::{regions as reg, sensitivity as sens};
 use crate::study::Study;
 
 fn strings(df: &DataFrame, name: &str) -> Result<Vec<String>> {
@@ -120,11 +121,18 @@ fn untrusted(name: &str, v: [Option<f64>; 3]) -> Option<String> {
 }
 
 fn sensitivity(df: &DataFrame, study: &Study, failing: &[(String, u64)], tmp: &Path, doc: &mut Doc) -> Result<()> {
-    let (gain, metric, param) = (strings(df, columns::GAIN_SET)?, strings(df, "metric")?, strings(df, "parameter")?);
+    let (gain, metric, param) =
+        (strings(df, columns::GAIN_SET)?, strings(df, sens::METRIC)?, strings(df, sens::PARAMETER)?);
     let col = |n: &str| floats(df, n);
-    let (s1, s1_lo, s1_hi, st, st_lo, st_hi) =
-        (col("s1")?, col("s1_lo")?, col("s1_hi")?, col("st")?, col("st_lo")?, col("st_hi")?);
-    let used = ints(df, "base_points_used")?;
+    let (s1, s1_lo, s1_hi, st, st_lo, st_hi) = (
+        col(sens::S1[0])?,
+        col(sens::S1[1])?,
+        col(sens::S1[2])?,
+        col(sens::ST[0])?,
+        col(sens::ST[1])?,
+        col(sens::ST[2])?,
+    );
+    let used = ints(df, sens::BASE_POINTS_USED)?;
     let n = study.base_points().unwrap_or(0);
     let conf = 100.0 * study.sensitivity.confidence;
     doc.heading(3, "Sensitivity (Sobol' indices)");
@@ -392,16 +400,17 @@ fn boxes(df: &DataFrame, indices: Option<&DataFrame>, m: &Model, tmp: &Path, doc
     let runs = (study.vary.len() >= 2 && df.height() > 0).then_some(&m.runs);
     let (gain, param) = (
         strings(df, columns::GAIN_SET)?,
-        df.column("parameter")?.str()?.iter().map(|s| s.map(str::to_string)).collect::<Vec<_>>(),
+        df.column(reg::PARAMETER)?.str()?.iter().map(|s| s.map(str::to_string)).collect::<Vec<_>>(),
     );
-    let bx = ints(df, "box")?;
-    let (lo, hi, cov, dens) = (floats(df, "lo")?, floats(df, "hi")?, floats(df, "coverage")?, floats(df, "density")?);
-    let (runs_in, fails_in) = (ints(df, "runs_in_box")?, ints(df, "failures_in_box")?);
+    let bx = ints(df, reg::BOX)?;
+    let (lo, hi, cov, dens) =
+        (floats(df, reg::LO)?, floats(df, reg::HI)?, floats(df, reg::COVERAGE)?, floats(df, reg::DENSITY)?);
+    let (runs_in, fails_in) = (ints(df, reg::RUNS_IN_BOX)?, ints(df, reg::FAILURES_IN_BOX)?);
     // Tables written before the lift and quasi-p-values existed lack them.
     let optional = |name: &str| -> Result<Vec<Option<f64>>> {
         if df.column(name).is_ok() { Ok(floats(df, name)?) } else { Ok(vec![None; df.height()]) }
     };
-    let (lift, quasi_p) = (optional("lift")?, optional("quasi_p")?);
+    let (lift, quasi_p) = (optional(reg::LIFT)?, optional(reg::QUASI_P)?);
     let unit = |p: &str| crate::model::PARAMS.iter().find(|s| s.name == p).map_or("", |s| s.unit);
     doc.heading(3, "Failure regions (PRIM)");
     doc.paragraph(
@@ -529,8 +538,9 @@ const INERT_ST: f64 = 0.02;
 /// (gain set, factor, ST) of the factors the `pass` indices call inert.
 fn inert_factors(indices: Option<&DataFrame>) -> Result<Vec<(String, String, f64)>> {
     let Some(df) = indices else { return Ok(Vec::new()) };
-    let (gain, metric, param) = (strings(df, columns::GAIN_SET)?, strings(df, "metric")?, strings(df, "parameter")?);
-    let (st, st_hi) = (floats(df, "st")?, floats(df, "st_hi")?);
+    let (gain, metric, param) =
+        (strings(df, columns::GAIN_SET)?, strings(df, sens::METRIC)?, strings(df, sens::PARAMETER)?);
+    let (st, st_hi) = (floats(df, sens::ST[0])?, floats(df, sens::ST[2])?);
     Ok((0..gain.len())
         .filter(|&i| metric[i] == "pass" && st_hi[i].is_some_and(|h| h < INERT_ST))
         .map(|i| (gain[i].clone(), param[i].clone(), st[i].unwrap_or(0.0)))
@@ -549,8 +559,8 @@ pub(super) fn ranked_factors(m: &Model) -> Result<Vec<(String, Vec<String>)>> {
         let mut ranked: Vec<String> = Vec::new();
         if let Some(df) = &regions {
             let gain = strings(df, columns::GAIN_SET)?;
-            let bx = ints(df, "box")?;
-            let param = df.column("parameter")?.str()?.iter().map(|s| s.map(str::to_string)).collect::<Vec<_>>();
+            let bx = ints(df, reg::BOX)?;
+            let param = df.column(reg::PARAMETER)?.str()?.iter().map(|s| s.map(str::to_string)).collect::<Vec<_>>();
             let mut of: Vec<usize> = (0..gain.len()).filter(|&i| gain[i] == g.name).collect();
             of.sort_by_key(|&i| bx[i]);
             for i in of {
@@ -563,8 +573,8 @@ pub(super) fn ranked_factors(m: &Model) -> Result<Vec<(String, Vec<String>)>> {
         }
         if let Some(df) = &sens {
             let (gain, metric, param) =
-                (strings(df, columns::GAIN_SET)?, strings(df, "metric")?, strings(df, "parameter")?);
-            let st = floats(df, "st")?;
+                (strings(df, columns::GAIN_SET)?, strings(df, sens::METRIC)?, strings(df, sens::PARAMETER)?);
+            let st = floats(df, sens::ST[0])?;
             let mut by: Vec<(f64, String)> = (0..gain.len())
                 .filter(|&i| gain[i] == g.name && metric[i] == "pass")
                 .filter(|&i| study.vary.iter().any(|(p, _)| *p == param[i]))
