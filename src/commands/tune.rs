@@ -375,9 +375,16 @@ fn certificate(study: &Study, space: &TuneSpace, t: &Trained, v: &Validated, a: 
     let at: Vec<String> = a.sbox.names().iter().zip(&w.params).map(|(k, x)| format!("{k} = {}", num(*x))).collect();
     let pct = |x: f64| format!("{:.1}", 100.0 * x);
     let start_name = &study.gains[s.start].name;
+    // A worst point inside tolerance while fresh points fail: the search
+    // did not reach them, and the certificate says so.
+    let milder = if w.objective <= 0.0 && tk < n {
+        format!(", inside tolerance though {} of the fresh points fail: the search's budget did not reach them", n - tk)
+    } else {
+        String::new()
+    };
     let cert = format!(
         "{name}: passes {tk} of {n} fresh points, pass rate ≥ {tlo:.4} ({:.0} % Wilson); {start_name}: {} [{}, {}]; \
-         {better} points better, {worse} worse ({}); worst point found: margin {} at {} (reproduce: {command})",
+         {better} points better, {worse} worse ({}); worst point found: margin {} at {}{milder} (reproduce: {command})",
         c.confidence * 100.0,
         sig3(start_rate),
         sig3(slo),

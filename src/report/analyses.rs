@@ -68,17 +68,40 @@ fn num(x: f64) -> String {
 
 /// Appends the section to `doc`, its figures drawn into `tmp`.
 pub(super) fn section(m: &Model, tmp: &Path, doc: &mut Doc) -> Result<()> {
-    if m.sensitivity.is_none() && m.regions.is_none() {
+    let why_no_sobol = no_sobol(&m.study).filter(|_| m.sensitivity.is_none());
+    if m.sensitivity.is_none() && m.regions.is_none() && why_no_sobol.is_none() {
         return Ok(());
     }
     doc.heading(2, "Where it breaks and why");
     if let Some(df) = &m.sensitivity {
         sensitivity(df, &m.study, &failing_runs(m)?, tmp, doc)?;
     }
+    if let Some(why) = why_no_sobol {
+        doc.paragraph(why);
+    }
     if let Some(df) = &m.regions {
         boxes(df, m.sensitivity.as_ref(), m, tmp, doc)?;
     }
     Ok(())
+}
+
+/// Why a study that varies parameters has no Sobol' indices: they need
+/// Saltelli's design (`None` for a saltelli study, or one varying nothing).
+fn no_sobol(study: &Study) -> Option<String> {
+    use crate::study::Sampler;
+    let sampler = match study.sampler {
+        Sampler::Saltelli => return None,
+        _ if study.vary.is_empty() => return None,
+        Sampler::Random => "random",
+        Sampler::Lhs => "lhs",
+        Sampler::Grid => "grid",
+        Sampler::Sobol => "sobol",
+    };
+    Some(format!(
+        "No Sobol' indices: they need Saltelli's design, and this study samples `{sampler}`. Set \
+         `sampler = \"saltelli\"` (with `runs` a power of two, at least 16 base points) to rank the varied \
+         parameters by how much each decides passing."
+    ))
 }
 
 /// Failing runs per gain set, from the summary's per-gain-set rows.

@@ -301,7 +301,6 @@ pub fn validation_study(study: &Study, tuned: &Gains) -> Study {
     v.gains.push(tuned.clone());
     v.tune = None;
     v.sensitivity = SensitivitySettings::default_for(&v.tolerance);
-    v.group_by.clear();
     v
 }
 

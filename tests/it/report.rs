@@ -35,6 +35,12 @@ fn the_report_holds_valid_figures_and_working_links() {
     )
     .unwrap();
     let html = std::fs::read_to_string(rdir.join("index.html")).unwrap();
+    // An lhs study has no Sobol' indices, and the report says why.
+    assert!(
+        html.contains("No Sobol&#39; indices: they need Saltelli")
+            || html.contains("No Sobol' indices: they need Saltelli"),
+        "no word on the missing Sobol' indices"
+    );
     assert!(std::fs::read_to_string(rdir.join("report.md")).unwrap().contains("## Summary"));
     let mut refs = Vec::new();
     for attr in ["src=\"", "href=\""] {

@@ -108,6 +108,10 @@ fn the_tuned_study_reproduces_the_validation_rows_and_a_killed_tune_resumes_to_t
     ] {
         assert!(j.get(k).is_some(), "--json lacks `{k}`: {j}");
     }
+    // A worst point inside tolerance while fresh points fail is said to be milder.
+    let (margin, rate) = (j["worst"]["margin"].as_f64().unwrap(), j["validate_pass_rate"].as_f64().unwrap());
+    let cert = j["certificate"].as_str().unwrap();
+    assert_eq!(cert.contains("inside tolerance though"), margin <= 0.0 && rate < 1.0, "{cert}");
     // tuned.toml runs, and its rows are the validation rows, byte for byte.
     let o = run_in(d, &["run", "whole/tuned.toml", "--out", "again", "--no-report", "--quiet"]);
     assert!(o.status.success(), "{}", text(&o));
@@ -269,4 +273,22 @@ fn a_run_replacing_a_tune_folder_leaves_no_certificate_behind_and_an_edited_one_
     assert!(r.status.success(), "{}", text(&r));
     let page = std::fs::read_to_string(d.join("rep/report.md")).unwrap();
     assert!(!page.to_lowercase().contains("certificate"), "a certificate was drawn");
+}
+
+/// The validation study is the study on fresh points: it keeps the study's
+/// `group_by`, so its summary has the same rows per group as a run's.
+#[test]
+fn the_validation_study_keeps_the_studys_group_by() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let text_ = tune_study("g", "").replace("[study]\n", "[study]\ngroup_by = [\"wall_stiffness\"]\ngroup_bins = 2\n");
+    study_file(d, "g.toml", &text_);
+    let o = run_in(d, &["tune", "g.toml", "--out", "v", "--no-report", "--search-budget", "20", "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let resolved = std::fs::read_to_string(d.join("v/study.toml")).unwrap();
+    assert!(resolved.contains("group_by = [\"wall_stiffness\"]"), "{resolved}");
+    let summary = forcesweep::output::read_parquet(&d.join("v/summary.parquet")).unwrap();
+    // Three gain sets (seed, admittance, tuned), each overall and in 2 stiffness bins.
+    assert_eq!(summary.height(), 3 * 3, "{summary}");
+    assert!(summary.column("wall_stiffness_bin_lo").is_ok(), "{summary}");
 }
