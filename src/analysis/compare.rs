@@ -1,7 +1,9 @@
 //! Comparing two gain sets (or two studies): pass rates with their
 //! intervals, the exact McNemar test on the discordant pairs when runs are
-//! paired by sample point, Fisher's exact test when they are not, and per
-//! metric the median paired difference with a bootstrap interval.
+//! paired by sample point, Fisher's exact test when they are not, per
+//! metric the median paired difference with a bootstrap interval, and per
+//! requirement the same pass-rate test on its own (`ρ ≥ 0`) with the median
+//! difference of its robustness.
 //!
 //! Pure: columns in, a [`Comparison`] out. Reading the tables and deciding
 //! whether two folders may be paired (same plan hash) is the caller's job.
@@ -25,6 +27,9 @@ pub struct Arm {
     /// Metric columns (name, one value per run; null when the metric does
     /// not exist for that run), in the same order on both sides.
     pub metrics: Vec<(&'static str, Vec<Option<f64>>)>,
+    /// Requirement columns (name, the robustness `ρ` of each run; null for a
+    /// run that did not complete), in the same order on both sides.
+    pub requirements: Vec<(String, Vec<Option<f64>>)>,
 }
 
 /// Settings of a comparison.
@@ -93,6 +98,54 @@ pub struct MetricChange {
     pub worse: Option<u64>,
 }
 
+/// How one requirement moved: its pass rate (a run meets it when its
+/// robustness is `≥ 0`; a run that did not complete does not) tested as the
+/// overall pass rate is, and its robustness `ρ` (larger is better).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RequirementChange {
+    /// Requirement name.
+    pub requirement: String,
+    /// Base runs that meet it.
+    pub base_passes: u64,
+    /// Candidate runs that meet it.
+    pub candidate_passes: u64,
+    /// Base rate of meeting it.
+    pub base_pass_rate: f64,
+    /// Its Wilson interval.
+    pub base_interval: [f64; 2],
+    /// Candidate rate of meeting it.
+    pub candidate_pass_rate: f64,
+    /// Its Wilson interval.
+    pub candidate_interval: [f64; 2],
+    /// Paired: points where the base meets it and the candidate does not.
+    pub base_only_pass: Option<u64>,
+    /// Paired: points where the candidate meets it and the base does not.
+    pub candidate_only_pass: Option<u64>,
+    /// Candidate rate minus base rate.
+    pub difference: f64,
+    /// Two-sided p-value (exact McNemar paired, Fisher unpaired).
+    pub p_value: f64,
+    /// One-sided p-value for "the candidate meets it less often".
+    pub p_value_worse: f64,
+    /// Better, worse or no significant difference at α.
+    pub verdict: Verdict,
+    /// Runs (unpaired) or pairs (paired) with a finite robustness on both sides.
+    pub pairs: u64,
+    /// Median robustness of the base's completed runs (finite values).
+    pub base_median: Option<f64>,
+    /// Median robustness of the candidate's completed runs (finite values).
+    pub candidate_median: Option<f64>,
+    /// Paired: median over points of `ρ candidate − ρ base` (positive: the
+    /// candidate meets it by more); unpaired: the difference of the medians.
+    pub median_difference: Option<f64>,
+    /// Percentile bootstrap interval of the paired median difference.
+    pub interval: Option<[f64; 2]>,
+    /// Paired points where the candidate's robustness is larger.
+    pub better: Option<u64>,
+    /// Paired points where the candidate's robustness is smaller.
+    pub worse: Option<u64>,
+}
+
 /// The result of comparing a candidate with a base.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Comparison {
@@ -138,6 +191,8 @@ pub struct Comparison {
     pub verdict: Verdict,
     /// Per metric.
     pub metrics: Vec<MetricChange>,
+    /// Per requirement.
+    pub requirements: Vec<RequirementChange>,
     /// Paired: the points the base passes and the candidate fails, ascending.
     pub newly_failing: Vec<u64>,
 }
@@ -162,6 +217,9 @@ pub enum CompareError {
     /// The two sides do not have the same metric columns.
     #[error("the two sides have different metric columns")]
     Columns,
+    /// The two sides do not have the same requirement columns.
+    #[error("the two sides have different requirements")]
+    Requirements,
 }
 
 fn median(mut v: Vec<f64>) -> Option<f64> {
@@ -195,6 +253,9 @@ pub fn compare(base: &Arm, candidate: &Arm, paired: bool, s: &CompareSettings) -
     if base.metrics.iter().map(|m| m.0).ne(candidate.metrics.iter().map(|m| m.0)) {
         return Err(CompareError::Columns);
     }
+    if base.requirements.iter().map(|r| &r.0).ne(candidate.requirements.iter().map(|r| &r.0)) {
+        return Err(CompareError::Requirements);
+    }
     // Row indices compared on each side (paired: aligned).
     let (bi, ci): (Vec<usize>, Vec<usize>) = if paired {
         let b = index(base, "base")?;
@@ -209,47 +270,18 @@ pub fn compare(base: &Arm, candidate: &Arm, paired: bool, s: &CompareSettings) -
     } else {
         ((0..base.point.len()).collect(), (0..candidate.point.len()).collect())
     };
-    let count = |arm: &Arm, idx: &[usize]| idx.iter().filter(|&&i| arm.pass[i]).count() as u64;
-    let (nb, nc) = (bi.len() as u64, ci.len() as u64);
-    let (kb, kc) = (count(base, &bi), count(candidate, &ci));
-    let (rb, rc) = (kb as f64 / nb as f64, kc as f64 / nc as f64);
-    let (bl, bh) = wilson(kb, nb, s.confidence);
-    let (cl, ch) = wilson(kc, nc, s.confidence);
-
-    let (base_only, cand_only, newly_failing, diff_iv, test, p, p_worse);
-    if paired {
-        let (mut both, mut b_only, mut c_only, mut neither) = (0u64, 0u64, 0u64, 0u64);
-        let mut newly = Vec::new();
-        for (&b, &c) in bi.iter().zip(&ci) {
-            match (base.pass[b], candidate.pass[c]) {
-                (true, true) => both += 1,
-                (true, false) => {
-                    b_only += 1;
-                    newly.push(candidate.point[c]);
-                }
-                (false, true) => c_only += 1,
-                (false, false) => neither += 1,
-            }
-        }
-        diff_iv = newcombe_paired(both, c_only, b_only, neither, s.confidence);
-        p = mcnemar_exact(b_only, c_only);
-        p_worse = mcnemar_exact_worse(b_only, c_only);
-        (base_only, cand_only, newly_failing, test) = (Some(b_only), Some(c_only), newly, "mcnemar_exact");
+    let pb: Vec<bool> = bi.iter().map(|&i| base.pass[i]).collect();
+    let pc: Vec<bool> = ci.iter().map(|&i| candidate.pass[i]).collect();
+    let overall = Rates::of(&pb, &pc, paired, s);
+    let newly_failing = if paired {
+        bi.iter()
+            .zip(&ci)
+            .filter(|&(&b, &c)| base.pass[b] && !candidate.pass[c])
+            .map(|(_, &c)| candidate.point[c])
+            .collect()
     } else {
-        diff_iv = newcombe_unpaired(kc, nc, kb, nb, s.confidence);
-        let (two, less) = fisher_exact(kc, nc, kb, nb);
-        (p, p_worse) = (two, less);
-        (base_only, cand_only, newly_failing, test) = (None, None, Vec::new(), "fisher_exact");
-    }
-    let difference = rc - rb;
-    let verdict = if p < s.alpha && difference > 0.0 {
-        Verdict::Better
-    } else if p < s.alpha && difference < 0.0 {
-        Verdict::Worse
-    } else {
-        Verdict::NoSignificantDifference
+        Vec::new()
     };
-
     let metrics = base
         .metrics
         .iter()
@@ -294,57 +326,208 @@ pub fn compare(base: &Arm, candidate: &Arm, paired: bool, s: &CompareSettings) -
             }
         })
         .collect();
+    let requirements = base
+        .requirements
+        .iter()
+        .zip(&candidate.requirements)
+        .enumerate()
+        .map(|(j, ((name, bv), (_, cv)))| {
+            requirement_change(name, (bv, &bi), (cv, &ci), paired, s, s.seed ^ (0x7265 + j as u64))
+        })
+        .collect();
 
+    let r = overall;
     Ok(Comparison {
         paired,
-        points: paired.then_some(nb),
-        base_runs: nb,
-        candidate_runs: nc,
-        base_passes: kb,
-        candidate_passes: kc,
-        base_pass_rate: rb,
-        base_interval: [bl, bh],
-        candidate_pass_rate: rc,
-        candidate_interval: [cl, ch],
-        base_only_pass: base_only,
-        candidate_only_pass: cand_only,
-        difference,
-        difference_interval: [diff_iv.0, diff_iv.1],
-        test,
-        p_value: p,
-        p_value_worse: p_worse,
+        points: paired.then_some(r.n.0),
+        base_runs: r.n.0,
+        candidate_runs: r.n.1,
+        base_passes: r.k.0,
+        candidate_passes: r.k.1,
+        base_pass_rate: r.rate.0,
+        base_interval: r.interval.0,
+        candidate_pass_rate: r.rate.1,
+        candidate_interval: r.interval.1,
+        base_only_pass: r.discordant.map(|d| d.0),
+        candidate_only_pass: r.discordant.map(|d| d.1),
+        difference: r.rate.1 - r.rate.0,
+        difference_interval: r.difference_interval,
+        test: r.test,
+        p_value: r.p,
+        p_value_worse: r.p_worse,
         alpha: s.alpha,
         confidence: s.confidence,
-        verdict,
+        verdict: r.verdict,
         metrics,
+        requirements,
         newly_failing,
     })
 }
 
+/// Two aligned pass/fail columns (paired: entry `i` of both is one point)
+/// tested: counts, Wilson intervals, the discordant pairs, the exact test
+/// and its verdict.
+struct Rates {
+    n: (u64, u64),
+    k: (u64, u64),
+    rate: (f64, f64),
+    interval: ([f64; 2], [f64; 2]),
+    /// Paired: (base only, candidate only).
+    discordant: Option<(u64, u64)>,
+    difference_interval: [f64; 2],
+    test: &'static str,
+    p: f64,
+    p_worse: f64,
+    verdict: Verdict,
+}
+
+impl Rates {
+    fn of(base: &[bool], cand: &[bool], paired: bool, s: &CompareSettings) -> Rates {
+        let count = |v: &[bool]| v.iter().filter(|&&p| p).count() as u64;
+        let (nb, nc) = (base.len() as u64, cand.len() as u64);
+        let (kb, kc) = (count(base), count(cand));
+        let (rb, rc) = (kb as f64 / nb as f64, kc as f64 / nc as f64);
+        let (bl, bh) = wilson(kb, nb, s.confidence);
+        let (cl, ch) = wilson(kc, nc, s.confidence);
+        let (discordant, diff_iv, test, p, p_worse);
+        if paired {
+            let (mut both, mut b_only, mut c_only, mut neither) = (0u64, 0u64, 0u64, 0u64);
+            for (&b, &c) in base.iter().zip(cand) {
+                match (b, c) {
+                    (true, true) => both += 1,
+                    (true, false) => b_only += 1,
+                    (false, true) => c_only += 1,
+                    (false, false) => neither += 1,
+                }
+            }
+            diff_iv = newcombe_paired(both, c_only, b_only, neither, s.confidence);
+            p = mcnemar_exact(b_only, c_only);
+            p_worse = mcnemar_exact_worse(b_only, c_only);
+            (discordant, test) = (Some((b_only, c_only)), "mcnemar_exact");
+        } else {
+            diff_iv = newcombe_unpaired(kc, nc, kb, nb, s.confidence);
+            (p, p_worse) = fisher_exact(kc, nc, kb, nb);
+            (discordant, test) = (None, "fisher_exact");
+        }
+        let difference = rc - rb;
+        let verdict = if p < s.alpha && difference > 0.0 {
+            Verdict::Better
+        } else if p < s.alpha && difference < 0.0 {
+            Verdict::Worse
+        } else {
+            Verdict::NoSignificantDifference
+        };
+        Rates {
+            n: (nb, nc),
+            k: (kb, kc),
+            rate: (rb, rc),
+            interval: ([bl, bh], [cl, ch]),
+            discordant,
+            difference_interval: [diff_iv.0, diff_iv.1],
+            test,
+            p,
+            p_worse,
+            verdict,
+        }
+    }
+}
+
+/// One requirement's change: its pass-rate test over the compared rows
+/// (`bi`, `ci`: aligned when paired) and its robustness, larger better.
+fn requirement_change(
+    name: &str,
+    (bv, bi): (&[Option<f64>], &[usize]),
+    (cv, ci): (&[Option<f64>], &[usize]),
+    paired: bool,
+    s: &CompareSettings,
+    seed: u64,
+) -> RequirementChange {
+    let meets = |v: &[Option<f64>], idx: &[usize]| -> Vec<bool> {
+        idx.iter().map(|&i| v[i].is_some_and(|r| r >= 0.0)).collect()
+    };
+    let r = Rates::of(&meets(bv, bi), &meets(cv, ci), paired, s);
+    let finite = |v: &[Option<f64>], idx: &[usize]| -> Vec<f64> {
+        idx.iter().filter_map(|&i| v[i]).filter(|x| x.is_finite()).collect()
+    };
+    let (base_median, candidate_median) = (median(finite(bv, bi)), median(finite(cv, ci)));
+    let (pairs, median_difference, interval, better, worse) = if paired {
+        let d: Vec<f64> =
+            bi.iter().zip(ci).filter_map(|(&b, &c)| Some(cv[c]? - bv[b]?)).filter(|x| x.is_finite()).collect();
+        let stat = |idx: &[usize]| median(idx.iter().map(|&i| d[i]).collect()).unwrap_or(f64::NAN);
+        let interval = bootstrap_interval(d.len(), s.resamples, s.confidence, seed, stat).map(|(lo, hi)| [lo, hi]);
+        let better = d.iter().filter(|x| **x > 0.0).count() as u64;
+        let worse = d.iter().filter(|x| **x < 0.0).count() as u64;
+        (d.len() as u64, median(d), interval, Some(better), Some(worse))
+    } else {
+        let n = (finite(bv, bi).len().min(finite(cv, ci).len())) as u64;
+        (n, base_median.zip(candidate_median).map(|(b, c)| c - b), None, None, None)
+    };
+    RequirementChange {
+        requirement: name.to_string(),
+        base_passes: r.k.0,
+        candidate_passes: r.k.1,
+        base_pass_rate: r.rate.0,
+        base_interval: r.interval.0,
+        candidate_pass_rate: r.rate.1,
+        candidate_interval: r.interval.1,
+        base_only_pass: r.discordant.map(|d| d.0),
+        candidate_only_pass: r.discordant.map(|d| d.1),
+        difference: r.rate.1 - r.rate.0,
+        p_value: r.p,
+        p_value_worse: r.p_worse,
+        verdict: r.verdict,
+        pairs,
+        base_median,
+        candidate_median,
+        median_difference,
+        interval,
+        better,
+        worse,
+    }
+}
+
 /// Why a regression gate failed, if it did.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct GateOutcome {
     /// The candidate is significantly worse (one-sided test at α).
     pub significantly_worse: bool,
     /// The pass rate dropped by more than the allowed amount.
     pub dropped_too_far: bool,
+    /// The requirements the candidate meets significantly less often, or
+    /// less often by more than the allowed amount, in the study's order.
+    pub requirements_worse: Vec<String>,
 }
 
 impl GateOutcome {
     /// Whether the gate passes.
     pub fn ok(&self) -> bool {
-        !self.significantly_worse && !self.dropped_too_far
+        !self.significantly_worse && !self.dropped_too_far && self.requirements_worse.is_empty()
+    }
+}
+
+impl RequirementChange {
+    /// Whether it regressed: met significantly less often (one-sided at
+    /// `alpha`) or less often by more than `max_drop`.
+    pub fn regressed(&self, alpha: f64, max_drop: f64) -> bool {
+        self.p_value_worse < alpha || self.base_pass_rate - self.candidate_pass_rate > max_drop
     }
 }
 
 impl Comparison {
     /// The regression gate: fails when the one-sided p-value for "worse" is
     /// below α, or when the pass rate falls by more than `max_drop` (a
-    /// fraction: 0.01 allows one point in a hundred).
+    /// fraction: 0.01 allows one point in a hundred); the same of each
+    /// requirement's rate of being met (each tested at α on its own).
     pub fn gate(&self, max_drop: f64) -> GateOutcome {
         GateOutcome {
             significantly_worse: self.p_value_worse < self.alpha,
             dropped_too_far: self.base_pass_rate - self.candidate_pass_rate > max_drop,
+            requirements_worse: self
+                .requirements
+                .iter()
+                .filter(|r| r.regressed(self.alpha, max_drop))
+                .map(|r| r.requirement.clone())
+                .collect(),
         }
     }
 }
@@ -383,7 +566,65 @@ mod tests {
     use super::*;
 
     fn arm(points: &[u64], pass: &[bool], metric: &[Option<f64>]) -> Arm {
-        Arm { point: points.to_vec(), pass: pass.to_vec(), metrics: vec![("ss_error_max_abs", metric.to_vec())] }
+        Arm {
+            point: points.to_vec(),
+            pass: pass.to_vec(),
+            metrics: vec![("ss_error_max_abs", metric.to_vec())],
+            requirements: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_requirement_is_tested_on_its_own_and_its_robustness_larger_is_better() {
+        // Every run passes overall on both sides (the requirement is judged
+        // on its own column): the base meets `hold` at all 12 points, the
+        // candidate misses it at 0..6 (ρ = -0.1), and meets the rest by more.
+        let n = 12u64;
+        let pts: Vec<u64> = (0..n).collect();
+        let mut base = arm(&pts, &[true; 12], &[Some(0.1); 12]);
+        let mut cand = base.clone();
+        base.requirements = vec![("hold".into(), vec![Some(0.2); 12])];
+        // The candidate's rows in reverse order; a run that did not complete
+        // (null) does not meet it.
+        let rho = |p: u64| match p {
+            0 => None,
+            1..6 => Some(-0.1),
+            _ => Some(0.5),
+        };
+        cand.point.reverse();
+        cand.requirements = vec![("hold".into(), cand.point.iter().map(|&p| rho(p)).collect())];
+        let c = compare(&base, &cand, true, &CompareSettings::default()).unwrap();
+        assert_eq!(c.verdict, Verdict::NoSignificantDifference);
+        let r = &c.requirements[0];
+        assert_eq!((r.base_passes, r.candidate_passes), (12, 6));
+        assert_eq!((r.base_only_pass, r.candidate_only_pass), (Some(6), Some(0)));
+        // One-sided exact McNemar, b = 6, c = 0: 2^-6; two-sided 2^-5.
+        assert!((r.p_value_worse - 1.0 / 64.0).abs() < 1e-15 && (r.p_value - 1.0 / 32.0).abs() < 1e-15);
+        assert_eq!(r.verdict, Verdict::Worse);
+        // ρ differences over the 11 completed pairs: five of -0.3, six of +0.3.
+        assert_eq!((r.pairs, r.better, r.worse), (11, Some(6), Some(5)));
+        assert!((r.median_difference.unwrap() - 0.3).abs() < 1e-12);
+        assert_eq!((r.base_median, r.candidate_median), (Some(0.2), Some(0.5)));
+        // The gate names it, though the overall pass rate did not move.
+        let g = c.gate(0.25);
+        assert!(!g.significantly_worse && !g.dropped_too_far);
+        assert_eq!(g.requirements_worse, vec!["hold".to_string()]);
+        assert!(!g.ok());
+        // The other way round it is better and the gate passes.
+        let back = compare(&cand, &base, true, &CompareSettings::default()).unwrap();
+        assert_eq!(back.requirements[0].verdict, Verdict::Better);
+        assert!(back.gate(0.0).ok());
+        // Unpaired: Fisher on 12/12 against 6/12, the difference of medians.
+        let u = compare(&base, &cand, false, &CompareSettings::default()).unwrap();
+        let ur = &u.requirements[0];
+        assert!(ur.base_only_pass.is_none() && ur.interval.is_none());
+        assert!((ur.median_difference.unwrap() - 0.3).abs() < 1e-12);
+        // Hypergeometric: the only table as extreme, C(18, 6) / C(24, 12).
+        assert!((ur.p_value_worse - 18564.0 / 2704156.0).abs() < 1e-12, "{}", ur.p_value_worse);
+        // Different requirements on the two sides cannot be compared.
+        let mut other = cand.clone();
+        other.requirements[0].0 = "touch".into();
+        assert_eq!(compare(&base, &other, true, &CompareSettings::default()), Err(CompareError::Requirements));
     }
 
     #[test]

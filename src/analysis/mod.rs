@@ -13,7 +13,8 @@ pub mod summary;
 pub mod verdict;
 
 pub use compare::{
-    Arm, CompareError, CompareSettings, Comparison, GateOutcome, MetricChange, Verdict, p_text, sig3, sig3_opt,
+    Arm, CompareError, CompareSettings, Comparison, GateOutcome, MetricChange, RequirementChange, Verdict, p_text,
+    sig3, sig3_opt,
 };
 pub use stats::{
     binomial_half_cdf, bootstrap_interval, fisher_exact, mcnemar_exact, mcnemar_exact_worse, newcombe_paired,

@@ -80,15 +80,53 @@ impl Side {
         format!("{}:{}", self.dir.display(), self.gain_set)
     }
 
-    fn arm(&self, tol: &Tolerance) -> Arm {
-        Arm {
+    /// Its runs as one arm judged by `tol`. The robustness of `tol`'s
+    /// requirements is read from this side's columns of the same name and
+    /// formula (in `tol`'s order); a requirement this side's study lacks is
+    /// refused, since its runs hold no robustness for it.
+    fn arm(&self, tol: &Tolerance) -> Result<Arm> {
+        let own = self.study.tolerance.requirements.list();
+        let mut cols = Vec::with_capacity(tol.requirements.len());
+        for r in tol.requirements.list() {
+            match own.iter().position(|o| o.name == r.name && o.text == r.text) {
+                Some(j) => cols.push(j),
+                None => {
+                    return Err(input_err(format!(
+                        "{}: its study has no requirement `{}` ({}), so its runs hold no robustness for it; run it \
+                         again with a study that has it, or judge both by its own study (--tolerance-from)",
+                        self.label(),
+                        r.name,
+                        r.text
+                    )));
+                }
+            }
+        }
+        let rho =
+            |r: &RunRow, j: usize| (!r.outcome.diverged()).then(|| r.outcome.requirements.get(j).copied()).flatten();
+        let judged: Vec<bool> = self
+            .runs
+            .iter()
+            .map(|r| {
+                let mut o = r.outcome.clone();
+                o.requirements = cols.iter().map(|&j| rho(r, j).unwrap_or(f64::NAN)).collect();
+                tol.passes(&o)
+            })
+            .collect();
+        Ok(Arm {
             point: self.runs.iter().map(|r| r.point(&self.study)).collect(),
-            pass: self.runs.iter().map(|r| tol.passes(&r.outcome)).collect(),
+            pass: judged,
             metrics: Metric::ALL
                 .iter()
                 .map(|&m| (m.name(), self.runs.iter().map(|r| r.outcome.metrics.get(m)).collect()))
                 .collect(),
-        }
+            requirements: tol
+                .requirements
+                .list()
+                .iter()
+                .zip(&cols)
+                .map(|(r, &j)| (r.name.clone(), self.runs.iter().map(|row| rho(row, j)).collect()))
+                .collect(),
+        })
     }
 }
 
@@ -187,7 +225,7 @@ fn compare_sides(base: &Side, cand: &Side, tol: &Tolerance, pairing: Pairing, al
         }
     };
     let settings = CompareSettings { alpha, confidence: tol.confidence, ..CompareSettings::default() };
-    cmp::compare(&base.arm(tol), &cand.arm(tol), paired, &settings)
+    cmp::compare(&base.arm(tol)?, &cand.arm(tol)?, paired, &settings)
         .map_err(|e| input_err(format!("{} against {}: {e}", cand.label(), base.label())))
 }
 
@@ -301,6 +339,7 @@ fn render(base: &Side, cand: &Side, c: &Comparison) -> String {
             );
         }
     }
+    requirement_table(&mut t, c);
     let _ = writeln!(
         t,
         "\nverdict: {} ({}, {} {} α = {})",
@@ -315,6 +354,51 @@ fn render(base: &Side, cand: &Side, c: &Comparison) -> String {
         c.alpha
     );
     t
+}
+
+/// Each requirement's rate of being met on both sides, its test and the
+/// median change of its robustness (in its units; larger is better).
+fn requirement_table(t: &mut String, c: &Comparison) {
+    if c.requirements.is_empty() {
+        return;
+    }
+    let w = c.requirements.iter().map(|r| r.requirement.len()).max().unwrap_or(0).max(11);
+    let test = if c.paired { "McNemar" } else { "Fisher" };
+    let _ = writeln!(
+        t,
+        "\n{:<w$} {:>9} {:>9} {:>9} {:>11} {:>10} {:>10} {:>10} {:>22}",
+        "requirement",
+        "base met",
+        "cand met",
+        "Δ rate",
+        format!("{test} p"),
+        "base ρ p50",
+        "cand ρ p50",
+        "Δ ρ p50",
+        if c.paired { format!("{:.0} % bootstrap", c.confidence * 100.0) } else { String::new() }
+    );
+    for r in &c.requirements {
+        let _ = writeln!(
+            t,
+            "{:<w$} {:>9} {:>9} {:>9} {:>11} {:>10} {:>10} {:>10} {:>22}  {}",
+            r.requirement,
+            sig3(r.base_pass_rate),
+            sig3(r.candidate_pass_rate),
+            signed(r.difference),
+            sig3(r.p_value),
+            sig3_opt(r.base_median),
+            sig3_opt(r.candidate_median),
+            r.median_difference.map_or_else(|| "–".into(), signed),
+            r.interval.map_or_else(String::new, interval),
+            r.verdict.text()
+        );
+    }
+    let _ = writeln!(
+        t,
+        "(met: robustness ≥ 0; ρ of the completed runs, in the requirement's units, larger is better; each test \
+         two-sided at α = {} on its own)",
+        c.alpha
+    );
 }
 
 /// The JSON object of `compare --json`: the sides, then every field of the
@@ -419,7 +503,19 @@ pub fn baseline_check(
                 baseline.max_drop
             ));
         }
+        for name in &gate.requirements_worse {
+            let r = c.requirements.iter().find(|r| &r.requirement == name).expect("a gated requirement is compared");
+            failed.push(format!(
+                "{} meets requirement {name} less often than baseline {} ({} against {}, one-sided {})",
+                cand.gain_set,
+                base.gain_set,
+                sig3(r.candidate_pass_rate),
+                sig3(r.base_pass_rate),
+                p_text(r.p_value_worse)
+            ));
+        }
         let newly = newly_failing(study, &plan, &cand, &c);
+        let ok_here = gate.ok();
         let judged = Judged { base: &base, cand: &cand, c, gate, newly };
         judged.write(&mut text, dir, baseline.max_drop, max_lines);
         let verdict = text.lines().last().unwrap_or_default().trim().to_string();
@@ -427,7 +523,7 @@ pub fn baseline_check(
         case(
             &format!("{}.{}", study.name, cand.gain_set),
             &format!("no regression against {}", base.label()),
-            (!gate.ok()).then_some((verdict, section)),
+            (!ok_here).then_some((verdict, section)),
         );
     }
     if let Some(min) = study.tolerance.min_pass_rate {
@@ -524,9 +620,27 @@ impl Judged<'_> {
         if newly.len() > max_lines {
             let _ = writeln!(text, "  ... and {} more newly failing points", newly.len() - max_lines);
         }
+        for r in &c.requirements {
+            let worse = r.regressed(c.alpha, max_drop);
+            let _ = writeln!(
+                text,
+                "  requirement {}: met {} {} against {} {}{}; one-sided {} → {}",
+                r.requirement,
+                sig3(r.candidate_pass_rate),
+                interval(r.candidate_interval),
+                sig3(r.base_pass_rate),
+                interval(r.base_interval),
+                match (r.base_only_pass, r.candidate_only_pass) {
+                    (Some(b), Some(n)) => format!(", newly missed at {b} points, newly met at {n}"),
+                    _ => String::new(),
+                },
+                p_text(r.p_value_worse),
+                if worse { "WORSE" } else { "ok" }
+            );
+        }
         let _ = writeln!(
             text,
-            "  gate: {} (one-sided {} {} α = {}); pass-rate drop {} {} max-drop {} → {}",
+            "  gate: {} (one-sided {} {} α = {}); pass-rate drop {} {} max-drop {}{} → {}",
             if gate.significantly_worse { "significantly worse" } else { "not significantly worse" },
             p_text(c.p_value_worse),
             if gate.significantly_worse { "<" } else { "≥" },
@@ -534,6 +648,11 @@ impl Judged<'_> {
             sig3(c.base_pass_rate - c.candidate_pass_rate),
             if gate.dropped_too_far { ">" } else { "≤" },
             max_drop,
+            match gate.requirements_worse.len() {
+                0 if c.requirements.is_empty() => String::new(),
+                0 => "; no requirement met less often".to_string(),
+                _ => format!("; met less often: {}", gate.requirements_worse.join(", ")),
+            },
             if gate.ok() { "PASS" } else { "FAIL" }
         );
     }

@@ -329,6 +329,7 @@ fn validate(study: &Study, start: usize, tuned: &crate::control::Gains, threads:
             point: of.iter().map(|r| r.run / g).collect(),
             pass: of.iter().map(|r| r.pass).collect(),
             metrics: vec![],
+            requirements: vec![],
         }
     };
     let conf = v.tolerance.confidence;

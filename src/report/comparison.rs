@@ -72,6 +72,7 @@ pub(crate) fn overview(study: &Study, runs: &Runs) -> Option<Overview> {
                 point: idx.iter().map(|&i| runs.run[i] / g).collect(),
                 pass: idx.iter().map(|&i| runs.pass[i]).collect(),
                 metrics: Vec::new(),
+                requirements: Vec::new(),
             };
             (gs.name.clone(), idx, arm)
         })

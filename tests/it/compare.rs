@@ -271,3 +271,59 @@ fn the_compare_quoted_in_docs_ci_is_what_compare_prints() {
         );
     }
 }
+
+/// Each requirement is compared on its own: its rate of being met on each
+/// side (counted here from the `req_` columns) and its paired discordant
+/// counts, in `compare --json` and the text; `check --baseline` gates on it
+/// and names it; a side whose study lacks the requirement is refused.
+#[test]
+fn each_requirement_is_compared_and_gated_on_its_own() {
+    let dir = tempfile::tempdir().unwrap();
+    let named =
+        |g: &str| g.replacen("name = \"seed\"", "name = \"g\"", 1).replacen("name = \"unit-kp\"", "name = \"g\"", 1);
+    let req = "[[requirement]]\nname = \"hold\"\nformula = \"always[1.5, 2] abs(e) <= 0.3\"\nscale = 0.3\n";
+    let with_req = |name: &str, gains: &str| format!("{}\n{req}", soft_study(name, 5, &named(gains)));
+    study_file(dir.path(), "main.toml", &with_req("main", UNIT_KP_GAINS));
+    study_file(dir.path(), "branch.toml", &with_req("branch", SEED_GAINS));
+    study_file(dir.path(), "plain.toml", &soft_study("plain", 5, &named(SEED_GAINS)));
+    for s in ["main.toml", "branch.toml", "plain.toml"] {
+        let o = run_in(dir.path(), &["run", s, "--quiet", "--no-report"]);
+        assert!(o.status.success(), "{}", text(&o));
+    }
+    let met = |folder: &str| -> Vec<bool> {
+        let df = read_parquet(&dir.path().join(folder).join("runs.parquet")).unwrap();
+        df.column("req_hold").unwrap().f64().unwrap().iter().map(|v| v.is_some_and(|r| r >= 0.0)).collect()
+    };
+    let (base, cand) = (met("results/main"), met("results/branch"));
+    let j = json(dir.path(), &["compare", "results/main:g", "results/branch:g", "--json"]);
+    let r = &j["requirements"][0];
+    assert_eq!(r["requirement"], "hold", "{j}");
+    let count = |v: &[bool]| v.iter().filter(|&&m| m).count() as u64;
+    assert_eq!(r["base_passes"].as_u64(), Some(count(&base)), "{r}");
+    assert_eq!(r["candidate_passes"].as_u64(), Some(count(&cand)), "{r}");
+    let b = base.iter().zip(&cand).filter(|(b, c)| **b && !**c).count() as u64;
+    let c = base.iter().zip(&cand).filter(|(b, c)| !**b && **c).count() as u64;
+    assert_eq!((r["base_only_pass"].as_u64(), r["candidate_only_pass"].as_u64()), (Some(b), Some(c)), "{r}");
+    assert!(b > c, "the seed gains hold ±0.3 N less often on soft walls: {b} against {c}");
+    let p = r["p_value"].as_f64().unwrap();
+    assert!((p - binomial_two_sided(b, c)).abs() < 1e-12, "{p} against {}", binomial_two_sided(b, c));
+    let t = text(&run_in(dir.path(), &["compare", "results/main:g", "results/branch:g"]));
+    let row = t.lines().find(|l| l.starts_with("hold ")).unwrap_or_else(|| panic!("a row for hold:\n{t}"));
+    assert!(row.contains("McNemar") || t.contains("McNemar p"), "{t}");
+    // The gate: the branch meets `hold` less often, and says so by name.
+    let out = run_in(dir.path(), &["check", "--results", "results/branch", "--baseline", "results/main:g"]);
+    let t = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{t}");
+    assert!(t.contains("requirement hold: met ") && t.contains("WORSE"), "{t}");
+    assert!(
+        t.contains("met less often: hold") && t.contains("g meets requirement hold less often than baseline g"),
+        "{t}"
+    );
+    // main against itself: nothing met less often.
+    let same = run_in(dir.path(), &["check", "--results", "results/main", "--baseline", "results/main"]);
+    assert!(text(&same).contains("no requirement met less often"), "{}", text(&same));
+    // A side whose study lacks the requirement holds no robustness for it.
+    let o = run_in(dir.path(), &["compare", "results/plain:g", "results/main:g"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("results/plain:g: its study has no requirement `hold`"), "{}", text(&o));
+}
