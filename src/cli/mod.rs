@@ -577,7 +577,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
         }
         Command::Tune(a) => {
             let folder = a.output.options();
-            let opts = commands::TuneOptions { budget: a.budget, search_budget: a.search_budget, folder };
+            let progress = commands::ProgressHandle(std::sync::Arc::new(Reporter::new(folder.quiet)));
+            let opts = commands::TuneOptions { budget: a.budget, search_budget: a.search_budget, folder, progress };
             let r = commands::tune_study(&a.study, &opts)?;
             emit_summary(a.output.json, &r.json, &r.text)?;
             Ok(ExitStatus::Success)

@@ -193,22 +193,23 @@ fn claim_whole(dir: &Path, study: &Study, range: Range<u64>, force: bool) -> Res
 }
 
 /// What running the chunks gave.
-struct Ran {
+pub(super) struct Ran {
     /// Every chunk's record, in run order.
-    records: Vec<ChunkRecord>,
+    pub(super) records: Vec<ChunkRecord>,
     /// Runs of the range.
-    runs: u64,
+    pub(super) runs: u64,
     /// Of them, found done in chunks (a resume).
-    resumed: u64,
+    pub(super) resumed: u64,
     /// When the runs started.
-    started: SystemTime,
+    pub(super) started: SystemTime,
     /// Seconds they took.
-    elapsed: f64,
+    pub(super) elapsed: f64,
 }
 
 /// Runs the runs of `range` not already in trusted chunks, each chunk
-/// committed to disk as it finishes, with progress.
-fn run_chunks(
+/// committed to disk as it finishes, with progress (`run`, and `tune`'s
+/// validation).
+pub(super) fn run_chunks(
     rd: &ResultsDir,
     study: &Study,
     plan: &Plan,
@@ -252,22 +253,10 @@ fn stage_tables(
     shard: Option<Shard>,
 ) -> Result<(u64, u64)> {
     let table = shard.map_or(results::RUNS_TABLE.to_string(), |s| format!("runs-{}.parquet", s.suffix()));
-    let rd = ResultsDir::new(tx.dir());
     if shard.is_none() {
         tx.stage_bytes(results::STUDY_FILE, study.resolved_toml().as_bytes()).map_err(refusal)?;
     }
-    crate::output::map_large_allocations();
-    let sources: Vec<(u64, u64, PathBuf)> =
-        records.iter().map(|r| (r.first_run, r.runs, rd.chunk_path(&(r.first_run..r.first_run + r.runs)))).collect();
-    let (runs_tmp, counts) = tx.stage(&table, |p| -> Result<_> {
-        assemble_chunks(&sources, p, study, plan).with_context(|| {
-            format!(
-                "{}: assembling {table} from its chunks (they are kept: run the same command again to resume)",
-                rd.path().display()
-            )
-        })?;
-        Ok((p.to_path_buf(), crate::output::table_counts(p)?))
-    })?;
+    let (runs_tmp, counts) = stage_runs(tx, study, plan, records, &table)?;
     if shard.is_none() {
         let mut summary = summary_frame(&runs_tmp, study)?;
         tx.stage(results::SUMMARY_TABLE, |p| write_parquet_file(&mut summary, p))?;
@@ -277,6 +266,30 @@ fn stage_tables(
         }
     }
     Ok(counts)
+}
+
+/// Stages the runs table `table` assembled from the chunks of `records`;
+/// returns its staged path and its passes and divergences.
+pub(super) fn stage_runs(
+    tx: &mut Transaction,
+    study: &Study,
+    plan: &Plan,
+    records: &[ChunkRecord],
+    table: &str,
+) -> Result<(PathBuf, (u64, u64))> {
+    let rd = ResultsDir::new(tx.dir());
+    crate::output::map_large_allocations();
+    let sources: Vec<(u64, u64, PathBuf)> =
+        records.iter().map(|r| (r.first_run, r.runs, rd.chunk_path(&(r.first_run..r.first_run + r.runs)))).collect();
+    tx.stage(table, |p| -> Result<_> {
+        assemble_chunks(&sources, p, study, plan).with_context(|| {
+            format!(
+                "{}: assembling {table} from its chunks (they are kept: run the same command again to resume)",
+                rd.path().display()
+            )
+        })?;
+        Ok((p.to_path_buf(), crate::output::table_counts(p)?))
+    })
 }
 
 /// What a finished run prints: the gain sets' lines (whole study), then the

@@ -34,10 +34,10 @@ use crate::output::kind::{FolderKind, TUNE_CACHE, TUNED_STUDY as TUNED};
 use crate::output::manifest::Manifest;
 use crate::output::results::{self, ResultsDir, Transaction};
 use crate::output::search::SearchRecord;
-use crate::output::{runs_frame, summary_frame, table_counts, write_parquet_file};
+use crate::output::{summary_frame, write_parquet_file};
 use crate::search::tune::{Candidate, TuneSpace, best, training_sample, tune, tuned_name, validation_study};
 use crate::search::{Method, ObjectiveError, SearchBox, check_budget, search_gain, simulate_command, worst_of};
-use crate::study::{Plan, RunRow, Study, run_range};
+use crate::study::{Plan, Study};
 
 /// The table of every candidate.
 pub const TUNE_TABLE: &str = "tune.parquet";
@@ -57,6 +57,8 @@ pub struct TuneOptions {
     pub search_budget: Option<u64>,
     /// Output folder, threads, report, progress and --force.
     pub folder: super::FolderOptions,
+    /// Progress of the validation runs.
+    pub progress: super::ProgressHandle,
 }
 
 /// What `tune` produced.
@@ -166,7 +168,7 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
     let started = SystemTime::now();
     let clock = Instant::now();
     let trained = train(&mut tx, &study, &space, budget, threads, &opts.folder)?;
-    let validated = validate(&study, space.settings.start, &trained.tuned, threads)?;
+    let validated = validate(&mut tx, &study, space.settings.start, &trained.tuned, threads, opts)?;
     let attack = attack(&validated.study, &trained.tuned, search_budget, threads)?;
     let (text, json) = certificate(&study, &space, &trained, &validated, &attack);
 
@@ -178,11 +180,13 @@ pub fn tune_study(study_path: &Path, opts: &TuneOptions) -> Result<TuneSummary> 
         .threads(threads)
         .counts(passed, diverged);
     // The validation's own rate (the training and the search ran other runs).
-    manifest.runs_per_s = total as f64 / validated.secs.max(1e-9);
+    manifest.runs_per_s = validated.fresh as f64 / validated.secs.max(1e-9);
     let done = tx.commit(manifest).map_err(refusal)?;
-    // The cache is spent: the tool's own generation files go, then the folder if empty.
+    // The cache and the validation's chunks are spent: the tool's own
+    // generation files go, then the folder if empty.
     done.remove_cache(CACHE_DIR, is_generation);
     drop(done);
+    ResultsDir::new(&dir).remove_chunks(None);
     if let Some(r) = rdir {
         let index = crate::report::write_tune_report(&dir, &r)?;
         opts.folder.printer().line(format!("report: {}", index.display()));
@@ -305,38 +309,53 @@ fn train(
 struct Validated {
     /// The validation study: every gain set, the tuned one appended, on fresh points.
     study: Study,
-    /// Its runs.
-    rows: Vec<RunRow>,
+    /// Its runs table, staged (assembled from the chunks).
+    runs: PathBuf,
+    /// Its passes and divergences.
+    counts: (u64, u64),
     /// Start against tuned, paired point by point.
     paired: Comparison,
-    /// Seconds.
+    /// Runs this process ran (not found done in chunks).
+    fresh: u64,
+    /// Seconds they took.
     secs: f64,
 }
 
-/// Step 2: every gain set and the tuned one on fresh points; the start and
-/// the tuned set compared point by point as `compare` does (Wilson
-/// intervals, the exact McNemar test).
-fn validate(study: &Study, start: usize, tuned: &crate::control::Gains, threads: usize) -> Result<Validated> {
+/// Step 2: every gain set and the tuned one on fresh points, streamed to
+/// the folder's chunks as `run` does (memory does not grow with the points;
+/// a killed tune resumes its validation from them) and assembled into the
+/// staged runs table; the start and the tuned set compared point by point
+/// as `compare` does (Wilson intervals, the exact McNemar test).
+fn validate(
+    tx: &mut Transaction,
+    study: &Study,
+    start: usize,
+    tuned: &crate::control::Gains,
+    threads: usize,
+    opts: &TuneOptions,
+) -> Result<Validated> {
     let v = validation_study(study, tuned);
-    let clock = Instant::now();
-    let rows = run_range(&v, &Plan::new(&v), 0..v.total_runs(), threads, &crate::study::NoProgress)
-        .map_err(|e| anyhow::anyhow!(e))?;
-    let secs = clock.elapsed().as_secs_f64();
-    let g = v.gains.len() as u64;
-    let arm = |gi: u64| {
-        let of: Vec<&RunRow> = rows.iter().filter(|r| r.run % g == gi).collect();
-        Arm {
-            point: of.iter().map(|r| r.run / g).collect(),
-            pass: of.iter().map(|r| r.pass).collect(),
-            metrics: vec![],
-            requirements: vec![],
-        }
+    let plan = Plan::new(&v);
+    let rd = ResultsDir::new(tx.dir());
+    tx.own_temps_in(&rd.chunks());
+    let mut printer = opts.folder.printer();
+    let ran = super::run::run_chunks(&rd, &v, &plan, 0..v.total_runs(), threads, &opts.progress, &mut printer)?;
+    let (runs, counts) = super::run::stage_runs(tx, &v, &plan, &ran.records, results::RUNS_TABLE)?;
+    // Only the pass column is read back: run r is point r / g of gain set r % g.
+    let mut pass = Vec::with_capacity(v.total_runs() as usize);
+    crate::output::for_each_value(&runs, "pass", |_, x| pass.push(x == Some(1.0)))?;
+    let g = v.gains.len();
+    let arm = |gi: usize| Arm {
+        point: (0..v.points).collect(),
+        pass: pass.iter().skip(gi).step_by(g).copied().collect(),
+        metrics: vec![],
+        requirements: vec![],
     };
     let conf = v.tolerance.confidence;
     let settings = CompareSettings { alpha: 1.0 - conf, confidence: conf, resamples: 0, seed: 0 };
-    let paired = crate::analysis::compare::compare(&arm(start as u64), &arm(g - 1), true, &settings)
+    let paired = crate::analysis::compare::compare(&arm(start), &arm(g - 1), true, &settings)
         .map_err(|e| anyhow::anyhow!("{}: validation: {e}", study.source))?;
-    Ok(Validated { study: v, rows, paired, secs })
+    Ok(Validated { study: v, runs, counts, paired, fresh: ran.runs - ran.resumed, secs: ran.elapsed })
 }
 
 /// The attack's outcome: the worst point the search found for the tuned gains.
@@ -488,18 +507,13 @@ fn stage(
         study.source, t.tuned.name, vs.seed, vs.points
     );
     tx.stage_bytes(TUNED_STUDY, (head + &resolved).as_bytes()).map_err(refusal)?;
-    let mut runs = runs_frame(vs, &Plan::new(vs), &v.rows)?;
-    let (runs_tmp, counts) = tx.stage(results::RUNS_TABLE, |p| -> Result<_> {
-        write_parquet_file(&mut runs, p)?;
-        Ok((p.to_path_buf(), table_counts(p)?))
-    })?;
-    let mut summary = summary_frame(&runs_tmp, vs)?;
+    let mut summary = summary_frame(&v.runs, vs)?;
     tx.stage(results::SUMMARY_TABLE, |p| write_parquet_file(&mut summary, p))?;
-    super::analyze::stage_analyses(tx, &runs_tmp, vs)?;
+    super::analyze::stage_analyses(tx, &v.runs, vs)?;
     let mut table = candidates_frame(space, t.points as u64, &t.candidates)?;
     tx.stage(TUNE_TABLE, |p| write_parquet_file(&mut table, p))?;
     tx.stage_bytes(TUNE_SUMMARY, (serde_json::to_string_pretty(json)? + "\n").as_bytes()).map_err(refusal)?;
-    Ok(counts)
+    Ok(v.counts)
 }
 
 fn gains_json(g: &crate::control::Gains) -> Value {

@@ -292,3 +292,79 @@ fn the_validation_study_keeps_the_studys_group_by() {
     assert_eq!(summary.height(), 3 * 3, "{summary}");
     assert!(summary.column("wall_stiffness_bin_lo").is_ok(), "{summary}");
 }
+
+/// The validation streams its rows to chunks as `run` does: a tune killed
+/// after a validation chunk resumes from it (the training from its cache)
+/// to the same bytes, the validation's progress is in a log, and the spent
+/// chunks go at the commit.
+#[test]
+fn a_tune_killed_in_its_validation_resumes_from_its_chunks() {
+    use forcesweep::output::chunks::CHUNK_RUNS;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // Short runs; seed and the tuned set on 3/4 of a chunk's points each: two chunks.
+    let points = 3 * CHUNK_RUNS / 4;
+    let study = StudyText::new("v")
+        .seed(3)
+        .runs(64)
+        .sampler("lhs")
+        .scenario("duration", 0.3)
+        .scenario("joint_error_skip", 0.1)
+        .scenario("ss_window", 0.1)
+        .scenario("contact_threshold", 1.0)
+        .scenario("engage_samples", 2)
+        .vary_uniform("wall_stiffness", 6000.0, 60000.0)
+        .gains(SEED_GAINS)
+        .tolerance("ss_error_max_abs", 0.5)
+        .table(&format!(
+            "[tune]\nstart = \"seed\"\nbudget = 10\ntrain = 8\nvalidate = {points}\n\n[tune.gains]\nforce_kp = [0.0, 3.0]\n"
+        ))
+        .build();
+    study_file(d, "v.toml", &study);
+    let args = ["tune", "v.toml", "--no-report", "--search-budget", "10", "--out"];
+    let o = run_in(d, &[&args[..], &["whole"]].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    let total = 2 * points;
+    assert!(err.lines().any(|l| l.starts_with(&format!("v-tune: {total}/{total} runs (100 %)"))), "{err}");
+    assert!(!d.join("whole/chunks").exists(), "spent chunks are removed");
+    let mut resumed = false;
+    for _ in 0..3 {
+        let _ = std::fs::remove_dir_all(d.join("part"));
+        let mut child = bin()
+            .current_dir(d)
+            .args([&args[..], &["part", "--threads", "1"]].concat())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let start = Instant::now();
+        let record = || {
+            std::fs::read_dir(d.join("part/chunks"))
+                .is_ok_and(|es| es.flatten().any(|e| e.file_name().to_string_lossy().ends_with(".json")))
+        };
+        while !record() && child.try_wait().unwrap().is_none() && start.elapsed() < Duration::from_secs(300) {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+        if !d.join("part/manifest.json").exists() {
+            let o = run_in(d, &[&args[..], &["part"]].concat());
+            assert!(o.status.success(), "{}", text(&o));
+            let want = format!(
+                "resuming: {} of {} runs already done",
+                forcesweep::model::thousands(CHUNK_RUNS),
+                forcesweep::model::thousands(total)
+            );
+            assert!(text(&o).contains(&want), "{want}\n{}", text(&o));
+            resumed = true;
+            break;
+        }
+    }
+    assert!(resumed, "no kill landed in the validation");
+    for f in ["tune.parquet", "tune.json", "runs.parquet", "summary.parquet", "tuned.toml"] {
+        let (a, b) = (std::fs::read(d.join("whole").join(f)).unwrap(), std::fs::read(d.join("part").join(f)).unwrap());
+        assert!(a == b, "{f} differs after a resume");
+    }
+    assert!(!d.join("part/chunks").exists() && !d.join("part/tune-cache").exists());
+}
