@@ -23,7 +23,8 @@ pub fn rerun(dir: &Path, run: u64, trace: Option<&Path>, force: bool) -> Result<
     let stored = read_rows(dir, &study)?.swap_remove(run as usize);
     let plan = Plan::new(&study);
     let mut rows = Vec::new();
-    let (row, matches) = rerun_checked(&study, &plan, run, &stored.outcome, trace.is_some().then_some(&mut rows));
+    let again = rerun_checked(&study, &plan, run, &stored.outcome, trace.is_some().then_some(&mut rows));
+    let (row, matches) = (&again.row, &again.same);
     if let Some(path) = trace {
         write_trace(&rows, path)?;
     }
@@ -34,6 +35,10 @@ pub fn rerun(dir: &Path, run: u64, trace: Option<&Path>, force: bool) -> Result<
         let _ = writeln!(text, "{name:<22} {}", s.get(name).expect("known parameter"));
     }
     text.push_str(&metrics_table(&row.outcome));
+    // Each requirement's robustness, and the sample and window that decide it.
+    for (req, r) in study.tolerance.requirements.list().iter().zip(&again.robustness) {
+        let _ = writeln!(text, "{:<22} {} ({})", req.column(), r.rho, req.decided(r, s.duration));
+    }
     let _ = writeln!(text, "{:<22} {}", "pass", row.pass);
     let table = dir.join(results::RUNS_TABLE);
     let same = matches.is_ok() && stored.pass == row.pass;

@@ -24,6 +24,7 @@ use crate::analysis::GainSetVerdict;
 use crate::metrics::Metric;
 use crate::output::columns;
 use crate::output::results::{self, ResultsError};
+use crate::requirement::RequirementSet;
 use crate::sim::TraceRow;
 use crate::study::{Study, StudyError};
 
@@ -131,6 +132,49 @@ pub(crate) struct Shown {
     pub run: u64,
     pub value: f64,
     pub trace: Vec<TraceRow>,
+    /// The requirements marked on its force panel (see [`marks`]).
+    pub marks: Vec<Mark>,
+}
+
+/// A requirement's deciding sample marked on a trace: the time of the
+/// sample that decides its robustness and the window it was taken from.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct Mark {
+    /// The requirement's name.
+    pub name: String,
+    /// Its robustness, in its units.
+    pub rho: f64,
+    /// Its unit.
+    pub unit: &'static str,
+    /// The deciding sample's time (s).
+    pub at: f64,
+    /// The outermost operator's window holding it (s); `None`: decided at 0.
+    pub window: Option<(f64, f64)>,
+}
+
+/// What a shown run's trace marks: the requirements it breaks, most broken
+/// first (by `ρ / scale`), or, when it meets them all, its closest call; at
+/// most two. `robust` is the run's robustness (empty when it did not
+/// complete: nothing is marked), `t_end` its duration.
+pub(crate) fn marks(reqs: &RequirementSet, robust: &[crate::requirement::Robustness], t_end: f64) -> Vec<Mark> {
+    let mut order: Vec<(f64, usize)> =
+        reqs.list().iter().zip(robust).enumerate().map(|(k, (q, r))| (r.rho / q.scale, k)).collect();
+    order.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let broken = order.iter().take_while(|(n, _)| *n < 0.0).count();
+    order.truncate(broken.clamp(1, 2).min(order.len()));
+    order
+        .into_iter()
+        .map(|(_, k)| {
+            let (q, r) = (&reqs.list()[k], &robust[k]);
+            Mark {
+                name: q.name.clone(),
+                rho: r.rho,
+                unit: q.unit(),
+                at: r.at,
+                window: q.formula.deciding_window(r.at, t_end),
+            }
+        })
+        .collect()
 }
 
 fn register_font() {
@@ -521,9 +565,11 @@ fn gain_set_sections(doc: &mut Doc, m: &Model, tmp: &Path) -> Result<()> {
             let mut shown = Vec::new();
             for (label, i) in picks {
                 let run = runs.run[i];
-                let trace = m.resimulate(i)?;
+                let (trace, robust) = m.resimulate(i)?;
                 let value = runs.metric(Metric::SsErrorMaxAbs)[i].unwrap_or(f64::NAN);
-                shown.push(Shown { label, tag: format!("run {run}"), run, value, trace });
+                let t_end = plan.scenario(run / study.gains.len() as u64).duration;
+                let marks = marks(&study.tolerance.requirements, &robust, t_end);
+                shown.push(Shown { label, tag: format!("run {run}"), run, value, trace, marks });
             }
             let scen: Vec<_> = shown.iter().map(|sh| plan.scenario(sh.run / study.gains.len() as u64)).collect();
             let height = 130 + 340 * shown.len() as u32;
@@ -680,4 +726,32 @@ fn why_columns(summary: &DataFrame, study: &Study) -> Result<Vec<String>> {
             if d.is_empty() { "–".into() } else { d }
         })
         .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_trace_marks_the_broken_requirements_most_broken_first_or_the_closest_call() {
+        use crate::requirement::{Requirement, Robustness};
+        let reqs = RequirementSet::new(vec![
+            Requirement::new("hold", "always[1.5, 2] abs(e) <= 0.5", None).unwrap(),
+            Requirement::new("touch", "eventually[0, 1.2] f > 1", Some(1.0)).unwrap(),
+            Requirement::new("peak", "always f <= 80", None).unwrap(),
+        ]);
+        let r = |rho: f64, at: f64| Robustness { rho, at };
+        // hold broken by 0.1 / 0.5 = 0.2 of its scale, peak by 8 / 80 = 0.1, touch met.
+        let m = marks(&reqs, &[r(-0.1, 1.7), r(3.0, 0.6), r(-8.0, 0.9)], 2.0);
+        assert_eq!(m.iter().map(|m| m.name.as_str()).collect::<Vec<_>>(), ["hold", "peak"]);
+        assert_eq!((m[0].at, m[0].window, m[0].unit), (1.7, Some((1.5, 2.0)), "N"));
+        assert_eq!(m[1].window, Some((0.0, 2.0)));
+        // All met: the closest call by ρ / scale (touch 0.5, hold 0.8, peak 0.875).
+        let m = marks(&reqs, &[r(0.4, 1.5), r(0.5, 0.6), r(70.0, 0.9)], 2.0);
+        assert_eq!(m.iter().map(|m| m.name.as_str()).collect::<Vec<_>>(), ["touch"]);
+        assert_eq!(m[0].window, Some((0.0, 1.2)));
+        // A run that did not complete has no robustness: nothing is marked.
+        assert!(marks(&reqs, &[], 2.0).is_empty());
+        assert!(marks(&RequirementSet::default(), &[], 2.0).is_empty());
+    }
 }

@@ -53,13 +53,12 @@ impl Model {
     /// Re-simulates run `run` (row `i` of the runs table), with its trace,
     /// and checks it bit for bit against its row (see
     /// [`crate::study::rerun_checked`]).
-    pub fn resimulate(&self, i: usize) -> Result<Vec<crate::sim::TraceRow>> {
+    pub fn resimulate(&self, i: usize) -> Result<(Vec<crate::sim::TraceRow>, Vec<crate::requirement::Robustness>)> {
         let run = self.runs.run[i];
         let mut trace = Vec::new();
-        let (_, same) =
-            crate::study::rerun_checked(&self.study, &self.plan, run, &self.runs.outcome(i), Some(&mut trace));
-        same.map_err(|d| ReportError::mismatch(run, d))?;
-        Ok(trace)
+        let again = crate::study::rerun_checked(&self.study, &self.plan, run, &self.runs.outcome(i), Some(&mut trace));
+        again.same.map_err(|d| ReportError::mismatch(run, d))?;
+        Ok((trace, again.robustness))
     }
 }
 

@@ -11,7 +11,7 @@ use super::{Doc, ReportError, Result, Shown, figures, fmt_opt, register_font, sl
 use crate::output::results;
 use crate::output::search::{SEARCH_MANIFEST, SEARCH_TABLE, SearchRecord, read_search};
 use crate::search::{Method, SearchBox, simulate_command, violated, worst_of};
-use crate::sim::simulate_scenario_with;
+use crate::sim::simulate_scenario_robust;
 use crate::study::Study;
 use crate::study::sampling::{NOISE_STREAM, stream};
 
@@ -105,7 +105,7 @@ pub(super) fn section(
                 sc.set(&d.name, *p);
             }
             let mut trace = Vec::new();
-            let again = simulate_scenario_with(
+            let (again, robust) = simulate_scenario_robust(
                 &sc,
                 g,
                 stream(r.seed, NOISE_STREAM),
@@ -123,6 +123,7 @@ pub(super) fn section(
                 run: r.evaluation,
                 value: r.outcome.metrics.ss_error_max_abs.unwrap_or(f64::NAN),
                 trace,
+                marks: super::marks(&study.tolerance.requirements, &robust, sc.duration),
             });
             scen.push(sc);
         }

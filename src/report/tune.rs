@@ -10,7 +10,7 @@ use plotters::prelude::*;
 use super::{Doc, ReportError, Result, Shown, figures, io_at, register_font};
 use crate::output::read_parquet;
 use crate::output::results;
-use crate::sim::simulate_scenario;
+use crate::sim::simulate_scenario_robust;
 use crate::study::Study;
 use crate::study::sampling::{NOISE_STREAM, stream};
 
@@ -68,13 +68,15 @@ fn certificate(dir: &Path, out: &Path, doc: &mut Doc) -> Result<()> {
     }
     let seed = j["worst"]["seed"].as_u64().unwrap_or(0);
     let mut trace = Vec::new();
-    let o = simulate_scenario(&sc, &tuned, stream(seed, NOISE_STREAM), Some(&mut trace));
+    let reqs = &study.tolerance.requirements;
+    let (o, robust) = simulate_scenario_robust(&sc, &tuned, stream(seed, NOISE_STREAM), Some(&mut trace), reqs);
     let shown = vec![Shown {
         label: "worst point".to_string(),
         tag: format!("margin {}", crate::analysis::sig3(j["worst"]["margin"].as_f64().unwrap_or(f64::NAN))),
         run: 0,
         value: o.metrics.ss_error_max_abs.unwrap_or(f64::NAN),
         trace,
+        marks: super::marks(reqs, &robust, sc.duration),
     }];
     let title = format!("`{tuned_name}`: the worst point the search found in the study's box, re-simulated");
     let progress = both!(

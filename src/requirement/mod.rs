@@ -139,6 +139,20 @@ impl Requirement {
     pub fn unit(&self) -> &'static str {
         self.formula.first_signal().map_or("1", Signal::unit)
     }
+
+    /// Where `r` (this requirement's robustness in a run of `t_end` s) was
+    /// decided, for a person: `at t = 1.873 s of the window [1.5, 2] s`, or
+    /// `at t = 0 s` when an atom at time 0 decides.
+    pub fn decided(&self, r: &Robustness, t_end: f64) -> String {
+        let s = |x: f64| {
+            let t = format!("{x:.4}");
+            t.trim_end_matches('0').trim_end_matches('.').to_string()
+        };
+        match self.formula.deciding_window(r.at, t_end) {
+            Some((a, b)) => format!("at t = {} s of the window [{}, {}] s", s(r.at), s(a), s(b)),
+            None => format!("at t = {} s", s(r.at)),
+        }
+    }
 }
 
 /// A study's requirements, compiled once into one [`Program`] that the batch

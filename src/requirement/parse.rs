@@ -90,6 +90,28 @@ pub enum Formula {
     Rose(Box<Formula>),
 }
 
+impl Formula {
+    /// The window `[a, min(b, t_end)]` (s) of the outermost `always` or
+    /// `eventually` (found through `not`, `and`, `or` and `->`) that holds
+    /// `at`, the time of the sample deciding the robustness at 0: the window
+    /// that sample was taken from. `None` when an atom or `rose` at time 0
+    /// decides (no temporal operator holds `at`).
+    pub fn deciding_window(&self, at: f64, t_end: f64) -> Option<(f64, f64)> {
+        let eps = 1e-9 * t_end.max(1.0);
+        match self {
+            Formula::Atom(..) | Formula::Rose(_) => None,
+            Formula::Not(f) => f.deciding_window(at, t_end),
+            Formula::And(a, b) | Formula::Or(a, b) | Formula::Implies(a, b) => {
+                a.deciding_window(at, t_end).or_else(|| b.deciding_window(at, t_end))
+            }
+            Formula::Always(i, _) | Formula::Eventually(i, _) => {
+                let (a, b) = i.map_or((0.0, t_end), |i| (i.a, i.b.min(t_end)));
+                (at >= a - eps && at <= b + eps).then_some((a, b))
+            }
+        }
+    }
+}
+
 impl Expr {
     fn constants(&self, out: &mut Vec<f64>) {
         match self {
@@ -586,6 +608,23 @@ mod tests {
 
     fn sig(s: Signal) -> Box<Expr> {
         Box::new(Expr::Sig(s))
+    }
+
+    #[test]
+    fn the_deciding_window_is_the_outermost_operators_that_holds_the_sample() {
+        let w = |f: &str, at: f64| parse(f).unwrap().deciding_window(at, 3.0);
+        assert_eq!(w("always[1.5, 10] abs(e) < 0.5", 2.0), Some((1.5, 3.0)));
+        assert_eq!(w("always f <= 80", 0.7), Some((0.0, 3.0)));
+        assert_eq!(w("not eventually[0, 1.2] f > 1", 1.2), Some((0.0, 1.2)));
+        // Of two operators, the one whose window holds the sample.
+        let two = "eventually[0, 1] f > 1 and always[2, 2.5] f < 20";
+        assert_eq!(w(two, 2.25), Some((2.0, 2.5)));
+        assert_eq!(w(two, 0.5), Some((0.0, 1.0)));
+        // An atom at time 0 decides: no window.
+        assert_eq!(w("f > 1 and always[2, 2.5] f < 20", 0.0), None);
+        assert_eq!(w("rose(f > 1)", 0.0), None);
+        // A nested operator's window is relative: the outermost one is given.
+        assert_eq!(w("always[1, 2] eventually[0, 0.5] f > 1", 1.4), Some((1.0, 2.0)));
     }
 
     #[test]

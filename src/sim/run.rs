@@ -908,9 +908,21 @@ pub fn simulate_scenario_with(
     trace: Option<&mut Vec<TraceRow>>,
     requirements: &RequirementSet,
 ) -> RunOutcome {
+    simulate_scenario_robust(scenario, gains, rng, trace, requirements).0
+}
+
+/// [`simulate_scenario_with`], also giving each requirement's robustness
+/// with the time of its deciding sample (see [`simulate_robustness`]).
+pub fn simulate_scenario_robust(
+    scenario: &Scenario,
+    gains: &Gains,
+    rng: ChaCha8Rng,
+    trace: Option<&mut Vec<TraceRow>>,
+    requirements: &RequirementSet,
+) -> (RunOutcome, Vec<Robustness>) {
     match Reference::new(scenario) {
-        Ok(reference) => simulate_with(scenario, gains, &reference, rng, trace, requirements),
-        Err(e) => RunOutcome::failed(RunStatus::Infeasible(e)),
+        Ok(reference) => simulate_robustness(scenario, gains, &reference, rng, trace, requirements),
+        Err(e) => (RunOutcome::failed(RunStatus::Infeasible(e)), vec![]),
     }
 }
 

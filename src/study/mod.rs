@@ -24,8 +24,8 @@ pub mod tune;
 
 pub use config::{Dist, Sampler, SearchSettings, SensitivitySettings, Study, StudyError, Tolerance};
 pub use runner::{
-    Job, NoProgress, Progress, RowSink, RunRow, SinkError, ThreadsError, Violation, chunk_ranges, rerun_checked,
-    run_into, run_one, run_range, simulate_jobs,
+    Job, NoProgress, Progress, Rerun, RowSink, RunRow, SinkError, ThreadsError, Violation, chunk_ranges, rerun_checked,
+    run_into, run_one, run_one_robust, run_range, simulate_jobs,
 };
 pub use sampling::{Plan, SaltelliRole};
 pub use shard::{SCHEDULER_VARS, Shard, ShardError, ShardWhy};

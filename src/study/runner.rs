@@ -15,8 +15,10 @@ use super::config::Study;
 use super::sampling::{NOISE_STREAM, Plan, stream};
 pub use super::tolerance::Violation;
 use crate::model::Scenario;
-use crate::requirement::RequirementSet;
-use crate::sim::{BATCH, Reference, RunInput, RunOutcome, RunStatus, TraceRow, simulate_batch_with, simulate_with};
+use crate::requirement::{RequirementSet, Robustness};
+use crate::sim::{
+    BATCH, Reference, RunInput, RunOutcome, RunStatus, TraceRow, simulate_batch_with, simulate_robustness,
+};
 
 /// One row of the runs table (the varied parameters are recomputed from the
 /// plan when the table is written, so rows stay small).
@@ -266,13 +268,24 @@ pub fn run_into(
 /// Re-simulates run `run` alone on the scalar path, optionally recording its
 /// trace; gives the same row as [`run_range`].
 pub fn run_one(study: &Study, plan: &Plan, run: u64, trace: Option<&mut Vec<TraceRow>>) -> RunRow {
+    run_one_robust(study, plan, run, trace).0
+}
+
+/// [`run_one`], also giving each requirement's robustness with the grid time
+/// of the sample that decides it (empty when the run did not complete).
+pub fn run_one_robust(
+    study: &Study,
+    plan: &Plan,
+    run: u64,
+    trace: Option<&mut Vec<TraceRow>>,
+) -> (RunRow, Vec<Robustness>) {
     let g = study.gains.len() as u64;
     let point = run / g;
     let scenario = plan.scenario(point);
     let seed = plan.seed(point);
     let gains = &study.gains[(run % g) as usize];
-    let outcome = match Reference::new(&scenario) {
-        Ok(reference) => simulate_with(
+    let (outcome, robust) = match Reference::new(&scenario) {
+        Ok(reference) => simulate_robustness(
             &scenario,
             gains,
             &reference,
@@ -280,26 +293,35 @@ pub fn run_one(study: &Study, plan: &Plan, run: u64, trace: Option<&mut Vec<Trac
             trace,
             &study.tolerance.requirements,
         ),
-        Err(e) => RunOutcome::failed(RunStatus::Infeasible(e)),
+        Err(e) => (RunOutcome::failed(RunStatus::Infeasible(e)), vec![]),
     };
     let pass = study.tolerance.passes(&outcome);
-    RunRow { run, seed, gain: (run % g) as usize, outcome, pass }
+    (RunRow { run, seed, gain: (run % g) as usize, outcome, pass }, robust)
 }
 
-/// Re-simulates run `run` alone ([`run_one`], its trace into `trace` if
-/// given) and checks it bit for bit against `stored`, the outcome its row
-/// holds: the one check `rerun` and the report's traces make. Gives the
-/// re-simulated row and the first difference, if any.
+/// A run re-simulated alone and checked against its stored row.
+pub struct Rerun {
+    /// The re-simulated row.
+    pub row: RunRow,
+    /// Each requirement's robustness and deciding time (see [`run_one_robust`]).
+    pub robustness: Vec<Robustness>,
+    /// The first difference from the stored outcome, if any.
+    pub same: Result<(), crate::sim::Difference>,
+}
+
+/// Re-simulates run `run` alone ([`run_one_robust`], its trace into `trace`
+/// if given) and checks it bit for bit against `stored`, the outcome its row
+/// holds: the one check `rerun` and the report's traces make.
 pub fn rerun_checked(
     study: &Study,
     plan: &Plan,
     run: u64,
     stored: &RunOutcome,
     trace: Option<&mut Vec<TraceRow>>,
-) -> (RunRow, Result<(), crate::sim::Difference>) {
-    let row = run_one(study, plan, run, trace);
+) -> Rerun {
+    let (row, robustness) = run_one_robust(study, plan, run, trace);
     let same = row.outcome.rerun_matches(stored);
-    (row, same)
+    Rerun { row, robustness, same }
 }
 
 /// The worker threads of a batch of jobs could not be started.

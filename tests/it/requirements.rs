@@ -324,8 +324,20 @@ fn a_study_with_requirements_writes_them_in_every_table() {
     assert_eq!(min, want, "the seed gains' least robustness");
     // The folder's resolved study reads back to the same study (its hash
     // checks out), and a re-simulated row reproduces its robustness.
-    for run in ["0", "3", "7"] {
-        let rerun = run_in(dir.path(), &["rerun", "out", "--run", run]);
+    // `rerun` prints each ρ as the table holds it, with its deciding sample
+    // and the window it came from.
+    for run in [0usize, 3, 7] {
+        let rerun = run_in(dir.path(), &["rerun", "out", "--run", &run.to_string()]);
         assert!(rerun.status.success(), "{}", text(&rerun));
+        let out = text(&rerun);
+        for (name, col, window) in [("req_touch", &touch, "[0, 1.2]"), ("req_hold", &hold, "[1.5, 2]")] {
+            let line = out.lines().find(|l| l.starts_with(name)).unwrap_or_else(|| panic!("{name} in\n{out}"));
+            let rho: f64 = line[name.len()..].split_whitespace().next().unwrap().parse().unwrap();
+            match col.get(run) {
+                Some(want) => assert_eq!(rho.to_bits(), want.to_bits(), "{line}"),
+                None => continue,
+            }
+            assert!(line.contains(&format!("of the window {window} s)")), "{line}");
+        }
     }
 }

@@ -2,6 +2,7 @@
 
 use super::*;
 use crate::sim::TraceRow;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 /// At most about `n` points of a time series that keep its shape: per run
 /// of consecutive points, the first, the lowest, the highest and the last
@@ -84,7 +85,7 @@ pub fn traces<DB: DrawingBackend>(
             Some(b) => (b, format!("tolerance ±{b} N")),
             None => (s.settle_band_pct / 100.0 * fd, format!("settling band ±{} %", s.settle_band_pct)),
         };
-        force_panel(&left, &sh.trace, s, &band)?;
+        force_panel(&left, &sh.trace, s, &band, &sh.marks)?;
         contact_panel(&zoom, &sh.trace, fd, band.0)?;
         joint_panels(&mid, &last, &sh.trace)?;
     }
@@ -109,8 +110,14 @@ fn heading<DB: DrawingBackend>(
             s.get(p).map(|v| format!("{p} = {}{unit}", sig5(v)))
         })
         .collect();
+    // Each marked requirement: its robustness and where it was decided.
+    let marks: String = sh
+        .marks
+        .iter()
+        .map(|m| format!("; {} ρ = {} {} at t = {:.3} s", m.name, crate::analysis::sig3(m.rho), m.unit, m.at))
+        .collect();
     let heading = format!(
-        "{}: {} (steady-state |error| max {:.3} N){}{}",
+        "{}: {} (steady-state |error| max {:.3} N{marks}){}{}",
         sh.label,
         sh.tag,
         sh.value,
@@ -136,19 +143,26 @@ fn heading<DB: DrawingBackend>(
     Ok(rest)
 }
 
+/// The violet of a requirement's deciding sample and its window.
+const MARK: RGBColor = RGBColor(130, 50, 190);
+
 /// The normal force over the run: true and measured, the desired force and
-/// the `band` (half-width, label) around it, the steady-state window shaded.
+/// the `band` (half-width, label) around it, the steady-state window shaded,
+/// and each marked requirement's window (a violet bracket named by the
+/// requirement) and deciding sample (a violet line and a dot on the force).
 fn force_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     tr: &[TraceRow],
     s: &Scenario,
     band: &(f64, String),
+    marks: &[crate::report::Mark],
 ) -> Drawn {
     let (band, band_label) = (band.0, band.1.clone());
     let t_end = tr.last().map_or(1.0, |r| r.t).max(1e-9);
     let fd = s.desired_force;
     let peak = tr.iter().map(|r| r.f_n).fold(0.0, f64::max);
-    let ytop = (peak.max(fd + band) * 1.15).max(1.0);
+    // Headroom above the force for each marked requirement's bracket.
+    let ytop = (peak.max(fd + band) * (1.15 + 0.08 * marks.len() as f64)).max(1.0);
     let x = axis(0.0, t_end, "time (s)");
     let mut chart = frame(area, "normal force", true, true, x, axis(0.0, ytop, "normal force (N)"))?;
     // The steady-state window the errors are measured over, shaded.
@@ -187,6 +201,41 @@ fn force_panel<DB: DrawingBackend>(
         .map_err(e)?
         .label(band_label)
         .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], red.stroke_width(1)));
+    // Each marked requirement over the curves: its window as a bracket
+    // across the top, named at its left end, and its deciding sample as a
+    // line through the panel with a dot on the force.
+    for (k, m) in marks.iter().enumerate() {
+        let y = ytop * (0.965 - 0.07 * k as f64);
+        // Decided at time 0 by an atom: no window, the name at the sample.
+        let (a, b) = m.window.unwrap_or((m.at, m.at));
+        let (a, b) = (a.clamp(0.0, t_end), b.clamp(0.0, t_end));
+        if m.window.is_some() {
+            let tick = 0.025 * ytop;
+            let bracket = chart
+                .draw_series(LineSeries::new([(a, y - tick), (a, y), (b, y), (b, y - tick)], MARK.stroke_width(3)))
+                .map_err(e)?;
+            if k == 0 {
+                bracket
+                    .label("requirement's window")
+                    .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], MARK.stroke_width(3)));
+            }
+        }
+        let at = m.at.clamp(0.0, t_end);
+        chart.draw_series(LineSeries::new([(at, 0.0), (at, ytop)], MARK.mix(0.6).stroke_width(1))).map_err(e)?;
+        let f_at = tr.iter().min_by(|p, q| (p.t - at).abs().total_cmp(&(q.t - at).abs())).map_or(0.0, |r| r.f_n);
+        let dot = chart.draw_series(std::iter::once(Circle::new((at, f_at), 5, MARK.filled()))).map_err(e)?;
+        if k == 0 {
+            dot.label("deciding sample").legend(|(x, y)| Circle::new((x + 10, y), 4, MARK.filled()));
+        }
+        let right = a > 0.7 * t_end;
+        let (x, pos) = if right {
+            (b - 0.01 * t_end, Pos::new(HPos::Right, VPos::Bottom))
+        } else {
+            (a + 0.01 * t_end, Pos::new(HPos::Left, VPos::Bottom))
+        };
+        let font = (FONT, 13).into_font().color(&MARK).pos(pos);
+        chart.draw_series(std::iter::once(Text::new(m.name.clone(), (x, y + 0.005 * ytop), font))).map_err(e)?;
+    }
     // Below the force (which sits at F_d and above), where it covers no curve.
     legend(&mut chart, SeriesLabelPosition::LowerMiddle, 13)?;
     Ok(())
