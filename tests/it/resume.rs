@@ -255,3 +255,60 @@ fn a_full_disk_names_the_folder_and_keeps_the_chunks_for_a_resume() {
     assert!(o.status.success(), "{}", text(&o));
     same_tables(&dir.path().join("whole"), &out);
 }
+
+/// A study with requirements (their `req_` columns travel in the chunks and
+/// the merged shards): killed between chunks and while assembling, the same
+/// command resumes to the tables of an uninterrupted run; four shards run
+/// at once into one folder merge to the same tables.
+#[test]
+fn a_requirement_study_resumes_after_sigkill_and_its_concurrent_shards_merge_to_the_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    // The runs end before the wall: `quiet` reads the sensor's noise, met in
+    // about half the runs.
+    let reqs = "\n[[requirement]]\nname = \"touch\"\nformula = \"eventually[0, 0.2] f > 1\"\n\n\
+                [[requirement]]\nname = \"quiet\"\nformula = \"always[0.1, 0.3] abs(fhat) <= 0.15\"\n";
+    study_file(dir.path(), "s.toml", &(short_study("reqs", 3 * CHUNK_RUNS / 4 + 11) + reqs));
+    let o = run_in(dir.path(), &["run", "s.toml", "--out", "whole", "--no-report", "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let runs = forcesweep::output::read_parquet(&dir.path().join("whole/runs.parquet")).unwrap();
+    let quiet = runs.column("req_quiet").unwrap().f64().unwrap().clone();
+    assert!(quiet.iter().any(|r| r.is_some_and(|r| r < 0.0)) && quiet.iter().any(|r| r.is_some_and(|r| r >= 0.0)));
+    type Stage = (&'static str, fn(&Path) -> bool);
+    let stages: [Stage; 2] = [("between chunks", |o| !chunk_records(o).is_empty()), ("while assembling", assembling)];
+    for (i, (stage, when)) in stages.iter().enumerate() {
+        let out = format!("k{i}");
+        let o_path = dir.path().join(&out);
+        let mut child = spawn(dir.path(), &["run", "s.toml", "--out", &out, "--no-report", "--threads", "1"]);
+        let t = Instant::now();
+        while t.elapsed() < Duration::from_secs(300) && child.try_wait().unwrap().is_none() {
+            if when(&o_path) {
+                let _ = child.kill();
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+        let chunks_before = chunk_records(&o_path).len();
+        let o = run_in(dir.path(), &["run", "s.toml", "--out", &out, "--no-report"]);
+        assert!(o.status.success(), "{stage}: {}", text(&o));
+        if chunks_before > 0 {
+            assert!(text(&o).contains("resuming: "), "{stage}: {}", text(&o));
+        }
+        same_tables(&dir.path().join("whole"), &o_path);
+    }
+    // Four shards at once into one folder, then merged.
+    let children: Vec<Child> = (0..4)
+        .map(|i| {
+            let shard = format!("{i}/4");
+            spawn(dir.path(), &["run", "s.toml", "--out", "shared", "--shard", &shard, "--threads", "1", "--quiet"])
+        })
+        .collect();
+    for c in children {
+        let out = c.wait_with_output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    let m = run_in(dir.path(), &["merge", "shared", "--no-report"]);
+    assert!(m.status.success(), "{}", text(&m));
+    same_tables(&dir.path().join("whole"), &dir.path().join("shared"));
+}
