@@ -203,6 +203,65 @@ pub fn atom_value<T: Real>(ops: &[Op], sig: &[T; N_SIGNALS], stack: &mut [T]) ->
     stack[0]
 }
 
+/// The values of an atom's stack code at `m` consecutive grid points at
+/// once, in lanes: the same operations in the same order as [`atom_value`]
+/// at each point, one pass over the points per instruction (the dispatch
+/// is paid once per tile, not per point). `tile` holds the signals the
+/// program reads, signal `i` at `tile[slot[i] * width ..]` (`m × LANES`
+/// values, point-major); `stack` is at least `depth × width` values; the
+/// result goes to `out` (`m × LANES` values).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub fn atom_tile<T: Real>(
+    ops: &[Op],
+    tile: &[f64],
+    slot: &[usize; N_SIGNALS],
+    width: usize,
+    m: usize,
+    stack: &mut [f64],
+    out: &mut [f64],
+) {
+    let len = m * T::LANES;
+    let mut sp = 0usize;
+    for op in ops {
+        match *op {
+            Op::Sig(i) => {
+                let from = slot[i] * width;
+                stack[sp * width..sp * width + len].copy_from_slice(&tile[from..from + len]);
+                sp += 1;
+            }
+            Op::Num(x) => {
+                stack[sp * width..sp * width + len].fill(x);
+                sp += 1;
+            }
+            Op::Neg | Op::Abs => {
+                let a = &mut stack[(sp - 1) * width..(sp - 1) * width + len];
+                for k in 0..m {
+                    let x = ld::<T>(a, k);
+                    let r = if matches!(op, Op::Neg) { -x } else { abs(x) };
+                    r.write_lanes(&mut a[k * T::LANES..]);
+                }
+            }
+            Op::Add | Op::Sub | Op::Mul | Op::Div => {
+                sp -= 1;
+                let (lower, upper) = stack.split_at_mut(sp * width);
+                let (a, b) = (&mut lower[(sp - 1) * width..(sp - 1) * width + len], &upper[..len]);
+                for k in 0..m {
+                    let (x, y) = (ld::<T>(a, k), ld::<T>(b, k));
+                    let r = match *op {
+                        Op::Add => x + y,
+                        Op::Sub => x - y,
+                        Op::Mul => x * y,
+                        _ => x / y,
+                    };
+                    r.write_lanes(&mut a[k * T::LANES..]);
+                }
+            }
+        }
+    }
+    out[..len].copy_from_slice(&stack[..len]);
+}
+
 impl Program {
     /// Compiles `formulas` (one root each, in order).
     pub fn compile<'a>(formulas: impl IntoIterator<Item = &'a Formula>) -> Program {
