@@ -322,3 +322,188 @@ pub(crate) fn figure<DB: DrawingBackend>(
     legend(&mut c, SeriesLabelPosition::LowerRight, 13)?;
     Ok(())
 }
+
+/// The pass rate of every gain set against one varied factor.
+pub(crate) struct FactorRates {
+    /// The factor and its unit.
+    pub name: String,
+    pub unit: &'static str,
+    /// Bin edges (continuous factor) or `None` with `centres` the values
+    /// it takes (a factor given as at most [`MAX_LEVELS`] `values`).
+    pub edges: Option<Vec<f64>>,
+    /// Where each bin's rate is drawn: its centre, or the value.
+    pub centres: Vec<f64>,
+    /// Per gain set in study order, per bin: passes and runs.
+    pub counts: Vec<(String, Vec<(u64, u64)>)>,
+}
+
+/// A factor given as at most this many `values` is drawn at each value.
+const MAX_LEVELS: usize = 12;
+
+/// Bins of a continuous factor.
+const FACTOR_BINS: u32 = 8;
+
+/// Each varied factor's pass rates (study order), binned over its values
+/// (or at each of its values when the study gives it as a few `values`).
+pub(crate) fn factor_rates(study: &Study, runs: &Runs) -> Vec<FactorRates> {
+    let names: Vec<&str> = study.gains.iter().map(|g| g.name.as_str()).collect();
+    let idx: Vec<Vec<usize>> = names.iter().map(|n| runs.of(n)).collect();
+    study
+        .vary
+        .iter()
+        .zip(&runs.varied)
+        .map(|((name, dist), values)| {
+            let mut levels: Vec<f64> = values.clone();
+            levels.sort_by(f64::total_cmp);
+            levels.dedup();
+            let discrete = matches!(dist, crate::study::Dist::Values(v) if v.len() <= MAX_LEVELS);
+            let (edges, centres) = if discrete {
+                (None, levels)
+            } else {
+                let edges = crate::analysis::bins::data_edges(values.iter().copied(), FACTOR_BINS);
+                let centres = edges.windows(2).map(|w| 0.5 * (w[0] + w[1])).collect();
+                (Some(edges), centres)
+            };
+            let bin = |v: f64| match &edges {
+                Some(e) => crate::analysis::bins::bin_of(e, v),
+                None => centres.partition_point(|c| *c < v),
+            };
+            let counts = names
+                .iter()
+                .zip(&idx)
+                .map(|(n, idx)| {
+                    let mut c = vec![(0u64, 0u64); centres.len()];
+                    for &i in idx {
+                        let b = &mut c[bin(values[i])];
+                        b.0 += u64::from(runs.pass[i]);
+                        b.1 += 1;
+                    }
+                    (n.to_string(), c)
+                })
+                .collect();
+            let unit = crate::model::PARAMS.iter().find(|q| q.name == name).map_or("", |q| q.unit);
+            FactorRates { name: name.clone(), unit, edges, centres, counts }
+        })
+        .collect()
+}
+
+/// Small multiples: the pass rate of every gain set against each varied
+/// factor, with its Wilson interval per bin, three panels a row.
+pub(crate) fn factors_figure<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    factors: &[FactorRates],
+    confidence: f64,
+) -> Result<(), super::figures::DrawError> {
+    root.fill(&WHITE).map_err(e)?;
+    let title = format!("pass rate against each varied factor ({:.0} % Wilson intervals)", confidence * 100.0);
+    let area = root.titled(&title, (FONT, 26)).map_err(e)?;
+    // One key for every panel, in a strip under the title: no panel's data
+    // is hidden under a legend.
+    let (key, area) = area.split_vertically(28);
+    let mut x = 20;
+    for (i, (name, _)) in factors.first().map_or(&[][..], |f| &f.counts[..]).iter().enumerate() {
+        let col = colour(i);
+        key.draw(&PathElement::new([(x, 12), (x + 28, 12)], col.stroke_width(3))).map_err(e)?;
+        key.draw(&Circle::new((x + 14, 12), 4, col.filled())).map_err(e)?;
+        key.draw(&Text::new(name.clone(), (x + 36, 4), (FONT, 16).into_font())).map_err(e)?;
+        x += 60 + 9 * name.chars().count() as i32;
+    }
+    let cols = factors.len().clamp(1, 3);
+    let panels = area.split_evenly((factors.len().div_ceil(cols), cols));
+    for (f, panel) in factors.iter().zip(&panels) {
+        let unit = if f.unit.is_empty() || f.unit == "1" { String::new() } else { format!(" ({})", f.unit) };
+        let (lo, hi) = match &f.edges {
+            Some(e) => (e[0], e[e.len() - 1]),
+            None => span(f.centres.iter().copied(), None),
+        };
+        // A factor drawn at its values gets half a step of room each side.
+        let pad = match (&f.edges, f.centres.len()) {
+            (None, n) if n > 1 => 0.5 * (hi - lo) / (n - 1) as f64,
+            _ => 0.0,
+        };
+        let what = if f.edges.is_some() { "bins of equal width" } else { "at each value" };
+        let mut c = frame(
+            panel,
+            &format!("{}, {what}", f.name),
+            true,
+            true,
+            axis(lo - pad, hi + pad, &format!("{}{unit}", f.name)),
+            axis(0.0, 1.02, "pass rate"),
+        )?;
+        // Gain sets side by side within a bin, so intervals do not overlap.
+        let step = match &f.edges {
+            Some(e) => (e[1] - e[0]) * 0.6,
+            None if f.centres.len() > 1 => (hi - lo) / (f.centres.len() - 1) as f64 * 0.6,
+            None => 0.6,
+        };
+        let g = f.counts.len();
+        for (i, (_, counts)) in f.counts.iter().enumerate() {
+            let col = colour(i);
+            let dx = if g > 1 { step * (i as f64 / (g - 1) as f64 - 0.5) } else { 0.0 };
+            let pts: Vec<(f64, f64, (f64, f64))> = counts
+                .iter()
+                .zip(&f.centres)
+                .filter(|((_, n), _)| *n > 0)
+                .map(|(&(p, n), &x)| (x + dx, p as f64 / n as f64, wilson(p, n, confidence)))
+                .collect();
+            c.draw_series(LineSeries::new(pts.iter().map(|p| (p.0, p.1)), col.stroke_width(2))).map_err(e)?;
+            c.draw_series(pts.iter().map(|p| PathElement::new([(p.0, p.2.0), (p.0, p.2.1)], col.stroke_width(1))))
+                .map_err(e)?;
+            c.draw_series(pts.iter().map(|p| Circle::new((p.0, p.1), 3, col.filled()))).map_err(e)?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A study of two gain sets over a continuous and a discrete factor, its
+    /// runs built by hand: the counts per bin are the runs counted here.
+    #[test]
+    fn factor_rates_count_every_run_once_in_its_bin_or_at_its_value() {
+        let text = "[study]\nname = \"f\"\nruns = 40\n[vary.wall_stiffness]\nuniform = [6000.0, 60000.0]\n\
+                    [vary.sensor_delay]\nvalues = [0, 2, 5]\n[[gains]]\nname = \"a\"\nposition_omega_n = 50.0\n\
+                    position_zeta = 1.0\nforce_kp = 1.0\nforce_ki = 5.0\nforce_kd = 200.0\n[[gains]]\nname = \"b\"\n\
+                    position_omega_n = 50.0\nposition_zeta = 1.0\nforce_kp = 0.5\nforce_ki = 0.5\nforce_kd = 50.0\n";
+        let study = Study::parse(text, "f.toml").unwrap();
+        let n = 80;
+        let k: Vec<f64> = (0..n).map(|i| 6000.0 + 54000.0 * ((i / 2) as f64 / 39.0)).collect();
+        let d: Vec<f64> = (0..n).map(|i| [0.0, 2.0, 5.0][(i / 2) % 3]).collect();
+        // `a` passes on stiff walls, `b` only at delay 0.
+        let pass: Vec<bool> = (0..n).map(|i| if i % 2 == 0 { k[i] > 33000.0 } else { d[i] == 0.0 }).collect();
+        let runs = Runs {
+            run: (0..n as u64).collect(),
+            gain_set: (0..n).map(|i| ["a", "b"][i % 2].to_string()).collect(),
+            stiffness: k.clone(),
+            noise: vec![0.0; n],
+            noise_label: "",
+            metrics: vec![vec![None; n]; Metric::ALL.len()],
+            pass: pass.clone(),
+            diverged: vec![false; n],
+            requirements: vec![],
+            varied: vec![k.clone(), d.clone()],
+        };
+        let f = factor_rates(&study, &runs);
+        assert_eq!(f.len(), 2);
+        assert_eq!((f[0].name.as_str(), f[0].unit), ("wall_stiffness", "N/m"));
+        let edges = f[0].edges.as_ref().expect("a continuous factor is binned");
+        assert_eq!((edges.len(), edges[0], edges[8]), (9, 6000.0, 60000.0));
+        for (g, (name, counts)) in f[0].counts.iter().enumerate() {
+            assert_eq!(name, ["a", "b"][g]);
+            for (b, &(p, m)) in counts.iter().enumerate() {
+                let inside = |i: usize| i % 2 == g && crate::analysis::bins::bin_of(edges, k[i]) == b;
+                assert_eq!(m, (0..n).filter(|&i| inside(i)).count() as u64);
+                assert_eq!(p, (0..n).filter(|&i| inside(i) && pass[i]).count() as u64);
+            }
+            assert_eq!(counts.iter().map(|c| c.1).sum::<u64>(), 40);
+        }
+        // The discrete factor: at each of its values.
+        assert!(f[1].edges.is_none());
+        assert_eq!(f[1].centres, vec![0.0, 2.0, 5.0]);
+        let b = &f[1].counts[1].1;
+        assert_eq!(b.iter().map(|c| c.1).sum::<u64>(), 40);
+        assert_eq!((b[0].0, b[1].0, b[2].0), (b[0].1, 0, 0), "b passes exactly at delay 0");
+    }
+}

@@ -352,6 +352,15 @@ fn study_page(m: &Model, tmp: &Path) -> Result<Doc> {
     if let Some((_, Some(file))) = verdicts {
         doc.figure(file, "gain sets compared");
     }
+    // Where each gain set passes: its pass rate against every varied factor.
+    let factors = comparison::factor_rates(study, runs);
+    if !factors.is_empty() && !runs.run.is_empty() {
+        let rows = factors.len().div_ceil(3) as u32;
+        let size = (1800, 100 + 400 * rows);
+        let conf = study.tolerance.confidence;
+        let file = both!(tmp, "pass-rates", size, comparison::factors_figure, &factors, conf);
+        doc.figure(file, "pass rate against each varied factor");
+    }
 
     // Where it breaks and why, right after the verdicts.
     analyses::section(m, tmp, &mut doc)?;

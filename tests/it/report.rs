@@ -155,6 +155,12 @@ fn the_report_opens_with_the_gain_sets_compared_at_three_significant_figures() {
     assert!(opening.find("comparison.png").is_some(), "{opening}");
     assert_eq!(png_size(&rdir.join("comparison.png")), (1800, 620));
     assert!(std::fs::read_to_string(rdir.join("comparison.svg")).unwrap().contains("<svg"));
+    // Then the pass rate against each varied factor, one panel each, three a row.
+    assert!(opening.find("pass-rates.png") > opening.find("comparison.png"), "{opening}");
+    let factors = std::fs::read_to_string(rdir.join("pass-rates.svg")).unwrap();
+    for v in ["wall_stiffness, bins of equal width", "stiffness_noise_std, bins of equal width"] {
+        assert!(factors.contains(v), "{v}");
+    }
     // Every number in the summary and quantile tables has at most three significant figures.
     let tables = &html[summary..summary + html[summary..].find(">Gain set <code>").unwrap()];
     let mut seen = 0;
