@@ -71,6 +71,35 @@ fn a_chunked_table_is_byte_identical_to_one_frame_written_at_once() {
     assert!(!dir.path().join("out/chunks").exists(), "spent chunks are removed");
 }
 
+/// Runs `s.toml` in `dir` into `out` on one thread, kills it when `when`
+/// holds for the folder, runs the same command again (which must resume
+/// from any chunk left) and compares its tables with `whole`'s; whether the
+/// kill landed while the run was still going.
+fn kill_then_resume(dir: &Path, out: &str, stage: &str, when: fn(&Path) -> bool) -> bool {
+    let o_path = dir.join(out);
+    let mut child = spawn(dir, &["run", "s.toml", "--out", out, "--no-report", "--threads", "1"]);
+    let t = Instant::now();
+    let mut hit = false;
+    while t.elapsed() < Duration::from_secs(300) && child.try_wait().unwrap().is_none() {
+        if when(&o_path) {
+            hit = child.try_wait().unwrap().is_none();
+            let _ = child.kill();
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    let chunks_before = chunk_records(&o_path).len();
+    let o = run_in(dir, &["run", "s.toml", "--out", out, "--no-report"]);
+    assert!(o.status.success(), "{stage}: {}", text(&o));
+    if chunks_before > 0 {
+        assert!(text(&o).contains("resuming: "), "{stage}: {}", text(&o));
+    }
+    same_tables(&dir.join("whole"), &o_path);
+    hit
+}
+
 /// Kills the run at a moment `when` picks (polled on the folder), resumes it
 /// with the same command, and compares the tables with an uninterrupted run.
 #[test]
@@ -89,31 +118,7 @@ fn sigkill_at_any_stage_then_the_same_command_resumes_to_identical_tables() {
     let mut killed = 0;
     for (i, (stage, when)) in stages.iter().enumerate() {
         let out = format!("k{i}");
-        let o_path = dir.path().join(&out);
-        let mut child = spawn(dir.path(), &["run", "s.toml", "--out", &out, "--no-report", "--threads", "1"]);
-        let t = Instant::now();
-        let mut hit = false;
-        while t.elapsed() < Duration::from_secs(300) {
-            if when(&o_path) {
-                hit = child.try_wait().unwrap().is_none();
-                let _ = child.kill();
-                break;
-            }
-            if child.try_wait().unwrap().is_some() {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        let _ = child.kill();
-        let _ = child.wait();
-        killed += hit as u32;
-        let chunks_before = chunk_records(&o_path).len();
-        let o = run_in(dir.path(), &["run", "s.toml", "--out", &out, "--no-report"]);
-        assert!(o.status.success(), "{stage}: {}", text(&o));
-        if chunks_before > 0 {
-            assert!(text(&o).contains("resuming: "), "{stage}: {}", text(&o));
-        }
-        same_tables(&dir.path().join("whole"), &o_path);
+        killed += kill_then_resume(dir.path(), &out, stage, *when) as u32;
         let v = run_in(dir.path(), &["check", "--results", &out]);
         assert!(v.status.code() != Some(2), "{stage}: {}", text(&v));
     }
@@ -276,26 +281,7 @@ fn a_requirement_study_resumes_after_sigkill_and_its_concurrent_shards_merge_to_
     type Stage = (&'static str, fn(&Path) -> bool);
     let stages: [Stage; 2] = [("between chunks", |o| !chunk_records(o).is_empty()), ("while assembling", assembling)];
     for (i, (stage, when)) in stages.iter().enumerate() {
-        let out = format!("k{i}");
-        let o_path = dir.path().join(&out);
-        let mut child = spawn(dir.path(), &["run", "s.toml", "--out", &out, "--no-report", "--threads", "1"]);
-        let t = Instant::now();
-        while t.elapsed() < Duration::from_secs(300) && child.try_wait().unwrap().is_none() {
-            if when(&o_path) {
-                let _ = child.kill();
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        let _ = child.kill();
-        let _ = child.wait();
-        let chunks_before = chunk_records(&o_path).len();
-        let o = run_in(dir.path(), &["run", "s.toml", "--out", &out, "--no-report"]);
-        assert!(o.status.success(), "{stage}: {}", text(&o));
-        if chunks_before > 0 {
-            assert!(text(&o).contains("resuming: "), "{stage}: {}", text(&o));
-        }
-        same_tables(&dir.path().join("whole"), &o_path);
+        kill_then_resume(dir.path(), &format!("k{i}"), stage, *when);
     }
     // Four shards at once into one folder, then merged.
     let children: Vec<Child> = (0..4)
