@@ -288,41 +288,17 @@ pub fn compare(base: &Arm, candidate: &Arm, paired: bool, s: &CompareSettings) -
         .zip(&candidate.metrics)
         .enumerate()
         .map(|(j, ((name, bv), (_, cv)))| {
-            let mags = |v: &[Option<f64>], idx: &[usize]| -> Vec<f64> {
-                idx.iter().filter_map(|&i| v[i].map(f64::abs)).filter(|x| x.is_finite()).collect()
-            };
-            let (base_median, candidate_median) = (median(mags(bv, &bi)), median(mags(cv, &ci)));
-            if !paired {
-                let (nbv, ncv) = (mags(bv, &bi).len() as u64, mags(cv, &ci).len() as u64);
-                return MetricChange {
-                    metric: name,
-                    pairs: nbv.min(ncv),
-                    base_median,
-                    candidate_median,
-                    median_difference: base_median.zip(candidate_median).map(|(b, c)| c - b),
-                    interval: None,
-                    better: None,
-                    worse: None,
-                };
-            }
-            let d: Vec<f64> = bi
-                .iter()
-                .zip(&ci)
-                .filter_map(|(&b, &c)| Some(cv[c]?.abs() - bv[b]?.abs()))
-                .filter(|x| x.is_finite())
-                .collect();
-            let stat = |idx: &[usize]| median(idx.iter().map(|&i| d[i]).collect()).unwrap_or(f64::NAN);
-            let interval = bootstrap_interval(d.len(), s.resamples, s.confidence, s.seed ^ j as u64, stat)
-                .map(|(lo, hi)| [lo, hi]);
+            // Compared by magnitude, smaller better (as tolerance bounds are).
+            let c = median_change((bv, &bi), (cv, &ci), paired, s, s.seed ^ j as u64, f64::abs, false);
             MetricChange {
                 metric: name,
-                pairs: d.len() as u64,
-                base_median,
-                candidate_median,
-                median_difference: median(d.clone()),
-                interval,
-                better: Some(d.iter().filter(|x| **x < 0.0).count() as u64),
-                worse: Some(d.iter().filter(|x| **x > 0.0).count() as u64),
+                pairs: c.pairs,
+                base_median: c.base_median,
+                candidate_median: c.candidate_median,
+                median_difference: c.median_difference,
+                interval: c.interval,
+                better: c.better,
+                worse: c.worse,
             }
         })
         .collect();
@@ -446,22 +422,8 @@ fn requirement_change(
         idx.iter().map(|&i| v[i].is_some_and(|r| r >= 0.0)).collect()
     };
     let r = Rates::of(&meets(bv, bi), &meets(cv, ci), paired, s);
-    let finite = |v: &[Option<f64>], idx: &[usize]| -> Vec<f64> {
-        idx.iter().filter_map(|&i| v[i]).filter(|x| x.is_finite()).collect()
-    };
-    let (base_median, candidate_median) = (median(finite(bv, bi)), median(finite(cv, ci)));
-    let (pairs, median_difference, interval, better, worse) = if paired {
-        let d: Vec<f64> =
-            bi.iter().zip(ci).filter_map(|(&b, &c)| Some(cv[c]? - bv[b]?)).filter(|x| x.is_finite()).collect();
-        let stat = |idx: &[usize]| median(idx.iter().map(|&i| d[i]).collect()).unwrap_or(f64::NAN);
-        let interval = bootstrap_interval(d.len(), s.resamples, s.confidence, seed, stat).map(|(lo, hi)| [lo, hi]);
-        let better = d.iter().filter(|x| **x > 0.0).count() as u64;
-        let worse = d.iter().filter(|x| **x < 0.0).count() as u64;
-        (d.len() as u64, median(d), interval, Some(better), Some(worse))
-    } else {
-        let n = (finite(bv, bi).len().min(finite(cv, ci).len())) as u64;
-        (n, base_median.zip(candidate_median).map(|(b, c)| c - b), None, None, None)
-    };
+    // Robustness compared as it is, larger better.
+    let c = median_change((bv, bi), (cv, ci), paired, s, seed, |x| x, true);
     RequirementChange {
         requirement: name.to_string(),
         base_passes: r.k.0,
@@ -476,13 +438,71 @@ fn requirement_change(
         p_value: r.p,
         p_value_worse: r.p_worse,
         verdict: r.verdict,
-        pairs,
+        pairs: c.pairs,
+        base_median: c.base_median,
+        candidate_median: c.candidate_median,
+        median_difference: c.median_difference,
+        interval: c.interval,
+        better: c.better,
+        worse: c.worse,
+    }
+}
+
+/// How one column moved, compared as `key(value)` over its finite values.
+struct MedianChange {
+    pairs: u64,
+    base_median: Option<f64>,
+    candidate_median: Option<f64>,
+    median_difference: Option<f64>,
+    interval: Option<[f64; 2]>,
+    better: Option<u64>,
+    worse: Option<u64>,
+}
+
+/// The change of one column between the compared rows (`bi`, `ci`:
+/// aligned when paired), compared as `key(value)`: the medians of each
+/// side; paired, the median over points of `key(candidate) − key(base)`
+/// with its bootstrap interval (seeded by `seed`) and the points where it
+/// got better (larger when `larger_better`, else smaller) and worse;
+/// unpaired, the difference of the medians.
+fn median_change(
+    (bv, bi): (&[Option<f64>], &[usize]),
+    (cv, ci): (&[Option<f64>], &[usize]),
+    paired: bool,
+    s: &CompareSettings,
+    seed: u64,
+    key: fn(f64) -> f64,
+    larger_better: bool,
+) -> MedianChange {
+    let finite = |v: &[Option<f64>], idx: &[usize]| -> Vec<f64> {
+        idx.iter().filter_map(|&i| v[i].map(key)).filter(|x| x.is_finite()).collect()
+    };
+    let (base_median, candidate_median) = (median(finite(bv, bi)), median(finite(cv, ci)));
+    if !paired {
+        return MedianChange {
+            pairs: finite(bv, bi).len().min(finite(cv, ci).len()) as u64,
+            base_median,
+            candidate_median,
+            median_difference: base_median.zip(candidate_median).map(|(b, c)| c - b),
+            interval: None,
+            better: None,
+            worse: None,
+        };
+    }
+    let d: Vec<f64> =
+        bi.iter().zip(ci).filter_map(|(&b, &c)| Some(key(cv[c]?) - key(bv[b]?))).filter(|x| x.is_finite()).collect();
+    let stat = |idx: &[usize]| median(idx.iter().map(|&i| d[i]).collect()).unwrap_or(f64::NAN);
+    let interval = bootstrap_interval(d.len(), s.resamples, s.confidence, seed, stat).map(|(lo, hi)| [lo, hi]);
+    let (up, down) = (d.iter().filter(|x| **x > 0.0).count() as u64, d.iter().filter(|x| **x < 0.0).count() as u64);
+    let (better, worse) = if larger_better { (up, down) } else { (down, up) };
+    MedianChange {
+        pairs: d.len() as u64,
         base_median,
         candidate_median,
-        median_difference,
+        median_difference: median(d),
         interval,
-        better,
-        worse,
+        better: Some(better),
+        worse: Some(worse),
     }
 }
 
