@@ -127,23 +127,9 @@ fn the_tuned_study_reproduces_the_validation_rows_and_a_killed_tune_resumes_to_t
     let mut resumed = false;
     for _ in 0..3 {
         let _ = std::fs::remove_dir_all(d.join("part"));
-        let mut child = bin()
-            .current_dir(d)
-            .args(["tune", "t.toml", "--out", "part", "--no-report", "--search-budget", "20", "--threads", "1"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        let start = Instant::now();
-        loop {
-            let gens = std::fs::read_dir(d.join("part/tune-cache")).map(|es| es.count()).unwrap_or(0);
-            if gens >= 2 || child.try_wait().unwrap().is_some() || start.elapsed() > Duration::from_secs(120) {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(2));
-        }
-        let _ = child.kill();
-        let _ = child.wait();
+        let gens = || std::fs::read_dir(d.join("part/tune-cache")).map(|es| es.count()).unwrap_or(0) >= 2;
+        let args = ["tune", "t.toml", "--out", "part", "--no-report", "--search-budget", "20", "--threads", "1"];
+        kill_when(d, &args, gens, Duration::from_secs(120));
         if !d.join("part/manifest.json").exists() {
             let o = run_in(d, &["tune", "t.toml", "--out", "part", "--no-report", "--search-budget", "20"]);
             assert!(o.status.success(), "{}", text(&o));
@@ -153,10 +139,7 @@ fn the_tuned_study_reproduces_the_validation_rows_and_a_killed_tune_resumes_to_t
         }
     }
     assert!(resumed, "no kill landed before the tune finished");
-    for f in ["tune.parquet", "tune.json", "runs.parquet", "summary.parquet", "tuned.toml"] {
-        let (a, b) = (std::fs::read(d.join("whole").join(f)).unwrap(), std::fs::read(d.join("part").join(f)).unwrap());
-        assert!(a == b, "{f} differs after a resume");
-    }
+    same_tune_files(&d.join("whole"), &d.join("part"));
     assert!(!d.join("part/tune-cache").exists(), "the cache is removed after the commit");
 }
 
@@ -331,23 +314,11 @@ fn a_tune_killed_in_its_validation_resumes_from_its_chunks() {
     let mut resumed = false;
     for _ in 0..3 {
         let _ = std::fs::remove_dir_all(d.join("part"));
-        let mut child = bin()
-            .current_dir(d)
-            .args([&args[..], &["part", "--threads", "1"]].concat())
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        let start = Instant::now();
         let record = || {
             std::fs::read_dir(d.join("part/chunks"))
                 .is_ok_and(|es| es.flatten().any(|e| e.file_name().to_string_lossy().ends_with(".json")))
         };
-        while !record() && child.try_wait().unwrap().is_none() && start.elapsed() < Duration::from_secs(300) {
-            std::thread::sleep(Duration::from_millis(2));
-        }
-        let _ = child.kill();
-        let _ = child.wait();
+        kill_when(d, &[&args[..], &["part", "--threads", "1"]].concat(), record, Duration::from_secs(300));
         if !d.join("part/manifest.json").exists() {
             let o = run_in(d, &[&args[..], &["part"]].concat());
             assert!(o.status.success(), "{}", text(&o));
@@ -362,9 +333,26 @@ fn a_tune_killed_in_its_validation_resumes_from_its_chunks() {
         }
     }
     assert!(resumed, "no kill landed in the validation");
-    for f in ["tune.parquet", "tune.json", "runs.parquet", "summary.parquet", "tuned.toml"] {
-        let (a, b) = (std::fs::read(d.join("whole").join(f)).unwrap(), std::fs::read(d.join("part").join(f)).unwrap());
-        assert!(a == b, "{f} differs after a resume");
-    }
+    same_tune_files(&d.join("whole"), &d.join("part"));
     assert!(!d.join("part/chunks").exists() && !d.join("part/tune-cache").exists());
+}
+
+/// Runs `forcesweep args` in `d` (no output), polling until `when` holds,
+/// it exits or `limit` passes, then kills it.
+fn kill_when(d: &std::path::Path, args: &[&str], when: impl Fn() -> bool, limit: Duration) {
+    let mut child = bin().current_dir(d).args(args).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let start = Instant::now();
+    while !when() && child.try_wait().unwrap().is_none() && start.elapsed() < limit {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+/// A tune folder's files, byte for byte the same in `a` and `b`.
+fn same_tune_files(a: &std::path::Path, b: &std::path::Path) {
+    for f in ["tune.parquet", "tune.json", "runs.parquet", "summary.parquet", "tuned.toml"] {
+        let (x, y) = (std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap());
+        assert!(x == y, "{f} differs after a resume");
+    }
 }
