@@ -129,7 +129,6 @@ pub(crate) struct Shown {
     pub label: String,
     /// What identifies it in its caption (`run 12`).
     pub tag: String,
-    pub run: u64,
     pub value: f64,
     pub trace: Vec<TraceRow>,
     /// The requirements marked on its force panel (see [`marks`]).
@@ -571,16 +570,16 @@ fn gain_set_sections(doc: &mut Doc, m: &Model, tmp: &Path) -> Result<()> {
         // verdicts count those), re-simulated and checked against its row.
         let picks = trace_picks(study, runs, &idx);
         if !picks.is_empty() {
-            let mut shown = Vec::new();
+            let (mut shown, mut scen) = (Vec::new(), Vec::new());
             for (label, i) in picks {
                 let run = runs.run[i];
                 let (trace, robust) = m.resimulate(i)?;
                 let value = runs.metric(Metric::SsErrorMaxAbs)[i].unwrap_or(f64::NAN);
-                let t_end = plan.scenario(run / study.gains.len() as u64).duration;
-                let marks = marks(&study.tolerance.requirements, &robust, t_end);
-                shown.push(Shown { label, tag: format!("run {run}"), run, value, trace, marks });
+                let s = plan.scenario(run / study.gains.len() as u64);
+                let marks = marks(&study.tolerance.requirements, &robust, s.duration);
+                shown.push(Shown { label, tag: format!("run {run}"), value, trace, marks });
+                scen.push(s);
             }
-            let scen: Vec<_> = shown.iter().map(|sh| plan.scenario(sh.run / study.gains.len() as u64)).collect();
             let height = 130 + 340 * shown.len() as u32;
             figs.push((
                 "Runs by how they end".to_string(),

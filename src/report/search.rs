@@ -120,7 +120,6 @@ pub(super) fn section(
             shown.push(Shown {
                 label: label.to_string(),
                 tag: format!("eval. {}", r.evaluation + 1),
-                run: r.evaluation,
                 value: r.outcome.metrics.ss_error_max_abs.unwrap_or(f64::NAN),
                 trace,
                 marks: super::marks(&study.tolerance.requirements, &robust, sc.duration),

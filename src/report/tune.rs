@@ -73,7 +73,6 @@ fn certificate(dir: &Path, out: &Path, doc: &mut Doc) -> Result<()> {
     let shown = vec![Shown {
         label: "worst point".to_string(),
         tag: format!("margin {}", crate::analysis::sig3(j["worst"]["margin"].as_f64().unwrap_or(f64::NAN))),
-        run: 0,
         value: o.metrics.ss_error_max_abs.unwrap_or(f64::NAN),
         trace,
         marks: super::marks(reqs, &robust, sc.duration),
