@@ -59,6 +59,14 @@ impl GainSetVerdict {
 /// takes not to round a rate short of 1 up to `100.0` or a rate above 0
 /// down to `0.0` (`99.98`, `0.003`).
 pub fn percent(x: f64) -> String {
+    // Within rounding error of 0 or 1 (a Wilson bound of 0 or n of n) is 0 or 1.
+    let x = if (x - 1.0).abs() < 1e-9 {
+        1.0
+    } else if x.abs() < 1e-12 {
+        0.0
+    } else {
+        x
+    };
     let p = 100.0 * x;
     for decimals in 1..=6 {
         let s = format!("{p:.decimals$}");
@@ -84,6 +92,9 @@ mod tests {
         assert_eq!(percent(1.0), "100.0");
         assert_eq!(percent(0.0), "0.0");
         assert_eq!(percent(3e-5), "0.003");
+        // A Wilson bound of n of n computed a rounding error short of 1.
+        assert_eq!(percent(1.0 - 1e-15), "100.0");
+        assert_eq!(percent(0.999_999), "99.9999");
         assert_eq!(thousands(96_000), "96,000");
         assert_eq!(thousands(999), "999");
     }

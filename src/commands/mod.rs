@@ -108,7 +108,9 @@ impl FolderOptions {
 /// The report folder of a `kind` folder of the study `name`: `given`, or
 /// `report/<name><suffix>`.
 pub fn report_dir_for(given: Option<&Path>, name: &str, kind: FolderKind) -> std::path::PathBuf {
-    given.map(Path::to_path_buf).unwrap_or_else(|| Path::new("report").join(format!("{name}{}", kind.suffix())))
+    given
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| Path::new(crate::report::REPORT_ROOT).join(format!("{name}{}", kind.suffix())))
 }
 
 /// Begins the write of a `kind` command of one manifest (`search`,

@@ -270,21 +270,120 @@ fn jitter(i: usize) -> f64 {
 /// inclusive bounds (`None` where open).
 type Sides = (usize, Option<f64>, Option<f64>);
 
-/// The figure of box `b` of gain set `g`, over the runs it was searched
-/// among (the gain set's runs outside its `earlier` boxes): its two most
-/// restricted parameters (whose sides keep the smallest share of those
-/// runs) against each other, or `None` when the study varies one parameter
-/// only or the box restricts nothing.
-fn box_view(
-    study: &Study,
-    runs: &Runs,
-    g: &str,
-    b: u64,
-    sides: &[Sides],
-    earlier: &[Vec<Sides>],
-    headline: &str,
-) -> Option<figures::BoxView> {
-    if study.vary.len() < 2 || sides.is_empty() {
+/// One PRIM box of a gain set as `regions.parquet` gives it.
+struct FoundBox {
+    /// Its number (1 first).
+    number: u64,
+    /// Its sides, in the table's order.
+    sides: Vec<Sides>,
+    /// Each side as prose (`a3 ≤ 0.99940 m`) and its quasi-p-value.
+    conds: Vec<(String, Option<f64>)>,
+    coverage: Option<f64>,
+    density: Option<f64>,
+    lift: Option<f64>,
+    runs_in: u64,
+    fails_in: u64,
+}
+
+impl FoundBox {
+    /// Its sides joined by "and", each with its quasi-p-value when `with_p`.
+    fn where_text(&self, with_p: bool) -> String {
+        let sides: Vec<String> = self
+            .conds
+            .iter()
+            .map(|(side, q)| match q {
+                Some(q) if with_p => format!("{side} (p {})", p_value(*q)),
+                _ => side.clone(),
+            })
+            .collect();
+        sides.join(" and ")
+    }
+}
+
+/// The boxes of every gain set of the regions table `df`, in box order.
+fn found_boxes(df: &DataFrame, study: &Study) -> Result<Vec<(String, Vec<FoundBox>)>> {
+    let (gain, param) = (
+        strings(df, columns::GAIN_SET)?,
+        df.column(reg::PARAMETER)?.str()?.iter().map(|s| s.map(str::to_string)).collect::<Vec<_>>(),
+    );
+    let bx = ints(df, reg::BOX)?;
+    let (lo, hi, cov, dens) =
+        (floats(df, reg::LO)?, floats(df, reg::HI)?, floats(df, reg::COVERAGE)?, floats(df, reg::DENSITY)?);
+    let (runs_in, fails_in) = (ints(df, reg::RUNS_IN_BOX)?, ints(df, reg::FAILURES_IN_BOX)?);
+    // Tables written before the lift and quasi-p-values existed lack them.
+    let optional = |name: &str| -> Result<Vec<Option<f64>>> {
+        if df.column(name).is_ok() { Ok(floats(df, name)?) } else { Ok(vec![None; df.height()]) }
+    };
+    let (lift, quasi_p) = (optional(reg::LIFT)?, optional(reg::QUASI_P)?);
+    let unit = |p: &str| crate::model::PARAMS.iter().find(|s| s.name == p).map_or("", |s| s.unit);
+    let mut out = Vec::new();
+    for g in &study.gains {
+        let rows: Vec<usize> = (0..gain.len()).filter(|&i| gain[i] == g.name).collect();
+        let mut found = Vec::new();
+        let mut b = 0;
+        while let Some(&first) = rows.iter().find(|&&i| bx[i] > b) {
+            b = bx[first];
+            let of: Vec<usize> = rows.iter().copied().filter(|&i| bx[i] == b).collect();
+            let (mut sides, mut conds) = (Vec::new(), Vec::new());
+            for &i in &of {
+                let Some(p) = param[i].as_deref() else { continue };
+                let u = match unit(p) {
+                    "" | "1" => String::new(),
+                    u => format!(" {u}"),
+                };
+                let side = match (lo[i], hi[i]) {
+                    (Some(l), Some(h)) => format!("{} ≤ {p} ≤ {}{u}", bound(study, p, l), bound(study, p, h)),
+                    (Some(l), None) => format!("{p} ≥ {}{u}", bound(study, p, l)),
+                    (None, Some(h)) => format!("{p} ≤ {}{u}", bound(study, p, h)),
+                    (None, None) => p.to_string(),
+                };
+                conds.push((side, quasi_p[i]));
+                if let Some(j) = study.vary.iter().position(|(q, _)| q == p) {
+                    sides.push((j, lo[i], hi[i]));
+                }
+            }
+            found.push(FoundBox {
+                number: b,
+                sides,
+                conds,
+                coverage: cov[first],
+                density: dens[first],
+                lift: lift[first],
+                runs_in: runs_in[first],
+                fails_in: fails_in[first],
+            });
+        }
+        out.push((g.name.clone(), found));
+    }
+    Ok(out)
+}
+
+/// Where gain set `g` fails, for its verdict line: its first failure box
+/// (`where a3 ≤ 0.99942 m: 98 % of its failures, 99.7 % of runs there
+/// fail`), or `None` when it has no box that restricts anything.
+pub(super) fn where_line(m: &Model, g: &str) -> Result<Option<String>> {
+    let Some(df) = &m.regions else { return Ok(None) };
+    let boxes = found_boxes(df, &m.study)?;
+    let Some((_, found)) = boxes.iter().find(|(n, _)| n == g) else { return Ok(None) };
+    Ok(found.iter().find(|b| !b.conds.is_empty()).map(|b| {
+        let share = |v: Option<f64>| v.map_or_else(|| "–".into(), |x| crate::analysis::percent(x));
+        format!(
+            "where {}: {} % of its failures, {} % of runs there fail",
+            b.where_text(false),
+            share(b.coverage),
+            share(b.density)
+        )
+    }))
+}
+
+/// The figure of gain set `g`'s failure boxes: its runs over the two
+/// parameters its boxes restrict most (whose sides keep the smallest share
+/// of its runs, over all its boxes), the same axes for every box, each box
+/// drawn and numbered; `None` when the study varies one parameter only or
+/// no box restricts anything.
+fn boxes_view(study: &Study, runs: &Runs, g: &str, found: &[FoundBox]) -> Option<figures::BoxView> {
+    let drawn: Vec<&FoundBox> = found.iter().filter(|b| !b.sides.is_empty()).collect();
+    if study.vary.len() < 2 || drawn.is_empty() {
         return None;
     }
     let within = |r: usize, sides: &[Sides]| {
@@ -292,21 +391,22 @@ fn box_view(
             .iter()
             .all(|&(j, l, h)| l.is_none_or(|l| runs.varied[j][r] >= l) && h.is_none_or(|h| runs.varied[j][r] <= h))
     };
-    // The gain set's runs the box was searched among: those outside its earlier boxes.
-    let rows: Vec<usize> =
-        (0..runs.gain_set.len()).filter(|&r| runs.gain_set[r] == g && !earlier.iter().any(|e| within(r, e))).collect();
+    let rows: Vec<usize> = (0..runs.gain_set.len()).filter(|&r| runs.gain_set[r] == g).collect();
     let range = |j: usize| {
         rows.iter()
             .map(|&r| runs.varied[j][r])
             .filter(|v| v.is_finite())
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, z), v| (a.min(v), z.max(v)))
     };
-    // The share of those runs each parameter's sides keep (on a
-    // discrete parameter, or a non-uniform one, that is what "restricted" means).
+    // The share of the gain set's runs a parameter's sides keep, the
+    // smallest over its boxes (on a discrete or non-uniform parameter that
+    // is what "restricted" means).
     let mut share: Vec<(f64, usize)> = (0..study.vary.len())
         .map(|j| {
-            let kept = match sides.iter().find(|s| s.0 == j) {
-                Some(&(_, l, h)) => {
+            let kept = drawn
+                .iter()
+                .filter_map(|b| b.sides.iter().find(|s| s.0 == j))
+                .map(|&(_, l, h)| {
                     let n = rows
                         .iter()
                         .filter(|&&r| {
@@ -314,9 +414,8 @@ fn box_view(
                         })
                         .count();
                     n as f64 / rows.len().max(1) as f64
-                }
-                None => 1.0,
-            };
+                })
+                .fold(1.0, f64::min);
             (kept, j)
         })
         .collect();
@@ -350,7 +449,6 @@ fn box_view(
         _ => None,
     };
     let step = rows.len().div_ceil(MAX_BOX_POINTS).max(1);
-    let inside = |r: usize| within(r, sides);
     let points = rows
         .iter()
         .step_by(step)
@@ -360,11 +458,11 @@ fn box_view(
                 runs.varied[jx][r] + wx * jitter(2 * k),
                 runs.varied[jy][r] + wy * jitter(2 * k + 1),
                 !runs.pass[r],
-                inside(r),
+                drawn.iter().any(|b| within(r, &b.sides)),
             )
         })
         .collect();
-    let side_of = |j: usize, w: f64| {
+    let side_of = |sides: &[Sides], j: usize, w: f64| {
         sides
             .iter()
             .find(|s| s.0 == j)
@@ -372,34 +470,29 @@ fn box_view(
     };
     let widen = |(lo, hi): (f64, f64), w: f64| (lo - w / 2.0, hi + w / 2.0);
     let shown = if step > 1 { format!(" (every {step}th run shown)") } else { String::new() };
-    let mut notes = vec!["The box also restricts:".to_string()];
-    for &(j, l, h) in sides.iter().filter(|s| s.0 != jx && s.0 != jy) {
-        let p = &study.vary[j].0;
-        let u = match unit(p) {
-            "" | "1" => String::new(),
-            u => format!(" {u}"),
-        };
-        notes.push(match (l, h) {
-            (Some(l), Some(h)) => format!("  {} ≤ {p} ≤ {}{u}", bound(study, p, l), bound(study, p, h)),
-            (Some(l), None) => format!("  {p} ≥ {}{u}", bound(study, p, l)),
-            (None, Some(h)) => format!("  {p} ≤ {}{u}", bound(study, p, h)),
-            (None, None) => format!("  {p}"),
-        });
-    }
-    if notes.len() == 1 {
-        notes[0] = "The box restricts nothing else.".into();
-    }
-    if !earlier.is_empty() {
-        let of = if b == 2 { "box 1".to_string() } else { format!("boxes 1–{}", b - 1) };
-        notes.push(String::new());
-        notes.push(format!("Runs in {of} are not shown:"));
-        notes.push("this box was searched among the rest.".into());
+    let mut notes = Vec::new();
+    for b in &drawn {
+        let others: Vec<String> = b
+            .conds
+            .iter()
+            .zip(&b.sides)
+            .filter(|(_, s)| s.0 != jx && s.0 != jy)
+            .map(|((c, _), _)| format!("  {c}"))
+            .collect();
+        notes.push(format!("box {}: {}", b.number, if others.is_empty() { "no other side" } else { "also" }));
+        notes.extend(others);
     }
     Some(figures::BoxView {
-        title: format!("gain set {g}, failure box {b}: {}{shown}", headline),
+        title: format!("gain set {g}: its failure boxes{shown}"),
         labels: [label(jx), label(jy)],
         points,
-        sides: [side_of(jx, wx), side_of(jy, wy)],
+        boxes: drawn
+            .iter()
+            .map(|b| figures::DrawnBox {
+                number: b.number,
+                sides: [side_of(&b.sides, jx, wx), side_of(&b.sides, jy, wy)],
+            })
+            .collect(),
         ranges: [widen(range(jx), wx), widen(range(jy), wy)],
         discrete: [values(jx), values(jy)],
         notes,
@@ -421,20 +514,6 @@ fn boxes(df: &DataFrame, indices: Option<&DataFrame>, m: &Model, tmp: &Path, doc
     let study = &m.study;
     let inert = inert_factors(indices)?;
     let runs = (study.vary.len() >= 2 && df.height() > 0).then_some(&m.runs);
-    let (gain, param) = (
-        strings(df, columns::GAIN_SET)?,
-        df.column(reg::PARAMETER)?.str()?.iter().map(|s| s.map(str::to_string)).collect::<Vec<_>>(),
-    );
-    let bx = ints(df, reg::BOX)?;
-    let (lo, hi, cov, dens) =
-        (floats(df, reg::LO)?, floats(df, reg::HI)?, floats(df, reg::COVERAGE)?, floats(df, reg::DENSITY)?);
-    let (runs_in, fails_in) = (ints(df, reg::RUNS_IN_BOX)?, ints(df, reg::FAILURES_IN_BOX)?);
-    // Tables written before the lift and quasi-p-values existed lack them.
-    let optional = |name: &str| -> Result<Vec<Option<f64>>> {
-        if df.column(name).is_ok() { Ok(floats(df, name)?) } else { Ok(vec![None; df.height()]) }
-    };
-    let (lift, quasi_p) = (optional(reg::LIFT)?, optional(reg::QUASI_P)?);
-    let unit = |p: &str| crate::model::PARAMS.iter().find(|s| s.name == p).map_or("", |s| s.unit);
     doc.heading(3, "Failure regions (PRIM)");
     doc.paragraph(
         "Boxes in the varied parameters that hold most failing runs (patient rule induction: peeling 5 % at a time; \
@@ -445,78 +524,32 @@ fn boxes(df: &DataFrame, indices: Option<&DataFrame>, m: &Model, tmp: &Path, doc
          rate; p: the chance that, without this side, a box as large would hold as many failures (quasi-p-value, \
          as the EMA Workbench gives).",
     );
-    for g in &study.gains {
-        let rows: Vec<usize> = (0..gain.len()).filter(|&i| gain[i] == g.name).collect();
-        let mut said: Vec<(String, Option<(String, String)>)> = Vec::new();
-        if rows.is_empty() {
-            said.push((format!("{}: no run fails, so there is no failure region.", g.name), None));
+    let mut drawn = Doc::default();
+    for (g, found) in found_boxes(df, study)? {
+        if found.is_empty() {
+            doc.paragraph(format!("{g}: no run fails, so there is no failure region."));
         }
-        let mut b = 0;
-        let mut earlier: Vec<Vec<Sides>> = Vec::new();
-        while let Some(&first) = rows.iter().find(|&&i| bx[i] > b) {
-            b = bx[first];
-            let of: Vec<usize> = rows.iter().copied().filter(|&i| bx[i] == b).collect();
-            let conds: Vec<String> = of
-                .iter()
-                .filter_map(|&i| {
-                    let p = param[i].as_deref()?;
-                    let u = unit(p);
-                    let u = if u.is_empty() || u == "1" { String::new() } else { format!(" {u}") };
-                    let side = match (lo[i], hi[i]) {
-                        (Some(l), Some(h)) => format!("{} ≤ {p} ≤ {}{u}", bound(study, p, l), bound(study, p, h)),
-                        (Some(l), None) => format!("{p} ≥ {}{u}", bound(study, p, l)),
-                        (None, Some(h)) => format!("{p} ≤ {}{u}", bound(study, p, h)),
-                        (None, None) => p.to_string(),
-                    };
-                    Some(match quasi_p[i] {
-                        Some(q) => format!("{side} (p {})", p_value(q)),
-                        None => side,
-                    })
-                })
-                .collect();
-            let (c, d) = (pct(cov[first]), pct(dens[first]));
-            let headline = match lift[first] {
-                Some(l) if !conds.is_empty() => format!("{c} % of the failures, {d} % of its runs fail (lift {l:.1}×)"),
-                _ => format!("{c} % of the failures, {d} % of its runs fail"),
-            };
-            let sides: Vec<Sides> = of
-                .iter()
-                .filter_map(|&i| {
-                    let j = study.vary.iter().position(|(p, _)| Some(p.as_str()) == param[i].as_deref())?;
-                    Some((j, lo[i], hi[i]))
-                })
-                .collect();
-            let figure = match runs.as_ref().and_then(|r| box_view(study, r, &g.name, b, &sides, &earlier, &headline)) {
-                Some(view) => {
-                    let stem = format!("{}-box-{b}", slug(&g.name));
-                    let alt = format!("failure box {b}: {} against {}", view.labels[1], view.labels[0]);
-                    Some((both!(tmp, stem, (1000, 760), figures::failure_box, &view), alt))
-                }
-                None => None,
-            };
-            let text = if conds.is_empty() && fails_in[first] < crate::analysis::regions::MIN_BOX_FAILURES as u64 {
+        let min = crate::analysis::regions::MIN_BOX_FAILURES;
+        for b in &found {
+            let d = pct(b.density);
+            let text = if b.conds.is_empty() && b.fails_in < min as u64 {
                 format!(
-                    "{}: only {} of {} runs fail, too few to isolate a region (a box needs {} failures).",
-                    g.name,
-                    fails_in[first],
-                    runs_in[first],
-                    crate::analysis::regions::MIN_BOX_FAILURES
+                    "{g}: only {} of {} runs fail, too few to isolate a region (a box needs {min} failures).",
+                    b.fails_in, b.runs_in
                 )
-            } else if conds.is_empty() {
+            } else if b.conds.is_empty() {
                 format!(
-                    "{}: failures are spread over the whole varied range ({} of {} runs fail, {d} %); no region of at least {} \
-                     failures isolates them.",
-                    g.name,
-                    fails_in[first],
-                    runs_in[first],
-                    crate::analysis::regions::MIN_BOX_FAILURES
+                    "{g}: failures are spread over the whole varied range ({} of {} runs fail, {d} %); no region of \
+                     at least {min} failures isolates them.",
+                    b.fails_in, b.runs_in
                 )
             } else {
                 // A bound on a factor the indices call inert is likely incidental.
-                let idle: Vec<&str> = of
+                let idle: Vec<&str> = b
+                    .sides
                     .iter()
-                    .filter_map(|&i| param[i].as_deref())
-                    .filter(|p| inert.iter().any(|(gn, q, _)| *gn == g.name && q == p))
+                    .map(|s| study.vary[s.0].0.as_str())
+                    .filter(|p| inert.iter().any(|(gn, q, _)| *gn == g && q == p))
                     .collect();
                 let caveat = if idle.is_empty() {
                     String::new()
@@ -530,27 +563,28 @@ fn boxes(df: &DataFrame, indices: Option<&DataFrame>, m: &Model, tmp: &Path, doc
                         if idle.len() == 1 { "it" } else { "them" }
                     )
                 };
-                let lifted = lift[first].map_or(String::new(), |l| format!("; {l:.1}× the base failure rate"));
+                let lifted = b.lift.map_or(String::new(), |l| format!("; {l:.1}× the base failure rate"));
+                let which = if b.number > 1 {
+                    format!(" (box {}, among the runs outside the earlier)", b.number)
+                } else {
+                    String::new()
+                };
                 format!(
-                    "**{}**: {c} % of failures lie where {}; {d} % of runs there fail ({} of {}{lifted}).{caveat}",
-                    g.name,
-                    conds.join(" and "),
-                    fails_in[first],
-                    runs_in[first]
+                    "**{g}**{which}: {} % of failures lie where {}; {d} % of runs there fail ({} of {}{lifted}).{caveat}",
+                    pct(b.coverage),
+                    b.where_text(true),
+                    b.fails_in,
+                    b.runs_in
                 )
             };
-            said.push((text, figure));
-            if !sides.is_empty() {
-                earlier.push(sides);
-            }
+            doc.paragraph(text);
         }
-        for (s, figure) in said {
-            doc.paragraph(s);
-            if let Some((file, alt)) = figure {
-                doc.figure(file, alt);
-            }
+        if let Some(view) = runs.and_then(|r| boxes_view(study, r, &g, &found)) {
+            let file = both!(tmp, format!("{}-boxes", slug(&g)), (1000, 720), figures::failure_box, &view);
+            drawn.figure(file, format!("the failure boxes of {g}: {} against {}", view.labels[1], view.labels[0]));
         }
     }
+    doc.details("The failure boxes drawn: one figure per gain set", drawn);
     Ok(())
 }
 

@@ -455,6 +455,127 @@ pub(crate) fn factors_figure<DB: DrawingBackend>(
     Ok(())
 }
 
+/// Each gain set's pass rate as its runs accumulate in run order: what
+/// [`convergence_figure`] draws.
+pub(crate) struct Convergence {
+    /// Per gain set in study order: (runs so far, passes so far) at each
+    /// checkpoint (about twenty a decade, from the tenth run, and the last).
+    pub lines: Vec<(String, Vec<(u64, u64)>)>,
+    /// The intervals' level.
+    pub confidence: f64,
+}
+
+/// Checkpoints a decade of runs gets in [`convergence`].
+const CHECKS_PER_DECADE: f64 = 20.0;
+
+/// The pass rate of every gain set of `study` after each checkpoint of its
+/// runs, taken in run order (the order a longer study adds them in).
+pub(crate) fn convergence(study: &Study, runs: &Runs) -> Convergence {
+    let lines = study
+        .gains
+        .iter()
+        .map(|g| {
+            let mut idx = runs.of(&g.name);
+            idx.sort_by_key(|&i| runs.run[i]);
+            let n = idx.len() as u64;
+            let mut checks: Vec<u64> = (0..)
+                .map(|k| (10f64.powf(1.0 + k as f64 / CHECKS_PER_DECADE)).round() as u64)
+                .take_while(|&c| c < n)
+                .collect();
+            checks.dedup();
+            if n > 0 {
+                checks.push(n);
+            }
+            let (mut passes, mut at, mut out) = (0u64, 0usize, Vec::new());
+            for c in checks {
+                while (at as u64) < c {
+                    passes += u64::from(runs.pass[idx[at]]);
+                    at += 1;
+                }
+                out.push((c, passes));
+            }
+            (g.name.clone(), out)
+        })
+        .collect();
+    Convergence { lines, confidence: study.tolerance.confidence }
+}
+
+/// Each gain set's pass rate (line) and its Wilson interval (band) against
+/// the number of its runs so far, on a logarithmic axis: where the lines
+/// flatten and the bands stop narrowing, more runs would not change the
+/// answer.
+pub(crate) fn convergence_figure<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    c: &Convergence,
+) -> Result<(), super::figures::DrawError> {
+    root.fill(&WHITE).map_err(e)?;
+    let title = format!(
+        "pass rate as the runs accumulate, in run order ({:.0} % Wilson band): flat lines and narrow bands mean \
+         enough runs",
+        c.confidence * 100.0
+    );
+    let area = root.titled(&title, (FONT, 22)).map_err(e)?;
+    let rate = |&(n, p): &(u64, u64)| p as f64 / n.max(1) as f64;
+    let last = c.lines.iter().flat_map(|(_, v)| v.last()).map(|&(n, _)| n).max().unwrap_or(10).max(11);
+    let first = c.lines.iter().flat_map(|(_, v)| v.first()).map(|&(n, _)| n).min().unwrap_or(1).max(1);
+    // The y range of what the bands cover once past the first hundredth of the runs.
+    let settled = (last / 100).max(first);
+    let (lo, hi) = c
+        .lines
+        .iter()
+        .flat_map(|(_, v)| v.iter().filter(|(n, _)| *n >= settled))
+        .map(|&(n, p)| wilson(p, n, c.confidence))
+        .fold((1.0f64, 0.0f64), |(a, b), (l, h)| (a.min(l), b.max(h)));
+    let (lo, hi) = if lo > hi { (0.0, 1.0) } else { (lo, hi) };
+    let pad = 0.05 * (hi - lo).max(0.01);
+    let (ylo, yhi) = ((lo - pad).max(0.0), (hi + pad).min(1.0));
+    let (x0, x1) = ((first as f64).log10(), (last as f64).log10());
+    let mut ch = ChartBuilder::on(&area)
+        .margin(14)
+        .margin_right(40)
+        .x_label_area_size(46)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1, ylo..yhi)
+        .map_err(e)?;
+    let decades: Vec<f64> = (x0.floor() as i32..=x1.ceil() as i32).map(f64::from).collect();
+    ch.configure_mesh()
+        .x_desc("runs of the gain set so far (log scale)")
+        .y_desc("pass rate")
+        .x_labels(0)
+        .y_labels(8)
+        .light_line_style(WHITE)
+        .label_style((FONT, 14))
+        .axis_desc_style((FONT, 16))
+        .draw()
+        .map_err(e)?;
+    // Ticks at 10, 100, 1000 … (the mesh's own would fall between).
+    for d in decades.iter().filter(|d| **d >= x0 - 1e-9 && **d <= x1 + 1e-9) {
+        ch.draw_series(std::iter::once(PathElement::new([(*d, ylo), (*d, yhi)], RGBColor(200, 200, 200))))
+            .map_err(e)?;
+        let (px, py) = ch.backend_coord(&(*d, ylo));
+        let label = crate::analysis::thousands(10f64.powf(*d).round() as u64);
+        // Backend coordinates: drawn on the root, not the titled area.
+        let w = 4 * label.chars().count() as i32;
+        root.draw(&Text::new(label, (px - w, py + 6), (FONT, 14).into_font())).map_err(e)?;
+    }
+    for (i, (name, v)) in c.lines.iter().enumerate() {
+        let col = colour(i);
+        let band: Vec<(f64, (f64, f64))> =
+            v.iter().map(|&(n, p)| ((n as f64).log10(), wilson(p, n, c.confidence))).collect();
+        let clamp = |y: f64| y.clamp(ylo, yhi);
+        let mut poly: Vec<(f64, f64)> = band.iter().map(|(x, (l, _))| (*x, clamp(*l))).collect();
+        poly.extend(band.iter().rev().map(|(x, (_, h))| (*x, clamp(*h))));
+        ch.draw_series(std::iter::once(Polygon::new(poly, col.mix(0.15).filled()))).map_err(e)?;
+        let final_rate = v.last().map_or(0.0, rate);
+        ch.draw_series(LineSeries::new(v.iter().map(|q| ((q.0 as f64).log10(), clamp(rate(q)))), col.stroke_width(2)))
+            .map_err(e)?
+            .label(format!("{name}: {}", crate::analysis::percent(final_rate) + " %"))
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], col.stroke_width(3)));
+    }
+    legend(&mut ch, SeriesLabelPosition::LowerRight, 14)?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -55,6 +55,14 @@ pub enum Block {
     },
     /// The table of contents: every level-2 heading after it.
     Contents,
+    /// Blocks folded under a one-line summary (HTML `<details>`), opened by
+    /// a click: the detail that would make a page too long to read.
+    Details {
+        /// The line shown while folded (inline marks allowed).
+        summary: String,
+        /// What unfolds.
+        blocks: Vec<Block>,
+    },
 }
 
 /// A page under construction.
@@ -101,17 +109,34 @@ impl Doc {
 
     /// Links no SVG that is not in the page's folder `dir`.
     pub fn unlink_missing_vectors(&mut self, dir: &std::path::Path) {
-        for b in &mut self.blocks {
-            if let Block::Figure { png, vector, .. } = b {
-                let svg = png.strip_suffix(".png").map(|s| format!("{s}.svg"));
-                *vector = svg.is_some_and(|f| dir.join(f).is_file());
+        fn unlink(blocks: &mut [Block], dir: &std::path::Path) {
+            for b in blocks {
+                match b {
+                    Block::Figure { png, vector, .. } => {
+                        let svg = png.strip_suffix(".png").map(|s| format!("{s}.svg"));
+                        *vector = svg.is_some_and(|f| dir.join(f).is_file());
+                    }
+                    Block::Details { blocks, .. } => unlink(blocks, dir),
+                    _ => {}
+                }
             }
         }
+        unlink(&mut self.blocks, dir);
     }
 
     /// Appends preformatted text.
     pub fn pre(&mut self, text: impl Into<String>, lang: &'static str) {
         self.blocks.push(Block::Pre { text: text.into(), lang });
+    }
+
+    /// Appends `inner`'s blocks (without its title heading) folded under
+    /// `summary`; nothing when `inner` has no other block.
+    pub fn details(&mut self, summary: impl Into<String>, inner: Doc) {
+        let blocks: Vec<Block> =
+            inner.blocks.into_iter().filter(|b| !matches!(b, Block::Heading { level: 1, .. })).collect();
+        if !blocks.is_empty() {
+            self.blocks.push(Block::Details { summary: summary.into(), blocks });
+        }
     }
 
     /// Appends the table of contents (of the level-2 headings after it).
@@ -128,20 +153,67 @@ impl Doc {
         self.blocks.splice(at..at, blocks);
     }
 
-    /// The level-2 headings after the contents block, with their anchors.
-    fn sections(&self) -> Vec<(String, String)> {
-        let start = self.blocks.iter().position(|b| *b == Block::Contents).unwrap_or(0);
-        // Anchors over every level-2 heading, as the HTML numbers them.
-        let mut seen = Vec::new();
+    /// How tall the page is in a 1400 px wide browser window with every
+    /// fold closed (CSS pixels), estimated from its blocks: text by its
+    /// length in the page's type, tables by their rows, figures by their
+    /// PNGs' size in `dir` scaled to the page width. Within a tenth of what
+    /// headless Chromium measures on the bundled studies' reports; a check
+    /// that a page stays readable, not a layout engine.
+    pub fn estimated_height(&self, dir: &std::path::Path) -> f64 {
+        // Body width at 1400 px: the window less the 2em margins.
+        const WIDTH: f64 = 1400.0 - 2.0 * 16.0 * 2.0;
+        let lines = |chars: usize, char_px: f64, width: f64| ((chars as f64 * char_px) / width).ceil().max(1.0);
+        let text_len = |t: &str| t.replace("**", "").replace('`', "").chars().count();
         self.blocks
             .iter()
+            .map(|b| match b {
+                Block::Heading { level, .. } => [0.0, 75.0, 60.0, 45.0, 40.0][usize::from(*level).min(4)],
+                Block::Paragraph(t) => lines(text_len(t), 8.0, WIDTH) * 18.5 + 16.0,
+                Block::List { items, answer } => {
+                    let (px, lh) = if *answer { (8.8, 26.5) } else { (8.0, 18.5) };
+                    items.iter().map(|i| lines(text_len(i), px, WIDTH - 40.0) * lh).sum::<f64>() + 32.0
+                }
+                Block::Table { rows, .. } => {
+                    let row = |r: &[String]| {
+                        r.iter()
+                            .map(|c| {
+                                let n = text_len(c);
+                                if n > TEXT_CELL { (n as f64 / 32.0).ceil() } else { 1.0 }
+                            })
+                            .fold(1.0, f64::max)
+                            * 18.5
+                            + 7.0
+                    };
+                    // The header row wraps its longer titles onto two lines.
+                    32.0 + 44.0 + rows.iter().map(|r| row(r)).sum::<f64>()
+                }
+                Block::Figure { png, .. } => match png_size(&dir.join(png)) {
+                    Some((w, h)) => f64::from(h) * (WIDTH / f64::from(w)).min(1.0) + 18.0,
+                    None => 0.0,
+                },
+                Block::Pre { text, .. } => text.lines().count() as f64 * 17.0 + 48.0,
+                Block::Contents => 48.0,
+                Block::Details { .. } => 46.0,
+            })
+            .sum::<f64>()
+            + 64.0
+    }
+
+    /// The level-2 headings after the contents block and outside any fold,
+    /// with their anchors (numbered over every level-2 heading, folded ones
+    /// too, in page order, as the HTML numbers them).
+    fn sections(&self) -> Vec<(String, String)> {
+        let flat = flatten(&self.blocks, 0);
+        let start = flat.iter().position(|(_, b)| **b == Block::Contents).unwrap_or(0);
+        let mut seen = Vec::new();
+        flat.iter()
             .enumerate()
-            .filter_map(|(i, b)| match b {
-                Block::Heading { level: 2, text } => Some((i, text.clone(), anchor(text, &mut seen))),
+            .filter_map(|(i, (depth, b))| match b {
+                Block::Heading { level: 2, text } => Some((i, *depth, text.clone(), anchor(text, &mut seen))),
                 _ => None,
             })
-            .filter(|(i, _, _)| *i > start)
-            .map(|(_, text, id)| (text, id))
+            .filter(|(i, depth, _, _)| *i > start && *depth == 0)
+            .map(|(_, _, text, id)| (text, id))
             .collect()
     }
 
@@ -154,62 +226,7 @@ impl Doc {
             escape(&self.title)
         );
         let sections = self.sections();
-        let mut seen = Vec::new();
-        for b in &self.blocks {
-            match b {
-                Block::Heading { level, text } => {
-                    let id = if *level == 2 { format!(" id=\"{}\"", anchor(text, &mut seen)) } else { String::new() };
-                    let _ = writeln!(out, "<h{level}{id}>{}</h{level}>", inline_html(text));
-                }
-                Block::Paragraph(t) => {
-                    let _ = writeln!(out, "<p>{}</p>", inline_html(t));
-                }
-                Block::List { items, answer } => {
-                    let class = if *answer { " class=\"answer\"" } else { "" };
-                    let _ = writeln!(out, "<ul{class}>");
-                    for i in items {
-                        let _ = writeln!(out, "<li>{}</li>", inline_html(i));
-                    }
-                    out.push_str("</ul>\n");
-                }
-                Block::Table { head, rows } => {
-                    out.push_str("<div class=\"wide\"><table>\n<tr>");
-                    for h in head {
-                        let _ = write!(out, "<th>{}</th>", inline_html(h));
-                    }
-                    out.push_str("</tr>\n");
-                    for r in rows {
-                        out.push_str("<tr>");
-                        for c in r {
-                            let _ = write!(out, "<td>{}</td>", inline_html(c));
-                        }
-                        out.push_str("</tr>\n");
-                    }
-                    out.push_str("</table></div>\n");
-                }
-                Block::Figure { png, alt, vector } => {
-                    let svg = png.strip_suffix(".png").map_or_else(|| png.clone(), |s| format!("{s}.svg"));
-                    let img = format!("<img src=\"{}\" alt=\"{}\">", escape(png), escape(alt));
-                    if *vector {
-                        let _ = writeln!(out, "<figure><a href=\"{}\">{img}</a></figure>", escape(&svg));
-                    } else {
-                        let _ = writeln!(out, "<figure>{img}</figure>");
-                    }
-                }
-                Block::Pre { text, .. } => {
-                    let _ = writeln!(out, "<pre>{}</pre>", escape(text));
-                }
-                Block::Contents => {
-                    if sections.len() > 1 {
-                        out.push_str("<nav><b>Contents</b><ul>\n");
-                        for (text, id) in &sections {
-                            let _ = writeln!(out, "<li><a href=\"#{id}\">{}</a></li>", inline_html(text));
-                        }
-                        out.push_str("</ul></nav>\n");
-                    }
-                }
-            }
-        }
+        html_blocks(&self.blocks, &sections, &mut Vec::new(), &mut out);
         out.push_str("</body></html>\n");
         out
     }
@@ -217,59 +234,170 @@ impl Doc {
     /// The page as Markdown.
     pub fn markdown(&self) -> String {
         let mut out = String::new();
-        let sections = self.sections();
-        for b in &self.blocks {
-            match b {
-                Block::Heading { level, text } => {
-                    let _ = writeln!(out, "{} {text}\n", "#".repeat(usize::from(*level)));
-                }
-                Block::Paragraph(t) => {
-                    let _ = writeln!(out, "{t}\n");
-                }
-                Block::List { items, .. } => {
-                    for i in items {
-                        let _ = writeln!(out, "- {i}");
-                    }
-                    out.push('\n');
-                }
-                Block::Table { head, rows } => {
-                    let cells = |r: &[String]| r.iter().map(|c| c.replace('|', "\\|")).collect::<Vec<_>>().join(" | ");
-                    let _ = writeln!(out, "| {} |\n|{}", cells(head), "---|".repeat(head.len()));
-                    for r in rows {
-                        let _ = writeln!(out, "| {} |", cells(r));
-                    }
-                    out.push('\n');
-                }
-                Block::Figure { png, alt, .. } => {
-                    let _ = writeln!(out, "![{alt}]({png})\n");
-                }
-                Block::Pre { text, lang } => {
-                    let nl = if text.ends_with('\n') { "" } else { "\n" };
-                    let _ = writeln!(out, "```{lang}\n{text}{nl}```\n");
-                }
-                Block::Contents => {
-                    if sections.len() > 1 {
-                        out.push_str("Contents:\n\n");
-                        for (text, id) in &sections {
-                            let _ = writeln!(out, "- [{}](#{id})", text.replace('`', ""));
-                        }
-                        out.push('\n');
-                    }
-                }
-            }
-        }
+        markdown_blocks(&self.blocks, &self.sections(), &mut out);
         out
     }
 }
 
+/// The width and height of the PNG at `path`, from its header.
+fn png_size(path: &std::path::Path) -> Option<(u32, u32)> {
+    use std::io::Read as _;
+    let mut head = [0u8; 24];
+    std::fs::File::open(path).ok()?.read_exact(&mut head).ok()?;
+    let word = |at: usize| u32::from_be_bytes([head[at], head[at + 1], head[at + 2], head[at + 3]]);
+    (head[..8] == *b"\x89PNG\r\n\x1a\n" && head[12..16] == *b"IHDR").then(|| (word(16), word(20)))
+}
+
+/// `blocks` and the blocks folded in them, in page order, with their depth
+/// of folding.
+fn flatten(blocks: &[Block], depth: usize) -> Vec<(usize, &Block)> {
+    let mut out = Vec::new();
+    for b in blocks {
+        out.push((depth, b));
+        if let Block::Details { blocks, .. } = b {
+            out.extend(flatten(blocks, depth + 1));
+        }
+    }
+    out
+}
+
+/// Appends `blocks` as HTML to `out` (`seen`: the anchors given so far).
+fn html_blocks(blocks: &[Block], sections: &[(String, String)], seen: &mut Vec<String>, out: &mut String) {
+    for b in blocks {
+        match b {
+            Block::Heading { level, text } => {
+                let id = if *level == 2 { format!(" id=\"{}\"", anchor(text, seen)) } else { String::new() };
+                let _ = writeln!(out, "<h{level}{id}>{}</h{level}>", inline_html(text));
+            }
+            Block::Paragraph(t) => {
+                let _ = writeln!(out, "<p>{}</p>", inline_html(t));
+            }
+            Block::List { items, answer } => {
+                let class = if *answer { " class=\"answer\"" } else { "" };
+                let _ = writeln!(out, "<ul{class}>");
+                for i in items {
+                    let _ = writeln!(out, "<li>{}</li>", inline_html(i));
+                }
+                out.push_str("</ul>\n");
+            }
+            Block::Table { head, rows } => {
+                out.push_str("<div class=\"wide\"><table>\n<tr>");
+                for h in head {
+                    let _ = write!(out, "<th>{}</th>", inline_html(h));
+                }
+                out.push_str("</tr>\n");
+                for r in rows {
+                    out.push_str("<tr>");
+                    for c in r {
+                        // Prose wraps; numbers and short cells keep to one line.
+                        let words = c.split_whitespace().filter(|w| w.starts_with(char::is_alphabetic)).count();
+                        let class = if c.chars().count() > TEXT_CELL {
+                            " class=\"text\""
+                        } else if words >= 2 {
+                            " class=\"words\""
+                        } else {
+                            ""
+                        };
+                        let _ = write!(out, "<td{class}>{}</td>", inline_html(c));
+                    }
+                    out.push_str("</tr>\n");
+                }
+                out.push_str("</table></div>\n");
+            }
+            Block::Figure { png, alt, vector } => {
+                let svg = png.strip_suffix(".png").map_or_else(|| png.clone(), |s| format!("{s}.svg"));
+                let img = format!("<img src=\"{}\" alt=\"{}\" loading=\"lazy\">", escape(png), escape(alt));
+                if *vector {
+                    let _ = writeln!(out, "<figure><a href=\"{}\">{img}</a></figure>", escape(&svg));
+                } else {
+                    let _ = writeln!(out, "<figure>{img}</figure>");
+                }
+            }
+            Block::Pre { text, .. } => {
+                let _ = writeln!(out, "<pre>{}</pre>", escape(text));
+            }
+            Block::Contents => {
+                if sections.len() > 1 {
+                    out.push_str("<nav><b>Contents</b><ul>\n");
+                    for (text, id) in sections {
+                        let _ = writeln!(out, "<li><a href=\"#{id}\">{}</a></li>", inline_html(text));
+                    }
+                    out.push_str("</ul></nav>\n");
+                }
+            }
+            Block::Details { summary, blocks } => {
+                let _ = writeln!(out, "<details><summary>{}</summary>", inline_html(summary));
+                html_blocks(blocks, sections, seen, out);
+                out.push_str("</details>\n");
+            }
+        }
+    }
+}
+
+/// Appends `blocks` as Markdown to `out`.
+fn markdown_blocks(blocks: &[Block], sections: &[(String, String)], out: &mut String) {
+    for b in blocks {
+        match b {
+            Block::Heading { level, text } => {
+                let _ = writeln!(out, "{} {text}\n", "#".repeat(usize::from(*level)));
+            }
+            Block::Paragraph(t) => {
+                let _ = writeln!(out, "{t}\n");
+            }
+            Block::List { items, .. } => {
+                for i in items {
+                    let _ = writeln!(out, "- {i}");
+                }
+                out.push('\n');
+            }
+            Block::Table { head, rows } => {
+                let cells = |r: &[String]| r.iter().map(|c| c.replace('|', "\\|")).collect::<Vec<_>>().join(" | ");
+                let _ = writeln!(out, "| {} |\n|{}", cells(head), "---|".repeat(head.len()));
+                for r in rows {
+                    let _ = writeln!(out, "| {} |", cells(r));
+                }
+                out.push('\n');
+            }
+            Block::Figure { png, alt, .. } => {
+                let _ = writeln!(out, "![{alt}]({png})\n");
+            }
+            Block::Pre { text, lang } => {
+                let nl = if text.ends_with('\n') { "" } else { "\n" };
+                let _ = writeln!(out, "```{lang}\n{text}{nl}```\n");
+            }
+            Block::Contents => {
+                if sections.len() > 1 {
+                    out.push_str("Contents:\n\n");
+                    for (text, id) in sections {
+                        let _ = writeln!(out, "- [{}](#{id})", text.replace('`', ""));
+                    }
+                    out.push('\n');
+                }
+            }
+            Block::Details { summary, blocks } => {
+                // GitHub and most Markdown viewers fold a details element;
+                // the blank lines let the Markdown inside it render.
+                let _ = writeln!(out, "<details><summary>{}</summary>\n", inline_html(summary));
+                markdown_blocks(blocks, sections, out);
+                out.push_str("</details>\n\n");
+            }
+        }
+    }
+}
+
+/// A table cell longer than this many characters is prose: it wraps.
+const TEXT_CELL: usize = 40;
+
 /// The page style: readable at 1400 px, wide tables scroll, figures fit.
-const CSS: &str = "body{font-family:sans-serif;margin:2em;max-width:1500px} \
+pub(crate) const CSS: &str = "body{font-family:sans-serif;margin:2em;max-width:1500px} \
 table{border-collapse:collapse;margin:1em 0} td,th{border:1px solid #bbb;padding:3px 8px;text-align:right} \
-td{white-space:nowrap} th{background:#eee} td:first-child{text-align:left} \
+td{white-space:nowrap} td.text{white-space:normal;min-width:14em;text-align:left} td.words{text-align:left} th{background:#eee} td:first-child{text-align:left} \
 img{max-width:100%;border:1px solid #ddd;margin:0.5em 0} figure{margin:0} .wide{overflow-x:auto;max-width:100%} \
 pre{background:#f6f6f6;padding:1em;overflow:auto;white-space:pre-wrap} code{overflow-wrap:anywhere} \
-ul.answer{font-size:1.1em;line-height:1.6} nav{background:#f6f6f6;padding:0.5em 1em;display:inline-block} \
-nav ul{margin:0.3em 0;padding-left:1.2em}";
+ul.answer{font-size:1.1em;line-height:1.5} nav{background:#f6f6f6;padding:0.4em 1em;margin:0.5em 0} \
+nav ul{display:inline;margin:0;padding:0} nav li{display:inline;margin-left:1.2em} \
+details{margin:0.6em 0;padding:0.3em 0.8em;border:1px solid #ddd;border-radius:4px} \
+summary{cursor:pointer;font-weight:bold;color:#234}";
 
 /// `s` with `&`, `<`, `>` and `"` escaped.
 pub fn escape(s: &str) -> String {
@@ -278,7 +406,7 @@ pub fn escape(s: &str) -> String {
 
 /// `t` as HTML: escaped, `` `code` `` and `**bold**` turned into tags (an
 /// unpaired mark stays as it is).
-fn inline_html(t: &str) -> String {
+pub(crate) fn inline_html(t: &str) -> String {
     let mut out = String::new();
     let mut rest = t;
     while !rest.is_empty() {
@@ -345,7 +473,7 @@ mod tests {
         d.unlink_missing_vectors(dir.path());
         let html = d.html();
         assert!(html.contains("<a href=\"light.svg\"><img src=\"light.png\""), "{html}");
-        assert!(html.contains("<figure><img src=\"heavy.png\" alt=\"png only\"></figure>"), "{html}");
+        assert!(html.contains("<figure><img src=\"heavy.png\" alt=\"png only\" loading=\"lazy\"></figure>"), "{html}");
         assert!(!html.contains("heavy.svg"));
     }
 
@@ -370,7 +498,7 @@ mod tests {
             "<a href=\"#summary-2\">Summary</a>",
             "<ul class=\"answer\">\n<li><b>a</b>: 0.9</li>",
             "<div class=\"wide\"><table>",
-            "<a href=\"f.svg\"><img src=\"f.png\" alt=\"a figure\"></a>",
+            "<a href=\"f.svg\"><img src=\"f.png\" alt=\"a figure\" loading=\"lazy\"></a>",
             "<pre>a = 1</pre>",
         ] {
             assert!(html.contains(want), "{want} not in {html}");
@@ -385,6 +513,37 @@ mod tests {
         ] {
             assert!(md.contains(want), "{want} not in {md}");
         }
+    }
+
+    #[test]
+    fn folded_blocks_render_inside_details_and_stay_out_of_the_contents() {
+        let mut d = Doc::new("t", "T");
+        d.contents();
+        d.heading(2, "Summary");
+        let mut inner = Doc::new("ignored", "ignored");
+        inner.heading(2, "Summary");
+        inner.table(
+            vec!["why".into()],
+            vec![vec!["4,316 never touched the wall, 120 touched but never engaged".into()]],
+        );
+        inner.figure("f.png", "a figure");
+        d.details("More `x`", inner);
+        d.heading(2, "After");
+        d.details("nothing", Doc::new("empty", "empty"));
+        let html = d.html();
+        for want in [
+            "<details><summary>More <code>x</code></summary>\n<h2 id=\"summary-2\">Summary</h2>",
+            "<td class=\"text\">4,316 never touched",
+            "</figure>\n</details>\n<h2 id=\"after\">After</h2>",
+            "<a href=\"#summary\">Summary</a>",
+            "<a href=\"#after\">After</a>",
+        ] {
+            assert!(html.contains(want), "{want} not in {html}");
+        }
+        assert!(!html.contains("#summary-2") && !html.contains("ignored") && !html.contains("nothing"), "{html}");
+        let md = d.markdown();
+        assert!(md.contains("<details><summary>More <code>x</code></summary>\n\n## Summary\n"), "{md}");
+        assert!(md.contains("![a figure](f.png)\n\n</details>\n"), "{md}");
     }
 
     #[test]

@@ -190,9 +190,14 @@ macro_rules! both {
     ($dir:expr, $stem:expr, $size:expr, $draw:path, $($arg:expr),*) => {{
         let png = $dir.join(format!("{}.png", $stem));
         {
-            let root = BitMapBackend::new(&png, $size).into_drawing_area();
-            $draw(&root, $($arg),*).map_err(|source| $crate::report::ReportError::Draw { path: png.clone(), source })?;
-            root.present().map_err(|x| $crate::report::ReportError::Draw { path: png.clone(), source: $crate::report::figures::e(x) })?;
+            let (w, h): (u32, u32) = $size;
+            let mut pixels = vec![0u8; w as usize * h as usize * 3];
+            {
+                let root = BitMapBackend::with_buffer(&mut pixels, (w, h)).into_drawing_area();
+                $draw(&root, $($arg),*).map_err(|source| $crate::report::ReportError::Draw { path: png.clone(), source })?;
+                root.present().map_err(|x| $crate::report::ReportError::Draw { path: png.clone(), source: $crate::report::figures::e(x) })?;
+            }
+            $crate::report::figures::write_png(&png, (w, h), &pixels).map_err($crate::report::io_at(&png))?;
         }
         let svg = $dir.join(format!("{}.svg", $stem));
         {
@@ -215,10 +220,12 @@ pub(crate) const MAX_SVG_BYTES: u64 = 400_000;
 mod analyses;
 mod doc;
 mod estimate;
+mod index;
 mod search;
 mod tune;
 
 pub use doc::{Block, Doc};
+pub use index::REPORT_ROOT;
 
 pub use estimate::write_estimate_report;
 pub use search::write_search_report;
@@ -243,8 +250,16 @@ fn finish_pages(results_dir: &Path, tmp: &Path, mut doc: Doc) -> Result<()> {
     let study_path = results_dir.join(results::STUDY_FILE);
     let resolved = std::fs::read_to_string(&study_path).map_err(io_at(&study_path))?;
     doc.heading(2, "Study parameters");
-    doc.pre(resolved, "toml");
+    let mut file = Doc::default();
+    file.pre(resolved, "toml");
+    doc.details(format!("`{}` as resolved (every default written out)", results::STUDY_FILE), file);
     doc.unlink_missing_vectors(tmp);
+    // What the index over the reports says of this one.
+    let summary = index::PageSummary::of(&doc, tmp);
+    let path = tmp.join(index::PAGE_JSON);
+    let json =
+        serde_json::to_string_pretty(&summary).map_err(|source| ReportError::Json { path: path.clone(), source })?;
+    std::fs::write(&path, json).map_err(io_at(&path))?;
     for (file, text) in [("index.html", doc.html()), ("report.md", doc.markdown())] {
         let path = tmp.join(file);
         std::fs::write(&path, text).map_err(io_at(&path))?;
@@ -309,6 +324,7 @@ fn build_pages(results_dir: &Path, out: &Path, page: impl FnOnce(&Path) -> Resul
         let _ = std::fs::remove_dir_all(&tmp);
         return Err(e);
     }
+    index::update(out)?;
     Ok(out.join("index.html"))
 }
 
@@ -334,7 +350,8 @@ fn study_page(m: &Model, tmp: &Path) -> Result<Doc> {
         for l in &o.lines {
             let tail = comparison::line_text(l, &best, o.lines.len() == 1);
             let v = GainSetVerdict::new(&l.name, runs.failures(study, &l.name), &study.tolerance);
-            items.push(format!("**{}**: {}; {tail}", l.name, v.text()));
+            let place = analyses::where_line(m, &l.name)?.map_or(String::new(), |w| format!("; {w}"));
+            items.push(format!("**{}**: {}{place}; {tail}", l.name, v.text()));
             if let Some(w) = v.counts.warning() {
                 items.push(format!("⚠ `{}`: {w}", l.name));
             }
@@ -360,13 +377,21 @@ fn study_page(m: &Model, tmp: &Path) -> Result<Doc> {
         let file = both!(tmp, "pass-rates", size, comparison::factors_figure, &factors, conf);
         doc.figure(file, "pass rate against each varied factor");
     }
+    // Whether the runs were enough: each pass rate as the runs accumulate.
+    if runs.run.len() >= 2 * study.gains.len() {
+        let c = comparison::convergence(study, runs);
+        let file = both!(tmp, "convergence", (1400, 500), comparison::convergence_figure, &c);
+        doc.figure(file, "pass rate as the runs accumulate");
+    }
 
     // Where it breaks and why, right after the verdicts.
     analyses::section(m, tmp, &mut doc)?;
 
     let gain_names = summary_section(&mut doc, study, summary)?;
     requirements_section(&mut doc, study, runs, summary, &gain_names)?;
-    quantile_tables(&mut doc, study, summary, &gain_names)?;
+    let mut quantiles = Doc::default();
+    quantile_tables(&mut quantiles, study, summary, &gain_names)?;
+    doc.details("Every metric's mean and quantiles, per gain set", quantiles);
     gain_set_sections(&mut doc, m, tmp)?;
     Ok(doc)
 }
@@ -416,7 +441,7 @@ fn summary_section(doc: &mut Doc, study: &Study, summary: &DataFrame) -> Result<
     head.extend(groups.iter().map(|(n, _)| n.clone()));
     head.extend(["runs".into(), "diverged".into(), format!("pass rate [{conf:.0} % CI]")]);
     for (m, _) in PLOTTED {
-        head.push(format!("{m} p50 / p95"));
+        head.push(format!("{m} p50 / p95 ({})", m.unit()));
     }
     // A summary written before it counted why runs fail has no such column.
     let why = why_columns(summary, study).ok();
@@ -443,7 +468,20 @@ fn summary_section(doc: &mut Doc, study: &Study, summary: &DataFrame) -> Result<
         rows.push(cells);
     }
     doc.heading(2, "Summary");
-    doc.table(head, rows);
+    // Each gain set's overall row in view (without the group columns, all
+    // "all" there); the rows per group folded beneath.
+    let overall = |cells: &[String]| groups.is_empty() || cells[1..=groups.len()].iter().all(|c| c == "all");
+    let (whole, grouped): (Vec<Vec<String>>, Vec<Vec<String>>) = rows.into_iter().partition(|r| overall(r));
+    let drop_groups = |r: &[String]| -> Vec<String> {
+        r.iter().enumerate().filter(|(k, _)| *k == 0 || *k > groups.len()).map(|(_, c)| c.clone()).collect()
+    };
+    doc.table(drop_groups(&head), whole.iter().map(|r| drop_groups(r)).collect());
+    if !grouped.is_empty() {
+        let mut per_group = Doc::default();
+        per_group.table(head, grouped);
+        let by = study.group_by.join(", ");
+        doc.details(format!("The same per group of {by}"), per_group);
+    }
     Ok(gain_names)
 }
 
@@ -598,10 +636,14 @@ fn gain_set_sections(doc: &mut Doc, m: &Model, tmp: &Path) -> Result<()> {
                 ),
             ));
         }
+        // Folded: the page stays short enough to read, a click opens them.
+        let what: Vec<String> = figs.iter().map(|(t, _)| t.to_lowercase()).collect();
+        let mut inner = Doc::default();
         for (title, file) in figs {
-            doc.heading(3, title.clone());
-            doc.figure(file, title);
+            inner.heading(3, title.clone());
+            inner.figure(file, title);
         }
+        doc.details(format!("Its figures: {}", what.join("; ")), inner);
     }
     Ok(())
 }

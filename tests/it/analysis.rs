@@ -132,7 +132,7 @@ fn bad_sensitivity_input_exits_2_naming_the_key() {
 }
 
 #[test]
-fn each_failure_box_is_drawn_over_its_two_most_restricted_parameters() {
+fn each_gain_set_s_failure_boxes_are_drawn_on_one_figure_over_the_parameters_they_restrict() {
     let dir = tempfile::tempdir().unwrap();
     let path = study_file(dir.path(), "s.toml", &saltelli(""));
     let (out, rep) = (dir.path().join("res"), dir.path().join("rep"));
@@ -150,27 +150,29 @@ fn each_failure_box_is_drawn_over_its_two_most_restricted_parameters() {
     let rg = read_parquet(&out.join("regions.parquet")).unwrap();
     let s = |c: &str| rg.column(c).unwrap().str().unwrap().iter().map(|x| x.map(str::to_string)).collect::<Vec<_>>();
     let (gain, param) = (s("gain_set"), s("parameter"));
-    let bx: Vec<u32> = rg.column("box").unwrap().u32().unwrap().iter().map(|b| b.unwrap()).collect();
     let md = std::fs::read_to_string(rep.join("report.md")).unwrap();
+    let html = std::fs::read_to_string(rep.join("index.html")).unwrap();
     let mut drawn = 0;
-    for (g, b) in gain.iter().zip(&bx).map(|(g, b)| (g.clone().unwrap(), *b)).collect::<std::collections::BTreeSet<_>>()
-    {
-        let restricted: Vec<String> = (0..rg.height())
-            .filter(|&i| gain[i].as_deref() == Some(g.as_str()) && bx[i] == b)
+    for g in gain.iter().flatten().collect::<std::collections::BTreeSet<_>>() {
+        let restricted: std::collections::BTreeSet<String> = (0..rg.height())
+            .filter(|&i| gain[i].as_deref() == Some(g.as_str()))
             .filter_map(|i| param[i].clone())
             .collect();
+        let file = format!("{g}-boxes.png");
         if restricted.is_empty() {
+            assert!(!rep.join(&file).exists(), "{file} drawn for a gain set whose boxes restrict nothing");
             continue;
         }
-        let file = format!("{g}-box-{b}.png");
-        assert!(rep.join(&file).is_file() && rep.join(format!("{g}-box-{b}.svg")).is_file(), "{file}");
+        // One figure per gain set, whatever its number of boxes; no figure per box.
+        assert!(rep.join(&file).is_file() && rep.join(format!("{g}-boxes.svg")).is_file(), "{file}");
+        assert!(!rep.join(format!("{g}-box-1.png")).exists());
         let line = md
             .lines()
             .find(|l| l.contains(&format!("]({file})")))
             .unwrap_or_else(|| panic!("{file} not in the report"));
-        // `![failure box B: Y (unit) against X (unit)](file)`: both axes are
-        // varied parameters, and every one the box restricts is an axis when
-        // it restricts two or fewer.
+        // `![the failure boxes of G: Y (unit) against X (unit)](file)`: both
+        // axes are varied parameters the boxes restrict when they restrict
+        // two or more, and every one they restrict when two or fewer.
         let alt = &line[line.find("![").unwrap() + 2..line.find("](").unwrap()];
         let axes: Vec<&str> =
             alt.split_once(": ").unwrap().1.split(" against ").map(|a| a.split(" (").next().unwrap()).collect();
@@ -184,9 +186,13 @@ fn each_failure_box_is_drawn_over_its_two_most_restricted_parameters() {
                 assert!(axes.contains(&p.as_str()), "{p} restricted but not drawn: {alt}");
             }
         } else {
-            assert!(axes.iter().all(|a| restricted.iter().any(|p| p == a)), "{alt} vs {restricted:?}");
+            assert!(axes.iter().all(|a| restricted.contains(*a)), "{alt} vs {restricted:?}");
         }
         drawn += 1;
     }
     assert!(drawn >= 1, "no failure box drawn:\n{md}");
+    // The figures are folded under the sentences, which stay in view.
+    let folded = html.find("<details><summary>The failure boxes drawn").expect("the box figures are folded");
+    assert!(html[folded..].contains("-boxes.png"), "{html}");
+    assert!(html[..folded].contains("of failures lie where"), "the sentences come first: {html}");
 }

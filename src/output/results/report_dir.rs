@@ -47,6 +47,7 @@ pub(super) fn is_report_file(name: &str, file: bool) -> bool {
     file && (name == REPORT_MARKER
         || name == "index.html"
         || name == "report.md"
+        || name == "page.json"
         || name.ends_with(".png")
         || name.ends_with(".svg"))
 }

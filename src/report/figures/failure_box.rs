@@ -1,33 +1,43 @@
-//! A PRIM failure box over a scatter of its two most restricted parameters.
+//! A gain set's PRIM failure boxes over a scatter of the two parameters
+//! they restrict most.
 
 use super::*;
 
-/// One failure box over a scatter of two of the parameters it restricts:
-/// what [`failure_box`] draws.
+/// One box as drawn: its number and its sides on the two axes, `(lo, hi)`,
+/// already widened by the jitter on a discrete axis; `None` where the box
+/// leaves a side open.
+pub struct DrawnBox {
+    /// The box's number (1 first).
+    pub number: u64,
+    /// Its sides on x then y.
+    pub sides: [(Option<f64>, Option<f64>); 2],
+}
+
+/// A gain set's failure boxes over a scatter of two of the parameters they
+/// restrict: what [`failure_box`] draws.
 pub struct BoxView {
     /// The figure's title.
     pub title: String,
     /// Axis labels (parameter and unit), x then y.
     pub labels: [String; 2],
     /// Per run shown: its x and y (discrete parameters already jittered),
-    /// whether it fails and whether it lies inside the box on every
-    /// parameter the box restricts.
+    /// whether it fails and whether it lies inside a box on every
+    /// parameter that box restricts.
     pub points: Vec<(f64, f64, bool, bool)>,
-    /// The box's sides on the two axes, `(lo, hi)`, already widened by the
-    /// jitter on a discrete axis; `None` where the box leaves a side open.
-    pub sides: [(Option<f64>, Option<f64>); 2],
+    /// The boxes, drawn over the runs on the same axes.
+    pub boxes: Vec<DrawnBox>,
     /// The axis ranges `(lo, hi)` (the varied ranges, with the jitter).
     pub ranges: [(f64, f64); 2],
     /// Per axis, the values of a discrete parameter (ticks only there).
     pub discrete: [Option<Vec<f64>>; 2],
-    /// Lines under the legend: what the box restricts on the other axes.
+    /// Lines under the legend: what each box restricts on the other axes.
     pub notes: Vec<String>,
 }
 
-/// A scatter of one gain set's runs in the two most restricted parameters of
-/// a failure box (failing runs red, darker inside the box on every
-/// parameter it restricts; passing runs grey) with the box drawn over them
-/// and the legend beside the chart.
+/// A scatter of one gain set's runs in the two parameters its failure boxes
+/// restrict most (failing runs red, darker inside a box on every parameter
+/// it restricts; passing runs grey) with each box drawn over them and
+/// numbered, and the legend beside the chart.
 pub fn failure_box<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, v: &BoxView) -> Drawn {
     root.fill(&WHITE).map_err(e)?;
     let pad = |(lo, hi): (f64, f64)| {
@@ -79,17 +89,31 @@ pub fn failure_box<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, v: &BoxVie
     c.draw_series(v.points.iter().filter(|p| p.2 && p.3).map(|p| Circle::new((p.0, p.1), 3, red.filled())))
         .map_err(e)?;
     let at = |s: Option<f64>, open: f64| s.unwrap_or(open);
-    let (bx0, bx1) = (at(v.sides[0].0, x0), at(v.sides[0].1, x1));
-    let (by0, by1) = (at(v.sides[1].0, y0), at(v.sides[1].1, y1));
-    c.draw_series(std::iter::once(PathElement::new(
-        vec![(bx0, by0), (bx1, by0), (bx1, by1), (bx0, by1), (bx0, by0)],
-        BLACK.stroke_width(3),
-    )))
-    .map_err(e)?;
+    let dashes = [None, Some(10u32), Some(4u32)];
+    for (k, b) in v.boxes.iter().enumerate() {
+        let (bx0, bx1) = (at(b.sides[0].0, x0), at(b.sides[0].1, x1));
+        let (by0, by1) = (at(b.sides[1].0, y0), at(b.sides[1].1, y1));
+        let corners = [(bx0, by0), (bx1, by0), (bx1, by1), (bx0, by1), (bx0, by0)];
+        match dashes[k % dashes.len()] {
+            None => {
+                c.draw_series(std::iter::once(PathElement::new(corners.to_vec(), BLACK.stroke_width(3)))).map_err(e)?;
+            }
+            Some(d) => {
+                c.draw_series(corners.windows(2).map(|w| {
+                    plotters::element::DashedPathElement::new(w.iter().copied(), d, d, BLACK.stroke_width(3))
+                }))
+                .map_err(e)?;
+            }
+        }
+        // The number inside the box's upper-left corner.
+        let (px, py) = c.backend_coord(&(bx0, by1));
+        plot.draw(&Text::new(format!("{}", b.number), (px + 6, py + 4), (FONT, 20).into_font().style(FontStyle::Bold)))
+            .map_err(e)?;
+    }
     // The legend, beside the chart so it hides no run.
     let font = (FONT, 15).into_font();
     let entries: [(&str, ShapeStyle); 3] =
-        [("passes", grey.filled()), ("fails, outside the box", pale.filled()), ("fails, inside the box", red.filled())];
+        [("passes", grey.filled()), ("fails, outside the boxes", pale.filled()), ("fails, inside a box", red.filled())];
     let mut y = 40;
     for (text, style) in entries {
         side.draw(&Circle::new((16, y), 5, style)).map_err(e)?;
@@ -97,8 +121,8 @@ pub fn failure_box<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, v: &BoxVie
         y += 26;
     }
     side.draw(&PathElement::new(vec![(6, y), (26, y)], BLACK.stroke_width(3))).map_err(e)?;
-    side.draw(&Text::new("the box (an open side", (30, y - 9), font.clone())).map_err(e)?;
-    side.draw(&Text::new("runs to the axis edge)", (30, y + 9), font.clone())).map_err(e)?;
+    side.draw(&Text::new("a box, numbered (an open", (30, y - 9), font.clone())).map_err(e)?;
+    side.draw(&Text::new("side runs to the axis edge)", (30, y + 9), font.clone())).map_err(e)?;
     y += 50;
     for line in &v.notes {
         side.draw(&Text::new(line.as_str(), (6, y), font.clone())).map_err(e)?;

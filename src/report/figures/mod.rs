@@ -22,7 +22,7 @@ mod sobol;
 mod traces;
 
 pub use estimate::{EstimateView, estimate_samples};
-pub use failure_box::{BoxView, failure_box};
+pub use failure_box::{BoxView, DrawnBox, failure_box};
 pub use heatmap::{HeatAxes, heatmap};
 pub use histograms::{histograms, requirement_histograms};
 pub use progress::{search_progress, tune_progress};
@@ -43,6 +43,22 @@ pub(super) fn e<E: std::fmt::Debug>(x: E) -> DrawError {
 }
 
 pub(super) const FONT: &str = "sans-serif";
+
+/// Writes the RGB `pixels` of a `size` figure as the PNG `path`, at zlib's
+/// default level with adaptive filters: a line plot's file is a third to a
+/// quarter of what plotters' own (fastest) encoder writes, for a few tens
+/// of milliseconds.
+pub(crate) fn write_png(path: &std::path::Path, size: (u32, u32), pixels: &[u8]) -> std::io::Result<()> {
+    let file = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let mut enc = png::Encoder::new(file, size.0, size.1);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.set_compression(png::Compression::Default);
+    enc.set_adaptive_filter(png::AdaptiveFilterType::Adaptive);
+    let mut w = enc.write_header().map_err(std::io::Error::other)?;
+    w.write_image_data(pixels).map_err(std::io::Error::other)?;
+    w.finish().map_err(std::io::Error::other)
+}
 
 /// Draws the series legend of `chart` at `pos` in the report's one style:
 /// `size`-point labels on a white, bordered box.
