@@ -366,7 +366,7 @@ pub(super) fn where_line(m: &Model, g: &str) -> Result<Option<String>> {
     let boxes = found_boxes(df, &m.study)?;
     let Some((_, found)) = boxes.iter().find(|(n, _)| n == g) else { return Ok(None) };
     Ok(found.iter().find(|b| !b.conds.is_empty()).map(|b| {
-        let share = |v: Option<f64>| v.map_or_else(|| "–".into(), |x| crate::analysis::percent(x));
+        let share = |v: Option<f64>| v.map_or_else(|| "–".into(), crate::analysis::percent);
         format!(
             "where {}: {} % of its failures, {} % of runs there fail",
             b.where_text(false),
