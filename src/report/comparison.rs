@@ -627,4 +627,48 @@ mod tests {
         assert_eq!(b.iter().map(|c| c.1).sum::<u64>(), 40);
         assert_eq!((b[0].0, b[1].0, b[2].0), (b[0].1, 0, 0), "b passes exactly at delay 0");
     }
+
+    /// The same hand-built runs: each checkpoint counts the gain set's first
+    /// runs in run order, the checkpoints grow geometrically from 10 and end
+    /// at the last run.
+    #[test]
+    fn convergence_counts_each_gain_set_s_first_runs_at_each_checkpoint() {
+        let text = "[study]\nname = \"f\"\nruns = 40\n[vary.wall_stiffness]\nuniform = [6000.0, 60000.0]\n\
+                    [vary.sensor_delay]\nvalues = [0, 2, 5]\n[[gains]]\nname = \"a\"\nposition_omega_n = 50.0\n\
+                    position_zeta = 1.0\nforce_kp = 1.0\nforce_ki = 5.0\nforce_kd = 200.0\n[[gains]]\nname = \"b\"\n\
+                    position_omega_n = 50.0\nposition_zeta = 1.0\nforce_kp = 0.5\nforce_ki = 0.5\nforce_kd = 50.0\n";
+        let study = Study::parse(text, "f.toml").unwrap();
+        let n = 80;
+        let k: Vec<f64> = (0..n).map(|i| 6000.0 + 54000.0 * ((i / 2) as f64 / 39.0)).collect();
+        let d: Vec<f64> = (0..n).map(|i| [0.0, 2.0, 5.0][(i / 2) % 3]).collect();
+        // `a` passes on stiff walls, `b` only at delay 0.
+        let pass: Vec<bool> = (0..n).map(|i| if i % 2 == 0 { k[i] > 33000.0 } else { d[i] == 0.0 }).collect();
+        let runs = Runs {
+            run: (0..n as u64).collect(),
+            gain_set: (0..n).map(|i| ["a", "b"][i % 2].to_string()).collect(),
+            stiffness: k.clone(),
+            noise: vec![0.0; n],
+            noise_label: "",
+            metrics: vec![vec![None; n]; Metric::ALL.len()],
+            pass: pass.clone(),
+            diverged: vec![false; n],
+            requirements: vec![],
+            varied: vec![k.clone(), d.clone()],
+        };
+        let c = convergence(&study, &runs);
+        assert_eq!(c.lines.len(), 2);
+        for (g, (name, checks)) in c.lines.iter().enumerate() {
+            assert_eq!(name, ["a", "b"][g]);
+            assert_eq!(checks.first().map(|c| c.0), Some(10));
+            assert_eq!(checks.last().map(|c| c.0), Some(40), "the last checkpoint is every run");
+            assert!(checks.windows(2).all(|w| w[1].0 > w[0].0), "{checks:?}");
+            for &(m, p) in checks {
+                // The first m runs of gain set g are rows g, g + 2, … (run order).
+                let first: Vec<usize> = (0..n).filter(|i| i % 2 == g).take(m as usize).collect();
+                assert_eq!(p, first.iter().filter(|&&i| pass[i]).count() as u64, "{name} at {m}");
+            }
+        }
+        // About twenty checkpoints a decade: 10 … 40 is 0.6 of one.
+        assert!((10..=14).contains(&c.lines[0].1.len()), "{:?}", c.lines[0].1);
+    }
 }

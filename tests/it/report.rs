@@ -5,7 +5,7 @@ use std::path::Path;
 
 use forcesweep::commands::{FolderOptions, RunOptions, run};
 
-use crate::common::{small_study, study_file};
+use crate::common::{root, run_in, small_study, study_file, text};
 
 fn png_size(path: &Path) -> (u32, u32) {
     let b = std::fs::read(path).unwrap();
@@ -204,9 +204,109 @@ fn where_it_breaks_names_the_region_and_the_figures_follow_the_ranking() {
     assert!(html.contains("<a href=\"#where-it-breaks-and-why\">"), "the contents link it");
     let section = &html[at..html.find(">Summary</h2>").unwrap()];
     assert!(section.contains("a3 ≤ 0.99"), "the box on a3 is named: {section}");
+    // And the first screen says it: the verdict line names where it fails.
+    let answer = &html[html.find("<ul class=\"answer\">").unwrap()..];
+    let answer = &answer[..answer.find("</ul>").unwrap()];
+    assert!(answer.contains("; where a3 ≤ 0.99") && answer.contains(" % of its failures, "), "{answer}");
     // The heat map is over the factors the analyses rank highest, a3 first.
     assert!(html.contains("<h3>Over a3 × "), "no heat map over a3");
     assert!(md.contains("## Where it breaks and why") && md.contains("### Over a3 × "));
     // Why runs fail, in the summary table too.
     assert!(html.contains("never touched"), "the summary says which runs never touched the wall");
+}
+
+/// The bundled studies that `run` writes a study report for.
+const BUNDLED_RUNS: [&str; 8] =
+    ["ci", "seed", "robustness", "uncertainty", "designs", "requirements", "rare", "sensitivity"];
+
+#[test]
+fn every_bundled_study_s_page_fits_ten_screens_and_opens_with_its_answer() {
+    // Each bundled study with 64 points instead of thousands: the page's
+    // length comes from its structure (gain sets, factors, requirements,
+    // groups), which the points do not change.
+    let dir = tempfile::tempdir().unwrap();
+    for name in BUNDLED_RUNS {
+        let original = std::fs::read_to_string(root().join("studies").join(format!("{name}.toml"))).unwrap();
+        let small: String = original
+            .lines()
+            .map(|l| if l.trim_start().starts_with("runs =") { "runs = 64".to_string() } else { l.to_string() })
+            .collect::<Vec<_>>()
+            .join("\n");
+        let study = study_file(dir.path(), &format!("{name}.toml"), &small);
+        let rdir = dir.path().join(format!("{name}-report"));
+        let opts = RunOptions {
+            folder: FolderOptions {
+                out: Some(dir.path().join(format!("{name}-res"))),
+                report_dir: Some(rdir.clone()),
+                quiet: true,
+                ..FolderOptions::default()
+            },
+            ..RunOptions::default()
+        };
+        run(&study, &opts).unwrap();
+        let page: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(rdir.join("page.json")).unwrap()).unwrap();
+        let screens = page["screens"].as_f64().unwrap();
+        assert!(screens > 1.0 && screens <= 10.0, "{name}: {screens} screens");
+        let html = std::fs::read_to_string(rdir.join("index.html")).unwrap();
+        // The answer opens the page: one verdict line per gain set before
+        // the contents and every figure.
+        let verdicts = html.find("<ul class=\"answer\">").unwrap_or_else(|| panic!("{name}: no verdicts"));
+        let first_figure = html.find("<figure>").unwrap_or(html.len());
+        assert!(verdicts < html.find("<nav>").unwrap_or(html.len()) && verdicts < first_figure, "{name}");
+        let gains = small.matches("[[gains]]").count();
+        let lines = &html[verdicts..verdicts + html[verdicts..].find("</ul>").unwrap()];
+        assert_eq!(lines.matches("<li><b>").count(), gains, "{name}: {lines}");
+        assert_eq!(page["lines"].as_array().unwrap().len(), gains, "{name}: page.json");
+        // Detail is folded, not dropped: each gain set's traces are on the page.
+        for g in small.lines().filter_map(|l| l.trim().strip_prefix("name = \"")).skip(1) {
+            let g = g.trim_end_matches('"');
+            let slug: String = g.chars().map(|c| if c.is_alphanumeric() || c == '-' { c } else { '_' }).collect();
+            let traces = format!("{slug}-traces.png");
+            if rdir.join(&traces).is_file() {
+                let at = html.find(&traces).unwrap_or_else(|| panic!("{name}: {traces} not linked"));
+                assert!(html[..at].rfind("<details>") > html[..at].rfind("</details>"), "{name}: {traces} not folded");
+            }
+        }
+        // Tables are never clipped: a cell of prose is one that wraps.
+        for cell in html.split("<td>").skip(1) {
+            let cell = &cell[..cell.find("</td>").unwrap()];
+            assert!(
+                cell.chars().count() <= 40 || cell.contains("<code>"),
+                "{name}: a long cell keeps to one line: {cell}"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_default_report_folder_gets_an_index_of_every_report_in_it() {
+    let dir = tempfile::tempdir().unwrap();
+    study_file(dir.path(), "a.toml", &small_study("alpha", 8, "lhs"));
+    study_file(dir.path(), "b.toml", &small_study("beta", 8, "lhs"));
+    for s in ["a.toml", "b.toml"] {
+        let o = run_in(dir.path(), &["run", s, "--quiet"]);
+        assert!(o.status.success(), "{}", text(&o));
+    }
+    let index = dir.path().join("report").join("index.html");
+    let html = std::fs::read_to_string(&index).unwrap();
+    assert!(html.contains("<p>2 reports in this folder"), "{html}");
+    for (study, folder) in [("alpha", "alpha"), ("beta", "beta")] {
+        let link = format!("<h2><a href=\"{folder}/index.html\">Study <code>{study}</code></a></h2>");
+        let at = html.find(&link).unwrap_or_else(|| panic!("{link} not in {html}"));
+        // Its verdict lines follow, as its own page gives them.
+        let own = std::fs::read_to_string(dir.path().join("report").join(folder).join("index.html")).unwrap();
+        let own_lines = &own[own.find("<ul class=\"answer\">").unwrap()..];
+        let own_lines = &own_lines[..own_lines.find("</ul>").unwrap()];
+        assert!(html[at..].starts_with(&format!("{link}\n{own_lines}")), "{html}");
+    }
+    // A report written elsewhere leaves its folder without an index.
+    let o = run_in(dir.path(), &["run", "a.toml", "--quiet", "--force", "--report-dir", "elsewhere/a"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(dir.path().join("elsewhere/a/index.html").is_file() && !dir.path().join("elsewhere/index.html").exists());
+    // An index.html in report/ that this tool did not write is never replaced.
+    std::fs::write(&index, "my own page").unwrap();
+    let o = run_in(dir.path(), &["run", "b.toml", "--quiet", "--force"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(std::fs::read_to_string(&index).unwrap(), "my own page");
 }
