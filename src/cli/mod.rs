@@ -136,7 +136,7 @@ pub struct ReportArgs {
     /// Skip the report.
     #[arg(long)]
     pub no_report: bool,
-    /// Report folder [default: report/<study name>; search, tune and estimate: report/<study name>-<command>].
+    /// Report folder [default: report/<study name>; search, tune, estimate and check: report/<study name>-<command>].
     #[arg(long)]
     pub report_dir: Option<PathBuf>,
 }
@@ -243,6 +243,10 @@ pub struct CheckArgs {
     /// Output folder when running, threads, progress, --force.
     #[command(flatten)]
     pub folder: FolderArgs,
+    /// The check's page (failing runs first, then the closest calls)
+    /// [default: report/<study name>-check].
+    #[command(flatten)]
+    pub report: ReportArgs,
     /// Gate on a comparison with these results (DIR or DIR:GAIN_SET): fail
     /// when significantly worse or when the pass rate drops by more than
     /// --max-drop, instead of when any run fails.
@@ -529,8 +533,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitStatus> {
                 junit: a.junit,
                 max_lines: a.max_lines,
                 baseline: a.baseline.map(|spec| Baseline { spec, alpha: a.alpha, max_drop: a.max_drop }),
-                // `check` draws no report: its text and --junit are what CI reads.
-                folder: a.folder.options(None),
+                // Its page, unless --no-report: failing runs, closest calls.
+                folder: a.folder.options(Some(&a.report)),
             };
             let r = commands::check(a.study.as_deref(), &opts)?;
             emit(&r.text);

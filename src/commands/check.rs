@@ -32,14 +32,13 @@ impl Failure {
     /// Run `r` of `study` as a failure: its varied parameters (from `plan`)
     /// and the bounds it breaks, worst first.
     pub fn of(study: &crate::study::Study, plan: &Plan, r: &RunRow) -> Failure {
-        let s = plan.scenario(r.point(study));
         let mut violations = study.tolerance.violations(&r.outcome);
         violations.sort_by(|a, b| b.severity().total_cmp(&a.severity()));
         Failure {
             run: r.run,
             seed: r.seed,
             gain_set: study.gains[r.gain].name.clone(),
-            params: study.vary.iter().map(|(n, _)| (n.clone(), s.get(n).expect("known"))).collect(),
+            params: varied(study, plan, r),
             violations,
         }
     }
@@ -62,7 +61,12 @@ impl Failure {
                     format!("{metric} = {x} exceeds 0")
                 }
                 Violation::Bound { metric, value: Some(x), bound } => {
-                    format!("{metric} = {x} exceeds {bound} ({:.2}x)", v.severity())
+                    let u = match metric.unit() {
+                        "" | "1" | "count" => String::new(),
+                        u => format!(" {u}"),
+                    };
+                    let past = crate::analysis::sig3(x.abs() - bound);
+                    format!("{metric} = {x} exceeds {bound}{u} by {past}{u} ({:.2}x)", v.severity())
                 }
                 Violation::Requirement { name, rho: Some(r), unit, .. } => {
                     format!("requirement {name} broken: ρ = {} {unit}", crate::requirement::format_rho(*r))
@@ -102,7 +106,7 @@ pub struct CheckOptions {
 
 impl Default for CheckOptions {
     /// No `--results`, `--junit` or baseline, 20 failing runs listed, and no
-    /// report (`check`'s text and JUnit file are what CI reads).
+    /// page (the command line's default is to write one).
     fn default() -> Self {
         CheckOptions {
             results: None,
@@ -183,9 +187,91 @@ pub fn check(study_path: Option<&Path>, opts: &CheckOptions) -> Result<CheckRepo
         }
     }
     if let Some(path) = &opts.junit {
-        write_junit(path, &study.name, &junit_cases(&study, &dir, &rows, &failures))?;
+        write_junit(path, &study.name, &junit_cases(&study, &plan, &dir, &rows, &failures))?;
+    }
+    if let Some(out) = check_report_dir(&study, &opts.folder) {
+        let gate = text.lines().last().unwrap_or_default().to_string();
+        let page = check_page(&study, &plan, &dir, &rows, &failures, &per_gain, gate);
+        let index = crate::report::write_check_report(&dir, &out, &page)?;
+        let _ = writeln!(text, "report: {}", index.display());
     }
     Ok(CheckReport { text, ok })
+}
+
+/// Where `check` writes its page: `--report-dir`, or `report/<study>-check`;
+/// `None` with `--no-report`.
+fn check_report_dir(study: &crate::study::Study, folder: &super::FolderOptions) -> Option<PathBuf> {
+    (!folder.no_report).then(|| {
+        folder
+            .report_dir
+            .clone()
+            .unwrap_or_else(|| Path::new(crate::report::REPORT_ROOT).join(format!("{}-check", study.name)))
+    })
+}
+
+/// Most passing runs the page lists per bound and requirement.
+const CLOSEST: usize = 5;
+
+/// The check page's content: the verdicts, the gate, the failing runs and,
+/// per bound and requirement, the passing runs with the least margin.
+fn check_page(
+    study: &crate::study::Study,
+    plan: &Plan,
+    dir: &Path,
+    rows: &[RunRow],
+    failures: &[Failure],
+    per_gain: &[GainSetVerdict],
+    gate: String,
+) -> crate::report::CheckPage {
+    use crate::report::{CheckRun, Closest};
+    let listed = |r: &RunRow, what: String| CheckRun {
+        run: r.run,
+        gain_set: study.gains[r.gain].name.clone(),
+        params: varied(study, plan, r),
+        what,
+        reproduce: super::rerun_line(dir, r.run),
+    };
+    let by_run: std::collections::HashMap<u64, &RunRow> = rows.iter().map(|r| (r.run, r)).collect();
+    let failing = failures.iter().map(|f| listed(by_run[&f.run], f.message())).collect();
+    let closest_of = |margin: &dyn Fn(&RunRow) -> Option<f64>, say: &dyn Fn(f64, &RunRow) -> String| {
+        let mut m: Vec<(f64, &RunRow)> =
+            rows.iter().filter(|r| r.pass).filter_map(|r| margin(r).map(|x| (x, r))).collect();
+        m.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.run.cmp(&b.1.run)));
+        m.into_iter().take(CLOSEST).map(|(x, r)| listed(r, say(x, r))).collect::<Vec<_>>()
+    };
+    let mut closest = Vec::new();
+    // A bound of 0 (no contact loss) leaves every passing run the same
+    // margin, 0: nothing is closer than another.
+    for (&m, &bound) in study.tolerance.bounds.iter().filter(|(_, b)| **b > 0.0) {
+        let unit = match m.unit() {
+            "" | "1" | "count" => String::new(),
+            u => format!(" {u}"),
+        };
+        let runs = closest_of(&|r| r.outcome.metrics.get(m).map(|v| bound - v.abs()), &|margin, r| {
+            let v = r.outcome.metrics.get(m).unwrap_or(f64::NAN);
+            format!("|{m}| = {}{unit}: margin {}{unit}", crate::analysis::sig3(v.abs()), crate::analysis::sig3(margin))
+        });
+        closest.push(Closest { what: format!("`|{m}|` ≤ {}{unit}", crate::model::short(bound)), runs });
+    }
+    for (k, q) in study.tolerance.requirements.list().iter().enumerate() {
+        let unit = q.unit();
+        let runs = closest_of(&|r| r.outcome.requirements.get(k).copied().filter(|x| !x.is_nan()), &|rho, _| {
+            format!(
+                "ρ = {} {unit} (ρ / scale = {})",
+                crate::requirement::format_rho(rho),
+                crate::analysis::sig3(rho / q.scale)
+            )
+        });
+        closest.push(Closest { what: format!("requirement `{}`: `{}`", q.name, q.text), runs });
+    }
+    let verdicts = per_gain.iter().map(|v| format!("**{}**: {}", v.name, v.text())).collect();
+    crate::report::CheckPage { verdicts, gate, failing, closest }
+}
+
+/// Run `r`'s varied parameters and their values.
+fn varied(study: &crate::study::Study, plan: &Plan, r: &RunRow) -> Vec<(String, f64)> {
+    let s = plan.scenario(r.point(study));
+    study.vary.iter().map(|(n, _)| (n.clone(), s.get(n).expect("known"))).collect()
 }
 
 /// The rows `check` judges, with their study and folder: those of
@@ -221,8 +307,9 @@ fn judged_rows(study_path: Option<&Path>, opts: &CheckOptions) -> Result<(crate:
         }
         None => {
             let path = study_path.ok_or_else(|| input_err("check: give a study file or --results DIR"))?;
+            // The study's own report is not drawn: `check` writes its page.
             let ro = RunOptions {
-                folder: super::FolderOptions { force: true, ..opts.folder.clone() },
+                folder: super::FolderOptions { force: true, no_report: true, ..opts.folder.clone() },
                 ..RunOptions::default()
             };
             if let Some(b) = &opts.baseline {
@@ -275,12 +362,18 @@ fn fail_lines(text: &mut String, failures: &[Failure], max_lines: usize, dir: &P
 
 /// One JUnit test case per run, its failure (if any) with the command that
 /// re-runs it from `dir`.
-fn junit_cases(study: &crate::study::Study, dir: &Path, rows: &[RunRow], failures: &[Failure]) -> Vec<JunitCase> {
+fn junit_cases(
+    study: &crate::study::Study,
+    plan: &Plan,
+    dir: &Path,
+    rows: &[RunRow],
+    failures: &[Failure],
+) -> Vec<JunitCase> {
     let by_run: std::collections::HashMap<u64, &Failure> = failures.iter().map(|f| (f.run, f)).collect();
     rows.iter()
         .map(|r| JunitCase {
             class: format!("{}.{}", study.name, study.gains[r.gain].name),
-            name: format!("run {} (seed {})", r.run, r.seed),
+            name: junit_name(study, plan, r),
             failure: by_run.get(&r.run).map(|f| {
                 let msg = f.message();
                 let body = format!("{msg}\nreproduce: {}", super::rerun_line(dir, f.run));
@@ -288,6 +381,26 @@ fn junit_cases(study: &crate::study::Study, dir: &Path, rows: &[RunRow], failure
             }),
         })
         .collect()
+}
+
+/// A run's JUnit test name: its gain set and varied parameters with their
+/// units, then its run index (`unit-kp: wall_stiffness = 12,345 N/m,
+/// stiffness_noise_std = 312.4 N/m (run 17)`).
+fn junit_name(study: &crate::study::Study, plan: &Plan, r: &RunRow) -> String {
+    let unit = |p: &str| crate::model::PARAMS.iter().find(|q| q.name == p).map_or("", |q| q.unit);
+    let params: Vec<String> = varied(study, plan, r)
+        .into_iter()
+        .map(|(p, v)| match unit(&p) {
+            "" | "1" => format!("{p} = {}", crate::report::value_text(study, &p, v)),
+            u => format!("{p} = {} {u}", crate::report::value_text(study, &p, v)),
+        })
+        .collect();
+    let gain = &study.gains[r.gain].name;
+    if params.is_empty() {
+        format!("{gain} (run {})", r.run)
+    } else {
+        format!("{gain}: {} (run {})", params.join(", "), r.run)
+    }
 }
 
 /// Writes the JUnit report of `cases` (one suite, `suite`) to `path`.

@@ -29,7 +29,7 @@ fn pct(v: Option<f64>) -> String {
 /// its neighbours: a thousandth of the parameter's varied range is visible
 /// (`a3 ≤ 0.99945 m` in a range of ±5 mm, not `1.000`), whole numbers stay
 /// whole and large ones get thousands separators.
-fn bound(study: &Study, p: &str, x: f64) -> String {
+pub(super) fn bound(study: &Study, p: &str, x: f64) -> String {
     let width = study.vary.iter().find(|(n, _)| n == p).map(|(_, d)| {
         let (lo, hi) = d.support();
         hi - lo

@@ -218,6 +218,7 @@ macro_rules! both {
 pub(crate) const MAX_SVG_BYTES: u64 = 400_000;
 
 mod analyses;
+mod check;
 mod doc;
 mod estimate;
 mod index;
@@ -227,11 +228,18 @@ mod tune;
 pub use doc::{Block, Doc};
 pub use index::REPORT_ROOT;
 
+pub use check::{CheckPage, CheckRun, Closest, write_check_report};
 pub use estimate::write_estimate_report;
 pub use search::write_search_report;
 pub use tune::write_tune_report;
 
 use crate::study::config::file_stem as slug;
+
+/// Value `x` of the varied parameter `p` of `study` with the digits that
+/// tell it from its neighbours (a thousandth of its varied range).
+pub(crate) fn value_text(study: &Study, p: &str, x: f64) -> String {
+    analyses::bound(study, p, x)
+}
 
 /// A table number at three significant figures; "–" when absent.
 fn fmt_opt(v: Option<f64>) -> String {

@@ -42,9 +42,50 @@ fn a_study_known_to_fail_makes_check_exit_1_and_names_the_runs() {
     assert_eq!((report.tests, report.failures), (6, 6), "{junit}");
     assert_eq!(junit.matches("<failure ").count(), 6, "{junit}");
     assert!(junit.contains("reproduce: forcesweep rerun results/soft --run "), "{junit}");
-    // The same results judged through --results.
-    let again = run_in(dir.path(), &["check", "--results", "results/soft"]);
+    // Each test case is named by its gain set and varied parameters, with units.
+    let case = report.test_suites[0].test_cases.iter().find(|c| c.name.as_str().ends_with("(run 0)")).unwrap();
+    let name = case.name.as_str();
+    assert!(name.starts_with("seed: wall_stiffness = ") && name.contains(" N/m, stiffness_noise_std = "), "{name}");
+    assert!(junit.contains("exceeds 0.5 N by "), "the failure names the bound and the margin: {junit}");
+    // `check` wrote its own page, not the study's report.
+    assert!(dir.path().join("report/soft-check/index.html").is_file() && !dir.path().join("report/soft").exists());
+    // The same results judged through --results, without a page.
+    std::fs::remove_dir_all(dir.path().join("report/soft-check")).unwrap();
+    let again = run_in(dir.path(), &["check", "--results", "results/soft", "--no-report"]);
     assert_eq!(again.status.code(), Some(1));
+    assert!(!dir.path().join("report/soft-check").exists(), "--no-report wrote a page");
+}
+
+#[test]
+fn check_s_page_lists_the_failing_runs_worst_first_and_the_closest_calls() {
+    let dir = tempfile::tempdir().unwrap();
+    study_file(dir.path(), "s.toml", &small_study("gate", 24, "lhs"));
+    let out = run_in(dir.path(), &["check", "s.toml", "--quiet", "--report-dir", "page"]);
+    let t = text(&out);
+    assert!(t.contains("report: page/index.html"), "{t}");
+    let html = std::fs::read_to_string(dir.path().join("page/index.html")).unwrap();
+    // The gate's verdict first, one line per gain set and the gate's own.
+    let answer = &html[html.find("<ul class=\"answer\">").unwrap()..html.find("</ul>").unwrap()];
+    assert!(answer.contains("<b>seed</b>: ") && answer.contains("<b>unit-kp</b>: "), "{answer}");
+    assert!(answer.contains("<b>gate: "), "{answer}");
+    let (failing, closest) = (html.find(">Failing runs</h2>").unwrap(), html.find(">Closest calls</h2>").unwrap());
+    assert!(failing < closest);
+    // The failing runs as `check` prints them, in its order (worst first).
+    let printed: Vec<&str> =
+        t.lines().filter_map(|l| l.strip_prefix("FAIL run ")).map(|l| l.split(' ').next().unwrap()).collect();
+    assert!(!printed.is_empty(), "{t}");
+    let rows: Vec<&str> =
+        html[failing..closest].split("<tr><td>").skip(1).map(|r| r.split("</td>").next().unwrap()).collect();
+    assert_eq!(rows[..printed.len()], printed[..], "{t}");
+    // The passing runs with the least margin on the bound, least first.
+    let section = &html[closest..];
+    assert!(section.contains("<code>|ss_error_max_abs|</code> ≤ 0.5 N"), "{section}");
+    let margins: Vec<f64> =
+        section.split(": margin ").skip(1).map(|m| m.split(' ').next().unwrap().parse().unwrap()).collect();
+    assert!(!margins.is_empty() && margins.windows(2).all(|w| w[0] <= w[1]), "{margins:?}");
+    assert!(margins.iter().all(|m| *m >= 0.0), "a passing run has a margin ≥ 0: {margins:?}");
+    // The worst failure and the closest call are drawn, re-simulated.
+    assert!(dir.path().join("page/check-traces.png").is_file());
 }
 
 #[test]
