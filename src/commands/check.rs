@@ -256,11 +256,7 @@ fn check_page(
     for (k, q) in study.tolerance.requirements.list().iter().enumerate() {
         let unit = q.unit();
         let runs = closest_of(&|r| r.outcome.requirements.get(k).copied().filter(|x| !x.is_nan()), &|rho, _| {
-            format!(
-                "ρ = {} {unit} (ρ / scale = {})",
-                crate::requirement::format_rho(rho),
-                crate::analysis::sig3(rho / q.scale)
-            )
+            format!("ρ = {} {unit} (ρ / scale = {})", crate::analysis::sig3(rho), crate::analysis::sig3(rho / q.scale))
         });
         closest.push(Closest { what: format!("requirement `{}`: `{}`", q.name, q.text), runs });
     }

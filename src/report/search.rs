@@ -40,6 +40,41 @@ pub fn write_search_report(dir: &Path, out: &Path) -> Result<PathBuf> {
     })
 }
 
+/// What gives `outcome` its margin, in the metric's or requirement's units:
+/// the bound or requirement whose margin is the largest (`|ss_error_max_abs|
+/// = 0.623 N against ≤ 0.5 N`, `hold: ρ = −0.12 N`).
+fn deciding(tol: &crate::study::Tolerance, outcome: &crate::sim::RunOutcome) -> String {
+    use crate::study::tolerance::{margins, requirement_margins};
+    if outcome.diverged() {
+        return "diverged".into();
+    }
+    let sig = crate::analysis::sig3;
+    let bounds = margins(tol, outcome).into_iter().map(|(m, margin)| {
+        let u = match m.unit() {
+            "" | "1" | "count" => String::new(),
+            u => format!(" {u}"),
+        };
+        let b = tol.bounds[&m];
+        let text = match outcome.metrics.get(m) {
+            Some(v) => format!("|{m}| = {}{u} against ≤ {}{u}", sig(v.abs()), crate::model::short(b)),
+            None => format!("{m} never reached (bound {}{u})", crate::model::short(b)),
+        };
+        (margin, text)
+    });
+    let reqs =
+        tol.requirements.list().iter().zip(requirement_margins(tol, outcome)).enumerate().map(|(k, (q, margin))| {
+            let rho = outcome.requirements.get(k).copied().unwrap_or(f64::NAN);
+            (margin, format!("{}: ρ = {} {}", q.name, sig(rho), q.unit()))
+        });
+    bounds
+        .chain(reqs)
+        .fold(None::<(f64, String)>, |best, (m, t)| match best {
+            Some((b, _)) if b >= m => best,
+            _ => Some((m, t)),
+        })
+        .map_or_else(|| "–".into(), |(_, t)| t)
+}
+
 /// The records of one gain set and method, in evaluation order.
 fn of(records: &[SearchRecord], gain: &str, method: Method) -> Vec<SearchRecord> {
     let mut v: Vec<SearchRecord> =
@@ -77,9 +112,21 @@ pub(super) fn section(
         }
         let s = slug(&g.name);
         doc.heading(3, format!("Gain set `{}`", g.name));
-        let mut head: Vec<String> =
-            ["method", "worst margin", "violated", "evaluations to it", "first failure at"].map(String::from).to_vec();
-        head.extend(sbox.names());
+        let mut head: Vec<String> = [
+            "method",
+            "worst margin (× bound)",
+            "what decides it, in its units",
+            "violated",
+            "evaluations to it",
+            "first failure at",
+        ]
+        .map(String::from)
+        .to_vec();
+        let unit = |p: &str| crate::model::PARAMS.iter().find(|q| q.name == p).map_or("", |q| q.unit);
+        head.extend(sbox.names().into_iter().map(|p| match unit(&p) {
+            "" | "1" => p,
+            u => format!("{p} ({u})"),
+        }));
         let mut rows = Vec::new();
         let mut shown = Vec::new();
         let mut scen = Vec::new();
@@ -91,11 +138,13 @@ pub(super) fn section(
             let mut cells = vec![
                 m.name().to_string(),
                 fmt_opt(Some(r.objective)),
+                deciding(&study.tolerance, &r.outcome),
                 if v.is_empty() { "none".into() } else { crate::study::tolerance::names(&v) },
                 format!("{} of {}", w.evaluations, w.budget),
                 w.first_failure.map_or_else(|| "–".into(), |n| n.to_string()),
             ];
-            cells.extend(r.params.iter().map(|p| fmt_opt(Some(*p))));
+            // With the digits the parameter's range needs (a3 1.00475, not 1.00).
+            cells.extend(sbox.dims.iter().zip(&r.params).map(|(d, p)| super::value_text(study, &d.name, *p)));
             rows.push(cells);
             commands.push((m.name(), simulate_command(study, sbox, g, r)));
 

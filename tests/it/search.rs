@@ -191,6 +191,11 @@ fn a_search_writes_only_into_a_folder_of_its_own() {
     }
     let html = std::fs::read_to_string(d.path().join("report/wall-search/index.html")).unwrap();
     assert!(html.contains("Worst case") && html.contains("forcesweep simulate"));
+    // Beside the margin, the error that decides it in its units, and the
+    // point with the digits its range needs.
+    assert!(html.contains("<th>what decides it, in its units</th>"), "{html}");
+    assert!(html.contains("<th>wall_stiffness (N/m)</th>"), "{html}");
+    assert!(html.contains("| = ") && html.contains(" against ≤ "), "{html}");
 }
 
 #[test]

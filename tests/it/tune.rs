@@ -239,6 +239,27 @@ fn a_run_replacing_a_tune_folder_leaves_no_certificate_behind_and_an_edited_one_
     assert!(r.status.success(), "{}", text(&r));
     let page = std::fs::read_to_string(d.join("rep/report.md")).unwrap();
     assert!(page.to_lowercase().contains("certificate"), "the tune's report has its certificate");
+    // The certificate as a table: start and tuned side by side, gains at
+    // four significant figures, the training and validation rates, the
+    // paired comparison and the worst point.
+    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("T/tune.json")).unwrap()).unwrap();
+    let (start, tuned) = (j["start"]["name"].as_str().unwrap(), j["tuned"]["name"].as_str().unwrap());
+    assert!(page.contains(&format!("|  | start `{start}` | tuned `{tuned}` |")), "{page}");
+    for row in [
+        "| `force_kp` | ",
+        "| training pass rate of ",
+        "| validation pass rate on ",
+        "| paired on the fresh points |",
+        "| worst point found",
+    ] {
+        assert!(page.contains(row), "{row} not in {page}");
+    }
+    let kp = page.lines().find(|l| l.starts_with("| `force_kp` | ")).unwrap();
+    let tuned_kp = kp.split(" | ").nth(2).unwrap().split(' ').next().unwrap();
+    let digits = tuned_kp.trim_start_matches(['0', '.', '-']).chars().filter(char::is_ascii_digit).count();
+    assert!(digits <= 4, "a gain printed with more than four significant figures: {kp}");
+    let exact = j["tuned"]["gains"]["force_kp"].as_f64().unwrap();
+    assert!((tuned_kp.parse::<f64>().unwrap() - exact).abs() <= 5e-4 * exact.abs(), "{kp} against {exact}");
     // An edited certificate is not drawn.
     let cert = d.join("T/tune.json");
     let body = std::fs::read_to_string(&cert).unwrap();

@@ -27,13 +27,25 @@ pub fn tune_progress<DB: DrawingBackend>(
     let panels: Vec<(&str, &[f64])> = std::iter::once(("objective (lower is better)", objective))
         .chain(gains.iter().map(|(n, v)| (n.as_str(), v.as_slice())))
         .collect();
-    for (a, (name, v)) in areas.iter().zip(panels) {
+    for (k, (a, (name, v))) in areas.iter().zip(panels).enumerate() {
         let finite: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-        let (lo, hi) = finite.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| (l.min(*x), h.max(*x)));
+        let (lo, mut hi) = finite.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| (l.min(*x), h.max(*x)));
+        // The objective's axis ends at its candidates' upper quartile (or the
+        // start, if higher): a few wild early candidates would otherwise
+        // squash the curve that matters against the axis.
+        if k == 0 && finite.len() >= 8 {
+            let mut sorted = finite.clone();
+            sorted.sort_by(f64::total_cmp);
+            let q75 = sorted[(sorted.len() * 3) / 4];
+            let start = v.first().copied().filter(|x| x.is_finite()).unwrap_or(q75);
+            hi = hi.min(q75.max(start) + 0.25 * (q75.max(start) - lo));
+        }
         let (lo, hi) = if lo.is_finite() { (lo, if hi > lo { hi } else { lo + 1.0 }) } else { (0.0, 1.0) };
+        let above = finite.iter().filter(|x| **x > hi).count();
+        let caption = if above > 0 { format!("{name} ({above} above the axis)") } else { name.to_string() };
         let pad = 0.05 * (hi - lo);
         let mut chart = ChartBuilder::on(a)
-            .caption(name, (FONT, 20))
+            .caption(caption, (FONT, 20))
             .margin(10)
             .x_label_area_size(40)
             .y_label_area_size(70)
@@ -51,7 +63,7 @@ pub fn tune_progress<DB: DrawingBackend>(
             .draw_series(
                 v.iter()
                     .enumerate()
-                    .filter(|(_, x)| x.is_finite())
+                    .filter(|(_, x)| x.is_finite() && **x <= hi + pad)
                     .map(|(i, x)| Circle::new(((i + 1) as f64, *x), 2, RGBColor(120, 120, 120).filled())),
             )
             .map_err(e)?
