@@ -4,9 +4,11 @@
 //! (each `l < r` as the stack code of its robustness `r − l`, the same atom
 //! shared between requirements), and the operator nodes above them in
 //! post-order. The batch kernel evaluates the atoms in its lanes at every
-//! grid point ([`super::Recorder`]); when the batch ends,
-//! [`Program::evaluate_lanes`] applies the operators to every lane's atom
-//! values at once, in the lanes ([`Program::evaluate`] is its one-lane form):
+//! grid point ([`super::Recorder`]) and hands them, a tile of points at a
+//! time, to a [`super::monitor::Monitor`], which applies the operators to
+//! every lane at once, in the lanes, as the values arrive;
+//! [`Program::evaluate_lanes`] pushes a whole recorded run through the same
+//! monitor ([`Program::evaluate`] is its one-lane form):
 //!
 //! - `not`: `−ρ`; `and` / `or`: `min` / `max`; `φ -> ψ`: `max(−ρ(φ), ρ(ψ))`;
 //! - `always[a, b]` / `eventually[a, b]`: the `min` / `max` of the operand
@@ -24,6 +26,8 @@
 //! operand's, the left one on a tie). [`naive`] evaluates a formula straight
 //! from the definitions, for the tests.
 
+use super::monitor::Monitor;
+pub use super::monitor::Scratch;
 use super::parse::{Cmp, Expr, Formula, Interval};
 use super::{N_SIGNALS, Signal};
 use crate::model::real::{Real, abs};
@@ -51,13 +55,13 @@ pub enum Op {
 
 /// A window in grid indices: `lo = ⌈a/h⌉ … hi = ⌊b/h⌋` (`usize::MAX`: no end).
 #[derive(Clone, Copy, Debug, PartialEq)]
-struct Win {
+pub(super) struct Win {
     a: f64,
     b: f64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
-enum Node {
+pub(super) enum Node {
     Atom(usize),
     Not(usize),
     And(usize, usize),
@@ -66,6 +70,26 @@ enum Node {
     Always(Win, usize),
     Eventually(Win, usize),
     Rose(usize),
+}
+
+impl Node {
+    /// Its operands (none for an atom).
+    pub(super) fn operands(self) -> impl Iterator<Item = usize> {
+        let (a, b) = match self {
+            Node::Atom(_) => (None, None),
+            Node::Not(a) | Node::Rose(a) | Node::Always(_, a) | Node::Eventually(_, a) => (Some(a), None),
+            Node::And(a, b) | Node::Or(a, b) | Node::Implies(a, b) => (Some(a), Some(b)),
+        };
+        a.into_iter().chain(b)
+    }
+
+    /// The window of `always` / `eventually`.
+    pub(super) fn window(self) -> Option<Win> {
+        match self {
+            Node::Always(w, _) | Node::Eventually(w, _) => Some(w),
+            _ => None,
+        }
+    }
 }
 
 /// Every requirement of a study, compiled (see the module doc).
@@ -107,7 +131,7 @@ impl Win {
     }
 
     /// `(⌈a/h⌉, ⌊b/h⌋)`.
-    fn indices(self, h: f64) -> (usize, usize) {
+    pub(super) fn indices(self, h: f64) -> (usize, usize) {
         let hi = if self.b.is_finite() { floor_index(self.b / h) } else { usize::MAX };
         (ceil_index(self.a / h), hi)
     }
@@ -116,19 +140,19 @@ impl Win {
 /// The lanes of grid index `i` of lane-interleaved values `x` (a function,
 /// not a closure, so that it is always inlined into the kernel).
 #[inline(always)]
-fn ld<T: Real>(x: &[f64], i: usize) -> T {
+pub(super) fn ld<T: Real>(x: &[f64], i: usize) -> T {
     T::from_lanes(&x[i * T::LANES..(i + 1) * T::LANES])
 }
 
 /// `min(a, b)` as the semantics take it: `b` where `b < a`, else `a`.
 #[inline(always)]
-fn mn<T: Real>(a: T, b: T) -> T {
+pub(super) fn mn<T: Real>(a: T, b: T) -> T {
     T::select(b.lt(a), b, a)
 }
 
 /// `max(a, b)`: `b` where `b > a`, else `a` (one `MAXPD`).
 #[inline(always)]
-fn mx<T: Real>(a: T, b: T) -> T {
+pub(super) fn mx<T: Real>(a: T, b: T) -> T {
     b.larger(a)
 }
 
@@ -366,21 +390,21 @@ impl Program {
         self.evaluate_lanes::<f64>(atoms, h, scratch).pop().expect("one lane")
     }
 
-    /// Each lane's robustness of every requirement, from the atom values of
-    /// `T::LANES` runs interleaved lane by lane (`atoms[k][i · LANES + l]`:
-    /// atom `k` of lane `l` at grid index `i = 0 … N`), the operators applied
-    /// to all lanes at once with `T`'s operations (so a lane computes the
-    /// bits one lane alone computes). Each node is computed only at the
-    /// indices its parents read: the roots at `i = 0`, an operand of
-    /// `always[a, b]` needed at `lo … hi` over `lo + ⌈a/h⌉ … min(hi + ⌊b/h⌋,
-    /// N)`. Always inlined, so that the batch kernel evaluates its lanes
-    /// with its own instruction set.
-    #[inline(always)]
-    pub fn evaluate_lanes<T: Real>(&self, atoms: &[&[f64]], h: f64, scratch: &mut Scratch) -> Vec<Vec<Robustness>> {
-        let lanes = T::LANES;
-        let n = atoms.first().map_or(1, |a| a.len() / lanes);
-        let last = n - 1;
-        // The index range each node must be computed over (lo > hi: none).
+    /// The operator nodes in post-order (operands first).
+    pub(super) fn nodes(&self) -> &[Node] {
+        &self.nodes
+    }
+
+    /// The root node of each requirement.
+    pub(super) fn roots(&self) -> &[usize] {
+        &self.roots
+    }
+
+    /// The index range (`lo ..= hi`; `lo > hi`: none) at which each node
+    /// must be computed for the roots at `i = 0`, on a grid of step `h`
+    /// whose last index is `last`: an operand of `always[a, b]` needed at
+    /// `lo … hi` over `lo + ⌈a/h⌉ … min(hi + ⌊b/h⌋, N)`.
+    pub(super) fn need(&self, h: f64, last: usize) -> Vec<(usize, usize)> {
         let mut need = vec![(usize::MAX, 0usize); self.nodes.len()];
         for &r in &self.roots {
             need[r] = (0, 0);
@@ -412,137 +436,24 @@ impl Program {
                 }
             }
         }
-        let vals = &mut scratch.vals;
-        if vals.len() < self.nodes.len() {
-            vals.resize_with(self.nodes.len(), Vec::new);
-        }
-        let ld = ld::<T>;
-        for (k, &(lo, hi)) in need.iter().enumerate() {
-            if lo > hi || matches!(self.nodes[k], Node::Atom(_)) {
-                // An atom's values are read where they were recorded.
-                continue;
-            }
-            let (done, rest) = vals.split_at_mut(k);
-            let out = &mut rest[0];
-            // Up to the last index the parents read (a root: one value).
-            if out.len() < (hi + 1) * lanes {
-                out.resize((hi + 1) * lanes, 0.0);
-            }
-            let src = |a: usize| -> &[f64] {
-                match self.nodes[a] {
-                    Node::Atom(j) => atoms[j],
-                    _ => &done[a],
-                }
-            };
-            match self.nodes[k] {
-                Node::Atom(_) => {}
-                Node::Not(a) => {
-                    let x = src(a);
-                    for i in lo..=hi {
-                        (-ld(x, i)).write_lanes(&mut out[i * lanes..]);
-                    }
-                }
-                Node::And(a, b) | Node::Or(a, b) | Node::Implies(a, b) => {
-                    let (x, y) = (src(a), src(b));
-                    for i in lo..=hi {
-                        let (u, v) = (ld(x, i), ld(y, i));
-                        let r = match self.nodes[k] {
-                            Node::And(..) => mn(u, v),
-                            Node::Or(..) => mx(u, v),
-                            _ => mx(-u, v),
-                        };
-                        r.write_lanes(&mut out[i * lanes..]);
-                    }
-                }
-                Node::Rose(a) => {
-                    let x = src(a);
-                    for i in lo..=hi {
-                        let before = if i == 0 { T::splat(f64::INFINITY) } else { -ld(x, i - 1) };
-                        mn(ld(x, i), before).write_lanes(&mut out[i * lanes..]);
-                    }
-                }
-                Node::Always(w, a) | Node::Eventually(w, a) => {
-                    let (wa, wb) = w.indices(h);
-                    if matches!(self.nodes[k], Node::Always(..)) {
-                        sliding_into::<T, true>(src(a), last, wa, wb, (lo, hi), out, &mut scratch.blocks);
-                    } else {
-                        sliding_into::<T, false>(src(a), last, wa, wb, (lo, hi), out, &mut scratch.blocks);
-                    }
-                }
-            }
-        }
-        let view = Values { nodes: &self.nodes, atoms, vals, lanes };
-        (0..lanes)
-            .map(|l| {
-                self.roots
-                    .iter()
-                    .map(|&r| {
-                        let j = view.decide(r, 0, l, h);
-                        Robustness { rho: view.at(r, 0, l) + 0.0, at: j as f64 * h }
-                    })
-                    .collect()
-            })
-            .collect()
-    }
-}
-
-/// The values of every node of a [`Program`] for the lanes of one
-/// evaluation, interleaved lane by lane.
-struct Values<'a> {
-    nodes: &'a [Node],
-    atoms: &'a [&'a [f64]],
-    vals: &'a [Vec<f64>],
-    lanes: usize,
-}
-
-impl Values<'_> {
-    /// Node `k`'s values.
-    fn of(&self, k: usize) -> &[f64] {
-        match self.nodes[k] {
-            Node::Atom(j) => self.atoms[j],
-            _ => &self.vals[k],
-        }
+        need
     }
 
-    /// Node `k` at index `i` of lane `l`.
-    fn at(&self, k: usize, i: usize, l: usize) -> f64 {
-        self.of(k)[i * self.lanes + l]
+    /// Each lane's robustness of every requirement, from the atom values of
+    /// `T::LANES` runs interleaved lane by lane (`atoms[k][i · LANES + l]`:
+    /// atom `k` of lane `l` at grid index `i = 0 … N`), the operators applied
+    /// to all lanes at once with `T`'s operations by a [`Monitor`] (so a lane
+    /// computes the bits one lane alone computes, and the bits the batch
+    /// kernel computes as the values arrive).
+    #[inline(always)]
+    pub fn evaluate_lanes<T: Real>(&self, atoms: &[&[f64]], h: f64, scratch: &mut Scratch) -> Vec<Vec<Robustness>> {
+        let n = atoms.first().map_or(1, |a| a.len() / T::LANES);
+        let mut m = Monitor::new(self, n, h, T::LANES, scratch);
+        m.push::<T>(atoms, n);
+        let out = m.finish::<T>();
+        m.recycle(scratch);
+        out
     }
-
-    /// The sample deciding node `k` at index `i` of lane `l`.
-    fn decide(&self, k: usize, i: usize, l: usize, h: f64) -> usize {
-        match self.nodes[k] {
-            Node::Atom(_) | Node::Rose(_) => i,
-            Node::Not(a) => self.decide(a, i, l, h),
-            Node::And(a, b) => self.decide(if self.at(a, i, l) <= self.at(b, i, l) { a } else { b }, i, l, h),
-            Node::Or(a, b) => self.decide(if self.at(a, i, l) >= self.at(b, i, l) { a } else { b }, i, l, h),
-            Node::Implies(a, b) => self.decide(if -self.at(a, i, l) >= self.at(b, i, l) { a } else { b }, i, l, h),
-            Node::Always(w, a) | Node::Eventually(w, a) => {
-                let (lo, hi) = w.indices(h);
-                let last = self.len() - 1;
-                let start = i.saturating_add(lo);
-                let end = i.saturating_add(hi).min(last);
-                if lo > hi || start > last {
-                    return start.min(last);
-                }
-                let (v, x) = (self.at(k, i, l), self.of(a));
-                (start..=end).find(|&j| x[j * self.lanes + l] == v).unwrap_or(start)
-            }
-        }
-    }
-
-    /// Grid points of a run.
-    fn len(&self) -> usize {
-        self.atoms.first().map_or(1, |a| a.len() / self.lanes)
-    }
-}
-
-/// Working memory of [`Program::evaluate_in`]: one value array per node and
-/// the blocks of the sliding windows.
-#[derive(Debug, Default)]
-pub struct Scratch {
-    vals: Vec<Vec<f64>>,
-    blocks: [Vec<f64>; 3],
 }
 
 /// `out[i] = min` (or `max`) of `x[j]` over `j = i + a … min(i + b, N)`
@@ -552,44 +463,50 @@ pub fn sliding(x: &[f64], a: usize, b: usize, is_min: bool) -> Vec<f64> {
     let mut out = vec![0.0; x.len()];
     let mut blocks = Default::default();
     if is_min {
-        sliding_into::<f64, true>(x, x.len() - 1, a, b, (0, x.len() - 1), &mut out, &mut blocks);
+        sliding_into::<f64, true>((x, 0), x.len() - 1, a, b, (0, x.len() - 1), (&mut out, 0), &mut blocks);
     } else {
-        sliding_into::<f64, false>(x, x.len() - 1, a, b, (0, x.len() - 1), &mut out, &mut blocks);
+        sliding_into::<f64, false>((x, 0), x.len() - 1, a, b, (0, x.len() - 1), (&mut out, 0), &mut blocks);
     }
     out
 }
 
-/// [`sliding`] (`MIN`: the min, else the max) on the lanes of `T` at once
-/// (`x[j · LANES + l]`: lane `l` at `j = 0 … last`; `x` may be longer, or
-/// hold values only where the windows reach), for `i = lo … hi` only, into
-/// `out`, with `blocks` as working memory.
+/// [`sliding`] (`MIN`: the min, else the max) on the lanes of `T` at once,
+/// for `i = lo … hi` only: `x.0[(j − x.1) · LANES + l]` is lane `l` at grid
+/// index `j` (only the indices the windows reach need be there, `last` the
+/// grid's last), and window `i` goes to `out.0[(i − out.1) · LANES ..]`;
+/// `blocks` is working memory. A NaN is never taken, as `f64::min`
+/// ignores it: the result is the window's extremum however the indices
+/// are cut into blocks (the sign of a zero aside).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn sliding_into<T: Real, const MIN: bool>(
-    x: &[f64],
+pub(super) fn sliding_into<T: Real, const MIN: bool>(
+    (x, xb): (&[f64], usize),
     last: usize,
     a: usize,
     b: usize,
     (lo, hi): (usize, usize),
-    out: &mut [f64],
+    (out, ob): (&mut [f64], usize),
     blocks: &mut [Vec<f64>; 3],
 ) {
     let lanes = T::LANES;
     let id = if MIN { f64::INFINITY } else { f64::NEG_INFINITY };
+    // `op(acc, v)`: `v` where it beats `acc`, else `acc` (a NaN `v` never
+    // does; `acc` is never NaN).
     #[inline(always)]
-    fn op<T: Real, const MIN: bool>(a: T, b: T) -> T {
-        if MIN { mn(a, b) } else { mx(a, b) }
+    fn op<T: Real, const MIN: bool>(acc: T, v: T) -> T {
+        if MIN { mn(acc, v) } else { mx(acc, v) }
     }
     let op = op::<T, MIN>;
-    let ld = ld::<T>;
+    let ld = |j: usize| ld::<T>(x, j - xb);
+    let at = |i: usize| (i - ob) * lanes;
     let b = b.min(last);
     // Windows are non-empty for i + a <= N (and a <= b).
     if a > b || a > last || lo > last - a {
-        out[lo * lanes..(hi + 1) * lanes].fill(id);
+        out[at(lo)..at(hi + 1)].fill(id);
         return;
     }
     let top = hi.min(last - a);
-    out[(top + 1) * lanes..(hi + 1) * lanes].fill(id);
+    out[at(top + 1)..at(hi + 1)].fill(id);
     let count = top - lo + 1;
     let w = b - a + 1;
     // A few windows, or windows of one sample: directly.
@@ -598,9 +515,9 @@ fn sliding_into<T: Real, const MIN: bool>(
             let end = (i + b).min(last);
             let mut acc = T::splat(id);
             for j in i + a..=end {
-                acc = op(acc, ld(x, j));
+                acc = op(acc, ld(j));
             }
-            acc.write_lanes(&mut out[i * lanes..]);
+            acc.write_lanes(&mut out[at(i)..]);
         }
         return;
     }
@@ -608,18 +525,17 @@ fn sliding_into<T: Real, const MIN: bool>(
     // `w`: bwd[k] is the min from k to the end of its block, and the window
     // of `lo + k` is min(bwd[k], the min from the start of the block of
     // k + w − 1 to k + w − 1), which a running value gives as k grows. Two
-    // passes over the values (one array written besides `out`): the arrays
-    // are megabytes for sixteen lanes, so the passes are what it costs.
+    // passes over the values (one array written besides `out`).
     let len = (count + w - 1).div_ceil(w) * w;
     let from = lo + a;
     let to = (top + b).min(last);
-    let y = |k: usize| if from + k <= to { ld(x, from + k) } else { T::splat(id) };
+    let y = |k: usize| if from + k <= to { ld(from + k) } else { T::splat(id) };
     let bwd = &mut blocks[0];
     bwd.resize(count * lanes, 0.0);
     for block in (0..len).step_by(w) {
         let mut acc = T::splat(id);
         for k in (block..block + w).rev() {
-            acc = op(y(k), acc);
+            acc = op(acc, y(k));
             if k < count {
                 acc.write_lanes(&mut bwd[k * lanes..]);
             }
@@ -636,7 +552,7 @@ fn sliding_into<T: Real, const MIN: bool>(
             acc = T::splat(id);
         }
         acc = op(acc, y(j));
-        op(ld(bwd, k), acc).write_lanes(&mut out[(lo + k) * lanes..]);
+        op(acc, self::ld::<T>(bwd, k)).write_lanes(&mut out[at(lo + k)..]);
     }
 }
 
@@ -748,9 +664,9 @@ mod tests {
                 for (lo, hi) in [(0, 0), (0, 299), (17, 18), (100, 260), (290, 299), (5, 5)] {
                     let mut out = vec![f64::NAN; x.len()];
                     if is_min {
-                        sliding_into::<f64, true>(&x, x.len() - 1, a, b, (lo, hi), &mut out, &mut blocks);
+                        sliding_into::<f64, true>((&x, 0), x.len() - 1, a, b, (lo, hi), (&mut out, 0), &mut blocks);
                     } else {
-                        sliding_into::<f64, false>(&x, x.len() - 1, a, b, (lo, hi), &mut out, &mut blocks);
+                        sliding_into::<f64, false>((&x, 0), x.len() - 1, a, b, (lo, hi), (&mut out, 0), &mut blocks);
                     }
                     assert_eq!(&out[lo..=hi], &whole[lo..=hi], "a {a} b {b} range {lo}..={hi} min {is_min}");
                 }

@@ -3,34 +3,31 @@
 //! atom's value is computed on the tile in the lanes (the same operations on
 //! every lane and path, in the order a one-point evaluation takes them, no
 //! fused multiply-add; an instruction dispatched once per tile, not per
-//! point) into its whole-run buffer; when the batch ends the operators are evaluated on all lanes at once, in
-//! the lanes ([`Program::evaluate_lanes`]: a running `min` of sixteen runs
-//! is one chain of vector operations, not sixteen chains of scalar ones),
-//! so a lane's robustness is the bits a one-lane run gives.
+//! point) and handed to a [`Monitor`], which brings every operator up to
+//! date in the lanes (a running `min` of sixteen runs is one chain of
+//! vector operations, not sixteen chains of scalar ones), so a lane's
+//! robustness is the bits a one-lane evaluation of its trace gives.
 //!
-//! Memory: `(atoms + operators + 1) × (N + 1) × lanes × 8` bytes per batch
-//! at most (the atoms as recorded, one array per operator node below a
-//! requirement's outermost one, which needs one value, and one working
-//! array of the sliding windows), `N` the grid points of a run: for the
-//! three example requirements of REQUIREMENTS.md (three distinct atoms, four
-//! inner operators) at the default 10 s and `h = 0.5 ms`, 20 MB for sixteen
-//! lanes; for a 60 s run, 123 MB; the tile adds `(signals read + stack
-//! depth) × TILE × lanes × 8` bytes (24 kB). The buffers are kept for the
-//! next batch on the same thread (fresh pages for every batch cost more
-//! than the evaluation), so the memory is one batch's per thread: it grows
-//! with a run's length, never with the number of runs.
+//! Memory: the monitor's spans (a few thousand grid points per node, more
+//! for a long window, the whole run only under a window without an end
+//! below the outermost operator; see [`super::monitor`]) and the tile,
+//! `(signals read + stack depth) × TILE × lanes × 8` bytes (24 kB): for the
+//! three example requirements of REQUIREMENTS.md about 1.6 MB for sixteen
+//! lanes, whatever the run's length. The arrays are kept for the next
+//! batch on the same thread, so the memory is one batch's per thread.
 
 use std::cell::RefCell;
 
-use super::eval::{Program, Robustness, Scratch, atom_tile};
+use super::eval::{Program, Robustness, atom_tile};
+use super::monitor::{Monitor, Scratch};
 use super::{N_SIGNALS, Signal};
 use crate::model::real::Real;
 
 thread_local! {
-    /// Buffers of finished batches, reused by the next batch on the same
-    /// thread: a batch's atom values are megabytes, and fresh pages for
-    /// each batch cost more than evaluating the requirements.
-    static POOL: RefCell<(Vec<Vec<f64>>, Option<Scratch>)> = const { RefCell::new((Vec::new(), None)) };
+    /// The arrays of finished batches, reused by the next batch on the same
+    /// thread: fresh pages for each batch cost more than evaluating the
+    /// requirements.
+    static POOL: RefCell<Option<Scratch>> = const { RefCell::new(None) };
 }
 
 /// Grid points whose signals are kept before the atoms are computed on them
@@ -39,17 +36,13 @@ thread_local! {
 /// that an atom's instructions are dispatched once per 32 points.
 const TILE: usize = 32;
 
-/// The atom values of a batch's lanes, recorded grid point by grid point:
+/// The requirements of a batch's lanes, recorded grid point by grid point:
 /// the signals the atoms read are kept for a tile of [`TILE`] points, then
-/// each atom is computed on the whole tile ([`atom_tile`]) into its
-/// whole-run buffer.
+/// each atom is computed on the whole tile ([`atom_tile`]) and the tile goes
+/// to the [`Monitor`].
 pub struct Recorder<'p, T: Real> {
     program: &'p Program,
-    points: usize,
-    /// Per atom, the lanes' values at each grid point in turn.
-    bufs: Vec<Vec<f64>>,
-    /// Grid points written to `bufs` so far.
-    next: usize,
+    monitor: Option<Monitor<'p>>,
     /// The signals the atoms read (their indices), in `tile` order.
     read: Vec<usize>,
     /// Each signal's place in `read` (unread signals: 0, never looked up).
@@ -61,45 +54,32 @@ pub struct Recorder<'p, T: Real> {
     in_tile: usize,
     /// The atoms' stack, `depth × TILE × LANES` values.
     stack: Vec<f64>,
-    scratch: Scratch,
     _lanes: std::marker::PhantomData<T>,
 }
 
 impl<T: Real> Drop for Recorder<'_, T> {
     fn drop(&mut self) {
-        let bufs = std::mem::take(&mut self.bufs);
-        let scratch = std::mem::take(&mut self.scratch);
-        POOL.with(|p| {
-            let mut p = p.borrow_mut();
-            p.0.extend(bufs);
-            p.1 = Some(scratch);
-        });
+        if let Some(m) = self.monitor.take() {
+            POOL.with(|p| {
+                let mut p = p.borrow_mut();
+                let mut scratch = p.take().unwrap_or_default();
+                m.recycle(&mut scratch);
+                *p = Some(scratch);
+            });
+        }
     }
 }
 
 impl<'p, T: Real> Recorder<'p, T> {
-    /// A recorder of `program` for runs of `points` grid points (`N + 1`);
-    /// `None` when there is nothing to record.
-    pub fn new(program: &'p Program, points: usize) -> Option<Self> {
+    /// A recorder of `program` for runs of `points` grid points (`N + 1`)
+    /// of step `h` (s); `None` when there is nothing to record.
+    pub fn new(program: &'p Program, points: usize, h: f64) -> Option<Self> {
         if program.is_empty() {
             return None;
         }
-        let (mut bufs, scratch) = POOL.with(|p| {
-            let mut p = p.borrow_mut();
-            (std::mem::take(&mut p.0), p.1.take().unwrap_or_default())
-        });
-        // Whole-run buffers, written grid point by grid point (a buffer of
-        // the last batch keeps its length and is overwritten: no zeroing).
-        let mut take = || {
-            let mut b = bufs.pop().unwrap_or_default();
-            if b.len() != points * T::LANES {
-                b.clear();
-                b.resize(points * T::LANES, 0.0);
-            }
-            b
-        };
-        let atoms = program.atoms().len();
-        let mine: Vec<Vec<f64>> = (0..atoms).map(|_| take()).collect();
+        let mut scratch = POOL.with(|p| p.borrow_mut().take()).unwrap_or_default();
+        let monitor = Monitor::new(program, points, h, T::LANES, &mut scratch);
+        POOL.with(|p| *p.borrow_mut() = Some(scratch));
         let read: Vec<usize> = Signal::ALL.iter().filter(|&&s| program.needs(s)).map(|s| s.index()).collect();
         let mut slot = [0usize; N_SIGNALS];
         for (j, &i) in read.iter().enumerate() {
@@ -108,15 +88,12 @@ impl<'p, T: Real> Recorder<'p, T> {
         let width = TILE * T::LANES;
         Some(Recorder {
             program,
-            points,
-            bufs: mine,
-            next: 0,
+            monitor: Some(monitor),
             tile: vec![0.0; read.len().max(1) * width],
             read,
             slot,
             in_tile: 0,
             stack: vec![0.0; program.stack_depth().max(1) * width],
-            scratch,
             _lanes: std::marker::PhantomData,
         })
     }
@@ -141,25 +118,28 @@ impl<'p, T: Real> Recorder<'p, T> {
         }
     }
 
-    /// Computes every atom on the tile's points into its buffer.
+    /// Computes every atom on the tile's points and hands them to the
+    /// monitor.
     #[inline(always)]
     fn flush(&mut self) {
-        let (m, width, at) = (self.in_tile, TILE * T::LANES, self.next * T::LANES);
-        for (ops, buf) in self.program.atoms().iter().zip(&mut self.bufs) {
-            atom_tile::<T>(ops, &self.tile, &self.slot, width, m, &mut self.stack, &mut buf[at..]);
+        let (m, width) = (self.in_tile, TILE * T::LANES);
+        if m == 0 {
+            return;
         }
-        self.next += m;
+        let monitor = self.monitor.as_mut().expect("a monitor until dropped");
+        for (j, ops) in self.program.atoms().iter().enumerate() {
+            atom_tile::<T>(ops, &self.tile, &self.slot, width, m, &mut self.stack, monitor.space(j, m));
+        }
+        monitor.pushed::<T>(m);
         self.in_tile = 0;
     }
 
     /// Each lane's robustness of every requirement (`[lane][requirement]`),
-    /// once every grid point is recorded, on a grid of step `h` (s): every
-    /// lane at once, those that diverged too (whose results nobody reads).
+    /// once every grid point is recorded: every lane at once, those that
+    /// diverged too (whose results nobody reads).
     #[inline(always)]
-    pub fn finish(&mut self, h: f64) -> Vec<Vec<Robustness>> {
+    pub fn finish(&mut self) -> Vec<Vec<Robustness>> {
         self.flush();
-        debug_assert_eq!(self.next, self.points, "every grid point recorded");
-        let refs: Vec<&[f64]> = self.bufs.iter().map(Vec::as_slice).collect();
-        self.program.evaluate_lanes::<T>(&refs, h, &mut self.scratch)
+        self.monitor.as_mut().expect("a monitor until dropped").finish::<T>()
     }
 }

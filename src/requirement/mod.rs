@@ -9,13 +9,16 @@
 //! - [`eval`]: the operators over a run's atom values (a branch-free sliding
 //!   window min/max, van Herk / Gil-Werman), the robustness at `i = 0` and
 //!   the sample that decides it;
-//! - [`lanes`]: the atoms' values buffered per SIMD lane inside the batch
-//!   kernel, evaluated when the batch ends.
+//! - [`monitor`]: the operators evaluated as the atoms' values arrive, in
+//!   SIMD lanes, with memory bounded by the windows;
+//! - [`lanes`]: the atoms computed per SIMD lane inside the batch kernel and
+//!   fed to a monitor every few grid points.
 //!
 //! No I/O; this module sits beside `metrics`, below `sim`.
 
 pub mod eval;
 pub mod lanes;
+pub mod monitor;
 pub mod parse;
 
 pub use eval::{Program, Robustness};

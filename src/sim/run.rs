@@ -470,7 +470,7 @@ impl<T: Real> Observer<'_, T> {
         T::enter(Part::Requirements);
         let completed = self.stopped[..T::LANES].iter().any(Option::is_none);
         let mut robs = match self.recorder.as_mut() {
-            Some(r) if completed => r.finish(self.step),
+            Some(r) if completed => r.finish(),
             _ => Vec::new(),
         };
         robs.resize(T::LANES, Vec::new());
@@ -545,7 +545,7 @@ fn run_lanes<T: Real, L: ControlLaw>(
         step: reference.step,
         stopped: [None; MAX_LANES],
         tracker: Tracker::new(&settings, wall.stiffness),
-        recorder: Recorder::new(program, n_last + 1),
+        recorder: Recorder::new(program, n_last + 1, reference.step),
         grid: grid.as_ref().map(|_| Vec::with_capacity(n_last + 1)),
         stiffness: wall.stiffness,
         desired_force: gather(inputs, |r| r.scenario.desired_force),
