@@ -32,6 +32,9 @@ use crate::model::real::Real;
 /// Points a windowed operator waits for before computing a chunk, at least.
 const MIN_CHUNK: usize = 1024;
 
+/// Samples a fold compares at once against its running value.
+const FOLD_BLOCK: usize = 32;
+
 /// Dead points a buffer accumulates before it is compacted, at least.
 const MIN_DEAD: usize = 1024;
 
@@ -46,11 +49,25 @@ enum Role {
     Values,
 }
 
-/// A node's or an atom's values at indices `base …`, lane-interleaved.
+/// A node's or an atom's values at indices `base … base + held − 1`,
+/// lane-interleaved, at the front of `data` (storage that grows and is
+/// reused, never shrunk nor filled again: what lies past `held` is stale).
 #[derive(Debug, Default)]
 struct Buf {
     base: usize,
+    held: usize,
     data: Vec<f64>,
+}
+
+impl Buf {
+    /// Holds `points` points from `base`, growing the storage if need be;
+    /// the new points' values are whatever the storage had.
+    fn hold(&mut self, points: usize, lanes: usize) {
+        if self.data.len() < points * lanes {
+            self.data.resize(points * lanes, 0.0);
+        }
+        self.held = points;
+    }
 }
 
 /// Working memory of a [`Monitor`], kept between evaluations (a thread's
@@ -102,7 +119,7 @@ impl<'p> Monitor<'p> {
             v.clear();
             v
         };
-        let mut bufs: Vec<Buf> = (0..entities).map(|_| Buf { base: 0, data: take() }).collect();
+        let mut bufs: Vec<Buf> = (0..entities).map(|_| Buf { base: 0, held: 0, data: take() }).collect();
         let at0 = (0..entities).map(|_| vec![f64::NAN; lanes]).collect();
         let mut readers = vec![Vec::new(); entities];
         let mut role = vec![Role::Skip; nodes.len()];
@@ -130,6 +147,7 @@ impl<'p> Monitor<'p> {
                     v.resize(lanes, id);
                     index[k] = vec![-1.0; lanes];
                     bufs[k].data = v;
+                    bufs[k].held = 1;
                 }
                 _ => {
                     role[k] = Role::Values;
@@ -206,7 +224,10 @@ impl<'p> Monitor<'p> {
             if self.recorded == 0 {
                 self.at0[n + j].copy_from_slice(&a[..self.lanes]);
             }
-            self.bufs[n + j].data.extend_from_slice(&a[..len]);
+            let b = &mut self.bufs[n + j];
+            let start = b.held * self.lanes;
+            b.hold(b.held + m, self.lanes);
+            b.data[start..start + len].copy_from_slice(&a[..len]);
         }
         self.recorded += m;
         self.advance::<T>();
@@ -216,10 +237,10 @@ impl<'p> Monitor<'p> {
     /// whatever they held): for a caller that computes them in place,
     /// then calls [`Monitor::pushed`].
     pub fn space(&mut self, j: usize, m: usize) -> &mut [f64] {
-        let b = &mut self.bufs[self.program.nodes().len() + j].data;
-        let start = b.len();
-        b.resize(start + m * self.lanes, 0.0);
-        &mut b[start..]
+        let b = &mut self.bufs[self.program.nodes().len() + j];
+        let start = b.held * self.lanes;
+        b.hold(b.held + m, self.lanes);
+        &mut b.data[start..start + m * self.lanes]
     }
 
     /// Every atom's next `m` points are in their [`Monitor::space`]: the
@@ -273,25 +294,10 @@ impl<'p> Monitor<'p> {
         let (x, base) = (&x_buf.data, x_buf.base);
         let mut acc = ld::<T>(&acc_buf.data, 0);
         let mut at = ld::<T>(&self.index[k], 0);
-        let none = T::splat(0.0);
         if matches!(node, Node::Always(..)) {
-            for i in from..=to {
-                let v = ld::<T>(x, i - base);
-                // The earliest sample attaining the min: a smaller value,
-                // or the first that equals the identity `+∞`.
-                let better = v.lt(acc);
-                let first = better | (at.lt(none) & v.ge(acc));
-                acc = T::select(better, v, acc);
-                at = T::select(first, T::splat(i as f64), at);
-            }
+            fold_into::<T, true>((x, base), (from, to), &mut acc, &mut at);
         } else {
-            for i in from..=to {
-                let v = ld::<T>(x, i - base);
-                let better = v.gt(acc);
-                let first = better | (at.lt(none) & v.le(acc));
-                acc = mx(acc, v);
-                at = T::select(first, T::splat(i as f64), at);
-            }
+            fold_into::<T, false>((x, base), (from, to), &mut acc, &mut at);
         }
         acc.write_lanes(&mut acc_buf.data[..lanes]);
         at.write_lanes(&mut self.index[k][..lanes]);
@@ -339,10 +345,10 @@ impl<'p> Monitor<'p> {
         }
         let last = self.last;
         let mut out = std::mem::take(&mut self.bufs[k]);
-        if out.data.is_empty() {
+        if out.held == 0 {
             out.base = p;
         }
-        out.data.resize((q + 1 - out.base) * lanes, 0.0);
+        out.hold(q + 1 - out.base, lanes);
         let ob = out.base;
         let (bufs, blocks) = (&self.bufs, &mut self.blocks);
         let entity = |c: usize| match self.program.nodes()[c] {
@@ -399,7 +405,8 @@ impl<'p> Monitor<'p> {
     }
 
     /// Drops the values of entity `e` below the first index a reader will
-    /// still read, once they are many and at least as many as those kept.
+    /// still read, once they are many and at least twice as many as those
+    /// kept.
     fn compact(&mut self, e: usize) {
         let nodes = self.program.nodes();
         let Some(keep) = self.readers[e]
@@ -420,17 +427,20 @@ impl<'p> Monitor<'p> {
             // An atom nothing reads (its windows lie past the run): keep
             // nothing. (A root has no reader and keeps its value.)
             if e >= nodes.len() {
-                self.bufs[e].data.clear();
+                self.bufs[e].held = 0;
             }
             return;
         };
         let lanes = self.lanes;
         let b = &mut self.bufs[e];
-        let held = b.data.len() / lanes;
+        let held = b.held;
         let dead = keep.saturating_sub(b.base).min(held);
-        if dead >= MIN_DEAD && 2 * dead >= held {
-            b.data.drain(..dead * lanes);
+        // At most half a copy per point kept, and at most three times the
+        // points still read (plus MIN_DEAD) held.
+        if dead >= MIN_DEAD && dead >= 2 * (held - dead) {
+            b.data.copy_within(dead * lanes..held * lanes, 0);
             b.base += dead;
+            b.held -= dead;
         }
     }
 
@@ -484,6 +494,53 @@ impl<'p> Monitor<'p> {
     }
 }
 
+/// Folds `x.0[(j − x.1) · LANES ..]`, `j = from … to`, into the running
+/// `min` (`MIN`, else `max`) `acc` and the index `at` of the earliest
+/// sample attaining it (`−1`: none yet): `at` moves to a sample that beats
+/// `acc`, or to the first that equals the identity `±∞` while there is none
+/// (a NaN never beats, as `f64::min` ignores it).
+#[inline(always)]
+fn fold_into<T: Real, const MIN: bool>(
+    (x, base): (&[f64], usize),
+    (from, to): (usize, usize),
+    acc: &mut T,
+    at: &mut T,
+) {
+    let none = T::splat(0.0);
+    let id = T::splat(if MIN { f64::INFINITY } else { f64::NEG_INFINITY });
+    let (mut a, mut t) = (*acc, *at);
+    let mut i = from;
+    while i <= to {
+        let end = (i + FOLD_BLOCK - 1).min(to);
+        // A block that beats no lane's running value, once every lane has
+        // an index, changes nothing: one comparison per sample tells, and
+        // the exact rule runs only where a lane is beaten (the running
+        // value improves rarely once the run settles).
+        let mut best = id;
+        for j in i..=end {
+            let v = ld::<T>(x, j - base);
+            best = if MIN { mn(best, v) } else { mx(best, v) };
+        }
+        let beats = if MIN { best.lt(a) } else { best.gt(a) };
+        if T::mask_bits(beats | t.lt(none)) != 0 {
+            for j in i..=end {
+                let v = ld::<T>(x, j - base);
+                let (better, first) = if MIN {
+                    let better = v.lt(a);
+                    (better, better | (t.lt(none) & v.ge(a)))
+                } else {
+                    let better = v.gt(a);
+                    (better, better | (t.lt(none) & v.le(a)))
+                };
+                a = if MIN { T::select(better, v, a) } else { mx(a, v) };
+                t = T::select(first, T::splat(j as f64), t);
+            }
+        }
+        i = end + 1;
+    }
+    (*acc, *at) = (a, t);
+}
+
 /// `bufs[i]` and `bufs[j]` at once (`i ≠ j`).
 fn pair(bufs: &mut [Buf], i: usize, j: usize) -> (&mut Buf, &Buf) {
     debug_assert_ne!(i, j);
@@ -493,5 +550,79 @@ fn pair(bufs: &mut [Buf], i: usize, j: usize) -> (&mut Buf, &Buf) {
     } else {
         let (a, b) = bufs.split_at_mut(i);
         (&mut b[0], &a[j])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::requirement::eval::{atoms_of, naive};
+    use crate::requirement::parse::parse;
+    use crate::requirement::{N_SIGNALS, Signal};
+
+    /// Pushes one lane's atoms `tile` points at a time.
+    fn monitored(p: &Program, atoms: &[Vec<f64>], h: f64, tile: usize, scratch: &mut Scratch) -> Vec<Robustness> {
+        let n = atoms[0].len();
+        let mut m = Monitor::new(p, n, h, 1, scratch);
+        let mut i = 0;
+        while i < n {
+            let k = tile.min(n - i);
+            let part: Vec<&[f64]> = atoms.iter().map(|a| &a[i..i + k]).collect();
+            m.push::<f64>(&part, k);
+            i += k;
+        }
+        let out = m.finish::<f64>().remove(0);
+        m.recycle(scratch);
+        out
+    }
+
+    #[test]
+    fn the_result_does_not_depend_on_how_the_points_arrive() {
+        // Long enough that spans are compacted and windows computed in
+        // several chunks; a few NaN, plateaus and zeros of both signs.
+        let (h, n) = (0.001, 9000);
+        let mut signals = vec![vec![0.0; n + 1]; N_SIGNALS];
+        let mut x = 0.5_f64;
+        let f: Vec<f64> = (0..=n)
+            .map(|i| {
+                x = (x * 3.9 * (1.0 - x)).clamp(1e-9, 1.0 - 1e-9);
+                match i % 997 {
+                    13 => f64::NAN,
+                    14 => -0.0,
+                    _ if (4000..4300).contains(&i) => 41.0,
+                    _ => 40.0 * x.sqrt() + (i as f64 * 1e-3).sin(),
+                }
+            })
+            .collect();
+        signals[Signal::T.index()] = (0..=n).map(|i| i as f64 * h).collect();
+        signals[Signal::F.index()] = f.clone();
+        signals[Signal::Fd.index()] = vec![40.0; n + 1];
+        signals[Signal::E.index()] = f.iter().map(|v| v - 40.0).collect();
+        let texts = [
+            "always[1.5, 10] abs(f - F_d) < 30",
+            "always (rose(f > 20) -> eventually[0, 0.3] always[0, 1] abs(e) <= 30)",
+            "always f <= 80",
+            "eventually[0.5, 2.5] always[0, 2.2] f > 3",
+            "always[0, 8] (eventually[0, 0.004] e > 0 or not always[0.1, 0.2] f < 30)",
+            "always always f >= 0",
+            "always[20, 30] f > 0",
+        ];
+        let formulas: Vec<_> = texts.iter().map(|t| parse(t).unwrap()).collect();
+        let p = Program::compile(&formulas);
+        let atoms = atoms_of(&p, &signals);
+        let mut scratch = Scratch::default();
+        let whole = monitored(&p, &atoms, h, n + 1, &mut scratch);
+        // The definition (but for the nested windows, slow to evaluate from
+        // it: the property tests of tests/it/requirements.rs cover them).
+        for (k, f) in formulas.iter().enumerate().filter(|(k, _)| ![1, 4].contains(k)) {
+            assert_eq!(whole[k].rho.to_bits(), (naive(f, &signals, h, 0) + 0.0).to_bits(), "{}", texts[k]);
+        }
+        for tile in [1, 7, 32, 1000, 4097] {
+            let got = monitored(&p, &atoms, h, tile, &mut scratch);
+            for k in 0..texts.len() {
+                assert_eq!(got[k].rho.to_bits(), whole[k].rho.to_bits(), "{} in tiles of {tile}", texts[k]);
+                assert_eq!(got[k].at, whole[k].at, "{} in tiles of {tile}", texts[k]);
+            }
+        }
     }
 }
