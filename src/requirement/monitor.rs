@@ -160,6 +160,14 @@ impl<'p> Monitor<'p> {
         Monitor { program, lanes, h, last, need, role, next, bufs, at0, index, readers, recorded: 0, blocks }
     }
 
+    /// Bytes of storage the monitor's spans and working blocks hold now
+    /// (each span's storage is its largest extent so far).
+    pub fn storage(&self) -> usize {
+        let spans: usize = self.bufs.iter().map(|b| b.data.len()).sum();
+        let blocks: usize = self.blocks.iter().map(Vec::len).sum();
+        (spans + blocks) * std::mem::size_of::<f64>()
+    }
+
     /// Gives the monitor's arrays back to `scratch`.
     pub fn recycle(self, scratch: &mut Scratch) {
         scratch.pool.extend(self.bufs.into_iter().map(|b| b.data));
@@ -415,6 +423,7 @@ impl<'p> Monitor<'p> {
                 let p = self.next[r];
                 match (self.role[r], nodes[r]) {
                     (Role::Values, _) if p > self.need[r].1 => usize::MAX,
+                    (Role::Fold, _) if self.fold_done(r) => usize::MAX,
                     (Role::Values, Node::Rose(_)) => p.saturating_sub(1),
                     (Role::Values, Node::Always(w, _) | Node::Eventually(w, _)) => {
                         p.saturating_add(w.indices(self.h).0)
@@ -574,6 +583,44 @@ mod tests {
         let out = m.finish::<f64>().remove(0);
         m.recycle(scratch);
         out
+    }
+
+    /// The largest storage of a monitor of the three examples of
+    /// REQUIREMENTS.md over a run of `n + 1` points at `h = 0.5 ms`, fed
+    /// 32 points at a time as the kernel does.
+    fn peak_storage(n: usize, lanes_bytes: usize) -> usize {
+        let texts = [
+            "always[1.5, 10] abs(f - F_d) < 0.5",
+            "always (rose(f > 1) -> eventually[0, 0.3] always[0, 1] abs(e) <= 0.5)",
+            "always f <= 80",
+        ];
+        let formulas: Vec<_> = texts.iter().map(|t| parse(t).unwrap()).collect();
+        let p = Program::compile(&formulas);
+        let mut scratch = Scratch::default();
+        let mut m = Monitor::new(&p, n + 1, 0.0005, 1, &mut scratch);
+        let tile: Vec<f64> = (0..32).map(|i| (i as f64 * 0.37).sin()).collect();
+        let (mut i, mut peak) = (0, 0);
+        while i <= n {
+            let k = 32.min(n + 1 - i);
+            let part: Vec<&[f64]> = p.atoms().iter().map(|_| &tile[..k]).collect();
+            m.push::<f64>(&part, k);
+            peak = peak.max(m.storage());
+            i += k;
+        }
+        m.finish::<f64>();
+        peak * lanes_bytes
+    }
+
+    #[test]
+    fn memory_is_bounded_by_the_windows_not_by_the_run() {
+        // One lane; sixteen hold sixteen times as much.
+        let ten = peak_storage(20_000, 16);
+        let sixty = peak_storage(120_000, 16);
+        assert_eq!(ten, sixty, "a 60 s run holds what a 10 s run holds");
+        // A whole-run array of one operand for sixteen lanes is 2.6 MB;
+        // the examples hold less than two of them, whatever the length.
+        assert!(ten < 2 * 20_001 * 16 * 8, "{ten} bytes");
+        eprintln!("three examples, sixteen lanes: {ten} bytes");
     }
 
     #[test]
