@@ -580,10 +580,10 @@ pub(crate) fn convergence_figure<DB: DrawingBackend>(
 mod tests {
     use super::*;
 
-    /// A study of two gain sets over a continuous and a discrete factor, its
-    /// runs built by hand: the counts per bin are the runs counted here.
-    #[test]
-    fn factor_rates_count_every_run_once_in_its_bin_or_at_its_value() {
+    /// Two gain sets over a continuous and a discrete factor, their runs
+    /// built by hand: `a` passes on stiff walls, `b` only at delay 0
+    /// (the study, the runs, the stiffnesses, the delays, the verdicts).
+    fn hand_built() -> (Study, Runs, Vec<f64>, Vec<f64>, Vec<bool>) {
         let text = "[study]\nname = \"f\"\nruns = 40\n[vary.wall_stiffness]\nuniform = [6000.0, 60000.0]\n\
                     [vary.sensor_delay]\nvalues = [0, 2, 5]\n[[gains]]\nname = \"a\"\nposition_omega_n = 50.0\n\
                     position_zeta = 1.0\nforce_kp = 1.0\nforce_ki = 5.0\nforce_kd = 200.0\n[[gains]]\nname = \"b\"\n\
@@ -592,7 +592,6 @@ mod tests {
         let n = 80;
         let k: Vec<f64> = (0..n).map(|i| 6000.0 + 54000.0 * ((i / 2) as f64 / 39.0)).collect();
         let d: Vec<f64> = (0..n).map(|i| [0.0, 2.0, 5.0][(i / 2) % 3]).collect();
-        // `a` passes on stiff walls, `b` only at delay 0.
         let pass: Vec<bool> = (0..n).map(|i| if i % 2 == 0 { k[i] > 33000.0 } else { d[i] == 0.0 }).collect();
         let runs = Runs {
             run: (0..n as u64).collect(),
@@ -606,6 +605,14 @@ mod tests {
             requirements: vec![],
             varied: vec![k.clone(), d.clone()],
         };
+        (study, runs, k, d, pass)
+    }
+
+    /// The hand-built runs: the counts per bin are the runs counted here.
+    #[test]
+    fn factor_rates_count_every_run_once_in_its_bin_or_at_its_value() {
+        let (study, runs, k, _, pass) = hand_built();
+        let n = runs.run.len();
         let f = factor_rates(&study, &runs);
         assert_eq!(f.len(), 2);
         assert_eq!((f[0].name.as_str(), f[0].unit), ("wall_stiffness", "N/m"));
@@ -633,28 +640,8 @@ mod tests {
     /// at the last run.
     #[test]
     fn convergence_counts_each_gain_set_s_first_runs_at_each_checkpoint() {
-        let text = "[study]\nname = \"f\"\nruns = 40\n[vary.wall_stiffness]\nuniform = [6000.0, 60000.0]\n\
-                    [vary.sensor_delay]\nvalues = [0, 2, 5]\n[[gains]]\nname = \"a\"\nposition_omega_n = 50.0\n\
-                    position_zeta = 1.0\nforce_kp = 1.0\nforce_ki = 5.0\nforce_kd = 200.0\n[[gains]]\nname = \"b\"\n\
-                    position_omega_n = 50.0\nposition_zeta = 1.0\nforce_kp = 0.5\nforce_ki = 0.5\nforce_kd = 50.0\n";
-        let study = Study::parse(text, "f.toml").unwrap();
-        let n = 80;
-        let k: Vec<f64> = (0..n).map(|i| 6000.0 + 54000.0 * ((i / 2) as f64 / 39.0)).collect();
-        let d: Vec<f64> = (0..n).map(|i| [0.0, 2.0, 5.0][(i / 2) % 3]).collect();
-        // `a` passes on stiff walls, `b` only at delay 0.
-        let pass: Vec<bool> = (0..n).map(|i| if i % 2 == 0 { k[i] > 33000.0 } else { d[i] == 0.0 }).collect();
-        let runs = Runs {
-            run: (0..n as u64).collect(),
-            gain_set: (0..n).map(|i| ["a", "b"][i % 2].to_string()).collect(),
-            stiffness: k.clone(),
-            noise: vec![0.0; n],
-            noise_label: "",
-            metrics: vec![vec![None; n]; Metric::ALL.len()],
-            pass: pass.clone(),
-            diverged: vec![false; n],
-            requirements: vec![],
-            varied: vec![k.clone(), d.clone()],
-        };
+        let (study, runs, _, _, pass) = hand_built();
+        let n = runs.run.len();
         let c = convergence(&study, &runs);
         assert_eq!(c.lines.len(), 2);
         for (g, (name, checks)) in c.lines.iter().enumerate() {

@@ -112,6 +112,27 @@ impl<'p, T: Real> Recorder<'p, T> {
         for (j, &i) in self.read.iter().enumerate() {
             sig[i].write_lanes(&mut self.tile[j * width + at..]);
         }
+        self.next_point();
+    }
+
+    /// The signals it keeps (their indices in [`Signal::ALL`]), in the
+    /// order [`Recorder::put`] takes them.
+    pub fn read(&self) -> &[usize] {
+        &self.read
+    }
+
+    /// Puts kept signal `j` (`read()[j]`) of the next grid point, every
+    /// lane; [`Recorder::next_point`] when all are in. What
+    /// [`Recorder::record`] does without an array of every signal.
+    #[inline(always)]
+    pub fn put(&mut self, j: usize, v: T) {
+        let (at, width) = (self.in_tile * T::LANES, TILE * T::LANES);
+        v.write_lanes(&mut self.tile[j * width + at..]);
+    }
+
+    /// Every kept signal of the grid point is in ([`Recorder::put`]).
+    #[inline(always)]
+    pub fn next_point(&mut self) {
         self.in_tile += 1;
         if self.in_tile == TILE {
             self.flush();

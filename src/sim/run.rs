@@ -370,6 +370,8 @@ struct Observer<'p, T: Real> {
     stopped: [Option<(f64, Divergence)>; MAX_LANES],
     tracker: Tracker<T>,
     recorder: Option<Recorder<'p, T>>,
+    /// The signals the recorder keeps (their indices), in its order.
+    read: Vec<usize>,
     /// Every signal of lane 0 at every grid point, when asked for.
     grid: Option<Vec<[f64; N_SIGNALS]>>,
     stiffness: T,
@@ -412,17 +414,31 @@ impl<T: Real> Observer<'_, T> {
         };
         if self.recorder.is_some() || self.grid.is_some() {
             T::enter(Part::Requirements);
-            let sig = self.signals(n, q, qd, pen, &err, held);
-            if let Some(r) = self.recorder.as_mut() {
-                r.record(&sig);
-            }
-            if let Some(g) = self.grid.as_mut() {
-                // A loop, not `map`, which may be left out of line.
-                let mut row = [0.0; N_SIGNALS];
-                for (r, v) in row.iter_mut().zip(&sig) {
-                    *r = v.lane(0);
+            if self.grid.is_none() {
+                // Only the signals the atoms read, each into its place in
+                // the recorder's tile (no array of every signal).
+                for j in 0..self.read.len() {
+                    let v = self.signal(self.read[j], n, q, qd, pen, &err, held);
+                    if let Some(r) = self.recorder.as_mut() {
+                        r.put(j, v);
+                    }
                 }
-                g.push(row);
+                if let Some(r) = self.recorder.as_mut() {
+                    r.next_point();
+                }
+            } else {
+                let sig = self.signals(n, q, qd, pen, &err, held);
+                if let Some(r) = self.recorder.as_mut() {
+                    r.record(&sig);
+                }
+                if let Some(g) = self.grid.as_mut() {
+                    // A loop, not `map`, which may be left out of line.
+                    let mut row = [0.0; N_SIGNALS];
+                    for (r, v) in row.iter_mut().zip(&sig) {
+                        *r = v.lane(0);
+                    }
+                    g.push(row);
+                }
             }
             T::enter(Part::Metrics);
         }
@@ -430,32 +446,42 @@ impl<T: Real> Observer<'_, T> {
         self.live == 0
     }
 
-    /// The requirements' signals at grid point `n` (REQUIREMENTS.md's
-    /// table; `v` only when an atom reads it).
+    /// Every requirement signal at grid point `n` (REQUIREMENTS.md's
+    /// table), for a trace.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn signals(&self, n: usize, q: &Vec3<T>, qd: &Vec3<T>, pen: T, err: &Vec3<T>, held: &Held<T>) -> [T; N_SIGNALS] {
-        let s = T::splat;
-        let mut sig = [s(0.0); N_SIGNALS];
-        let f = crate::model::real::pos(self.stiffness * pen);
-        sig[Signal::T.index()] = s(n as f64 * self.step);
-        sig[Signal::F.index()] = f;
-        sig[Signal::E.index()] = f - self.desired_force;
-        sig[Signal::Fd.index()] = self.desired_force;
-        sig[Signal::Pen.index()] = pen * s(1e3);
-        if self.grid.is_some() || self.recorder.as_ref().is_some_and(|r| r.needs(Signal::V)) {
-            let jx = Pose::new(q).jacobian_x(self.a3);
-            sig[Signal::V.index()] = dot(&jx, qd) * s(1e3);
+        let mut sig = [T::splat(0.0); N_SIGNALS];
+        // A loop, not `array`'s closure, which may be left out of line.
+        for (i, v) in sig.iter_mut().enumerate() {
+            *v = self.signal(i, n, q, qd, pen, err, held);
         }
-        sig[Signal::Fhat.index()] = held.fhat;
-        sig[Signal::Engaged.index()] = held.engaged;
-        sig[Signal::Q1Err.index()] = err[0] * s(DEGREES);
-        sig[Signal::Q3Err.index()] = err[2] * s(DEGREES);
-        sig[Signal::D2Err.index()] = err[1] * s(1e3);
-        sig[Signal::U1.index()] = held.u[0];
-        sig[Signal::U2.index()] = held.u[1];
-        sig[Signal::U3.index()] = held.u[2];
         sig
+    }
+
+    /// Signal `i` (its index in [`Signal::ALL`]) at grid point `n`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn signal(&self, i: usize, n: usize, q: &Vec3<T>, qd: &Vec3<T>, pen: T, err: &Vec3<T>, held: &Held<T>) -> T {
+        let s = T::splat;
+        // The force twice rather than in a closure, which may be compiled
+        // out of line, without the kernel's instruction set.
+        match Signal::ALL[i] {
+            Signal::T => s(n as f64 * self.step),
+            Signal::F => crate::model::real::pos(self.stiffness * pen),
+            Signal::E => crate::model::real::pos(self.stiffness * pen) - self.desired_force,
+            Signal::Fd => self.desired_force,
+            Signal::Pen => pen * s(1e3),
+            Signal::V => dot(&Pose::new(q).jacobian_x(self.a3), qd) * s(1e3),
+            Signal::Fhat => held.fhat,
+            Signal::Engaged => held.engaged,
+            Signal::Q1Err => err[0] * s(DEGREES),
+            Signal::Q3Err => err[2] * s(DEGREES),
+            Signal::D2Err => err[1] * s(1e3),
+            Signal::U1 => held.u[0],
+            Signal::U2 => held.u[1],
+            Signal::U3 => held.u[2],
+        }
     }
 
     /// Each lane's outcome and its requirements' robustness with the time
@@ -540,12 +566,15 @@ fn run_lanes<T: Real, L: ControlLaw>(
     let mut engaged = 0u32;
     let settings: Vec<TrackerSettings> = inputs.iter().map(|r| tracker_settings(r.scenario, reference)).collect();
     let n_last = reference.control.len() * substeps;
+    let recorder = Recorder::new(program, n_last + 1, reference.step);
+    let read = recorder.as_ref().map_or_else(Vec::new, |r| r.read().to_vec());
     let mut obs = Observer {
         live: (1u32 << T::LANES) - 1,
         step: reference.step,
         stopped: [None; MAX_LANES],
         tracker: Tracker::new(&settings, wall.stiffness),
-        recorder: Recorder::new(program, n_last + 1, reference.step),
+        read,
+        recorder,
         grid: grid.as_ref().map(|_| Vec::with_capacity(n_last + 1)),
         stiffness: wall.stiffness,
         desired_force: gather(inputs, |r| r.scenario.desired_force),
