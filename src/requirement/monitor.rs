@@ -6,7 +6,9 @@
 //! ([`Program::need`]). A node needed at `i = 0` only whose operator is
 //! `always` / `eventually` (the outermost temporal operators) is a
 //! **fold**: a running `min` / `max` over its window, with the earliest
-//! sample that attains it, as the operand's values come; it keeps no array.
+//! sample that attains it, as the operand's values come (a block of 32 is
+//! compared against the running value first, and the earliest-sample rule
+//! runs only where a lane is beaten); it keeps no array.
 //! Every other node keeps its values over a sliding span of indices: the
 //! pointwise operators as soon as their operands have them, a windowed
 //! operator by van Herk / Gil-Werman once its operand is known
@@ -24,7 +26,9 @@
 //! Memory per node: `(span kept) × lanes × 8` bytes, the span being about
 //! `3 ⌊b/h⌋ + 1024` grid points for the operand of a bounded window, a
 //! thousand or so for everything else, and the whole run only under a
-//! window without an end (`always φ` below the outermost operator).
+//! window without an end (`always φ` below the outermost operator): for
+//! REQUIREMENTS.md's three examples, 4.9 MB for sixteen lanes, whatever the
+//! run's length.
 
 use super::eval::{Node, Program, Robustness, ld, mn, mx, sliding_into};
 use crate::model::real::Real;
