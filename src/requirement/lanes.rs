@@ -1,5 +1,5 @@
 //! The requirements inside the batch kernel: at every grid point the
-//! signals the atoms read are kept, and every [`TILE`] points each distinct
+//! signals the atoms read are kept, and every `TILE` points each distinct
 //! atom's value is computed on the tile in the lanes (the same operations on
 //! every lane and path, in the order a one-point evaluation takes them, no
 //! fused multiply-add; an instruction dispatched once per tile, not per
@@ -38,7 +38,7 @@ thread_local! {
 const TILE: usize = 32;
 
 /// The requirements of a batch's lanes, recorded grid point by grid point:
-/// the signals the atoms read are kept for a tile of [`TILE`] points, then
+/// the signals the atoms read are kept for a tile of `TILE` points, then
 /// each atom is computed on the whole tile ([`atom_tile`]) and the tile goes
 /// to the [`Monitor`].
 pub struct Recorder<'p, T: Real> {

@@ -3,7 +3,7 @@
 //! windows rather than by the run's length.
 //!
 //! Every node is computed only at the indices its parents read
-//! ([`Program::need`]). A node needed at `i = 0` only whose operator is
+//! (`Program::need`). A node needed at `i = 0` only whose operator is
 //! `always` / `eventually` (the outermost temporal operators) is a
 //! **fold**: a running `min` / `max` over its window, with the earliest
 //! sample that attains it, as the operand's values come (a block of 32 is
