@@ -61,10 +61,7 @@ impl Failure {
                     format!("{metric} = {x} exceeds 0")
                 }
                 Violation::Bound { metric, value: Some(x), bound } => {
-                    let u = match metric.unit() {
-                        "" | "1" | "count" => String::new(),
-                        u => format!(" {u}"),
-                    };
+                    let u = crate::report::unit_suffix(metric.unit());
                     let past = crate::analysis::sig3(x.abs() - bound);
                     format!("{metric} = {x} exceeds {bound}{u} by {past}{u} ({:.2}x)", v.severity())
                 }
@@ -243,10 +240,7 @@ fn check_page(
     // A bound of 0 (no contact loss) leaves every passing run the same
     // margin, 0: nothing is closer than another.
     for (&m, &bound) in study.tolerance.bounds.iter().filter(|(_, b)| **b > 0.0) {
-        let unit = match m.unit() {
-            "" | "1" | "count" => String::new(),
-            u => format!(" {u}"),
-        };
+        let unit = crate::report::unit_suffix(m.unit());
         let runs = closest_of(&|r| r.outcome.metrics.get(m).map(|v| bound - v.abs()), &|margin, r| {
             let v = r.outcome.metrics.get(m).unwrap_or(f64::NAN);
             format!("|{m}| = {}{unit}: margin {}{unit}", crate::analysis::sig3(v.abs()), crate::analysis::sig3(margin))
@@ -383,12 +377,11 @@ fn junit_cases(
 /// units, then its run index (`unit-kp: wall_stiffness = 12,345 N/m,
 /// stiffness_noise_std = 312.4 N/m (run 17)`).
 fn junit_name(study: &crate::study::Study, plan: &Plan, r: &RunRow) -> String {
-    let unit = |p: &str| crate::model::PARAMS.iter().find(|q| q.name == p).map_or("", |q| q.unit);
     let params: Vec<String> = varied(study, plan, r)
         .into_iter()
-        .map(|(p, v)| match unit(&p) {
-            "" | "1" => format!("{p} = {}", crate::report::value_text(study, &p, v)),
-            u => format!("{p} = {} {u}", crate::report::value_text(study, &p, v)),
+        .map(|(p, v)| {
+            let u = crate::report::unit_suffix(crate::model::param_unit(&p));
+            format!("{p} = {}{u}", crate::report::value_text(study, &p, v))
         })
         .collect();
     let gain = &study.gains[r.gain].name;

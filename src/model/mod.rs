@@ -11,7 +11,7 @@ pub mod wall;
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod x86;
 
-pub use params::{PARAMS, ParamKind, ParamSpec, Scenario, ScenarioError, value_column};
+pub use params::{PARAMS, ParamKind, ParamSpec, Scenario, ScenarioError, param_unit, value_column};
 
 /// `n` with thousands separators (`96,000`).
 pub fn thousands(n: u64) -> String {

@@ -136,6 +136,11 @@ scenario! {
     joint_error_skip: f64 = 0.5, Real, "s", "Initial time excluded from the joint-error maxima";
 }
 
+/// The unit of parameter `name` (`""` for a name that is not one).
+pub fn param_unit(name: &str) -> &'static str {
+    PARAMS.iter().find(|p| p.name == name).map_or("", |p| p.unit)
+}
+
 /// The table column that holds parameter `name`'s value: the name itself,
 /// or for a per-joint parameter (varied as one value on all three joints)
 /// its first joint's column, `<name>_1`.

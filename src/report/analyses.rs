@@ -315,7 +315,6 @@ fn found_boxes(df: &DataFrame, study: &Study) -> Result<Vec<(String, Vec<FoundBo
         if df.column(name).is_ok() { Ok(floats(df, name)?) } else { Ok(vec![None; df.height()]) }
     };
     let (lift, quasi_p) = (optional(reg::LIFT)?, optional(reg::QUASI_P)?);
-    let unit = |p: &str| crate::model::PARAMS.iter().find(|s| s.name == p).map_or("", |s| s.unit);
     let mut out = Vec::new();
     for g in &study.gains {
         let rows: Vec<usize> = (0..gain.len()).filter(|&i| gain[i] == g.name).collect();
@@ -327,10 +326,7 @@ fn found_boxes(df: &DataFrame, study: &Study) -> Result<Vec<(String, Vec<FoundBo
             let (mut sides, mut conds) = (Vec::new(), Vec::new());
             for &i in &of {
                 let Some(p) = param[i].as_deref() else { continue };
-                let u = match unit(p) {
-                    "" | "1" => String::new(),
-                    u => format!(" {u}"),
-                };
+                let u = super::unit_suffix(crate::model::param_unit(p));
                 let side = match (lo[i], hi[i]) {
                     (Some(l), Some(h)) => format!("{} ≤ {p} ≤ {}{u}", bound(study, p, l), bound(study, p, h)),
                     (Some(l), None) => format!("{p} ≥ {}{u}", bound(study, p, l)),
@@ -421,13 +417,9 @@ fn boxes_view(study: &Study, runs: &Runs, g: &str, found: &[FoundBox]) -> Option
         .collect();
     share.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let (jx, jy) = (share[0].1, share[1].1);
-    let unit = |p: &str| crate::model::PARAMS.iter().find(|s| s.name == p).map_or("", |s| s.unit);
     let label = |j: usize| {
         let p = &study.vary[j].0;
-        match unit(p) {
-            "" | "1" => p.clone(),
-            u => format!("{p} ({u})"),
-        }
+        super::with_unit(p, crate::model::param_unit(p))
     };
     // A discrete parameter's points spread over ±0.3 of its smallest step.
     let spread = |j: usize| match &study.vary[j].1 {

@@ -61,12 +61,8 @@ pub fn write_check_report(dir: &Path, out: &Path, page: &CheckPage) -> Result<Pa
 
 /// The table of `runs` (`what` is the column saying what each run did).
 fn run_table(doc: &mut Doc, model: &Model, runs: &[CheckRun], what: &str) {
-    let units = |p: &str| crate::model::PARAMS.iter().find(|q| q.name == p).map_or("", |q| q.unit);
     let mut head = vec!["run".to_string(), "gain set".to_string()];
-    head.extend(model.study.vary.iter().map(|(p, _)| match units(p) {
-        "" | "1" => p.clone(),
-        u => format!("{p} ({u})"),
-    }));
+    head.extend(model.study.vary.iter().map(|(p, _)| super::with_unit(p, crate::model::param_unit(p))));
     head.extend([what.to_string(), "reproduce".to_string()]);
     let rows = runs
         .iter()

@@ -381,7 +381,7 @@ pub(crate) fn factor_rates(study: &Study, runs: &Runs) -> Vec<FactorRates> {
                     (n.to_string(), c)
                 })
                 .collect();
-            let unit = crate::model::PARAMS.iter().find(|q| q.name == name).map_or("", |q| q.unit);
+            let unit = crate::model::param_unit(name);
             FactorRates { name: name.clone(), unit, edges, centres, counts }
         })
         .collect()
@@ -411,7 +411,6 @@ pub(crate) fn factors_figure<DB: DrawingBackend>(
     let cols = factors.len().clamp(1, 3);
     let panels = area.split_evenly((factors.len().div_ceil(cols), cols));
     for (f, panel) in factors.iter().zip(&panels) {
-        let unit = if f.unit.is_empty() || f.unit == "1" { String::new() } else { format!(" ({})", f.unit) };
         let (lo, hi) = match &f.edges {
             Some(e) => (e[0], e[e.len() - 1]),
             None => span(f.centres.iter().copied(), None),
@@ -427,7 +426,7 @@ pub(crate) fn factors_figure<DB: DrawingBackend>(
             &format!("{}, {what}", f.name),
             true,
             true,
-            axis(lo - pad, hi + pad, &format!("{}{unit}", f.name)),
+            axis(lo - pad, hi + pad, &super::with_unit(&f.name, f.unit)),
             axis(0.0, 1.02, "pass rate"),
         )?;
         // Gain sets side by side within a bin, so intervals do not overlap.

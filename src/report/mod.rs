@@ -241,6 +241,23 @@ pub(crate) fn value_text(study: &Study, p: &str, x: f64) -> String {
     analyses::bound(study, p, x)
 }
 
+/// ` <unit>` after a number, nothing for a dimensionless one (`""`, `"1"`,
+/// `"count"`).
+pub(crate) fn unit_suffix(unit: &str) -> String {
+    match unit {
+        "" | "1" | "count" => String::new(),
+        u => format!(" {u}"),
+    }
+}
+
+/// A header or axis label: `name (unit)`, or `name` for a dimensionless one.
+pub(crate) fn with_unit(name: &str, unit: &str) -> String {
+    match unit {
+        "" | "1" | "count" => name.to_string(),
+        u => format!("{name} ({u})"),
+    }
+}
+
 /// A table number at three significant figures; "–" when absent.
 fn fmt_opt(v: Option<f64>) -> String {
     crate::analysis::sig3_opt(v)
@@ -568,11 +585,7 @@ fn gain_set_sections(doc: &mut Doc, m: &Model, tmp: &Path) -> Result<()> {
         // this gain set; without a ranking, over stiffness × noise.
         let top = ranked.iter().find(|(n, _)| *n == g.name).map(|(_, r)| r.as_slice()).unwrap_or(&[]);
         let heat = if top.len() >= 2 {
-            let unit = |p: &str| crate::model::PARAMS.iter().find(|q| q.name == p).map_or("", |q| q.unit);
-            let label = |p: &str| match unit(p) {
-                "" | "1" => p.to_string(),
-                u => format!("{p} ({u})"),
-            };
+            let label = |p: &str| with_unit(p, crate::model::param_unit(p));
             let (xv, yv) = (runs.values(study, &top[0]).to_vec(), runs.values(study, &top[1]).to_vec());
             Some((
                 format!("Over {} × {}, ranked highest by the analyses", top[0], top[1]),

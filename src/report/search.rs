@@ -50,10 +50,7 @@ fn deciding(tol: &crate::study::Tolerance, outcome: &crate::sim::RunOutcome) -> 
     }
     let sig = crate::analysis::sig3;
     let bounds = margins(tol, outcome).into_iter().map(|(m, margin)| {
-        let u = match m.unit() {
-            "" | "1" | "count" => String::new(),
-            u => format!(" {u}"),
-        };
+        let u = super::unit_suffix(m.unit());
         let b = tol.bounds[&m];
         let text = match outcome.metrics.get(m) {
             Some(v) => format!("|{m}| = {}{u} against ≤ {}{u}", sig(v.abs()), crate::model::short(b)),
@@ -122,11 +119,7 @@ pub(super) fn section(
         ]
         .map(String::from)
         .to_vec();
-        let unit = |p: &str| crate::model::PARAMS.iter().find(|q| q.name == p).map_or("", |q| q.unit);
-        head.extend(sbox.names().into_iter().map(|p| match unit(&p) {
-            "" | "1" => p,
-            u => format!("{p} ({u})"),
-        }));
+        head.extend(sbox.names().into_iter().map(|p| super::with_unit(&p, crate::model::param_unit(&p))));
         let mut rows = Vec::new();
         let mut shown = Vec::new();
         let mut scen = Vec::new();

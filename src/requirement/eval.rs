@@ -606,6 +606,19 @@ pub fn naive(f: &Formula, signals: &[Vec<f64>], h: f64, i: usize) -> f64 {
     }
 }
 
+/// The traces of a run whose force is `f` (N) at step `h` (s) against a
+/// desired 40 N: `t`, `f`, `F_d` and `e` set, every other signal 0.
+#[cfg(test)]
+pub(super) fn force_signals(f: &[f64], h: f64) -> Vec<Vec<f64>> {
+    let n = f.len();
+    let mut signals = vec![vec![0.0; n]; N_SIGNALS];
+    signals[Signal::T.index()] = (0..n).map(|i| i as f64 * h).collect();
+    signals[Signal::F.index()] = f.to_vec();
+    signals[Signal::Fd.index()] = vec![40.0; n];
+    signals[Signal::E.index()] = f.iter().map(|x| x - 40.0).collect();
+    signals
+}
+
 /// The atom values of `program` on full signal traces (`signals[s][i]`), as
 /// the kernel computes them: for [`Program::evaluate`] on a recorded trace.
 pub fn atoms_of(program: &Program, signals: &[Vec<f64>]) -> Vec<Vec<f64>> {
@@ -753,11 +766,7 @@ mod tests {
         let h = 0.1;
         let n = 40;
         let f: Vec<f64> = (0..=n).map(|i| if i < 5 { 0.0 } else { 40.0 + (i as f64 * 0.7).sin() }).collect();
-        let mut signals = vec![vec![0.0; n + 1]; N_SIGNALS];
-        signals[Signal::T.index()] = (0..=n).map(|i| i as f64 * h).collect();
-        signals[Signal::F.index()] = f.clone();
-        signals[Signal::Fd.index()] = vec![40.0; n + 1];
-        signals[Signal::E.index()] = f.iter().map(|x| x - 40.0).collect();
+        let signals = force_signals(&f, h);
         let texts = [
             "always[1.5, 10] abs(f - F_d) < 0.5",
             "always (rose(f > 1) -> eventually[0, 0.3] always[0, 1] abs(e) <= 0.5)",

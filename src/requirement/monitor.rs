@@ -569,9 +569,8 @@ fn pair(bufs: &mut [Buf], i: usize, j: usize) -> (&mut Buf, &Buf) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::requirement::eval::{atoms_of, naive};
+    use crate::requirement::eval::{atoms_of, force_signals, naive};
     use crate::requirement::parse::parse;
-    use crate::requirement::{N_SIGNALS, Signal};
 
     /// Pushes one lane's atoms `tile` points at a time.
     fn monitored(p: &Program, atoms: &[Vec<f64>], h: f64, tile: usize, scratch: &mut Scratch) -> Vec<Robustness> {
@@ -632,7 +631,6 @@ mod tests {
         // Long enough that spans are compacted and windows computed in
         // several chunks; a few NaN, plateaus and zeros of both signs.
         let (h, n) = (0.001, 9000);
-        let mut signals = vec![vec![0.0; n + 1]; N_SIGNALS];
         let mut x = 0.5_f64;
         let f: Vec<f64> = (0..=n)
             .map(|i| {
@@ -645,10 +643,7 @@ mod tests {
                 }
             })
             .collect();
-        signals[Signal::T.index()] = (0..=n).map(|i| i as f64 * h).collect();
-        signals[Signal::F.index()] = f.clone();
-        signals[Signal::Fd.index()] = vec![40.0; n + 1];
-        signals[Signal::E.index()] = f.iter().map(|v| v - 40.0).collect();
+        let signals = force_signals(&f, h);
         let texts = [
             "always[1.5, 10] abs(f - F_d) < 30",
             "always (rose(f > 20) -> eventually[0, 0.3] always[0, 1] abs(e) <= 30)",

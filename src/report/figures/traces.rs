@@ -105,8 +105,7 @@ fn heading<DB: DrawingBackend>(
         .varied
         .iter()
         .filter_map(|p| {
-            let unit = crate::model::PARAMS.iter().find(|q| q.name == p).map_or("", |q| q.unit);
-            let unit = if unit.is_empty() || unit == "1" { String::new() } else { format!(" {unit}") };
+            let unit = crate::report::unit_suffix(crate::model::param_unit(p));
             s.get(p).map(|v| format!("{p} = {}{unit}", sig5(v)))
         })
         .collect();
