@@ -99,12 +99,6 @@ impl<'p, T: Real> Recorder<'p, T> {
         })
     }
 
-    /// Whether some atom reads `s` (the kernel computes only those).
-    #[inline(always)]
-    pub fn needs(&self, s: Signal) -> bool {
-        self.program.needs(s)
-    }
-
     /// Records the next grid point: `sig[s]` is signal `s` in every lane;
     /// only the signals the atoms read are kept.
     #[inline(always)]

@@ -129,10 +129,7 @@ impl<'p> Monitor<'p> {
         let mut role = vec![Role::Skip; nodes.len()];
         let mut next = vec![0; nodes.len()];
         let mut index = vec![Vec::new(); nodes.len()];
-        let entity = |c: usize| match nodes[c] {
-            Node::Atom(j) => nodes.len() + j,
-            _ => c,
-        };
+        let entity = |c: usize| entity_of(nodes, c);
         for (k, node) in nodes.iter().enumerate() {
             let (lo, hi) = need[k];
             if lo > hi || matches!(node, Node::Atom(_)) {
@@ -181,10 +178,7 @@ impl<'p> Monitor<'p> {
     /// The entity (a node, or an atom after the nodes) whose values node `c`
     /// has.
     fn entity(&self, c: usize) -> usize {
-        match self.program.nodes()[c] {
-            Node::Atom(j) => self.program.nodes().len() + j,
-            _ => c,
-        }
+        entity_of(self.program.nodes(), c)
     }
 
     /// The last index of node `c` known so far (`None`: none yet;
@@ -363,12 +357,9 @@ impl<'p> Monitor<'p> {
         out.hold(q + 1 - out.base, lanes);
         let ob = out.base;
         let (bufs, blocks) = (&self.bufs, &mut self.blocks);
-        let entity = |c: usize| match self.program.nodes()[c] {
-            Node::Atom(j) => self.program.nodes().len() + j,
-            _ => c,
-        };
+        let nodes = self.program.nodes();
         let src = |c: usize| -> (&[f64], usize) {
-            let b = &bufs[entity(c)];
+            let b = &bufs[entity_of(nodes, c)];
             (&b.data, b.base)
         };
         match node {
@@ -552,6 +543,15 @@ fn fold_into<T: Real, const MIN: bool>(
         i = end + 1;
     }
     (*acc, *at) = (a, t);
+}
+
+/// The entity (a node, or an atom after the nodes) whose values node `c`
+/// of `nodes` has.
+fn entity_of(nodes: &[Node], c: usize) -> usize {
+    match nodes[c] {
+        Node::Atom(j) => nodes.len() + j,
+        _ => c,
+    }
 }
 
 /// `bufs[i]` and `bufs[j]` at once (`i ≠ j`).
