@@ -497,7 +497,9 @@ pub(super) fn sliding_into<T: Real, const MIN: bool>(
         if MIN { mn(acc, v) } else { mx(acc, v) }
     }
     let op = op::<T, MIN>;
-    let ld = |j: usize| ld::<T>(x, j - xb);
+    // Plain functions, not closures: a closure is compiled without the
+    // kernel's instruction set, and the vector loads it makes would be
+    // calls.
     let at = |i: usize| (i - ob) * lanes;
     let b = b.min(last);
     // Windows are non-empty for i + a <= N (and a <= b).
@@ -515,7 +517,7 @@ pub(super) fn sliding_into<T: Real, const MIN: bool>(
             let end = (i + b).min(last);
             let mut acc = T::splat(id);
             for j in i + a..=end {
-                acc = op(acc, ld(j));
+                acc = op(acc, ld::<T>(x, j - xb));
             }
             acc.write_lanes(&mut out[at(i)..]);
         }
@@ -529,13 +531,17 @@ pub(super) fn sliding_into<T: Real, const MIN: bool>(
     let len = (count + w - 1).div_ceil(w) * w;
     let from = lo + a;
     let to = (top + b).min(last);
-    let y = |k: usize| if from + k <= to { ld(from + k) } else { T::splat(id) };
+    /// `y[k]`: the operand at `from + k`, the identity past `to`.
+    #[inline(always)]
+    fn y<T: Real>(x: &[f64], xb: usize, (from, to): (usize, usize), id: f64, k: usize) -> T {
+        if from + k <= to { ld::<T>(x, from + k - xb) } else { T::splat(id) }
+    }
     let bwd = &mut blocks[0];
     bwd.resize(count * lanes, 0.0);
     for block in (0..len).step_by(w) {
         let mut acc = T::splat(id);
         for k in (block..block + w).rev() {
-            acc = op(acc, y(k));
+            acc = op(acc, y::<T>(x, xb, (from, to), id, k));
             if k < count {
                 acc.write_lanes(&mut bwd[k * lanes..]);
             }
@@ -544,15 +550,15 @@ pub(super) fn sliding_into<T: Real, const MIN: bool>(
     // The first window's block starts at 0: its prefix up to w − 2 first.
     let mut acc = T::splat(id);
     for j in 0..w - 1 {
-        acc = op(acc, y(j));
+        acc = op(acc, y::<T>(x, xb, (from, to), id, j));
     }
     for k in 0..count {
         let j = k + w - 1;
         if j.is_multiple_of(w) {
             acc = T::splat(id);
         }
-        acc = op(acc, y(j));
-        op(acc, self::ld::<T>(bwd, k)).write_lanes(&mut out[at(lo + k)..]);
+        acc = op(acc, y::<T>(x, xb, (from, to), id, j));
+        op(acc, ld::<T>(bwd, k)).write_lanes(&mut out[at(lo + k)..]);
     }
 }
 

@@ -372,6 +372,8 @@ struct Observer<'p, T: Real> {
     recorder: Option<Recorder<'p, T>>,
     /// The signals the recorder keeps (their indices), in its order.
     read: Vec<usize>,
+    /// Whether `v` is among them (it alone needs the pose).
+    reads_v: bool,
     /// Every signal of lane 0 at every grid point, when asked for.
     grid: Option<Vec<[f64; N_SIGNALS]>>,
     stiffness: T,
@@ -416,9 +418,14 @@ impl<T: Real> Observer<'_, T> {
             T::enter(Part::Requirements);
             if self.grid.is_none() {
                 // Only the signals the atoms read, each into its place in
-                // the recorder's tile (no array of every signal).
+                // the recorder's tile (no array of every signal). The pose
+                // `v` needs is computed here, outside the loop, only when
+                // read: inside it, the compiler hoists the sines and cosines
+                // (pure arithmetic, loop-invariant) out of the signal's
+                // branch, and every grid point paid for them.
+                let vx = if self.reads_v { self.velocity(q, qd) } else { T::splat(0.0) };
                 for j in 0..self.read.len() {
-                    let v = self.signal(self.read[j], n, q, qd, pen, &err, held);
+                    let v = self.signal(self.read[j], n, vx, pen, &err, held);
                     if let Some(r) = self.recorder.as_mut() {
                         r.put(j, v);
                     }
@@ -452,17 +459,24 @@ impl<T: Real> Observer<'_, T> {
     #[allow(clippy::too_many_arguments)]
     fn signals(&self, n: usize, q: &Vec3<T>, qd: &Vec3<T>, pen: T, err: &Vec3<T>, held: &Held<T>) -> [T; N_SIGNALS] {
         let mut sig = [T::splat(0.0); N_SIGNALS];
+        let vx = self.velocity(q, qd);
         // A loop, not `array`'s closure, which may be left out of line.
         for (i, v) in sig.iter_mut().enumerate() {
-            *v = self.signal(i, n, q, qd, pen, err, held);
+            *v = self.signal(i, n, vx, pen, err, held);
         }
         sig
     }
 
-    /// Signal `i` (its index in [`Signal::ALL`]) at grid point `n`.
+    /// The end effector's x velocity `(J q̇)_x` (m/s) at `(q, q̇)`.
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn signal(&self, i: usize, n: usize, q: &Vec3<T>, qd: &Vec3<T>, pen: T, err: &Vec3<T>, held: &Held<T>) -> T {
+    fn velocity(&self, q: &Vec3<T>, qd: &Vec3<T>) -> T {
+        dot(&Pose::new(q).jacobian_x(self.a3), qd)
+    }
+
+    /// Signal `i` (its index in [`Signal::ALL`]) at grid point `n`, with
+    /// the end effector's x velocity `vx` (m/s).
+    #[inline(always)]
+    fn signal(&self, i: usize, n: usize, vx: T, pen: T, err: &Vec3<T>, held: &Held<T>) -> T {
         let s = T::splat;
         // The force twice rather than in a closure, which may be compiled
         // out of line, without the kernel's instruction set.
@@ -472,7 +486,7 @@ impl<T: Real> Observer<'_, T> {
             Signal::E => crate::model::real::pos(self.stiffness * pen) - self.desired_force,
             Signal::Fd => self.desired_force,
             Signal::Pen => pen * s(1e3),
-            Signal::V => dot(&Pose::new(q).jacobian_x(self.a3), qd) * s(1e3),
+            Signal::V => vx * s(1e3),
             Signal::Fhat => held.fhat,
             Signal::Engaged => held.engaged,
             Signal::Q1Err => err[0] * s(DEGREES),
@@ -573,6 +587,7 @@ fn run_lanes<T: Real, L: ControlLaw>(
         step: reference.step,
         stopped: [None; MAX_LANES],
         tracker: Tracker::new(&settings, wall.stiffness),
+        reads_v: read.contains(&Signal::V.index()),
         read,
         recorder,
         grid: grid.as_ref().map(|_| Vec::with_capacity(n_last + 1)),
