@@ -227,13 +227,83 @@ pub fn atom_value<T: Real>(ops: &[Op], sig: &[T; N_SIGNALS], stack: &mut [T]) ->
     stack[0]
 }
 
+/// Where a value of an atom's stack code is while [`atom_tile`] computes a
+/// tile: a signal's row of the tile, a number, or a stack slot.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Loc {
+    /// Row `j` of the tile (the signal in place `j` of the recorder).
+    Tile(usize),
+    /// A number.
+    Num(f64),
+    /// Stack slot `d` (slot 0 is the output).
+    Stack(usize),
+}
+
+/// An operand of one pass of [`atom_tile`] over a tile.
+trait Get: Copy {
+    /// The operand at point `k`; `dst` is the pass's destination.
+    fn get<T: Real>(self, dst: &[f64], k: usize) -> T;
+}
+
+/// The destination's own value (an operation in place).
+#[derive(Clone, Copy)]
+struct InPlace;
+
+impl Get for InPlace {
+    #[inline(always)]
+    fn get<T: Real>(self, dst: &[f64], k: usize) -> T {
+        ld::<T>(dst, k)
+    }
+}
+
+/// Values elsewhere: a row of the tile or the slot above.
+#[derive(Clone, Copy)]
+struct Row<'a>(&'a [f64]);
+
+impl Get for Row<'_> {
+    #[inline(always)]
+    fn get<T: Real>(self, _: &[f64], k: usize) -> T {
+        ld::<T>(self.0, k)
+    }
+}
+
+/// A number.
+#[derive(Clone, Copy)]
+struct Splat(f64);
+
+impl Get for Splat {
+    #[inline(always)]
+    fn get<T: Real>(self, _: &[f64], _: usize) -> T {
+        T::splat(self.0)
+    }
+}
+
+/// `dst[k] = op(a[k])` or `op(a[k], b[k])` for the `m` points of a tile.
+#[inline(always)]
+fn pass<T: Real, A: Get, B: Get>(op: Op, dst: &mut [f64], a: A, b: B, m: usize) {
+    for k in 0..m {
+        let x: T = a.get(dst, k);
+        let r = match op {
+            Op::Neg => -x,
+            Op::Abs => abs(x),
+            Op::Add => x + b.get(dst, k),
+            Op::Sub => x - b.get(dst, k),
+            Op::Mul => x * b.get(dst, k),
+            _ => x / b.get(dst, k),
+        };
+        r.write_lanes(&mut dst[k * T::LANES..]);
+    }
+}
+
 /// The values of an atom's stack code at `m` consecutive grid points at
 /// once, in lanes: the same operations in the same order as [`atom_value`]
-/// at each point, one pass over the points per instruction (the dispatch
+/// at each point, one pass over the points per operation (the dispatch
 /// is paid once per tile, not per point). `tile` holds the signals the
 /// program reads, signal `i` at `tile[slot[i] * width ..]` (`m × LANES`
 /// values, point-major); `stack` is at least `depth × width` values; the
-/// result goes to `out` (`m × LANES` values).
+/// result goes to `out` (`m × LANES` values), which is the stack's slot 0.
+/// A signal or a number is read where it is, never copied onto the stack
+/// (`locs` is working memory).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub fn atom_tile<T: Real>(
@@ -243,47 +313,58 @@ pub fn atom_tile<T: Real>(
     width: usize,
     m: usize,
     stack: &mut [f64],
+    locs: &mut Vec<Loc>,
     out: &mut [f64],
 ) {
     let len = m * T::LANES;
-    let mut sp = 0usize;
-    for op in ops {
-        match *op {
+    locs.clear();
+    for &op in ops {
+        let b = match op {
             Op::Sig(i) => {
-                let from = slot[i] * width;
-                stack[sp * width..sp * width + len].copy_from_slice(&tile[from..from + len]);
-                sp += 1;
+                locs.push(Loc::Tile(slot[i]));
+                continue;
             }
             Op::Num(x) => {
-                stack[sp * width..sp * width + len].fill(x);
-                sp += 1;
+                locs.push(Loc::Num(x));
+                continue;
             }
-            Op::Neg | Op::Abs => {
-                let a = &mut stack[(sp - 1) * width..(sp - 1) * width + len];
-                for k in 0..m {
-                    let x = ld::<T>(a, k);
-                    let r = if matches!(op, Op::Neg) { -x } else { abs(x) };
-                    r.write_lanes(&mut a[k * T::LANES..]);
-                }
-            }
-            Op::Add | Op::Sub | Op::Mul | Op::Div => {
-                sp -= 1;
-                let (lower, upper) = stack.split_at_mut(sp * width);
-                let (a, b) = (&mut lower[(sp - 1) * width..(sp - 1) * width + len], &upper[..len]);
-                for k in 0..m {
-                    let (x, y) = (ld::<T>(a, k), ld::<T>(b, k));
-                    let r = match *op {
-                        Op::Add => x + y,
-                        Op::Sub => x - y,
-                        Op::Mul => x * y,
-                        _ => x / y,
-                    };
-                    r.write_lanes(&mut a[k * T::LANES..]);
-                }
-            }
+            Op::Neg | Op::Abs => None,
+            Op::Add | Op::Sub | Op::Mul | Op::Div => locs.pop(),
+        };
+        let a = locs.pop().expect("stack code leaves an operand");
+        let d = locs.len();
+        // Slot d is the result (slot 0 is `out`, slot s > 0 is
+        // stack[(s − 1) · width ..]); a slot above it is `b`'s.
+        let (dst, above): (&mut [f64], &[f64]) = if d == 0 {
+            (&mut out[..len], &stack[..])
+        } else {
+            let (lower, upper) = stack.split_at_mut(d * width);
+            (&mut lower[(d - 1) * width..(d - 1) * width + len], upper)
+        };
+        let row = |l: Loc| match l {
+            Loc::Tile(j) => &tile[j * width..j * width + len],
+            _ => &above[..len],
+        };
+        match (a, b) {
+            (Loc::Stack(_), None) => pass::<T, _, _>(op, dst, InPlace, Splat(0.0), m),
+            (Loc::Num(x), None) => pass::<T, _, _>(op, dst, Splat(x), Splat(0.0), m),
+            (l, None) => pass::<T, _, _>(op, dst, Row(row(l)), Splat(0.0), m),
+            (Loc::Stack(_), Some(Loc::Num(y))) => pass::<T, _, _>(op, dst, InPlace, Splat(y), m),
+            (Loc::Stack(_), Some(l)) => pass::<T, _, _>(op, dst, InPlace, Row(row(l)), m),
+            (Loc::Num(x), Some(Loc::Num(y))) => pass::<T, _, _>(op, dst, Splat(x), Splat(y), m),
+            (Loc::Num(x), Some(l)) => pass::<T, _, _>(op, dst, Splat(x), Row(row(l)), m),
+            (la, Some(Loc::Num(y))) => pass::<T, _, _>(op, dst, Row(row(la)), Splat(y), m),
+            (la, Some(lb)) => pass::<T, _, _>(op, dst, Row(row(la)), Row(row(lb)), m),
         }
+        locs.push(Loc::Stack(d));
     }
-    out[..len].copy_from_slice(&stack[..len]);
+    // An atom that is a bare signal or number (no operation) still fills
+    // `out`.
+    match locs.pop() {
+        Some(Loc::Tile(j)) => out[..len].copy_from_slice(&tile[j * width..j * width + len]),
+        Some(Loc::Num(x)) => out[..len].fill(x),
+        _ => {}
+    }
 }
 
 impl Program {

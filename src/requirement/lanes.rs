@@ -19,7 +19,7 @@
 
 use std::cell::RefCell;
 
-use super::eval::{Program, Robustness, atom_tile};
+use super::eval::{Loc, Program, Robustness, atom_tile};
 use super::monitor::{Monitor, Scratch};
 use super::{N_SIGNALS, Signal};
 use crate::model::real::Real;
@@ -55,6 +55,8 @@ pub struct Recorder<'p, T: Real> {
     in_tile: usize,
     /// The atoms' stack, `depth × TILE × LANES` values.
     stack: Vec<f64>,
+    /// Where each value of an atom's stack code is ([`atom_tile`]).
+    locs: Vec<Loc>,
     _lanes: std::marker::PhantomData<T>,
 }
 
@@ -95,6 +97,7 @@ impl<'p, T: Real> Recorder<'p, T> {
             slot,
             in_tile: 0,
             stack: vec![0.0; program.stack_depth().max(1) * width],
+            locs: Vec::with_capacity(program.stack_depth().max(1)),
             _lanes: std::marker::PhantomData,
         })
     }
@@ -144,7 +147,7 @@ impl<'p, T: Real> Recorder<'p, T> {
         }
         let monitor = self.monitor.as_mut().expect("a monitor until dropped");
         for (j, ops) in self.program.atoms().iter().enumerate() {
-            atom_tile::<T>(ops, &self.tile, &self.slot, width, m, &mut self.stack, monitor.space(j, m));
+            atom_tile::<T>(ops, &self.tile, &self.slot, width, m, &mut self.stack, &mut self.locs, monitor.space(j, m));
         }
         monitor.pushed::<T>(m);
         self.in_tile = 0;
