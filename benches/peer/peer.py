@@ -168,11 +168,15 @@ def model_terms(q0, q1, q2, w1, v2, w3):
 
 
 @njit(cache=True, inline="always")
+def rows(s1, c1, s13, c13, q1):
+    """The Jacobian's x and y rows and the wall penetration at a pose."""
+    return (-A3 * s13 + q1 * c1, s1, -A3 * s13, A3 * c13 + q1 * s1, -c1, A3 * c13, A3 * c13 + q1 * s1 - X_WALL)
+
+
+@njit(cache=True, inline="always")
 def accel_from(s1, c1, s13, c13, d11, d12, d13, d22, d23, d33, cc1, cc2, cc3, g1, g2, g3, q1, w1, v2, w3, u0, u1, u2, k):
     """(q'', penetration) of the plant from its model terms at a state."""
-    jx0, jx1, jx2 = -A3 * s13 + q1 * c1, s1, -A3 * s13
-    jy0, jy1, jy2 = A3 * c13 + q1 * s1, -c1, A3 * c13
-    pen = A3 * c13 + q1 * s1 - X_WALL
+    jx0, jx1, jx2, jy0, jy1, jy2, pen = rows(s1, c1, s13, c13, q1)
     fx = 0.0
     fy = 0.0
     if pen > 0.0:
@@ -261,9 +265,7 @@ def simulate(k, sigma_k, seed, ref, out):
             s1, c1, s13, c13, d11, d12, d13, d22, d23, d33, cc1, cc2, cc3, g1, g2, g3 = model_terms(
                 q0, q1, q2, w1, v2, w3
             )
-            jx0, jx1, jx2 = -A3 * s13 + q1 * c1, s1, -A3 * s13
-            jy0, jy1, jy2 = A3 * c13 + q1 * s1, -c1, A3 * c13
-            pen = A3 * c13 + q1 * s1 - X_WALL
+            jx0, jx1, jx2, jy0, jy1, jy2, pen = rows(s1, c1, s13, c13, q1)
             spring = 0.0
             fhy = 0.0
             if pen > 0.0:
