@@ -578,9 +578,9 @@ pub(super) fn sliding_into<T: Real, const MIN: bool>(
         if MIN { mn(acc, v) } else { mx(acc, v) }
     }
     let op = op::<T, MIN>;
-    // Plain functions, not closures: a closure is compiled without the
-    // kernel's instruction set, and the vector loads it makes would be
-    // calls.
+    // The loads go through plain functions, not closures: a closure is
+    // compiled without the kernel's instruction set, and the vector loads
+    // it made were calls. (`at` does no vector work.)
     let at = |i: usize| (i - ob) * lanes;
     let b = b.min(last);
     // Windows are non-empty for i + a <= N (and a <= b).
