@@ -11,10 +11,10 @@
 //! Memory: the monitor's spans (a few thousand grid points per node, more
 //! for a long window, the whole run only under a window without an end
 //! below the outermost operator; see [`super::monitor`]) and the tile,
-//! `(signals read + stack depth) × TILE × lanes × 8` bytes (40 kB): for the
-//! three example requirements of REQUIREMENTS.md 4.9 MB for sixteen lanes
-//! over a 10 s run, 4.7 MB over 60 s (a test of [`super::monitor`] checks
-//! that the length does not matter). The arrays are kept for the next batch on the same thread, so the
+//! `(signals read + stack depth) × TILE × lanes × 8` bytes (24 kB): for the
+//! three example requirements of REQUIREMENTS.md 4.9 MB for sixteen lanes,
+//! the same for a 10 s and a 60 s run (a test of [`super::monitor`] pins
+//! it). The arrays are kept for the next batch on the same thread, so the
 //! memory is one batch's per thread.
 
 use std::cell::RefCell;
@@ -32,14 +32,10 @@ thread_local! {
 }
 
 /// Grid points whose signals are kept before the atoms are computed on them
-/// all at once: small enough for the first-level cache (the tile of the
-/// examples' two signals and their two stack slots on sixteen lanes are
-/// 32 kB), large enough that an atom's operations are dispatched once per
-/// 64 points and the monitor brought up to date as often. (Against 32, the
-/// examples' cost in `cargo bench --bench peak` went from 0.78 and 0.73 to
-/// 0.80 and 0.76 of the speed without them on AVX-512, in two alternated
-/// pairs of runs; 128 gave 0.78.)
-pub(crate) const TILE: usize = 64;
+/// all at once: small enough for the first-level cache (the tile of three
+/// signals and a stack of three on sixteen lanes are 24 kB), large enough
+/// that an atom's instructions are dispatched once per 32 points.
+const TILE: usize = 32;
 
 /// The requirements of a batch's lanes, recorded grid point by grid point:
 /// the signals the atoms read are kept for a tile of `TILE` points, then

@@ -570,7 +570,6 @@ fn pair(bufs: &mut [Buf], i: usize, j: usize) -> (&mut Buf, &Buf) {
 mod tests {
     use super::*;
     use crate::requirement::eval::{atoms_of, force_signals, naive};
-    use crate::requirement::lanes::TILE;
     use crate::requirement::parse::parse;
 
     /// Pushes one lane's atoms `tile` points at a time.
@@ -591,8 +590,7 @@ mod tests {
 
     /// The largest storage of a monitor of the three examples of
     /// REQUIREMENTS.md over a run of `n + 1` points at `h = 0.5 ms`, fed
-    /// [`TILE`] points at a time as the kernel
-    /// does.
+    /// 32 points at a time as the kernel does.
     fn peak_storage(n: usize, lanes_bytes: usize) -> usize {
         let texts = [
             "always[1.5, 10] abs(f - F_d) < 0.5",
@@ -603,10 +601,10 @@ mod tests {
         let p = Program::compile(&formulas);
         let mut scratch = Scratch::default();
         let mut m = Monitor::new(&p, n + 1, 0.0005, 1, &mut scratch);
-        let tile: Vec<f64> = (0..TILE).map(|i| (i as f64 * 0.37).sin()).collect();
+        let tile: Vec<f64> = (0..32).map(|i| (i as f64 * 0.37).sin()).collect();
         let (mut i, mut peak) = (0, 0);
         while i <= n {
-            let k = TILE.min(n + 1 - i);
+            let k = 32.min(n + 1 - i);
             let part: Vec<&[f64]> = p.atoms().iter().map(|_| &tile[..k]).collect();
             m.push::<f64>(&part, k);
             peak = peak.max(m.storage());
@@ -621,9 +619,7 @@ mod tests {
         // One lane; sixteen hold sixteen times as much.
         let ten = peak_storage(20_000, 16);
         let sixty = peak_storage(120_000, 16);
-        // The peak depends a little on where the tiles fall against the
-        // chunks and compactions, not on the run's length.
-        assert!(sixty <= ten + ten / 10 && ten <= sixty + sixty / 10, "10 s: {ten} bytes, 60 s: {sixty}");
+        assert_eq!(ten, sixty, "a 60 s run holds what a 10 s run holds");
         // A whole-run array of one operand for sixteen lanes is 2.6 MB;
         // the examples hold less than two of them, whatever the length.
         assert!(ten < 2 * 20_001 * 16 * 8, "{ten} bytes");
