@@ -246,6 +246,10 @@ impl Real for Counted {
         tally(|c| &mut c.other);
         Counted(self.0.larger(o.0))
     }
+    fn smaller(self, o: Self) -> Self {
+        tally(|c| &mut c.other);
+        Counted(self.0.smaller(o.0))
+    }
     fn magnitude(self) -> Self {
         tally(|c| &mut c.other);
         Counted(self.0.abs())

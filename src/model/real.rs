@@ -61,6 +61,9 @@ pub trait Real:
     /// equal (`±0` included) or either is NaN, which is what x86's
     /// `MAXPD self, o` computes, in one instruction.
     fn larger(self, o: Self) -> Self;
+    /// `if self < o { self } else { o }`, per lane: `o` where the two are
+    /// equal or either is NaN (x86's `MINPD self, o`, one instruction).
+    fn smaller(self, o: Self) -> Self;
     /// `|self|` with the sign bit cleared, per lane (`|−0| = +0`; a NaN
     /// stays a NaN).
     fn magnitude(self) -> Self;
@@ -76,6 +79,26 @@ pub trait Real:
     /// operations that follow under that part.
     #[inline(always)]
     fn enter(_part: Part) {}
+    /// Runs `work` in a function of its own (not inlined into the caller),
+    /// compiled for this lane type's instruction set: for work the kernel
+    /// does now and then (a tile of requirement operators every 32 grid
+    /// points), whose loops then get the registers to themselves instead of
+    /// sharing them with the kernel's. The same operations, so the same
+    /// bits; the default (scalar and portable lanes) runs it in place.
+    #[inline(always)]
+    fn apart<W: Work>(work: W) -> W::Out {
+        work.run()
+    }
+}
+
+/// Work for [`Real::apart`]: a struct, not a closure, because a closure may
+/// be compiled out of line, without the instruction set of the function it
+/// runs in (`run` must be `#[inline(always)]`).
+pub trait Work {
+    /// What it gives.
+    type Out;
+    /// Does it.
+    fn run(self) -> Self::Out;
 }
 
 impl Real for f64 {
@@ -124,6 +147,10 @@ impl Real for f64 {
     #[inline(always)]
     fn larger(self, o: Self) -> Self {
         if self > o { self } else { o }
+    }
+    #[inline(always)]
+    fn smaller(self, o: Self) -> Self {
+        if self < o { self } else { o }
     }
     #[inline(always)]
     fn magnitude(self) -> Self {
@@ -221,6 +248,10 @@ impl<T: Real> Real for Twice<T> {
     type Mask = TwiceMask<T::Mask>;
     const LANES: usize = 2 * T::LANES;
     #[inline(always)]
+    fn apart<W: Work>(work: W) -> W::Out {
+        T::apart(work)
+    }
+    #[inline(always)]
     fn splat(v: f64) -> Self {
         Twice(T::splat(v), T::splat(v))
     }
@@ -265,6 +296,10 @@ impl<T: Real> Real for Twice<T> {
     #[inline(always)]
     fn larger(self, o: Self) -> Self {
         Twice(self.0.larger(o.0), self.1.larger(o.1))
+    }
+    #[inline(always)]
+    fn smaller(self, o: Self) -> Self {
+        Twice(self.0.smaller(o.0), self.1.smaller(o.1))
     }
     #[inline(always)]
     fn magnitude(self) -> Self {
@@ -426,6 +461,10 @@ impl<const N: usize> Real for Lanes<N> {
     #[inline(always)]
     fn larger(self, o: Self) -> Self {
         Lanes(std::array::from_fn(|i| if self.0[i] > o.0[i] { self.0[i] } else { o.0[i] }))
+    }
+    #[inline(always)]
+    fn smaller(self, o: Self) -> Self {
+        Lanes(std::array::from_fn(|i| if self.0[i] < o.0[i] { self.0[i] } else { o.0[i] }))
     }
     #[inline(always)]
     fn magnitude(self) -> Self {

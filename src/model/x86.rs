@@ -24,7 +24,7 @@
 use std::arch::x86_64::*;
 use std::ops::{Add, AddAssign, BitAnd, BitOr, Div, Mul, MulAssign, Neg, Not, Sub, SubAssign};
 
-use super::real::Real;
+use super::real::{Real, Work};
 
 /// Four `f64` lanes in one AVX2 register.
 #[derive(Clone, Copy, Debug)]
@@ -185,9 +185,35 @@ impl Not for Avx512Mask {
     }
 }
 
+/// `f()` in a function compiled for AVX2 (see [`Real::apart`]).
+///
+/// # Safety
+/// The CPU must have AVX2: only reached from work on [`Avx2x4`] lanes,
+/// which exist only on such a CPU (see the module docs).
+#[target_feature(enable = "avx2")]
+#[inline(never)]
+unsafe fn apart_avx2<W: Work>(work: W) -> W::Out {
+    work.run()
+}
+
+/// `f()` in a function compiled for AVX-512F (see [`Real::apart`]).
+///
+/// # Safety
+/// The CPU must have AVX-512F, as for [`apart_avx2`].
+#[target_feature(enable = "avx512f")]
+#[inline(never)]
+unsafe fn apart_avx512<W: Work>(work: W) -> W::Out {
+    work.run()
+}
+
 impl Real for Avx2x4 {
     type Mask = Avx2Mask;
     const LANES: usize = 4;
+    #[inline(always)]
+    fn apart<W: Work>(work: W) -> W::Out {
+        // SAFETY: see the module docs.
+        unsafe { apart_avx2(work) }
+    }
     #[inline(always)]
     fn splat(v: f64) -> Self {
         // SAFETY: see the module docs.
@@ -249,6 +275,12 @@ impl Real for Avx2x4 {
         Avx2x4(unsafe { _mm256_max_pd(self.0, o.0) })
     }
     #[inline(always)]
+    fn smaller(self, o: Self) -> Self {
+        // SAFETY: see the module docs. MINPD returns its second operand
+        // unless the first is less.
+        Avx2x4(unsafe { _mm256_min_pd(self.0, o.0) })
+    }
+    #[inline(always)]
     fn magnitude(self) -> Self {
         // SAFETY: see the module docs.
         Avx2x4(unsafe { _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0) })
@@ -275,6 +307,11 @@ impl Real for Avx2x4 {
 impl Real for Avx512x8 {
     type Mask = Avx512Mask;
     const LANES: usize = 8;
+    #[inline(always)]
+    fn apart<W: Work>(work: W) -> W::Out {
+        // SAFETY: see the module docs.
+        unsafe { apart_avx512(work) }
+    }
     #[inline(always)]
     fn splat(v: f64) -> Self {
         // SAFETY: see the module docs.
@@ -336,6 +373,12 @@ impl Real for Avx512x8 {
         Avx512x8(unsafe { _mm512_max_pd(self.0, o.0) })
     }
     #[inline(always)]
+    fn smaller(self, o: Self) -> Self {
+        // SAFETY: see the module docs. MINPD returns its second operand
+        // unless the first is less.
+        Avx512x8(unsafe { _mm512_min_pd(self.0, o.0) })
+    }
+    #[inline(always)]
     fn magnitude(self) -> Self {
         // SAFETY: see the module docs.
         Avx512x8(unsafe { _mm512_abs_pd(self.0) })
@@ -394,6 +437,11 @@ mod tests {
         same("max", max(a, b), &|x, y| if x > y { x } else { y });
         same("max ±0", max(T::splat(-0.0), T::splat(0.0)), &|_, _| 0.0);
         same("max ∓0", max(T::splat(0.0), T::splat(-0.0)), &|_, _| -0.0);
+        same("min", a.smaller(b), &|x, y| if x < y { x } else { y });
+        same("min ±0", T::splat(-0.0).smaller(T::splat(0.0)), &|_, _| 0.0);
+        same("min ∓0", T::splat(0.0).smaller(T::splat(-0.0)), &|_, _| -0.0);
+        same("min NaN", T::splat(1.0).smaller(T::splat(f64::NAN)), &|_, _| f64::NAN);
+        same("NaN min", T::splat(f64::NAN).smaller(T::splat(1.0)), &|_, _| 1.0);
         same("sin", sin_cos(a).0, &|x, _| sin_cos(x).0);
         same("cos", sin_cos(a).1, &|x, _| sin_cos(x).1);
         let (gt, lt, ge, le) = (a.gt(b), a.lt(b), a.ge(b), a.le(b));

@@ -144,10 +144,11 @@ pub(super) fn ld<T: Real>(x: &[f64], i: usize) -> T {
     T::from_lanes(&x[i * T::LANES..(i + 1) * T::LANES])
 }
 
-/// `min(a, b)` as the semantics take it: `b` where `b < a`, else `a`.
+/// `min(a, b)` as the semantics take it: `b` where `b < a`, else `a` (one
+/// `MINPD`).
 #[inline(always)]
 pub(super) fn mn<T: Real>(a: T, b: T) -> T {
-    T::select(b.lt(a), b, a)
+    b.smaller(a)
 }
 
 /// `max(a, b)`: `b` where `b > a`, else `a` (one `MAXPD`).
@@ -281,17 +282,24 @@ impl Get for Splat {
 /// `dst[k] = op(a[k])` or `op(a[k], b[k])` for the `m` points of a tile.
 #[inline(always)]
 fn pass<T: Real, A: Get, B: Get>(op: Op, dst: &mut [f64], a: A, b: B, m: usize) {
-    for k in 0..m {
-        let x: T = a.get(dst, k);
-        let r = match op {
-            Op::Neg => -x,
-            Op::Abs => abs(x),
-            Op::Add => x + b.get(dst, k),
-            Op::Sub => x - b.get(dst, k),
-            Op::Mul => x * b.get(dst, k),
-            _ => x / b.get(dst, k),
+    // The operation chosen once, then a loop of it (a `match` inside the
+    // loop stays there: a jump through a table at every point).
+    macro_rules! each {
+        (|$x:ident, $k:ident| $e:expr) => {
+            for $k in 0..m {
+                let $x: T = a.get(dst, $k);
+                let r: T = $e;
+                r.write_lanes(&mut dst[$k * T::LANES..]);
+            }
         };
-        r.write_lanes(&mut dst[k * T::LANES..]);
+    }
+    match op {
+        Op::Neg => each!(|x, k| -x),
+        Op::Abs => each!(|x, k| abs(x)),
+        Op::Add => each!(|x, k| x + b.get(dst, k)),
+        Op::Sub => each!(|x, k| x - b.get(dst, k)),
+        Op::Mul => each!(|x, k| x * b.get(dst, k)),
+        _ => each!(|x, k| x / b.get(dst, k)),
     }
 }
 
@@ -607,39 +615,53 @@ pub(super) fn sliding_into<T: Real, const MIN: bool>(
     // Over y[k] = x[lo + a + k] (the identity past `to`) cut into blocks of
     // `w`: bwd[k] is the min from k to the end of its block, and the window
     // of `lo + k` is min(bwd[k], the min from the start of the block of
-    // k + w − 1 to k + w − 1), which a running value gives as k grows. Two
-    // passes over the values (one array written besides `out`).
-    let len = (count + w - 1).div_ceil(w) * w;
+    // k + w − 1 to k + w − 1), which a running value gives as k grows. Block
+    // by block: the block's `bwd` (one block long), then its windows, whose
+    // forward pass reads the next block, which its `bwd` reads again while
+    // it is still in cache (two passes over all the values before kept
+    // neither them nor a whole-chunk `bwd` in cache).
     let from = lo + a;
     let to = (top + b).min(last);
-    /// `y[k]`: the operand at `from + k`, the identity past `to`.
-    #[inline(always)]
-    fn y<T: Real>(x: &[f64], xb: usize, (from, to): (usize, usize), id: f64, k: usize) -> T {
-        if from + k <= to { ld::<T>(x, from + k - xb) } else { T::splat(id) }
-    }
+    // y[k] is the operand for k < `valid` (at least `count`), the identity
+    // beyond, which changes no running value: those steps are skipped
+    // rather than tested for at every sample.
+    let valid = to + 1 - from;
     let bwd = &mut blocks[0];
-    bwd.resize(count * lanes, 0.0);
-    for block in (0..len).step_by(w) {
-        let mut acc = T::splat(id);
-        for k in (block..block + w).rev() {
-            acc = op(acc, y::<T>(x, xb, (from, to), id, k));
-            if k < count {
-                acc.write_lanes(&mut bwd[k * lanes..]);
-            }
-        }
+    if bwd.len() < w * lanes {
+        bwd.resize(w * lanes, 0.0);
     }
     // The first window's block starts at 0: its prefix up to w − 2 first.
-    let mut acc = T::splat(id);
-    for j in 0..w - 1 {
-        acc = op(acc, y::<T>(x, xb, (from, to), id, j));
+    let mut fwd = T::splat(id);
+    for j in 0..(w - 1).min(valid) {
+        fwd = op(fwd, ld::<T>(x, from + j - xb));
     }
-    for k in 0..count {
-        let j = k + w - 1;
-        if j.is_multiple_of(w) {
-            acc = T::splat(id);
+    for block in (0..count).step_by(w) {
+        let end = (block + w).min(count);
+        let mut acc = T::splat(id);
+        for k in (end..(block + w).min(valid)).rev() {
+            acc = op(acc, ld::<T>(x, from + k - xb));
         }
-        acc = op(acc, y::<T>(x, xb, (from, to), id, j));
-        op(acc, ld::<T>(bwd, k)).write_lanes(&mut out[at(lo + k)..]);
+        for k in (block..end).rev() {
+            acc = op(acc, ld::<T>(x, from + k - xb));
+            acc.write_lanes(&mut bwd[(k - block) * lanes..]);
+        }
+        // The block's first window continues the running value; the next
+        // restarts it (its j = k + w − 1 starts a block).
+        let j = block + w - 1;
+        if j < valid {
+            fwd = op(fwd, ld::<T>(x, from + j - xb));
+        }
+        op(fwd, ld::<T>(bwd, 0)).write_lanes(&mut out[at(lo + block)..]);
+        fwd = T::splat(id);
+        // k < `real` reads a value (j < valid).
+        let real = (valid + 1).saturating_sub(w).clamp(block + 1, end);
+        for k in block + 1..real {
+            fwd = op(fwd, ld::<T>(x, from + k + w - 1 - xb));
+            op(fwd, ld::<T>(bwd, k - block)).write_lanes(&mut out[at(lo + k)..]);
+        }
+        for k in real..end {
+            op(fwd, ld::<T>(bwd, k - block)).write_lanes(&mut out[at(lo + k)..]);
+        }
     }
 }
 

@@ -22,7 +22,7 @@ use std::cell::RefCell;
 use super::eval::{Loc, Program, Robustness, atom_tile};
 use super::monitor::{Monitor, Scratch};
 use super::{N_SIGNALS, Signal};
-use crate::model::real::Real;
+use crate::model::real::{Real, Work};
 
 thread_local! {
     /// The arrays of finished batches, reused by the next batch on the same
@@ -146,10 +146,19 @@ impl<'p, T: Real> Recorder<'p, T> {
             return;
         }
         let monitor = self.monitor.as_mut().expect("a monitor until dropped");
-        for (j, ops) in self.program.atoms().iter().enumerate() {
-            atom_tile::<T>(ops, &self.tile, &self.slot, width, m, &mut self.stack, &mut self.locs, monitor.space(j, m));
-        }
-        monitor.pushed::<T>(m);
+        // Out of the kernel's function, in one of its own for the lanes'
+        // instruction set: the loops over the tile get the registers.
+        T::apart(Flush {
+            program: self.program,
+            tile: &self.tile,
+            slot: &self.slot,
+            width,
+            m,
+            stack: &mut self.stack,
+            locs: &mut self.locs,
+            monitor,
+            _lanes: std::marker::PhantomData::<T>,
+        });
         self.in_tile = 0;
     }
 
@@ -159,6 +168,46 @@ impl<'p, T: Real> Recorder<'p, T> {
     #[inline(always)]
     pub fn finish(&mut self) -> Vec<Vec<Robustness>> {
         self.flush();
-        self.monitor.as_mut().expect("a monitor until dropped").finish::<T>()
+        let monitor = self.monitor.as_mut().expect("a monitor until dropped");
+        T::apart(Finish { monitor, _lanes: std::marker::PhantomData::<T> })
+    }
+}
+
+/// A tile's atoms computed and handed to the monitor ([`Real::apart`]).
+struct Flush<'a, 'p, T> {
+    program: &'p Program,
+    tile: &'a [f64],
+    slot: &'a [usize; N_SIGNALS],
+    width: usize,
+    m: usize,
+    stack: &'a mut [f64],
+    locs: &'a mut Vec<Loc>,
+    monitor: &'a mut Monitor<'p>,
+    _lanes: std::marker::PhantomData<T>,
+}
+
+impl<T: Real> Work for Flush<'_, '_, T> {
+    type Out = ();
+    #[inline(always)]
+    fn run(self) {
+        for (j, ops) in self.program.atoms().iter().enumerate() {
+            let out = self.monitor.space(j, self.m);
+            atom_tile::<T>(ops, self.tile, self.slot, self.width, self.m, self.stack, self.locs, out);
+        }
+        self.monitor.pushed::<T>(self.m);
+    }
+}
+
+/// The monitor's results ([`Real::apart`]).
+struct Finish<'a, 'p, T> {
+    monitor: &'a mut Monitor<'p>,
+    _lanes: std::marker::PhantomData<T>,
+}
+
+impl<T: Real> Work for Finish<'_, '_, T> {
+    type Out = Vec<Vec<Robustness>>;
+    #[inline(always)]
+    fn run(self) -> Self::Out {
+        self.monitor.finish::<T>()
     }
 }

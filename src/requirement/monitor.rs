@@ -118,11 +118,10 @@ impl<'p> Monitor<'p> {
         let nodes = program.nodes();
         let need = program.need(h, last);
         let entities = nodes.len() + program.atoms().len();
-        let mut take = || {
-            let mut v = scratch.pool.pop().unwrap_or_default();
-            v.clear();
-            v
-        };
+        // A span's storage keeps its length (its stale values are never
+        // read): clearing it would have the next `hold` fill it again, every
+        // batch (megabytes of `memset` per batch for long windows).
+        let mut take = || scratch.pool.pop().unwrap_or_default();
         let mut bufs: Vec<Buf> = (0..entities).map(|_| Buf { base: 0, held: 0, data: take() }).collect();
         let at0 = (0..entities).map(|_| vec![f64::NAN; lanes]).collect();
         let mut readers = vec![Vec::new(); entities];
@@ -144,10 +143,10 @@ impl<'p> Monitor<'p> {
                     next[k] = w.indices(h).0;
                     let id = if matches!(node, Node::Always(..)) { f64::INFINITY } else { f64::NEG_INFINITY };
                     // The running value lives where the node's value at 0 goes.
-                    let mut v = take();
+                    let v = &mut bufs[k].data;
+                    v.clear();
                     v.resize(lanes, id);
                     index[k] = vec![-1.0; lanes];
-                    bufs[k].data = v;
                     bufs[k].held = 1;
                 }
                 _ => {
@@ -171,7 +170,9 @@ impl<'p> Monitor<'p> {
 
     /// Gives the monitor's arrays back to `scratch`.
     pub fn recycle(self, scratch: &mut Scratch) {
-        scratch.pool.extend(self.bufs.into_iter().map(|b| b.data));
+        // In reverse, so that the next monitor's entity `e` pops this
+        // one's storage `e` (each keeps the extent it needed).
+        scratch.pool.extend(self.bufs.into_iter().rev().map(|b| b.data));
         scratch.blocks = self.blocks;
     }
 
@@ -364,29 +365,50 @@ impl<'p> Monitor<'p> {
         };
         match node {
             Node::Atom(_) => unreachable!("atoms are pushed"),
+            // Over exact slices, one operation per loop: no bounds check
+            // nor operator dispatch per point.
             Node::Not(a) => {
                 let (x, xb) = src(a);
-                for i in p..=q {
-                    (-ld::<T>(x, i - xb)).write_lanes(&mut out.data[(i - ob) * lanes..]);
+                let o = &mut out.data[(p - ob) * lanes..(q + 1 - ob) * lanes];
+                for (o, u) in o.chunks_exact_mut(lanes).zip(x[(p - xb) * lanes..].chunks_exact(lanes)) {
+                    (-ld::<T>(u, 0)).write_lanes(o);
                 }
             }
             Node::And(a, b) | Node::Or(a, b) | Node::Implies(a, b) => {
                 let ((x, xb), (y, yb)) = (src(a), src(b));
-                for i in p..=q {
-                    let (u, v) = (ld::<T>(x, i - xb), ld::<T>(y, i - yb));
-                    let r = match node {
-                        Node::And(..) => mn(u, v),
-                        Node::Or(..) => mx(u, v),
-                        _ => mx(-u, v),
+                let o = &mut out.data[(p - ob) * lanes..(q + 1 - ob) * lanes];
+                let (x, y) = (&x[(p - xb) * lanes..], &y[(p - yb) * lanes..]);
+                macro_rules! each {
+                    (|$u:ident, $v:ident| $e:expr) => {
+                        for ((o, u), v) in
+                            o.chunks_exact_mut(lanes).zip(x.chunks_exact(lanes)).zip(y.chunks_exact(lanes))
+                        {
+                            let ($u, $v): (T, T) = (ld(u, 0), ld(v, 0));
+                            $e.write_lanes(o);
+                        }
                     };
-                    r.write_lanes(&mut out.data[(i - ob) * lanes..]);
+                }
+                match node {
+                    Node::And(..) => each!(|u, v| mn(u, v)),
+                    Node::Or(..) => each!(|u, v| mx(u, v)),
+                    _ => each!(|u, v| mx(-u, v)),
                 }
             }
             Node::Rose(a) => {
                 let (x, xb) = src(a);
-                for i in p..=q {
-                    let before = if i == 0 { T::splat(f64::INFINITY) } else { -ld::<T>(x, i - 1 - xb) };
-                    mn(ld::<T>(x, i - xb), before).write_lanes(&mut out.data[(i - ob) * lanes..]);
+                let mut from = p;
+                if p == 0 {
+                    mn(ld::<T>(x, 0), T::splat(f64::INFINITY)).write_lanes(&mut out.data[(p - ob) * lanes..]);
+                    from = 1;
+                }
+                if from <= q {
+                    let o = &mut out.data[(from - ob) * lanes..(q + 1 - ob) * lanes];
+                    let (now, before) = (&x[(from - xb) * lanes..], &x[(from - 1 - xb) * lanes..]);
+                    for ((o, u), v) in
+                        o.chunks_exact_mut(lanes).zip(now.chunks_exact(lanes)).zip(before.chunks_exact(lanes))
+                    {
+                        mn(ld::<T>(u, 0), -ld::<T>(v, 0)).write_lanes(o);
+                    }
                 }
             }
             Node::Always(w, a) | Node::Eventually(w, a) => {
@@ -520,11 +542,31 @@ fn fold_into<T: Real, const MIN: bool>(
         // an index, changes nothing: one comparison per sample tells, and
         // the exact rule runs only where a lane is beaten (the running
         // value improves rarely once the run settles).
-        let mut best = id;
-        for j in i..=end {
-            let v = ld::<T>(x, j - base);
-            best = if MIN { mn(best, v) } else { mx(best, v) };
+        // Four running values, not one: one is a chain of dependent
+        // comparisons, a few cycles each. (Which of two equal values a
+        // lane keeps may differ; only whether one beats `a` is used.)
+        // (A plain function, not a closure, which may be compiled out of
+        // line without the kernel's instruction set.)
+        #[inline(always)]
+        fn op<T: Real, const MIN: bool>(p: T, v: T) -> T {
+            if MIN { mn(p, v) } else { mx(p, v) }
         }
+        let op = op::<T, MIN>;
+        let mut part = [id; 4];
+        let mut j = i;
+        while j + 3 <= end {
+            let mut u = 0;
+            while u < 4 {
+                part[u] = op(part[u], ld::<T>(x, j + u - base));
+                u += 1;
+            }
+            j += 4;
+        }
+        while j <= end {
+            part[0] = op(part[0], ld::<T>(x, j - base));
+            j += 1;
+        }
+        let best = op(op(part[0], part[1]), op(part[2], part[3]));
         let beats = if MIN { best.lt(a) } else { best.gt(a) };
         if T::mask_bits(beats | t.lt(none)) != 0 {
             for j in i..=end {
