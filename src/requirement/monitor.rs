@@ -34,13 +34,13 @@ use super::eval::{Node, Program, Robustness, ld, mn, mx, sliding_into};
 use crate::model::real::Real;
 
 /// Points a windowed operator waits for before computing a chunk, at least.
-const MIN_CHUNK: usize = 1024;
+const MIN_CHUNK: usize = 256;
 
 /// Samples a fold compares at once against its running value.
 const FOLD_BLOCK: usize = 32;
 
 /// Dead points a buffer accumulates before it is compacted, at least.
-const MIN_DEAD: usize = 1024;
+const MIN_DEAD: usize = 256;
 
 /// How a node is computed.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -93,6 +93,9 @@ pub struct Monitor<'p> {
     /// The last grid index, `N`.
     last: usize,
     need: Vec<(usize, usize)>,
+    /// Per temporal node, its window's `(⌈a/h⌉, ⌊b/h⌋)` (computed once:
+    /// the bookkeeping asks for it at every tile).
+    win: Vec<(usize, usize)>,
     role: Vec<Role>,
     /// Per node, the next index to compute (a fold: the next operand index
     /// to fold in).
@@ -118,6 +121,7 @@ impl<'p> Monitor<'p> {
         let nodes = program.nodes();
         let need = program.need(h, last);
         let entities = nodes.len() + program.atoms().len();
+        let win: Vec<(usize, usize)> = nodes.iter().map(|n| n.window().map_or((0, 0), |w| w.indices(h))).collect();
         // A span's storage keeps its length (its stale values are never
         // read): clearing it would have the next `hold` fill it again, every
         // batch (megabytes of `memset` per batch for long windows).
@@ -140,7 +144,7 @@ impl<'p> Monitor<'p> {
             match node {
                 Node::Always(w, _) | Node::Eventually(w, _) if (lo, hi) == (0, 0) => {
                     role[k] = Role::Fold;
-                    next[k] = w.indices(h).0;
+                    next[k] = win[k].0;
                     let id = if matches!(node, Node::Always(..)) { f64::INFINITY } else { f64::NEG_INFINITY };
                     // The running value lives where the node's value at 0 goes.
                     let v = &mut bufs[k].data;
@@ -157,7 +161,7 @@ impl<'p> Monitor<'p> {
             }
         }
         let blocks = std::mem::take(&mut scratch.blocks);
-        Monitor { program, lanes, h, last, need, role, next, bufs, at0, index, readers, recorded: 0, blocks }
+        Monitor { program, lanes, h, last, need, win, role, next, bufs, at0, index, readers, recorded: 0, blocks }
     }
 
     /// Bytes of storage the monitor's spans and working blocks hold now
@@ -216,7 +220,8 @@ impl<'p> Monitor<'p> {
     /// The operand indices of temporal node `k` at `i = 0`: `⌈a/h⌉ …
     /// min(⌊b/h⌋, N)` (empty when `a > b`).
     fn window(&self, k: usize) -> (usize, usize) {
-        let (a, b) = self.program.nodes()[k].window().expect("a temporal node").indices(self.h);
+        debug_assert!(self.program.nodes()[k].window().is_some(), "a temporal node");
+        let (a, b) = self.win[k];
         (a, b.min(self.last))
     }
 
@@ -331,13 +336,13 @@ impl<'p> Monitor<'p> {
         for c in node.operands() {
             let Some(known) = self.known(c) else { return };
             let upto = match node.window() {
-                Some(w) if known != usize::MAX => {
+                Some(_) if known != usize::MAX => {
                     // Index i needs the operand up to min(i + ⌊b/h⌋, N).
-                    let (_, wb) = w.indices(self.h);
+                    let (_, wb) = self.win[k];
                     if wb == usize::MAX {
                         return;
                     }
-                    chunk = MIN_CHUNK.max(2 * wb);
+                    chunk = MIN_CHUNK.max(wb);
                     match known.checked_sub(wb) {
                         Some(i) => i,
                         None => return,
@@ -411,8 +416,8 @@ impl<'p> Monitor<'p> {
                     }
                 }
             }
-            Node::Always(w, a) | Node::Eventually(w, a) => {
-                let (wa, wb) = w.indices(self.h);
+            Node::Always(_, a) | Node::Eventually(_, a) => {
+                let (wa, wb) = self.win[k];
                 let (x, xb) = src(a);
                 let always = matches!(node, Node::Always(..));
                 if always {
@@ -442,9 +447,7 @@ impl<'p> Monitor<'p> {
                     (Role::Values, _) if p > self.need[r].1 => usize::MAX,
                     (Role::Fold, _) if self.fold_done(r) => usize::MAX,
                     (Role::Values, Node::Rose(_)) => p.saturating_sub(1),
-                    (Role::Values, Node::Always(w, _) | Node::Eventually(w, _)) => {
-                        p.saturating_add(w.indices(self.h).0)
-                    }
+                    (Role::Values, Node::Always(..) | Node::Eventually(..)) => p.saturating_add(self.win[r].0),
                     _ => p,
                 }
             })
