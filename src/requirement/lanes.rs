@@ -48,6 +48,8 @@ pub struct Recorder<'p, T: Real> {
     read: Vec<usize>,
     /// Each signal's place in `read` (unread signals: 0, never looked up).
     slot: [usize; N_SIGNALS],
+    /// `read` as bits (see [`Recorder::reads`]).
+    bits: u32,
     /// The read signals at the tile's points: signal `read[j]` at point `k`
     /// of the tile, lane `l`, at `j * TILE * LANES + k * LANES + l`.
     tile: Vec<f64>,
@@ -93,6 +95,7 @@ impl<'p, T: Real> Recorder<'p, T> {
             program,
             monitor: Some(monitor),
             tile: vec![0.0; read.len().max(1) * width],
+            bits: read.iter().fold(0, |b, &i| b | 1 << i),
             read,
             slot,
             in_tile: 0,
@@ -117,6 +120,20 @@ impl<'p, T: Real> Recorder<'p, T> {
     /// order [`Recorder::put`] takes them.
     pub fn read(&self) -> &[usize] {
         &self.read
+    }
+
+    /// The signals it keeps as bits: bit `i` for [`Signal::ALL`]`[i]`.
+    #[inline(always)]
+    pub fn reads(&self) -> u32 {
+        self.bits
+    }
+
+    /// Puts signal `i` (its index in [`Signal::ALL`], one it keeps) of the
+    /// next grid point, every lane; [`Recorder::next_point`] when all are
+    /// in.
+    #[inline(always)]
+    pub fn put_signal(&mut self, i: usize, v: T) {
+        self.put(self.slot[i], v);
     }
 
     /// Puts kept signal `j` (`read()[j]`) of the next grid point, every

@@ -370,8 +370,6 @@ struct Observer<'p, T: Real> {
     stopped: [Option<(f64, Divergence)>; MAX_LANES],
     tracker: Tracker<T>,
     recorder: Option<Recorder<'p, T>>,
-    /// The signals the recorder keeps (their indices), in its order.
-    read: Vec<usize>,
     /// Whether `v` is among them (it alone needs the pose).
     reads_v: bool,
     /// Every signal of lane 0 at every grid point, when asked for.
@@ -423,14 +421,24 @@ impl<T: Real> Observer<'_, T> {
                 // read: inside it, the compiler hoists the sines and cosines
                 // (pure arithmetic, loop-invariant) out of the signal's
                 // branch, and every grid point paid for them.
+                //
+                // One test per signal, each the same at every point (so
+                // predicted), and a signal's value computed only when it is
+                // read, straight into its place: a loop over the list with
+                // a `match` per signal cost a jump through a table, and the
+                // compiler computed every signal's value ahead of it.
                 let vx = if self.reads_v { self.velocity(q, qd) } else { T::splat(0.0) };
-                for j in 0..self.read.len() {
-                    let v = self.signal(self.read[j], n, vx, pen, &err, held);
-                    if let Some(r) = self.recorder.as_mut() {
-                        r.put(j, v);
-                    }
-                }
+                let at = Signals { n, step: self.step, stiffness: self.stiffness, desired_force: self.desired_force };
                 if let Some(r) = self.recorder.as_mut() {
+                    let read = r.reads();
+                    macro_rules! put {
+                        ($($sig:ident),*) => {$(
+                            if read & (1 << Signal::$sig.index()) != 0 {
+                                r.put_signal(Signal::$sig.index(), at.value(Signal::$sig, vx, pen, &err, held));
+                            }
+                        )*};
+                    }
+                    put!(T, F, E, Fd, Pen, V, Fhat, Engaged, Q1Err, Q3Err, D2Err, U1, U2, U3);
                     r.next_point();
                 }
             } else {
@@ -477,25 +485,8 @@ impl<T: Real> Observer<'_, T> {
     /// the end effector's x velocity `vx` (m/s).
     #[inline(always)]
     fn signal(&self, i: usize, n: usize, vx: T, pen: T, err: &Vec3<T>, held: &Held<T>) -> T {
-        let s = T::splat;
-        // The force twice rather than in a closure, which may be compiled
-        // out of line, without the kernel's instruction set.
-        match Signal::ALL[i] {
-            Signal::T => s(n as f64 * self.step),
-            Signal::F => crate::model::real::pos(self.stiffness * pen),
-            Signal::E => crate::model::real::pos(self.stiffness * pen) - self.desired_force,
-            Signal::Fd => self.desired_force,
-            Signal::Pen => pen * s(1e3),
-            Signal::V => vx * s(1e3),
-            Signal::Fhat => held.fhat,
-            Signal::Engaged => held.engaged,
-            Signal::Q1Err => err[0] * s(DEGREES),
-            Signal::Q3Err => err[2] * s(DEGREES),
-            Signal::D2Err => err[1] * s(1e3),
-            Signal::U1 => held.u[0],
-            Signal::U2 => held.u[1],
-            Signal::U3 => held.u[2],
-        }
+        let at = Signals { n, step: self.step, stiffness: self.stiffness, desired_force: self.desired_force };
+        at.value(Signal::ALL[i], vx, pen, err, held)
     }
 
     /// Each lane's outcome and its requirements' robustness with the time
@@ -528,6 +519,45 @@ impl<T: Real> Observer<'_, T> {
             });
         }
         out
+    }
+}
+
+
+/// What a signal's value at a grid point needs besides the state (see
+/// [`Signals::value`]).
+#[derive(Clone, Copy)]
+struct Signals<T> {
+    n: usize,
+    step: f64,
+    stiffness: T,
+    desired_force: T,
+}
+
+impl<T: Real> Signals<T> {
+    /// Signal `sig` at grid point `n`, with the end effector's x velocity
+    /// `vx` (m/s).
+    #[inline(always)]
+    fn value(&self, sig: Signal, vx: T, pen: T, err: &Vec3<T>, held: &Held<T>) -> T {
+        let s = T::splat;
+        let n = self.n;
+        // The force twice rather than in a closure, which may be compiled
+        // out of line, without the kernel's instruction set.
+        match sig {
+            Signal::T => s(n as f64 * self.step),
+            Signal::F => crate::model::real::pos(self.stiffness * pen),
+            Signal::E => crate::model::real::pos(self.stiffness * pen) - self.desired_force,
+            Signal::Fd => self.desired_force,
+            Signal::Pen => pen * s(1e3),
+            Signal::V => vx * s(1e3),
+            Signal::Fhat => held.fhat,
+            Signal::Engaged => held.engaged,
+            Signal::Q1Err => err[0] * s(DEGREES),
+            Signal::Q3Err => err[2] * s(DEGREES),
+            Signal::D2Err => err[1] * s(1e3),
+            Signal::U1 => held.u[0],
+            Signal::U2 => held.u[1],
+            Signal::U3 => held.u[2],
+        }
     }
 }
 
@@ -581,14 +611,13 @@ fn run_lanes<T: Real, L: ControlLaw>(
     let settings: Vec<TrackerSettings> = inputs.iter().map(|r| tracker_settings(r.scenario, reference)).collect();
     let n_last = reference.control.len() * substeps;
     let recorder = Recorder::new(program, n_last + 1, reference.step);
-    let read = recorder.as_ref().map_or_else(Vec::new, |r| r.read().to_vec());
+    let reads = recorder.as_ref().map_or(0, |r| r.reads());
     let mut obs = Observer {
         live: (1u32 << T::LANES) - 1,
         step: reference.step,
         stopped: [None; MAX_LANES],
         tracker: Tracker::new(&settings, wall.stiffness),
-        reads_v: read.contains(&Signal::V.index()),
-        read,
+        reads_v: reads & (1 << Signal::V.index()) != 0,
         recorder,
         grid: grid.as_ref().map(|_| Vec::with_capacity(n_last + 1)),
         stiffness: wall.stiffness,
