@@ -550,11 +550,10 @@ impl Program {
 /// Herk / Gil-Werman.
 pub fn sliding(x: &[f64], a: usize, b: usize, is_min: bool) -> Vec<f64> {
     let mut out = vec![0.0; x.len()];
-    let mut blocks = Default::default();
     if is_min {
-        sliding_into::<f64, true>((x, 0), x.len() - 1, a, b, (0, x.len() - 1), (&mut out, 0), &mut blocks);
+        sliding_into::<f64, true>((x, 0), x.len() - 1, a, b, (0, x.len() - 1), (&mut out, 0));
     } else {
-        sliding_into::<f64, false>((x, 0), x.len() - 1, a, b, (0, x.len() - 1), (&mut out, 0), &mut blocks);
+        sliding_into::<f64, false>((x, 0), x.len() - 1, a, b, (0, x.len() - 1), (&mut out, 0));
     }
     out
 }
@@ -562,8 +561,8 @@ pub fn sliding(x: &[f64], a: usize, b: usize, is_min: bool) -> Vec<f64> {
 /// [`sliding`] (`MIN`: the min, else the max) on the lanes of `T` at once,
 /// for `i = lo … hi` only: `x.0[(j − x.1) · LANES + l]` is lane `l` at grid
 /// index `j` (only the indices the windows reach need be there, `last` the
-/// grid's last), and window `i` goes to `out.0[(i − out.1) · LANES ..]`;
-/// `blocks` is working memory. A NaN is never taken, as `f64::min`
+/// grid's last), and window `i` goes to `out.0[(i − out.1) · LANES ..]`
+/// (which is also its working memory). A NaN is never taken, as `f64::min`
 /// ignores it: the result is the window's extremum however the indices
 /// are cut into blocks (the sign of a zero aside).
 #[inline(always)]
@@ -575,7 +574,6 @@ pub(super) fn sliding_into<T: Real, const MIN: bool>(
     b: usize,
     (lo, hi): (usize, usize),
     (out, ob): (&mut [f64], usize),
-    blocks: &mut [Vec<f64>; 3],
 ) {
     let lanes = T::LANES;
     let id = if MIN { f64::INFINITY } else { f64::NEG_INFINITY };
@@ -626,10 +624,6 @@ pub(super) fn sliding_into<T: Real, const MIN: bool>(
     // beyond, which changes no running value: those steps are skipped
     // rather than tested for at every sample.
     let valid = to + 1 - from;
-    let bwd = &mut blocks[0];
-    if bwd.len() < w * lanes {
-        bwd.resize(w * lanes, 0.0);
-    }
     // The first window's block starts at 0: its prefix up to w − 2 first.
     let mut fwd = T::splat(id);
     for j in 0..(w - 1).min(valid) {
@@ -637,13 +631,16 @@ pub(super) fn sliding_into<T: Real, const MIN: bool>(
     }
     for block in (0..count).step_by(w) {
         let end = (block + w).min(count);
+        // bwd[k] goes where window k's value goes, which the forward pass
+        // then reads and overwrites (no array besides `out`, and the
+        // lines it writes are those it has just read).
         let mut acc = T::splat(id);
         for k in (end..(block + w).min(valid)).rev() {
             acc = op(acc, ld::<T>(x, from + k - xb));
         }
         for k in (block..end).rev() {
             acc = op(acc, ld::<T>(x, from + k - xb));
-            acc.write_lanes(&mut bwd[(k - block) * lanes..]);
+            acc.write_lanes(&mut out[at(lo + k)..]);
         }
         // The block's first window continues the running value; the next
         // restarts it (its j = k + w − 1 starts a block).
@@ -651,16 +648,16 @@ pub(super) fn sliding_into<T: Real, const MIN: bool>(
         if j < valid {
             fwd = op(fwd, ld::<T>(x, from + j - xb));
         }
-        op(fwd, ld::<T>(bwd, 0)).write_lanes(&mut out[at(lo + block)..]);
+        op(fwd, ld::<T>(out, lo + block - ob)).write_lanes(&mut out[at(lo + block)..]);
         fwd = T::splat(id);
         // k < `real` reads a value (j < valid).
         let real = (valid + 1).saturating_sub(w).clamp(block + 1, end);
         for k in block + 1..real {
             fwd = op(fwd, ld::<T>(x, from + k + w - 1 - xb));
-            op(fwd, ld::<T>(bwd, k - block)).write_lanes(&mut out[at(lo + k)..]);
+            op(fwd, ld::<T>(out, lo + k - ob)).write_lanes(&mut out[at(lo + k)..]);
         }
         for k in real..end {
-            op(fwd, ld::<T>(bwd, k - block)).write_lanes(&mut out[at(lo + k)..]);
+            op(fwd, ld::<T>(out, lo + k - ob)).write_lanes(&mut out[at(lo + k)..]);
         }
     }
 }
@@ -779,16 +776,15 @@ mod tests {
     #[test]
     fn a_range_of_windows_is_the_same_as_the_whole() {
         let x: Vec<f64> = (0..300).map(|i| ((i * 104729) % 97) as f64).collect();
-        let mut blocks = Default::default();
-        for (a, b) in [(0, 0), (0, 5), (3, 40), (10, 299), (0, usize::MAX), (250, 400), (299, 299)] {
+            for (a, b) in [(0, 0), (0, 5), (3, 40), (10, 299), (0, usize::MAX), (250, 400), (299, 299)] {
             for is_min in [true, false] {
                 let whole = sliding(&x, a, b, is_min);
                 for (lo, hi) in [(0, 0), (0, 299), (17, 18), (100, 260), (290, 299), (5, 5)] {
                     let mut out = vec![f64::NAN; x.len()];
                     if is_min {
-                        sliding_into::<f64, true>((&x, 0), x.len() - 1, a, b, (lo, hi), (&mut out, 0), &mut blocks);
+                        sliding_into::<f64, true>((&x, 0), x.len() - 1, a, b, (lo, hi), (&mut out, 0));
                     } else {
-                        sliding_into::<f64, false>((&x, 0), x.len() - 1, a, b, (lo, hi), (&mut out, 0), &mut blocks);
+                        sliding_into::<f64, false>((&x, 0), x.len() - 1, a, b, (lo, hi), (&mut out, 0));
                     }
                     assert_eq!(&out[lo..=hi], &whole[lo..=hi], "a {a} b {b} range {lo}..={hi} min {is_min}");
                 }

@@ -34,13 +34,16 @@ use super::eval::{Node, Program, Robustness, ld, mn, mx, sliding_into};
 use crate::model::real::Real;
 
 /// Points a windowed operator waits for before computing a chunk, at least.
-const MIN_CHUNK: usize = 256;
+const MIN_CHUNK: usize = 1024;
 
 /// Samples a fold compares at once against its running value.
 const FOLD_BLOCK: usize = 32;
 
 /// Dead points a buffer accumulates before it is compacted, at least.
-const MIN_DEAD: usize = 256;
+const MIN_DEAD: usize = 1024;
+
+/// Compaction is considered at every this many calls of `advance`.
+const COMPACT_EVERY: usize = 8;
 
 /// How a node is computed.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -79,7 +82,6 @@ impl Buf {
 #[derive(Debug, Default)]
 pub struct Scratch {
     pool: Vec<Vec<f64>>,
-    blocks: [Vec<f64>; 3],
 }
 
 /// The online evaluation of a [`Program`] for `lanes` runs (see the module
@@ -110,7 +112,8 @@ pub struct Monitor<'p> {
     readers: Vec<Vec<usize>>,
     /// Atom points pushed so far.
     recorded: usize,
-    blocks: [Vec<f64>; 3],
+    /// Calls of `advance` so far.
+    advances: usize,
 }
 
 impl<'p> Monitor<'p> {
@@ -160,16 +163,14 @@ impl<'p> Monitor<'p> {
                 }
             }
         }
-        let blocks = std::mem::take(&mut scratch.blocks);
-        Monitor { program, lanes, h, last, need, win, role, next, bufs, at0, index, readers, recorded: 0, blocks }
+        Monitor { program, lanes, h, last, need, win, role, next, bufs, at0, index, readers, recorded: 0, advances: 0 }
     }
 
-    /// Bytes of storage the monitor's spans and working blocks hold now
+    /// Bytes of storage the monitor's spans hold now
     /// (each span's storage is its largest extent so far).
     pub fn storage(&self) -> usize {
         let spans: usize = self.bufs.iter().map(|b| b.data.len()).sum();
-        let blocks: usize = self.blocks.iter().map(Vec::len).sum();
-        (spans + blocks) * std::mem::size_of::<f64>()
+        spans * std::mem::size_of::<f64>()
     }
 
     /// Gives the monitor's arrays back to `scratch`.
@@ -177,7 +178,6 @@ impl<'p> Monitor<'p> {
         // In reverse, so that the next monitor's entity `e` pops this
         // one's storage `e` (each keeps the extent it needed).
         scratch.pool.extend(self.bufs.into_iter().rev().map(|b| b.data));
-        scratch.blocks = self.blocks;
     }
 
     /// The entity (a node, or an atom after the nodes) whose values node `c`
@@ -283,8 +283,13 @@ impl<'p> Monitor<'p> {
                 Role::Values => self.values::<T>(k, all_in),
             }
         }
-        for e in 0..self.bufs.len() {
-            self.compact(e);
+        // Compaction every few tiles: what it drops is at least MIN_DEAD
+        // points, so looking at every tile only cost the look.
+        self.advances += 1;
+        if self.advances.is_multiple_of(COMPACT_EVERY) {
+            for e in 0..self.bufs.len() {
+                self.compact(e);
+            }
         }
     }
 
@@ -342,7 +347,7 @@ impl<'p> Monitor<'p> {
                     if wb == usize::MAX {
                         return;
                     }
-                    chunk = MIN_CHUNK.max(wb);
+                    chunk = MIN_CHUNK.max(2 * wb);
                     match known.checked_sub(wb) {
                         Some(i) => i,
                         None => return,
@@ -362,7 +367,7 @@ impl<'p> Monitor<'p> {
         }
         out.hold(q + 1 - out.base, lanes);
         let ob = out.base;
-        let (bufs, blocks) = (&self.bufs, &mut self.blocks);
+        let bufs = &self.bufs;
         let nodes = self.program.nodes();
         let src = |c: usize| -> (&[f64], usize) {
             let b = &bufs[entity_of(nodes, c)];
@@ -421,9 +426,9 @@ impl<'p> Monitor<'p> {
                 let (x, xb) = src(a);
                 let always = matches!(node, Node::Always(..));
                 if always {
-                    sliding_into::<T, true>((x, xb), last, wa, wb, (p, q), (&mut out.data, ob), blocks);
+                    sliding_into::<T, true>((x, xb), last, wa, wb, (p, q), (&mut out.data, ob));
                 } else {
-                    sliding_into::<T, false>((x, xb), last, wa, wb, (p, q), (&mut out.data, ob), blocks);
+                    sliding_into::<T, false>((x, xb), last, wa, wb, (p, q), (&mut out.data, ob));
                 }
             }
         }
@@ -664,7 +669,8 @@ mod tests {
         // One lane; sixteen hold sixteen times as much.
         let ten = peak_storage(20_000, 16);
         let sixty = peak_storage(120_000, 16);
-        assert_eq!(ten, sixty, "a 60 s run holds what a 10 s run holds");
+        // The same to within where the compactions fall (every few tiles).
+        assert!(sixty.abs_diff(ten) * 100 <= ten, "a 60 s run holds what a 10 s run holds: {sixty} vs {ten} bytes");
         // A whole-run array of one operand for sixteen lanes is 2.6 MB;
         // the examples hold less than two of them, whatever the length.
         assert!(ten < 2 * 20_001 * 16 * 8, "{ten} bytes");
