@@ -83,5 +83,5 @@ const PINNED_OTHERS: [(&str, u64); 5] = [
     ("impedance", 24_280_196),
     ("hybrid-seek", 27_014_150),
     ("admittance-seek", 27_800_723),
-    ("three requirements", 24_420_356),
+    ("three requirements", 24_250_839),
 ];
