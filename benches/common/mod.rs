@@ -64,7 +64,7 @@ impl Batch {
     }
 
     /// Runs the batch on `path` (one kernel call of sixteen lanes on
-    /// `avx512`, four of four lanes otherwise).
+    /// `avx512`, two of eight on `avx2`, four of four on `portable`).
     pub fn run(&self, path: SimdPath) -> Vec<RunOutcome> {
         let lanes: Vec<RunInput> = self
             .scenarios

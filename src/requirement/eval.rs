@@ -776,7 +776,7 @@ mod tests {
     #[test]
     fn a_range_of_windows_is_the_same_as_the_whole() {
         let x: Vec<f64> = (0..300).map(|i| ((i * 104729) % 97) as f64).collect();
-            for (a, b) in [(0, 0), (0, 5), (3, 40), (10, 299), (0, usize::MAX), (250, 400), (299, 299)] {
+        for (a, b) in [(0, 0), (0, 5), (3, 40), (10, 299), (0, usize::MAX), (250, 400), (299, 299)] {
             for is_min in [true, false] {
                 let whole = sliding(&x, a, b, is_min);
                 for (lo, hi) in [(0, 0), (0, 299), (17, 18), (100, 260), (290, 299), (5, 5)] {

@@ -522,7 +522,6 @@ impl<T: Real> Observer<'_, T> {
     }
 }
 
-
 /// What a signal's value at a grid point needs besides the state (see
 /// [`Signals::value`]).
 #[derive(Clone, Copy)]
@@ -836,9 +835,7 @@ unsafe fn kernel_avx512_8<L: ControlLaw>(
 
 /// Sixteen lanes, compiled for AVX-512F: two registers per value, whose two
 /// independent chains of the same work the CPU overlaps (one eight-lane
-/// chain leaves it waiting on latencies; this is about 8 % faster per run,
-/// where the same doubling on AVX2, already limited by its issue ports,
-/// gains nothing).
+/// chain leaves it waiting on latencies; this is about 8 % faster per run).
 ///
 /// # Safety
 /// The CPU must have AVX-512F.
@@ -866,6 +863,23 @@ unsafe fn kernel_avx2<L: ControlLaw>(
     program: &Program,
 ) -> Vec<(RunOutcome, Vec<Robustness>)> {
     run_lanes::<crate::model::x86::Avx2x4, L>(law, inputs, reference, None, program, None)
+}
+
+/// Eight lanes, compiled for AVX2: two `ymm` registers per value, as the
+/// sixteen of AVX-512 (about 4 % faster per run than four lanes on a Zen 5;
+/// on an older AVX2-only AMD CPU the doubling gained nothing, with no loss).
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn kernel_avx2_8<L: ControlLaw>(
+    law: &L,
+    inputs: &mut [RunInput],
+    reference: &Reference,
+    program: &Program,
+) -> Vec<(RunOutcome, Vec<Robustness>)> {
+    run_lanes::<Twice<crate::model::x86::Avx2x4>, L>(law, inputs, reference, None, program, None)
 }
 
 /// Four lanes at the baseline instruction set.
@@ -954,8 +968,21 @@ fn batch_of<L: ControlLaw>(
         // go on four AVX2 lanes (AVX-512F implies AVX2).
         SimdPath::Avx512 if inputs.len() > 4 => padded(inputs, 8, |l| unsafe { kernel_avx512_8(law, l, reference, p) }),
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: AVX2 was checked (directly, or implied by AVX-512F).
-        SimdPath::Avx512 | SimdPath::Avx2 => {
+        // SAFETY: `path.available()` checked that the CPU has AVX2. Five to
+        // eight runs on eight lanes, four or fewer on four.
+        SimdPath::Avx2 => inputs
+            .chunks(8)
+            .flat_map(|c| {
+                if c.len() > 4 {
+                    padded(c, 8, |l| unsafe { kernel_avx2_8(law, l, reference, p) })
+                } else {
+                    padded(c, 4, |l| unsafe { kernel_avx2(law, l, reference, p) })
+                }
+            })
+            .collect(),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: AVX-512F (checked) implies AVX2.
+        SimdPath::Avx512 => {
             inputs.chunks(4).flat_map(|c| padded(c, 4, |l| unsafe { kernel_avx2(law, l, reference, p) })).collect()
         }
         _ => inputs.chunks(4).flat_map(|c| padded(c, 4, |l| kernel_portable(law, l, reference, p))).collect(),

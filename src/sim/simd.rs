@@ -9,8 +9,10 @@
 //!   intrinsics, `k`-register masks), inside a function compiled with
 //!   `#[target_feature(enable = "avx512f")]` (and an eight-lane one for
 //!   partial batches of five to eight runs);
-//! - [`SimdPath::Avx2`]: four lanes, one `ymm` register per value
-//!   (`model::x86::Avx2x4`), inside an `avx2` function;
+//! - [`SimdPath::Avx2`]: eight lanes, two `ymm` registers per value
+//!   ([`Twice`](crate::model::real::Twice) of `model::x86::Avx2x4`), inside
+//!   an `avx2` function (and a four-lane one for partial batches of four
+//!   runs or fewer);
 //! - [`SimdPath::Portable`]: four lanes as a plain array
 //!   ([`Lanes<4>`](crate::model::real::Lanes)) at the baseline instruction set
 //!   (SSE2 on x86-64), for any CPU.
@@ -46,7 +48,7 @@ pub const SIMD_ENV: &str = "FORCESWEEP_SIMD";
 pub enum SimdPath {
     /// Sixteen `f64` lanes on AVX-512F (x86-64-v4).
     Avx512,
-    /// Four `f64` lanes on AVX2 (x86-64-v3).
+    /// Eight `f64` lanes on AVX2 (x86-64-v3).
     Avx2,
     /// Four `f64` lanes at the baseline instruction set.
     Portable,
@@ -91,7 +93,8 @@ impl SimdPath {
     pub fn lanes(self) -> usize {
         match self {
             SimdPath::Avx512 => 16,
-            SimdPath::Avx2 | SimdPath::Portable => 4,
+            SimdPath::Avx2 => 8,
+            SimdPath::Portable => 4,
         }
     }
 

@@ -27,8 +27,9 @@ fn tables_on(path: SimdPath, study: &Path, dir: &Path, out: &str) -> (Vec<u8>, V
 /// The studies compared: the CI gate (32 runs: two full batches of
 /// sixteen), and studies of 13, 11 and 9 points with two gain sets (26, 22
 /// and 18 runs: a batch of sixteen, then a partial last batch of 10, 6 and 2
-/// runs, which go on sixteen, eight and four lanes) with payload, link
-/// length, sensor delay, filter and bias varied per run.
+/// runs, which go on sixteen, eight and four lanes; on `avx2`, batches of
+/// eight, then 2, 6 and 2 runs on four, eight and four lanes) with payload,
+/// link length, sensor delay, filter and bias varied per run.
 fn studies(dir: &Path) -> Vec<std::path::PathBuf> {
     let uncertain = |points: u32| {
         small_study("simd", points, "random").replace(
@@ -120,7 +121,15 @@ fn no_fma_in_the_kernel_and_each_path_uses_its_registers() {
             return;
         }
     };
-    for (kernel, register) in [("kernel_avx512", "%zmm"), ("kernel_avx2", "%ymm"), ("kernel_portable", "%xmm")] {
+    // `apart_*`: the requirements' tile work, run out of the kernel in a
+    // function compiled for the same instruction set (`Real::apart`).
+    for (kernel, register) in [
+        ("kernel_avx512", "%zmm"),
+        ("kernel_avx2", "%ymm"),
+        ("kernel_portable", "%xmm"),
+        ("apart_avx512", "%zmm"),
+        ("apart_avx2", "%ymm"),
+    ] {
         let code = disassembly(&dump, kernel);
         assert!(code.len() > 1000, "{kernel}: not found in the binary (or not the whole kernel): {} lines", code.len());
         let fused: Vec<&&str> =
@@ -133,16 +142,17 @@ fn no_fma_in_the_kernel_and_each_path_uses_its_registers() {
     // its intrinsics become calls (an order of magnitude slower, same bits).
     // Calls left are to scalar code: the noise RNG, allocation, the rare
     // per-lane metric events.
-    for kernel in ["kernel_avx512", "kernel_avx2"] {
+    for kernel in ["kernel_avx512", "kernel_avx2", "apart_avx512", "apart_avx2"] {
         let calls: Vec<&str> = disassembly(&dump, kernel)
             .into_iter()
             .filter(|l| l.contains("call"))
             .filter(|l| {
                 // The callee's path, `<path<generics>>` or `<<type as trait>::fn>`.
                 let callee = l.split_once('<').map_or("", |(_, c)| c.trim_start_matches('<'));
-                ["core::core_arch", "core::array", "forcesweep::model", "forcesweep::control", "forcesweep::sim"]
-                    .iter()
-                    .any(|bad| callee.starts_with(bad))
+                !callee.starts_with("forcesweep::model::x86::apart_")
+                    && ["core::core_arch", "core::array", "forcesweep::model", "forcesweep::control", "forcesweep::sim"]
+                        .iter()
+                        .any(|bad| callee.starts_with(bad))
             })
             .collect();
         assert!(calls.is_empty(), "{kernel}: lane operations called out of line: {calls:?}");
