@@ -116,12 +116,6 @@ impl<'p, T: Real> Recorder<'p, T> {
         self.next_point();
     }
 
-    /// The signals it keeps (their indices in [`Signal::ALL`]), in the
-    /// order [`Recorder::put`] takes them.
-    pub fn read(&self) -> &[usize] {
-        &self.read
-    }
-
     /// The signals it keeps as bits: bit `i` for [`Signal::ALL`]`[i]`.
     #[inline(always)]
     pub fn reads(&self) -> u32 {
@@ -136,7 +130,7 @@ impl<'p, T: Real> Recorder<'p, T> {
         self.put(self.slot[i], v);
     }
 
-    /// Puts kept signal `j` (`read()[j]`) of the next grid point, every
+    /// Puts kept signal `j` (the `j`-th it keeps) of the next grid point, every
     /// lane; [`Recorder::next_point`] when all are in. What
     /// [`Recorder::record`] does without an array of every signal.
     #[inline(always)]

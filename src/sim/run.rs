@@ -366,7 +366,6 @@ const DEGREES: f64 = 180.0 / std::f64::consts::PI;
 /// requirements' atom values.
 struct Observer<'p, T: Real> {
     live: u32,
-    step: f64,
     stopped: [Option<(f64, Divergence)>; MAX_LANES],
     tracker: Tracker<T>,
     recorder: Option<Recorder<'p, T>>,
@@ -374,8 +373,8 @@ struct Observer<'p, T: Real> {
     reads_v: bool,
     /// Every signal of lane 0 at every grid point, when asked for.
     grid: Option<Vec<[f64; N_SIGNALS]>>,
-    stiffness: T,
-    desired_force: T,
+    /// The grid step and the lanes' constants the signals are made of.
+    signals: Signals<T>,
     a3: T,
 }
 
@@ -404,7 +403,7 @@ impl<T: Real> Observer<'_, T> {
                 let (q, qd) =
                     ([q[0].lane(l), q[1].lane(l), q[2].lane(l)], [qd[0].lane(l), qd[1].lane(l), qd[2].lane(l)]);
                 let cause = divergence(q, qd, pen.lane(l));
-                self.stopped[l] = Some((n as f64 * self.step, cause));
+                self.stopped[l] = Some((n as f64 * self.signals.step, cause));
             }
             self.live &= !stop;
         }
@@ -428,15 +427,20 @@ impl<T: Real> Observer<'_, T> {
                 // a `match` per signal cost a jump through a table, and the
                 // compiler computed every signal's value ahead of it.
                 let vx = if self.reads_v { self.velocity(q, qd) } else { T::splat(0.0) };
-                let at = Signals { n, step: self.step, stiffness: self.stiffness, desired_force: self.desired_force };
+                let at = &self.signals;
                 if let Some(r) = self.recorder.as_mut() {
                     let read = r.reads();
                     macro_rules! put {
-                        ($($sig:ident),*) => {$(
-                            if read & (1 << Signal::$sig.index()) != 0 {
-                                r.put_signal(Signal::$sig.index(), at.value(Signal::$sig, vx, pen, &err, held));
-                            }
-                        )*};
+                        ($($sig:ident),*) => {
+                            // Every signal, or one would silently go
+                            // unrecorded.
+                            const _: () = assert!([$(Signal::$sig),*].len() == N_SIGNALS);
+                            $(
+                                if read & (1 << Signal::$sig.index()) != 0 {
+                                    r.put_signal(Signal::$sig.index(), at.value(Signal::$sig, n, vx, pen, &err, held));
+                                }
+                            )*
+                        };
                     }
                     put!(T, F, E, Fd, Pen, V, Fhat, Engaged, Q1Err, Q3Err, D2Err, U1, U2, U3);
                     r.next_point();
@@ -485,8 +489,7 @@ impl<T: Real> Observer<'_, T> {
     /// the end effector's x velocity `vx` (m/s).
     #[inline(always)]
     fn signal(&self, i: usize, n: usize, vx: T, pen: T, err: &Vec3<T>, held: &Held<T>) -> T {
-        let at = Signals { n, step: self.step, stiffness: self.stiffness, desired_force: self.desired_force };
-        at.value(Signal::ALL[i], vx, pen, err, held)
+        self.signals.value(Signal::ALL[i], n, vx, pen, err, held)
     }
 
     /// Each lane's outcome and its requirements' robustness with the time
@@ -523,10 +526,10 @@ impl<T: Real> Observer<'_, T> {
 }
 
 /// What a signal's value at a grid point needs besides the state (see
-/// [`Signals::value`]).
+/// [`Signals::value`]): the grid step (s) and the lanes' wall stiffness
+/// (N/m) and desired force (N).
 #[derive(Clone, Copy)]
 struct Signals<T> {
-    n: usize,
     step: f64,
     stiffness: T,
     desired_force: T,
@@ -536,9 +539,9 @@ impl<T: Real> Signals<T> {
     /// Signal `sig` at grid point `n`, with the end effector's x velocity
     /// `vx` (m/s).
     #[inline(always)]
-    fn value(&self, sig: Signal, vx: T, pen: T, err: &Vec3<T>, held: &Held<T>) -> T {
+    #[allow(clippy::too_many_arguments)]
+    fn value(&self, sig: Signal, n: usize, vx: T, pen: T, err: &Vec3<T>, held: &Held<T>) -> T {
         let s = T::splat;
-        let n = self.n;
         // The force twice rather than in a closure, which may be compiled
         // out of line, without the kernel's instruction set.
         match sig {
@@ -613,14 +616,16 @@ fn run_lanes<T: Real, L: ControlLaw>(
     let reads = recorder.as_ref().map_or(0, |r| r.reads());
     let mut obs = Observer {
         live: (1u32 << T::LANES) - 1,
-        step: reference.step,
         stopped: [None; MAX_LANES],
         tracker: Tracker::new(&settings, wall.stiffness),
         reads_v: reads & (1 << Signal::V.index()) != 0,
         recorder,
         grid: grid.as_ref().map(|_| Vec::with_capacity(n_last + 1)),
-        stiffness: wall.stiffness,
-        desired_force: gather(inputs, |r| r.scenario.desired_force),
+        signals: Signals {
+            step: reference.step,
+            stiffness: wall.stiffness,
+            desired_force: gather(inputs, |r| r.scenario.desired_force),
+        },
         a3: body.a3,
     };
     let mut held = Held { u: [T::splat(0.0); 3], fhat: T::splat(0.0), engaged: T::splat(0.0) };
