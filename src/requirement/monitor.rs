@@ -10,11 +10,14 @@
 //! compared against the running value first, and the earliest-sample rule
 //! runs only where a lane is beaten); it keeps no array.
 //! Every other node keeps its values over a sliding span of indices: the
-//! pointwise operators as soon as their operands have them, a windowed
-//! operator by van Herk / Gil-Werman once its operand is known
-//! `⌊b/h⌋` samples ahead, in chunks of at least twice the window, so each
-//! value costs a few comparisons whatever the window's length. A value is
-//! dropped once no parent will read it again.
+//! pointwise operators as soon as their operands have them; a window of
+//! `w` samples needed at `w` indices or more (a **slide**) by van Herk /
+//! Gil-Werman as its operand's values arrive, in one array of `w` points
+//! ([`Slide`]); any other window (wider than the indices it is needed at,
+//! or without an end) by van Herk once its operand is known `⌊b/h⌋`
+//! samples ahead, in chunks of at least twice the window. Each value costs
+//! a few comparisons whatever the window's length. A value is dropped once
+//! no parent will read it again (its span is compacted every other tile).
 //!
 //! Every `min` / `max` of a window ignores NaN (as `f64::min` does) and is
 //! otherwise exact, so the result does not depend on how the points were
@@ -23,12 +26,16 @@
 //! removes). The batch kernel and a one-lane evaluation of a recorded trace
 //! therefore give the same bits.
 //!
-//! Memory per node: `(span kept) × lanes × 8` bytes, the span being about
-//! `3 ⌊b/h⌋ + 1024` grid points for the operand of a bounded window, a
-//! thousand or so for everything else, and the whole run only under a
-//! window without an end (`always φ` below the outermost operator): for
-//! REQUIREMENTS.md's three examples, 4.9 MB for sixteen lanes, whatever the
-//! run's length.
+//! Memory per node: `(span kept) × lanes × 8` bytes, the span being up to
+//! three times the indices its readers still need plus a few tiles: a few
+//! hundred grid points for most nodes, as many as a reader lags behind
+//! (the operand of `->` whose other operand is a nested window waits for
+//! it), `w` more for a slide, `3 ⌊b/h⌋ + 1024` for the operand of another
+//! bounded window, and the whole run only under a window without an end
+//! (`always φ` below the outermost operator): for REQUIREMENTS.md's three
+//! examples, 1.5 MB for sixteen lanes until the last tile and 2.4 MB
+//! after it (which completes every window at once), whatever the run's
+//! length.
 
 use super::eval::{Node, Program, Robustness, ld, mn, mx, sliding_into};
 use crate::model::real::Real;
@@ -40,10 +47,10 @@ const MIN_CHUNK: usize = 1024;
 const FOLD_BLOCK: usize = 32;
 
 /// Dead points a buffer accumulates before it is compacted, at least.
-const MIN_DEAD: usize = 1024;
+const MIN_DEAD: usize = 128;
 
 /// Compaction is considered at every this many calls of `advance`.
-const COMPACT_EVERY: usize = 8;
+const COMPACT_EVERY: usize = 2;
 
 /// How a node is computed.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -54,6 +61,37 @@ enum Role {
     Fold,
     /// Values over a span of indices.
     Values,
+    /// A bounded window over at most as many samples as it is needed at:
+    /// values over a span, computed as its operand's arrive ([`Slide`]).
+    Slide,
+}
+
+/// A window of `w` samples computed as its operand's values arrive, by van
+/// Herk / Gil-Werman in one array of `w` points: the operand sequence
+/// `y[k] = x[lo + ⌈a/h⌉ + k]` (the identity past what the windows reach)
+/// is cut into blocks of `w`; when a block is complete its suffix extrema
+/// replace its values, and window `k` of the next block's arrivals is the
+/// previous block's suffix from `k` with the running extremum of the
+/// arrivals (each arrival overwrites the suffix value read just before it).
+/// Each value is taken from its operand once, in the tile it arrives in, so
+/// the operand keeps a tile, not a chunk of twice the window.
+#[derive(Debug)]
+struct Slide {
+    /// Samples in a window, `⌊b/h⌋ − ⌈a/h⌉ + 1`.
+    w: usize,
+    /// The operand index of `y[0]`.
+    start: usize,
+    /// Values of `y` that are the operand's (the rest is the identity).
+    valid: usize,
+    /// Values of `y` every window needs: windows needed plus `w − 1`.
+    total: usize,
+    /// Values of `y` taken so far.
+    taken: usize,
+    /// The running extremum of the current block's arrivals, per lane.
+    fwd: Vec<f64>,
+    /// The current block's values up to its arrivals, the previous block's
+    /// suffix extrema beyond them (`w × lanes`).
+    block: Vec<f64>,
 }
 
 /// A node's or an atom's values at indices `base … base + held − 1`,
@@ -82,6 +120,7 @@ impl Buf {
 #[derive(Debug, Default)]
 pub struct Scratch {
     pool: Vec<Vec<f64>>,
+    blocks: Vec<Vec<f64>>,
 }
 
 /// The online evaluation of a [`Program`] for `lanes` runs (see the module
@@ -110,6 +149,8 @@ pub struct Monitor<'p> {
     index: Vec<Vec<f64>>,
     /// Per entity, the nodes that read it.
     readers: Vec<Vec<usize>>,
+    /// Per node, its streaming window (a [`Role::Slide`]).
+    slides: Vec<Option<Slide>>,
     /// Atom points pushed so far.
     recorded: usize,
     /// Calls of `advance` so far.
@@ -135,6 +176,7 @@ impl<'p> Monitor<'p> {
         let mut role = vec![Role::Skip; nodes.len()];
         let mut next = vec![0; nodes.len()];
         let mut index = vec![Vec::new(); nodes.len()];
+        let mut slides: Vec<Option<Slide>> = (0..nodes.len()).map(|_| None).collect();
         let entity = |c: usize| entity_of(nodes, c);
         for (k, node) in nodes.iter().enumerate() {
             let (lo, hi) = need[k];
@@ -156,6 +198,24 @@ impl<'p> Monitor<'p> {
                     index[k] = vec![-1.0; lanes];
                     bufs[k].held = 1;
                 }
+                Node::Always(..) | Node::Eventually(..)
+                    if win[k].0 <= win[k].1 && win[k].1 <= last && win[k].1 - win[k].0 < hi - lo + 1 =>
+                {
+                    let (wa, wb) = win[k];
+                    let w = wb - wa + 1;
+                    let start = lo + wa;
+                    let valid = ((hi + wb).min(last) + 1).saturating_sub(start);
+                    let mut block = scratch.blocks.pop().unwrap_or_default();
+                    if block.len() < w * lanes {
+                        block.resize(w * lanes, 0.0);
+                    }
+                    let id = if matches!(node, Node::Always(..)) { f64::INFINITY } else { f64::NEG_INFINITY };
+                    let total = hi - lo + w;
+                    slides[k] = Some(Slide { w, start, valid, total, taken: 0, fwd: vec![id; lanes], block });
+                    role[k] = Role::Slide;
+                    next[k] = lo;
+                    bufs[k].base = lo;
+                }
                 _ => {
                     role[k] = Role::Values;
                     next[k] = lo;
@@ -163,14 +223,31 @@ impl<'p> Monitor<'p> {
                 }
             }
         }
-        Monitor { program, lanes, h, last, need, win, role, next, bufs, at0, index, readers, recorded: 0, advances: 0 }
+        Monitor {
+            program,
+            lanes,
+            h,
+            last,
+            need,
+            win,
+            role,
+            next,
+            bufs,
+            at0,
+            index,
+            readers,
+            slides,
+            recorded: 0,
+            advances: 0,
+        }
     }
 
     /// Bytes of storage the monitor's spans hold now
     /// (each span's storage is its largest extent so far).
     pub fn storage(&self) -> usize {
         let spans: usize = self.bufs.iter().map(|b| b.data.len()).sum();
-        spans * std::mem::size_of::<f64>()
+        let blocks: usize = self.slides.iter().flatten().map(|s| s.block.len()).sum();
+        (spans + blocks) * std::mem::size_of::<f64>()
     }
 
     /// Gives the monitor's arrays back to `scratch`.
@@ -178,6 +255,7 @@ impl<'p> Monitor<'p> {
         // In reverse, so that the next monitor's entity `e` pops this
         // one's storage `e` (each keeps the extent it needed).
         scratch.pool.extend(self.bufs.into_iter().rev().map(|b| b.data));
+        scratch.blocks.extend(self.slides.into_iter().rev().flatten().map(|s| s.block));
     }
 
     /// The entity (a node, or an atom after the nodes) whose values node `c`
@@ -200,7 +278,7 @@ impl<'p> Monitor<'p> {
             _ => match self.role[c] {
                 Role::Skip => Some(usize::MAX),
                 Role::Fold => self.fold_done(c).then_some(usize::MAX),
-                Role::Values => {
+                Role::Values | Role::Slide => {
                     if self.next[c] > self.need[c].1 {
                         Some(usize::MAX)
                     } else {
@@ -276,14 +354,21 @@ impl<'p> Monitor<'p> {
     fn advance<T: Real>(&mut self) {
         let nodes = self.program.nodes();
         let all_in = self.recorded > self.last;
-        for k in 0..nodes.len() {
+        for (k, node) in nodes.iter().enumerate() {
             match self.role[k] {
                 Role::Skip => {}
                 Role::Fold => self.fold::<T>(k),
                 Role::Values => self.values::<T>(k, all_in),
+                Role::Slide => {
+                    if matches!(node, Node::Always(..)) {
+                        self.slide::<T, true>(k);
+                    } else {
+                        self.slide::<T, false>(k);
+                    }
+                }
             }
         }
-        // Compaction every few tiles: what it drops is at least MIN_DEAD
+        // Compaction every other tile: what it drops is at least MIN_DEAD
         // points, so looking at every tile only cost the look.
         self.advances += 1;
         if self.advances.is_multiple_of(COMPACT_EVERY) {
@@ -439,6 +524,74 @@ impl<'p> Monitor<'p> {
         self.next[k] = q + 1;
     }
 
+    /// Slide node `k` (`MIN`: an `always`): takes in the operand's new
+    /// values (and the identity past them once they are all in), writing
+    /// each window as soon as its last sample is in.
+    #[inline(always)]
+    fn slide<T: Real, const MIN: bool>(&mut self, k: usize) {
+        let c = self.program.nodes()[k].operands().next().expect("an operand");
+        let mut s = self.slides[k].take().expect("a slide's state");
+        let avail = match self.known(c) {
+            Some(usize::MAX) => s.valid,
+            Some(known) => (known + 1).saturating_sub(s.start).min(s.valid),
+            None => 0,
+        };
+        // The identity follows the operand's last value.
+        let upto = if avail >= s.valid { s.total } else { avail };
+        if upto > s.taken {
+            let (lo, lanes, w) = (self.need[k].0, self.lanes, s.w);
+            let id = T::splat(if MIN { f64::INFINITY } else { f64::NEG_INFINITY });
+            let done = s.taken.saturating_sub(w - 1);
+            let (out, x) = pair(&mut self.bufs, k, entity_of(self.program.nodes(), c));
+            // Windows 0 … upto − w are written by the end.
+            out.hold((lo + upto + 1).saturating_sub(w + out.base), lanes);
+            let mut fwd = ld::<T>(&s.fwd, 0);
+            let mut j = s.taken;
+            while j < upto {
+                let r = j % w;
+                let n = (w - r).min(upto - j);
+                let real = n.min(s.valid.saturating_sub(j));
+                let y: &[f64] = if real > 0 { &x.data[(s.start + j - x.base) * lanes..] } else { &[] };
+                // Arrival r + t writes window j + t − w + 1 (from the
+                // second block on, but for a block's last arrival).
+                let emit = if j >= w { n.min(w - 1 - r) } else { 0 };
+                let o = &mut out.data[(lo + j + 1).saturating_sub(w + out.base) * lanes..];
+                // The operand's values, then the identity past them.
+                let e = emit.min(real);
+                arrive::<T, MIN, false>(y, &mut s.block, r, (real, e), &mut fwd, id, o);
+                arrive::<T, MIN, true>(
+                    &[],
+                    &mut s.block,
+                    r + real,
+                    (n - real, emit - e),
+                    &mut fwd,
+                    id,
+                    &mut o[e * lanes..],
+                );
+                j += n;
+                if r + n == w {
+                    // The block is complete: its suffix extrema, and its
+                    // first window, which is all of it.
+                    let mut acc = id;
+                    for q in (0..w).rev() {
+                        acc = op::<T, MIN>(acc, ld::<T>(&s.block, q));
+                        acc.write_lanes(&mut s.block[q * lanes..]);
+                    }
+                    acc.write_lanes(&mut out.data[(lo + j - w - out.base) * lanes..]);
+                    fwd = id;
+                }
+            }
+            fwd.write_lanes(&mut s.fwd);
+            s.taken = upto;
+            let now = upto.saturating_sub(w - 1);
+            if lo == 0 && done == 0 && now > 0 {
+                self.at0[k].copy_from_slice(&self.bufs[k].data[..lanes]);
+            }
+            self.next[k] = lo + now;
+        }
+        self.slides[k] = Some(s);
+    }
+
     /// Drops the values of entity `e` below the first index a reader will
     /// still read, once they are many and at least twice as many as those
     /// kept.
@@ -449,7 +602,11 @@ impl<'p> Monitor<'p> {
             .map(|&r| {
                 let p = self.next[r];
                 match (self.role[r], nodes[r]) {
-                    (Role::Values, _) if p > self.need[r].1 => usize::MAX,
+                    (Role::Values | Role::Slide, _) if p > self.need[r].1 => usize::MAX,
+                    (Role::Slide, _) => {
+                        let s = self.slides[r].as_ref().expect("a slide's state");
+                        if s.taken >= s.valid { usize::MAX } else { s.start + s.taken }
+                    }
                     (Role::Fold, _) if self.fold_done(r) => usize::MAX,
                     (Role::Values, Node::Rose(_)) => p.saturating_sub(1),
                     (Role::Values, Node::Always(..) | Node::Eventually(..)) => p.saturating_add(self.win[r].0),
@@ -595,6 +752,47 @@ fn fold_into<T: Real, const MIN: bool>(
     (*acc, *at) = (a, t);
 }
 
+/// `v` where it beats `acc` (`MIN`: is lower), else `acc` (a NaN `v`
+/// never does).
+#[inline(always)]
+fn op<T: Real, const MIN: bool>(acc: T, v: T) -> T {
+    if MIN { mn(acc, v) } else { mx(acc, v) }
+}
+
+/// `n` arrivals at positions `r …` of a [`Slide`]'s block: `y`'s values
+/// (`PAD`: the identity `id`); each goes into `block` and the running
+/// `fwd`, and the first `emit` also write their window to `out` (the
+/// previous block's suffix extremum one position on, with `fwd`), in turn.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn arrive<T: Real, const MIN: bool, const PAD: bool>(
+    y: &[f64],
+    block: &mut [f64],
+    r: usize,
+    (n, emit): (usize, usize),
+    fwd: &mut T,
+    id: T,
+    out: &mut [f64],
+) {
+    if n == 0 {
+        return;
+    }
+    let lanes = T::LANES;
+    let mut f = *fwd;
+    let b = &mut block[r * lanes..(r + n) * lanes + if emit == n { lanes } else { 0 }];
+    for t in 0..n {
+        let v = if PAD { id } else { ld::<T>(y, t) };
+        f = op::<T, MIN>(f, v);
+        if t < emit {
+            // The suffix value of position r + t + 1 is read before
+            // position r + t takes the arrival.
+            op::<T, MIN>(ld::<T>(b, t + 1), f).write_lanes(&mut out[t * lanes..]);
+        }
+        v.write_lanes(&mut b[t * lanes..]);
+    }
+    *fwd = f;
+}
+
 /// The entity (a node, or an atom after the nodes) whose values node `c`
 /// of `nodes` has.
 fn entity_of(nodes: &[Node], c: usize) -> usize {
@@ -675,6 +873,41 @@ mod tests {
         // the examples hold less than two of them, whatever the length.
         assert!(ten < 2 * 20_001 * 16 * 8, "{ten} bytes");
         eprintln!("three examples, sixteen lanes: {ten} bytes");
+    }
+
+    #[test]
+    fn a_window_taken_as_its_operand_arrives_is_the_definition() {
+        // Windows needed at more indices than they are long (slides), one
+        // reaching past the run's end, one starting after `i`, a NaN now
+        // and then: against the definition, in tiles that cut the blocks
+        // anywhere.
+        let (h, n) = (0.001, 3000);
+        let f: Vec<f64> = (0..=n)
+            .map(|i| match i % 211 {
+                5 => f64::NAN,
+                _ => 40.0 + 30.0 * (i as f64 * 0.013).sin() * (i as f64 * 0.0021).cos(),
+            })
+            .collect();
+        let signals = force_signals(&f, h);
+        let texts = [
+            "always (eventually[0.01, 0.05] f > 55 -> always[0, 0.2] f < 60)",
+            "eventually always[0.3, 0.9] f > 12",
+            "always[0, 2.9] eventually[0, 0.25] f > 65",
+        ];
+        let formulas: Vec<_> = texts.iter().map(|t| parse(t).unwrap()).collect();
+        let p = Program::compile(&formulas);
+        let atoms = atoms_of(&p, &signals);
+        let mut scratch = Scratch::default();
+        let m = Monitor::new(&p, n + 1, h, 1, &mut scratch);
+        assert_eq!(m.role.iter().filter(|&&r| r == Role::Slide).count(), 4, "{:?}", m.role);
+        m.recycle(&mut scratch);
+        for tile in [1, 13, 32, 600, n + 1] {
+            let got = monitored(&p, &atoms, h, tile, &mut scratch);
+            for (k, f) in formulas.iter().enumerate() {
+                let want = naive(f, &signals, h, 0) + 0.0;
+                assert_eq!(got[k].rho.to_bits(), want.to_bits(), "{} in tiles of {tile}", texts[k]);
+            }
+        }
     }
 
     #[test]
