@@ -17,7 +17,7 @@
 //! or without an end) by van Herk once its operand is known `⌊b/h⌋`
 //! samples ahead, in chunks of at least twice the window. Each value costs
 //! a few comparisons whatever the window's length. A value is dropped once
-//! no parent will read it again (its span is compacted every other tile).
+//! no parent will read it again (its span is compacted every fourth tile).
 //!
 //! Every `min` / `max` of a window ignores NaN (as `f64::min` does) and is
 //! otherwise exact, so the result does not depend on how the points were
@@ -50,7 +50,7 @@ const FOLD_BLOCK: usize = 32;
 const MIN_DEAD: usize = 128;
 
 /// Compaction is considered at every this many calls of `advance`.
-const COMPACT_EVERY: usize = 2;
+const COMPACT_EVERY: usize = 4;
 
 /// How a node is computed.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -368,7 +368,7 @@ impl<'p> Monitor<'p> {
                 }
             }
         }
-        // Compaction every other tile: what it drops is at least MIN_DEAD
+        // Compaction every fourth tile: what it drops is at least MIN_DEAD
         // points, so looking at every tile only cost the look.
         self.advances += 1;
         if self.advances.is_multiple_of(COMPACT_EVERY) {
@@ -596,6 +596,11 @@ impl<'p> Monitor<'p> {
     /// still read, once they are many and at least twice as many as those
     /// kept.
     fn compact(&mut self, e: usize) {
+        // Too few points held to drop MIN_DEAD of them: not worth a look
+        // at the readers.
+        if self.bufs[e].held < MIN_DEAD {
+            return;
+        }
         let nodes = self.program.nodes();
         let Some(keep) = self.readers[e]
             .iter()
@@ -780,14 +785,17 @@ fn arrive<T: Real, const MIN: bool, const PAD: bool>(
     let lanes = T::LANES;
     let mut f = *fwd;
     let b = &mut block[r * lanes..(r + n) * lanes + if emit == n { lanes } else { 0 }];
-    for t in 0..n {
+    for t in 0..emit {
         let v = if PAD { id } else { ld::<T>(y, t) };
         f = op::<T, MIN>(f, v);
-        if t < emit {
-            // The suffix value of position r + t + 1 is read before
-            // position r + t takes the arrival.
-            op::<T, MIN>(ld::<T>(b, t + 1), f).write_lanes(&mut out[t * lanes..]);
-        }
+        // The suffix value of position r + t + 1 is read before position
+        // r + t takes the arrival.
+        op::<T, MIN>(ld::<T>(b, t + 1), f).write_lanes(&mut out[t * lanes..]);
+        v.write_lanes(&mut b[t * lanes..]);
+    }
+    for t in emit..n {
+        let v = if PAD { id } else { ld::<T>(y, t) };
+        f = op::<T, MIN>(f, v);
         v.write_lanes(&mut b[t * lanes..]);
     }
     *fwd = f;
