@@ -185,7 +185,7 @@ impl Not for Avx512Mask {
     }
 }
 
-/// `f()` in a function compiled for AVX2 (see [`Real::apart`]).
+/// `work.run()` in a function compiled for AVX2 (see [`Real::apart`]).
 ///
 /// # Safety
 /// The CPU must have AVX2: only reached from work on [`Avx2x4`] lanes,
@@ -196,7 +196,7 @@ unsafe fn apart_avx2<W: Work>(work: W) -> W::Out {
     work.run()
 }
 
-/// `f()` in a function compiled for AVX-512F (see [`Real::apart`]).
+/// `work.run()` in a function compiled for AVX-512F (see [`Real::apart`]).
 ///
 /// # Safety
 /// The CPU must have AVX-512F, as for [`apart_avx2`].

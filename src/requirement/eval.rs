@@ -157,6 +157,15 @@ pub(super) fn mx<T: Real>(a: T, b: T) -> T {
     b.larger(a)
 }
 
+/// `v` where it beats `acc` (`MIN`: is lower, else higher), else `acc` (a
+/// NaN `v` never does): a window's or a fold's step. (A plain function, not
+/// a closure, which may be compiled out of line without the kernel's
+/// instruction set.)
+#[inline(always)]
+pub(super) fn op<T: Real, const MIN: bool>(acc: T, v: T) -> T {
+    if MIN { mn(acc, v) } else { mx(acc, v) }
+}
+
 /// Stack code of `e`, appended to `ops`.
 fn emit(e: &Expr, ops: &mut Vec<Op>) {
     match e {
@@ -577,12 +586,6 @@ pub(super) fn sliding_into<T: Real, const MIN: bool>(
 ) {
     let lanes = T::LANES;
     let id = if MIN { f64::INFINITY } else { f64::NEG_INFINITY };
-    // `op(acc, v)`: `v` where it beats `acc`, else `acc` (a NaN `v` never
-    // does; `acc` is never NaN).
-    #[inline(always)]
-    fn op<T: Real, const MIN: bool>(acc: T, v: T) -> T {
-        if MIN { mn(acc, v) } else { mx(acc, v) }
-    }
     let op = op::<T, MIN>;
     // The loads go through plain functions, not closures: a closure is
     // compiled without the kernel's instruction set, and the vector loads

@@ -13,9 +13,8 @@
 //! below the outermost operator; see [`super::monitor`]) and the tile,
 //! `(signals read + stack depth) × TILE × lanes × 8` bytes (24 kB): for the
 //! three example requirements of REQUIREMENTS.md 2.4 MB for sixteen lanes
-//! (1.5 MB until the last tile),
-//! the same for a 10 s and a 60 s run (a test of [`super::monitor`] pins
-//! it). The arrays are kept for the next batch on the same thread, so the
+//! (1.5 MB until the last tile), the same for a 10 s and a 60 s run (a test
+//! of [`super::monitor`] pins it). The arrays are kept for the next batch on the same thread, so the
 //! memory is one batch's per thread.
 
 use std::cell::RefCell;

@@ -37,7 +37,7 @@
 //! after it (which completes every window at once), whatever the run's
 //! length.
 
-use super::eval::{Node, Program, Robustness, ld, mn, mx, sliding_into};
+use super::eval::{Node, Program, Robustness, ld, mn, mx, op, sliding_into};
 use crate::model::real::Real;
 
 /// Points a windowed operator waits for before computing a chunk, at least.
@@ -715,12 +715,6 @@ fn fold_into<T: Real, const MIN: bool>(
         // Four running values, not one: one is a chain of dependent
         // comparisons, a few cycles each. (Which of two equal values a
         // lane keeps may differ; only whether one beats `a` is used.)
-        // (A plain function, not a closure, which may be compiled out of
-        // line without the kernel's instruction set.)
-        #[inline(always)]
-        fn op<T: Real, const MIN: bool>(p: T, v: T) -> T {
-            if MIN { mn(p, v) } else { mx(p, v) }
-        }
         let op = op::<T, MIN>;
         let mut part = [id; 4];
         let mut j = i;
@@ -755,13 +749,6 @@ fn fold_into<T: Real, const MIN: bool>(
         i = end + 1;
     }
     (*acc, *at) = (a, t);
-}
-
-/// `v` where it beats `acc` (`MIN`: is lower), else `acc` (a NaN `v`
-/// never does).
-#[inline(always)]
-fn op<T: Real, const MIN: bool>(acc: T, v: T) -> T {
-    if MIN { mn(acc, v) } else { mx(acc, v) }
 }
 
 /// `n` arrivals at positions `r …` of a [`Slide`]'s block: `y`'s values
