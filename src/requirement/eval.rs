@@ -249,10 +249,17 @@ pub enum Loc {
     Stack(usize),
 }
 
-/// An operand of one pass of [`atom_tile`] over a tile.
+/// An operand of one pass of [`atom_tile`] over a tile: a point's value
+/// from the point's lanes of the destination (`own`) or of the operand's
+/// row (`row`, one of [`Get::rows`]).
 trait Get: Copy {
-    /// The operand at point `k`; `dst` is the pass's destination.
-    fn get<T: Real>(self, dst: &[f64], k: usize) -> T;
+    /// The operand's row, a point's lanes at a time (an operand without a
+    /// row: empty slices).
+    fn rows<'a>(self, lanes: usize) -> impl Iterator<Item = &'a [f64]>
+    where
+        Self: 'a;
+    /// The operand at a point.
+    fn get<T: Real>(self, own: &[f64], row: &[f64]) -> T;
 }
 
 /// The destination's own value (an operation in place).
@@ -260,9 +267,12 @@ trait Get: Copy {
 struct InPlace;
 
 impl Get for InPlace {
+    fn rows<'a>(self, _: usize) -> impl Iterator<Item = &'a [f64]> {
+        std::iter::repeat(&[][..])
+    }
     #[inline(always)]
-    fn get<T: Real>(self, dst: &[f64], k: usize) -> T {
-        ld::<T>(dst, k)
+    fn get<T: Real>(self, own: &[f64], _: &[f64]) -> T {
+        ld::<T>(own, 0)
     }
 }
 
@@ -270,10 +280,16 @@ impl Get for InPlace {
 #[derive(Clone, Copy)]
 struct Row<'a>(&'a [f64]);
 
-impl Get for Row<'_> {
+impl<'r> Get for Row<'r> {
+    fn rows<'a>(self, lanes: usize) -> impl Iterator<Item = &'a [f64]>
+    where
+        Self: 'a,
+    {
+        self.0.chunks_exact(lanes)
+    }
     #[inline(always)]
-    fn get<T: Real>(self, _: &[f64], k: usize) -> T {
-        ld::<T>(self.0, k)
+    fn get<T: Real>(self, _: &[f64], row: &[f64]) -> T {
+        ld::<T>(row, 0)
     }
 }
 
@@ -282,8 +298,11 @@ impl Get for Row<'_> {
 struct Splat(f64);
 
 impl Get for Splat {
+    fn rows<'a>(self, _: usize) -> impl Iterator<Item = &'a [f64]> {
+        std::iter::repeat(&[][..])
+    }
     #[inline(always)]
-    fn get<T: Real>(self, _: &[f64], _: usize) -> T {
+    fn get<T: Real>(self, _: &[f64], _: &[f64]) -> T {
         T::splat(self.0)
     }
 }
@@ -292,23 +311,25 @@ impl Get for Splat {
 #[inline(always)]
 fn pass<T: Real, A: Get, B: Get>(op: Op, dst: &mut [f64], a: A, b: B, m: usize) {
     // The operation chosen once, then a loop of it (a `match` inside the
-    // loop stays there: a jump through a table at every point).
+    // loop stays there: a jump through a table at every point), over exact
+    // chunks (no bounds check per point).
+    let lanes = T::LANES;
     macro_rules! each {
-        (|$x:ident, $k:ident| $e:expr) => {
-            for $k in 0..m {
-                let $x: T = a.get(dst, $k);
+        (|$x:ident, $d:ident, $rb:ident| $e:expr) => {
+            for (($d, ra), $rb) in dst[..m * lanes].chunks_exact_mut(lanes).zip(a.rows(lanes)).zip(b.rows(lanes)) {
+                let $x: T = a.get($d, ra);
                 let r: T = $e;
-                r.write_lanes(&mut dst[$k * T::LANES..]);
+                r.write_lanes($d);
             }
         };
     }
     match op {
-        Op::Neg => each!(|x, k| -x),
-        Op::Abs => each!(|x, k| abs(x)),
-        Op::Add => each!(|x, k| x + b.get(dst, k)),
-        Op::Sub => each!(|x, k| x - b.get(dst, k)),
-        Op::Mul => each!(|x, k| x * b.get(dst, k)),
-        _ => each!(|x, k| x / b.get(dst, k)),
+        Op::Neg => each!(|x, d, _rb| -x),
+        Op::Abs => each!(|x, d, _rb| abs(x)),
+        Op::Add => each!(|x, d, rb| x + b.get(d, rb)),
+        Op::Sub => each!(|x, d, rb| x - b.get(d, rb)),
+        Op::Mul => each!(|x, d, rb| x * b.get(d, rb)),
+        _ => each!(|x, d, rb| x / b.get(d, rb)),
     }
 }
 

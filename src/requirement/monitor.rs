@@ -573,9 +573,9 @@ impl<'p> Monitor<'p> {
                     // The block is complete: its suffix extrema, and its
                     // first window, which is all of it.
                     let mut acc = id;
-                    for q in (0..w).rev() {
-                        acc = op::<T, MIN>(acc, ld::<T>(&s.block, q));
-                        acc.write_lanes(&mut s.block[q * lanes..]);
+                    for v in s.block[..w * lanes].chunks_exact_mut(lanes).rev() {
+                        acc = op::<T, MIN>(acc, ld::<T>(v, 0));
+                        acc.write_lanes(v);
                     }
                     acc.write_lanes(&mut out.data[(lo + j - w - out.base) * lanes..]);
                     fwd = id;
@@ -716,25 +716,24 @@ fn fold_into<T: Real, const MIN: bool>(
         // comparisons, a few cycles each. (Which of two equal values a
         // lane keeps may differ; only whether one beats `a` is used.)
         let op = op::<T, MIN>;
+        let lanes = T::LANES;
+        // Over exact chunks: no bounds check per sample.
+        let xs = &x[(i - base) * lanes..(end + 1 - base) * lanes];
         let mut part = [id; 4];
-        let mut j = i;
-        while j + 3 <= end {
-            let mut u = 0;
-            while u < 4 {
-                part[u] = op(part[u], ld::<T>(x, j + u - base));
-                u += 1;
+        let mut quads = xs.chunks_exact(4 * lanes);
+        for q in &mut quads {
+            for (u, p) in part.iter_mut().enumerate() {
+                *p = op(*p, ld::<T>(q, u));
             }
-            j += 4;
         }
-        while j <= end {
-            part[0] = op(part[0], ld::<T>(x, j - base));
-            j += 1;
+        for v in quads.remainder().chunks_exact(lanes) {
+            part[0] = op(part[0], ld::<T>(v, 0));
         }
         let best = op(op(part[0], part[1]), op(part[2], part[3]));
         let beats = if MIN { best.lt(a) } else { best.gt(a) };
         if T::mask_bits(beats | t.lt(none)) != 0 {
-            for j in i..=end {
-                let v = ld::<T>(x, j - base);
+            for (j, v) in (i..=end).zip(xs.chunks_exact(lanes)) {
+                let v = ld::<T>(v, 0);
                 let (better, first) = if MIN {
                     let better = v.lt(a);
                     (better, better | (t.lt(none) & v.ge(a)))
@@ -772,18 +771,30 @@ fn arrive<T: Real, const MIN: bool, const PAD: bool>(
     let lanes = T::LANES;
     let mut f = *fwd;
     let b = &mut block[r * lanes..(r + n) * lanes + if emit == n { lanes } else { 0 }];
-    for t in 0..emit {
-        let v = if PAD { id } else { ld::<T>(y, t) };
-        f = op::<T, MIN>(f, v);
-        // The suffix value of position r + t + 1 is read before position
-        // r + t takes the arrival.
-        op::<T, MIN>(ld::<T>(b, t + 1), f).write_lanes(&mut out[t * lanes..]);
-        v.write_lanes(&mut b[t * lanes..]);
-    }
-    for t in emit..n {
-        let v = if PAD { id } else { ld::<T>(y, t) };
-        f = op::<T, MIN>(f, v);
-        v.write_lanes(&mut b[t * lanes..]);
+    // Arrival t's window reads the suffix value of position r + t + 1
+    // before position r + t + 1 takes its arrival: so every window is
+    // written first, from the suffix values as they are, then the block
+    // takes the arrivals. (Over exact chunks: no bounds check per point.)
+    let out = out[..emit * lanes].chunks_exact_mut(lanes);
+    let suffix = b[lanes..(emit + 1) * lanes].chunks_exact(lanes);
+    if PAD {
+        // The identity never beats `f` (nor does it a NaN): `f` stays.
+        for (o, s) in out.zip(suffix) {
+            op::<T, MIN>(ld::<T>(s, 0), f).write_lanes(o);
+        }
+        for v in b[..n * lanes].chunks_exact_mut(lanes) {
+            id.write_lanes(v);
+        }
+    } else {
+        let y = &y[..n * lanes];
+        for ((o, s), v) in out.zip(suffix).zip(y.chunks_exact(lanes)) {
+            f = op::<T, MIN>(f, ld::<T>(v, 0));
+            op::<T, MIN>(ld::<T>(s, 0), f).write_lanes(o);
+        }
+        for v in y[emit * lanes..].chunks_exact(lanes) {
+            f = op::<T, MIN>(f, ld::<T>(v, 0));
+        }
+        b[..n * lanes].copy_from_slice(y);
     }
     *fwd = f;
 }
