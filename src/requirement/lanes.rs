@@ -11,11 +11,13 @@
 //! Memory: the monitor's spans (a few thousand grid points per node, more
 //! for a long window, the whole run only under a window without an end
 //! below the outermost operator; see [`super::monitor`]) and the tile,
-//! `(signals read + stack depth) × TILE × lanes × 8` bytes (24 kB): for the
-//! three example requirements of REQUIREMENTS.md 2.4 MB for sixteen lanes
-//! (1.5 MB until the last tile), the same for a 10 s and a 60 s run (a test
-//! of [`super::monitor`] pins it). The arrays are kept for the next batch on the same thread, so the
-//! memory is one batch's per thread.
+//! `(signals read + stack depth) × TILE × lanes × 8` bytes (48 kB for the
+//! three example requirements of REQUIREMENTS.md on sixteen lanes, of which
+//! a tile's passes touch the signals and one stack slot, 32 kB). With the
+//! spans, 2.4 MB for sixteen lanes (1.5 MB until the last tile), the same
+//! for a 10 s and a 60 s run (a test of [`super::monitor`] pins it). The
+//! arrays are kept for the next batch on the same thread, so the memory is
+//! one batch's per thread.
 
 use std::cell::RefCell;
 
@@ -32,10 +34,12 @@ thread_local! {
 }
 
 /// Grid points whose signals are kept before the atoms are computed on them
-/// all at once: small enough for the first-level cache (the tile of three
-/// signals and a stack of three on sixteen lanes are 24 kB), large enough
-/// that an atom's instructions are dispatched once per 32 points.
-const TILE: usize = 32;
+/// all at once: small enough for the first-level cache (three signals and
+/// the stack slot a pass writes are 32 kB on sixteen lanes), large enough
+/// that an atom's instructions are dispatched, and every node's
+/// bookkeeping done, once per 64 points (at 32, the bookkeeping was one
+/// instruction in a hundred of a batch's with the three examples).
+const TILE: usize = 64;
 
 /// The requirements of a batch's lanes, recorded grid point by grid point:
 /// the signals the atoms read are kept for a tile of `TILE` points, then

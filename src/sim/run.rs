@@ -371,6 +371,9 @@ struct Observer<'p, T: Real> {
     recorder: Option<Recorder<'p, T>>,
     /// Whether `v` is among them (it alone needs the pose).
     reads_v: bool,
+    /// Whether the controller's signals (`u1 … u3`, `fhat`, `engaged`) are
+    /// kept, by the recorder or in the grid.
+    reads_held: bool,
     /// Every signal of lane 0 at every grid point, when asked for.
     grid: Option<Vec<[f64; N_SIGNALS]>>,
     /// The grid step and the lanes' constants the signals are made of.
@@ -431,18 +434,27 @@ impl<T: Real> Observer<'_, T> {
                 if let Some(r) = self.recorder.as_mut() {
                     let read = r.reads();
                     macro_rules! put {
-                        ($($sig:ident),*) => {
+                        ($([$($sig:ident),*]),*) => {
                             // Every signal, or one would silently go
                             // unrecorded.
-                            const _: () = assert!([$(Signal::$sig),*].len() == N_SIGNALS);
+                            const _: () = assert!([$($(Signal::$sig),*),*].len() == N_SIGNALS);
                             $(
-                                if read & (1 << Signal::$sig.index()) != 0 {
-                                    r.put_signal(Signal::$sig.index(), at.value(Signal::$sig, n, vx, pen, &err, held));
+                                // A group none of whose signals is read
+                                // costs one test.
+                                if read & (0 $(| 1 << Signal::$sig.index())*) != 0 {
+                                    $(
+                                        if read & (1 << Signal::$sig.index()) != 0 {
+                                            r.put_signal(
+                                                Signal::$sig.index(),
+                                                at.value(Signal::$sig, n, vx, pen, &err, held),
+                                            );
+                                        }
+                                    )*
                                 }
                             )*
                         };
                     }
-                    put!(T, F, E, Fd, Pen, V, Fhat, Engaged, Q1Err, Q3Err, D2Err, U1, U2, U3);
+                    put!([T, F, E, Fd], [Pen, V, Fhat, Engaged], [Q1Err, Q3Err, D2Err], [U1, U2, U3]);
                     r.next_point();
                 }
             } else {
@@ -619,6 +631,10 @@ fn run_lanes<T: Real, L: ControlLaw>(
         stopped: [None; MAX_LANES],
         tracker: Tracker::new(&settings, wall.stiffness),
         reads_v: reads & (1 << Signal::V.index()) != 0,
+        reads_held: grid.is_some()
+            || [Signal::U1, Signal::U2, Signal::U3, Signal::Fhat, Signal::Engaged]
+                .iter()
+                .any(|s| reads & (1 << s.index()) != 0),
         recorder,
         grid: grid.as_ref().map(|_| Vec::with_capacity(n_last + 1)),
         signals: Signals {
@@ -667,7 +683,7 @@ fn run_lanes<T: Real, L: ControlLaw>(
         T::enter(Part::Controller);
         let u =
             controller.update(&Sample { k, r, task: &reference.task[k] }, &pose, &q, &qd, [fhat_x, contact.fy], &plant);
-        if obs.recorder.is_some() || obs.grid.is_some() {
+        if obs.reads_held {
             T::enter(Part::Requirements);
             held = Held { u, fhat: controller.force_reading(), engaged: controller.engaged_lanes() };
         }

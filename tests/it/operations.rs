@@ -78,11 +78,12 @@ const PINNED_HYBRID: [(&str, u64); 8] = [
 /// three example requirements of REQUIREMENTS.md (their signals and atoms at
 /// every grid point, and their operators evaluated in the lanes as the values
 /// arrive; a window of `w` samples three operations per sample, taken in
-/// blocks of `w` as they arrive).
+/// blocks of `w` as they arrive; the controller's signals only when a
+/// requirement reads them).
 const PINNED_OTHERS: [(&str, u64); 5] = [
     ("admittance", 25_093_922),
     ("impedance", 24_280_196),
     ("hybrid-seek", 27_014_150),
     ("admittance-seek", 27_800_723),
-    ("three requirements", 24_240_753),
+    ("three requirements", 24_218_153),
 ];
