@@ -39,7 +39,7 @@ thread_local! {
 /// that an atom's instructions are dispatched, and every node's
 /// bookkeeping done, once per 64 points (at 32, the bookkeeping was one
 /// instruction in a hundred of a batch's with the three examples).
-const TILE: usize = 64;
+pub(super) const TILE: usize = 64;
 
 /// The requirements of a batch's lanes, recorded grid point by grid point:
 /// the signals the atoms read are kept for a tile of `TILE` points, then

@@ -52,6 +52,9 @@ const MIN_DEAD: usize = 128;
 /// Compaction is considered at every this many calls of `advance`.
 const COMPACT_EVERY: usize = 4;
 
+/// A ring's storage grows in steps of this many points.
+const MIN_RING: usize = 1024;
+
 /// How a node is computed.
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Role {
@@ -96,22 +99,54 @@ struct Slide {
 
 /// A node's or an atom's values at indices `base … base + held − 1`,
 /// lane-interleaved, at the front of `data` (storage that grows and is
-/// reused, never shrunk nor filled again: what lies past `held` is stale).
+/// reused, never shrunk nor filled again: what lies past `held` is stale),
+/// or, in a **ring**, index `i` at point `i mod cap` of `data` (`cap`
+/// points): a span its reader lags far behind is not copied to the front,
+/// and its new values go to the lines its reader has just read.
 #[derive(Debug, Default)]
 struct Buf {
     base: usize,
     held: usize,
     data: Vec<f64>,
+    ring: bool,
 }
 
 impl Buf {
     /// Holds `points` points from `base`, growing the storage if need be;
     /// the new points' values are whatever the storage had.
     fn hold(&mut self, points: usize, lanes: usize) {
-        if self.data.len() < points * lanes {
+        if self.ring {
+            let cap = self.data.len() / lanes;
+            if points > cap {
+                // A quarter more, in steps of MIN_RING points (a few copies
+                // while a reader's lag grows, none once the storage is the
+                // next batch's).
+                let grown = (points + points / 4).next_multiple_of(MIN_RING);
+                let mut data = vec![0.0; grown * lanes];
+                for i in self.base..self.base + self.held {
+                    let (from, to) = ((i % cap) * lanes, (i % grown) * lanes);
+                    data[to..to + lanes].copy_from_slice(&self.data[from..from + lanes]);
+                }
+                self.data = data;
+            }
+        } else if self.data.len() < points * lanes {
             self.data.resize(points * lanes, 0.0);
         }
         self.held = points;
+    }
+
+    /// Where index `i` is in `data`, in points.
+    #[inline(always)]
+    fn slot(&self, i: usize, lanes: usize) -> usize {
+        if self.ring { i % (self.data.len() / lanes) } else { i - self.base }
+    }
+
+    /// Index `i` and the points after it stored contiguously, at most `n`:
+    /// `(slot, points)`.
+    #[inline(always)]
+    fn run(&self, i: usize, n: usize, lanes: usize) -> (usize, usize) {
+        let at = self.slot(i, lanes);
+        if self.ring { (at, n.min(self.data.len() / lanes - at)) } else { (at, n) }
     }
 }
 
@@ -170,7 +205,7 @@ impl<'p> Monitor<'p> {
         // read): clearing it would have the next `hold` fill it again, every
         // batch (megabytes of `memset` per batch for long windows).
         let mut take = || scratch.pool.pop().unwrap_or_default();
-        let mut bufs: Vec<Buf> = (0..entities).map(|_| Buf { base: 0, held: 0, data: take() }).collect();
+        let mut bufs: Vec<Buf> = (0..entities).map(|_| Buf { base: 0, held: 0, data: take(), ring: false }).collect();
         let at0 = (0..entities).map(|_| vec![f64::NAN; lanes]).collect();
         let mut readers = vec![Vec::new(); entities];
         let mut role = vec![Role::Skip; nodes.len()];
@@ -222,6 +257,17 @@ impl<'p> Monitor<'p> {
                     bufs[k].base = lo;
                 }
             }
+        }
+        // A pointwise node read only by pointwise nodes is a ring: its
+        // readers may lag far behind it (the operand of `->` whose other
+        // operand is a nested window waits for that window), and a ring's
+        // points are read and written where they are.
+        let pointwise = |k: usize| {
+            role[k] == Role::Values
+                && matches!(nodes[k], Node::Not(_) | Node::And(..) | Node::Or(..) | Node::Implies(..) | Node::Rose(_))
+        };
+        for k in 0..nodes.len() {
+            bufs[k].ring = pointwise(k) && !readers[k].is_empty() && readers[k].iter().all(|&r| pointwise(r));
         }
         Monitor {
             program,
@@ -454,33 +500,54 @@ impl<'p> Monitor<'p> {
         let ob = out.base;
         let bufs = &self.bufs;
         let nodes = self.program.nodes();
-        let src = |c: usize| -> (&[f64], usize) {
-            let b = &bufs[entity_of(nodes, c)];
-            (&b.data, b.base)
-        };
+        let src = |c: usize| -> &Buf { &bufs[entity_of(nodes, c)] };
+        // The pointwise operators over exact slices, one operation per loop
+        // (no bounds check nor operator dispatch per point), in runs of
+        // points stored contiguously in the output and every operand (one
+        // run, unless a ring goes around its end within the points).
+        macro_rules! runs {
+            // `$body` computes a run of at most `$n` points from `$i` and
+            // gives its length.
+            ($from:expr, |$i:ident, $n:ident| $body:block) => {{
+                let mut $i = $from;
+                while $i <= q {
+                    let $n = q + 1 - $i;
+                    $i += $body;
+                }
+            }};
+        }
         match node {
             Node::Atom(_) => unreachable!("atoms are pushed"),
-            // Over exact slices, one operation per loop: no bounds check
-            // nor operator dispatch per point.
             Node::Not(a) => {
-                let (x, xb) = src(a);
-                let o = &mut out.data[(p - ob) * lanes..(q + 1 - ob) * lanes];
-                for (o, u) in o.chunks_exact_mut(lanes).zip(x[(p - xb) * lanes..].chunks_exact(lanes)) {
-                    (-ld::<T>(u, 0)).write_lanes(o);
-                }
+                let x = src(a);
+                runs!(p, |i, n| {
+                    let (os, n) = out.run(i, n, lanes);
+                    let (xs, n) = x.run(i, n, lanes);
+                    let o = &mut out.data[os * lanes..(os + n) * lanes];
+                    for (o, u) in o.chunks_exact_mut(lanes).zip(x.data[xs * lanes..].chunks_exact(lanes)) {
+                        (-ld::<T>(u, 0)).write_lanes(o);
+                    }
+                    n
+                });
             }
             Node::And(a, b) | Node::Or(a, b) | Node::Implies(a, b) => {
-                let ((x, xb), (y, yb)) = (src(a), src(b));
-                let o = &mut out.data[(p - ob) * lanes..(q + 1 - ob) * lanes];
-                let (x, y) = (&x[(p - xb) * lanes..], &y[(p - yb) * lanes..]);
+                let (x, y) = (src(a), src(b));
                 macro_rules! each {
                     (|$u:ident, $v:ident| $e:expr) => {
-                        for ((o, u), v) in
-                            o.chunks_exact_mut(lanes).zip(x.chunks_exact(lanes)).zip(y.chunks_exact(lanes))
-                        {
-                            let ($u, $v): (T, T) = (ld(u, 0), ld(v, 0));
-                            $e.write_lanes(o);
-                        }
+                        runs!(p, |i, n| {
+                            let (os, n) = out.run(i, n, lanes);
+                            let (xs, n) = x.run(i, n, lanes);
+                            let (ys, n) = y.run(i, n, lanes);
+                            let o = &mut out.data[os * lanes..(os + n) * lanes];
+                            let (u, v) = (&x.data[xs * lanes..], &y.data[ys * lanes..]);
+                            for ((o, u), v) in
+                                o.chunks_exact_mut(lanes).zip(u.chunks_exact(lanes)).zip(v.chunks_exact(lanes))
+                            {
+                                let ($u, $v): (T, T) = (ld(u, 0), ld(v, 0));
+                                $e.write_lanes(o);
+                            }
+                            n
+                        })
                     };
                 }
                 match node {
@@ -490,30 +557,37 @@ impl<'p> Monitor<'p> {
                 }
             }
             Node::Rose(a) => {
-                let (x, xb) = src(a);
+                let x = src(a);
                 let mut from = p;
                 if p == 0 {
-                    mn(ld::<T>(x, 0), T::splat(f64::INFINITY)).write_lanes(&mut out.data[(p - ob) * lanes..]);
+                    let (os, xs) = (out.slot(0, lanes), x.slot(0, lanes));
+                    mn(ld::<T>(&x.data, xs), T::splat(f64::INFINITY)).write_lanes(&mut out.data[os * lanes..]);
                     from = 1;
                 }
-                if from <= q {
-                    let o = &mut out.data[(from - ob) * lanes..(q + 1 - ob) * lanes];
-                    let (now, before) = (&x[(from - xb) * lanes..], &x[(from - 1 - xb) * lanes..]);
+                runs!(from, |i, n| {
+                    let (os, n) = out.run(i, n, lanes);
+                    let (xs, n) = x.run(i, n, lanes);
+                    let (bs, n) = x.run(i - 1, n, lanes);
+                    let o = &mut out.data[os * lanes..(os + n) * lanes];
+                    let (now, before) = (&x.data[xs * lanes..], &x.data[bs * lanes..]);
                     for ((o, u), v) in
                         o.chunks_exact_mut(lanes).zip(now.chunks_exact(lanes)).zip(before.chunks_exact(lanes))
                     {
                         mn(ld::<T>(u, 0), -ld::<T>(v, 0)).write_lanes(o);
                     }
-                }
+                    n
+                });
             }
             Node::Always(_, a) | Node::Eventually(_, a) => {
                 let (wa, wb) = self.win[k];
-                let (x, xb) = src(a);
+                let x = src(a);
+                debug_assert!(!x.ring && !out.ring, "a window reads and writes a span from its front");
+                let x = (&x.data[..], x.base);
                 let always = matches!(node, Node::Always(..));
                 if always {
-                    sliding_into::<T, true>((x, xb), last, wa, wb, (p, q), (&mut out.data, ob));
+                    sliding_into::<T, true>(x, last, wa, wb, (p, q), (&mut out.data, ob));
                 } else {
-                    sliding_into::<T, false>((x, xb), last, wa, wb, (p, q), (&mut out.data, ob));
+                    sliding_into::<T, false>(x, last, wa, wb, (p, q), (&mut out.data, ob));
                 }
             }
         }
@@ -631,6 +705,12 @@ impl<'p> Monitor<'p> {
         let b = &mut self.bufs[e];
         let held = b.held;
         let dead = keep.saturating_sub(b.base).min(held);
+        if b.ring {
+            // Nothing to copy: the dead points' slots take the next values.
+            b.base += dead;
+            b.held -= dead;
+            return;
+        }
         // At most half a copy per point kept, and at most three times the
         // points still read (plus MIN_DEAD) held.
         if dead >= MIN_DEAD && dead >= 2 * (held - dead) {
@@ -824,6 +904,7 @@ fn pair(bufs: &mut [Buf], i: usize, j: usize) -> (&mut Buf, &Buf) {
 mod tests {
     use super::*;
     use crate::requirement::eval::{atoms_of, force_signals, naive};
+    use crate::requirement::lanes::TILE;
     use crate::requirement::parse::parse;
 
     /// Pushes one lane's atoms `tile` points at a time.
@@ -843,9 +924,9 @@ mod tests {
     }
 
     /// The largest storage of a monitor of the three examples of
-    /// REQUIREMENTS.md over a run of `n + 1` points at `h = 0.5 ms`, fed
-    /// 32 points at a time as the kernel does.
-    fn peak_storage(n: usize, lanes_bytes: usize) -> usize {
+    /// REQUIREMENTS.md over a run of `n + 1` points at `h = 0.5 ms`, fed a
+    /// tile at a time as the kernel does: before the last tile, and after.
+    fn peak_storage(n: usize, lanes_bytes: usize) -> (usize, usize) {
         let texts = [
             "always[1.5, 10] abs(f - F_d) < 0.5",
             "always (rose(f > 1) -> eventually[0, 0.3] always[0, 1] abs(e) <= 0.5)",
@@ -855,30 +936,33 @@ mod tests {
         let p = Program::compile(&formulas);
         let mut scratch = Scratch::default();
         let mut m = Monitor::new(&p, n + 1, 0.0005, 1, &mut scratch);
-        let tile: Vec<f64> = (0..32).map(|i| (i as f64 * 0.37).sin()).collect();
-        let (mut i, mut peak) = (0, 0);
+        let tile: Vec<f64> = (0..TILE).map(|i| (i as f64 * 0.37).sin()).collect();
+        let (mut i, mut before, mut peak) = (0, 0, 0);
         while i <= n {
-            let k = 32.min(n + 1 - i);
+            let k = TILE.min(n + 1 - i);
             let part: Vec<&[f64]> = p.atoms().iter().map(|_| &tile[..k]).collect();
+            before = peak;
             m.push::<f64>(&part, k);
             peak = peak.max(m.storage());
             i += k;
         }
         m.finish::<f64>();
-        peak * lanes_bytes
+        (before * lanes_bytes, peak * lanes_bytes)
     }
 
     #[test]
     fn memory_is_bounded_by_the_windows_not_by_the_run() {
         // One lane; sixteen hold sixteen times as much.
-        let ten = peak_storage(20_000, 16);
-        let sixty = peak_storage(120_000, 16);
-        // The same to within where the compactions fall (every few tiles).
-        assert!(sixty.abs_diff(ten) * 100 <= ten, "a 60 s run holds what a 10 s run holds: {sixty} vs {ten} bytes");
+        let (until, ten) = peak_storage(20_000, 16);
+        let (_, sixty) = peak_storage(120_000, 16);
+        // The same to within where the compactions (every four tiles) fall
+        // against the run's end, where the last tile completes every window
+        // at once: 5 %.
+        assert!(sixty.abs_diff(ten) * 20 <= ten, "a 60 s run holds what a 10 s run holds: {sixty} vs {ten} bytes");
         // A whole-run array of one operand for sixteen lanes is 2.6 MB;
         // the examples hold less than two of them, whatever the length.
         assert!(ten < 2 * 20_001 * 16 * 8, "{ten} bytes");
-        eprintln!("three examples, sixteen lanes: {ten} bytes");
+        eprintln!("three examples, sixteen lanes: {until} bytes until the last tile, {ten} after it");
     }
 
     #[test]
@@ -911,6 +995,47 @@ mod tests {
             let got = monitored(&p, &atoms, h, tile, &mut scratch);
             for (k, f) in formulas.iter().enumerate() {
                 let want = naive(f, &signals, h, 0) + 0.0;
+                assert_eq!(got[k].rho.to_bits(), want.to_bits(), "{} in tiles of {tile}", texts[k]);
+            }
+        }
+    }
+
+    #[test]
+    fn a_span_read_far_behind_goes_round_a_ring_and_is_the_definition() {
+        // The operand of `->` waits for the nested windows of the other
+        // (hundreds of points behind), an `or` for a `rose`: rings, gone
+        // round a few times over the run, in tiles that end anywhere across
+        // a ring's end. Each requirement reads a twentieth of a second of
+        // the run, so that every value of the rings counts. (No NaN: a
+        // pointwise operator whose first operand is NaN gives NaN, where
+        // `f64::min` gives the other.)
+        let (h, n) = (0.001, 3000);
+        let mut x = 0.3_f64;
+        let f: Vec<f64> = (0..=n)
+            .map(|i| {
+                x = (x * 3.95 * (1.0 - x)).clamp(1e-9, 1.0 - 1e-9);
+                20.0 + 40.0 * x + 10.0 * (i as f64 * 0.004).sin()
+            })
+            .collect();
+        let signals = force_signals(&f, h);
+        let mut texts = Vec::new();
+        for j in 0..60 {
+            let (a, b) = (j as f64 * 0.05, j as f64 * 0.05 + 0.049);
+            texts.push(format!("always[{a}, {b}] (rose(f > 45) -> eventually[0, 0.1] always[0, 0.25] f < 62)"));
+            texts.push(format!("always[{a}, {b}] (not (f > 50 or e < -10) -> always[0, 0.4] f > 21)"));
+            texts.push(format!("always[{a}, {b}] eventually[0, 0.002] rose(f > 40 or f < 30)"));
+        }
+        let formulas: Vec<_> = texts.iter().map(|t| parse(t).unwrap()).collect();
+        let want: Vec<f64> = formulas.iter().map(|f| naive(f, &signals, h, 0) + 0.0).collect();
+        let p = Program::compile(&formulas);
+        let atoms = atoms_of(&p, &signals);
+        let mut scratch = Scratch::default();
+        let m = Monitor::new(&p, n + 1, h, 1, &mut scratch);
+        assert!(m.bufs.iter().filter(|b| b.ring).count() >= 4, "rings: {:?}", m.bufs.iter().map(|b| b.ring));
+        m.recycle(&mut scratch);
+        for tile in [1, 7, 64, 257, 1000, n + 1] {
+            let got = monitored(&p, &atoms, h, tile, &mut scratch);
+            for (k, want) in want.iter().enumerate() {
                 assert_eq!(got[k].rho.to_bits(), want.to_bits(), "{} in tiles of {tile}", texts[k]);
             }
         }
