@@ -14,7 +14,7 @@
 //! `(signals read + stack depth) × TILE × lanes × 8` bytes (48 kB for the
 //! three example requirements of REQUIREMENTS.md on sixteen lanes, of which
 //! a tile's passes touch the signals and one stack slot, 32 kB). With the
-//! spans, 2.4 MB for sixteen lanes (1.5 MB until the last tile), the same
+//! spans, 1.8 MB for sixteen lanes (0.96 MB until the last tile), the same
 //! for a 10 s and a 60 s run (a test of [`super::monitor`] pins it). The
 //! arrays are kept for the next batch on the same thread, so the memory is
 //! one batch's per thread.

@@ -30,12 +30,13 @@
 //! three times the indices its readers still need plus a few tiles: a few
 //! hundred grid points for most nodes, as many as a reader lags behind
 //! (the operand of `->` whose other operand is a nested window waits for
-//! it), `w` more for a slide, `3 ⌊b/h⌋ + 1024` for the operand of another
-//! bounded window, and the whole run only under a window without an end
-//! (`always φ` below the outermost operator): for REQUIREMENTS.md's three
-//! examples, 1.5 MB for sixteen lanes until the last tile and 2.4 MB
-//! after it (which completes every window at once), whatever the run's
-//! length.
+//! it; a pointwise node read only by pointwise nodes is a ring, which
+//! holds its readers' lag and a few tiles and is never copied), `w` more
+//! for a slide, `3 ⌊b/h⌋ + 1024` for the operand of another bounded
+//! window, and the whole run only under a window without an end (`always
+//! φ` below the outermost operator): for REQUIREMENTS.md's three examples,
+//! 0.96 MB for sixteen lanes until the last tile and 1.8 MB after it
+//! (which completes every window at once), whatever the run's length.
 
 use super::eval::{Node, Program, Robustness, ld, mn, mx, op, sliding_into};
 use crate::model::real::Real;
