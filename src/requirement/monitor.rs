@@ -955,10 +955,16 @@ mod tests {
     fn memory_is_bounded_by_the_windows_not_by_the_run() {
         // One lane; sixteen hold sixteen times as much.
         let (until, ten) = peak_storage(20_000, 16);
-        let (_, sixty) = peak_storage(120_000, 16);
-        // The same to within where the compactions (every four tiles) fall
-        // against the run's end, where the last tile completes every window
-        // at once: 5 %.
+        let (sixty_until, sixty) = peak_storage(120_000, 16);
+        // Until the last tile, the same to within where the compactions
+        // fall: 1 %.
+        assert!(
+            sixty_until.abs_diff(until) * 100 <= until,
+            "a 60 s run holds what a 10 s run holds: {sixty_until} vs {until} bytes until the last tile"
+        );
+        // With the last tile, which completes every window at once, to
+        // within where the compactions (every four tiles) fall against the
+        // run's end: 5 %.
         assert!(sixty.abs_diff(ten) * 20 <= ten, "a 60 s run holds what a 10 s run holds: {sixty} vs {ten} bytes");
         // A whole-run array of one operand for sixteen lanes is 2.6 MB;
         // the examples hold less than two of them, whatever the length.
