@@ -998,11 +998,26 @@ mod tests {
         let m = Monitor::new(&p, n + 1, h, 1, &mut scratch);
         assert_eq!(m.role.iter().filter(|&&r| r == Role::Slide).count(), 4, "{:?}", m.role);
         m.recycle(&mut scratch);
-        for tile in [1, 13, 32, 600, n + 1] {
-            let got = monitored(&p, &atoms, h, tile, &mut scratch);
-            for (k, f) in formulas.iter().enumerate() {
-                let want = naive(f, &signals, h, 0) + 0.0;
-                assert_eq!(got[k].rho.to_bits(), want.to_bits(), "{} in tiles of {tile}", texts[k]);
+        let want: Vec<f64> = formulas.iter().map(|f| naive(f, &signals, h, 0) + 0.0).collect();
+        definition_in_tiles(&p, &atoms, h, &[1, 13, 32, 600, n + 1], &want, &texts, &mut scratch);
+    }
+
+    /// The monitor of `p` on `atoms` gives each formula's robustness
+    /// `want[k]` (its definition's), bit for bit, in tiles of each of
+    /// `tiles` points.
+    fn definition_in_tiles(
+        p: &Program,
+        atoms: &[Vec<f64>],
+        h: f64,
+        tiles: &[usize],
+        want: &[f64],
+        texts: &[impl AsRef<str>],
+        scratch: &mut Scratch,
+    ) {
+        for &tile in tiles {
+            let got = monitored(p, atoms, h, tile, scratch);
+            for (k, want) in want.iter().enumerate() {
+                assert_eq!(got[k].rho.to_bits(), want.to_bits(), "{} in tiles of {tile}", texts[k].as_ref());
             }
         }
     }
@@ -1040,12 +1055,7 @@ mod tests {
         let m = Monitor::new(&p, n + 1, h, 1, &mut scratch);
         assert!(m.bufs.iter().filter(|b| b.ring).count() >= 4, "rings: {:?}", m.bufs.iter().map(|b| b.ring));
         m.recycle(&mut scratch);
-        for tile in [1, 7, 64, 257, 1000, n + 1] {
-            let got = monitored(&p, &atoms, h, tile, &mut scratch);
-            for (k, want) in want.iter().enumerate() {
-                assert_eq!(got[k].rho.to_bits(), want.to_bits(), "{} in tiles of {tile}", texts[k]);
-            }
-        }
+        definition_in_tiles(&p, &atoms, h, &[1, 7, 64, 257, 1000, n + 1], &want, &texts, &mut scratch);
     }
 
     #[test]
